@@ -1,0 +1,43 @@
+# lifelike: two commands do everything on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+PIP := $(PY) -m pip
+PHOTO ?=
+OUT ?= demo-out
+ANNY := anny==0.6.2
+
+.PHONY: demo test bench venv js clean fuzz
+
+# The virtualenv is rebuilt when pyproject.toml changes.
+$(VENV)/.installed: pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "error: $(PYTHON) not found; install Python 3.11 (e.g. 'apt-get install python3.11 python3.11-venv')" >&2; exit 2; }
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) install --quiet --upgrade pip==25.3
+	$(PIP) install --quiet -e '.[dev]'
+	# anny ships the default expression template's data (CC0); its code needs torch, which we never import.
+	$(PIP) install --quiet --no-deps $(ANNY)
+	touch $@
+
+venv: $(VENV)/.installed
+
+# three.js (viewer), gltf-validator and playwright-core (tests), pinned in package.json / package-lock.json.
+node_modules/.installed: package.json package-lock.json
+	@command -v npm >/dev/null || { echo "error: npm not found; install Node.js 20 ('apt-get install nodejs npm')" >&2; exit 2; }
+	npm ci --no-audit --no-fund --loglevel=error
+	touch $@
+
+js: node_modules/.installed
+
+demo: venv js
+	$(VENV)/bin/lifelike demo $(if $(PHOTO),--photo "$(PHOTO)") -o $(OUT) --force
+
+test: venv js
+	$(PY) -m pytest -q
+
+bench: venv js
+	mkdir -p benchmarks/results
+	$(PY) benchmarks/coarse.py --json benchmarks/results/coarse.json
+
+clean:
+	rm -rf $(VENV) node_modules demo-out .pytest_cache
