@@ -199,22 +199,40 @@ def _detections(image: np.ndarray) -> list[tuple[float, np.ndarray]]:
 
 
 def _face_mesh_on_detections(image: np.ndarray, max_faces: int) -> list[np.ndarray]:
-    """Faces small in a large photo: crop each detection (with margin) and run the mesh there."""
-    faces = []
+    """Faces small in a large photo: find them with the full-range detector on ever finer
+    overlapping tiles (1x1 .. 4x4: it sees 192 px, so a face must fill a good part of its input),
+    crop each detection with a margin and run the mesh there."""
     height, width = image.shape[:2]
-    for _, box in _detections(image):
+    boxes: list[np.ndarray] = []
+    for tiles in (1, 2, 3, 4):
+        size_y, size_x = height / tiles * 1.5, width / tiles * 1.5  # tiles overlap by half
+        for ty in range(tiles):
+            for tx in range(tiles):
+                cy, cx = (ty + 0.5) * height / tiles, (tx + 0.5) * width / tiles
+                y0, y1 = int(max(0, cy - size_y / 2)), int(min(height, cy + size_y / 2))
+                x0, x1 = int(max(0, cx - size_x / 2)), int(min(width, cx + size_x / 2))
+                for _, box in _detections(np.ascontiguousarray(image[y0:y1, x0:x1])):
+                    box = box + np.array([x0, y0, x0, y0])
+                    if not any(_iou(box, b) > 0.3 for b in boxes):
+                        boxes.append(box)
+        if boxes:
+            break
+    faces = []
+    for box in boxes:
         size = max(box[2] - box[0], box[3] - box[1]) * 2.0
         cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
         x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
         x1, y1 = int(min(width, cx + size / 2)), int(min(height, cy + size / 2))
         if x1 - x0 < 16 or y1 - y0 < 16:
             continue
-        crop = np.ascontiguousarray(image[y0:y1, x0:x1])
-        found = _face_mesh(crop, 1, offset=(x0, y0))
-        for points in found:
-            # z was scaled by the crop width; rescale nothing: pixel units are the same.
-            faces.append(points)
+        faces += _face_mesh(np.ascontiguousarray(image[y0:y1, x0:x1]), 1, offset=(x0, y0))
     return faces[:max_faces]
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    inter = np.clip(np.minimum(a[2:], b[2:]) - np.maximum(a[:2], b[:2]), 0, None).prod()
+    union = np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2]) - inter
+    return float(inter / union) if union > 0 else 0.0
 
 
 def _box_area(points: np.ndarray) -> float:
@@ -242,8 +260,13 @@ def _confidence(image: np.ndarray, box: np.ndarray) -> float:
     """Detector score of the detection that overlaps the landmark box most (0 if none)."""
     best = 0.0
     for score, det in _detections(image):
-        inter = np.clip(np.minimum(box[2:], det[2:]) - np.maximum(box[:2], det[:2]), 0, None).prod()
-        union = np.prod(box[2:] - box[:2]) + np.prod(det[2:] - det[:2]) - inter
-        if union > 0 and inter / union > 0.2:
+        if _iou(box, det) > 0.2:
             best = max(best, score)
+    if best == 0.0:  # a face the full-frame detector misses (small): score it on its own crop
+        size = max(box[2] - box[0], box[3] - box[1]) * 2.0
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
+        crop = np.ascontiguousarray(image[y0:int(cy + size / 2), x0:int(cx + size / 2)])
+        shifted = box - np.array([x0, y0, x0, y0])
+        best = max([score for score, det in _detections(crop) if _iou(shifted, det) > 0.2], default=0.0)
     return float(best)
