@@ -1,0 +1,234 @@
+"""Wavefront OBJ + MTL writer, with the photo as the texture (issue 2, step 7).
+
+The vertex order is never changed: vertex ``i`` of the :class:`~lifelike.types.Mesh` is ``v``
+line ``i`` of the file, and so are its ``vt`` and ``vn`` lines (faces use ``a/a/a``). Text is
+formatted by vectorised digit arithmetic instead of Python's ``%`` per number: a 1M-vertex,
+2M-triangle mesh is written in about a second instead of a minute (``benchmarks/export.py``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from lifelike.io.atomic import atomic_path, atomic_write_text, output_error
+from lifelike.io.units import ExportTransform
+from lifelike.types import Mesh
+
+__all__ = ["write_obj"]
+
+logger = logging.getLogger(__name__)
+
+_CHUNK = 1 << 18  # rows formatted at a time: bounds the memory of the text buffers
+_SIGNIFICANT = 8  # digits kept for positions (rounded up to groups of 4): finer than float32
+
+
+def _group_table() -> np.ndarray:
+    """ASCII of 0000..9999 as ``uint32``: zero-padded, then leading (0 is blank), then units group."""
+    padded = [b"%04d" % i for i in range(10000)]
+    units = [(b"%4d" % i).replace(b" ", b"\0") for i in range(10000)]
+    leading = [b"\0\0\0\0"] + units[1:]
+    return np.frombuffer(b"".join(padded + leading + units), dtype=np.uint32)
+
+
+_GROUPS = _group_table()
+
+
+def write_obj(
+    path: os.PathLike | str,
+    mesh: Mesh,
+    *,
+    texture_path: os.PathLike | str | None = None,
+    texture_image: np.ndarray | None = None,
+    transform: ExportTransform | None = None,
+    name: str = "character",
+) -> Path:
+    """Write ``mesh`` as an OBJ file with an MTL material and its texture beside it.
+
+    Parameters
+    ----------
+    path : path-like
+        The ``.obj`` file. The material goes to the same name with ``.mtl``.
+    mesh : Mesh
+        Image-space mesh; ``uv`` (v up, as OBJ wants) and ``normals`` are written when present.
+    texture_path : path-like, optional
+        An image file to use as the diffuse texture; copied beside the OBJ unless it is already
+        there. Mind that viewers ignore EXIF orientation: pass an upright image (or use
+        ``texture_image``) when the UVs come from the decoded photo.
+    texture_image : (h, w, 3|4) uint8 or float array in [0, 1], optional
+        Pixels to save as ``<stem>.png`` and use as the texture (instead of ``texture_path``).
+    transform : ExportTransform, optional
+        Image space -> metres (see :func:`lifelike.io.units.export_transform`); None writes the
+        coordinates as they are.
+    name : str
+        Object and material name.
+
+    Returns
+    -------
+    Path
+        The OBJ path. Every file is written atomically (:mod:`lifelike.io.atomic`).
+    """
+    path = Path(path)
+    if texture_path is not None and texture_image is not None:
+        raise ValueError("give texture_path or texture_image, not both")
+    vertices, normals, uv, triangles = _prepare(mesh, transform)
+    texture_name = _write_texture(path, texture_path, texture_image)
+    mtl = path.with_suffix(".mtl")
+    atomic_write_text(mtl, _mtl_text(name, texture_name))
+
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(f"# lifelike\nmtllib {mtl.name}\no {name}\n".encode())
+        decimals = _decimals(vertices)
+        for rows in _chunks(vertices):
+            fh.write(_lines(b"v", [_fixed(rows, decimals)]))
+        if uv is not None:
+            for rows in _chunks(uv):
+                fh.write(_lines(b"vt", [_fixed(rows, 8)]))
+        if normals is not None:
+            for rows in _chunks(normals):
+                fh.write(_lines(b"vn", [_fixed(rows, 4)]))
+        fh.write(f"usemtl {name}\ns off\n".encode())
+        token = _vertex_tokens(len(vertices), uv is not None, normals is not None)
+        for tri in _chunks(triangles):
+            fh.write(_lines(b"f", [token[tri[:, 0]], token[tri[:, 1]], token[tri[:, 2]]]))
+    logger.info("wrote %s: %d vertices, %d triangles", path, len(vertices), len(triangles))
+    return path
+
+
+def _prepare(mesh: Mesh, transform: ExportTransform | None):
+    vertices = np.asarray(mesh.vertices, dtype=np.float64)
+    triangles = np.asarray(mesh.triangles, dtype=np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3:
+        raise ValueError(f"mesh.vertices must be (n, 3), got {vertices.shape}")
+    if triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise ValueError(f"mesh.triangles must be (m, 3), got {triangles.shape}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= len(vertices)):
+        raise ValueError("mesh.triangles index vertices that do not exist")
+    if not np.all(np.isfinite(vertices)):
+        raise ValueError("mesh.vertices contain NaN or infinite values")
+    normals = None if mesh.normals is None else np.asarray(mesh.normals, dtype=np.float64)
+    uv = None if mesh.uv is None else np.asarray(mesh.uv, dtype=np.float64)
+    for label, arr, k in (("normals", normals, 3), ("uv", uv, 2)):
+        if arr is not None and arr.shape != (len(vertices), k):
+            raise ValueError(f"mesh.{label} must be ({len(vertices)}, {k}), got {arr.shape}")
+    if transform is not None:
+        vertices = transform.apply(vertices)
+        normals = None if normals is None else transform.apply_vectors(normals)
+    return vertices, normals, uv, triangles
+
+
+def _write_texture(path: Path, texture_path, texture_image) -> str | None:
+    if texture_image is not None:
+        from PIL import Image
+
+        target = path.with_suffix(".png")
+        image = _to_uint8(texture_image)
+        with atomic_path(target) as tmp:
+            Image.fromarray(image).save(tmp, format="PNG")
+        return target.name
+    if texture_path is None:
+        return None
+    source = Path(texture_path)
+    if not source.is_file():
+        raise FileNotFoundError(f"texture {source} does not exist")
+    target = path.parent / source.name
+    if target.resolve() != source.resolve():
+        with atomic_path(target) as tmp:
+            try:
+                shutil.copyfile(source, tmp)
+            except OSError as exc:
+                raise output_error(target, exc) from exc
+    return target.name
+
+
+def _to_uint8(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype != np.uint8:
+        image = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
+    if image.ndim != 3 or image.shape[2] not in (3, 4):
+        raise ValueError(f"texture image must be (h, w, 3|4), got {image.shape}")
+    return image
+
+
+def _mtl_text(name: str, texture_name: str | None) -> str:
+    lines = ["# lifelike", f"newmtl {name}", "Ka 0 0 0", "Kd 1 1 1", "Ks 0 0 0", "Ns 1", "d 1", "illum 1"]
+    if texture_name is not None:
+        lines.append(f"map_Kd {texture_name}")
+    return "\n".join(lines) + "\n"
+
+
+def _chunks(array: np.ndarray):
+    for start in range(0, len(array), _CHUNK):
+        yield array[start : start + _CHUNK]
+
+
+def _decimals(values: np.ndarray) -> int:
+    largest = float(np.abs(values).max()) if values.size else 1.0
+    magnitude = int(np.floor(np.log10(largest))) + 1 if largest > 0 else 1
+    return int(np.clip(_SIGNIFICANT - magnitude, 0, 12))
+
+
+def _digits(values: np.ndarray, *, blank: bool = True) -> np.ndarray:
+    """ASCII digits of non-negative ints ``(...)`` -> ``(..., 4 g) uint8``.
+
+    Four digits at a time, through a table of their ASCII bytes (one ``uint32`` each). With
+    ``blank`` the leading zeros are 0 bytes (dropped by :func:`_lines`); without, every group is
+    zero-padded (the fraction of a fixed-point number).
+    """
+    top = int(values.max()) if values.size else 0
+    groups = max(1, -(-len(str(top)) // 4))
+    rest = values.astype(np.int32 if top < 2**31 - 1 else np.int64)
+    out = np.empty(values.shape + (groups,), dtype=np.uint32)
+    for k in range(groups):  # k = 0 is the units group
+        index = rest % 10000
+        if blank:
+            # above the leading group: the padded table; the leading group: the blanked one
+            index += np.where(values >= 10000 ** (k + 1), 0, 10000 if k else 20000).astype(index.dtype)
+        out[..., groups - 1 - k] = _GROUPS[index]
+        rest //= 10000
+    return out.view(np.uint8).reshape(values.shape + (4 * groups,))
+
+
+def _fixed(values: np.ndarray, decimals: int) -> np.ndarray:
+    """Fixed-point text of ``(n, k)`` floats -> ``(n, width)`` uint8 with 0 bytes as padding.
+
+    ``decimals`` is rounded up to a multiple of 4 (the digit groups of :func:`_digits`).
+    """
+    n, k = values.shape
+    decimals = 4 * -(-decimals // 4)
+    scale = 10**decimals
+    q = np.rint(values * scale).astype(np.int64)
+    whole, frac = np.divmod(np.abs(q), scale)
+    parts = [np.full((n, k, 1), ord(" "), np.uint8), np.where(q < 0, ord("-"), 0).astype(np.uint8)[..., None]]
+    parts.append(_digits(whole))
+    if decimals:
+        fraction = np.zeros((n, k, decimals), np.uint8)
+        digits = _digits(frac, blank=False)
+        fraction[..., decimals - digits.shape[-1] :] = digits
+        fraction[fraction == 0] = ord("0")  # short fractions: the leading groups are zeros
+        parts += [np.full((n, k, 1), ord("."), np.uint8), fraction]
+    return np.concatenate(parts, axis=2).reshape(n, -1)
+
+
+def _vertex_tokens(n: int, has_uv: bool, has_normals: bool) -> np.ndarray:
+    """``(n, width)`` uint8 text of each vertex reference in a face: ``a``, ``a/a``, ``a//a`` or ``a/a/a``."""
+    index = _digits(np.arange(1, n + 1, dtype=np.int64))
+    slash = np.full((n, 1), ord("/"), np.uint8)
+    parts = [np.full((n, 1), ord(" "), np.uint8), index]
+    if has_uv or has_normals:
+        parts += [slash, index if has_uv else np.zeros((n, 0), np.uint8)]
+    if has_normals:
+        parts += [slash, index]
+    return np.concatenate(parts, axis=1)
+
+
+def _lines(keyword: bytes, fields: list[np.ndarray]) -> bytes:
+    """Join ``keyword``, the ``(n, w_i)`` padded fields and a newline per row; drop the padding."""
+    n = len(fields[0])
+    head = np.frombuffer(keyword, np.uint8)[None, :].repeat(n, axis=0)
+    table = np.concatenate([head, *fields, np.full((n, 1), ord("\n"), np.uint8)], axis=1).ravel()
+    return table.tobytes().translate(None, b"\0")
