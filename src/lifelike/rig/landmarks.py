@@ -1,0 +1,98 @@
+"""Automatic landmarks on a template or target mesh (issue 5: "any rig works without markers").
+
+The mesh is rendered frontally (Y up, face toward +Z) with the project's rasteriser and shaded grey
+with a soft key light, the same MediaPipe detector as for photos finds the face, and each iBUG-68
+point (:data:`lifelike.face.landmarks.IBUG68`) is lifted back onto the surface through the z-buffer:
+the visible triangle under the point and its barycentrics give a 3D point on the mesh.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+from lifelike.errors import NoFaceError, TemplateError
+from lifelike.face.landmarks import IBUG68, detect_landmarks
+from lifelike.render.camera import frame_points
+from lifelike.render.raster import interpolate, rasterize, vertex_normals
+from lifelike.render.sh import directional_light, shading
+from lifelike.types import Mesh, Photo
+
+__all__ = ["template_landmarks", "render_grey", "lift_points"]
+
+logger = logging.getLogger(__name__)
+
+
+def render_grey(vertices_yup: np.ndarray, triangles: np.ndarray, size: int = 1024, *, fill: float = 0.85):
+    """Frontal grey rendering of a Y-up mesh facing +Z.
+
+    Returns
+    -------
+    image : (size, size, 3) float32 in [0, 1]
+    screen : (n, 3) float64
+        Image-space positions of the vertices (pixels).
+    fragments : lifelike.render.raster.Fragments
+    """
+    screen = frame_points(vertices_yup, size, size, fill=fill)
+    frags = rasterize(screen, triangles, size, size)
+    normals = vertex_normals(screen, triangles)
+    n_img = interpolate(frags, normals)
+    n_img /= np.maximum(np.linalg.norm(n_img, axis=2, keepdims=True), 1e-12)
+    light = directional_light((0.3, -0.4, -1.0), ambient=0.25)
+    grey = np.clip(shading(n_img, light), 0.0, None)
+    grey = 0.85 * grey / max(float(np.percentile(grey[frags.mask], 99)), 1e-6)
+    image = np.clip(grey, 0, 1) * np.array([0.86, 0.72, 0.64])  # a skin tint helps the detector
+    image[~frags.mask] = 0.1
+    return image.astype(np.float32), screen, frags
+
+
+def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments) -> np.ndarray:
+    """3D surface points under image points: the visible triangle's barycentric interpolation.
+
+    Points over an empty pixel (an eye hole, just off the silhouette) use the nearest covered pixel.
+
+    Parameters
+    ----------
+    points2d : (k, 2) float, pixel ``(x, y)``
+    vertices : (n, 3) float, in whatever space the result should be in
+    fragments : Fragments of the same vertex order
+
+    Returns
+    -------
+    (k, 3) float64
+    """
+    mask = fragments.mask
+    h, w = mask.shape
+    ys, xs = np.nonzero(mask)
+    out = np.empty((len(points2d), 3))
+    v = np.asarray(vertices, np.float64)
+    for k, (x, y) in enumerate(np.asarray(points2d, np.float64)):
+        c, r = int(round(np.clip(x, 0, w - 1))), int(round(np.clip(y, 0, h - 1)))
+        if not mask[r, c]:
+            j = int(np.argmin((xs - x) ** 2 + (ys - y) ** 2))
+            r, c = ys[j], xs[j]
+        tri = fragments.triangles[fragments.triangle[r, c]]
+        out[k] = fragments.barycentric[r, c] @ v[tri]
+    return out
+
+
+def template_landmarks(mesh_yup: Mesh, *, size: int = 1024) -> np.ndarray:
+    """iBUG-68 landmarks ``(68, 3)`` on a Y-up, +Z-facing mesh, in the mesh's own coordinates.
+
+    Raises
+    ------
+    TemplateError
+        The detector finds no face on the rendering (the mesh is not a frontal face).
+    """
+    image, _, frags = render_grey(mesh_yup.vertices, mesh_yup.triangles, size)
+    try:
+        lm = detect_landmarks(Photo(pixels=image, path="template rendering"))
+    except NoFaceError as exc:
+        raise TemplateError(
+            "no face found on a frontal rendering of the template; give a mesh that faces +Z with Y up, "
+            "or pass its 68 landmarks"
+        ) from exc
+    points = lift_points(lm.points[IBUG68, :2], mesh_yup.vertices, frags)
+    logger.debug("template landmarks found (detector confidence %.2f)", lm.confidence)
+    return points

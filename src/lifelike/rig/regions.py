@@ -1,0 +1,230 @@
+"""Landmark super-triangles ``T(L)`` and the point-subregion classification (section 4.5.1).
+
+The thesis splits the face into 101 triangles over its 68 landmarks but does not list them. Ours:
+the 68 iBUG landmarks plus 27 *virtual* points computed from them the same way on every face
+(10 forehead points above the brows and 17 points outside the jaw line), Delaunay-triangulated once
+on a canonical layout (:data:`SUPER_TRIANGLES`, drawn by :func:`lifelike.rig.sheet.draw_regions`).
+Vertices are classified in the frontal plane of the face with the inside-outside test of Eq. (4.2);
+the ones left outside every triangle are labelled by the iterative K-nearest-neighbour rule (a vertex
+is labelled only once at least ``K`` of its direct neighbours are).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from lifelike.errors import TemplateError
+
+__all__ = [
+    "FaceFrame",
+    "face_frame",
+    "region_points",
+    "SUPER_TRIANGLES",
+    "inside_outside",
+    "classify_vertices",
+    "knn_repair",
+    "N_REGION_POINTS",
+]
+
+_RIGHT_EYE = np.arange(36, 42)
+_LEFT_EYE = np.arange(42, 48)
+_BROWS = np.arange(17, 27)
+_JAW = np.arange(0, 17)
+_MOUTH = np.arange(48, 68)
+_NOSE_TIP = 30
+_CHIN = 8
+#: 68 landmarks + 10 forehead points + 17 points outside the jaw line.
+N_REGION_POINTS = 95
+_FOREHEAD_RISE = 0.55  # of the brow-to-chin distance: about the hairline
+_JAW_SPREAD = 0.25  # beyond the jaw, relative to the nose-bridge centre
+
+
+@dataclass(frozen=True)
+class FaceFrame:
+    """An orthonormal frame of a face, from its 68 landmarks.
+
+    Attributes
+    ----------
+    origin : (3,) float64
+        Mean of the 68 landmarks.
+    axes : (3, 3) float64
+        Rows: ``x`` (subject's right eye to left eye), ``up`` (mouth to eyes, orthogonalised),
+        ``out`` (out of the face, toward a frontal viewer).
+    """
+
+    origin: np.ndarray
+    axes: np.ndarray
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Frontal-plane coordinates ``(n, 2)`` of points ``(n, 3)`` (Eq. (4.2)'s XY plane)."""
+        return (np.asarray(points, np.float64) - self.origin) @ self.axes[:2].T
+
+
+def face_frame(landmarks68: np.ndarray) -> FaceFrame:
+    """The :class:`FaceFrame` of 68 3D landmarks ``(68, 3)`` (any units, any handedness of axes)."""
+    lm = np.asarray(landmarks68, np.float64)
+    if lm.shape != (68, 3) or not np.all(np.isfinite(lm)):
+        raise TemplateError(f"expected 68 finite 3D landmarks, got shape {lm.shape}; re-detect them")
+    x = lm[_LEFT_EYE].mean(0) - lm[_RIGHT_EYE].mean(0)
+    x /= np.linalg.norm(x)
+    up = 0.5 * (lm[_LEFT_EYE].mean(0) + lm[_RIGHT_EYE].mean(0)) - lm[_MOUTH].mean(0)
+    up -= x * (up @ x)
+    up /= np.linalg.norm(up)
+    out = np.cross(x, up)
+    if (lm[_NOSE_TIP] - lm.mean(0)) @ out < 0:
+        # A mirrored layout (y down, z away): keep x and up, the nose decides what "out" is.
+        out = -out
+    return FaceFrame(origin=lm.mean(0), axes=np.stack([x, up, out]))
+
+
+def region_points(landmarks2d: np.ndarray) -> np.ndarray:
+    """The 95 super-triangle corners ``(95, 2)`` from 68 frontal-plane landmarks ``(68, 2)``.
+
+    Forehead points: the brow points raised by ``0.55`` of the brow-to-chin distance. Outer points:
+    the jaw points pushed ``25 %`` further from the nose-bridge centre. Both follow the face, so the
+    same rule gives corresponding points on any two faces.
+    """
+    lm = np.asarray(landmarks2d, np.float64)
+    up = lm[_BROWS].mean(0) - lm[_CHIN]
+    forehead = lm[_BROWS] + _FOREHEAD_RISE * up
+    centre = lm[27:31].mean(0)
+    outer = centre + (1 + _JAW_SPREAD) * (lm[_JAW] - centre)
+    return np.concatenate([lm, forehead, outer])
+
+
+def _canonical_super_triangles() -> np.ndarray:
+    """Delaunay triangles of the canonical layout (kept as a literal: see SUPER_TRIANGLES)."""
+    from scipy.spatial import Delaunay
+
+    return Delaunay(region_points(_CANONICAL_68)).simplices
+
+
+# A frontal 68-landmark layout (x right, y up, interocular distance 6.5), measured on the ICT-FaceKit
+# generic neutral face with the inner lips parted slightly; only used to fix the triangulation below.
+_CANONICAL_68 = np.array(
+    [
+     [-7.30, 5.30], [-7.30, 3.10], [-6.90, 1.10], [-6.50, -0.90], [-5.70, -3.20], [-4.30, -5.20],
+     [-3.00, -6.20], [-1.50, -7.00], [0.00, -7.30], [1.50, -7.00], [3.00, -6.20], [4.30, -5.20],
+     [5.70, -3.20], [6.50, -0.90], [6.90, 1.10], [7.30, 3.10], [7.30, 5.30], [-5.80, 5.70],
+     [-4.90, 6.10], [-3.80, 6.20], [-2.40, 5.90], [-1.20, 5.60], [1.20, 5.60], [2.40, 5.90],
+     [3.80, 6.20], [4.90, 6.10], [5.80, 5.70], [0.00, 3.50], [0.00, 2.20], [0.00, 1.10],
+     [0.00, -0.30], [-1.30, -1.20], [-0.60, -1.40], [0.00, -1.50], [0.60, -1.40], [1.30, -1.20],
+     [-4.50, 3.80], [-3.90, 4.00], [-2.80, 4.00], [-1.80, 3.40], [-2.70, 3.20], [-3.80, 3.30],
+     [1.80, 3.40], [2.80, 4.00], [3.90, 4.00], [4.50, 3.80], [3.80, 3.30], [2.70, 3.20],
+     [-2.50, -3.30], [-1.70, -2.90], [-0.70, -2.70], [0.00, -2.80], [0.70, -2.70], [1.70, -2.90],
+     [2.50, -3.30], [1.80, -4.00], [1.00, -4.40], [0.00, -4.50], [-1.00, -4.40], [-1.80, -4.00],
+     [-2.20, -3.30], [-1.00, -3.20], [0.00, -3.15], [1.00, -3.20], [2.20, -3.30], [1.10, -3.60],
+     [0.00, -3.65], [-1.10, -3.60],
+    ]
+)
+
+#: ``(T, 3)`` int: our super-triangles ``T(L)`` as indices into :func:`region_points`.
+SUPER_TRIANGLES = _canonical_super_triangles()
+
+
+def inside_outside(points2d: np.ndarray, corners2d: np.ndarray, triangles: np.ndarray,
+                   tolerance: float = 0.0) -> np.ndarray:
+    """Eq. (4.2): which super-triangle contains each point, ``-1`` for none.
+
+    For triangle ``j`` with corners ``t^0, t^1, t^2`` and normal ``N`` (the sign of its own area,
+    so a mirrored layout works too), ``mu(v, t^n) = 1`` if ``N ((t^{n+1} - t^n) x (v - t^n)) >= 0``;
+    the point is inside when the three ``mu`` sum to 3. The first containing triangle wins.
+
+    Parameters
+    ----------
+    points2d : (n, 2) float
+    corners2d : (c, 2) float
+    triangles : (T, 3) int
+    tolerance : float
+        Slack on each edge test, in the units of the points (ties on shared edges).
+
+    Returns
+    -------
+    (n,) int64
+    """
+    p = np.asarray(points2d, np.float64)
+    t = corners2d[triangles]  # (T, 3, 2)
+    e = np.roll(t, -1, axis=1) - t  # t^{n+1} - t^n
+    area = e[:, 0, 0] * e[:, 1, 1] - e[:, 0, 1] * e[:, 1, 0]
+    sign = np.where(area >= 0, 1.0, -1.0)
+    length = np.maximum(np.linalg.norm(e, axis=2), 1e-300)
+    out = np.full(len(p), -1, np.int64)
+    for start in range(0, len(p), 8192):
+        q = p[start:start + 8192, None, None, :] - t[None]  # (b, T, 3, 2)
+        cross = (e[None, ..., 0] * q[..., 1] - e[None, ..., 1] * q[..., 0]) * sign[None, :, None]
+        mu = cross >= -tolerance * length[None]
+        inside = mu.sum(axis=2) == 3
+        hit = inside.any(axis=1)
+        out[start:start + 8192][hit] = inside[hit].argmax(axis=1)
+    return out
+
+
+def knn_repair(labels: np.ndarray, adjacency: sp.csr_matrix, k: int = 2,
+               points: np.ndarray | None = None, max_iterations: int = 10_000) -> np.ndarray:
+    """Label the unassigned vertices (``-1``) by the iterative K-nearest-neighbour rule (4.5.1).
+
+    Each pass labels an unassigned vertex with the most common label among its direct neighbours,
+    but only if at least ``min(k, degree)`` of them are labelled, so the triangular shape of the
+    regions grows outward instead of being guessed. Vertices no pass can reach (components without
+    any labelled vertex) take the label of the nearest labelled point when ``points`` is given.
+
+    Returns
+    -------
+    (n,) int64, a copy of ``labels`` with the repaired entries.
+    """
+    lab = np.asarray(labels, np.int64).copy()
+    adj = adjacency.tocsr()
+    degree = np.diff(adj.indptr)
+    n_labels = int(lab.max()) + 1 if np.any(lab >= 0) else 0
+    if n_labels == 0:
+        raise TemplateError("no vertex lies inside the landmark regions; the landmarks do not fit this mesh")
+    for _ in range(max_iterations):
+        todo = np.flatnonzero(lab < 0)
+        if todo.size == 0:
+            break
+        sub = adj[todo]
+        rows = np.repeat(np.arange(todo.size), np.diff(sub.indptr))
+        nb = lab[sub.indices]
+        ok = nb >= 0
+        counts = sp.csr_matrix((np.ones(ok.sum()), (rows[ok], nb[ok])), shape=(todo.size, n_labels))
+        n_lab = np.asarray(counts.sum(axis=1)).ravel()
+        ready = n_lab >= np.minimum(k, np.maximum(degree[todo], 1))
+        ready &= n_lab > 0
+        if not ready.any():
+            break
+        best = np.asarray(counts[np.flatnonzero(ready)].argmax(axis=1)).ravel()
+        lab[todo[ready]] = best
+    left = lab < 0
+    if left.any() and points is not None:
+        tree = cKDTree(points[~left])
+        _, idx = tree.query(points[left])
+        lab[left] = lab[~left][idx]
+    return lab
+
+
+def classify_vertices(vertices: np.ndarray, adjacency: sp.csr_matrix, landmarks68: np.ndarray,
+                      frame: FaceFrame | None = None, k: int = 2) -> np.ndarray:
+    """Super-triangle label of every vertex: Eq. (4.2), then :func:`knn_repair`.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    adjacency : (n, n) sparse
+        Vertex adjacency of the mesh.
+    landmarks68 : (68, 3) float
+        The mesh's landmarks, in the same space as ``vertices``.
+    frame : FaceFrame, optional
+        Frontal frame to project in (default: the landmarks' own).
+
+    Returns
+    -------
+    (n,) int64 in ``[0, len(SUPER_TRIANGLES))``.
+    """
+    frame = face_frame(landmarks68) if frame is None else frame
+    corners = region_points(frame.project(landmarks68))
+    labels = inside_outside(frame.project(vertices), corners, SUPER_TRIANGLES)
+    return knn_repair(labels, adjacency, k=k, points=np.asarray(vertices, np.float64))

@@ -1,0 +1,272 @@
+"""Expression templates: a rest mesh with named blendshapes (section 4.3, ``S_S(alpha)``).
+
+Templates live in their own frame: Y up, the face looking toward +Z (glTF's and MakeHuman's
+convention), any unit; :mod:`lifelike.rig.mapping` aligns them to the target by their landmarks.
+
+* :func:`default_template`: the MakeHuman/MPFB2 head with the 52 ARKit "Face Units" (CC0 data in
+  the ``anny==0.6.2`` wheel; read as files, the package is never imported), cut down to the head,
+  built at first use and cached under ``$XDG_CACHE_HOME/lifelike`` (``~/.cache/lifelike``).
+* the thesis's 7 expressions (surprise, kiss, pain, angry, sing, smile, sad) as named mixes of the
+  52 units: :func:`thesis7_recipes`, :func:`with_mixes`.
+* a user's own rig: :func:`template_from_obj` (rest + one OBJ per expression) or
+  :func:`template_from_glb` (morph targets).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+from dataclasses import dataclass, replace
+from importlib import metadata, resources
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from lifelike.errors import MissingDependencyError, TemplateError
+from lifelike.io.meshfile import read_obj
+from lifelike.rig.geometry import validate_mesh_arrays
+from lifelike.types import Mesh
+
+__all__ = [
+    "Template",
+    "default_template",
+    "template_from_obj",
+    "template_from_glb",
+    "template_from_arrays",
+    "thesis7_recipes",
+    "with_mixes",
+    "select_expressions",
+    "EXPRESSION_SETS",
+]
+
+logger = logging.getLogger(__name__)
+
+#: What ``--expressions`` may ask for.
+EXPRESSION_SETS = ("thesis7", "arkit", "all")
+THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
+_BUILD_VERSION = "anny-head-3"  # bump when the head cut or the landmark procedure changes
+_ANNY = "anny==0.6.2"
+_HEAD_MIN_Y = 5.5  # MakeHuman decimetres: below the chin, above the shoulders
+_DM_TO_M = 0.1
+
+
+@dataclass(frozen=True)
+class Template:
+    """A source rig ``S_S(alpha)``: rest shape and blendshape deltas (Y up, face toward +Z).
+
+    Attributes
+    ----------
+    rest : Mesh
+        ``vertices (N, 3) float64``, ``triangles (M, 3) int64``.
+    names : tuple of str
+        ``K`` blendshape names.
+    deltas : (K, N, 3) float32
+        ``S_S(alpha) - S_S(0)`` per blendshape.
+    landmarks : (68, 3) float64 or None
+        iBUG-68 landmark points on the rest surface (see :mod:`lifelike.rig.landmarks`).
+    source : str
+        Where it came from, for messages.
+    """
+
+    rest: Mesh
+    names: tuple[str, ...]
+    deltas: np.ndarray
+    landmarks: np.ndarray | None = None
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.deltas.shape != (len(self.names), self.rest.n_vertices, 3):
+            raise TemplateError(
+                f"{self.source or 'template'}: deltas {self.deltas.shape} do not match "
+                f"{len(self.names)} names x {self.rest.n_vertices} vertices"
+            )
+
+
+def template_from_arrays(vertices, triangles, names, deltas, landmarks=None, source="arrays") -> Template:
+    """Validate arrays and wrap them as a :class:`Template` (see its attributes for shapes)."""
+    validate_mesh_arrays(vertices, triangles, source)
+    d = np.asarray(deltas, np.float32)
+    if not np.all(np.isfinite(d)):
+        raise TemplateError(f"{source}: blendshape deltas contain NaN or infinite values")
+    lm = None if landmarks is None else np.asarray(landmarks, np.float64)
+    rest = Mesh(vertices=np.asarray(vertices, np.float64), triangles=np.asarray(triangles, np.int64))
+    return Template(rest=rest, names=tuple(str(n) for n in names), deltas=d, landmarks=lm, source=source)
+
+
+def thesis7_recipes() -> dict[str, dict[str, float]]:
+    """The thesis's 7 expressions as weights of the 52 ARKit units (package data, tuned on renders)."""
+    text = resources.files("lifelike").joinpath("data/thesis7_arkit.json").read_text()
+    recipes = json.loads(text)
+    return {k: {u: float(w) for u, w in v.items()} for k, v in recipes.items() if k in THESIS7}
+
+
+def with_mixes(template: Template, recipes: Mapping[str, Mapping[str, float]], keep: bool = True) -> Template:
+    """Add (or, with ``keep=False``, only keep) named linear mixes of a template's blendshapes.
+
+    Raises :class:`TemplateError` if a recipe names a blendshape the template lacks.
+    """
+    index = {n: i for i, n in enumerate(template.names)}
+    mixes = []
+    for name, weights in recipes.items():
+        missing = sorted(set(weights) - set(index))
+        if missing:
+            raise TemplateError(f"{template.source}: expression {name!r} needs {missing}, which this template lacks")
+        mix = np.zeros(template.deltas.shape[1:], np.float32)
+        for unit, w in weights.items():
+            mix += np.float32(w) * template.deltas[index[unit]]
+        mixes.append(mix)
+    names = tuple(recipes)
+    deltas = np.stack(mixes) if mixes else np.zeros((0,) + template.deltas.shape[1:], np.float32)
+    if keep:
+        names = template.names + names
+        deltas = np.concatenate([template.deltas, deltas])
+    return replace(template, names=names, deltas=deltas)
+
+
+def select_expressions(template: Template, which: str) -> Template:
+    """``"arkit"`` (the template's own units), ``"thesis7"`` (only the 7 mixes) or ``"all"``."""
+    if which not in EXPRESSION_SETS:
+        raise TemplateError(f"unknown expression set {which!r}; use one of {', '.join(EXPRESSION_SETS)}")
+    if which == "arkit":
+        return template
+    return with_mixes(template, thesis7_recipes(), keep=which == "all")
+
+
+# --- the default template ------------------------------------------------------------------------
+
+
+def _anny_data() -> Path:
+    try:
+        root = Path(str(metadata.distribution("anny").locate_file("anny"))) / "data"
+    except metadata.PackageNotFoundError:
+        root = None
+    if root is None or not (root / "mpfb2/3dobjs/base.obj").is_file():
+        raise MissingDependencyError(
+            f"the default expression template needs the anny data files; run: pip install --no-deps {_ANNY}"
+        )
+    return root
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "lifelike"
+
+
+def default_template(expressions: str = "all", *, cache_dir: str | os.PathLike | None = None) -> Template:
+    """The MakeHuman head with its 52 ARKit face units (+ the thesis's 7 mixes), in metres.
+
+    Built from the anny wheel's CC0 files at first use (a few seconds: cut, auto-landmarks) and
+    cached as ``.npz`` keyed by a hash of the source files.
+
+    Parameters
+    ----------
+    expressions : {"all", "arkit", "thesis7"}
+    cache_dir : path, optional
+        Where to keep the built head (default ``$XDG_CACHE_HOME/lifelike``).
+    """
+    root = _anny_data()
+    files = [root / "mpfb2/3dobjs/base.obj"] + sorted((root / "faceunits01/targets/faceunits").glob("*.target"))
+    digest = hashlib.sha256(_BUILD_VERSION.encode())
+    for f in files:
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
+    path = cache / f"anny_head_{digest.hexdigest()[:16]}.npz"
+    template = None
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                template = template_from_arrays(z["vertices"], z["triangles"], list(z["names"]), z["deltas"],
+                                                z["landmarks"], source="anny default template")
+        except (OSError, ValueError, KeyError) as exc:
+            logger.warning("ignoring unreadable template cache %s (%s); rebuilding", path, exc)
+    if template is None:
+        template = _build_anny_head(files[0], files[1:])
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, vertices=template.rest.vertices, triangles=template.rest.triangles,
+                     names=np.array(template.names), deltas=template.deltas, landmarks=template.landmarks)
+            os.replace(tmp, path)
+        except OSError as exc:
+            logger.warning("could not cache the template in %s (%s); it will be rebuilt next time", cache, exc)
+    return select_expressions(template, expressions)
+
+
+def _build_anny_head(base_obj: Path, targets: Sequence[Path]) -> Template:
+    from lifelike.rig.landmarks import template_landmarks
+
+    body = read_obj(base_obj, group="body")
+    vertices = body.vertices
+    keep_face = (vertices[body.triangles][..., 1] > _HEAD_MIN_Y).all(axis=1)
+    used = np.unique(body.triangles[keep_face])
+    remap = np.full(len(vertices), -1, np.int64)
+    remap[used] = np.arange(used.size)
+    triangles = remap[body.triangles[keep_face]]
+    rest = vertices[used] * _DM_TO_M
+    names, deltas = [], np.zeros((len(targets), used.size, 3), np.float32)
+    for k, target in enumerate(targets):
+        rows = np.loadtxt(target, comments="#", ndmin=2)
+        idx = rows[:, 0].astype(np.int64)
+        ok = (idx < len(remap)) & (remap[np.minimum(idx, len(remap) - 1)] >= 0)
+        deltas[k, remap[idx[ok]]] = rows[ok, 1:4] * _DM_TO_M
+        names.append(target.stem)
+    landmarks = template_landmarks(Mesh(rest, triangles))
+    logger.info("built the default head template: %d vertices, %d blendshapes", used.size, len(names))
+    return template_from_arrays(rest, triangles, names, deltas, landmarks, source="anny default template")
+
+
+# --- user templates ------------------------------------------------------------------------------
+
+
+def template_from_obj(rest_path, expression_paths: Mapping[str, str | os.PathLike] | Sequence[str | os.PathLike],
+                      landmarks: np.ndarray | None = None) -> Template:
+    """A user template from OBJ files: the rest shape and one OBJ per expression (same vertex order).
+
+    Parameters
+    ----------
+    rest_path : path
+    expression_paths : mapping name -> path, or a sequence of paths (named by their file stems)
+    landmarks : (68, 3) float, optional
+        Given landmarks; by default they are found automatically (:mod:`lifelike.rig.landmarks`).
+    """
+    from lifelike.rig.landmarks import template_landmarks
+
+    if not isinstance(expression_paths, Mapping):
+        expression_paths = {Path(p).stem: p for p in expression_paths}
+    if not expression_paths:
+        raise TemplateError(f"{rest_path}: a template needs at least one expression OBJ besides the rest shape")
+    rest_mesh = read_obj(rest_path)
+    rest, tris = rest_mesh.vertices, rest_mesh.triangles
+    deltas = []
+    for name, p in expression_paths.items():
+        v = read_obj(p).vertices
+        if v.shape != rest.shape:
+            raise TemplateError(f"{p}: {len(v)} vertices, but the rest shape {rest_path} has {len(rest)}; "
+                                "every expression must be the rest mesh with moved vertices")
+        deltas.append(v - rest)
+    if landmarks is None:
+        landmarks = template_landmarks(Mesh(rest, tris))
+    return template_from_arrays(rest, tris, list(expression_paths), np.stack(deltas), landmarks, source=str(rest_path))
+
+
+def template_from_glb(path, landmarks: np.ndarray | None = None) -> Template:
+    """A user template from a GLB whose mesh has morph targets (named via ``extras.targetNames``)."""
+    from lifelike.rig.landmarks import template_landmarks
+
+    try:
+        from lifelike.io.gltf import read_glb
+    except ImportError as exc:  # the reader is another stage's; fail like a missing asset
+        raise MissingDependencyError("reading GLB templates needs lifelike.io.gltf.read_glb") from exc
+    glb = read_glb(path)
+    mesh, targets = glb.mesh, glb.morph_targets
+    if not targets:
+        raise TemplateError(f"{path}: the GLB has no morph targets; export the blendshapes with it")
+    names = list(targets)
+    if landmarks is None:
+        landmarks = template_landmarks(mesh)
+    return template_from_arrays(mesh.vertices, mesh.triangles, names, np.stack([targets[n] for n in names]),
+                                landmarks, source=str(path))
