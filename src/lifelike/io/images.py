@@ -129,7 +129,7 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
                     "export the one frame you want as PNG or JPEG"
                 )
             orientation = image.getexif().get(0x0112, 1)
-            if image.mode in ("I;16", "I;16B", "I;16L", "I", "F") or _is_high_bit_depth(image):
+            if image.mode in ("I;16", "I;16B", "I;16L", "I", "F") or _is_high_bit_depth(image, data):
                 pixels = _decode_high_bit_depth(data, name)
                 if pixels is None:
                     pixels = _to_float_rgb(np.asarray(image))
@@ -155,8 +155,10 @@ def _short(exc: BaseException) -> str:
     return text[:120]
 
 
-def _is_high_bit_depth(image: Image.Image) -> bool:
-    # 16-bit RGB TIFFs open in Pillow as mode "RGB" with 16 bits per sample in the tag.
+def _is_high_bit_depth(image: Image.Image, data: bytes) -> bool:
+    # Pillow opens 16-bit RGB PNGs and TIFFs as 8-bit "RGB", silently dropping the low byte.
+    if image.format == "PNG":
+        return len(data) > 24 and data[24] > 8  # IHDR bit depth
     bits = getattr(image, "tag_v2", {}).get(258) if hasattr(image, "tag_v2") else None
     if bits is None:
         return False
