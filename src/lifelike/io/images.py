@@ -138,6 +138,8 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
                 image = ImageOps.exif_transpose(image)
                 pixels = _pil_to_float_rgb(image)
     except UnidentifiedImageError:
+        if data[:4] in (b"II*\x00", b"MM\x00*"):  # TIFF layouts Pillow cannot read (float RGB...)
+            return _decode_tiff(data, name, bomb_pixels)
         raise ImageDecodeError(
             f"{name}: not an image file (or a format we cannot read); give a JPEG, PNG, TIFF or WebP photo"
         ) from None
@@ -148,6 +150,26 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
     if not np.isfinite(pixels).all():
         raise ImageDecodeError(f"{name}: the image contains NaN or infinite values; re-export it")
     return pixels
+
+
+def _decode_tiff(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(io.BytesIO(data)) as tiff:
+            page = tiff.pages[0]
+            height, width = page.shape[:2]
+            if width * height > bomb_pixels:
+                raise DecompressionBombError(
+                    f"{name}: the header declares {width}x{height} pixels, above the "
+                    f"{bomb_pixels / 1e6:.0f} MP safety limit; downscale it first or raise --bomb-pixels"
+                )
+            array = page.asarray()
+    except DecompressionBombError:
+        raise
+    except Exception as exc:  # tifffile raises many types for bad data
+        raise ImageDecodeError(f"{name}: the TIFF data is corrupt or unsupported ({_short(exc)}); save it as PNG") from None
+    return _to_float_rgb(array)
 
 
 def _short(exc: BaseException) -> str:
