@@ -21,7 +21,7 @@ from lifelike.errors import InputFileError, MeshInputError
 from lifelike.io.units import ExportTransform
 from lifelike.types import Mesh
 
-__all__ = ["read_mesh", "read_obj", "read_ply", "read_ply_attributes", "validate_mesh", "MESH_SUFFIXES"]
+__all__ = ["read_mesh", "read_obj", "read_ply", "read_ply_attributes", "read_glb", "validate_mesh", "MESH_SUFFIXES"]
 
 logger = logging.getLogger(__name__)
 
@@ -58,9 +58,7 @@ def read_mesh(path: os.PathLike | str, *, transform: ExportTransform | None = No
     elif suffix == ".ply":
         mesh = read_ply(path, drop_degenerate=drop_degenerate)
     elif suffix in (".glb", ".gltf"):
-        from lifelike.io.gltf import read_glb
-
-        mesh = validate_mesh(read_glb(path).mesh, path, drop_degenerate=drop_degenerate)
+        mesh = read_glb(path, drop_degenerate=drop_degenerate).mesh
     else:
         raise InputFileError(f"{path}: unsupported mesh format {suffix!r}; give one of {', '.join(MESH_SUFFIXES)}")
     if transform is None:
@@ -440,3 +438,316 @@ class _PlyAscii:
             flat = np.array([int(x) for r in rows for x in r[1 : 1 + int(r[0])]], np.int64)
             return {props[0][0]: (lengths, flat)}
         raise ValueError("elements mixing lists and scalars are not supported")
+
+
+# ------------------------------------------------------------------------------------- glTF / GLB
+_COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+
+
+def read_glb(path: os.PathLike | str, *, require_targets: bool = False, drop_degenerate: bool = False):
+    """Read a binary (``.glb``) or JSON (``.gltf``) glTF 2.0 file: mesh, morph targets, strands.
+
+    The triangle mesh is the mesh with the most morph targets (then the most vertices) among the
+    scene's nodes; its ``TRIANGLES`` primitives are merged and its node's world transform applied.
+    Strands come from the first ``LINES`` primitive (as :func:`lifelike.io.gltf.glb_bytes` writes
+    them). Target names come from ``mesh.extras.targetNames`` (or the primitive's), else
+    ``target_<i>``.
+
+    Parameters
+    ----------
+    path : path-like
+    require_targets : bool
+        The file is an expression template: it must have morph targets.
+    drop_degenerate : bool
+        See :func:`validate_mesh`.
+
+    Returns
+    -------
+    GltfScene
+
+    Raises
+    ------
+    InputFileError
+        Missing or unreadable file.
+    MeshInputError
+        Not glTF, truncated, inconsistent accessors, no triangle mesh, invalid geometry.
+    TemplateError
+        ``require_targets`` and the mesh has no morph targets.
+    """
+    from lifelike.errors import LifelikeError, TemplateError
+
+    path = _existing(path)
+    data = _read_bytes(path)
+    try:
+        gltf, blob = _load_gltf(path, data)
+        scene = _gltf_scene(gltf, blob, path, drop_degenerate)
+    except LifelikeError:
+        raise
+    except Exception as exc:  # a malformed file must not escape as another exception type
+        raise MeshInputError(f"{path}: malformed glTF ({type(exc).__name__}: {exc}); re-export the file") from exc
+    if require_targets and not scene.morph_targets:
+        raise TemplateError(f"{path}: the mesh has no morph targets; an expression template needs one per expression (blendshape)")
+    return scene
+
+
+def _load_gltf(path: Path, data: bytes):
+    import struct
+
+    import pygltflib
+
+    if data[:4] == b"glTF":
+        if len(data) < 20:
+            raise MeshInputError(f"{path}: truncated GLB (no chunk header); re-export the file")
+        version, length = struct.unpack("<II", data[4:12])
+        if version != 2:
+            raise MeshInputError(f"{path}: GLB version {version} is not glTF 2.0; convert the file to glTF 2.0")
+        if length > len(data):
+            raise MeshInputError(f"{path}: truncated GLB ({len(data)} of {length} bytes); the download or copy is incomplete")
+        json_length, json_type = struct.unpack("<I4s", data[12:20])
+        if json_type != b"JSON" or 20 + json_length > length:
+            raise MeshInputError(f"{path}: malformed GLB (first chunk is not JSON); re-export the file")
+        gltf = pygltflib.GLTF2.from_json(data[20 : 20 + json_length].decode("utf-8"), infer_missing=True)
+        blob, at = None, 20 + json_length
+        if at + 8 <= length:
+            bin_length, bin_type = struct.unpack("<I4s", data[at : at + 8])
+            if bin_type == b"BIN\0":
+                if at + 8 + bin_length > length:
+                    raise MeshInputError(f"{path}: truncated GLB binary chunk; the file is incomplete")
+                blob = data[at + 8 : at + 8 + bin_length]
+        return gltf, blob
+    if path.suffix.lower() == ".glb":
+        raise MeshInputError(f"{path}: not a GLB file (no 'glTF' magic); give a glTF 2.0 binary")
+    return pygltflib.GLTF2.from_json(data.decode("utf-8"), infer_missing=True), None
+
+
+def _buffers(gltf, blob: bytes | None, path: Path) -> list[bytes]:
+    import base64
+    from urllib.parse import unquote
+
+    out = []
+    for i, buffer in enumerate(gltf.buffers):
+        if buffer.uri is None:
+            if blob is None:
+                raise MeshInputError(f"{path}: buffer {i} has no data (missing GLB binary chunk)")
+            data = blob
+        elif buffer.uri.startswith("data:"):
+            data = base64.b64decode(buffer.uri.split(",", 1)[1])
+        else:
+            file = path.parent / unquote(buffer.uri)
+            if not file.is_file():
+                raise MeshInputError(f"{path}: buffer file {buffer.uri!r} is missing; keep it beside the .gltf")
+            data = file.read_bytes()
+        if buffer.byteLength is not None and len(data) < buffer.byteLength:
+            raise MeshInputError(f"{path}: buffer {i} is truncated ({len(data)} of {buffer.byteLength} bytes)")
+        out.append(data)
+    return out
+
+
+def _read_accessor(gltf, buffers: list[bytes], index: int, path: Path) -> np.ndarray:
+    acc = gltf.accessors[index]
+    k, dtype = _WIDTHS[acc.type], np.dtype(_COMPONENTS[acc.componentType])
+    count = int(acc.count)
+    out = np.zeros((count, k), dtype)
+    if acc.bufferView is not None:
+        out = _view_array(gltf, buffers, acc.bufferView, acc.byteOffset or 0, count, k, dtype, path)
+    if acc.sparse is not None and acc.sparse.count:
+        sp = acc.sparse
+        idx_dtype = np.dtype(_COMPONENTS[sp.indices.componentType])
+        idx = _view_array(gltf, buffers, sp.indices.bufferView, sp.indices.byteOffset or 0, sp.count, 1, idx_dtype, path)[:, 0]
+        values = _view_array(gltf, buffers, sp.values.bufferView, sp.values.byteOffset or 0, sp.count, k, dtype, path)
+        if idx.size and int(idx.max()) >= count:
+            raise MeshInputError(f"{path}: sparse accessor {index} refers past its {count} elements")
+        out = out.copy()
+        out[idx.astype(np.int64)] = values
+    if acc.normalized and dtype.kind in "iu":
+        out = np.maximum(out / float(np.iinfo(dtype).max), -1.0)
+    return out
+
+
+def _view_array(gltf, buffers, view_index, offset, count, k, dtype, path) -> np.ndarray:
+    view = gltf.bufferViews[view_index]
+    data = buffers[view.buffer]
+    item = dtype.itemsize * k
+    stride = view.byteStride or item
+    start = (view.byteOffset or 0) + offset
+    end = start + (stride * (count - 1) + item if count else 0)
+    if end > (view.byteOffset or 0) + view.byteLength or end > len(data):
+        raise MeshInputError(f"{path}: an accessor reads past the end of buffer view {view_index}; the file is truncated")
+    if count == 0:
+        return np.zeros((0, k), dtype)
+    return np.ndarray((count, k), dtype=dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)).copy()
+
+
+def _world_nodes(gltf) -> list[tuple[int, np.ndarray]]:
+    """``(node index, 4x4 world matrix)`` of every node of the default scene, depth first."""
+    roots = gltf.scenes[gltf.scene or 0].nodes if gltf.scenes else range(len(gltf.nodes))
+    out, stack = [], [(int(r), np.eye(4)) for r in reversed(list(roots))]
+    seen = set()
+    while stack:
+        index, parent = stack.pop()
+        if index in seen:
+            raise MeshInputError("the node hierarchy has a cycle")
+        seen.add(index)
+        node = gltf.nodes[index]
+        world = parent @ _local_matrix(node)
+        out.append((index, world))
+        stack += [(int(c), world) for c in reversed(node.children or [])]
+    return out
+
+
+def _local_matrix(node) -> np.ndarray:
+    if node.matrix:
+        return np.asarray(node.matrix, np.float64).reshape(4, 4).T  # glTF stores column-major
+    m = np.eye(4)
+    if node.rotation:
+        x, y, z, w = node.rotation
+        m[:3, :3] = [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    if node.scale:
+        m[:3, :3] = m[:3, :3] * np.asarray(node.scale, np.float64)[None, :]
+    if node.translation:
+        m[:3, 3] = node.translation
+    return m
+
+
+def _target_names(mesh, count: int) -> list[str]:
+    names = (mesh.extras or {}).get("targetNames") or (mesh.primitives[0].extras or {}).get("targetNames") or []
+    names = [str(n) for n in names][:count]
+    names += [f"target_{i}" for i in range(len(names), count)]
+    seen: dict[str, int] = {}
+    unique = []
+    for n in names:  # duplicate names would silently replace each other in the dict
+        seen[n] = seen.get(n, 0) + 1
+        unique.append(n if seen[n] == 1 else f"{n}.{seen[n] - 1}")
+    return unique
+
+
+def _gltf_scene(gltf, blob, path: Path, drop_degenerate: bool):
+    from lifelike.io.gltf import GltfScene
+
+    buffers = _buffers(gltf, blob, path)
+    read = lambda i: _read_accessor(gltf, buffers, i, path)  # noqa: E731
+    placed = [(i, w) for i, w in _world_nodes(gltf) if gltf.nodes[i].mesh is not None]
+    tri_nodes, line_nodes = [], []
+    for i, world in placed:
+        prims = gltf.meshes[gltf.nodes[i].mesh].primitives
+        if any(p.mode in (None, 4) for p in prims):
+            tri_nodes.append((i, world))
+        if any(p.mode == 1 for p in prims):
+            line_nodes.append((i, world))
+    if not tri_nodes:
+        raise MeshInputError(f"{path}: no triangle mesh in the file; give a glTF with a mesh")
+
+    def score(item):
+        prims = gltf.meshes[gltf.nodes[item[0]].mesh].primitives
+        return (max(len(p.targets or []) for p in prims), sum(gltf.accessors[p.attributes.POSITION].count for p in prims))
+
+    node_index, world = max(tri_nodes, key=score)
+    mesh_def = gltf.meshes[gltf.nodes[node_index].mesh]
+    mesh, targets = _merged_primitives(mesh_def, [p for p in mesh_def.primitives if p.mode in (None, 4)], read, world, path)
+    checked = validate_mesh(mesh, path, drop_degenerate=drop_degenerate)
+    if checked is not mesh:  # degenerate triangles dropped: the vertices (and targets) are unchanged
+        mesh = checked
+    strands, strand_targets = None, {}
+    if line_nodes:
+        strands, strand_targets = _strands(gltf, line_nodes[0], read)
+    animation = _animation(gltf, node_index, list(targets), read)
+    images = tuple(_image_bytes(gltf, im, buffers) for im in gltf.images)
+    extras = dict(gltf.scenes[gltf.scene or 0].extras or {}) if gltf.scenes else {}
+    return GltfScene(mesh, targets, strands, strand_targets, animation, extras, images)
+
+
+def _merged_primitives(mesh_def, prims, read, world, path):
+    linear = world[:3, :3]
+    normal_matrix = np.linalg.inv(linear).T if abs(np.linalg.det(linear)) > 1e-300 else linear
+    counts = {len(p.targets or []) for p in prims}
+    if len(counts) > 1:
+        raise MeshInputError(f"{path}: the primitives of mesh {mesh_def.name!r} have different numbers of morph targets")
+    names = _target_names(mesh_def, counts.pop())
+    vertices, triangles, normals, uvs, deltas, offset = [], [], [], [], [[] for _ in names], 0
+    for p in prims:
+        v = read(p.attributes.POSITION).astype(np.float64)
+        if p.indices is not None:
+            t = read(p.indices).astype(np.int64).reshape(-1)
+        else:
+            t = np.arange(len(v))
+        if len(t) % 3:
+            raise MeshInputError(f"{path}: a triangle primitive has {len(t)} indices, not a multiple of 3")
+        vertices.append(v @ linear.T + world[:3, 3])
+        triangles.append(t.reshape(-1, 3) + offset)
+        normals.append(None if p.attributes.NORMAL is None else _unit_rows(read(p.attributes.NORMAL) @ normal_matrix.T))
+        uvs.append(None if p.attributes.TEXCOORD_0 is None else read(p.attributes.TEXCOORD_0) * [1.0, -1.0] + [0.0, 1.0])
+        for k, target in enumerate(p.targets or []):
+            position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
+            deltas[k].append(np.zeros_like(v) if position is None else read(position).astype(np.float64) @ linear.T)
+        offset += len(v)
+    join = lambda parts: None if any(x is None for x in parts) else np.concatenate(parts)  # noqa: E731
+    mesh = Mesh(np.concatenate(vertices), np.concatenate(triangles), join(normals), join(uvs))
+    return mesh, {name: np.concatenate(d) for name, d in zip(names, deltas)}
+
+
+def _unit_rows(a: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(a, axis=1, keepdims=True)
+    return a / np.where(length > 0, length, 1.0)
+
+
+def _strands(gltf, placed, read):
+    from lifelike.types import Strands
+
+    node_index, world = placed
+    mesh_def = gltf.meshes[gltf.nodes[node_index].mesh]
+    prim = next(p for p in mesh_def.primitives if p.mode == 1)
+    linear = world[:3, :3]
+    points = read(prim.attributes.POSITION).astype(np.float64) @ linear.T + world[:3, 3]
+    lines = (read(prim.indices)[:, 0] if prim.indices is not None else np.arange(len(points))).astype(np.int64).reshape(-1, 2)
+    custom = vars(prim.attributes)
+    scale = float(np.cbrt(abs(np.linalg.det(linear)))) or 1.0
+    width = read(custom["_WIDTH"])[:, 0].astype(np.float64) * scale if custom.get("_WIDTH") is not None else np.zeros(len(points))
+    region = read(custom["_REGION"])[:, 0] if custom.get("_REGION") is not None else np.zeros(len(points))
+    # a strand is a chain of segments, each starting where the previous one ended
+    breaks = np.concatenate([[True], lines[1:, 0] != lines[:-1, 1]])
+    chain = np.cumsum(breaks) - 1
+    seg_per_chain = np.bincount(chain)
+    order = lines[breaks, 0]
+    index = np.empty(len(lines) + len(seg_per_chain), np.int64)
+    counts = seg_per_chain + 1
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    index[starts] = order
+    rest = np.ones(len(index), bool)
+    rest[starts] = False
+    index[rest] = lines[:, 1]
+    names = _target_names(mesh_def, len(prim.targets or []))
+    targets = {}
+    for name, target in zip(names, prim.targets or []):
+        position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
+        delta = np.zeros_like(points) if position is None else read(position).astype(np.float64) @ linear.T
+        targets[name] = delta[index]
+    strands = Strands(points[index], counts.astype(np.int64), width[index], np.rint(region[order]).astype(np.int64))
+    return strands, targets
+
+
+def _animation(gltf, node_index: int, names: list[str], read):
+    from lifelike.io.gltf import MorphAnimation
+
+    for anim in gltf.animations or []:
+        for channel in anim.channels:
+            if channel.target.node == node_index and channel.target.path == "weights" and names:
+                sampler = anim.samplers[channel.sampler]
+                times = read(sampler.input)[:, 0].astype(np.float64)
+                weights = read(sampler.output).astype(np.float64).reshape(len(times), -1)
+                if weights.shape[1] != len(names):  # CUBICSPLINE keeps tangents beside each value
+                    weights = weights.reshape(len(times), 3, len(names))[:, 1]
+                return MorphAnimation(times, weights, tuple(names), anim.name or "animation")
+    return None
+
+
+def _image_bytes(gltf, image, buffers) -> bytes:
+    if image.bufferView is not None:
+        view = gltf.bufferViews[image.bufferView]
+        start = view.byteOffset or 0
+        return bytes(buffers[view.buffer][start : start + view.byteLength])
+    return b""
