@@ -142,6 +142,9 @@ def demo(
     typer.echo(f"  open {output / 'character.glb'} in Blender or any glTF viewer; landmarks.png and lighting.png show the fit")
 
 
+# ---- more commands: each engineer adds one function below this line (lazy imports inside) ----
+
+
 def main() -> None:
     """Console-script entry point."""
     try:
