@@ -21,6 +21,7 @@ import pygltflib as g
 
 from lifelike import __version__
 from lifelike.io.atomic import atomic_write_bytes
+from lifelike.io.obj import texture_pixels
 from lifelike.io.units import ExportTransform
 from lifelike.render import vertex_normals
 from lifelike.types import Mesh, Strands
@@ -42,7 +43,7 @@ class GltfTexture:
 
     Attributes
     ----------
-    image : (h, w, 3|4) uint8 or float array in [0, 1], or bytes
+    image : (h, w, 3|4) array (see :func:`lifelike.io.obj.texture_pixels`), or bytes
         Pixels, or an already encoded PNG/JPEG file.
     name : str
     mime_type : str or None
@@ -65,11 +66,7 @@ class GltfTexture:
             raise ValueError(f"texture {self.name!r}: bytes are neither PNG nor JPEG")
         from PIL import Image
 
-        array = np.asarray(self.image)
-        if array.dtype != np.uint8:
-            array = np.clip(np.rint(np.asarray(array, np.float64) * 255.0), 0, 255).astype(np.uint8)
-        if array.ndim != 3 or array.shape[2] not in (3, 4):
-            raise ValueError(f"texture {self.name!r} must be (h, w, 3|4), got {array.shape}")
+        array = texture_pixels(self.image)
         out = io.BytesIO()
         if self.mime_type == "image/jpeg":
             Image.fromarray(array[..., :3]).save(out, format="JPEG", quality=92)

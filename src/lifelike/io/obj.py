@@ -19,7 +19,7 @@ from lifelike.io.atomic import atomic_path, atomic_write_text, output_error
 from lifelike.io.units import ExportTransform
 from lifelike.types import Mesh
 
-__all__ = ["write_obj"]
+__all__ = ["write_obj", "texture_pixels"]
 
 logger = logging.getLogger(__name__)
 
@@ -126,7 +126,7 @@ def _write_texture(path: Path, texture_path, texture_image) -> str | None:
         from PIL import Image
 
         target = path.with_suffix(".png")
-        image = _to_uint8(texture_image)
+        image = texture_pixels(texture_image)
         with atomic_path(target) as tmp:
             Image.fromarray(image).save(tmp, format="PNG")
         return target.name
@@ -145,13 +145,21 @@ def _write_texture(path: Path, texture_path, texture_image) -> str | None:
     return target.name
 
 
-def _to_uint8(image: np.ndarray) -> np.ndarray:
+def texture_pixels(image: np.ndarray) -> np.ndarray:
+    """An image as ``(h, w, 3|4) uint8`` for a texture file.
+
+    Floats are taken in [0, 1] (clipped), ``uint16`` in [0, 65535], other integers in [0, 255].
+    """
     image = np.asarray(image)
-    if image.dtype != np.uint8:
-        image = np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
     if image.ndim != 3 or image.shape[2] not in (3, 4):
         raise ValueError(f"texture image must be (h, w, 3|4), got {image.shape}")
-    return image
+    if image.dtype == np.uint8:
+        return image
+    if image.dtype == np.uint16:
+        return (image >> 8).astype(np.uint8)
+    if np.issubdtype(image.dtype, np.integer) or image.dtype == bool:
+        return np.clip(image, 0, 255).astype(np.uint8)
+    return np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
 
 
 def _mtl_text(name: str, texture_name: str | None) -> str:

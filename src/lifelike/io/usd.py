@@ -1,0 +1,349 @@
+"""OpenUSD writer (``.usda`` text, ``.usdz`` package) with UsdSkel blendshapes (issues 4, 5, 7).
+
+Layout of the stage (metres, Y up, ``defaultPrim`` = the SkelRoot)::
+
+    /<name>                 SkelRoot
+        Skeleton            UsdSkel.Skeleton, one joint "root"; skel:animationSource -> Animation
+        Animation           UsdSkel.Animation: blendShapes + blendShapeWeights (time samples)
+        face                UsdGeom.Mesh: points, faceVertexCounts/Indices, normals, primvars:st;
+            <shape>         UsdSkel.BlendShape: offsets (+ pointIndices when sparse)
+        hair                UsdGeom.BasisCurves (linear): curveVertexCounts, widths per vertex,
+            <shape>         primvars:region (per curve), and the same blendshapes
+        Looks/skin          UsdPreviewSurface: diffuseColor <- texture, normal <- normal map,
+                            displacement <- displacement map
+        Looks/hair
+
+Both geometries are bound to the skeleton with SkelBindingAPI, so any UsdSkel consumer (usdview,
+Blender, Houdini, Omniverse) deforms skin and hair with one set of weights.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from lifelike.io.atomic import atomic_path
+from lifelike.io.gltf import SPARSE_TOLERANCE, MorphAnimation
+from lifelike.io.units import ExportTransform
+from lifelike.types import Mesh, Strands
+
+__all__ = ["write_usd", "TIME_CODES_PER_SECOND"]
+
+logger = logging.getLogger(__name__)
+
+TIME_CODES_PER_SECOND = 24.0
+
+
+def write_usd(
+    path: os.PathLike | str,
+    mesh: Mesh,
+    *,
+    transform: ExportTransform | None = None,
+    texture_path: os.PathLike | str | None = None,
+    normal_map_path: os.PathLike | str | None = None,
+    displacement_map_path: os.PathLike | str | None = None,
+    displacement_scale: float = 1.0,
+    displacement_bias: float = 0.0,
+    blendshapes: dict[str, np.ndarray] | None = None,
+    strands: Strands | None = None,
+    strand_blendshapes: dict[str, np.ndarray] | None = None,
+    animation: MorphAnimation | None = None,
+    name: str = "character",
+    hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
+    sparse_tolerance: float = SPARSE_TOLERANCE,
+) -> Path:
+    """Write the character as USD: ``.usda`` (text) or ``.usdz`` (package with its textures).
+
+    Parameters
+    ----------
+    path : path-like
+        ``.usda``, ``.usdc``, ``.usd`` or ``.usdz``; written atomically.
+    mesh : Mesh
+        Image-space face mesh (vertex order kept); ``normals`` and ``uv`` (``primvars:st``, v up)
+        are written when present.
+    transform : ExportTransform, optional
+        Image space -> metres, Y up; None writes coordinates as they are.
+    texture_path, normal_map_path, displacement_map_path : path-like, optional
+        Image files of the skin material: diffuse colour (the photo), tangent-space normal map
+        (read raw, ``2 c - 1``), and displacement (red channel, ``value * displacement_scale +
+        displacement_bias`` metres along the normal, UsdPreviewSurface's ``displacement``). Paths
+        are written relative to the USD file when they lie below its folder; a ``.usdz`` packs them.
+    blendshapes : dict of str -> (n, 3) float, optional
+        Image-space vertex deltas by name (Eq. (4.7)), as UsdSkel BlendShapes, sparse
+        (``pointIndices``) when most vertices do not move.
+    strands : Strands, optional
+        Hair as linear BasisCurves, ``widths`` per vertex (metres), ``primvars:region`` per curve.
+    strand_blendshapes : dict of str -> (P, 3) float, optional
+        Strand point deltas (Eq. (5.1)); the same names as ``blendshapes`` drive both.
+    animation : MorphAnimation, optional
+        Weights over time (times in seconds, at :data:`TIME_CODES_PER_SECOND`); without it the
+        Animation holds all weights at 0.
+    name : str
+        Name of the SkelRoot (the default prim).
+    hair_color : (3,) float
+    sparse_tolerance : float
+        Delta length (export units) below which a point counts as not moving.
+
+    Returns
+    -------
+    Path
+    """
+    from pxr import Sdf, Usd, UsdGeom, UsdSkel
+
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".usda", ".usdc", ".usd", ".usdz"):
+        raise ValueError(f"{path}: USD files end in .usda, .usdc, .usd or .usdz")
+    tf = transform
+    root_name = _identifier(name)
+    stage = Usd.Stage.CreateInMemory()
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    root = UsdSkel.Root.Define(stage, f"/{root_name}")
+    stage.SetDefaultPrim(root.GetPrim())
+
+    names = list(blendshapes or {})
+    hair_names = list(strand_blendshapes or {})
+    all_names = names + [k for k in hair_names if k not in names]
+    skeleton, anim = _skeleton(stage, f"/{root_name}", all_names, animation)
+
+    textures = {"diffuse": texture_path, "normal": normal_map_path, "displacement": displacement_map_path}
+    package = suffix == ".usdz"
+    folder = Path(tempfile.mkdtemp(prefix=".usdz-", dir=path.parent)) if package else path.parent
+    try:
+        assets = {k: _asset(Path(v), folder, package) for k, v in textures.items() if v is not None}
+        looks = f"/{root_name}/Looks"
+        skin = _skin_material(stage, f"{looks}/skin", assets, displacement_scale, displacement_bias)
+        face = _face(stage, f"/{root_name}/face", mesh, tf)
+        _bind_material(face.GetPrim(), skin)
+        _bind(stage, face.GetPrim(), skeleton, blendshapes or {}, tf, sparse_tolerance, len(mesh.vertices))
+        if strands is not None and strands.n_strands:
+            hair = _hair(stage, f"/{root_name}/hair", strands, tf)
+            _bind_material(hair.GetPrim(), _plain_material(stage, f"{looks}/hair", hair_color))
+            ordered = {k: strand_blendshapes[k] for k in all_names if k in (strand_blendshapes or {})}
+            _bind(stage, hair.GetPrim(), skeleton, ordered, tf, sparse_tolerance, len(strands.points))
+        if animation is not None:
+            stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
+            codes = np.asarray(animation.times, np.float64) * TIME_CODES_PER_SECOND
+            stage.SetStartTimeCode(float(codes[0]))
+            stage.SetEndTimeCode(float(codes[-1]))
+        layer = stage.GetRootLayer()
+        layer.documentation = ""
+        if package:
+            from pxr import UsdUtils
+
+            inner = folder / f"{path.stem}.usdc"
+            layer.Export(str(inner))
+            for file in folder.iterdir():  # the zip records file times: fix them for the same bytes
+                os.utime(file, (315532800, 315532800))
+            with atomic_path(path) as tmp:
+                if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(tmp)):
+                    raise OSError(f"usd-core could not package {path}")
+        else:
+            with atomic_path(path) as tmp:
+                if not layer.Export(str(tmp), args={"format": "usda"} if suffix == ".usda" else {}):
+                    raise OSError(f"usd-core could not write {path}")
+    finally:
+        if package:
+            shutil.rmtree(folder, ignore_errors=True)
+    logger.info("wrote %s: %d vertices, %d blendshapes", path, len(mesh.vertices), len(all_names))
+    return path
+
+
+def _identifier(name: str) -> str:
+    ident = re.sub(r"[^A-Za-z0-9_]", "_", str(name)) or "_"
+    return "_" + ident if ident[0].isdigit() else ident
+
+
+def _vec3f(array: np.ndarray):
+    from pxr import Vt
+
+    return Vt.Vec3fArray.FromNumpy(np.ascontiguousarray(array, dtype=np.float32))
+
+
+def _skeleton(stage, root: str, names: list[str], animation: MorphAnimation | None):
+    from pxr import Gf, Vt, UsdSkel
+
+    skeleton = UsdSkel.Skeleton.Define(stage, f"{root}/Skeleton")
+    skeleton.CreateJointsAttr(["root"])
+    skeleton.CreateBindTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0)]))
+    skeleton.CreateRestTransformsAttr(Vt.Matrix4dArray([Gf.Matrix4d(1.0)]))
+    anim = UsdSkel.Animation.Define(stage, f"{root}/Animation")
+    anim.CreateJointsAttr(["root"])
+    anim.CreateTranslationsAttr(Vt.Vec3fArray([Gf.Vec3f(0.0)]))
+    anim.CreateRotationsAttr(Vt.QuatfArray([Gf.Quatf(1.0)]))
+    anim.CreateScalesAttr(Vt.Vec3hArray([Gf.Vec3h(1.0)]))
+    anim.CreateBlendShapesAttr(names)
+    weights = anim.CreateBlendShapeWeightsAttr()
+    weights.Set(Vt.FloatArray(len(names)))
+    if animation is not None:
+        unknown = [k for k in animation.names if k not in names]
+        if unknown:
+            raise ValueError(f"animation names {unknown[:5]} are not blendshapes")
+        column = {k: i for i, k in enumerate(animation.names)}
+        for time, row in zip(animation.times, np.asarray(animation.weights, np.float64)):
+            values = [float(row[column[k]]) if k in column else 0.0 for k in names]
+            weights.Set(Vt.FloatArray(values), float(time) * TIME_CODES_PER_SECOND)
+    UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    return skeleton, anim
+
+
+def _face(stage, prim_path: str, mesh: Mesh, tf):
+    from pxr import Sdf, UsdGeom, Vt
+
+    vertices = np.asarray(mesh.vertices, np.float64)
+    triangles = np.asarray(mesh.triangles, np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise ValueError(f"mesh must have (n, 3) vertices and (m, 3) triangles, got {vertices.shape}, {triangles.shape}")
+    if triangles.size and (triangles.min() < 0 or triangles.max() >= len(vertices)):
+        raise ValueError("mesh.triangles index vertices that do not exist")
+    points = vertices if tf is None else tf.apply(vertices)
+    geom = UsdGeom.Mesh.Define(stage, prim_path)
+    geom.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+    geom.CreatePointsAttr(_vec3f(points))
+    geom.CreateExtentAttr(_vec3f(np.stack([points.min(axis=0), points.max(axis=0)])))
+    geom.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(np.full(len(triangles), 3, np.int32)))
+    geom.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(triangles.reshape(-1).astype(np.int32)))
+    if mesh.normals is not None:
+        normals = np.asarray(mesh.normals, np.float64)
+        geom.CreateNormalsAttr(_vec3f(normals if tf is None else tf.apply_vectors(normals)))
+        geom.SetNormalsInterpolation(UsdGeom.Tokens.vertex)
+    if mesh.uv is not None:
+        st = UsdGeom.PrimvarsAPI(geom).CreatePrimvar("st", Sdf.ValueTypeNames.TexCoord2fArray, UsdGeom.Tokens.vertex)
+        st.Set(Vt.Vec2fArray.FromNumpy(np.ascontiguousarray(mesh.uv, dtype=np.float32)))
+    return geom
+
+
+def _hair(stage, prim_path: str, strands: Strands, tf):
+    from pxr import Sdf, UsdGeom, Vt
+
+    points = np.asarray(strands.points, np.float64)
+    counts = np.asarray(strands.counts, np.int64)
+    if counts.sum() != len(points) or len(strands.widths) != len(points) or len(strands.region) != len(counts):
+        raise ValueError("strands: counts must sum to the points, widths be per point and region per strand")
+    points = points if tf is None else tf.apply(points)
+    widths = np.asarray(strands.widths, np.float64) if tf is None else tf.apply_lengths(strands.widths)
+    curves = UsdGeom.BasisCurves.Define(stage, prim_path)
+    curves.CreateTypeAttr(UsdGeom.Tokens.linear)
+    curves.CreateWrapAttr(UsdGeom.Tokens.nonperiodic)
+    curves.CreatePointsAttr(_vec3f(points))
+    curves.CreateCurveVertexCountsAttr(Vt.IntArray.FromNumpy(counts.astype(np.int32)))
+    curves.CreateWidthsAttr(Vt.FloatArray.FromNumpy(widths.astype(np.float32)))
+    curves.SetWidthsInterpolation(UsdGeom.Tokens.vertex)
+    curves.CreateExtentAttr(_vec3f(np.stack([points.min(axis=0), points.max(axis=0)])))
+    region = UsdGeom.PrimvarsAPI(curves).CreatePrimvar("region", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform)
+    region.Set(Vt.IntArray.FromNumpy(np.asarray(strands.region).astype(np.int32)))
+    return curves
+
+
+def _bind(stage, prim, skeleton, deltas: dict, tf, tolerance: float, n: int) -> None:
+    """SkelBindingAPI on ``prim``: the skeleton, one constant joint influence and the blendshapes."""
+    from pxr import Gf, UsdSkel, Vt
+
+    binding = UsdSkel.BindingAPI.Apply(prim)
+    binding.CreateSkeletonRel().SetTargets([skeleton.GetPath()])
+    binding.CreateJointIndicesPrimvar(True, 1).Set(Vt.IntArray([0]))
+    binding.CreateJointWeightsPrimvar(True, 1).Set(Vt.FloatArray([1.0]))
+    binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
+    if not deltas:
+        return
+    targets, used = [], set()
+    for key, delta in deltas.items():
+        d = np.asarray(delta, np.float64)
+        if d.shape != (n, 3) or not np.all(np.isfinite(d)):
+            raise ValueError(f"blendshape {key!r} must be finite ({n}, 3), got {d.shape}")
+        d = d if tf is None else tf.apply_offsets(d)
+        prim_name = _identifier(key)
+        while prim_name in used:
+            prim_name += "_"
+        used.add(prim_name)
+        shape = UsdSkel.BlendShape.Define(stage, prim.GetPath().AppendChild(prim_name))
+        moving = np.flatnonzero(np.linalg.norm(d, axis=1) > tolerance)
+        if len(moving) * 16 < n * 12:  # sparse: 12 bytes per offset + 4 per index
+            shape.CreateOffsetsAttr(_vec3f(d[moving]))
+            shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moving.astype(np.int32)))
+        else:
+            shape.CreateOffsetsAttr(_vec3f(d))
+        targets.append(shape.GetPath())
+    binding.CreateBlendShapesAttr(list(deltas))
+    binding.CreateBlendShapeTargetsRel().SetTargets(targets)
+
+
+def _asset(source: Path, folder: Path, package: bool) -> str:
+    """The asset path to write for an image file (copied into the package for .usdz)."""
+    if not source.is_file():
+        raise FileNotFoundError(f"texture {source} does not exist")
+    if package:
+        target = folder / source.name
+        shutil.copyfile(source, target)
+        return f"./{source.name}"
+    try:
+        return "./" + source.resolve().relative_to(folder.resolve()).as_posix()
+    except ValueError:
+        return source.resolve().as_posix()
+
+
+def _skin_material(stage, prim_path: str, assets: dict, scale: float, bias: float):
+    from pxr import Gf, Sdf, UsdShade
+
+    material = UsdShade.Material.Define(stage, prim_path)
+    surface = UsdShade.Shader.Define(stage, f"{prim_path}/surface")
+    surface.CreateIdAttr("UsdPreviewSurface")
+    surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.7)
+    surface.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(0.0)
+    material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+    if not assets:
+        surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(0.8, 0.6, 0.5))
+        return material
+    reader = UsdShade.Shader.Define(stage, f"{prim_path}/st")
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+
+    def texture(key: str, space: str, scale4=None, bias4=None):
+        shader = UsdShade.Shader.Define(stage, f"{prim_path}/{key}Texture")
+        shader.CreateIdAttr("UsdUVTexture")
+        shader.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(assets[key]))
+        shader.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+        shader.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set(space)
+        for label, value in (("scale", scale4), ("bias", bias4)):
+            if value is not None:
+                shader.CreateInput(label, Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*value))
+        return shader
+
+    if "diffuse" in assets:
+        rgb = texture("diffuse", "sRGB").CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+        surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).ConnectToSource(rgb)
+    if "normal" in assets:
+        rgb = texture("normal", "raw", (2, 2, 2, 1), (-1, -1, -1, 0)).CreateOutput("rgb", Sdf.ValueTypeNames.Float3)
+        surface.CreateInput("normal", Sdf.ValueTypeNames.Normal3f).ConnectToSource(rgb)
+    if "displacement" in assets:
+        r = texture("displacement", "raw", (scale,) * 4, (bias,) * 4).CreateOutput("r", Sdf.ValueTypeNames.Float)
+        surface.CreateInput("displacement", Sdf.ValueTypeNames.Float).ConnectToSource(r)
+        material.CreateDisplacementOutput().ConnectToSource(surface.ConnectableAPI(), "displacement")
+    return material
+
+
+def _plain_material(stage, prim_path: str, color):
+    from pxr import Gf, Sdf, UsdShade
+
+    material = UsdShade.Material.Define(stage, prim_path)
+    surface = UsdShade.Shader.Define(stage, f"{prim_path}/surface")
+    surface.CreateIdAttr("UsdPreviewSurface")
+    surface.CreateInput("diffuseColor", Sdf.ValueTypeNames.Color3f).Set(Gf.Vec3f(*map(float, color)))
+    surface.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(0.6)
+    material.CreateSurfaceOutput().ConnectToSource(surface.ConnectableAPI(), "surface")
+    return material
+
+
+def _bind_material(prim, material) -> None:
+    """Bind ``material`` to ``prim`` (MaterialBindingAPI)."""
+    from pxr import UsdShade
+
+    UsdShade.MaterialBindingAPI.Apply(prim).Bind(material)
