@@ -1,1 +1,27 @@
-"""video stage."""
+"""video stage: a face's 3D rest shape from a monocular video and performance capture (thesis 4.4, 4.7).
+
+Data flow: :func:`read_video` -> :func:`track_landmarks` -> :func:`select_neutral` ->
+:func:`rest_shape_from_video` (dense flow, rigid factorisation, Delaunay mesh); and
+:func:`capture_performance` -> :func:`write_live_link_csv` / preview.
+"""
+
+from lifelike.video.factorization import Factorization, factorize, measurement_matrix
+from lifelike.video.neutral import NeutralSelection, select_neutral
+from lifelike.video.reader import VideoFrames, read_video
+from lifelike.video.sfm import VideoReconstruction, reconstruct_rest_shape, rest_shape_from_video
+from lifelike.video.tracking import Tracks, track_landmarks
+
+__all__ = [
+    "VideoFrames",
+    "read_video",
+    "Tracks",
+    "track_landmarks",
+    "NeutralSelection",
+    "select_neutral",
+    "Factorization",
+    "factorize",
+    "measurement_matrix",
+    "VideoReconstruction",
+    "reconstruct_rest_shape",
+    "rest_shape_from_video",
+]

@@ -1,0 +1,138 @@
+"""Synthetic video tracks with known answers, for the structure-from-motion tests and benchmark.
+
+A known 3D face (an ICT-FaceKit identity, every PCA mode drawn from N(0, 1)) is sampled at ``n``
+points on its face area, moved by random head rotations and translations, deformed by mild
+expressions in most frames and strong ones in a fraction (the "overreacted" frames), projected by a
+scaled-orthographic camera, with Gaussian pixel noise and randomly missing dense tracks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lifelike.synthetic import IctModel, sample_identity
+
+__all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT"]
+
+#: ICT (y up, face toward +z) -> image-space orientation (y down, z away from the camera).
+IMAGE_FROM_ICT = np.diag([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class SyntheticSequence:
+    """Tracks of a synthetic face video and their ground truth.
+
+    Attributes
+    ----------
+    dense : (f, n, 2) float64
+        Dense tracks (NaN where missing).
+    landmarks : (f, 68, 2) float64
+        iBUG-68 landmark tracks (never missing).
+    truth : (n, 3) float64
+        The rest shape at the dense points (image-space orientation, cm).
+    truth_landmarks : (68, 3) float64
+    template_landmarks : (68, 3) float64
+        The *template's* rest landmarks (ICT's mean face, another identity).
+    overreacted : (f,) bool
+        Frames with strong expressions.
+    rotations : (f, 3, 3) float64
+        Head rotation of each frame.
+    weights : (f, K) float64
+        ICT expression weights of each frame.
+    """
+
+    dense: np.ndarray
+    landmarks: np.ndarray
+    truth: np.ndarray
+    truth_landmarks: np.ndarray
+    template_landmarks: np.ndarray
+    overreacted: np.ndarray
+    rotations: np.ndarray
+    weights: np.ndarray
+
+
+def _sample_surface(model: IctModel, n: int, rng: np.random.Generator):
+    tri = model.face_triangles()
+    v = model.neutral
+    area = np.linalg.norm(np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]]), axis=1)
+    pick = rng.choice(tri.shape[0], size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    bary = np.stack([1 - s, s * (1 - r2), s * r2], axis=1)
+    return tri[pick], bary
+
+
+def synthetic_sequence(model: IctModel, rng: np.random.Generator, *, frames: int = 60, points: int = 20000,
+                       overreacted: float = 0.2, missing: float = 0.05, noise: float = 1.0,
+                       px_per_cm: float = 20.0, yaw: float = 30.0, pitch: float = 20.0, roll: float = 10.0,
+                       mild: float = 0.1, strong: tuple[float, float] = (0.6, 1.0), min_strong: float = 1.0,
+                       rotations: np.ndarray | None = None) -> SyntheticSequence:
+    """Make a synthetic sequence (see the module docstring).
+
+    Parameters
+    ----------
+    model : IctModel
+    rng : numpy.random.Generator
+    frames, points : int
+        ``f`` frames of ``n`` dense tracks.
+    overreacted : float
+        Fraction of frames with 2-3 strong expressions (weights uniform in ``strong``, redrawn
+        until some landmark moves by at least ``min_strong`` cm: a squint or a gaze shift at
+        full weight moves the landmarks by 2-5 mm and is neither "overreacted" nor harmful).
+    missing : float
+        Fraction of dense entries removed at random.
+    noise : float
+        Pixel noise standard deviation per coordinate.
+    px_per_cm : float
+        Camera scale (the face is about 15 cm wide).
+    yaw, pitch, roll : float
+        Head rotations are uniform in +-these (degrees).
+    mild : float
+        Other frames get 2 random expressions with weights uniform in [0, mild].
+    rotations : (f, 3, 3) float, optional
+        Use these head rotations instead (e.g. a rotation-only sequence without expressions).
+    """
+    identity = sample_identity(model, rng)
+    tri, bary = _sample_surface(model, points, rng)
+
+    def at_points(field):
+        return np.einsum("nk,nkc->nc", bary, field[tri])
+
+    base = at_points(identity) @ IMAGE_FROM_ICT
+    lm_base = identity[model.landmarks68] @ IMAGE_FROM_ICT
+    template = model.neutral[model.landmarks68] @ IMAGE_FROM_ICT
+    k = model.expression_deltas.shape[0]
+    strong_frames = np.zeros(frames, bool)
+    strong_frames[rng.choice(frames, size=int(round(overreacted * frames)), replace=False)] = True
+    if rotations is None:
+        angles = rng.uniform(-1, 1, (frames, 3)) * np.radians([yaw, pitch, roll])
+        rotations = Rotation.from_euler("yxz", angles).as_matrix()
+    dense = np.empty((frames, points, 2))
+    lms = np.empty((frames, 68, 2))
+    centre = base.mean(axis=0)
+    all_weights = np.zeros((frames, k))
+    for i in range(frames):
+        weights = all_weights[i]
+        while strong_frames[i]:  # redraw until some landmark moves by min_strong cm
+            weights[:] = 0
+            pick = rng.choice(k, size=rng.integers(2, 4), replace=False)
+            weights[pick] = rng.uniform(*strong, pick.size)
+            moved = np.tensordot(weights, model.expression_deltas[:, model.landmarks68], axes=1)
+            if np.linalg.norm(moved, axis=1).max() >= min_strong:
+                break
+        if not strong_frames[i] and mild > 0:
+            weights[rng.choice(k, size=2, replace=False)] = rng.uniform(0, mild, 2)
+        delta = np.tensordot(weights, model.expression_deltas, axes=1).astype(np.float64) @ IMAGE_FROM_ICT
+        shape = np.concatenate([base + at_points(delta), lm_base + delta[model.landmarks68]]) - centre
+        scale = px_per_cm * rng.uniform(0.85, 1.15)
+        shift = rng.uniform(250, 450, 2)
+        proj = scale * shape @ rotations[i][:2].T + shift
+        proj += rng.normal(scale=noise, size=proj.shape)
+        dense[i], lms[i] = proj[:points], proj[points:]
+    dense[rng.random((frames, points)) < missing] = np.nan
+    return SyntheticSequence(dense=dense, landmarks=lms, truth=base, truth_landmarks=lm_base,
+                             template_landmarks=template, overreacted=strong_frames, rotations=rotations,
+                             weights=all_weights)
