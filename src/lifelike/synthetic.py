@@ -158,3 +158,40 @@ def render_face(mesh: Mesh, width: int, height: int, coefficients: np.ndarray, a
     image[mask] = np.clip(shade(normals[mask], coefficients, albedo[mask]), 0, 1)
     return SyntheticRender(image=image, depth=fragments.depth, normals=normals, mask=mask, albedo=albedo,
                            coefficients=np.asarray(coefficients, np.float64), mesh=mesh)
+
+
+def similarity_align(source: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Map ``source`` points onto corresponding ``target`` points by the least-squares similarity
+    (Umeyama 1991: rotation, uniform scale, translation); returns the moved ``source`` (n, 3)."""
+    source, target = np.asarray(source, np.float64), np.asarray(target, np.float64)
+    ms, mt = source.mean(axis=0), target.mean(axis=0)
+    x, y = source - ms, target - mt
+    u, s, vt = np.linalg.svd(y.T @ x)
+    d = np.eye(3)
+    d[2, 2] = np.sign(np.linalg.det(u @ vt))
+    rotation = u @ d @ vt
+    scale = np.trace(np.diag(s) @ d) / max((x ** 2).sum(), 1e-300)
+    return scale * x @ rotation.T + mt
+
+
+def depth_error_on_ict(model: IctModel, rng: np.random.Generator, *, size: int = 640, sigma: float = 1.0) -> float:
+    """Reconstruct one random ICT face from its render; mean 3D error after a similarity
+    alignment, as a fraction of the face size (diagonal of the 3D landmarks' bounding box)."""
+    from lifelike.face.coarse import pixel_surface
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.face.regions import face_masks
+    from lifelike.io.images import photo_from_array
+    from lifelike.render.sh import directional_light
+
+    vertices, _ = to_image_space(sample_identity(model, rng, sigma=sigma), size, size,
+                                 reference=np.arange(model.face_vertices))
+    render = render_face(Mesh(vertices, model.triangles), size, size,
+                         directional_light(rng.normal([0, 0, -1], 0.3), ambient=0.35), skin_albedo(size, size, rng))
+    landmarks = detect_landmarks(photo_from_array(render.image))
+    surface = pixel_surface(landmarks, face_masks(landmarks, (size, size)), (size, size))
+    m = surface.mask & render.mask
+    rows, cols = np.nonzero(m)
+    ours = np.column_stack([cols, rows, surface.depth[m]])
+    truth = np.column_stack([cols, rows, render.depth[m]])
+    face_size = np.linalg.norm(np.ptp(vertices[model.landmarks68], axis=0))
+    return float(np.linalg.norm(similarity_align(ours, truth) - truth, axis=1).mean() / face_size)

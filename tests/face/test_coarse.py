@@ -111,38 +111,9 @@ def test_grid_mesh_one_vertex_per_pixel(old_man):
 
 def test_depth_matches_ict_renders_within_5_percent(ict_model):
     """The reconstructed depth of random ICT faces after a similarity alignment."""
-    from lifelike.render.sh import directional_light
-    from lifelike.synthetic import render_face, sample_identity, skin_albedo, to_image_space
+    from lifelike.synthetic import depth_error_on_ict
 
     rng = np.random.default_rng(3)
-    width = height = 640
-    errors = []
-    for _ in range(3):
-        vertices, _ = to_image_space(sample_identity(ict_model, rng, sigma=1.0), width, height,
-                                     reference=np.arange(ict_model.face_vertices))
-        render = render_face(Mesh(vertices, ict_model.triangles), width, height,
-                             directional_light(rng.normal([0, 0, -1], 0.3), ambient=0.35),
-                             skin_albedo(height, width, rng))
-        landmarks = detect_landmarks(photo_from_array(render.image))
-        surface = pixel_surface(landmarks, face_masks(landmarks, (height, width)), (height, width))
-        m = surface.mask & render.mask
-        rows, cols = np.nonzero(m)
-        ours = np.column_stack([cols, rows, surface.depth[m]])
-        truth = np.column_stack([cols, rows, render.depth[m]])
-        aligned = _similarity_align(ours, truth)
-        face_size = np.linalg.norm(np.ptp(vertices[ict_model.landmarks68], axis=0))
-        errors.append(np.linalg.norm(aligned - truth, axis=1).mean() / face_size)
+    errors = [depth_error_on_ict(ict_model, rng) for _ in range(3)]
     print(f"mean depth error after similarity alignment: {100 * np.mean(errors):.2f}% of face size")
     assert max(errors) < 0.05
-
-
-def _similarity_align(source, target):
-    """Umeyama: the similarity that maps ``source`` onto ``target`` (least squares)."""
-    ms, mt = source.mean(axis=0), target.mean(axis=0)
-    x, y = source - ms, target - mt
-    u, s, vt = np.linalg.svd(y.T @ x)
-    d = np.eye(3)
-    d[2, 2] = np.sign(np.linalg.det(u @ vt))
-    rotation = u @ d @ vt
-    scale = np.trace(np.diag(s) @ d) / (x ** 2).sum()
-    return scale * x @ rotation.T + mt

@@ -165,9 +165,9 @@ def detect_landmarks(photo: Photo, *, face: int = 0, max_faces: int = 8) -> Land
 def _face_mesh(image: np.ndarray, max_faces: int, offset=(0.0, 0.0), full_shape=None) -> list[np.ndarray]:
     mp = _quiet_mediapipe()
     height, width = image.shape[:2]
-    with mp.solutions.face_mesh.FaceMesh(
+    with _native_stderr_silenced(), mp.solutions.face_mesh.FaceMesh(
         static_image_mode=True, max_num_faces=max_faces, refine_landmarks=True, min_detection_confidence=0.5
-    ) as mesh, _native_stderr_silenced():
+    ) as mesh:
         result = mesh.process(image)
     faces = []
     for face in result.multi_face_landmarks or []:
@@ -186,9 +186,9 @@ def _detections(image: np.ndarray) -> list[tuple[float, np.ndarray]]:
     """Full-range detector: (score, box x0 y0 x1 y1 in pixels) per face."""
     mp = _quiet_mediapipe()
     height, width = image.shape[:2]
-    with mp.solutions.face_detection.FaceDetection(
+    with _native_stderr_silenced(), mp.solutions.face_detection.FaceDetection(
         model_selection=1, min_detection_confidence=0.3
-    ) as detector, _native_stderr_silenced():
+    ) as detector:
         result = detector.process(image)
     found = []
     for detection in result.detections or []:
