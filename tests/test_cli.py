@@ -1,0 +1,113 @@
+"""The CLI end to end: outputs on a real photo, and a one-line error with its exit code (no
+traceback, no output folder) for each class of bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import skimage.data
+
+from gltf_validator import issues, validate_gltf
+
+LIFELIKE = [sys.executable, "-m", "lifelike.cli"]
+
+
+def run(*args, cwd=None) -> subprocess.CompletedProcess:
+    return subprocess.run([*LIFELIKE, *map(str, args)], capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+@pytest.fixture(scope="module")
+def small_photo(tmp_path_factory, photo_paths) -> Path:
+    """A bearded face downscaled to 500 px: fast, still a real photo."""
+    image = cv2.imread(str(photo_paths["071"]))
+    path = tmp_path_factory.mktemp("in") / "bearded man.jpg"  # a space in the name on purpose
+    cv2.imwrite(str(path), cv2.resize(image, (500, 500), interpolation=cv2.INTER_AREA))
+    return path
+
+
+@pytest.fixture(scope="module")
+def reconstructed(tmp_path_factory, small_photo) -> tuple[Path, subprocess.CompletedProcess]:
+    out = tmp_path_factory.mktemp("run") / "out"
+    done = run("reconstruct", small_photo, "-o", out, "--quiet", "--json")
+    return out, done
+
+
+def test_reconstruct_writes_every_output(reconstructed):
+    out, done = reconstructed
+    assert done.returncode == 0, done.stderr
+    for name in ("character.glb", "character.obj", "character.mtl", "landmarks.png", "lighting.png",
+                 "result.json", "maps/albedo.png"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no staging left
+    result = json.loads((out / "result.json").read_text())
+    assert result == json.loads(done.stdout)  # --json prints the same document
+    assert result["schema"] == "lifelike.result/1"
+    assert result["input"]["width"] == 500 and result["camera"]["model"] == "orthographic"
+    assert len(result["landmarks"]["points_2d_px"]) == 478 and len(result["landmarks"]["points_3d_m"][0]) == 3
+    assert np.asarray(result["lighting"]["sh_coefficients"]).shape == (3, 9)
+    assert result["mesh"]["vertices"] > 10_000
+    assert set(result["seconds"]) >= {"load", "landmarks", "dense_mesh", "lighting", "export"}
+    # Metres with a 63 mm interocular distance.
+    p = np.asarray(result["landmarks"]["points_3d_m"])
+    assert np.linalg.norm(p[468] - p[473]) == pytest.approx(0.063, rel=1e-3)
+
+
+def test_glb_is_valid_and_reloads_with_the_same_vertices(reconstructed):
+    import pygltflib
+
+    out, _ = reconstructed
+    report = validate_gltf(out / "character.glb")
+    assert issues(report, 0) == [], issues(report, 0)[:3]
+    gltf = pygltflib.GLTF2().load(str(out / "character.glb"))
+    count = gltf.accessors[gltf.meshes[0].primitives[0].attributes.POSITION].count
+    assert count == json.loads((out / "result.json").read_text())["mesh"]["vertices"]
+
+
+def test_obj_has_the_same_vertex_count(reconstructed):
+    out, _ = reconstructed
+    text = (out / "character.obj").read_text()
+    vertices = sum(1 for line in text.splitlines() if line.startswith("v "))
+    assert vertices == json.loads((out / "result.json").read_text())["mesh"]["vertices"]
+
+
+def test_non_empty_output_needs_force(reconstructed, small_photo):
+    out, _ = reconstructed
+    done = run("reconstruct", small_photo, "-o", out, "--quiet")
+    assert done.returncode == 2 and "--force" in done.stderr and "Traceback" not in done.stderr
+
+
+def _bad_inputs(folder: Path) -> dict[str, tuple[Path, int]]:
+    (folder / "empty.jpg").write_bytes(b"")
+    (folder / "text.jpg").write_text("not an image\n")
+    cv2.imwrite(str(folder / "coffee.png"), skimage.data.coffee()[:, :, ::-1])
+    return {
+        "missing": (folder / "missing.jpg", 3),
+        "empty": (folder / "empty.jpg", 3),
+        "text": (folder / "text.jpg", 4),
+        "no face": (folder / "coffee.png", 6),
+    }
+
+
+def test_bad_inputs_fail_cleanly(tmp_path):
+    for label, (path, code) in _bad_inputs(tmp_path).items():
+        out = tmp_path / f"out-{label.replace(' ', '_')}"
+        done = run("reconstruct", path, "-o", out)
+        assert done.returncode == code, (label, done.returncode, done.stderr)
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (label, done.stderr)
+        assert "Traceback" not in done.stderr
+        assert not out.exists(), label
+        assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")], label
+
+
+def test_help_lists_every_option():
+    done = run("reconstruct", "--help")
+    assert done.returncode == 0
+    for option in ("--output", "--force", "--face", "--stride", "--quiet", "--json", "--seed"):
+        assert option in done.stdout
