@@ -1,0 +1,161 @@
+"""Wrinkle recovery on synthetic ICT-FaceKit faces with known furrows (issue 3, Table 2.1 columns).
+
+Each scene: an ICT face (neutral or a random identity, N(0, 1) over all 100 modes) placed in a
+square photo (1, 2 or 4 MP), ten furrows planted (forehead lines, crow's feet, nasolabial folds, a
+scar), rendered supersampled with a textured skin albedo under an SH light plus sensor noise. The
+stage gets the *furrow-free* surface, the masks and the light fitted by :func:`lifelike.lighting.fit_lighting`.
+
+Columns (mm are face millimetres; "wri" = the true furrows' valleys and rims):
+eps3D_tot / eps3D_wri (mean |z error|, mm) coarse -> ours, E(d)_tot / E(d)_wri (Eq. (2.10) mean,
+same albedo for coarse and ours), nW / true count, recall and precision of the detection (a true
+furrow is found when more than half of its centre line lies within max(2 width, 1.5 mm) of detected
+wrinkle pixels; a detected wrinkle is correct when more than half of its pixels lie on a true
+furrow's zone grown by that tolerance), median relative depth error over all true furrows (an
+unfound furrow counts with its full error), RMS relief invented on furrow-free skin (mm), seconds.
+
+Run: ``python benchmarks/wrinkles_synthetic.py [--quick | --full] [--json PATH]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage as ndi
+
+from lifelike.detail import METHODS, recover_detail
+from lifelike.detail._shading import gradients_from_normals, photometric_energy, shade_gradients
+from lifelike.detail.synthetic import ict_detail_scene, portrait_lights
+from lifelike.lighting import fit_lighting
+from lifelike.synthetic import load_ict, sample_identity
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ict-facekit" / "ict_facekit_light.npz"
+
+
+def scene_list(mode: str):
+    lights = list(portrait_lights())
+    if mode == "quick":
+        return [("neutral", 1000, "key_left"), ("identity1", 1000, "key_right")]
+    if mode == "full":
+        return [(f, s, l) for f in ("neutral", "identity1", "identity2") for s in (1000, 1414, 2000) for l in lights]
+    return ([("neutral", 1000, l) for l in lights] + [("identity1", 1000, "key_left"), ("identity2", 1000, "key_right")]
+            + [("neutral", 1414, "key_left"), ("neutral", 2000, "key_left")])
+
+
+def evaluate(scene, result, mm: float) -> dict:
+    dz, lab, mask = scene.dz, scene.labels, scene.surface.mask
+    wri = lab >= 0
+    est = result.displacement
+    p0, q0 = gradients_from_normals(scene.surface.normals)
+    s_coarse = shade_gradients(p0, q0, scene.lighting.coefficients)
+    s_ours = shade_gradients(*gradients_from_normals(result.normals), scene.lighting.coefficients)
+    rho = result.albedo.astype(float)
+    tol = np.array([max(2 * f.width, 1.5 * mm) for f in scene.furrows])
+    detected = np.zeros(mask.shape, bool)
+    for w in result.wrinkles:
+        detected[w.pixels[:, 1], w.pixels[:, 0]] = True
+    dist_det = ndi.distance_transform_edt(~detected) if detected.any() else np.full(mask.shape, np.inf)
+    found, depth_err = [], []
+    for k, f in enumerate(scene.furrows):
+        pts = np.round(f.points).astype(int)
+        pts = pts[(pts[:, 0] >= 0) & (pts[:, 1] >= 0) & (pts[:, 0] < mask.shape[1]) & (pts[:, 1] < mask.shape[0])]
+        inside = pts[mask[pts[:, 1], pts[:, 0]]]
+        if len(inside) == 0:
+            continue
+        found.append(np.mean(dist_det[inside[:, 1], inside[:, 0]] <= tol[k]) > 0.5)
+        mid = inside[len(inside) // 5: max(len(inside) * 4 // 5, len(inside) // 5 + 1)]
+        truth = np.median(dz[mid[:, 1], mid[:, 0]])
+        rec = np.median(est[mid[:, 1], mid[:, 0]])
+        depth_err.append(abs(rec - truth) / max(truth, 1e-9))
+    zone = np.zeros(mask.shape, bool)
+    dist_true, (ri, ci) = ndi.distance_transform_edt(~wri, return_indices=True)
+    zone = wri | (dist_true <= tol.max())
+    correct = [np.mean(zone[w.pixels[:, 1], w.pixels[:, 0]]) > 0.5 for w in result.wrinkles]
+    free = mask & ~zone
+    return {
+        "eps3D_tot_coarse": float(np.mean(np.abs(dz[mask]))) / mm, "eps3D_tot": float(np.mean(np.abs(dz - est)[mask])) / mm,
+        "eps3D_wri_coarse": float(np.mean(np.abs(dz[wri]))) / mm, "eps3D_wri": float(np.mean(np.abs(dz - est)[wri])) / mm,
+        "E_tot_coarse": photometric_energy(scene.image, rho, s_coarse, mask), "E_tot": photometric_energy(scene.image, rho, s_ours, mask),
+        "E_wri_coarse": photometric_energy(scene.image, rho, s_coarse, wri), "E_wri": photometric_energy(scene.image, rho, s_ours, wri),
+        "nW": result.n_wrinkles, "n_true": len(scene.furrows), "dropped_under_3px": result.n_dropped,
+        "recall": float(np.mean(found)) if found else 0.0,
+        "precision": float(np.mean(correct)) if correct else 0.0,
+        "median_depth_err": float(np.median(depth_err)) if depth_err else float("nan"),
+        "relief_free_rms_mm": float(np.sqrt(np.mean(est[free] ** 2))) / mm,
+        "seconds": result.seconds,
+    }
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    g = ap.add_mutually_exclusive_group()
+    g.add_argument("--quick", action="store_true", help="two 1 MP scenes")
+    g.add_argument("--full", action="store_true", help="3 faces x 3 sizes x 3 lights")
+    ap.add_argument("--json", type=Path, help="write the rows and medians here")
+    args = ap.parse_args(argv)
+    if not DATA.exists():
+        print(f"skipped: {DATA} is absent (the shared ICT-FaceKit data)", file=sys.stderr)
+        return 0
+    model = load_ict(DATA)
+    lights = portrait_lights()
+    faces = {"neutral": model.neutral, "identity1": sample_identity(model, np.random.default_rng(1)),
+             "identity2": sample_identity(model, np.random.default_rng(2))}
+    rows = []
+    mode = "quick" if args.quick else ("full" if args.full else "default")
+    for i, (face, size, light) in enumerate(scene_list(mode)):
+        t0 = time.perf_counter()
+        scene = ict_detail_scene(model, faces[face], size, lights[light], np.random.default_rng(100 + i))
+        lighting = fit_lighting(scene.image, scene.surface.normals, scene.surface.mask)
+        scene = scene.__class__(**{**scene.__dict__})  # frozen; keep the fitted light beside it
+        object.__setattr__(scene, "lighting", lighting)
+        build = time.perf_counter() - t0
+        for method in METHODS:
+            result = recover_detail(scene.image, scene.surface, lighting, scene.masks, method=method)
+            row = {"face": face, "MP": round(size * size / 1e6, 1), "light": light, "method": method,
+                   **evaluate(scene, result, scene.px_per_mm)}
+            rows.append(row)
+            print(f"  {face:9s} {row['MP']:.0f}MP {light:10s} {method:8s} eps_wri {row['eps3D_wri_coarse']:.3f}->{row['eps3D_wri']:.3f} "
+                  f"E_wri {row['E_wri_coarse']:.2e}->{row['E_wri']:.2e} nW {row['nW']:3d}/{row['n_true']} "
+                  f"R {row['recall']:.2f} P {row['precision']:.2f} dErr {row['median_depth_err']:.2f} "
+                  f"free {row['relief_free_rms_mm']:.4f} {row['seconds']:.1f}s (scene {build:.1f}s)", file=sys.stderr, flush=True)
+    print_table(rows)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"rows": rows, "median": medians(rows)}, indent=1))
+    return 0
+
+
+def medians(rows) -> dict:
+    out = {}
+    for method in METHODS:
+        sel = [r for r in rows if r["method"] == method]
+        keys = [k for k, v in sel[0].items() if isinstance(v, (int, float)) and k != "MP"] if sel else []
+        med = {k: float(np.median([r[k] for r in sel])) for k in keys}
+        med["eps3D_wri_reduction"] = 1 - med["eps3D_wri"] / med["eps3D_wri_coarse"]
+        med["E_wri_reduction"] = 1 - med["E_wri"] / med["E_wri_coarse"]
+        out[method] = med
+    return out
+
+
+def print_table(rows) -> None:
+    cols = ["face", "MP", "light", "method", "eps3D_tot_coarse", "eps3D_tot", "eps3D_wri_coarse", "eps3D_wri",
+            "E_tot_coarse", "E_tot", "E_wri_coarse", "E_wri", "nW", "n_true", "recall", "precision",
+            "median_depth_err", "relief_free_rms_mm", "seconds"]
+    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
+    print("| " + " | ".join(cols) + " |")
+    print("|" + "---|" * len(cols))
+    for r in rows:
+        print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
+    print()
+    for method, med in medians(rows).items():
+        print(f"median {method}: eps3D_wri -{med['eps3D_wri_reduction']:.1%}, E_wri -{med['E_wri_reduction']:.1%}, "
+              f"recall {med['recall']:.2f}, precision {med['precision']:.2f}, depth err {med['median_depth_err']:.1%}, "
+              f"free relief {med['relief_free_rms_mm']:.4f} mm, {med['seconds']:.2f} s")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,88 @@
+"""Shading helpers shared by both detail methods: depth gradients, normals, Eq. (2.1) and its Jacobian.
+
+A pixel-aligned surface is a depth image ``z(x, y)`` (image space, z away from the camera). Its
+camera-facing normal is ``n = (p, q, -1) / sqrt(1 + p^2 + q^2)`` with ``p = dz/dx, q = dz/dy``.
+The detail stages never recompute the coarse normals from the coarse depth (the coarse surface's
+own normals are what the lighting was fitted with); they add the gradient of the *displacement* to
+the gradient implied by the coarse normal, ``p = p0 + d(dz)/dx``, so a zero displacement gives
+exactly the coarse shading.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lifelike.render.sh import sh_basis
+
+__all__ = [
+    "gradients_from_normals",
+    "normals_from_gradients",
+    "masked_gradient",
+    "shade_gradients",
+    "shade_jacobian",
+    "photometric_energy",
+]
+
+#: Step of the central differences of the SH shading in gradient space (exact for quadratics in n
+#: up to the normalisation, and far below any slope we meet).
+_FD_STEP = 1e-4
+#: Normals flatter than this toward the camera are clamped (silhouette pixels).
+_MIN_NZ = 0.05
+
+
+def gradients_from_normals(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth gradients ``(p, q)`` implied by camera-facing unit normals ``(..., 3)``."""
+    nz = np.minimum(normals[..., 2], -_MIN_NZ)
+    return -normals[..., 0] / nz, -normals[..., 1] / nz
+
+
+def normals_from_gradients(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Unit normals ``(..., 3)`` facing the camera (negative z) of a surface with gradients ``p, q``."""
+    n = np.stack([p, q, -np.ones_like(p)], axis=-1)
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def masked_gradient(field: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Central differences of ``field`` (h, w) treating pixels outside ``mask`` as 0.
+
+    This is the same operator :mod:`lifelike.detail.sfs` solves with, so the normals of the output
+    are the normals the solver saw.
+    """
+    f = np.where(mask, field, 0.0)
+    pad = np.pad(f, 1)
+    gx = 0.5 * (pad[1:-1, 2:] - pad[1:-1, :-2])
+    gy = 0.5 * (pad[2:, 1:-1] - pad[:-2, 1:-1])
+    return gx, gy
+
+
+def shade_gradients(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
+    """Eq. (2.1) without albedo: ``l . Y(n(p, q))`` per channel, shape ``p.shape + (3,)``."""
+    return sh_basis(normals_from_gradients(p, q)) @ np.asarray(coefficients, float).T
+
+
+def shade_jacobian(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray):
+    """Shading and its derivatives with respect to the depth gradients.
+
+    Returns
+    -------
+    s, s_p, s_q : (..., 3) float64
+        ``l . Y(n)``, ``d/dp`` and ``d/dq`` of it (central differences in gradient space, so any
+        SH basis convention of :func:`lifelike.render.sh.sh_basis` works).
+    """
+    s = shade_gradients(p, q, coefficients)
+    e = _FD_STEP
+    s_p = (shade_gradients(p + e, q, coefficients) - shade_gradients(p - e, q, coefficients)) / (2 * e)
+    s_q = (shade_gradients(p, q + e, coefficients) - shade_gradients(p, q - e, coefficients)) / (2 * e)
+    return s, s_p, s_q
+
+
+def photometric_energy(pixels: np.ndarray, albedo: np.ndarray, shading: np.ndarray, mask: np.ndarray) -> float:
+    """Eq. (2.10)'s photometric term, as a mean: ``mean_i ||I_i - rho_i (l . Y(n_i))||^2`` over ``mask``.
+
+    The thesis sums; a mean makes photos of different sizes and regions of different areas
+    comparable (Table 2.2's ``tot`` and ``wri`` columns). Image values are in [0, 1].
+    """
+    if not np.any(mask):
+        return float("nan")
+    r = pixels[mask] - albedo[mask] * shading[mask]
+    return float(np.mean(np.sum(r * r, axis=-1)))

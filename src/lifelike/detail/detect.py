@@ -1,0 +1,195 @@
+"""Where wrinkles may be and where they are: section 2.4.1 and the residual-valley detector.
+
+* :func:`allowed_region`: the face mask minus eyes, mouth, lips, brows, glasses frames and hair.
+* :func:`glasses_mask`: frames are long straight or elliptic edges around the eyes.
+* :func:`derivative_candidates`: the thesis's detector, ``|dI/dx|`` and ``|dI/dy|`` above a
+  threshold, keeping the dominant direction per pixel (the axis swap of section 2.4.2).
+* :func:`spot_mask` and :func:`line_energy`: the default detector works on the *shading residual*
+  (the photo against the coarse mesh lit by the fitted light and albedo). Compact isotropic spots in
+  it (pores, freckles, moles) are albedo; elongated odd/even line patterns are furrows.
+* :func:`clusters`: 8-connected components with an area threshold.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage as ndi
+from skimage.feature import hessian_matrix, hessian_matrix_eigvals
+
+from lifelike.types import FaceMasks
+
+__all__ = ["allowed_region", "glasses_mask", "derivative_candidates", "spot_mask", "line_energy", "clusters",
+           "px_per_mm"]
+
+_EIGHT = np.ones((3, 3), bool)
+
+
+def px_per_mm(masks: FaceMasks) -> float:
+    """Image scale from the face region's width (a face is about 140 mm across its oval)."""
+    cols = np.flatnonzero(masks.face.any(axis=0))
+    return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
+
+
+def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 0.6) -> np.ndarray:
+    """Frames of glasses: long, smooth Canny edges in a ring around each eye and across the bridge.
+
+    Parameters
+    ----------
+    gray : (h, w) float in [0, 1]
+    masks : FaceMasks
+    min_length : float
+        Shortest frame edge, as a fraction of the eye's width.
+
+    Returns
+    -------
+    (h, w) bool, dilated frame pixels (empty when no frame is found).
+    """
+    out = np.zeros(gray.shape, bool)
+    lab, n = ndi.label(masks.eyes)
+    if n == 0:
+        return out
+    mm = px_per_mm(masks)
+    img = cv2.GaussianBlur((np.clip(gray, 0, 1) * 255).astype(np.uint8), (0, 0), max(0.6 * mm, 1.0))
+    edges = cv2.Canny(img, 20, 50) > 0
+    ring = np.zeros_like(out)
+    for k, sl in enumerate(ndi.find_objects(lab), start=1):
+        rows, cols = sl
+        eye_w = cols.stop - cols.start
+        r0, r1 = max(rows.start - eye_w, 0), min(rows.stop + eye_w, gray.shape[0])
+        c0, c1 = max(cols.start - int(0.6 * eye_w), 0), min(cols.stop + int(0.6 * eye_w), gray.shape[1])
+        ring[r0:r1, c0:c1] = True
+    ring &= ~ndi.binary_dilation(masks.eyes, iterations=max(int(2 * mm), 1))
+    ring &= ~masks.brows
+    cand = edges & ring
+    clab, m = ndi.label(cand, _EIGHT)
+    if m == 0:
+        return out
+    eye_widths = [sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]
+    need = min_length * float(np.median(eye_widths))
+    for k, sl in enumerate(ndi.find_objects(clab), start=1):
+        extent = np.hypot(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
+        if extent >= need:
+            out[sl] |= clab[sl] == k
+    return ndi.binary_dilation(out, iterations=max(int(1.5 * mm), 2)) if out.any() else out
+
+
+def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,
+                   margin_mm: float = 1.5) -> np.ndarray:
+    """Face pixels where wrinkles may be detected: not eyes, mouth, lips, brows, glasses or hair.
+
+    Eyes, mouth and brows are grown by ``margin_mm`` (their contours are edges, not wrinkles).
+    """
+    grow = max(int(round(margin_mm * px_per_mm(masks))), 1)
+    blocked = ndi.binary_dilation(masks.eyes | masks.mouth | masks.lips | masks.brows, iterations=grow)
+    if glasses is not None:
+        blocked |= glasses
+    if hair_mask is not None:
+        blocked |= np.asarray(hair_mask, bool)
+    return masks.face & ~blocked
+
+
+def derivative_candidates(gray: np.ndarray, region: np.ndarray, *, threshold: float = 0.25,
+                          sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Section 2.4.1: pixels whose image derivative in x or y exceeds ``threshold``.
+
+    Normalisation (the thesis gives 0.25 without one): derivatives of the Gaussian-smoothed grey
+    image (``sigma`` px) divided by the 99th percentile of ``max(|Ix|, |Iy|)`` over ``region``, so
+    0.25 means "a quarter of the strongest edges of this face" whatever its contrast.
+
+    Returns
+    -------
+    candidates : (h, w) bool
+    x_dominant : (h, w) bool
+        ``|Ix| > |Iy|`` per pixel (the basis of the axis swap).
+    """
+    g = ndi.gaussian_filter(np.asarray(gray, float), sigma)
+    iy, ix = np.gradient(g)
+    ax, ay = np.abs(ix), np.abs(iy)
+    peak = np.maximum(ax, ay)
+    scale = float(np.percentile(peak[region], 99)) if np.any(region) else 1.0
+    scale = max(scale, 1e-6)
+    cand = region & ((ax / scale > threshold) | (ay / scale > threshold))
+    return cand, ax > ay
+
+
+def spot_mask(residual: np.ndarray, region: np.ndarray, mm: float) -> np.ndarray:
+    """Compact isotropic blobs of the shading residual (pores, freckles, moles): albedo, not relief.
+
+    A blob has two Hessian eigenvalues of the same sign and similar size at some scale (0.4, 0.8
+    and 1.6 mm); a furrow has one. Blobs stronger than the residual's robust noise level are kept,
+    grown by half a millimetre.
+    """
+    vals = residual[region]
+    if vals.size == 0:
+        return np.zeros(residual.shape, bool)
+    noise = 1.4826 * float(np.median(np.abs(vals - np.median(vals)))) + 1e-6
+    spot = np.zeros(residual.shape, bool)
+    for s in (0.4 * mm, 0.8 * mm, 1.6 * mm):
+        l1, l2 = hessian_matrix_eigvals(hessian_matrix(residual, sigma=max(s, 0.7), order="rc",
+                                                       use_gaussian_derivatives=True))
+        s2 = max(s, 0.7) ** 2
+        iso = np.where(l1 * l2 > 0, np.minimum(np.abs(l1), np.abs(l2)), 0.0) * s2
+        aniso = np.abs(np.abs(l1) - np.abs(l2)) * s2
+        spot |= (iso > 2 * aniso) & (iso > noise)
+    return ndi.binary_dilation(spot, iterations=max(1, int(0.5 * mm))) & region
+
+
+def _line_bank(sigma: float, n_orient: int = 8, elongation: float = 3.0):
+    """Odd (first-derivative) and even (second-derivative) line filters, long along the line."""
+    half = int(np.ceil(3 * elongation * sigma))
+    u = np.arange(-half, half + 1, dtype=float)
+    xx, yy = np.meshgrid(u, u)
+    for th in np.arange(n_orient) * np.pi / n_orient:
+        along = xx * np.cos(th) + yy * np.sin(th)
+        across = -xx * np.sin(th) + yy * np.cos(th)
+        env = np.exp(-0.5 * (along / (elongation * sigma)) ** 2 - 0.5 * (across / sigma) ** 2)
+        odd = env * across
+        even = env * (across**2 / sigma**2 - 1)
+        odd -= odd.mean()
+        even -= even.mean()
+        yield (odd / np.linalg.norm(odd)).astype(np.float32), (even / np.linalg.norm(even)).astype(np.float32)
+
+
+def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.9, 2.0)) -> np.ndarray:
+    """Oriented quadrature energy ``odd^2 + even^2``, the maximum over 8 orientations and 2 scales.
+
+    A furrow under a directional light leaves an odd (dark/bright) pattern across it, under a
+    frontal one an even (dark) line; the filters are three times longer than wide, so compact
+    spots answer far less than lines.
+    """
+    r = np.asarray(residual, np.float32)
+    best = np.zeros(r.shape, np.float32)
+    for s in scales_mm:
+        for odd, even in _line_bank(max(s * mm, 0.8)):
+            o = cv2.filter2D(r, -1, odd, borderType=cv2.BORDER_REFLECT)
+            e = cv2.filter2D(r, -1, even, borderType=cv2.BORDER_REFLECT)
+            np.maximum(best, o * o + e * e, out=best)
+    return best.astype(np.float64)
+
+
+def clusters(candidates: np.ndarray, *, min_area: int) -> tuple[list[np.ndarray], int, int]:
+    """8-connected clusters of candidate pixels (section 2.4.1).
+
+    Returns
+    -------
+    kept : list of (R, 2) int64 ``(col, row)`` arrays, clusters with at least ``min_area`` pixels,
+        in raster order of their first pixel (deterministic).
+    n_small : int
+        Clusters dropped by the area threshold.
+    n_unmodelable : int
+        Of those, clusters with fewer than 3 pixels (the thesis's limit: no parabola through them).
+    """
+    lab, n = ndi.label(candidates, _EIGHT)
+    if n == 0:
+        return [], 0, 0
+    order = np.argsort(lab.ravel(), kind="stable")
+    sizes = np.bincount(lab.ravel(), minlength=n + 1)
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    w = candidates.shape[1]
+    kept = []
+    for k in range(1, n + 1):
+        if sizes[k] >= min_area:
+            flat = order[starts[k]:starts[k + 1]]
+            kept.append(np.column_stack([flat % w, flat // w]).astype(np.int64))
+    return kept, int(np.sum(sizes[1:] < min_area)), int(np.sum(sizes[1:] < 3))

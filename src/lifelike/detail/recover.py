@@ -1,0 +1,321 @@
+"""The detail stage: wrinkles into the pixel-aligned surface (thesis chapter 2, Algorithm 1).
+
+Two methods, selected by ``method``:
+
+``"thesis"``
+    Section 2.4-2.5 as written: derivative detection (2.4.1), a parabola per cluster (2.4.2), the
+    detail map DT (Eq. (2.8)) and one depth scale per wrinkle (Eqs. (2.9)-(2.10)).
+``"residual"`` (default)
+    Issue 3 step 6, measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
+    elongated line patterns of the *shading residual* (compact spots in it are albedo), and the
+    displacement is solved per pixel in a band around them by regularised linearised
+    shape-from-shading (:mod:`lifelike.detail.sfs`), with an albedo estimated outside the bands;
+    a wrinkle whose relief does not lower the photometric energy is dropped.
+
+Both run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
+downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
+stage stays flat with resolution.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+from scipy import ndimage as ndi
+
+from lifelike.detail import detect
+from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
+                                      photometric_energy, shade_gradients)
+from lifelike.detail.model import Wrinkle, detail_map_values, wrinkle_geometry
+from lifelike.detail.sfs import solve_relief
+from lifelike.detail.thesis import wrinkle_depths
+from lifelike.errors import UsageError
+from lifelike.types import FaceMasks, Lighting, PixelSurface
+
+__all__ = ["DetailOptions", "DetailResult", "recover_detail", "METHODS"]
+
+logger = logging.getLogger(__name__)
+
+METHODS = ("residual", "thesis")
+
+
+@dataclass(frozen=True)
+class DetailOptions:
+    """Hyper-parameters of the detail stage (lengths in millimetres of face, see :func:`detect.px_per_mm`).
+
+    Attributes
+    ----------
+    threshold : float
+        Thesis detector: derivative threshold on its normalisation (:func:`detect.derivative_candidates`).
+    min_area_mm2 : float
+        Clusters smaller than this are dropped (section 2.4.1's area threshold).
+    albedo_sigma_mm : float
+        Smoothing of the albedo ``rho`` (``I / l.Y`` of the coarse surface): wider than any furrow.
+    line_threshold : float
+        Residual detector: line energy above this many times its median over the face.
+    band_mm : float
+        Residual method: the solve's band around each detected furrow.
+    lam_bend, lam_zero : float
+        Regularisation of the per-pixel solve (:func:`lifelike.detail.sfs.solve_relief`).
+    iterations : int
+        Gauss-Newton steps of the per-pixel solve.
+    thesis_iterations : int
+        Gauss-Newton steps of the per-wrinkle depth scales.
+    working_px_per_mm : float
+        Photos finer than this are solved on an integer-downsampled grid.
+    """
+
+    threshold: float = 0.25
+    min_area_mm2: float = 4.0
+    albedo_sigma_mm: float = 6.0
+    line_threshold: float = 10.0
+    band_mm: float = 1.5
+    lam_bend: float = 0.02
+    lam_zero: float = 1e-5
+    iterations: int = 3
+    thesis_iterations: int = 8
+    working_px_per_mm: float = 5.0
+
+
+@dataclass(frozen=True)
+class DetailResult:
+    """What the detail stage produced (full-resolution image space unless said otherwise).
+
+    Attributes
+    ----------
+    method : str
+    displacement : (h, w) float64
+        ``dz`` added to the coarse depth, pixel units (positive = deeper); 0 off the wrinkles.
+    depth : (h, w) float64
+        Detailed depth (coarse + displacement; NaN where the surface does not cover).
+    normals : (h, w, 3) float64
+        Normals of the displaced surface.
+    wrinkle_mask : (h, w) bool
+        The pixels the wrinkles adjusted (the "wri" of Tables 2.1 and 2.2).
+    detail_map : (h, w) float64
+        DT of Eq. (2.8) in [-1, 1] (thesis); for the residual method ``-dz / max dz``.
+    albedo : (h, w, 3) float32
+        The albedo ``rho`` both energies use.
+    wrinkles : tuple of Wrinkle
+    n_small : int
+        Clusters dropped by the area threshold.
+    n_dropped : int
+        Of those, clusters of fewer than 3 pixels (cannot be modelled, section 2.4).
+    n_rejected : int
+        Wrinkles dropped because their depth did not lower the energy.
+    energy_total_coarse, energy_total, energy_wrinkle_coarse, energy_wrinkle : float
+        Eq. (2.10) as a mean over the face (``tot``) and the wrinkle pixels (``wri``).
+    seconds : float
+    working_factor : int
+        Downsampling factor of the working grid.
+    """
+
+    method: str
+    displacement: np.ndarray
+    depth: np.ndarray
+    normals: np.ndarray
+    wrinkle_mask: np.ndarray
+    detail_map: np.ndarray
+    albedo: np.ndarray
+    wrinkles: tuple = field(default_factory=tuple)
+    n_small: int = 0
+    n_dropped: int = 0
+    n_rejected: int = 0
+    energy_total_coarse: float = float("nan")
+    energy_total: float = float("nan")
+    energy_wrinkle_coarse: float = float("nan")
+    energy_wrinkle: float = float("nan")
+    seconds: float = 0.0
+    working_factor: int = 1
+
+    @property
+    def n_wrinkles(self) -> int:
+        return len(self.wrinkles)
+
+    def summary(self) -> dict:
+        """The ``result.json`` entry (Table 2.2 columns)."""
+        return {
+            "method": self.method, "nW": self.n_wrinkles, "dropped_small": self.n_small,
+            "dropped_under_3_px": self.n_dropped, "rejected_no_energy_gain": self.n_rejected,
+            "E_tot_coarse": self.energy_total_coarse, "E_tot": self.energy_total,
+            "E_wri_coarse": self.energy_wrinkle_coarse, "E_wri": self.energy_wrinkle,
+            "max_depth_px": float(np.max(self.displacement)) if self.displacement.size else 0.0,
+            "seconds": self.seconds, "working_factor": self.working_factor,
+        }
+
+
+def _smooth(values: np.ndarray, weight: np.ndarray, sigma: float) -> np.ndarray:
+    """Normalised Gaussian smoothing of ``values`` (h, w, c) using only pixels with ``weight``."""
+    w = weight.astype(np.float32)
+    num = cv2.GaussianBlur((values * w[..., None]).astype(np.float32), (0, 0), sigma)
+    den = cv2.GaussianBlur(w, (0, 0), sigma)[..., None]
+    fallback = values[weight].mean(axis=0) if weight.any() else np.ones(values.shape[-1])
+    return np.where(den > 1e-3, num / np.maximum(den, 1e-6), fallback).astype(np.float64)
+
+
+def _down(a: np.ndarray, f: int) -> np.ndarray:
+    if f == 1:
+        return a
+    h, w = a.shape[0] // f * f, a.shape[1] // f * f
+    return cv2.resize(np.ascontiguousarray(a[:h, :w]).astype(np.float32), (w // f, h // f),
+                      interpolation=cv2.INTER_AREA).astype(np.float64)
+
+
+def _up(a: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
+    if f == 1:
+        return a
+    big = cv2.resize(a.astype(np.float32), (a.shape[1] * f, a.shape[0] * f), interpolation=cv2.INTER_LINEAR)
+    out = np.zeros(shape + a.shape[2:], np.float64)
+    out[:big.shape[0], :big.shape[1]] = big
+    return out
+
+
+def _wrinkle(cluster: np.ndarray, swapped: bool, f: int) -> tuple[Wrinkle, dict]:
+    full = cluster * f + (f - 1) // 2
+    g = wrinkle_geometry(full, swapped)
+    return Wrinkle(pixels=full, a=g["a"], b=g["b"], c=g["c"], swapped=swapped, centroid=g["centroid"],
+                   height=g["h"], width=g["w"]), g
+
+
+def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks, *,
+                   hair_mask: np.ndarray | None = None, method: str = "residual",
+                   options: DetailOptions = DetailOptions()) -> DetailResult:
+    """Recover wrinkles and skin detail of one photo on its pixel-aligned coarse surface.
+
+    Parameters
+    ----------
+    photo_pixels : (h, w, 3) float
+        The photo, values in [0, 1].
+    surface : PixelSurface
+        The coarse surface at the photo's resolution.
+    lighting : Lighting
+        Fitted SH light (its ``coefficients``; the albedo is re-estimated here, see ``DetailResult``).
+    masks : FaceMasks
+        Regions: wrinkles are never sought in eyes, mouth, lips or brows.
+    hair_mask : (h, w) bool, optional
+        Hair (the hair stage's H): no wrinkles there.
+    method : {"residual", "thesis"}
+    options : DetailOptions
+
+    Returns
+    -------
+    DetailResult
+    """
+    t0 = time.perf_counter()
+    if method not in METHODS:
+        raise UsageError(f"unknown detail method {method!r}; use one of {', '.join(METHODS)}")
+    img_full = np.asarray(photo_pixels, np.float64)
+    shape = surface.shape
+    if img_full.shape != shape + (3,) or masks.face.shape != shape:
+        raise ValueError(f"photo {img_full.shape}, surface {shape} and masks {masks.face.shape} must match")
+    coef = np.asarray(lighting.coefficients, float)
+    mm_full = detect.px_per_mm(masks)
+    f = max(1, int(mm_full // options.working_px_per_mm))
+    mm = mm_full / f
+    gray_full = img_full.mean(axis=2)
+    glasses = detect.glasses_mask(gray_full, masks)
+    allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
+    p0f, q0f = gradients_from_normals(surface.normals)
+    mask_full = surface.mask & (surface.normals[..., 2] < -0.05)
+
+    img = np.stack([_down(img_full[..., c], f) for c in range(3)], axis=-1)
+    p0, q0 = _down(p0f, f), _down(q0f, f)
+    mask = _down(mask_full.astype(float), f) > 0.999
+    allowed = (_down(allowed_full.astype(float), f) > 0.999) & mask
+    s0 = shade_gradients(p0, q0, coef)
+    ratio = img / np.maximum(s0, 1e-3)
+    sigma_a = options.albedo_sigma_mm * mm
+    rho0 = _smooth(ratio, mask, sigma_a)
+    min_area = max(3, int(round(options.min_area_mm2 * mm * mm)))
+    n_rejected = 0
+
+    if method == "thesis":
+        cand, x_dom = detect.derivative_candidates(img.mean(axis=2), allowed, threshold=options.threshold)
+        found, n_small, n_dropped = detect.clusters(cand, min_area=min_area)
+        labels = np.full(mask.shape, -1, np.int64)
+        dt = np.zeros(mask.shape)
+        fits = []
+        for k, cl in enumerate(found):
+            swapped = bool(np.mean(x_dom[cl[:, 1], cl[:, 0]]) > 0.5)
+            g = wrinkle_geometry(cl, swapped)
+            labels[cl[:, 1], cl[:, 0]] = k
+            dt[cl[:, 1], cl[:, 0]] = detail_map_values(g["dP"], g["dC"], g["h"], g["w"])
+            fits.append((cl, swapped))
+        nz = -1.0 / np.sqrt(1 + p0 * p0 + q0 * q0)
+        depths, gains = wrinkle_depths(img, rho0, p0, q0, nz, coef, labels, dt, mask,
+                                       iterations=options.thesis_iterations, max_depth=3.0 * mm)
+        dz = np.where(labels >= 0, nz * depths[np.maximum(labels, 0)] * dt, 0.0)
+        wrinkles = []
+        for (cl, swapped), d_k, gain in zip(fits, depths, gains):
+            wrinkles.append(replace(_wrinkle(cl, swapped, f)[0], depth=float(d_k) * f, energy_gain=float(gain)))
+        wri = ndi.binary_dilation(labels >= 0, iterations=1) & mask
+        detail = dt
+    else:
+        residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
+        spots = detect.spot_mask(residual, mask, mm)
+        energy = detect.line_energy(np.where(spots, 0.0, residual), mm)
+        inner = ndi.binary_erosion(allowed, iterations=max(int(2 * mm), 1))
+        level = float(np.median(energy[inner])) if inner.any() else 0.0
+        cand = inner & (energy > options.line_threshold * level)
+        found, n_small, n_dropped = detect.clusters(cand, min_area=min_area)
+        seeds = np.full(mask.shape, -1, np.int64)
+        for k, cl in enumerate(found):
+            seeds[cl[:, 1], cl[:, 0]] = k
+        dist, (ri, ci) = ndi.distance_transform_edt(seeds < 0, return_indices=True)
+        owner = np.where((dist <= options.band_mm * mm) & allowed, seeds[ri, ci], -1)
+        band = owner >= 0
+        rho1 = _smooth(ratio, mask & ~band & ~spots, sigma_a)
+        dz = solve_relief(img, rho1, p0, q0, coef, band, weights=(~spots).astype(float),
+                          lam_bend=options.lam_bend, lam_zero=options.lam_zero, iterations=options.iterations)
+        # drop the wrinkles whose relief does not lower the energy of their band (and its rim)
+        gx, gy = masked_gradient(dz, mask)
+        s1 = shade_gradients(p0 + gx, q0 + gy, coef)
+        e_with = np.sum((img - rho1 * s1) ** 2, axis=2)
+        e_without = np.sum((img - rho1 * s0) ** 2, axis=2)
+        rim_d, (rr, rc) = ndi.distance_transform_edt(owner < 0, return_indices=True)
+        rim_owner = np.where(rim_d <= 1.5, owner[rr, rc], -1)
+        sel = (rim_owner >= 0) & mask & ~spots
+        k_count = len(found)
+        gain = (np.bincount(rim_owner[sel], e_without[sel], minlength=k_count)
+                - np.bincount(rim_owner[sel], e_with[sel], minlength=k_count))
+        keep = gain > 0
+        n_rejected = int(np.sum(~keep))
+        kept_band = band & np.append(keep, False)[owner]
+        dz = np.where(kept_band, dz, 0.0)
+        ry, rx = np.gradient(ndi.gaussian_filter(residual, 1.0))
+        wrinkles = []
+        for k, cl in enumerate(found):
+            if not keep[k]:
+                continue
+            swapped = np.mean(np.abs(rx[cl[:, 1], cl[:, 0]])) > np.mean(np.abs(ry[cl[:, 1], cl[:, 0]]))
+            wrinkles.append(replace(_wrinkle(cl, bool(swapped), f)[0], depth=float(dz[owner == k].max()) * f,
+                                    energy_gain=float(gain[k])))
+        wri = kept_band
+        peak = float(np.max(np.abs(dz))) if dz.size else 0.0
+        detail = -dz / peak if peak > 0 else np.zeros_like(dz)
+
+    dz_full = np.where(mask_full, _up(dz, f, shape) * f, 0.0)
+    wri_full = (_up(wri.astype(float), f, shape) > 0.5) & mask_full
+    rho_full = np.clip(_up(rho0, f, shape), 0.0, 1.0) if f > 1 else rho0
+    gx, gy = masked_gradient(dz_full, mask_full)
+    normals = np.where(mask_full[..., None], normals_from_gradients(p0f + gx, q0f + gy), surface.normals)
+    s_coarse = shade_gradients(p0f, q0f, coef)
+    s_detail = shade_gradients(p0f + gx, q0f + gy, coef)
+    result = DetailResult(
+        method=method, displacement=dz_full, depth=surface.depth + dz_full, normals=normals,
+        wrinkle_mask=wri_full, detail_map=np.where(mask_full, _up(detail, f, shape), 0.0),
+        albedo=rho_full.astype(np.float32), wrinkles=tuple(wrinkles), n_small=n_small, n_dropped=n_dropped,
+        n_rejected=n_rejected,
+        energy_total_coarse=photometric_energy(img_full, rho_full, s_coarse, mask_full),
+        energy_total=photometric_energy(img_full, rho_full, s_detail, mask_full),
+        energy_wrinkle_coarse=photometric_energy(img_full, rho_full, s_coarse, wri_full),
+        energy_wrinkle=photometric_energy(img_full, rho_full, s_detail, wri_full),
+        seconds=time.perf_counter() - t0, working_factor=f,
+    )
+    logger.info("detail (%s): %d wrinkles, E_wri %.4g -> %.4g, %.2f s", method, result.n_wrinkles,
+                result.energy_wrinkle_coarse, result.energy_wrinkle, result.seconds)
+    return result

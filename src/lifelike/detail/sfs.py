@@ -1,0 +1,154 @@
+"""Per-pixel relief by regularised, linearised shape-from-shading (the default method's solver).
+
+Beyond the thesis (issue 3, step 6): instead of one depth scale per wrinkle (Eq. (2.9)), every pixel
+of a region gets its own displacement ``dz`` along the camera axis. The energy is Eq. (2.10) with
+the displaced normals, plus a bending term and a small pull toward zero::
+
+    E(dz) = sum_i w_i ||I_i - rho_i l.Y(n_i(p0 + Dx dz, q0 + Dy dz))||^2
+            + lam_bend ||L dz||^2 + lam_zero ||dz||^2
+
+``Dx, Dy`` are central differences and ``L`` the 5-point Laplacian, with ``dz = 0`` outside the
+region (a Dirichlet rim: relief only where it is solved for). It is minimised by Gauss-Newton; each
+step is one sparse symmetric positive-definite solve (SuperLU with a fill-reducing ordering), so
+the result is deterministic and needs no tuning of an iterative solver.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from lifelike.detail._shading import shade_jacobian
+
+__all__ = ["solve_relief", "grid_operators"]
+
+logger = logging.getLogger(__name__)
+
+
+def grid_operators(region: np.ndarray):
+    """Sparse central-difference and Laplacian operators on the pixels of ``region``.
+
+    Parameters
+    ----------
+    region : (h, w) bool
+        The unknowns; neighbours outside it are held at 0.
+
+    Returns
+    -------
+    index : (h, w) int64
+        Unknown number of each region pixel, -1 elsewhere.
+    dx, dy, lap : (n, n) scipy.sparse.csr_matrix
+        Central differences in x and y and the 5-point Laplacian, one row per unknown.
+    """
+    h, w = region.shape
+    index = np.full((h, w), -1, np.int64)
+    rows, cols = np.nonzero(region)
+    n = rows.size
+    index[rows, cols] = np.arange(n)
+
+    def neighbour(dr: int, dc: int) -> np.ndarray:
+        r, c = rows + dr, cols + dc
+        ok = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        out = np.full(n, -1, np.int64)
+        out[ok] = index[r[ok], c[ok]]
+        return out
+
+    ids = np.arange(n)
+    right, left, down, up = neighbour(0, 1), neighbour(0, -1), neighbour(1, 0), neighbour(-1, 0)
+
+    def difference(plus: np.ndarray, minus: np.ndarray) -> sp.csr_matrix:
+        kp, km = plus >= 0, minus >= 0
+        r = np.concatenate([ids[kp], ids[km]])
+        c = np.concatenate([plus[kp], minus[km]])
+        v = np.concatenate([np.full(kp.sum(), 0.5), np.full(km.sum(), -0.5)])
+        return sp.csr_matrix((v, (r, c)), shape=(n, n))
+
+    r_l, c_l, v_l = [ids], [ids], [np.full(n, -4.0)]
+    for nb in (right, left, down, up):
+        k = nb >= 0
+        r_l.append(ids[k])
+        c_l.append(nb[k])
+        v_l.append(np.ones(k.sum()))
+    lap = sp.csr_matrix((np.concatenate(v_l), (np.concatenate(r_l), np.concatenate(c_l))), shape=(n, n))
+    return index, difference(right, left), difference(down, up), lap
+
+
+def solve_relief(
+    pixels: np.ndarray,
+    albedo: np.ndarray,
+    p0: np.ndarray,
+    q0: np.ndarray,
+    coefficients: np.ndarray,
+    region: np.ndarray,
+    *,
+    weights: np.ndarray | None = None,
+    lam_bend: float = 0.02,
+    lam_zero: float = 1e-3,
+    iterations: int = 4,
+    initial: np.ndarray | None = None,
+) -> np.ndarray:
+    """Minimise the regularised photometric energy over a per-pixel displacement.
+
+    Parameters
+    ----------
+    pixels, albedo : (h, w, 3) float
+        Photo ``I`` and albedo ``rho`` of Eq. (2.1).
+    p0, q0 : (h, w) float
+        Gradients of the coarse surface (from its normals).
+    coefficients : (3, 9) float
+        SH lighting ``l``.
+    region : (h, w) bool
+        Pixels whose displacement is solved for; 0 elsewhere.
+    weights : (h, w) float, optional
+        Per-pixel confidence of the data term (1 by default).
+    lam_bend, lam_zero : float
+        Weights of ``||L dz||^2`` and ``||dz||^2``, relative to a data term in image units
+        scaled by the mean squared albedo (so they do not depend on how bright the skin is).
+    iterations : int
+        Gauss-Newton steps.
+    initial : (h, w) float, optional
+        Starting displacement (e.g. a coarser level, upsampled).
+
+    Returns
+    -------
+    (h, w) float64
+        The displacement ``dz`` in pixel units (positive = deeper, away from the camera).
+    """
+    if pixels.shape[:2] != region.shape or albedo.shape != pixels.shape:
+        raise ValueError("pixels, albedo and region must share their (h, w)")
+    index, dx, dy, lap = grid_operators(region)
+    n = int(region.sum())
+    dz = np.zeros(region.shape)
+    if n == 0:
+        return dz
+    sel = region
+    img, rho = pixels[sel].astype(float), albedo[sel].astype(float)
+    w = np.ones(n) if weights is None else weights[sel].astype(float)
+    scale = 1.0 / max(float(np.mean(rho * rho)), 1e-6)
+    x = np.zeros(n) if initial is None else initial[sel].astype(float)
+    reg = lam_bend * (lap.T @ lap) + lam_zero * sp.identity(n, format="csr")
+    reg = reg.tocsr()
+    dxt, dyt = dx.T.tocsr(), dy.T.tocsr()
+    for it in range(iterations):
+        p = p0[sel] + dx @ x
+        q = q0[sel] + dy @ x
+        s, s_p, s_q = shade_jacobian(p, q, coefficients)
+        r = img - rho * s
+        jp, jq = rho * s_p, rho * s_q
+        ww = w * scale
+        a_pp = ww * np.sum(jp * jp, axis=1)
+        a_qq = ww * np.sum(jq * jq, axis=1)
+        a_pq = ww * np.sum(jp * jq, axis=1)
+        b_p = ww * np.sum(jp * r, axis=1)
+        b_q = ww * np.sum(jq * r, axis=1)
+        cross = dxt @ sp.diags(a_pq) @ dy
+        a = dxt @ sp.diags(a_pp) @ dx + dyt @ sp.diags(a_qq) @ dy + cross + cross.T + reg
+        b = dxt @ b_p + dyt @ b_q - reg @ x
+        step = spla.spsolve(a.tocsc(), b, permc_spec="MMD_AT_PLUS_A")
+        x = x + step
+        logger.debug("sfs iteration %d: |step| %.3g, data %.4g", it, np.abs(step).max(), float(np.mean(r * r)))
+    dz[sel] = x
+    return dz
