@@ -1,0 +1,146 @@
+"""GLB: the Khronos validator passes the full character, and pygltflib, trimesh and our reader
+read back exactly what was written (sparse morph targets, tangents, hair lines, animation)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pygltflib
+import pytest
+import trimesh
+from gltf_validator import issues, validate_gltf
+
+from lifelike.io.gltf import GltfTexture, MorphAnimation, glb_bytes, read_glb, vertex_tangents, write_glb
+
+N_TARGETS = 60
+
+
+@pytest.fixture
+def character(make_grid, make_targets, make_hair, rng, transform):
+    mesh = make_grid(30, 40, rng, shuffle=True)
+    targets = make_targets(mesh.n_vertices, N_TARGETS, rng, moving=40)
+    targets["everything"] = rng.normal(size=(mesh.n_vertices, 3))  # moves all: stored dense
+    targets["nothing"] = np.zeros((mesh.n_vertices, 3))
+    hair = make_hair(rng)
+    hair_targets = {name: rng.normal(scale=0.3, size=hair.points.shape) for name in list(targets)[:20:2]}
+    photo = (rng.uniform(size=(40, 30, 3)) * 255).astype(np.uint8)
+    normal = np.zeros((40, 30, 3), np.uint8) + np.array([128, 128, 255], np.uint8)
+    animation = MorphAnimation(np.array([0.0, 0.5, 1.0]), np.array([[0, 0], [1, 0.5], [0, 1.0]]), ("shape_00", "shape_02"))
+    options = dict(
+        transform=transform,
+        base_color=GltfTexture(photo, "photo"),
+        normal_map=GltfTexture(normal, "normal"),
+        morph_targets=targets,
+        strands=hair,
+        strand_morph_targets=hair_targets,
+        animation=animation,
+        extras={"lifelike": {"schema": 1}},
+    )
+    return mesh, options
+
+
+def test_full_character_passes_the_validator(tmp_path, character):
+    mesh, options = character
+    path = write_glb(tmp_path / "character.glb", mesh, **options)
+    report = validate_gltf(path)
+    errors, warnings = issues(report, 0), issues(report, 1)
+    assert report["issues"]["numErrors"] == 0, errors[:5]
+    assert warnings == [], warnings[:5]  # reported: none expected either
+    info = report["info"]
+    assert info["hasMorphTargets"] and info["animationCount"] == 1 and info["hasTextures"]
+    assert info["drawCallCount"] == 2 and info["totalVertexCount"] == mesh.n_vertices + len(options["strands"].points)
+    assert info["totalTriangleCount"] == mesh.n_triangles
+
+
+def test_pygltflib_sees_sparse_named_targets_and_bounds(character):
+    mesh, options = character
+    gltf = pygltflib.GLTF2.load_from_bytes(glb_bytes(mesh, **options))
+    face, hair = gltf.meshes
+    names = list(options["morph_targets"])
+    assert face.extras["targetNames"] == names == face.primitives[0].extras["targetNames"]
+    assert len(face.primitives[0].targets) == len(names) == len(face.weights)
+    accessors = [gltf.accessors[t["POSITION"] if isinstance(t, dict) else t.POSITION] for t in face.primitives[0].targets]
+    assert all(a.sparse is not None and a.sparse.count == 40 for a in accessors[:N_TARGETS])
+    assert accessors[N_TARGETS].sparse is None and accessors[N_TARGETS].bufferView is not None  # dense wins
+    assert accessors[N_TARGETS + 1].bufferView is None and accessors[N_TARGETS + 1].sparse is None  # all zero
+    tf = options["transform"]
+    expected = tf.apply_offsets(options["morph_targets"]["shape_05"]).astype(np.float32)
+    assert np.allclose(accessors[5].min, expected.min(axis=0)) and np.allclose(accessors[5].max, expected.max(axis=0))
+    position = gltf.accessors[face.primitives[0].attributes.POSITION]
+    assert np.allclose(position.min, tf.apply(mesh.vertices).min(axis=0), atol=1e-7)
+    assert hair.primitives[0].mode == pygltflib.LINES
+    assert set(vars(hair.primitives[0].attributes)) >= {"_WIDTH", "_REGION"}
+    assert hair.extras["targetNames"] == [n for n in names if n in options["strand_morph_targets"]]
+    assert {c.target.node for c in gltf.animations[0].channels} == {0, 1}
+
+
+def test_reader_round_trip_is_exact(character):
+    mesh, options = character
+    tf = options["transform"]
+    scene = read_glb_bytes(glb_bytes(mesh, **options))
+    assert np.allclose(scene.mesh.vertices, tf.apply(mesh.vertices), atol=1e-7)  # float32, order kept
+    assert np.array_equal(scene.mesh.triangles, mesh.triangles)
+    assert np.allclose(scene.mesh.uv, mesh.uv, atol=1e-7)  # v flipped on write, back on read
+    assert list(scene.morph_targets) == list(options["morph_targets"])
+    for name, delta in options["morph_targets"].items():
+        assert np.allclose(scene.morph_targets[name], tf.apply_offsets(delta), atol=1e-8), name
+    hair = options["strands"]
+    assert np.array_equal(scene.strands.counts, hair.counts)
+    assert np.allclose(scene.strands.points, tf.apply(hair.points), atol=1e-7)
+    assert np.allclose(scene.strands.widths, tf.apply_lengths(hair.widths), atol=1e-9)
+    assert np.array_equal(scene.strands.region, hair.region)
+    for name, delta in options["strand_morph_targets"].items():
+        assert np.allclose(scene.strand_morph_targets[name], tf.apply_offsets(delta), atol=1e-8)
+    anim = scene.animation
+    assert np.allclose(anim.times, [0, 0.5, 1.0])
+    assert np.allclose(anim.weights[:, list(scene.morph_targets).index("shape_02")], [0, 0.5, 1.0])
+    assert scene.extras == {"lifelike": {"schema": 1}} and len(scene.images) == 2
+
+
+def read_glb_bytes(data: bytes):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "x.glb"
+        path.write_bytes(data)
+        return read_glb(path)
+
+
+def test_trimesh_loads_the_face_with_its_texture(tmp_path, character):
+    mesh, options = character
+    path = write_glb(tmp_path / "c.glb", mesh, **options)
+    scene = trimesh.load(path, process=False)
+    faces = [g for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh)]
+    assert len(faces) == 1 and len(faces[0].vertices) == mesh.n_vertices
+
+
+def test_tangents_follow_the_uv_layout(make_grid, transform):
+    mesh = make_grid(20, 20)
+    positions = transform.apply(mesh.vertices)
+    normals = transform.apply_vectors(mesh.normals)
+    tangents = vertex_tangents(positions, normals, mesh.uv, mesh.triangles)
+    assert np.allclose(np.linalg.norm(tangents[:, :3], axis=1), 1.0)
+    assert np.abs(np.sum(tangents[:, :3] * normals, axis=1)).max() < 1e-9
+    assert np.all(tangents[:, 3] == 1.0)  # u along +X, v along +Y: right-handed with the +Z normal
+    # u grows with the column x: the tangent is the surface's d/dx, (1, 0, dz/dx) in image space
+    slope = mesh.normals[:, 0] / -mesh.normals[:, 2]
+    along_x = transform.apply_vectors(np.column_stack([np.ones_like(slope), np.zeros_like(slope), slope]))
+    along_x /= np.linalg.norm(along_x, axis=1, keepdims=True)
+    assert np.sum(tangents[:, :3] * along_x, axis=1).min() > 0.995
+    mirrored = vertex_tangents(positions, normals, mesh.uv * [-1, 1], mesh.triangles)
+    assert np.all(mirrored[:, 3] == -1.0) and np.sum(mirrored[:, :3] * along_x, axis=1).max() < -0.995
+
+
+def test_same_inputs_same_bytes(character):
+    mesh, options = character
+    assert glb_bytes(mesh, **options) == glb_bytes(mesh, **options)
+
+
+def test_bad_inputs_are_rejected(make_grid):
+    mesh = make_grid(4, 4)
+    with pytest.raises(ValueError, match="morph target"):
+        glb_bytes(mesh, morph_targets={"a": np.zeros((3, 3))})
+    with pytest.raises(ValueError, match="not morph targets"):
+        glb_bytes(mesh, morph_targets={"a": np.zeros((16, 3))}, animation=MorphAnimation(np.array([0.0]), np.zeros((1, 1)), ("b",)))
+    with pytest.raises(ValueError, match="strictly increasing"):
+        MorphAnimation(np.array([0.0, 0.0]), np.zeros((2, 1)), ("a",))
