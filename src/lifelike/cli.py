@@ -145,6 +145,103 @@ def demo(
 # ---- more commands: each engineer adds one function below this line (lazy imports inside) ----
 
 
+class _BatchView:
+    """Batch progress: a rich bar on a terminal (stderr), JSON lines on stdout with --json."""
+
+    def __init__(self, json_lines: bool, quiet: bool):
+        from rich.console import Console
+
+        self.json_lines = json_lines
+        self.console = Console(stderr=True)
+        self.bar = None if (json_lines or quiet or not self.console.is_terminal) else self._make_bar()
+        self.task = None
+
+    def _make_bar(self):
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+        return Progress(TextColumn("batch"), BarColumn(), MofNCompleteColumn(),
+                        TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[rate]:.1f}/min"),
+                        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=self.console)
+
+    def __call__(self, state) -> None:
+        if self.json_lines:
+            line = {"event": "photo" if state.last else "start", "total": state.total, "done": state.done + state.skipped,
+                    "failed": state.failed, "skipped": state.skipped, "rate_per_min": round(state.rate, 3),
+                    "eta_s": None if state.eta is None else round(state.eta, 1),
+                    "photo": state.last.record() if state.last else None}
+            typer.echo(json.dumps(line, ensure_ascii=False))
+            return
+        if state.last is not None and state.last.status != "ok":
+            error = state.last.error if state.last.input in state.last.error else f"{state.last.input}: {state.last.error}"
+            self.console.print(f"failed: {error}", markup=False, highlight=False, soft_wrap=True)
+        if self.bar is not None:
+            if self.task is None:
+                self.bar.start()
+                self.task = self.bar.add_task("batch", total=state.total, completed=state.skipped, failed=0, rate=0.0)
+            self.bar.update(self.task, completed=state.skipped + state.done, failed=state.failed, rate=state.rate)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+
+
+@app.command()
+def batch(
+    inputs: list[Path] = typer.Argument(..., help="Photos, folders (searched recursively for images) and .txt lists of paths."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for the results: one sub-folder per photo and manifest.jsonl."),
+    workers: Optional[int] = typer.Option(None, "--workers", "-j", help="Parallel photos. Default: every core (local) or every worker of the cluster."),
+    backend: str = typer.Option("local", "--backend", help="local (process pool), dask or ray (pip install 'lifelike\\[dask]' / 'lifelike\\[ray]')."),
+    address: Optional[str] = typer.Option(None, "--address", help="Cluster to connect to: tcp://HOST:8786 (dask) or HOST:6379 (ray). Default: start a local one."),
+    resume: bool = typer.Option(False, "--resume", help="Continue an earlier batch: skip photos done with unchanged input, redo the rest."),
+    force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
+    face: int = typer.Option(0, "--face", help="Which face when a photo has several (0 = largest)."),
+    stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices. Default: 1, or what fits the vertex budget."),
+    vertex_budget: int = typer.Option(300_000, "--vertex-budget", help="Most vertices a character mesh may have."),
+    max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
+    bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
+    seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    json_output: bool = typer.Option(False, "--json", help="JSON lines on stdout: one per finished photo, then a summary."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+) -> None:
+    """Reconstruct every photo of INPUTS into OUTPUT/<name>/, on all cores or a Dask/Ray cluster.
+
+    Each photo's folder holds what `reconstruct` writes; OUTPUT/manifest.jsonl gets a line per photo.
+
+    A photo that fails is recorded and the batch goes on. Exit codes: 0 every photo done;
+    13 some photos failed (see the manifest); 130 interrupted (rerun with --resume);
+    otherwise the error's code (README) when the batch could not start.
+    """
+    from lifelike.batch import run_batch
+    from lifelike.pipeline import ReconstructOptions
+
+    _setup_logging(quiet or json_output, verbose)
+    view = _BatchView(json_output, quiet)
+    try:
+        options = ReconstructOptions(face=face, stride=stride, vertex_budget=vertex_budget, max_pixels=max_pixels,
+                                     bomb_pixels=bomb_pixels, seed=seed)
+        report = run_batch(inputs, output, options, workers=workers, backend=backend, address=address,
+                           resume=resume, force=force, progress=view)
+    except LifelikeError as error:
+        view.close()
+        _fail(error)
+    except KeyboardInterrupt:
+        view.close()
+        typer.echo(f"interrupted: finished photos are recorded in {output / 'manifest.jsonl'}; "
+                   "rerun with --resume to do the rest", err=True)
+        raise typer.Exit(code=130)
+    view.close()
+    summary = {"event": "summary", "total": report.total, "ok": report.ok, "failed": report.failed,
+               "skipped": report.skipped, "workers": report.workers, "backend": report.backend,
+               "wall_s": report.wall_seconds, "manifest": str(output / "manifest.jsonl"), "exit_code": report.exit_code}
+    if json_output:
+        typer.echo(json.dumps(summary))
+    elif not quiet:
+        typer.echo(f"{report.ok} done, {report.failed} failed, {report.skipped} already done, in {report.wall_seconds:.1f} s "
+                   f"on {report.workers} {report.backend} worker(s); manifest: {output / 'manifest.jsonl'}", err=True)
+    raise typer.Exit(code=report.exit_code)
+
+
 def main() -> None:
     """Console-script entry point."""
     try:
