@@ -1,0 +1,305 @@
+"""The hair stage, Algorithm 2: photo -> M, O, H -> traces -> groups -> fitted strands -> realism."""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lifelike.face.landmarks import LEFT_EYE_CENTER, NOSE_TOP, RIGHT_EYE_CENTER
+from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
+
+from .attach import SurfaceSampler, mesh_attachment
+from .fitting import cluster_hairs, fit_groups
+from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
+from .realism import StrandSet, densify, remove_wrinkle_blobs, vary
+from .solver import resample_arclength
+from .strand_model import SEGMENTS, growth_direction, taper_widths
+from .tracing import orient_from_landmark, trace_hairs
+from .zones import BEARD, EYEBROW, EYELASH, MOUSTACHE, REGIONS, UPPER_REGIONS, HairZones, hair_zones, region_anchor
+
+__all__ = ["HairOptions", "HairResult", "grow_hair", "strands_from_set"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class HairOptions:
+    """Hyper-parameters of the hair stage (defaults: the thesis's, where it gives them).
+
+    Attributes
+    ----------
+    threshold, threshold_factor : float
+        ``tau`` of Eq. (3.4) is ``max(threshold, threshold_factor * median M on bare skin)``
+        (the face minus every hair zone), V/S contrast units.
+    wavelengths : tuple of float
+        Gabor wavelengths at ``reference_face_px`` (section 3.4.1).
+    orientations : int
+        Gabor directions over 180 degrees.
+    reference_face_px : float
+        Face size (landmark box diagonal, px) at which the wavelengths apply; larger faces are
+        analysed at ``reference_face_px / face`` scale (= wavelengths scaled with the face).
+    ridge_ratio : float
+        See :func:`lifelike.hair.orientation.orientation_maps`.
+    max_turn_deg, join_gap_px : float
+        Eq. (3.5)'s 10 degrees and the 3 px re-joining distance (working pixels).
+    min_trace_px : int
+        Shorter traces are noise.
+    beard_groups, eyebrow_groups, eyelash_groups : int
+        k-means groups: 70 beard+moustache, 10 per eyebrow, 4 eyelid lines (94 in all).
+    elevation_deg : tuple of 4 floats
+        Growth angle above the skin per region (beard, moustache, eyebrow, eyelash); eyebrows grow
+        along the tangent (section 3.6.5).
+    densify : bool
+        Section 3.7.1.
+    length_jitter, rotation_jitter_deg : float
+        Eq. (3.16)'s ``lambda_l`` (relative) and ``lambda_r`` (degrees per axis).
+    n_jobs : int
+        joblib workers over groups (results do not depend on it).
+    detect_glasses : bool
+    """
+
+    threshold: float = 0.015
+    threshold_factor: float = 2.5
+    wavelengths: tuple = WAVELENGTHS
+    orientations: int = 18
+    reference_face_px: float = 700.0
+    ridge_ratio: float = 0.6
+    max_turn_deg: float = 10.0
+    join_gap_px: float = 3.0
+    min_trace_px: int = 5
+    beard_groups: int = 70
+    eyebrow_groups: int = 10
+    eyelash_groups: int = 4
+    elevation_deg: tuple = (20.0, 15.0, 0.0, 35.0)
+    densify: bool = True
+    length_jitter: float = 0.05
+    rotation_jitter_deg: float = 1.0
+    n_jobs: int = 1
+    detect_glasses: bool = True
+
+
+@dataclass(frozen=True)
+class HairResult:
+    """What the hair stage found (Tables 3.2/3.3 count its hairs).
+
+    Attributes
+    ----------
+    strands : Strands
+        USD layout, image space.
+    strand_set : StrandSet
+        The same strands by their parameters (Eq. 3.7), for re-posing (Eq. 5.1).
+    maps : OrientationMaps
+        ``M``, ``O``, ``H`` at the working resolution.
+    zones : HairZones
+    traces : tuple of (n_i, 2) float64
+        Traced hairs root first, photo pixels.
+    trace_region, trace_group : (T,) int64
+        Region and k-means group of each trace (-1: dropped, e.g. root off the face).
+    counts : dict
+        ``{"up": n, "up_added": n, "low": n, "low_added": n, "<region>": n, "<region>_added": n}``.
+    seconds : dict
+        Wall time per step.
+    """
+
+    strands: Strands
+    strand_set: StrandSet
+    maps: OrientationMaps
+    zones: HairZones
+    traces: tuple
+    trace_region: np.ndarray
+    trace_group: np.ndarray
+    counts: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready counts and timings for ``result.json``."""
+        return {"hairs_up": f"{self.counts['up']}({self.counts['up_added']})",
+                "hairs_low": f"{self.counts['low']}({self.counts['low_added']})",
+                "counts": dict(self.counts), "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
+                "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale)}
+
+
+def _groups(region: np.ndarray, obs: np.ndarray, landmarks: Landmarks, options: HairOptions,
+            face: float, rng: np.random.Generator) -> np.ndarray:
+    pts = landmarks.points[:, :2]
+    group = np.full(region.size, -1, np.int64)
+    nxt = 0
+    root, tip = obs[:, 0], obs[:, -1]
+    chord = tip - root
+    ang = np.arctan2(chord[:, 1], chord[:, 0])
+    length = np.linalg.norm(chord, axis=1)
+    feats = np.column_stack([root / face * 4.0, np.cos(2 * ang), np.sin(2 * ang), length / face * 8.0])
+    side = np.sign(root[:, 0] - pts[NOSE_TOP][0])
+
+    def assign(sel, k):
+        nonlocal nxt
+        if sel.any():
+            lab = cluster_hairs(feats[sel], k, rng)
+            group[sel] = lab + nxt
+            nxt += int(lab.max()) + 1
+
+    assign((region == BEARD) | (region == MOUSTACHE), options.beard_groups)
+    for sgn in (-1, 1):
+        assign((region == EYEBROW) & (side == sgn), options.eyebrow_groups)
+    if np.any(region == EYELASH):
+        eye = np.where(np.linalg.norm(root - pts[LEFT_EYE_CENTER], axis=1)
+                       < np.linalg.norm(root - pts[RIGHT_EYE_CENTER], axis=1), 1, 0)
+        centre = np.where(eye[:, None] == 1, pts[LEFT_EYE_CENTER], pts[RIGHT_EYE_CENTER])
+        upper = (root[:, 1] < centre[:, 1]).astype(int)
+        line = eye * 2 + upper
+        if options.eyelash_groups < 4:
+            line = line % max(1, options.eyelash_groups)
+        for v in np.unique(line[region == EYELASH]):
+            sel = (region == EYELASH) & (line == v)
+            group[sel] = nxt
+            nxt += 1
+    return group
+
+
+def _hair_width(maps: OrientationMaps, hair: np.ndarray, traced_px: int) -> float:
+    return float(maps.scale * max(1.0, hair.sum() / max(traced_px, 1)))
+
+
+def strands_from_set(strand_set: StrandSet, mesh: Mesh | None = None, segments: int = SEGMENTS) -> Strands:
+    """Lay a :class:`StrandSet` out as :class:`lifelike.types.Strands` (USD ``BasisCurves``)."""
+    s = strand_set.n_strands
+    pts = strand_set.points(segments)
+    widths = taper_widths(strand_set.width, segments)
+    if mesh is not None and s:
+        tri, bary = mesh_attachment(mesh, strand_set.roots)
+    else:
+        tri, bary = np.full(s, -1, np.int64), np.zeros((s, 3))
+    return Strands(points=pts.reshape(-1, 3), counts=np.full(s, segments + 1, np.int64), widths=widths.ravel(),
+                   region=strand_set.region.astype(np.int64), root_triangle=tri, root_barycentric=bary)
+
+
+def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: PixelSurface, mesh: Mesh | None = None,
+              *, wrinkle_mask: np.ndarray | None = None, options: HairOptions = HairOptions(),
+              rng: np.random.Generator) -> HairResult:
+    """Detect, trace and grow 3D facial-hair strands from one photo (chapter 3, Algorithm 2).
+
+    Parameters
+    ----------
+    photo : Photo
+    landmarks : Landmarks
+    masks : FaceMasks
+    surface : PixelSurface
+        Depth and normals under the roots.
+    mesh : Mesh, optional
+        Roots get its triangle and barycentric coordinates (for Eq. (5.1)).
+    wrinkle_mask : (h, w) bool, optional
+        Wrinkle map: hair blobs lying on a wrinkle are dropped (section 5.3).
+    options : HairOptions
+    rng : numpy.random.Generator
+        k-means seeds, density roots and Eq. (3.16)'s variations.
+
+    Returns
+    -------
+    HairResult
+    """
+    seconds = {}
+    clock = time.perf_counter()
+
+    def lap(name):
+        nonlocal clock
+        now = time.perf_counter()
+        seconds[name] = now - clock
+        clock = now
+
+    shape = (photo.height, photo.width)
+    face = landmarks.face_size
+    zones = hair_zones(landmarks, masks, pixels=photo.pixels, detect_glasses=options.detect_glasses)
+    lap("zones")
+    skin = masks.face & ~zones.region & ~zones.glasses
+    maps = orientation_maps(photo.pixels, zones.region, face_px=face, threshold=options.threshold,
+                            reference=skin, threshold_factor=options.threshold_factor,
+                            wavelengths=options.wavelengths, orientations=options.orientations,
+                            reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
+    lap("orientation")
+    hair = maps.hair
+    if wrinkle_mask is not None:
+        hb, wb = hair.shape
+        uv = np.stack(np.meshgrid(np.arange(wb), np.arange(hb)), axis=-1).reshape(-1, 2)
+        xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
+        wr = np.asarray(wrinkle_mask, bool)[xy[:, 1], xy[:, 0]].reshape(hb, wb)
+        hair = remove_wrinkle_blobs(hair, wr)
+        lap("wrinkle_removal")
+    work_paths = trace_hairs(hair, maps.orientation, max_turn_deg=options.max_turn_deg,
+                             max_gap=options.join_gap_px, min_pixels=options.min_trace_px)
+    traced_px = int(sum(p.shape[0] for p in work_paths))
+    paths = [maps.to_photo(p) for p in work_paths]
+    lap("tracing")
+    labels = zones.label
+    region = np.array([np.bincount(labels[np.clip(np.round(p[:, 1]).astype(int), 0, shape[0] - 1),
+                                          np.clip(np.round(p[:, 0]).astype(int), 0, shape[1] - 1)] + 1,
+                                   minlength=len(REGIONS) + 1).argmax() - 1 for p in paths], np.int64)
+    region = region if region.size else np.zeros(0, np.int64)
+    mids = np.array([p[p.shape[0] // 2] for p in paths]) if paths else np.zeros((0, 2))
+    paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
+    sampler = SurfaceSampler(surface, max_snap=0.12 * face)
+    roots_xy = np.array([p[0] for p in paths]) if paths else np.zeros((0, 2))
+    roots, normals, ok = sampler(roots_xy)
+    keep = ok & (region >= 0)
+    obs = (resample_arclength(_stack_paths(paths), SEGMENTS + 1) if paths
+           else np.zeros((0, SEGMENTS + 1, 2)))
+    group = np.full(len(paths), -1, np.int64)
+    group[keep] = _groups(region[keep], obs[keep], landmarks, options, face, rng)
+    lap("labeling")
+    elev = np.deg2rad(np.asarray(options.elevation_deg, float))[np.maximum(region[keep], 0)]
+    params = fit_groups(obs[keep], roots[keep], normals[keep], elev, group[keep], n_jobs=options.n_jobs)
+    width = _hair_width(maps, hair, traced_px)
+    fitted = StrandSet(roots=params.roots, normals=params.normals,
+                       direction=growth_direction(params.normals, params.azimuth, params.elevation),
+                       length=params.length, width=np.full(params.roots.shape[0], width), radius=params.radius,
+                       theta=params.theta, gravity=params.gravity, region=region[keep],
+                       added=np.zeros(params.roots.shape[0], bool))
+    lap("fitting")
+    grown = fitted
+    if options.densify and fitted.n_strands >= 3:
+        def attach(uv):
+            return sampler(maps.to_photo(uv))
+
+        def region_at(uv):
+            xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
+            return labels[xy[:, 1], xy[:, 0]].astype(np.int64)
+
+        thick = max(1, int(round(width / maps.scale)))
+        grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
+    grown = vary(grown, rng, length_jitter=options.length_jitter, rotation_jitter_deg=options.rotation_jitter_deg)
+    lap("realism")
+    strands = strands_from_set(grown, mesh)
+    lap("output")
+    counts = _counts(grown)
+    log.info("hair: %d up (%d added), %d low (%d added) in %.2f s", counts["up"], counts["up_added"], counts["low"],
+             counts["low_added"], sum(seconds.values()))
+    return HairResult(strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
+                      trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
+
+
+def _stack_paths(paths: list[np.ndarray], size: int = 64) -> np.ndarray:
+    """``(T, size, 2)``: long traces subsampled, short ones padded by repeating the tip
+    (zero-length segments do not change the arc-length resampling)."""
+    out = np.empty((len(paths), size, 2))
+    for i, p in enumerate(paths):
+        idx = np.minimum(np.round(np.linspace(0, p.shape[0] - 1, size)).astype(int), p.shape[0] - 1)
+        if p.shape[0] <= size:
+            idx = np.minimum(np.arange(size), p.shape[0] - 1)
+        out[i] = p[idx]
+    return out
+
+
+def _counts(strands: StrandSet) -> dict:
+    out = {}
+    up = np.isin(strands.region, UPPER_REGIONS)
+    out["up"] = int(up.sum())
+    out["up_added"] = int((up & strands.added).sum())
+    out["low"] = int((~up).sum())
+    out["low_added"] = int((~up & strands.added).sum())
+    for i, name in enumerate(REGIONS):
+        sel = strands.region == i
+        out[name] = int(sel.sum())
+        out[name + "_added"] = int((sel & strands.added).sum())
+    return out

@@ -1,0 +1,239 @@
+"""Further realism, section 3.7: density (Eq. 3.15), seeded variations (Eq. 3.16), and the removal
+of hair blobs that are wrinkles (section 5.3).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, replace
+from typing import Callable
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+from skimage.measure import label
+
+from .strand_model import SEGMENTS, helix_frame, strand_points
+
+__all__ = ["StrandSet", "projection_mask", "density_deficit", "densify", "vary", "remove_wrinkle_blobs"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class StrandSet:
+    """Strands by their parameters, ``F(p, n, l, w, r, theta, g)`` of Eq. (3.7).
+
+    Attributes
+    ----------
+    roots, normals, direction : (S, 3) float64
+        ``p``, the skin normal at ``p``, and the growth direction ``n`` (unit).
+    length, width, radius, theta, gravity : (S,) float64
+        ``l``, ``w``, ``r``, ``theta``, ``g`` (lengths in photo pixels).
+    region : (S,) int64
+    added : (S,) bool
+        True for the hairs the density step created.
+    """
+
+    roots: np.ndarray
+    normals: np.ndarray
+    direction: np.ndarray
+    length: np.ndarray
+    width: np.ndarray
+    radius: np.ndarray
+    theta: np.ndarray
+    gravity: np.ndarray
+    region: np.ndarray
+    added: np.ndarray
+
+    @property
+    def n_strands(self) -> int:
+        return int(self.roots.shape[0])
+
+    def points(self, segments: int = SEGMENTS) -> np.ndarray:
+        """``(S, segments + 1, 3)`` points, Eq. (3.7)."""
+        frames = helix_frame(self.direction, self.normals)
+        return strand_points(self.roots, frames, self.length, self.radius, self.theta, self.gravity,
+                             segments=segments)
+
+    def take(self, index) -> "StrandSet":
+        return StrandSet(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
+
+    @staticmethod
+    def concatenate(parts: list["StrandSet"]) -> "StrandSet":
+        return StrandSet(*(np.concatenate([getattr(p, f) for p in parts]) for f in StrandSet.__dataclass_fields__))
+
+
+def projection_mask(points_2d: np.ndarray, shape: tuple[int, int], thickness: int = 1) -> np.ndarray:
+    """``pi(F)``: the orthographic projection of strands drawn as polylines.
+
+    Parameters
+    ----------
+    points_2d : (S, K, 2) float
+        Projected strand points in the mask's pixel coordinates.
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    mask = np.zeros(shape, np.uint8)
+    if points_2d.shape[0]:
+        cv2.polylines(mask, list(np.round(points_2d * 16).astype(np.int32)), False, 1,
+                      thickness=max(1, int(thickness)), lineType=cv2.LINE_8, shift=4)
+    return mask.astype(bool)
+
+
+def density_deficit(hair: np.ndarray, projected: np.ndarray) -> int:
+    """Eq. (3.15): ``G = sum (H - pi(F)) (pi(F) (+) D)`` with ``D`` a 5x5 dilation.
+
+    Positive: hair pixels next to the strands are left uncovered (more hairs are needed);
+    negative: the strands cover more skin than hair.
+    """
+    dil = cv2.dilate(projected.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    return int(np.sum(hair & ~projected & dil)) - int(np.sum(projected & ~hair))
+
+
+def densify(strands: StrandSet, hair: np.ndarray, to_mask: Callable[[np.ndarray], np.ndarray],
+            attach: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
+            region_at: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, *,
+            thickness: int = 1, max_rounds: int = 8, max_added_fraction: float = 1.0) -> StrandSet:
+    """Add hairs where the projected strands leave hair pixels uncovered, section 3.7.1.
+
+    Each round computes ``G`` (Eq. 3.15); while it is positive, new roots are drawn (with ``rng``)
+    among hair pixels not within the 5x5 dilation of ``pi(F)``, spaced by half a median strand,
+    as many as ``G`` over a strand's mean projected area; each new hair averages the parameters of
+    the three strands with the nearest roots (``F^k = mean of F^i``, i = 1..3).
+
+    Parameters
+    ----------
+    strands : StrandSet
+    hair : (h, w) bool
+        ``H`` at the mask resolution.
+    to_mask : callable
+        Photo ``(n, 2)`` xy -> mask pixel coordinates.
+    attach : callable
+        Mask pixel coordinates ``(n, 2)`` -> ``(roots (n, 3), normals (n, 3), ok (n,))``.
+    region_at : callable
+        Mask pixel coordinates ``(n, 2)`` -> region label ``(n,)`` (-1: none).
+    rng : numpy.random.Generator
+    thickness : int
+        Line width of ``pi(F)`` in mask pixels (a hair's width in ``H``).
+    max_rounds : int
+    max_added_fraction : float
+        Never add more than this fraction of the fitted hairs.
+
+    Returns
+    -------
+    StrandSet
+        The input followed by the added strands (``added`` True).
+    """
+    if strands.n_strands < 3:
+        return strands
+    budget = int(max_added_fraction * strands.n_strands)
+    current = strands
+    for _ in range(max_rounds):
+        pts = to_mask(current.points()[..., :2].reshape(-1, 2)).reshape(current.n_strands, -1, 2)
+        proj = projection_mask(pts, hair.shape, thickness)
+        g = density_deficit(hair, proj)
+        added_so_far = current.n_strands - strands.n_strands
+        if g <= 0 or added_so_far >= budget:
+            break
+        per_strand = max(1.0, proj.sum() / current.n_strands)
+        want = int(min(np.ceil(g / per_strand), budget - added_so_far))
+        dil = cv2.dilate(proj.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+        cand = np.argwhere(hair & ~dil)[:, ::-1].astype(float)  # (x, y) mask pixels
+        if cand.size == 0 or want <= 0:
+            break
+        cand = cand[rng.permutation(cand.shape[0])]
+        spacing = 0.5 * float(np.median(np.linalg.norm(pts[:, -1] - pts[:, 0], axis=1)))
+        chosen = _spaced(cand, max(spacing, 1.0), want)
+        roots, normals, ok = attach(chosen)
+        regions = region_at(chosen)
+        ok &= regions >= 0
+        if not ok.any():
+            break
+        roots, normals, regions = roots[ok], normals[ok], regions[ok]
+        new = _average_neighbours(current, roots, normals, regions)
+        if new.n_strands == 0:
+            break
+        current = StrandSet.concatenate([current, new])
+    log.debug("density: %d hairs added", current.n_strands - strands.n_strands)
+    return current
+
+
+def _spaced(cand: np.ndarray, spacing: float, want: int) -> np.ndarray:
+    tree = cKDTree(cand)
+    taken = np.zeros(cand.shape[0], bool)
+    out = []
+    for i in range(cand.shape[0]):
+        if taken[i]:
+            continue
+        out.append(i)
+        if len(out) >= want:
+            break
+        taken[tree.query_ball_point(cand[i], spacing)] = True
+    return cand[out]
+
+
+def _average_neighbours(strands: StrandSet, roots, normals, regions) -> StrandSet:
+    parts = []
+    for reg in np.unique(regions):
+        same = np.nonzero(strands.region == reg)[0]
+        if same.size == 0:
+            continue
+        sel = regions == reg
+        k = min(3, same.size)
+        _, nn = cKDTree(strands.roots[same, :2]).query(roots[sel, :2], k=k)
+        nn = same[np.asarray(nn).reshape(sel.sum(), k)]
+        d = strands.direction[nn].mean(axis=1)
+        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+        mean = lambda a: a[nn].mean(axis=1)  # noqa: E731
+        parts.append(StrandSet(roots[sel], normals[sel], d, mean(strands.length), mean(strands.width),
+                               mean(strands.radius), mean(strands.theta), mean(strands.gravity),
+                               np.full(sel.sum(), reg, np.int64), np.ones(sel.sum(), bool)))
+    return StrandSet.concatenate(parts) if parts else strands.take(slice(0, 0))
+
+
+def vary(strands: StrandSet, rng: np.random.Generator, *, length_jitter: float = 0.05,
+         rotation_jitter_deg: float = 1.0) -> StrandSet:
+    """Eq. (3.16): ``F(p, n + lambda_r, l + lambda_l, ...)`` with seeded small variations.
+
+    ``lambda_l``: the length scaled by ``1 + U(-length_jitter, length_jitter)``; ``lambda_r``:
+    ``n`` rotated about the three image axes by ``U(-1, 1)`` times ``rotation_jitter_deg`` each.
+    """
+    s = strands.n_strands
+    lam_l = rng.uniform(-length_jitter, length_jitter, s)
+    ang = np.deg2rad(rotation_jitter_deg) * rng.uniform(-1.0, 1.0, (s, 3))
+    d = strands.direction.copy()
+    for axis in range(3):
+        c, sn = np.cos(ang[:, axis]), np.sin(ang[:, axis])
+        i, j = [a for a in range(3) if a != axis]
+        di, dj = d[:, i].copy(), d[:, j].copy()
+        d[:, i], d[:, j] = c * di - sn * dj, sn * di + c * dj
+    return replace(strands, direction=d, length=strands.length * (1.0 + lam_l))
+
+
+def remove_wrinkle_blobs(hair: np.ndarray, wrinkles: np.ndarray, *, coverage: float = 0.8) -> np.ndarray:
+    """Drop the blobs of ``H`` that a wrinkle blob covers (section 5.3).
+
+    Parameters
+    ----------
+    hair : (h, w) bool
+    wrinkles : (h, w) bool
+        Wrinkle map at the same resolution (dilated by one pixel here).
+    coverage : float
+        A hair blob goes when at least this fraction of it lies on a wrinkle.
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    if not wrinkles.any() or not hair.any():
+        return hair
+    wr = cv2.dilate(wrinkles.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    lab = label(hair, connectivity=2)
+    total = np.bincount(lab.ravel())
+    on = np.bincount(lab[wr].ravel(), minlength=total.size)
+    drop = (on >= coverage * total)
+    drop[0] = False
+    return hair & ~drop[lab]
