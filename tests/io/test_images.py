@@ -80,9 +80,9 @@ def test_16_bit_and_float(tmp_path, rgb):
     photo = load_photo(tmp_path / "16.png")
     assert photo.pixels[0, 0, 0] == pytest.approx(1 / 65535, abs=1e-7)
     assert np.allclose(photo.pixels[1:], rgb[1:] / 255, atol=1e-6)
-    tifffile.imwrite(tmp_path / "16.tif", sixteen)
+    tifffile.imwrite(tmp_path / "16.tif", sixteen, photometric="rgb")
     assert np.allclose(load_photo(tmp_path / "16.tif").pixels[1:], rgb[1:] / 255, atol=1e-6)
-    tifffile.imwrite(tmp_path / "float.tif", (rgb / 255).astype(np.float32))
+    tifffile.imwrite(tmp_path / "float.tif", (rgb / 255).astype(np.float32), photometric="rgb")
     assert np.allclose(load_photo(tmp_path / "float.tif").pixels, rgb / 255, atol=1e-6)
 
 
