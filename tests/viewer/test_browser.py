@@ -1,0 +1,120 @@
+"""The viewer in a real browser: playwright-core driving Debian's headless chromium.
+
+Skipped with a message when chromium or node is absent, except under ``CI=true``, where the
+browser test must run (``.ci/run`` installs chromium with apt-get before ``make test``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from lifelike.viewer.server import ViewerServer
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = Path(__file__).resolve().parent / "browser_check.mjs"
+ARTEFACTS = ROOT / ".artifacts" / "viewer"
+CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+
+
+def _need_browser() -> None:
+    missing = [what for what, ok in (("chromium (apt-get install chromium)", Path(CHROMIUM).is_file()),
+                                     ("node", shutil.which("node") is not None),
+                                     ("node_modules/playwright-core (make js)", (ROOT / "node_modules" / "playwright-core").is_dir()))
+               if not ok]
+    if missing:
+        message = "browser test needs " + ", ".join(missing)
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(message + " (CI=true: the browser test may not be skipped)")
+        pytest.skip(message)
+
+
+def _run(url: str, artefacts: Path, *extra: str) -> dict:
+    artefacts.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run(["node", str(SCRIPT), url, str(artefacts), *extra], cwd=ROOT, capture_output=True,
+                          text=True, timeout=240, env={**os.environ, "CHROMIUM": CHROMIUM})
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = json.loads(done.stdout)
+    assert "exception" not in report, report["exception"]
+    return report
+
+
+def _pixels(path) -> np.ndarray:
+    return np.asarray(Image.open(path).convert("RGB"), np.int16)
+
+
+def _changed(a, b) -> float:
+    """Fraction of pixels whose colour changed by more than 8 levels."""
+    return float(np.mean(np.abs(_pixels(a) - _pixels(b)).max(axis=2) > 8))
+
+
+@pytest.fixture(scope="module")
+def browser_report(character, tmp_path_factory):
+    _need_browser()
+    empty = tmp_path_factory.mktemp("no_three")
+    with ViewerServer(character.path.parent, port=0) as server, \
+            ViewerServer(character.path.parent, port=0, three_dir=empty) as without_three:
+        return _run(server.url, ARTEFACTS, without_three.url, "smile")
+
+
+def test_page_loads_the_glb_without_console_errors(browser_report):
+    assert browser_report["state"] == "ready", browser_report.get("message")
+    assert browser_report["errors"] == []
+    assert browser_report["failedRequests"] == []
+
+
+def test_one_slider_per_blendshape_with_the_glb_names(browser_report, character):
+    assert browser_report["sliders"] == list(character.names)
+    assert browser_report["api"]["hairTargetNames"] == list(character.names)
+    # "smile" is a target; "sing" is a mix of jawOpen + mouthFunnel + browInnerUp (thesis7 recipe);
+    # "kiss" needs mouthPucker, which this rig lacks, so it has no button
+    assert browser_report["presets"] == ["neutral", "sing", "smile"]
+    assert browser_report["singWeights"] == {"smile": 0, "jawOpen": 0.7, "mouthFunnel": 0.5, "browInnerUp": 0.3}
+    assert browser_report["rowsHidden"] == {"row-hair": False, "row-coarse": False, "section-presets": False}
+
+
+def test_moving_a_slider_changes_the_rendered_pixels(browser_report):
+    shots = browser_report["shots"]
+    assert browser_report["weights"]["smile"] == 1
+    moved = _changed(shots["neutral"], shots["slider"])
+    assert moved > 0.002, moved
+    # the change is around the mouth (lower half of the face), not everywhere
+    diff = np.abs(_pixels(shots["neutral"]) - _pixels(shots["slider"])).max(axis=2) > 8
+    rows = np.flatnonzero(diff.any(axis=1))
+    assert rows.mean() > diff.shape[0] * 0.5
+    assert _changed(shots["neutral"], shots["neutral_again"]) < 0.001  # the neutral preset undoes it
+
+
+def test_toggles_and_light_change_the_picture(browser_report):
+    shots = browser_report["shots"]
+    for other in ("slider_nohair", "wireframe", "coarse", "light", "orbit"):
+        assert _changed(shots["slider"], shots[other]) > 0.002, other
+    # the neutral picture has dark strand pixels that are gone without hair
+    assert _changed(shots["slider"], shots["slider_nohair"]) < 0.05
+
+
+def test_hair_moves_with_the_slider_by_its_morph_deltas(browser_report, character):
+    before = np.asarray(browser_report["hairBefore"]).reshape(-1, 3)
+    after = np.asarray(browser_report["hairAfter"]).reshape(-1, 3)
+    np.testing.assert_allclose(before, character.strand_points, atol=1e-6)
+    expected = character.strand_deltas["smile"]
+    assert np.linalg.norm(expected, axis=1).max() > 1e-3  # the smile moves the moustache millimetres
+    np.testing.assert_allclose(after - before, expected, atol=1e-6)
+
+
+def test_without_three_the_page_says_what_to_run(browser_report):
+    missing = browser_report["missing"]
+    assert missing["state"] == "error"
+    assert "make js" in missing["message"] and "npm ci" in missing["message"]
+
+
+def test_screenshot_is_kept_as_artefact(browser_report):
+    page = ARTEFACTS / "page.png"
+    assert page.is_file() and Image.open(page).size == (1100, 760)
