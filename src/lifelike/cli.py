@@ -145,6 +145,27 @@ def demo(
 # ---- more commands: each engineer adds one function below this line (lazy imports inside) ----
 
 
+@app.command()
+def view(
+    outdir: Path = typer.Argument(..., help="An output folder of `lifelike reconstruct` (holding character.glb)."),
+    port: int = typer.Option(8765, "--port", help="Port on 127.0.0.1 (0 = any free port)."),
+    no_browser: bool = typer.Option(False, "--no-browser", help="Only print the address; do not open a browser."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging (every request)."),
+) -> None:
+    """Show the character in a browser: blendshape sliders, expression presets, hair, a movable light.
+
+    Serves OUTDIR on 127.0.0.1 only, with three.js from node_modules (`make js`); Ctrl-C stops it.
+    """
+    from lifelike.viewer import view as serve
+
+    _setup_logging(False, verbose)
+    try:
+        serve(outdir, port, open_browser=not no_browser,
+              on_ready=lambda url: typer.echo(f"viewer of {outdir} at {url} (Ctrl-C to stop)"))
+    except LifelikeError as error:
+        _fail(error)
+
+
 class _BatchView:
     """Batch progress: a rich bar on a terminal (stderr), JSON lines on stdout with --json."""
 
