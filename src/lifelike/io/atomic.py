@@ -90,10 +90,9 @@ def atomic_path(path: os.PathLike | str) -> Iterator[Path]:
 def atomic_write_bytes(path: os.PathLike | str, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (see :func:`atomic_path`)."""
     with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        # no fsync: the promise is "no partial file when a writer fails", not power-loss durability,
+        # and syncing a 100 MB file costs more than writing it
+        tmp.write_bytes(data)
 
 
 def atomic_write_text(path: os.PathLike | str, text: str) -> None:

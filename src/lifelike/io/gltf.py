@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import logging
 import os
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -217,28 +218,28 @@ class _Builder:
         small = n_vertices <= 65535  # 65535 itself is the primitive-restart value
         return self.accessor(flat.astype(np.uint16 if small else np.uint32), _USHORT if small else _UINT, target=_ELEMENTS)
 
-    def delta(self, delta: np.ndarray, tolerance: float, name: str) -> int:
-        """A morph-target POSITION accessor: sparse when that is smaller than dense."""
-        d = np.asarray(delta, np.float32)
-        moving = np.flatnonzero(np.linalg.norm(d, axis=1) > tolerance)
-        d = np.where(np.isin(np.arange(len(d)), moving)[:, None], d, np.float32(0))
+    def delta(self, delta: np.ndarray, tolerance: float, name: str, sparse: bool = True) -> int:
+        """A morph-target POSITION accessor: sparse when that is smaller than dense (and allowed)."""
+        d = np.array(delta, dtype=np.float32)
+        still = np.einsum("ij,ij->i", d, d) <= np.float32(tolerance) ** 2
+        d[still] = 0.0
+        moving = np.flatnonzero(~still)
         index_size = 2 if len(d) <= 65536 else 4
-        if len(moving) * (12 + index_size) >= len(d) * 12:
+        if not sparse or len(moving) * (12 + index_size) >= len(d) * 12:
             return self.accessor(d, _FLOAT, target=_ARRAY, bounds=True, name=name)
         acc = g.Accessor(componentType=_FLOAT, count=len(d), type="VEC3", name=name, byteOffset=None)
-        acc.min, acc.max = _bounds(d)
+        values = np.ascontiguousarray(d[moving])
+        # the untouched vertices contribute their zeros to the bounds
+        acc.min, acc.max = _bounds(values if len(moving) == len(d) else np.vstack([values, np.zeros((1, 3), np.float32)]))
         if len(moving):  # no bufferView and no sparse: all zeros (a target that moves nothing)
             index_type = (np.uint16, _USHORT) if index_size == 2 else (np.uint32, _UINT)
             acc.sparse = g.Sparse(
                 count=len(moving),
                 indices=g.AccessorSparseIndices(bufferView=self.view(moving.astype(index_type[0]).tobytes()), componentType=index_type[1]),
-                values=g.AccessorSparseValues(bufferView=self.view(np.ascontiguousarray(d[moving]).tobytes())),
+                values=g.AccessorSparseValues(bufferView=self.view(values.tobytes())),
             )
         self.accessors.append(acc)
         return len(self.accessors) - 1
-
-    def blob(self) -> bytes:
-        return b"".join(self.chunks)
 
 
 def _bounds(array: np.ndarray) -> tuple[list, list]:
@@ -270,6 +271,7 @@ def glb_bytes(
     name: str = "character",
     hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
     sparse_tolerance: float = SPARSE_TOLERANCE,
+    sparse: bool = True,
 ) -> bytes:
     """The GLB file of a character, as bytes (the same inputs give the same bytes).
 
@@ -304,6 +306,8 @@ def glb_bytes(
         Base colour factor of the hair material (linear RGB).
     sparse_tolerance : float
         Delta length (export units) below which a vertex counts as not moving.
+    sparse : bool
+        Allow sparse accessors for morph targets (False: always dense, for comparison).
 
     Returns
     -------
@@ -336,25 +340,28 @@ def glb_bytes(
     material = _material(gltf, b, base_color, normal_map)
     face = g.Primitive(attributes=attributes, indices=b.indices(triangles.reshape(-1), len(vertices)), mode=g.TRIANGLES, material=material)
     names = list(morph_targets or {})
-    _add_targets(b, face, morph_targets or {}, len(vertices), tf, sparse_tolerance)
+    _add_targets(b, face, morph_targets or {}, len(vertices), tf, sparse_tolerance, sparse)
     gltf.meshes.append(g.Mesh(name=name, primitives=[face], weights=[0.0] * len(names), extras=_names_extras(names)))
     gltf.nodes.append(g.Node(name=f"{name}_face", mesh=0))
 
     hair_names: list[str] = []
     if strands is not None and strands.n_strands:
-        hair_names = _add_hair(gltf, b, strands, strand_morph_targets or {}, names, tf, hair_color, sparse_tolerance)
+        hair_names = _add_hair(gltf, b, strands, strand_morph_targets or {}, names, tf, hair_color, (sparse_tolerance, sparse))
     gltf.nodes.append(g.Node(name=name, children=list(range(len(gltf.nodes)))))
     gltf.scenes.append(g.Scene(name=name, nodes=[len(gltf.nodes) - 1], extras=dict(extras or {})))
     gltf.scene = 0
     if animation is not None:
         _add_animation(gltf, b, animation, [(0, names), (1, hair_names)])
 
-    blob = b.blob()
-    gltf.buffers.append(g.Buffer(byteLength=len(blob)))
+    gltf.buffers.append(g.Buffer(byteLength=b.size))
     gltf.bufferViews = b.views
     gltf.accessors = b.accessors
-    gltf.set_binary_blob(blob)
-    return b"".join(gltf.save_to_bytes())
+    # the container is laid out here (pygltflib would copy the binary chunk twice more)
+    text = gltf.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    total = 12 + 8 + len(text) + 8 + b.size
+    head = [b"glTF", struct.pack("<II", 2, total), struct.pack("<I", len(text)), b"JSON", text, struct.pack("<I", b.size), b"BIN\0"]
+    return b"".join(head + b.chunks)
 
 
 def _export_normals(mesh: Mesh, positions: np.ndarray, triangles: np.ndarray, tf) -> np.ndarray:
@@ -376,14 +383,14 @@ def _names_extras(names: list[str]) -> dict:
     return {"targetNames": list(names)} if names else {}
 
 
-def _add_targets(b: _Builder, primitive, deltas: dict, n: int, tf, tolerance: float) -> None:
+def _add_targets(b: _Builder, primitive, deltas: dict, n: int, tf, tolerance: float, sparse: bool) -> None:
     primitive.extras = _names_extras(list(deltas))
     for key, delta in deltas.items():
         d = np.asarray(delta, np.float64)
         if d.shape != (n, 3) or not np.all(np.isfinite(d)):
             raise ValueError(f"morph target {key!r} must be finite ({n}, 3), got {d.shape}")
         d = d if tf is None else tf.apply_offsets(d)
-        primitive.targets.append(g.Attributes(POSITION=b.delta(d, tolerance, key)))
+        primitive.targets.append(g.Attributes(POSITION=b.delta(d, tolerance, key, sparse)))
 
 
 def _material(gltf, b: _Builder, base_color, normal_map) -> int:
@@ -406,7 +413,7 @@ def _texture(gltf, b: _Builder, texture: GltfTexture) -> int:
     return len(gltf.textures) - 1
 
 
-def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: list, tf, color, tolerance) -> list[str]:
+def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: list, tf, color, storage) -> list[str]:
     points = np.asarray(strands.points, np.float64)
     counts = np.asarray(strands.counts, np.int64)
     if counts.sum() != len(points) or len(strands.widths) != len(points) or len(strands.region) != len(counts):
@@ -428,7 +435,7 @@ def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: lis
     primitive = g.Primitive(attributes=attributes, indices=b.indices(lines, len(points)), mode=g.LINES, material=len(gltf.materials) - 1)
     # the face's order first, so that index k means the same expression on both meshes
     ordered = {k: deltas[k] for k in face_names if k in deltas} | {k: v for k, v in deltas.items() if k not in face_names}
-    _add_targets(b, primitive, ordered, len(points), tf, tolerance)
+    _add_targets(b, primitive, ordered, len(points), tf, *storage)
     names = list(ordered)
     gltf.meshes.append(g.Mesh(name="hair", primitives=[primitive], weights=[0.0] * len(names), extras=_names_extras(names)))
     gltf.nodes.append(g.Node(name="hair", mesh=len(gltf.meshes) - 1))

@@ -441,6 +441,8 @@ class _PlyAscii:
 
 
 # ------------------------------------------------------------------------------------- glTF / GLB
+# The reader works on the parsed JSON itself (plain dicts): decoding it into pygltflib's dataclasses
+# costs a second for a 60-target rig, and a malformed file then fails in less predictable ways.
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
@@ -491,131 +493,144 @@ def read_glb(path: os.PathLike | str, *, require_targets: bool = False, drop_deg
     return scene
 
 
-def _load_gltf(path: Path, data: bytes):
+def _load_gltf(path: Path, data: bytes) -> tuple[dict, bytes | None]:
+    import json
     import struct
 
-    import pygltflib
-
-    if data[:4] == b"glTF":
-        if len(data) < 20:
-            raise MeshInputError(f"{path}: truncated GLB (no chunk header); re-export the file")
-        version, length = struct.unpack("<II", data[4:12])
-        if version != 2:
-            raise MeshInputError(f"{path}: GLB version {version} is not glTF 2.0; convert the file to glTF 2.0")
-        if length > len(data):
-            raise MeshInputError(f"{path}: truncated GLB ({len(data)} of {length} bytes); the download or copy is incomplete")
-        json_length, json_type = struct.unpack("<I4s", data[12:20])
-        if json_type != b"JSON" or 20 + json_length > length:
-            raise MeshInputError(f"{path}: malformed GLB (first chunk is not JSON); re-export the file")
-        gltf = pygltflib.GLTF2.from_json(data[20 : 20 + json_length].decode("utf-8"), infer_missing=True)
-        blob, at = None, 20 + json_length
-        if at + 8 <= length:
-            bin_length, bin_type = struct.unpack("<I4s", data[at : at + 8])
-            if bin_type == b"BIN\0":
-                if at + 8 + bin_length > length:
-                    raise MeshInputError(f"{path}: truncated GLB binary chunk; the file is incomplete")
-                blob = data[at + 8 : at + 8 + bin_length]
-        return gltf, blob
-    if path.suffix.lower() == ".glb":
-        raise MeshInputError(f"{path}: not a GLB file (no 'glTF' magic); give a glTF 2.0 binary")
-    return pygltflib.GLTF2.from_json(data.decode("utf-8"), infer_missing=True), None
+    if data[:4] != b"glTF":
+        if path.suffix.lower() == ".glb":
+            raise MeshInputError(f"{path}: not a GLB file (no 'glTF' magic); give a glTF 2.0 binary")
+        return _json_object(json.loads(data.decode("utf-8")), path), None
+    if len(data) < 20:
+        raise MeshInputError(f"{path}: truncated GLB (no chunk header); re-export the file")
+    version, length = struct.unpack("<II", data[4:12])
+    if version != 2:
+        raise MeshInputError(f"{path}: GLB version {version} is not glTF 2.0; convert the file to glTF 2.0")
+    if length > len(data):
+        raise MeshInputError(f"{path}: truncated GLB ({len(data)} of {length} bytes); the download or copy is incomplete")
+    json_length, json_type = struct.unpack("<I4s", data[12:20])
+    if json_type != b"JSON" or 20 + json_length > length:
+        raise MeshInputError(f"{path}: malformed GLB (first chunk is not JSON); re-export the file")
+    gltf = _json_object(json.loads(data[20 : 20 + json_length].decode("utf-8")), path)
+    blob, at = None, 20 + json_length
+    if at + 8 <= length:
+        bin_length, bin_type = struct.unpack("<I4s", data[at : at + 8])
+        if bin_type == b"BIN\0":
+            if at + 8 + bin_length > length:
+                raise MeshInputError(f"{path}: truncated GLB binary chunk; the file is incomplete")
+            blob = data[at + 8 : at + 8 + bin_length]
+    return gltf, blob
 
 
-def _buffers(gltf, blob: bytes | None, path: Path) -> list[bytes]:
+def _json_object(value, path: Path) -> dict:
+    if not isinstance(value, dict) or not str(value.get("asset", {}).get("version", "")).startswith("2"):
+        raise MeshInputError(f"{path}: not a glTF 2.0 document (asset.version missing or not 2.x)")
+    return value
+
+
+def _buffers(gltf: dict, blob: bytes | None, path: Path) -> list[bytes]:
     import base64
     from urllib.parse import unquote
 
     out = []
-    for i, buffer in enumerate(gltf.buffers):
-        if buffer.uri is None:
+    for i, buffer in enumerate(gltf.get("buffers", [])):
+        uri = buffer.get("uri")
+        if uri is None:
             if blob is None:
                 raise MeshInputError(f"{path}: buffer {i} has no data (missing GLB binary chunk)")
             data = blob
-        elif buffer.uri.startswith("data:"):
-            data = base64.b64decode(buffer.uri.split(",", 1)[1])
+        elif uri.startswith("data:"):
+            data = base64.b64decode(uri.split(",", 1)[1])
         else:
-            file = path.parent / unquote(buffer.uri)
+            file = path.parent / unquote(uri)
             if not file.is_file():
-                raise MeshInputError(f"{path}: buffer file {buffer.uri!r} is missing; keep it beside the .gltf")
+                raise MeshInputError(f"{path}: buffer file {uri!r} is missing; keep it beside the .gltf")
             data = file.read_bytes()
-        if buffer.byteLength is not None and len(data) < buffer.byteLength:
-            raise MeshInputError(f"{path}: buffer {i} is truncated ({len(data)} of {buffer.byteLength} bytes)")
+        if len(data) < int(buffer.get("byteLength", 0)):
+            raise MeshInputError(f"{path}: buffer {i} is truncated ({len(data)} of {buffer['byteLength']} bytes)")
         out.append(data)
     return out
 
 
-def _read_accessor(gltf, buffers: list[bytes], index: int, path: Path) -> np.ndarray:
-    acc = gltf.accessors[index]
-    k, dtype = _WIDTHS[acc.type], np.dtype(_COMPONENTS[acc.componentType])
-    count = int(acc.count)
-    out = np.zeros((count, k), dtype)
-    if acc.bufferView is not None:
-        out = _view_array(gltf, buffers, acc.bufferView, acc.byteOffset or 0, count, k, dtype, path)
-    if acc.sparse is not None and acc.sparse.count:
-        sp = acc.sparse
-        idx_dtype = np.dtype(_COMPONENTS[sp.indices.componentType])
-        idx = _view_array(gltf, buffers, sp.indices.bufferView, sp.indices.byteOffset or 0, sp.count, 1, idx_dtype, path)[:, 0]
-        values = _view_array(gltf, buffers, sp.values.bufferView, sp.values.byteOffset or 0, sp.count, k, dtype, path)
-        if idx.size and int(idx.max()) >= count:
-            raise MeshInputError(f"{path}: sparse accessor {index} refers past its {count} elements")
-        out = out.copy()
-        out[idx.astype(np.int64)] = values
-    if acc.normalized and dtype.kind in "iu":
-        out = np.maximum(out / float(np.iinfo(dtype).max), -1.0)
-    return out
+class _Accessors:
+    """Reads accessors (strided views, sparse substitution, normalised integers) as arrays."""
+
+    def __init__(self, gltf: dict, buffers: list[bytes], path: Path):
+        self.gltf, self.buffers, self.path = gltf, buffers, path
+
+    def __call__(self, index: int) -> np.ndarray:
+        acc = self.gltf["accessors"][index]
+        k, dtype = _WIDTHS[acc["type"]], np.dtype(_COMPONENTS[acc["componentType"]])
+        count = int(acc["count"])
+        out = np.zeros((count, k), dtype)
+        if acc.get("bufferView") is not None:
+            out = self._view(acc["bufferView"], acc.get("byteOffset", 0), count, k, dtype)
+        sparse = acc.get("sparse")
+        if sparse and sparse.get("count"):
+            n = int(sparse["count"])
+            ind, val = sparse["indices"], sparse["values"]
+            idx = self._view(ind["bufferView"], ind.get("byteOffset", 0), n, 1, np.dtype(_COMPONENTS[ind["componentType"]]))[:, 0]
+            values = self._view(val["bufferView"], val.get("byteOffset", 0), n, k, dtype)
+            if idx.size and int(idx.max()) >= count:
+                raise MeshInputError(f"{self.path}: sparse accessor {index} refers past its {count} elements")
+            out[idx.astype(np.int64)] = values
+        if acc.get("normalized") and dtype.kind in "iu":
+            out = np.maximum(out / float(np.iinfo(dtype).max), -1.0)
+        return out
+
+    def _view(self, view_index: int, offset: int, count: int, k: int, dtype: np.dtype) -> np.ndarray:
+        view = self.gltf["bufferViews"][view_index]
+        data = self.buffers[view.get("buffer", 0)]
+        item = dtype.itemsize * k
+        stride = view.get("byteStride") or item
+        base = view.get("byteOffset", 0)
+        start = base + offset
+        end = start + (stride * (count - 1) + item if count else 0)
+        if end > base + view["byteLength"] or end > len(data) or start < 0:
+            raise MeshInputError(f"{self.path}: an accessor reads past the end of buffer view {view_index}; the file is truncated")
+        if count == 0:
+            return np.zeros((0, k), dtype)
+        return np.ndarray((count, k), dtype=dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)).copy()
 
 
-def _view_array(gltf, buffers, view_index, offset, count, k, dtype, path) -> np.ndarray:
-    view = gltf.bufferViews[view_index]
-    data = buffers[view.buffer]
-    item = dtype.itemsize * k
-    stride = view.byteStride or item
-    start = (view.byteOffset or 0) + offset
-    end = start + (stride * (count - 1) + item if count else 0)
-    if end > (view.byteOffset or 0) + view.byteLength or end > len(data):
-        raise MeshInputError(f"{path}: an accessor reads past the end of buffer view {view_index}; the file is truncated")
-    if count == 0:
-        return np.zeros((0, k), dtype)
-    return np.ndarray((count, k), dtype=dtype, buffer=data, offset=start, strides=(stride, dtype.itemsize)).copy()
-
-
-def _world_nodes(gltf) -> list[tuple[int, np.ndarray]]:
+def _world_nodes(gltf: dict) -> list[tuple[int, np.ndarray]]:
     """``(node index, 4x4 world matrix)`` of every node of the default scene, depth first."""
-    roots = gltf.scenes[gltf.scene or 0].nodes if gltf.scenes else range(len(gltf.nodes))
-    out, stack = [], [(int(r), np.eye(4)) for r in reversed(list(roots))]
-    seen = set()
+    nodes = gltf.get("nodes", [])
+    scenes = gltf.get("scenes")
+    roots = scenes[gltf.get("scene", 0)].get("nodes", []) if scenes else range(len(nodes))
+    out, stack, seen = [], [(int(r), np.eye(4)) for r in reversed(list(roots))], set()
     while stack:
         index, parent = stack.pop()
         if index in seen:
             raise MeshInputError("the node hierarchy has a cycle")
         seen.add(index)
-        node = gltf.nodes[index]
-        world = parent @ _local_matrix(node)
+        world = parent @ _local_matrix(nodes[index])
         out.append((index, world))
-        stack += [(int(c), world) for c in reversed(node.children or [])]
+        stack += [(int(c), world) for c in reversed(nodes[index].get("children", []))]
     return out
 
 
-def _local_matrix(node) -> np.ndarray:
-    if node.matrix:
-        return np.asarray(node.matrix, np.float64).reshape(4, 4).T  # glTF stores column-major
+def _local_matrix(node: dict) -> np.ndarray:
+    if "matrix" in node:
+        return np.asarray(node["matrix"], np.float64).reshape(4, 4).T  # glTF stores column-major
     m = np.eye(4)
-    if node.rotation:
-        x, y, z, w = node.rotation
+    if "rotation" in node:
+        x, y, z, w = node["rotation"]
         m[:3, :3] = [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
             [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
             [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
         ]
-    if node.scale:
-        m[:3, :3] = m[:3, :3] * np.asarray(node.scale, np.float64)[None, :]
-    if node.translation:
-        m[:3, 3] = node.translation
+    if "scale" in node:
+        m[:3, :3] = m[:3, :3] * np.asarray(node["scale"], np.float64)[None, :]
+    if "translation" in node:
+        m[:3, 3] = node["translation"]
     return m
 
 
-def _target_names(mesh, count: int) -> list[str]:
-    names = (mesh.extras or {}).get("targetNames") or (mesh.primitives[0].extras or {}).get("targetNames") or []
+def _target_names(mesh: dict, count: int) -> list[str]:
+    primitive = (mesh.get("primitives") or [{}])[0]
+    names = (mesh.get("extras") or {}).get("targetNames") or (primitive.get("extras") or {}).get("targetNames") or []
     names = [str(n) for n in names][:count]
     names += [f"target_{i}" for i in range(len(names), count)]
     seen: dict[str, int] = {}
@@ -626,68 +641,59 @@ def _target_names(mesh, count: int) -> list[str]:
     return unique
 
 
-def _gltf_scene(gltf, blob, path: Path, drop_degenerate: bool):
+def _gltf_scene(gltf: dict, blob, path: Path, drop_degenerate: bool):
     from lifelike.io.gltf import GltfScene
 
-    buffers = _buffers(gltf, blob, path)
-    read = lambda i: _read_accessor(gltf, buffers, i, path)  # noqa: E731
-    placed = [(i, w) for i, w in _world_nodes(gltf) if gltf.nodes[i].mesh is not None]
-    tri_nodes, line_nodes = [], []
-    for i, world in placed:
-        prims = gltf.meshes[gltf.nodes[i].mesh].primitives
-        if any(p.mode in (None, 4) for p in prims):
-            tri_nodes.append((i, world))
-        if any(p.mode == 1 for p in prims):
-            line_nodes.append((i, world))
+    read = _Accessors(gltf, _buffers(gltf, blob, path), path)
+    meshes = gltf.get("meshes", [])
+    placed = [(i, w) for i, w in _world_nodes(gltf) if gltf["nodes"][i].get("mesh") is not None]
+    mode = lambda p: p.get("mode", 4)  # noqa: E731
+    tri_nodes = [(i, w) for i, w in placed if any(mode(p) == 4 for p in meshes[gltf["nodes"][i]["mesh"]]["primitives"])]
+    line_nodes = [(i, w) for i, w in placed if any(mode(p) == 1 for p in meshes[gltf["nodes"][i]["mesh"]]["primitives"])]
     if not tri_nodes:
         raise MeshInputError(f"{path}: no triangle mesh in the file; give a glTF with a mesh")
 
     def score(item):
-        prims = gltf.meshes[gltf.nodes[item[0]].mesh].primitives
-        return (max(len(p.targets or []) for p in prims), sum(gltf.accessors[p.attributes.POSITION].count for p in prims))
+        prims = meshes[gltf["nodes"][item[0]]["mesh"]]["primitives"]
+        return (max(len(p.get("targets", [])) for p in prims), sum(gltf["accessors"][p["attributes"]["POSITION"]]["count"] for p in prims))
 
     node_index, world = max(tri_nodes, key=score)
-    mesh_def = gltf.meshes[gltf.nodes[node_index].mesh]
-    mesh, targets = _merged_primitives(mesh_def, [p for p in mesh_def.primitives if p.mode in (None, 4)], read, world, path)
-    checked = validate_mesh(mesh, path, drop_degenerate=drop_degenerate)
-    if checked is not mesh:  # degenerate triangles dropped: the vertices (and targets) are unchanged
-        mesh = checked
-    strands, strand_targets = None, {}
-    if line_nodes:
-        strands, strand_targets = _strands(gltf, line_nodes[0], read)
+    mesh_def = meshes[gltf["nodes"][node_index]["mesh"]]
+    mesh, targets = _merged_primitives(mesh_def, [p for p in mesh_def["primitives"] if mode(p) == 4], read, world, path)
+    mesh = validate_mesh(mesh, path, drop_degenerate=drop_degenerate)  # vertices (and targets) unchanged
+    strands, strand_targets = _strands(gltf, line_nodes[0], read) if line_nodes else (None, {})
     animation = _animation(gltf, node_index, list(targets), read)
-    images = tuple(_image_bytes(gltf, im, buffers) for im in gltf.images)
-    extras = dict(gltf.scenes[gltf.scene or 0].extras or {}) if gltf.scenes else {}
+    images = tuple(_image_bytes(gltf, im, read.buffers) for im in gltf.get("images", []))
+    scenes = gltf.get("scenes") or [{}]
+    extras = dict(scenes[gltf.get("scene", 0)].get("extras") or {})
     return GltfScene(mesh, targets, strands, strand_targets, animation, extras, images)
 
 
-def _merged_primitives(mesh_def, prims, read, world, path):
+def _merged_primitives(mesh_def: dict, prims: list[dict], read, world, path):
     linear = world[:3, :3]
     normal_matrix = np.linalg.inv(linear).T if abs(np.linalg.det(linear)) > 1e-300 else linear
-    counts = {len(p.targets or []) for p in prims}
+    moved = lambda a: a if np.array_equal(linear, np.eye(3)) else a @ linear.T  # noqa: E731
+    counts = {len(p.get("targets", [])) for p in prims}
     if len(counts) > 1:
-        raise MeshInputError(f"{path}: the primitives of mesh {mesh_def.name!r} have different numbers of morph targets")
+        raise MeshInputError(f"{path}: the primitives of mesh {mesh_def.get('name')!r} have different numbers of morph targets")
     names = _target_names(mesh_def, counts.pop())
     vertices, triangles, normals, uvs, deltas, offset = [], [], [], [], [[] for _ in names], 0
     for p in prims:
-        v = read(p.attributes.POSITION).astype(np.float64)
-        if p.indices is not None:
-            t = read(p.indices).astype(np.int64).reshape(-1)
-        else:
-            t = np.arange(len(v))
+        attributes = p["attributes"]
+        v = read(attributes["POSITION"]).astype(np.float64)
+        t = read(p["indices"]).astype(np.int64).reshape(-1) if "indices" in p else np.arange(len(v))
         if len(t) % 3:
             raise MeshInputError(f"{path}: a triangle primitive has {len(t)} indices, not a multiple of 3")
-        vertices.append(v @ linear.T + world[:3, 3])
+        vertices.append(moved(v) + world[:3, 3])
         triangles.append(t.reshape(-1, 3) + offset)
-        normals.append(None if p.attributes.NORMAL is None else _unit_rows(read(p.attributes.NORMAL) @ normal_matrix.T))
-        uvs.append(None if p.attributes.TEXCOORD_0 is None else read(p.attributes.TEXCOORD_0) * [1.0, -1.0] + [0.0, 1.0])
-        for k, target in enumerate(p.targets or []):
-            position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
-            deltas[k].append(np.zeros_like(v) if position is None else read(position).astype(np.float64) @ linear.T)
+        normals.append(_unit_rows(read(attributes["NORMAL"]) @ normal_matrix.T) if "NORMAL" in attributes else None)
+        uvs.append(read(attributes["TEXCOORD_0"]) * [1.0, -1.0] + [0.0, 1.0] if "TEXCOORD_0" in attributes else None)
+        for k, target in enumerate(p.get("targets", [])):
+            deltas[k].append(moved(read(target["POSITION"]).astype(np.float64)) if "POSITION" in target else np.zeros_like(v))
         offset += len(v)
-    join = lambda parts: None if any(x is None for x in parts) else np.concatenate(parts)  # noqa: E731
+    join = lambda parts: None if any(x is None for x in parts) else parts[0] if len(parts) == 1 else np.concatenate(parts)  # noqa: E731
     mesh = Mesh(np.concatenate(vertices), np.concatenate(triangles), join(normals), join(uvs))
-    return mesh, {name: np.concatenate(d) for name, d in zip(names, deltas)}
+    return mesh, {name: join(d) for name, d in zip(names, deltas)}
 
 
 def _unit_rows(a: np.ndarray) -> np.ndarray:
@@ -695,59 +701,57 @@ def _unit_rows(a: np.ndarray) -> np.ndarray:
     return a / np.where(length > 0, length, 1.0)
 
 
-def _strands(gltf, placed, read):
+def _strands(gltf: dict, placed, read):
+    """Strands from a LINES primitive: a strand is a chain of segments, each starting where the last ended."""
     from lifelike.types import Strands
 
     node_index, world = placed
-    mesh_def = gltf.meshes[gltf.nodes[node_index].mesh]
-    prim = next(p for p in mesh_def.primitives if p.mode == 1)
+    mesh_def = gltf["meshes"][gltf["nodes"][node_index]["mesh"]]
+    prim = next(p for p in mesh_def["primitives"] if p.get("mode", 4) == 1)
+    attributes = prim["attributes"]
     linear = world[:3, :3]
-    points = read(prim.attributes.POSITION).astype(np.float64) @ linear.T + world[:3, 3]
-    lines = (read(prim.indices)[:, 0] if prim.indices is not None else np.arange(len(points))).astype(np.int64).reshape(-1, 2)
-    custom = vars(prim.attributes)
+    points = read(attributes["POSITION"]).astype(np.float64) @ linear.T + world[:3, 3]
+    flat = read(prim["indices"])[:, 0] if "indices" in prim else np.arange(len(points))
+    lines = flat.astype(np.int64).reshape(-1, 2)
     scale = float(np.cbrt(abs(np.linalg.det(linear)))) or 1.0
-    width = read(custom["_WIDTH"])[:, 0].astype(np.float64) * scale if custom.get("_WIDTH") is not None else np.zeros(len(points))
-    region = read(custom["_REGION"])[:, 0] if custom.get("_REGION") is not None else np.zeros(len(points))
-    # a strand is a chain of segments, each starting where the previous one ended
+    width = read(attributes["_WIDTH"])[:, 0] * scale if "_WIDTH" in attributes else np.zeros(len(points))
+    region = read(attributes["_REGION"])[:, 0] if "_REGION" in attributes else np.zeros(len(points))
     breaks = np.concatenate([[True], lines[1:, 0] != lines[:-1, 1]])
-    chain = np.cumsum(breaks) - 1
-    seg_per_chain = np.bincount(chain)
-    order = lines[breaks, 0]
-    index = np.empty(len(lines) + len(seg_per_chain), np.int64)
-    counts = seg_per_chain + 1
+    counts = np.bincount(np.cumsum(breaks) - 1) + 1
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    index[starts] = order
+    index = np.empty(int(counts.sum()), np.int64)
+    index[starts] = lines[breaks, 0]
     rest = np.ones(len(index), bool)
     rest[starts] = False
     index[rest] = lines[:, 1]
-    names = _target_names(mesh_def, len(prim.targets or []))
     targets = {}
-    for name, target in zip(names, prim.targets or []):
-        position = target.get("POSITION") if isinstance(target, dict) else getattr(target, "POSITION", None)
-        delta = np.zeros_like(points) if position is None else read(position).astype(np.float64) @ linear.T
+    for name, target in zip(_target_names(mesh_def, len(prim.get("targets", []))), prim.get("targets", [])):
+        delta = read(target["POSITION"]).astype(np.float64) @ linear.T if "POSITION" in target else np.zeros_like(points)
         targets[name] = delta[index]
-    strands = Strands(points[index], counts.astype(np.int64), width[index], np.rint(region[order]).astype(np.int64))
+    roots = index[starts]
+    strands = Strands(points[index], counts.astype(np.int64), width[index].astype(np.float64), np.rint(region[roots]).astype(np.int64))
     return strands, targets
 
 
-def _animation(gltf, node_index: int, names: list[str], read):
+def _animation(gltf: dict, node_index: int, names: list[str], read):
     from lifelike.io.gltf import MorphAnimation
 
-    for anim in gltf.animations or []:
-        for channel in anim.channels:
-            if channel.target.node == node_index and channel.target.path == "weights" and names:
-                sampler = anim.samplers[channel.sampler]
-                times = read(sampler.input)[:, 0].astype(np.float64)
-                weights = read(sampler.output).astype(np.float64).reshape(len(times), -1)
-                if weights.shape[1] != len(names):  # CUBICSPLINE keeps tangents beside each value
+    for anim in gltf.get("animations", []):
+        for channel in anim.get("channels", []):
+            target = channel.get("target", {})
+            if target.get("node") == node_index and target.get("path") == "weights" and names:
+                sampler = anim["samplers"][channel["sampler"]]
+                times = read(sampler["input"])[:, 0].astype(np.float64)
+                weights = read(sampler["output"]).astype(np.float64).reshape(len(times), -1)
+                if weights.shape[1] != len(names):  # CUBICSPLINE keeps in/out tangents beside each value
                     weights = weights.reshape(len(times), 3, len(names))[:, 1]
-                return MorphAnimation(times, weights, tuple(names), anim.name or "animation")
+                return MorphAnimation(times, weights, tuple(names), anim.get("name") or "animation")
     return None
 
 
-def _image_bytes(gltf, image, buffers) -> bytes:
-    if image.bufferView is not None:
-        view = gltf.bufferViews[image.bufferView]
-        start = view.byteOffset or 0
-        return bytes(buffers[view.buffer][start : start + view.byteLength])
-    return b""
+def _image_bytes(gltf: dict, image: dict, buffers: list[bytes]) -> bytes:
+    if image.get("bufferView") is None:
+        return b""
+    view = gltf["bufferViews"][image["bufferView"]]
+    start = view.get("byteOffset", 0)
+    return bytes(buffers[view.get("buffer", 0)][start : start + view["byteLength"]])

@@ -23,7 +23,7 @@ __all__ = ["write_obj", "texture_pixels"]
 
 logger = logging.getLogger(__name__)
 
-_CHUNK = 1 << 18  # rows formatted at a time: bounds the memory of the text buffers
+_CHUNK = 1 << 17  # rows formatted at a time: bounds the memory of the text buffers
 _SIGNIFICANT = 8  # digits kept for positions (rounded up to groups of 4): finer than float32
 
 
@@ -80,21 +80,17 @@ def write_obj(
     mtl = path.with_suffix(".mtl")
     atomic_write_text(mtl, _mtl_text(name, texture_name))
 
+    decimals = _decimals(vertices)
+    token = _vertex_tokens(len(vertices), uv is not None, normals is not None)
+    jobs = [lambda rows=rows: _lines(b"v", [_fixed(rows, decimals)]) for rows in _chunks(vertices)]
+    jobs += [lambda rows=rows: _lines(b"vt", [_fixed(rows, 8)]) for rows in _chunks(uv)]
+    jobs += [lambda rows=rows: _lines(b"vn", [_fixed(rows, 4)]) for rows in _chunks(normals)]
+    jobs.append(lambda: f"usemtl {name}\ns off\n".encode())
+    jobs += [lambda t=t: _rows(b"f", [token[t[:, 0]], token[t[:, 1]], token[t[:, 2]]]) for t in _chunks(triangles)]
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(f"# lifelike\nmtllib {mtl.name}\no {name}\n".encode())
-        decimals = _decimals(vertices)
-        for rows in _chunks(vertices):
-            fh.write(_lines(b"v", [_fixed(rows, decimals)]))
-        if uv is not None:
-            for rows in _chunks(uv):
-                fh.write(_lines(b"vt", [_fixed(rows, 8)]))
-        if normals is not None:
-            for rows in _chunks(normals):
-                fh.write(_lines(b"vn", [_fixed(rows, 4)]))
-        fh.write(f"usemtl {name}\ns off\n".encode())
-        token = _vertex_tokens(len(vertices), uv is not None, normals is not None)
-        for tri in _chunks(triangles):
-            fh.write(_lines(b"f", [token[tri[:, 0]], token[tri[:, 1]], token[tri[:, 2]]]))
+        for job in jobs:  # one chunk at a time: bounded memory
+            fh.write(job())
     logger.info("wrote %s: %d vertices, %d triangles", path, len(vertices), len(triangles))
     return path
 
@@ -169,9 +165,10 @@ def _mtl_text(name: str, texture_name: str | None) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _chunks(array: np.ndarray):
-    for start in range(0, len(array), _CHUNK):
-        yield array[start : start + _CHUNK]
+def _chunks(array: np.ndarray | None) -> list[np.ndarray]:
+    if array is None:
+        return []
+    return [array[start : start + _CHUNK] for start in range(0, len(array), _CHUNK)]
 
 
 def _decimals(values: np.ndarray) -> int:
@@ -223,15 +220,40 @@ def _fixed(values: np.ndarray, decimals: int) -> np.ndarray:
 
 
 def _vertex_tokens(n: int, has_uv: bool, has_normals: bool) -> np.ndarray:
-    """``(n, width)`` uint8 text of each vertex reference in a face: ``a``, ``a/a``, ``a//a`` or ``a/a/a``."""
-    index = _digits(np.arange(1, n + 1, dtype=np.int64))
-    slash = np.full((n, 1), ord("/"), np.uint8)
-    parts = [np.full((n, 1), ord(" "), np.uint8), index]
-    if has_uv or has_normals:
-        parts += [slash, index if has_uv else np.zeros((n, 0), np.uint8)]
-    if has_normals:
-        parts += [slash, index]
-    return np.concatenate(parts, axis=1)
+    """``(n, width)`` uint8 text of each vertex reference in a face: ``a``, ``a/a``, ``a//a`` or ``a/a/a``.
+
+    Right-aligned with spaces (OBJ separates by any whitespace), so the face lines need no
+    padding removal: the largest table of the file is written as it is.
+    """
+    n_digits = len(str(max(n, 1)))
+    parts = 1 + int(has_uv or has_normals) + int(has_normals)
+    width = 1 + parts * n_digits + (parts - 1) + (1 if has_normals and not has_uv else 0)
+    out = np.full((n, width), ord(" "), np.uint8)
+    index = np.arange(1, n + 1, dtype=np.int64)
+    low = 1
+    for d in range(1, n_digits + 1):  # indices with d digits form one contiguous run
+        high = min(n, 10**d - 1)
+        if high < low:
+            continue
+        run = slice(low - 1, high)
+        digits = _digits(index[run])[:, -d:]
+        slash = np.full((high - low + 1, 1), ord("/"), np.uint8)
+        token = [digits]
+        if has_uv or has_normals:
+            token += [slash, digits if has_uv else np.zeros((high - low + 1, 0), np.uint8)]
+        if has_normals:
+            token += [slash, digits]
+        token = np.concatenate(token, axis=1)
+        out[run, width - token.shape[1] :] = token
+        low = high + 1
+    return out
+
+
+def _rows(keyword: bytes, fields: list[np.ndarray]) -> bytes:
+    """Join ``keyword``, the fixed-width ``(n, w_i)`` fields and a newline per row (no padding to drop)."""
+    n = len(fields[0])
+    head = np.frombuffer(keyword, np.uint8)[None, :].repeat(n, axis=0)
+    return np.concatenate([head, *fields, np.full((n, 1), ord("\n"), np.uint8)], axis=1).tobytes()
 
 
 def _lines(keyword: bytes, fields: list[np.ndarray]) -> bytes:

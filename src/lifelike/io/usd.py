@@ -57,6 +57,7 @@ def write_usd(
     name: str = "character",
     hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
     sparse_tolerance: float = SPARSE_TOLERANCE,
+    sparse: bool = True,
 ) -> Path:
     """Write the character as USD: ``.usda`` (text) or ``.usdz`` (package with its textures).
 
@@ -89,6 +90,8 @@ def write_usd(
     hair_color : (3,) float
     sparse_tolerance : float
         Delta length (export units) below which a point counts as not moving.
+    sparse : bool
+        Allow sparse (``pointIndices``) blendshapes (False: always dense, for comparison).
 
     Returns
     -------
@@ -122,12 +125,12 @@ def write_usd(
         skin = _skin_material(stage, f"{looks}/skin", assets, displacement_scale, displacement_bias)
         face = _face(stage, f"/{root_name}/face", mesh, tf)
         _bind_material(face.GetPrim(), skin)
-        _bind(stage, face.GetPrim(), skeleton, blendshapes or {}, tf, sparse_tolerance, len(mesh.vertices))
+        _bind(stage, face.GetPrim(), skeleton, blendshapes or {}, tf, (sparse_tolerance, sparse), len(mesh.vertices))
         if strands is not None and strands.n_strands:
             hair = _hair(stage, f"/{root_name}/hair", strands, tf)
             _bind_material(hair.GetPrim(), _plain_material(stage, f"{looks}/hair", hair_color))
             ordered = {k: strand_blendshapes[k] for k in all_names if k in (strand_blendshapes or {})}
-            _bind(stage, hair.GetPrim(), skeleton, ordered, tf, sparse_tolerance, len(strands.points))
+            _bind(stage, hair.GetPrim(), skeleton, ordered, tf, (sparse_tolerance, sparse), len(strands.points))
         if animation is not None:
             stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
             codes = np.asarray(animation.times, np.float64) * TIME_CODES_PER_SECOND
@@ -242,7 +245,7 @@ def _hair(stage, prim_path: str, strands: Strands, tf):
     return curves
 
 
-def _bind(stage, prim, skeleton, deltas: dict, tf, tolerance: float, n: int) -> None:
+def _bind(stage, prim, skeleton, deltas: dict, tf, storage: tuple[float, bool], n: int) -> None:
     """SkelBindingAPI on ``prim``: the skeleton, one constant joint influence and the blendshapes."""
     from pxr import Gf, UsdSkel, Vt
 
@@ -253,6 +256,7 @@ def _bind(stage, prim, skeleton, deltas: dict, tf, tolerance: float, n: int) -> 
     binding.CreateGeomBindTransformAttr(Gf.Matrix4d(1.0))
     if not deltas:
         return
+    tolerance, sparse = storage
     targets, used = [], set()
     for key, delta in deltas.items():
         d = np.asarray(delta, np.float64)
@@ -265,7 +269,7 @@ def _bind(stage, prim, skeleton, deltas: dict, tf, tolerance: float, n: int) -> 
         used.add(prim_name)
         shape = UsdSkel.BlendShape.Define(stage, prim.GetPath().AppendChild(prim_name))
         moving = np.flatnonzero(np.linalg.norm(d, axis=1) > tolerance)
-        if len(moving) * 16 < n * 12:  # sparse: 12 bytes per offset + 4 per index
+        if sparse and len(moving) * 16 < n * 12:  # sparse: 12 bytes per offset + 4 per index
             shape.CreateOffsetsAttr(_vec3f(d[moving]))
             shape.CreatePointIndicesAttr(Vt.IntArray.FromNumpy(moving.astype(np.int32)))
         else:
