@@ -28,6 +28,7 @@ import os
 import re
 import shutil
 import socket
+import threading
 import time
 import unicodedata
 from contextlib import contextmanager
@@ -41,7 +42,7 @@ from lifelike.pipeline import ReconstructOptions
 
 __all__ = [
     "IMAGE_SUFFIXES", "LIST_SUFFIXES", "BACKENDS", "MANIFEST", "MANIFEST_SCHEMA", "EXIT_SOME_FAILED",
-    "BatchJob", "PhotoSummary", "BatchProgress", "BatchReport", "discover_inputs", "output_name",
+    "BatchJob", "Driver", "PhotoSummary", "BatchProgress", "BatchReport", "discover_inputs", "output_name",
     "plan_jobs", "file_sha256", "process_photo", "append_manifest", "read_manifest",
     "outputs_complete", "remove_stale_staging", "run_batch",
 ]
@@ -267,7 +268,63 @@ def _one_thread() -> Iterator[None]:
         cv2.setNumThreads(before)
 
 
-def process_photo(source: str, output: str, options: ReconstructOptions = ReconstructOptions()) -> PhotoSummary:
+@dataclass(frozen=True)
+class Driver:
+    """The process running a batch, as its workers can recognise it: host (+ boot time), pid, start."""
+
+    host: str
+    pid: int
+    started: float
+
+    @classmethod
+    def current(cls) -> "Driver":
+        import psutil
+
+        me = psutil.Process()
+        return cls(_host_key(), me.pid, round(me.create_time(), 2))
+
+    def alive(self) -> bool:
+        import psutil
+
+        try:
+            return abs(psutil.Process(self.pid).create_time() - self.started) < 0.05
+        except psutil.Error:
+            return False
+
+
+def _host_key() -> str:
+    import psutil
+
+    return f"{socket.gethostname()}/{int(psutil.boot_time())}"
+
+
+_WATCHED: set = set()
+
+
+def _exit_with(driver: Driver | None) -> None:
+    """A same-host worker exits once its driver is gone.
+
+    ``kill -9`` of the driver leaves loky (and local Dask/Ray) workers alive, and they would go
+    on with the photos already queued to them while a ``--resume`` redoes the same photos.
+    """
+    if driver is None or driver.pid == os.getpid() or driver.host != _host_key():
+        return
+    if not driver.alive():
+        os._exit(70)
+    if driver in _WATCHED:
+        return
+    _WATCHED.add(driver)
+
+    def watch():
+        while driver.alive():
+            time.sleep(0.25)
+        os._exit(70)  # staging folders it leaves are removed by the next run
+
+    threading.Thread(target=watch, name="lifelike-batch-driver-watch", daemon=True).start()
+
+
+def process_photo(source: str, output: str, options: ReconstructOptions = ReconstructOptions(),
+                  driver: Driver | None = None) -> PhotoSummary:
     """Reconstruct one photo into ``output`` (as ``lifelike reconstruct --force`` would).
 
     Pure apart from the output folder it writes atomically: safe to run on any worker, twice.
@@ -279,6 +336,8 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
     output : str
         Its output folder, ``OUTDIR/<name>``; replaced if present.
     options : ReconstructOptions
+    driver : Driver, optional
+        The batch's driver; a worker on its host exits when it dies (so a killed batch stops).
 
     Returns
     -------
@@ -289,6 +348,7 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
     from lifelike.outputs import write_outputs
     from lifelike.pipeline import reconstruct
 
+    _exit_with(driver)
     start = time.perf_counter()
     out = Path(output)
     common = dict(input=str(source), name=out.name, worker=f"{socket.gethostname()}:{os.getpid()}")
@@ -435,7 +495,7 @@ def _backend(backend: str, workers: int | None, address: str | None) -> Iterator
                 client = Client(address, timeout="30s")
             else:
                 cluster = LocalCluster(n_workers=workers or _cpu_count(), threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.WARNING)
+                                       dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
         except OSError as exc:
             raise LifelikeError(f"cannot reach the Dask scheduler at {address}: {exc}; check the address "
@@ -451,10 +511,20 @@ def _backend(backend: str, workers: int | None, address: str | None) -> Iterator
     elif backend == "ray":
         try:
             import ray
-            from ray.util.joblib import register_ray
+            from joblib import register_parallel_backend
+            from ray.util.joblib.ray_backend import RayBackend
         except ImportError:
             raise MissingDependencyError("the ray back-end needs its extra: pip install 'lifelike[ray]'") from None
-        register_ray()
+
+        class _StreamingRayBackend(RayBackend):
+            # joblib refuses generators for multiprocessing-style pools (the stdlib pool can
+            # deadlock); Ray's actor pool streams results fine, and the driver must record each
+            # photo as it finishes, not all at the end.
+            supports_return_generator = True
+
+        register_parallel_backend("lifelike-ray", _StreamingRayBackend)
+        pool_log = logging.getLogger("ray.util.multiprocessing.pool")  # warns about joblib's 'context'
+        pool_level = pool_log.level
         try:
             if address:
                 ray.init(address=address, log_to_driver=False, configure_logging=False)
@@ -466,9 +536,11 @@ def _backend(backend: str, workers: int | None, address: str | None) -> Iterator
                                 "(HOST:6379, or ray://HOST:10001) and that `ray start --head` is running") from None
         try:
             n = workers or int(ray.cluster_resources().get("CPU", 1))
-            with parallel_config(backend="ray", n_jobs=n):
+            pool_log.setLevel(logging.ERROR)
+            with parallel_config(backend="lifelike-ray", n_jobs=n):
                 yield n
         finally:
+            pool_log.setLevel(pool_level)
             ray.shutdown()
     else:
         raise UsageError(f"unknown back-end {backend!r}; choose one of {', '.join(BACKENDS)}")
@@ -581,7 +653,8 @@ def run_batch(
             if todo:
                 with _backend(backend, workers, address) as n:
                     ready = time.perf_counter()
-                    tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options) for job in todo)
+                    driver = Driver.current()
+                    tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options, driver) for job in todo)
                     for summary in Parallel(return_as="generator_unordered", batch_size=1)(tasks):
                         append_manifest(manifest, summary.record())
                         summaries.append(summary)
