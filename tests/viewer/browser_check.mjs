@@ -1,12 +1,12 @@
 // Drive the lifelike viewer in Debian's headless chromium (playwright-core) and report what it saw.
-// Usage: node browser_check.mjs VIEWER_URL ARTEFACT_DIR [MISSING_THREE_URL] [TARGET]
+// Usage: node browser_check.mjs VIEWER_URL ARTEFACT_DIR [MISSING_THREE_URL] [TARGET] [REPORT_HTML]
 // Prints one JSON object on stdout; screenshots go to ARTEFACT_DIR (the Python test compares them).
 import { mkdtemp, rm } from 'node:fs/promises';
 import os from 'node:os';
 import path from 'node:path';
 import { chromium } from 'playwright-core';
 
-const [url, artefacts, missingUrl, target = 'smile'] = process.argv.slice(2);
+const [url, artefacts, missingUrl, target = 'smile', reportPath] = process.argv.slice(2);
 const executablePath = process.env.CHROMIUM || '/usr/bin/chromium';
 const args = ['--no-sandbox', '--disable-gpu', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
   '--disable-background-networking', '--disable-component-update', '--disable-sync', '--no-first-run',
@@ -48,6 +48,10 @@ try {
     report.rowsHidden = await page.evaluate(() => Object.fromEntries(['row-hair', 'row-coarse', 'section-presets']
       .map((id) => [id, document.getElementById(id).hidden])));
     await shot(page, 'neutral');
+    if (!report.sliders.includes(target)) {  // a rig without that target: look only
+      await page.screenshot({ path: path.join(artefacts, 'page.png') });
+      throw new Error(`no slider named ${target}`);
+    }
     const hair0 = await page.evaluate(() => lifelike.hairPositions());
     // move the slider as a person does: the range input's value, then its input event (playwright's fill)
     await page.locator(`#targets input[data-target="${target}"]`).fill('1');
@@ -56,9 +60,11 @@ try {
     report.weights = await page.evaluate(() => lifelike.weights());
     report.hairBefore = hair0;
     report.hairAfter = hair1;
-    await page.locator('#toggle-hair').uncheck();
-    await shot(page, 'slider_nohair');
-    await page.locator('#toggle-hair').check();
+    if (!report.rowsHidden['row-hair']) {
+      await page.locator('#toggle-hair').uncheck();
+      await shot(page, 'slider_nohair');
+      await page.locator('#toggle-hair').check();
+    }
     if (!report.rowsHidden['row-coarse']) {
       await page.locator('#toggle-coarse').check();
       await shot(page, 'coarse');
@@ -96,6 +102,18 @@ try {
     };
     await other.screenshot({ path: path.join(artefacts, 'missing_three.png') });
     report.errors.length = errorsBefore;
+  }
+  if (reportPath) {
+    // report.html from disk with every request off the machine blocked: it must be whole offline
+    const page = await context.newPage();
+    await page.route((u) => !u.href.startsWith('file:') && !u.href.startsWith('data:'), (route) => {
+      report.reportRequests = (report.reportRequests || []).concat(route.request().url());
+      return route.abort();
+    });
+    await page.goto('file://' + reportPath);
+    report.reportImages = await page.$$eval('img', (els) => els.map((e) => ({ complete: e.complete, width: e.naturalWidth, alt: e.alt })));
+    await page.screenshot({ path: path.join(artefacts, 'report.png'), fullPage: true });
+    await page.close();
   }
 } catch (error) {
   report.exception = String(error && error.stack ? error.stack : error);

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from lifelike.viewer.report import write_report
 from lifelike.viewer.server import ViewerServer
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,13 +56,26 @@ def _changed(a, b) -> float:
     return float(np.mean(np.abs(_pixels(a) - _pixels(b)).max(axis=2) > 8))
 
 
+def _report_for(outdir: Path) -> Path:
+    """A report.html beside the GLB: pictures made here, an expressions contact sheet, partial stages."""
+    grid = np.mgrid[0:240, 0:320]
+    tiles = [np.stack([(grid[1] * k) % 256, grid[0], np.full_like(grid[0], 40 * k)], axis=-1) for k in range(1, 5)]
+    Image.fromarray(np.concatenate(tiles, axis=1).astype(np.uint8)).save(outdir / "expressions.png")
+    Image.fromarray(tiles[0].astype(np.uint8)).save(outdir / "landmarks.png")
+    result = {"input": {"width": 320, "height": 240}, "mesh": {"vertices": 3721},
+              "detail": {"nW": 3, "E_tot_coarse": 0.3, "E_tot": 0.29, "E_wri_coarse": 0.2, "E_wri": 0.18},
+              "seconds": {"load": 0.1, "detail": 1.5}}
+    return write_report(outdir, result, {"landmarks": Path("landmarks.png")})
+
+
 @pytest.fixture(scope="module")
 def browser_report(character, tmp_path_factory):
     _need_browser()
     empty = tmp_path_factory.mktemp("no_three")
+    page = _report_for(character.path.parent)
     with ViewerServer(character.path.parent, port=0) as server, \
             ViewerServer(character.path.parent, port=0, three_dir=empty) as without_three:
-        return _run(server.url, ARTEFACTS, without_three.url, "smile")
+        return _run(server.url, ARTEFACTS, without_three.url, "smile", str(page))
 
 
 def test_page_loads_the_glb_without_console_errors(browser_report):
@@ -118,3 +132,45 @@ def test_without_three_the_page_says_what_to_run(browser_report):
 def test_screenshot_is_kept_as_artefact(browser_report):
     page = ARTEFACTS / "page.png"
     assert page.is_file() and Image.open(page).size == (1100, 760)
+
+
+def test_report_opens_offline_with_every_picture(browser_report):
+    images = browser_report["reportImages"]
+    assert [i["alt"] for i in images] == ["landmarks", "expressions contact sheet"]
+    assert all(i["complete"] and i["width"] > 0 for i in images), images
+    assert browser_report.get("reportRequests") is None  # nothing fetched from anywhere
+
+
+@pytest.mark.slow
+def test_real_reconstruction_with_its_rig(tmp_path):
+    """A real photo through `reconstruct` (and, until the pipeline writes targets itself, its rig
+    from the default template), viewed in the browser: the rig's names as sliders, all 7 presets."""
+    from shared_data import PHOTOS, shared
+
+    from lifelike.io.gltf import GltfTexture, read_glb, write_glb
+    from lifelike.io.units import export_transform
+    from lifelike.outputs import write_outputs
+    from lifelike.pictures import to_uint8
+    from lifelike.pipeline import ReconstructOptions, reconstruct
+
+    photo = shared(PHOTOS / "071.jpg")
+    _need_browser()
+    out = tmp_path / "out"
+    character = reconstruct(photo, ReconstructOptions(stride=3))
+    write_outputs(character, out)
+    scene = read_glb(out / "character.glb")
+    if not scene.morph_targets:
+        from lifelike.rig.templates import default_template
+        from lifelike.rig.transfer import transfer_expressions
+
+        rig = transfer_expressions(default_template("all"), character.mesh, character.landmarks)
+        write_glb(out / "character.glb", character.mesh, transform=export_transform(character.landmarks),
+                  base_color=GltfTexture(image=to_uint8(character.photo.pixels), name="photo"),
+                  morph_targets={n: rig.deltas[k].astype(np.float64) for k, n in enumerate(rig.names)})
+        scene = read_glb(out / "character.glb")
+    with ViewerServer(out, port=0) as server:
+        report = _run(server.url, ARTEFACTS / "real", "", "smile")
+    assert report["state"] == "ready" and report["errors"] == [] and report["failedRequests"] == []
+    assert report["sliders"] == list(scene.morph_targets)
+    assert report["presets"] == ["neutral", "surprise", "kiss", "pain", "angry", "sing", "smile", "sad"]
+    assert _changed(report["shots"]["neutral"], report["shots"]["slider"]) > 0.002

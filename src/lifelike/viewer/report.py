@@ -87,9 +87,11 @@ def report_html(outdir: os.PathLike | str, result: dict, pictures: dict[str, Pat
               "<h2>Seconds per stage</h2>", _seconds(result.get("seconds") or {})]
     if _resolve(outdir, sheet).is_file():
         parts += ["<h2>Expressions</h2><div class='sheet'>", _img(outdir, sheet, "expressions contact sheet"), "</div>"]
-    parts += ["<h2>Everything in result.json</h2>", f"<pre>{html.escape(json.dumps(_shorten(result), indent=1))}</pre>",
-              f"<p>lifelike {html.escape(str(result.get('lifelike_version', '')))}, schema "
-              f"{html.escape(str(result.get('schema', '')))}</p></body></html>"]
+    parts += ["<h2>Everything in result.json</h2>", f"<pre>{html.escape(json.dumps(_shorten(result), indent=1))}</pre>"]
+    if result.get("lifelike_version") or result.get("schema"):
+        parts.append(f"<p>lifelike {html.escape(str(result.get('lifelike_version', '?')))}, result schema "
+                     f"{html.escape(str(result.get('schema', '?')))}</p>")
+    parts.append("</body></html>")
     return "\n".join(parts)
 
 
@@ -188,7 +190,7 @@ def _table5(result: dict) -> str:
         ("Hairs up. (densified)", _hairs(hair, "up")),
         ("Hairs lo. (densified)", _hairs(hair, "low")),
         ("Blendshapes", _cell(rig, "n_blendshapes", "blendshapes", "count")),
-        ("Time (s), detail", _cell(detail, "seconds") if detail is not None else _NOT_RUN),
+        ("Time (s), detail", _cell({**(result.get("seconds") or {}), **detail}, "seconds", "detail") if detail is not None else _NOT_RUN),
     ]
     body = "".join(f"<tr><td>{name}</td><td>{value}</td></tr>" for name, value in rows)
     return f"<table><tr><th>quantity</th><th>this photo</th></tr>{body}</table>"

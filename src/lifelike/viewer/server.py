@@ -242,7 +242,7 @@ class _Handler(BaseHTTPRequestHandler):
 
 class _Server(ThreadingHTTPServer):
     daemon_threads = True
-    allow_reuse_address = False
+    allow_reuse_address = True  # restart on the same port at once (a live listener still refuses)
 
     def __init__(self, address, outdir: Path, three_dir: Path | None):
         self.outdir = outdir

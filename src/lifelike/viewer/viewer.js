@@ -57,7 +57,7 @@ class HairRibbons {
     const geometry = lines.geometry;
     const position = geometry.getAttribute('position');
     this.count = position.count;
-    this.base = Float32Array.from(position.array.length === position.count * 3 ? position.array : readVec3(position));
+    this.base = position.array.length === position.count * 3 ? position.array : readVec3(position);
     this.current = Float32Array.from(this.base);
     const widthAttr = geometry.getAttribute('_width');
     const widths = widthAttr ? Float32Array.from({ length: this.count }, (_, i) => widthAttr.getX(i)) : new Float32Array(this.count).fill(0);
@@ -107,13 +107,25 @@ class HairRibbons {
     this.mesh.matrix.copy(lines.matrix);
     lines.parent.add(this.mesh);
     lines.visible = false;
-    // morph deltas by name (GLTFLoader keeps glTF's relative targets)
+    // Morph deltas by name (GLTFLoader keeps glTF's relative targets, densified). Most targets move
+    // few strands (a brow target does not move the beard), so keep only the moving points: memory
+    // and update time then grow with what moves, not with targets x points.
     this.deltas = new Map();
     const dict = lines.morphTargetDictionary || {};
     const morphs = geometry.morphAttributes.position || [];
     for (const [name, k] of Object.entries(dict)) {
-      if (morphs[k]) this.deltas.set(name, Float32Array.from(morphs[k].array.length === this.count * 3 ? morphs[k].array : readVec3(morphs[k])));
+      if (!morphs[k]) continue;
+      const dense = morphs[k].array.length === this.count * 3 ? morphs[k].array : readVec3(morphs[k]);
+      const moving = [];
+      for (let i = 0; i < this.count; i++) {
+        if (dense[3 * i] !== 0 || dense[3 * i + 1] !== 0 || dense[3 * i + 2] !== 0) moving.push(i);
+      }
+      const index = Uint32Array.from(moving);
+      const values = new Float32Array(3 * index.length);
+      index.forEach((p, j) => values.set(dense.subarray(3 * p, 3 * p + 3), 3 * j));
+      this.deltas.set(name, { index, values });
     }
+    geometry.morphAttributes = {};  // the hidden LineSegments is never drawn: let the dense copies go
     this.update(new Map());
   }
 
@@ -121,10 +133,13 @@ class HairRibbons {
     // Eq. (4.7) on the strands: p(a) = p(0) + sum_k a_k d_k, with the deltas of Eq. (5.1).
     const cur = this.current;
     cur.set(this.base);
-    for (const [name, delta] of this.deltas) {
+    for (const [name, { index, values }] of this.deltas) {
       const w = weights.get(name) || 0;
       if (w === 0) continue;
-      for (let i = 0; i < cur.length; i++) cur[i] += w * delta[i];
+      for (let j = 0; j < index.length; j++) {
+        const o = 3 * index[j];
+        cur[o] += w * values[3 * j]; cur[o + 1] += w * values[3 * j + 1]; cur[o + 2] += w * values[3 * j + 2];
+      }
     }
     const pos = this.positionAttr.array, oth = this.otherAttr.array;
     for (let v = 0; v < this.own.length; v++) {
@@ -161,7 +176,7 @@ export async function start(config) {
   scene.background = new THREE.Color(0x1d1f22);
   const camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
   const controls = new OrbitControls(camera, renderer.domElement);
-  scene.add(new THREE.HemisphereLight(0xdde4ff, 0x332a22, 0.35));
+  scene.add(new THREE.HemisphereLight(0xdde4ff, 0x332a22, 0.6));
   const light = new THREE.DirectionalLight(0xffffff, 2.8);
   scene.add(light, light.target);
 
@@ -241,7 +256,8 @@ export async function start(config) {
   }
 
   // camera framing: the face looks toward +Z in export space
-  const box = new THREE.Box3().setFromObject(face);
+  // the rest shape only: three's bounds of a morphed geometry hold every target's extent
+  const box = new THREE.Box3().setFromBufferAttribute(face.geometry.getAttribute('position')).applyMatrix4(face.matrixWorld);
   const centre = box.getCenter(new THREE.Vector3());
   const extent = box.getSize(new THREE.Vector3());
   const tanHalf = Math.tan(THREE.MathUtils.degToRad(camera.fov / 2));
