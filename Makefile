@@ -21,6 +21,12 @@ $(VENV)/.installed: pyproject.toml
 
 venv: $(VENV)/.installed
 
+# What only the tests need: the fuzzer, the Dask back-end, Blender as a Python module (bpy).
+$(VENV)/.test-extras: $(VENV)/.installed
+	$(PIP) install --quiet -e '.[dev,fuzz,dask,blender]'
+	$(PIP) install --quiet --no-deps $(ANNY)
+	touch $@
+
 # three.js (viewer), gltf-validator and playwright-core (tests), pinned in package.json / package-lock.json.
 node_modules/.installed: package.json package-lock.json
 	@command -v npm >/dev/null || { echo "error: npm not found; install Node.js 20 ('apt-get install nodejs npm')" >&2; exit 2; }
@@ -32,7 +38,7 @@ js: node_modules/.installed
 demo: venv js
 	$(VENV)/bin/lifelike demo $(if $(PHOTO),--photo "$(PHOTO)") -o $(OUT) --force
 
-test: venv js
+test: $(VENV)/.test-extras js
 	$(PY) -m pytest -q
 
 bench: venv js
