@@ -67,13 +67,15 @@ def hair(rng: np.random.Generator, n: int, span: float) -> Strands:
     return Strands(points, counts.astype(np.int64), widths, rng.integers(0, 4, n))
 
 
-def timed(fn, repeats: int) -> float:
-    runs = []
+def timed(fn, repeats: int) -> tuple[float, float]:
+    """Median wall-clock and CPU seconds of ``fn`` (CPU time is what the code costs on a shared machine)."""
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn()
-        runs.append(time.perf_counter() - start)
-    return median(runs)
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return median(wall), median(cpu)
 
 
 def main(argv=None) -> int:
@@ -87,6 +89,8 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.grid, args.repeats = 300, 1
+    from pxr import Usd  # noqa: F401  (imported before timing: usd-core's start-up is not a write)
+
     rng = np.random.default_rng(0)
     folder = Path(tempfile.mkdtemp(prefix="lifelike-export-bench-"))
     tf = ExportTransform(scale=0.063 / (0.3 * args.grid), origin=np.array([args.grid / 2, args.grid / 2, 0.0]))
@@ -104,14 +108,15 @@ def main(argv=None) -> int:
     }
     big_rows, big_records = [], []
     for label, (path, write) in writers.items():
-        seconds = timed(lambda: write(path), args.repeats)
+        seconds, cpu = timed(lambda: write(path), args.repeats)
         size = path.stat().st_size
-        big_rows.append([label, big.n_vertices, big.n_triangles, seconds, size / 2**20])
-        big_records.append({"format": label, "vertices": big.n_vertices, "triangles": big.n_triangles, "seconds": seconds, "bytes": size})
-    read_seconds = timed(lambda: read_obj(folder / "big.obj"), args.repeats)
-    big_rows.append(["read OBJ back (meshfile.read_obj)", big.n_vertices, big.n_triangles, read_seconds, (folder / "big.obj").stat().st_size / 2**20])
-    big_records.append({"format": "read OBJ", "seconds": read_seconds})
-    print_table(f"{args.grid} x {args.grid} grid: write seconds (median of {args.repeats}) and size", ["format", "vertices", "triangles", "seconds", "MiB"], big_rows)
+        big_rows.append([label, big.n_vertices, big.n_triangles, seconds, cpu, size / 2**20])
+        big_records.append({"format": label, "vertices": big.n_vertices, "triangles": big.n_triangles, "seconds": seconds, "cpu_seconds": cpu, "bytes": size})
+    seconds, cpu = timed(lambda: read_obj(folder / "big.obj"), args.repeats)
+    big_rows.append(["read OBJ back (meshfile.read_obj)", big.n_vertices, big.n_triangles, seconds, cpu, (folder / "big.obj").stat().st_size / 2**20])
+    big_records.append({"format": "read OBJ", "seconds": seconds, "cpu_seconds": cpu})
+    columns = ["format", "vertices", "triangles", "seconds", "CPU s", "MiB"]
+    print_table(f"{args.grid} x {args.grid} grid: write seconds (median of {args.repeats}) and size", columns, big_rows)
 
     face = grid(args.rig_side)
     deltas = expression_deltas(face, args.targets, rng)
@@ -131,17 +136,17 @@ def main(argv=None) -> int:
         "OBJ, one per expression": (folder / "rig_shape_00.obj", lambda p: [write_obj(folder / f"rig_{k}.obj", Mesh(face.vertices + d, face.triangles, None, face.uv), transform=tf) for k, d in deltas.items()]),
     }
     for label, (path, write) in rig_writers.items():
-        seconds = timed(lambda: write(path), args.repeats)
+        seconds, cpu = timed(lambda: write(path), args.repeats)
         size = path.stat().st_size if "per expression" not in label else sum(p.stat().st_size for p in folder.glob("rig_shape_*.obj"))
-        rig_rows.append([label, face.n_vertices, len(deltas), seconds, size / 2**20])
-        rig_records.append({"format": label, "vertices": face.n_vertices, "targets": len(deltas), "seconds": seconds, "bytes": size})
-    read_rig = timed(lambda: read_glb(folder / "rig.glb"), args.repeats)
-    rig_rows.append(["read GLB back (read_glb)", face.n_vertices, len(deltas), read_rig, (folder / "rig.glb").stat().st_size / 2**20])
-    rig_records.append({"format": "read GLB", "seconds": read_rig})
+        rig_rows.append([label, face.n_vertices, len(deltas), seconds, cpu, size / 2**20])
+        rig_records.append({"format": label, "vertices": face.n_vertices, "targets": len(deltas), "seconds": seconds, "cpu_seconds": cpu, "bytes": size})
+    seconds, cpu = timed(lambda: read_glb(folder / "rig.glb"), args.repeats)
+    rig_rows.append(["read GLB back (read_glb)", face.n_vertices, len(deltas), seconds, cpu, (folder / "rig.glb").stat().st_size / 2**20])
+    rig_records.append({"format": "read GLB", "seconds": seconds, "cpu_seconds": cpu})
     print_table(
         f"{face.n_vertices}-vertex rig, {len(deltas)} blendshapes (each moves {100 * moving:.1f} % of the vertices on average) "
         f"+ {strands.n_strands} strands with their targets: write seconds and size",
-        ["format", "vertices", "targets", "seconds", "MiB"],
+        ["format", "vertices", "targets", "seconds", "CPU s", "MiB"],
         rig_rows,
     )
     sizes = {r["format"]: r["bytes"] for r in rig_records if "bytes" in r}

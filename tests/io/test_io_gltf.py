@@ -144,3 +144,19 @@ def test_bad_inputs_are_rejected(make_grid):
         glb_bytes(mesh, morph_targets={"a": np.zeros((16, 3))}, animation=MorphAnimation(np.array([0.0]), np.zeros((1, 1)), ("b",)))
     with pytest.raises(ValueError, match="strictly increasing"):
         MorphAnimation(np.array([0.0, 0.0]), np.zeros((2, 1)), ("a",))
+
+
+def test_missing_or_broken_normals_are_replaced(tmp_path, make_grid):
+    mesh = make_grid(10, 12)
+    normals = mesh.normals.copy()
+    normals[:5] = 0.0
+    normals[5:8] = np.nan
+    for candidate in (normals, None):
+        broken = type(mesh)(mesh.vertices, mesh.triangles, candidate, mesh.uv)
+        path = write_glb(tmp_path / "n.glb", broken)
+        assert validate_gltf(path)["issues"]["numErrors"] == 0
+        back = read_glb(path).mesh.normals
+        assert np.allclose(np.linalg.norm(back, axis=1), 1.0, atol=1e-6)
+        assert np.all(back[:, 2] < 0)  # the surface faces the camera (-z in image space) everywhere
+        if candidate is not None:
+            assert np.allclose(back[20:], mesh.normals[20:], atol=1e-6)  # good normals kept

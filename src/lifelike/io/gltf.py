@@ -365,16 +365,18 @@ def glb_bytes(
 
 
 def _export_normals(mesh: Mesh, positions: np.ndarray, triangles: np.ndarray, tf) -> np.ndarray:
-    geometric = vertex_normals(positions, triangles)
+    """Unit normals in export space: the mesh's own, geometric ones where missing or not unit."""
     if mesh.normals is None:
-        normals = geometric
+        normals = vertex_normals(positions, triangles)
     else:
         given = np.asarray(mesh.normals, np.float64)
         normals = given if tf is None else tf.apply_vectors(given)
-        length = np.linalg.norm(normals, axis=1)
+        length = np.sqrt(np.einsum("ij,ij->i", normals, normals))
         bad = ~(np.abs(length - 1.0) < 1e-3)
-        normals = np.where(bad[:, None], geometric, normals / np.where(bad, 1.0, length)[:, None])
-    unused = np.linalg.norm(normals, axis=1) < 0.5  # vertices in no triangle: any unit vector
+        normals = normals / np.where(bad, 1.0, length)[:, None]
+        if bad.any():  # the validator rejects non-unit normals: use the surface's there
+            normals[bad] = vertex_normals(positions, triangles)[bad]
+    unused = np.einsum("ij,ij->i", normals, normals) < 0.25  # vertices in no triangle: any unit vector
     normals[unused] = (0.0, 0.0, 1.0)
     return normals
 
