@@ -10,6 +10,7 @@ import trimesh
 from gltf_validator import issues, validate_gltf
 
 from lifelike.io.gltf import GltfTexture, MorphAnimation, glb_bytes, read_glb, vertex_tangents, write_glb
+from lifelike.types import Mesh
 
 N_TARGETS = 60
 
@@ -160,3 +161,21 @@ def test_missing_or_broken_normals_are_replaced(tmp_path, make_grid):
         assert np.all(back[:, 2] < 0)  # the surface faces the camera (-z in image space) everywhere
         if candidate is not None:
             assert np.allclose(back[20:], mesh.normals[20:], atol=1e-6)  # good normals kept
+
+
+def test_ict_facekit_as_a_template_round_trips(tmp_path, ict_model):
+    """A real rig (ICT-FaceKit, 57 dense-ish shapes on 26719 vertices) through GLB and back."""
+    model = ict_model
+    names = list(model.expression_names)
+    mesh = Mesh(model.neutral, model.triangles)
+    deltas = {n: np.asarray(d, np.float64) for n, d in zip(names, model.expression_deltas)}
+    path = write_glb(tmp_path / "ict.glb", mesh, morph_targets=deltas)
+    report = validate_gltf(path)
+    assert report["issues"]["numErrors"] == 0
+    scene = read_glb(path, require_targets=True)
+    assert list(scene.morph_targets) == names
+    worst = max(np.abs(scene.morph_targets[n] - deltas[n]).max() for n in names)
+    assert worst < 1e-5 * np.abs(mesh.vertices).max()
+    gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
+    sparse = sum(gltf.accessors[t["POSITION"]].sparse is not None for t in gltf.meshes[0].primitives[0].targets)
+    assert sparse > len(names) // 2  # most ICT shapes move a small part of the head

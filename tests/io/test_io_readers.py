@@ -134,3 +134,12 @@ def test_gltf_with_missing_buffer_file(tmp_path):
         read_mesh(tmp_path / "a.gltf")
     (tmp_path / "a.bin").write_bytes(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32).tobytes())
     assert read_mesh(tmp_path / "a.gltf").triangles.tolist() == [[0, 1, 2]]
+
+
+def test_compressed_gltf_is_refused_with_the_fix(tmp_path):
+    (tmp_path / "d.gltf").write_text('{"asset":{"version":"2.0"},"extensionsRequired":["KHR_draco_mesh_compression"]}')
+    with pytest.raises(MeshInputError, match="re-export without mesh compression"):
+        read_mesh(tmp_path / "d.gltf")
+    (tmp_path / "v1.gltf").write_text('{"asset":{"version":"1.0"}}')
+    with pytest.raises(MeshInputError, match="not a glTF 2.0"):
+        read_mesh(tmp_path / "v1.gltf")

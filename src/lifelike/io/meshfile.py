@@ -444,6 +444,7 @@ class _PlyAscii:
 # The reader works on the parsed JSON itself (plain dicts): decoding it into pygltflib's dataclasses
 # costs a second for a 60-target rig, and a malformed file then fails in less predictable ways.
 _COMPONENTS = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_UNSUPPORTED = ("KHR_draco_mesh_compression", "EXT_meshopt_compression", "KHR_meshopt_compression")
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
 
 
@@ -525,6 +526,9 @@ def _load_gltf(path: Path, data: bytes) -> tuple[dict, bytes | None]:
 def _json_object(value, path: Path) -> dict:
     if not isinstance(value, dict) or not str(value.get("asset", {}).get("version", "")).startswith("2"):
         raise MeshInputError(f"{path}: not a glTF 2.0 document (asset.version missing or not 2.x)")
+    required = [e for e in value.get("extensionsRequired", []) if e in _UNSUPPORTED]
+    if required:
+        raise MeshInputError(f"{path}: uses {required[0]} compression, which lifelike does not decode; re-export without mesh compression")
     return value
 
 
