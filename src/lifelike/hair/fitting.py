@@ -174,11 +174,11 @@ def fit_strands(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, el
     r0 = 0.5 * (perp.max(axis=1) - perp.min(axis=1))
     rmax = 0.5 * arc if max_radius is None else np.full(s, max_radius)
 
-    if correspondence == "index":
-        turn = coil_turn_estimate(observed)
-        theta_starts = np.stack([turn, -turn], axis=1)
-    else:
-        theta_starts = np.tile([0.05, -0.05, 0.4, -0.4], (s, 1))
+    turn = coil_turn_estimate(observed if correspondence == "index" else resample_arclength(observed, segments + 1))
+    theta_starts = np.stack([turn, -turn], axis=1)
+    if correspondence == "arclength":
+        # Equal arc length only approximates equal model steps: also start from a straight hair.
+        theta_starts = np.concatenate([theta_starts, np.full((s, 1), 0.02)], axis=1)
     starts = theta_starts.shape[1]
     rep = lambda a: np.repeat(a, starts, axis=0)  # noqa: E731
     r_roots, r_normals, r_elev, r_obs = rep(roots), rep(normals), rep(elev), rep(observed)

@@ -132,10 +132,40 @@ def _hsv(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return hsv[..., 2], hsv[..., 1]
 
 
+def _ridge(m: np.ndarray, o: np.ndarray, ratio: float, lobe_ratio: float, reach: int,
+           tip_ratio: float, tip_reach: int) -> np.ndarray:
+    """Non-maximum suppression across the hair direction, the side-lobe and the tip tests.
+
+    A pixel is kept when ``M`` there is at least ``ratio`` times ``M`` one pixel to either side
+    across its orientation, at least ``lobe_ratio`` times ``M`` up to ``reach`` pixels across (the
+    bank's side lobes make weaker ridges beside every hair), and at least ``tip_ratio`` times the
+    ``M`` up to ``tip_reach`` pixels along it on one side (the bank's answer runs on past a tip,
+    halving at the tip itself and fading beyond).
+    """
+    h, w = m.shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    cx, cy = np.cos(o).astype(np.float32), np.sin(o).astype(np.float32)
+    keep = np.ones((h, w), bool)
+
+    def at(dx, dy):
+        return cv2.remap(m, xx + dx, yy + dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+    for d in range(1, reach + 1):
+        for sgn in (1.0, -1.0):
+            keep &= m >= (ratio if d == 1 else lobe_ratio) * at(-sgn * d * cy, sgn * d * cx)
+    for sgn in (1.0, -1.0):
+        ahead = np.zeros_like(m)
+        for d in range(2, tip_reach + 1):
+            np.maximum(ahead, at(sgn * d * cx, sgn * d * cy), out=ahead)
+        keep &= m >= tip_ratio * ahead
+    return keep
+
+
 def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, threshold: float = 0.015,
                      reference: np.ndarray | None = None, threshold_factor: float = 2.5,
                      wavelengths=WAVELENGTHS, orientations: int = 18,
-                     reference_face_px: float = 700.0, ridge_ratio: float = 0.6,
+                     reference_face_px: float = 700.0, ridge_ratio: float = 0.9, lobe_ratio: float = 0.5,
+                     tip_ratio: float = 0.55, polarity: str = "auto",
                      workers: int = 1) -> OrientationMaps:
     """Compute ``M``, ``O`` and ``H`` (Eqs. 3.1-3.4) over a region of a photo.
 
@@ -161,8 +191,18 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     reference_face_px : float
         Face size at which the thesis's wavelengths apply unchanged.
     ridge_ratio : float
-        A hair pixel's ``M`` is at least this fraction of the largest ``M`` within
-        ``max(wavelengths) / 2`` pixels (drops the bank's side-lobe answers beside each hair).
+        A hair pixel's ``M`` is at least this fraction of ``M`` one pixel to either side across
+        its orientation (non-maximum suppression: H is the hairs' centre lines, not the bank's
+        blur of them; below 1 keeps lines two pixels wide where the peak falls between pixels).
+    lobe_ratio : float
+        Ridges weaker than this fraction of ``M`` within ``0.75 max(wavelengths)`` pixels across
+        them are the bank's side lobes beside a hair, not hairs.
+    tip_ratio : float
+        Pixels whose ``M`` is below this fraction of ``M`` up to ``1.5 max(wavelengths)`` pixels
+        ahead along the hair are past a tip.
+    polarity : {"auto", "dark", "light"}
+        Keep hairs darker or lighter than their surroundings (the V response's sign at the
+        strongest kernel); "auto" takes the polarity with the larger total ``M``.
     workers : int
         FFT threads.
 
@@ -202,6 +242,8 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     signal[: hb + 2 * pad, : wb + 2 * pad] = padded[..., 0] + 1j * padded[..., 1]
     spectrum = scipy.fft.fft2(signal, workers=workers)
     per_theta = np.zeros((orientations, hb, wb), np.float32)
+    best = np.zeros((hb, wb), np.float32)
+    dark = np.zeros((hb, wb), bool)  # the strongest answer is a line darker than its sides
     for bank in kernels:
         kh = bank.shape[-1] // 2
         for j in range(orientations):
@@ -213,20 +255,32 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
             resp = resp[pad: pad + hb, pad: pad + wb]
             f = np.abs(resp.real) + np.abs(resp.imag)  # Eq. (3.1)
             np.maximum(per_theta[j], f, out=per_theta[j])
-    best = np.argmax(per_theta, axis=0)
-    m = np.take_along_axis(per_theta, best[None], axis=0)[0]
-    prev = np.take_along_axis(per_theta, ((best - 1) % orientations)[None], axis=0)[0]
-    nxt = np.take_along_axis(per_theta, ((best + 1) % orientations)[None], axis=0)[0]
+            up = f > best
+            best[up] = f[up]
+            dark[up] = resp.real[up] < 0
+    arg = np.argmax(per_theta, axis=0)
+    m = np.take_along_axis(per_theta, arg[None], axis=0)[0]
+    prev = np.take_along_axis(per_theta, ((arg - 1) % orientations)[None], axis=0)[0]
+    nxt = np.take_along_axis(per_theta, ((arg + 1) % orientations)[None], axis=0)[0]
     denom = prev - 2 * m + nxt
     offset = np.where(denom < -1e-9, 0.5 * (prev - nxt) / np.where(denom < -1e-9, denom, -1.0), 0.0)
-    o = ((best + np.clip(offset, -0.5, 0.5)) * (np.pi / orientations)) % np.pi
+    o = ((arg + np.clip(offset, -0.5, 0.5)) * (np.pi / orientations)) % np.pi
     if ref.any():
         threshold = max(threshold, threshold_factor * float(np.median(m[ref])))
     m = np.where(reg, m, 0.0).astype(np.float32)
-    # |K * V| also answers beside a line (the kernels' negative lobes, ~0.67 of the peak at
-    # lambda/2): a pixel is hair only if it is near its neighbourhood's ridge.
-    r = int(np.ceil(max(wavelengths) / 2))
-    ridge = cv2.dilate(m, np.ones((2 * r + 1, 2 * r + 1), np.uint8))
-    hair = (m > threshold) & (m >= ridge_ratio * ridge) & reg
+    # |K * V| also answers beside a line (the kernels' negative lobes, and the main lobe's own
+    # width): like Canny, a pixel is hair only on the ridge of M across its own orientation.
+    reach = int(np.ceil(0.75 * max(wavelengths)))
+    candidate = (m > threshold) & reg
+    # The side lobes answer with the opposite sign: hairs darker than the skin (or, for white
+    # beards, lighter) win a vote weighted by M^3 (two side lobes per hair, each weaker than it)
+    # and only that polarity is kept.
+    if polarity == "auto":
+        w3 = m[candidate].astype(np.float64) ** 3
+        vote = float(np.sum(np.where(dark[candidate], w3, -w3)))
+    else:
+        vote = 1.0 if polarity == "dark" else -1.0
+    hair = candidate & (dark if vote >= 0 else ~dark) & _ridge(m, o, ridge_ratio, lobe_ratio, reach, tip_ratio,
+                                                                int(np.ceil(1.5 * max(wavelengths))))
     log.debug("orientation maps: box %dx%d at k=%.2f, %d hair pixels", wb, hb, k, int(hair.sum()))
     return OrientationMaps(m, o.astype(np.float32), hair, reg, (int(x0), int(y0)), k, float(threshold))

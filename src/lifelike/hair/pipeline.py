@@ -20,7 +20,7 @@ from .strand_model import SEGMENTS, growth_direction, taper_widths
 from .tracing import orient_from_landmark, trace_hairs
 from .zones import BEARD, EYEBROW, EYELASH, MOUSTACHE, REGIONS, UPPER_REGIONS, HairZones, hair_zones, region_anchor
 
-__all__ = ["HairOptions", "HairResult", "grow_hair", "strands_from_set"]
+__all__ = ["HairOptions", "HairResult", "Detection", "detect_hairs", "grow_hair", "strands_from_set"]
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,9 @@ class HairOptions:
     n_jobs : int
         joblib workers over groups (results do not depend on it).
     detect_glasses : bool
+    width_px : float
+        Root width ``w`` of a strand in working pixels (H is thinned to centre lines, so the
+        width is not measured: at the reference face size a facial hair is about one pixel).
     """
 
     threshold: float = 0.015
@@ -66,7 +69,7 @@ class HairOptions:
     wavelengths: tuple = WAVELENGTHS
     orientations: int = 18
     reference_face_px: float = 700.0
-    ridge_ratio: float = 0.6
+    ridge_ratio: float = 0.9
     max_turn_deg: float = 10.0
     join_gap_px: float = 3.0
     min_trace_px: int = 5
@@ -79,6 +82,7 @@ class HairOptions:
     rotation_jitter_deg: float = 1.0
     n_jobs: int = 1
     detect_glasses: bool = True
+    width_px: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -159,10 +163,6 @@ def _groups(region: np.ndarray, obs: np.ndarray, landmarks: Landmarks, options: 
     return group
 
 
-def _hair_width(maps: OrientationMaps, hair: np.ndarray, traced_px: int) -> float:
-    return float(maps.scale * max(1.0, hair.sum() / max(traced_px, 1)))
-
-
 def strands_from_set(strand_set: StrandSet, mesh: Mesh | None = None, segments: int = SEGMENTS) -> Strands:
     """Lay a :class:`StrandSet` out as :class:`lifelike.types.Strands` (USD ``BasisCurves``)."""
     s = strand_set.n_strands
@@ -174,6 +174,82 @@ def strands_from_set(strand_set: StrandSet, mesh: Mesh | None = None, segments: 
         tri, bary = np.full(s, -1, np.int64), np.zeros((s, 3))
     return Strands(points=pts.reshape(-1, 3), counts=np.full(s, segments + 1, np.int64), widths=widths.ravel(),
                    region=strand_set.region.astype(np.int64), root_triangle=tri, root_barycentric=bary)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Hairs found in 2D (section 3.4): zones, ``M, O, H`` and the traces.
+
+    Attributes
+    ----------
+    zones : HairZones
+    maps : OrientationMaps
+    hair : (hb, wb) bool
+        ``H`` after the wrinkle-blob removal, working resolution.
+    traces : tuple of (n_i, 2) float64
+        Root first (Eq. 3.6), photo pixels.
+    region : (T,) int64
+        Zone of each trace (majority of its pixels; -1: none).
+    traced_pixels : int
+        Skeleton pixels in the traces (working resolution).
+    """
+
+    zones: HairZones
+    maps: OrientationMaps
+    hair: np.ndarray
+    traces: tuple
+    region: np.ndarray
+    traced_pixels: int
+
+
+def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, options: HairOptions = HairOptions(),
+                 wrinkle_mask: np.ndarray | None = None, lap=None) -> Detection:
+    """Zones, orientation maps (Eqs. 3.1-3.4), wrinkle-blob removal (5.3), traces (3.5) and roots (3.6).
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) float
+    landmarks, masks
+    options : HairOptions
+    wrinkle_mask : (h, w) bool, optional
+    lap : callable, optional
+        Called with a step name after each step (timing).
+
+    Returns
+    -------
+    Detection
+    """
+    lap = lap or (lambda name: None)
+    shape = pixels.shape[:2]
+    face = landmarks.face_size
+    zones = hair_zones(landmarks, masks, pixels=pixels, detect_glasses=options.detect_glasses)
+    lap("zones")
+    skin = masks.face & ~zones.region & ~zones.glasses
+    maps = orientation_maps(pixels, zones.region, face_px=face, threshold=options.threshold,
+                            reference=skin, threshold_factor=options.threshold_factor,
+                            wavelengths=options.wavelengths, orientations=options.orientations,
+                            reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
+    lap("orientation")
+    hair = maps.hair
+    if wrinkle_mask is not None:
+        hb, wb = hair.shape
+        uv = np.stack(np.meshgrid(np.arange(wb), np.arange(hb)), axis=-1).reshape(-1, 2)
+        xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
+        wr = np.asarray(wrinkle_mask, bool)[xy[:, 1], xy[:, 0]].reshape(hb, wb)
+        hair = remove_wrinkle_blobs(hair, wr)
+        lap("wrinkle_removal")
+    work_paths = trace_hairs(hair, maps.orientation, max_turn_deg=options.max_turn_deg,
+                             max_gap=options.join_gap_px, min_pixels=options.min_trace_px)
+    traced_px = int(sum(p.shape[0] for p in work_paths))
+    paths = [maps.to_photo(p) for p in work_paths]
+    labels = zones.label
+    region = np.array([np.bincount(labels[np.clip(np.round(p[:, 1]).astype(int), 0, shape[0] - 1),
+                                          np.clip(np.round(p[:, 0]).astype(int), 0, shape[1] - 1)] + 1,
+                                   minlength=len(REGIONS) + 1).argmax() - 1 for p in paths], np.int64)
+    mids = np.array([p[p.shape[0] // 2] for p in paths]) if paths else np.zeros((0, 2))
+    paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
+    lap("tracing")
+    return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px)
 
 
 def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: PixelSurface, mesh: Mesh | None = None,
@@ -211,34 +287,9 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
 
     shape = (photo.height, photo.width)
     face = landmarks.face_size
-    zones = hair_zones(landmarks, masks, pixels=photo.pixels, detect_glasses=options.detect_glasses)
-    lap("zones")
-    skin = masks.face & ~zones.region & ~zones.glasses
-    maps = orientation_maps(photo.pixels, zones.region, face_px=face, threshold=options.threshold,
-                            reference=skin, threshold_factor=options.threshold_factor,
-                            wavelengths=options.wavelengths, orientations=options.orientations,
-                            reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
-    lap("orientation")
-    hair = maps.hair
-    if wrinkle_mask is not None:
-        hb, wb = hair.shape
-        uv = np.stack(np.meshgrid(np.arange(wb), np.arange(hb)), axis=-1).reshape(-1, 2)
-        xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
-        wr = np.asarray(wrinkle_mask, bool)[xy[:, 1], xy[:, 0]].reshape(hb, wb)
-        hair = remove_wrinkle_blobs(hair, wr)
-        lap("wrinkle_removal")
-    work_paths = trace_hairs(hair, maps.orientation, max_turn_deg=options.max_turn_deg,
-                             max_gap=options.join_gap_px, min_pixels=options.min_trace_px)
-    traced_px = int(sum(p.shape[0] for p in work_paths))
-    paths = [maps.to_photo(p) for p in work_paths]
-    lap("tracing")
+    det = detect_hairs(photo.pixels, landmarks, masks, options=options, wrinkle_mask=wrinkle_mask, lap=lap)
+    zones, maps, hair, paths, region = det.zones, det.maps, det.hair, list(det.traces), det.region
     labels = zones.label
-    region = np.array([np.bincount(labels[np.clip(np.round(p[:, 1]).astype(int), 0, shape[0] - 1),
-                                          np.clip(np.round(p[:, 0]).astype(int), 0, shape[1] - 1)] + 1,
-                                   minlength=len(REGIONS) + 1).argmax() - 1 for p in paths], np.int64)
-    region = region if region.size else np.zeros(0, np.int64)
-    mids = np.array([p[p.shape[0] // 2] for p in paths]) if paths else np.zeros((0, 2))
-    paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
     sampler = SurfaceSampler(surface, max_snap=0.12 * face)
     roots_xy = np.array([p[0] for p in paths]) if paths else np.zeros((0, 2))
     roots, normals, ok = sampler(roots_xy)
@@ -247,10 +298,10 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
            else np.zeros((0, SEGMENTS + 1, 2)))
     group = np.full(len(paths), -1, np.int64)
     group[keep] = _groups(region[keep], obs[keep], landmarks, options, face, rng)
-    lap("labeling")
+    lap("grouping")
     elev = np.deg2rad(np.asarray(options.elevation_deg, float))[np.maximum(region[keep], 0)]
     params = fit_groups(obs[keep], roots[keep], normals[keep], elev, group[keep], n_jobs=options.n_jobs)
-    width = _hair_width(maps, hair, traced_px)
+    width = options.width_px * maps.scale
     fitted = StrandSet(roots=params.roots, normals=params.normals,
                        direction=growth_direction(params.normals, params.azimuth, params.elevation),
                        length=params.length, width=np.full(params.roots.shape[0], width), radius=params.radius,

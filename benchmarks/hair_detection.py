@@ -1,0 +1,117 @@
+"""Hair detection against planted truth (issue 4): mask precision/recall, orientation, trace count.
+
+Model strands (known roots, lengths, colours) are planted on skin-coloured renders of real photos'
+face geometry (../shared/data/photos: landmarks -> pixel surface normals -> shaded textured skin),
+and the same scene is rendered at 1, 4 and 16 MP (hairs as wide as the magnification). Then
+``detect_hairs`` runs (zones, Gabor bank, H, traces) and is scored:
+
+* pixel precision: H pixels within ``r`` of a planted hair (``r`` = one working pixel);
+* pixel recall: planted centre-line pixels within ``r`` of H;
+* median orientation error of O on the H pixels that lie on a planted hair;
+* traced hairs in the planted zones against planted hairs.
+
+Targets: F1 >= 0.8, median orientation error <= 10 deg, traced count within 20%.
+
+    python benchmarks/hair_detection.py [--json PATH] [--photos 071 028] [--scales 1 2 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lifelike.face.coarse import pixel_surface
+from lifelike.face.landmarks import detect_landmarks
+from lifelike.face.regions import face_masks
+from lifelike.hair.orientation import orientation_difference
+from lifelike.hair.pipeline import HairOptions, detect_hairs
+from lifelike.hair.synthetic import face_hair_scene
+from lifelike.hair.zones import BEARD, EYEBROW, MOUSTACHE
+from lifelike.io.images import load_photo
+
+DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
+
+
+def score(scene, det) -> dict:
+    h, w = scene.coverage.shape
+    maps = det.maps
+    r = max(1, int(np.ceil(maps.scale)))
+    pred = maps.full_resolution(det.hair, (h, w))
+    truth = scene.coverage > 0.5
+    centre = np.zeros((h, w), np.uint8)
+    for p in scene.strands_2d:
+        cv2.polylines(centre, [np.round(p * 16).astype(np.int32)], False, 1, 1, cv2.LINE_8, 4)
+    centre = centre.astype(bool) & (scene.coverage > 0.3)
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    near_truth = cv2.dilate(truth.astype(np.uint8), ker).astype(bool)
+    near_pred = cv2.dilate(pred.astype(np.uint8), ker).astype(bool)
+    precision = float((pred & near_truth).sum() / max(pred.sum(), 1))
+    recall = float((centre & near_pred).sum() / max(centre.sum(), 1))
+    f1 = 2 * precision * recall / max(precision + recall, 1e-12)
+    # Orientation: H pixels on a planted hair, against that hair's direction.
+    on = det.hair.copy()
+    ys, xs = np.nonzero(on)
+    xy = np.clip(np.round(maps.to_photo(np.stack([xs, ys], axis=1))).astype(int), 0, [w - 1, h - 1])
+    true_o = scene.orientation[xy[:, 1], xy[:, 0]]
+    ok = np.isfinite(true_o)
+    err = np.rad2deg(orientation_difference(maps.orientation[ys[ok], xs[ok]], true_o[ok]))
+    planted = int(np.isin(scene.region, [BEARD, MOUSTACHE, EYEBROW]).sum())
+    traced = int(np.isin(det.region, [BEARD, MOUSTACHE, EYEBROW]).sum())
+    return {"precision": precision, "recall": recall, "f1": f1,
+            "median_orientation_error_deg": float(np.median(err)) if err.size else float("nan"),
+            "planted": planted, "traced": traced, "count_ratio": traced / max(planted, 1)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json")
+    ap.add_argument("--photos", nargs="+", default=["071", "028"])
+    ap.add_argument("--scales", nargs="+", type=int, default=[1, 2, 4], help="linear magnifications (1, 4, 16 MP)")
+    ap.add_argument("--beard", type=int, default=500, help="planted beard hairs per face")
+    ap.add_argument("--brow", type=int, default=50, help="planted eyebrow hairs per face")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args(argv)
+    if not DATA.is_dir():
+        print(f"skipped: {DATA} is absent (the shared test data)")
+        return 0
+    rows = []
+    options = HairOptions(detect_glasses=False)
+    for name in args.photos:
+        photo = load_photo(DATA / f"{name}.jpg")
+        lm = detect_landmarks(photo)
+        masks = face_masks(lm, (photo.height, photo.width))
+        surface = pixel_surface(lm, masks, (photo.height, photo.width))
+        for s in args.scales:
+            rng = np.random.default_rng(args.seed)
+            scene = face_hair_scene(lm, masks, surface.normals, rng, n_beard=args.beard, n_brow=args.brow, scale=s)
+            t0 = time.perf_counter()
+            det = detect_hairs(scene.image, scene.landmarks, scene.masks, options=options)
+            dt = time.perf_counter() - t0
+            row = {"photo": name, "megapixels": scene.image.shape[0] * scene.image.shape[1] / 1e6,
+                   "seconds": dt, "working_scale": det.maps.scale, "threshold": det.maps.threshold,
+                   **score(scene, det)}
+            rows.append(row)
+            print(f"{name} {row['megapixels']:5.1f} MP  P {row['precision']:.3f}  R {row['recall']:.3f}  "
+                  f"F1 {row['f1']:.3f}  ori {row['median_orientation_error_deg']:5.2f} deg  traced "
+                  f"{row['traced']:4d} / planted {row['planted']:4d} ({row['count_ratio']:.2f})  {dt:6.2f} s",
+                  flush=True)
+    f1 = float(np.mean([r["f1"] for r in rows]))
+    ori = float(np.median([r["median_orientation_error_deg"] for r in rows]))
+    ratio_ok = all(abs(r["count_ratio"] - 1) <= 0.2 for r in rows)
+    print(f"mean F1 {f1:.3f} (target >= 0.8): {'met' if f1 >= 0.8 else 'NOT met'}")
+    print(f"median orientation error {ori:.2f} deg (target <= 10): {'met' if ori <= 10 else 'NOT met'}")
+    print(f"traced count within 20% in every scene: {'met' if ratio_ok else 'NOT met'}")
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"rows": rows, "mean_f1": f1, "median_orientation_error_deg": ori, "count_within_20pct": ratio_ok,
+                       "targets": {"f1": 0.8, "orientation_deg": 10, "count_ratio": 0.2}}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
