@@ -179,3 +179,21 @@ def test_ict_facekit_as_a_template_round_trips(tmp_path, ict_model):
     gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
     sparse = sum(gltf.accessors[t["POSITION"]].sparse is not None for t in gltf.meshes[0].primitives[0].targets)
     assert sparse > len(names) // 2  # most ICT shapes move a small part of the head
+
+
+def test_extra_meshes_are_named_nodes_with_their_own_targets(tmp_path, make_grid, rng, transform):
+    face, coarse = make_grid(20, 20), make_grid(6, 6)
+    targets = {"smile": rng.normal(size=(face.n_vertices, 3)), "blink": np.zeros((face.n_vertices, 3))}
+    coarse_targets = {"smile": rng.normal(size=(coarse.n_vertices, 3))}
+    animation = MorphAnimation(np.array([0.0, 1.0]), np.array([[0.0], [1.0]]), ("smile",))
+    path = write_glb(tmp_path / "x.glb", face, transform=transform, morph_targets=targets, animation=animation,
+                     extra_meshes={"coarse": Mesh(coarse.vertices, coarse.triangles)}, extra_morph_targets={"coarse": coarse_targets})
+    assert validate_gltf(path)["issues"]["numErrors"] == 0
+    gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
+    node = next(n for n in gltf.nodes if n.name == "coarse")
+    assert gltf.meshes[node.mesh].name == "coarse" and gltf.meshes[node.mesh].extras["targetNames"] == ["smile"]
+    assert {c.target.node for c in gltf.animations[0].channels} == {0, gltf.nodes.index(node)}
+    scene = read_glb(path)  # the template reader takes the mesh with the most targets: the face
+    assert scene.mesh.n_vertices == face.n_vertices and list(scene.morph_targets) == ["smile", "blink"]
+    with pytest.raises(ValueError, match="not in extra_meshes"):
+        glb_bytes(face, extra_morph_targets={"nope": {}})

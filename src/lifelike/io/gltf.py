@@ -270,6 +270,8 @@ def glb_bytes(
     extras: dict | None = None,
     name: str = "character",
     hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
+    extra_meshes: dict[str, Mesh] | None = None,
+    extra_morph_targets: dict[str, dict[str, np.ndarray]] | None = None,
     sparse_tolerance: float = SPARSE_TOLERANCE,
     sparse: bool = True,
 ) -> bytes:
@@ -304,6 +306,11 @@ def glb_bytes(
         Name of the root node and the face mesh.
     hair_color : (3,) float
         Base colour factor of the hair material (linear RGB).
+    extra_meshes : dict of str -> Mesh, optional
+        More image-space triangle meshes (e.g. ``"coarse"``, hair cards), each its own mesh and
+        node with that name; textured with the photo when it has ``uv``, else a plain skin colour.
+    extra_morph_targets : dict of str -> dict of str -> (n_i, 3) float, optional
+        Morph targets of the extra meshes, by mesh name (the animation drives them by name too).
     sparse_tolerance : float
         Delta length (export units) below which a vertex counts as not moving.
     sparse : bool
@@ -314,44 +321,31 @@ def glb_bytes(
     bytes
     """
     tf = transform
+    storage = (sparse_tolerance, sparse)
     b = _Builder()
     gltf = g.GLTF2(asset=g.Asset(generator=f"lifelike {__version__}", version="2.0"))
-    vertices = np.asarray(mesh.vertices, np.float64)
-    triangles = np.asarray(mesh.triangles, np.int64)
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
-        raise ValueError(f"mesh must have (n, 3) vertices and (m, 3) triangles, got {vertices.shape}, {triangles.shape}")
-    if not np.all(np.isfinite(vertices)) or (triangles.size and (triangles.min() < 0 or triangles.max() >= len(vertices))):
-        raise ValueError("mesh has non-finite vertices or triangle indices out of range")
-    positions = vertices if tf is None else tf.apply(vertices)
-    normals = _export_normals(mesh, positions, triangles, tf)
-    attributes = g.Attributes(
-        POSITION=b.accessor(positions.astype(np.float32), _FLOAT, target=_ARRAY, bounds=True),
-        NORMAL=b.accessor(normals.astype(np.float32), _FLOAT, target=_ARRAY),
-    )
-    if mesh.uv is not None:
-        uv = np.asarray(mesh.uv, np.float64)
-        attributes.TEXCOORD_0 = b.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32), _FLOAT, target=_ARRAY)
-        if normal_map is not None:
-            tangents = vertex_tangents(positions, normals, uv, triangles)
-            attributes.TANGENT = b.accessor(tangents.astype(np.float32), _FLOAT, target=_ARRAY)
-    elif base_color is not None or normal_map is not None:
+    if mesh.uv is None and (base_color is not None or normal_map is not None):
         raise ValueError("textures need texture coordinates: the mesh has no uv")
-
-    material = _material(gltf, b, base_color, normal_map)
-    face = g.Primitive(attributes=attributes, indices=b.indices(triangles.reshape(-1), len(vertices)), mode=g.TRIANGLES, material=material)
-    names = list(morph_targets or {})
-    _add_targets(b, face, morph_targets or {}, len(vertices), tf, sparse_tolerance, sparse)
-    gltf.meshes.append(g.Mesh(name=name, primitives=[face], weights=[0.0] * len(names), extras=_names_extras(names)))
-    gltf.nodes.append(g.Node(name=f"{name}_face", mesh=0))
-
-    hair_names: list[str] = []
+    skin = _material(gltf, b, base_color, normal_map)
+    names = _add_surface(gltf, b, name, mesh, morph_targets or {}, tf, skin, normal_map is not None, storage)
+    gltf.nodes[-1].name = f"{name}_face"
+    animated = [(0, names)]
     if strands is not None and strands.n_strands:
-        hair_names = _add_hair(gltf, b, strands, strand_morph_targets or {}, names, tf, hair_color, (sparse_tolerance, sparse))
+        hair_names = _add_hair(gltf, b, strands, strand_morph_targets or {}, names, tf, hair_color, storage)
+        animated.append((len(gltf.nodes) - 1, hair_names))
+    extra_targets = extra_morph_targets or {}
+    unknown = set(extra_targets) - set(extra_meshes or {})
+    if unknown:
+        raise ValueError(f"extra_morph_targets for meshes that are not in extra_meshes: {sorted(unknown)}")
+    for key, part in (extra_meshes or {}).items():
+        plain = skin if part.uv is not None and base_color is not None else _plain_material(gltf, key, (0.75, 0.6, 0.5))
+        part_names = _add_surface(gltf, b, key, part, extra_targets.get(key, {}), tf, plain, False, storage)
+        animated.append((len(gltf.nodes) - 1, part_names))
     gltf.nodes.append(g.Node(name=name, children=list(range(len(gltf.nodes)))))
     gltf.scenes.append(g.Scene(name=name, nodes=[len(gltf.nodes) - 1], extras=dict(extras or {})))
     gltf.scene = 0
     if animation is not None:
-        _add_animation(gltf, b, animation, [(0, names), (1, hair_names)])
+        _add_animation(gltf, b, animation, animated)
 
     gltf.buffers.append(g.Buffer(byteLength=b.size))
     gltf.bufferViews = b.views
@@ -362,6 +356,39 @@ def glb_bytes(
     total = 12 + 8 + len(text) + 8 + b.size
     head = [b"glTF", struct.pack("<II", 2, total), struct.pack("<I", len(text)), b"JSON", text, struct.pack("<I", b.size), b"BIN\0"]
     return b"".join(head + b.chunks)
+
+
+def _add_surface(gltf, b: _Builder, name: str, mesh: Mesh, targets: dict, tf, material: int, tangents: bool, storage) -> list[str]:
+    """One triangle mesh (and its node): positions, normals, uv, tangents, morph targets."""
+    vertices = np.asarray(mesh.vertices, np.float64)
+    triangles = np.asarray(mesh.triangles, np.int64)
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or triangles.ndim != 2 or triangles.shape[1] != 3:
+        raise ValueError(f"mesh {name!r} must have (n, 3) vertices and (m, 3) triangles, got {vertices.shape}, {triangles.shape}")
+    if not np.all(np.isfinite(vertices)) or (triangles.size and (triangles.min() < 0 or triangles.max() >= len(vertices))):
+        raise ValueError(f"mesh {name!r} has non-finite vertices or triangle indices out of range")
+    positions = vertices if tf is None else tf.apply(vertices)
+    normals = _export_normals(mesh, positions, triangles, tf)
+    attributes = g.Attributes(
+        POSITION=b.accessor(positions.astype(np.float32), _FLOAT, target=_ARRAY, bounds=True),
+        NORMAL=b.accessor(normals.astype(np.float32), _FLOAT, target=_ARRAY),
+    )
+    if mesh.uv is not None:
+        uv = np.asarray(mesh.uv, np.float64)
+        attributes.TEXCOORD_0 = b.accessor(np.column_stack([uv[:, 0], 1.0 - uv[:, 1]]).astype(np.float32), _FLOAT, target=_ARRAY)
+        if tangents:
+            attributes.TANGENT = b.accessor(vertex_tangents(positions, normals, uv, triangles).astype(np.float32), _FLOAT, target=_ARRAY)
+    primitive = g.Primitive(attributes=attributes, indices=b.indices(triangles.reshape(-1), len(vertices)), mode=g.TRIANGLES, material=material)
+    _add_targets(b, primitive, targets, len(vertices), tf, *storage)
+    names = list(targets)
+    gltf.meshes.append(g.Mesh(name=name, primitives=[primitive], weights=[0.0] * len(names), extras=_names_extras(names)))
+    gltf.nodes.append(g.Node(name=name, mesh=len(gltf.meshes) - 1))
+    return names
+
+
+def _plain_material(gltf, name: str, color) -> int:
+    pbr = g.PbrMetallicRoughness(baseColorFactor=[*map(float, color), 1.0], metallicFactor=0.0, roughnessFactor=0.7)
+    gltf.materials.append(g.Material(name=name, pbrMetallicRoughness=pbr))
+    return len(gltf.materials) - 1
 
 
 def _export_normals(mesh: Mesh, positions: np.ndarray, triangles: np.ndarray, tf) -> np.ndarray:
@@ -432,9 +459,8 @@ def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: lis
     attributes = g.Attributes(POSITION=b.accessor(positions.astype(np.float32), _FLOAT, target=_ARRAY, bounds=True))
     setattr(attributes, "_WIDTH", b.accessor(widths.astype(np.float32), _FLOAT, target=_ARRAY))
     setattr(attributes, "_REGION", b.accessor(region, _FLOAT, target=_ARRAY))
-    pbr = g.PbrMetallicRoughness(baseColorFactor=[*map(float, color), 1.0], metallicFactor=0.0, roughnessFactor=0.6)
-    gltf.materials.append(g.Material(name="hair", pbrMetallicRoughness=pbr))
-    primitive = g.Primitive(attributes=attributes, indices=b.indices(lines, len(points)), mode=g.LINES, material=len(gltf.materials) - 1)
+    material = _plain_material(gltf, "hair", color)
+    primitive = g.Primitive(attributes=attributes, indices=b.indices(lines, len(points)), mode=g.LINES, material=material)
     # the face's order first, so that index k means the same expression on both meshes
     ordered = {k: deltas[k] for k in face_names if k in deltas} | {k: v for k, v in deltas.items() if k not in face_names}
     _add_targets(b, primitive, ordered, len(points), tf, *storage)
