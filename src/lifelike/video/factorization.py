@@ -152,8 +152,10 @@ def factorize(points: np.ndarray, *, weights: np.ndarray | None = None, robust_i
     cnt = np.maximum(obs.sum(axis=1), 1)
     mx, my = wx.sum(axis=1) / cnt, wy.sum(axis=1) / cnt
     w0 = np.concatenate([np.where(obs, wx - mx[:, None], 0.0), np.where(obs, wy - my[:, None], 0.0)])
-    u, sv, vt = np.linalg.svd(w0, full_matrices=False)
-    s = vt[:3].T * np.sqrt(sv[:3])
+    # Rank 3 through the small (2f x 2f) Gram matrix: a full SVD of a 120 x 20000 matrix costs seconds.
+    vals, vecs = np.linalg.eigh(w0 @ w0.T)
+    top = np.argsort(vals)[::-1][:3]
+    s = w0.T @ vecs[:, top] / np.sqrt(np.maximum(vals[top], 1e-300)) ** 0.5
     c = prior.copy()
     for rpass in range(robust_iterations + 1):
         p, t = _solve_cameras(wx, wy, c, s)

@@ -62,29 +62,28 @@ class NeutralSelection:
 def _landmarks_for(tracks: Tracks, rest_shape: np.ndarray) -> np.ndarray:
     m = tracks.points.shape[1]
     if rest_shape.shape[0] == m:
-        return tracks.points[:, :, :2]
+        return tracks.points
     if rest_shape.shape[0] == 68 and m == N_LANDMARKS:
-        return tracks.points[:, IBUG68, :2]
+        return tracks.points[:, IBUG68]
     raise ValueError(f"rest shape has {rest_shape.shape[0]} points; tracks have {m} (or give 68 iBUG points)")
 
 
 def rest_shape_from_landmarks(tracks: Tracks, *, iterations: int = 3) -> np.ndarray:
     """The performer's own rest landmarks when no template is given: ``(m, 3) float64``.
 
-    A rigid factorisation of the 2D landmark tracks (robustly reweighted, so talking and smiling
-    frames weigh less) gives the rank-3 shape that best explains every view; its depth sign is
-    taken from the landmark model's own z.
+    With the landmark model's 3D points (MediaPipe z), a generalised Procrustes median: every frame
+    aligned by similarity to the current estimate, the per-point median, repeated. With 2D tracks
+    only, a robust rigid factorisation (its depth sign is then arbitrary).
     """
     x = tracks.points[tracks.tracked]
-    fac = factorize(x[:, :, :2], robust_iterations=iterations)
-    shape = fac.shape
-    z = x[:, :, 2]
-    if np.isfinite(z).all():
-        ref = np.nanmedian(z - z.mean(axis=1, keepdims=True), axis=0)
-        view = shape @ fac.rotations[0].T
-        if np.corrcoef(view[:, 2], ref)[0, 1] < 0:
-            shape = shape * np.array([1.0, 1.0, -1.0])
-    return shape
+    if np.isfinite(x[:, :, 2]).all():
+        rest = x[0]
+        for _ in range(iterations):
+            rot, s, t = similarity_procrustes(rest, x)
+            aligned = np.einsum("fmj,fji->fmi", x - t[:, None], rot) / s[:, None, None]
+            rest = np.median(aligned, axis=0)
+        return rest
+    return factorize(x[:, :, :2], robust_iterations=iterations).shape
 
 
 def select_neutral(tracks: Tracks, rest_shape: np.ndarray | None = None, *, k: float = 3.0,
@@ -122,7 +121,8 @@ def select_neutral(tracks: Tracks, rest_shape: np.ndarray | None = None, *, k: f
     if not tracks.tracked.any():
         raise VideoError("no frame has a tracked face; nothing to select a neutral frame from")
     rest = rest_shape_from_landmarks(tracks) if rest_shape is None else np.asarray(rest_shape, dtype=np.float64)
-    x = _landmarks_for(tracks, rest)
+    x3 = _landmarks_for(tracks, rest)
+    x = x3[:, :, :2]
     ok = tracks.tracked
     errors = np.full(tracks.n_frames, np.nan)
     rotations = np.full((tracks.n_frames, 3, 3), np.nan)
@@ -140,7 +140,7 @@ def select_neutral(tracks: Tracks, rest_shape: np.ndarray | None = None, *, k: f
             break
         # The performer's own rigid shape from the frames kept so far replaces the template: the
         # identity difference, the same in every frame, no longer hides the expressions.
-        own = factorize(x[neutral], robust_iterations=1).shape
+        own = rest_shape_from_landmarks(Tracks.from_points(x3[neutral]))
         rr, ss, tt = similarity_procrustes(own, rest[None])
         rest = ss[0] * own @ rr[0].T + tt[0]
     # The reference frame carries the face mask and the photo stages: prefer one showing the whole face.

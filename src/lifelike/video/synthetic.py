@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from lifelike.synthetic import IctModel, sample_identity
 
-__all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT"]
+__all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT", "performance_weights", "render_performance"]
 
 #: ICT (y up, face toward +z) -> image-space orientation (y down, z away from the camera).
 IMAGE_FROM_ICT = np.diag([1.0, -1.0, -1.0])
@@ -136,3 +136,54 @@ def synthetic_sequence(model: IctModel, rng: np.random.Generator, *, frames: int
     return SyntheticSequence(dense=dense, landmarks=lms, truth=base, truth_landmarks=lm_base,
                              template_landmarks=template, overreacted=strong_frames, rotations=rotations,
                              weights=all_weights)
+
+
+def performance_weights(names, frames: int, rng: np.random.Generator, *, fps: float = 30.0,
+                        channels=("jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp", "eyeBlinkLeft",
+                                  "eyeBlinkRight", "mouthPucker", "browDownLeft", "browDownRight", "mouthFunnel"),
+                        peak: tuple[float, float] = (0.5, 0.9)) -> np.ndarray:
+    """Known ARKit weights over time ``(frames, K)``: smooth bumps (raised cosines of 0.3-0.8 s) on a
+    few channels, at random times, peaks uniform in ``peak``; smiles come as left+right pairs."""
+    k = len(names)
+    w = np.zeros((frames, k))
+    t = np.arange(frames) / fps
+    index = {n: i for i, n in enumerate(names)}
+    used = [c for c in channels if c in index]
+    for c in used:
+        for _ in range(max(1, int(frames / fps / 2.0))):
+            centre, width = rng.uniform(0, t[-1]), rng.uniform(0.3, 0.8)
+            bump = np.where(np.abs(t - centre) < width, 0.5 * (1 + np.cos(np.pi * (t - centre) / width)), 0.0)
+            w[:, index[c]] = np.maximum(w[:, index[c]], rng.uniform(*peak) * bump)
+    for a, b in (("mouthSmileLeft", "mouthSmileRight"), ("eyeBlinkLeft", "eyeBlinkRight"),
+                 ("browDownLeft", "browDownRight")):
+        if a in index and b in index:
+            w[:, index[b]] = w[:, index[a]]
+    return w
+
+
+def render_performance(template, weights: np.ndarray, rotations: np.ndarray | None = None, *,
+                       width: int = 640, height: int = 480, fps: float = 30.0, face_fill: float = 0.8):
+    """Render a Y-up template animated by ``weights (f, K)`` (and head ``rotations``, Y-up frame):
+    a synthetic performer video, framed like a webcam (the template's landmark box fills
+    ``face_fill`` of the height), grey Lambert shading with a skin tint as the rig stage renders.
+
+    Returns
+    -------
+    VideoFrames
+    """
+    from lifelike.video.reader import VideoFrames  # noqa: PLC0415
+    from lifelike.video.render import framing, render_frontal  # noqa: PLC0415
+
+    rest = template.rest.vertices
+    deltas = np.asarray(template.deltas, np.float64)
+    frame = framing(template.landmarks if template.landmarks is not None else rest, width, height, fill=face_fill)
+    centre = rest.mean(axis=0)
+    frames = []
+    for i in range(weights.shape[0]):
+        v = rest + np.tensordot(weights[i], deltas, axes=1)
+        if rotations is not None:
+            v = (v - centre) @ rotations[i].T + centre
+        frames.append(render_frontal(v, template.rest.triangles, frame))
+    f = len(frames)
+    return VideoFrames(pixels=np.stack(frames), times=np.arange(f) / fps, indices=np.arange(f, dtype=np.int64),
+                       fps=fps, path="synthetic performance")

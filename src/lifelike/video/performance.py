@@ -1,0 +1,307 @@
+"""Performance capture: a performer's video drives a target rig (thesis 4.7, Fig. 4.6).
+
+Per frame, the performer's 478 landmarks (3D, image space) are rigidly aligned to their neutral
+frame (similarity Procrustes, Huber-reweighted so the moving mouth and brows do not tilt the head);
+what remains is the expression ``d_t = aligned_t - neutral`` (478 x 3). It is carried to the
+target rig by the similarity between the performer's neutral landmarks and the same landmarks on
+the rig (found by rendering the rig's rest mesh and running the same detector, as the rig stage
+does for templates), and solved for the rig's blendshape weights: the rig's own landmark response
+per blendshape ``A (478*3 x K)``, and for all frames at once
+
+    min_w  sum_t |A w_t - d_t|^2 + lambda sum_t |w_t - w_{t-1}|^2 + mu |w|^2,   0 <= w <= 1,
+
+by block Gauss-Seidel over the frames, each a small bounded least-squares problem solved exactly
+by :func:`scipy.optimize.lsq_linear` (BVLS), with the data term reduced through the Cholesky factor
+of ``A^T A`` (K x K, so its size does not grow with the 1434 landmark coordinates). The joint
+sparse problem through ``lsq_linear``'s trust-region solver took 74 s for 90 frames; the sweeps
+take well under a second.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import lsq_linear
+
+from lifelike.errors import TemplateError, VideoError
+from lifelike.video.neutral import select_neutral
+from lifelike.video.procrustes import similarity_procrustes
+from lifelike.video.reader import VideoFrames
+from lifelike.video.tracking import Tracks, track_landmarks
+
+__all__ = ["Performance", "RigLandmarks", "rig_landmarks", "capture_performance", "solve_weights",
+           "align_to_neutral"]
+
+logger = logging.getLogger(__name__)
+
+_YUP = np.array([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class RigLandmarks:
+    """The performer's landmark model placed on a rig.
+
+    Attributes
+    ----------
+    rest : (478, 3) float64
+        Landmarks on the rig's rest surface, in the rig's space.
+    deltas : (K, 478, 3) float64
+        How each blendshape moves them.
+    names : tuple of str
+    """
+
+    rest: np.ndarray
+    deltas: np.ndarray
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Performance:
+    """Blendshape weights of a target rig over time.
+
+    Attributes
+    ----------
+    weights : (f, K) float64
+        In [0, 1], one row per tracked frame.
+    names : tuple of str
+        The rig's ``K`` blendshape names.
+    head_rotations : (f, 3, 3) float64
+        Head rotation of each frame relative to the neutral frame, image space (x right, y down,
+        z away from the camera): ``aligned = s R^T (p - t)``.
+    times : (f,) float64
+        Seconds from the start of the video.
+    indices : (f,) int64
+        File frame index of each row.
+    neutral_index : int
+        File frame index of the performer's neutral frame.
+    lost : (k,) int64
+        File frame indices that were skipped (no face, or another person's face).
+    residual : (f,) float64
+        RMS landmark residual of the fit per frame, as a fraction of the rig's face size.
+    """
+
+    weights: np.ndarray
+    names: tuple[str, ...]
+    head_rotations: np.ndarray
+    times: np.ndarray
+    indices: np.ndarray
+    neutral_index: int
+    lost: np.ndarray
+    residual: np.ndarray
+
+
+def _rig_arrays(rig, yup: bool | None):
+    rest = getattr(rig, "rest", None)
+    names = getattr(rig, "names", None)
+    deltas = getattr(rig, "deltas", None)
+    if rest is None or names is None or deltas is None:
+        raise TemplateError("the rig needs rest (Mesh), names and deltas (K, N, 3)")
+    if yup is None:
+        yup = type(rig).__name__ == "Template"  # templates are Y up; rigs on photos are image space
+    return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
+
+
+def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 0.7, width: int = 640,
+                  height: int = 480) -> RigLandmarks:
+    """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
+
+    The rig's rest mesh and each blendshape at weight ``amount`` are rendered frontally (fixed
+    framing), the same detector that tracks the performer finds the 478 landmarks, and the
+    displacement (after a robust similarity alignment to the rest) divided by ``amount`` is the
+    blendshape's landmark basis. Measured, this *detector-space* basis is what makes the solve work:
+    lifting the rest landmarks onto the surface and moving them with the blendshape geometry
+    predicts what the detector reports badly (cosine 0.2 for a brow, -0.1 for a blink, 0.6 and half
+    the amplitude for jawOpen on the default head), because the detector under-reacts to eyelids,
+    brows and lips in a consistent way on the performer and on the rig alike.
+
+    Parameters
+    ----------
+    rig : Rig or Template (anything with ``rest``, ``names``, ``deltas``)
+    yup : bool, optional
+        Whether the rig is Y up / facing +Z (default: True for a ``Template``, else image space).
+    amount : float
+        Blendshape weight rendered for each basis vector (the detector is not linear in it).
+
+    Raises
+    ------
+    TemplateError
+        No face is found on the rig's frontal rendering.
+    """
+    from lifelike.errors import NoFaceError  # noqa: PLC0415
+    from lifelike.face.landmarks import detect_landmarks  # noqa: PLC0415
+    from lifelike.types import Photo  # noqa: PLC0415
+    from lifelike.video.render import framing, render_frontal  # noqa: PLC0415
+
+    rest, names, deltas, yup = _rig_arrays(rig, yup)
+    flip = np.ones(3) if yup else _YUP
+    v0 = rest.vertices * flip
+    lm_box = getattr(rig, "landmarks", None)
+    frame = framing(v0 if lm_box is None else np.asarray(lm_box) * flip, width, height, fill=0.8)
+    # A rig on a photo (image space) has only the face: frame the whole mesh then.
+    frame = frame if lm_box is not None else framing(v0, width, height, fill=0.9)
+
+    def detect(vertices):
+        image = render_frontal(vertices, rest.triangles, frame).astype(np.float32) / 255.0
+        return detect_landmarks(Photo(pixels=image, path="rig rendering")).points
+
+    try:
+        p0 = detect(v0)
+        moved = np.stack([detect(v0 + amount * d * flip) for d in deltas]) if len(names) else np.zeros((0, 478, 3))
+    except NoFaceError as exc:
+        raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven") from exc
+    aligned, _ = align_to_neutral(moved, p0) if len(names) else (moved, None)
+    to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * _YUP)
+    at_rest = to_rig(p0 - frame.offset)
+    basis = np.stack([to_rig(a - p0) / amount for a in aligned]) if len(names) else moved
+    return RigLandmarks(rest=at_rest, deltas=basis, names=names)
+
+
+def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int = 3, huber: float = 2.0):
+    """Similarity-align each frame's landmarks to the neutral ones, robustly.
+
+    Parameters
+    ----------
+    points : (f, m, 3) float
+    neutral : (m, 3) float
+
+    Returns
+    -------
+    aligned : (f, m, 3) float64
+        ``s R^T (p - t)``-style: each frame in the neutral frame's pose and scale.
+    rotations : (f, 3, 3) float64
+        ``R`` with ``p ~ s neutral R^T + t``.
+    """
+    f, m = points.shape[:2]
+    w = np.ones((f, m))
+    for _ in range(iterations + 1):
+        rot, s, t = similarity_procrustes(neutral, points, w)
+        pred = s[:, None, None] * np.einsum("fij,mj->fmi", rot, neutral) + t[:, None]
+        r = np.linalg.norm(points - pred, axis=2)
+        sigma = 1.4826 * np.median(r, axis=1, keepdims=True) + 1e-12
+        w = np.minimum(1.0, huber * sigma / np.maximum(r, 1e-300))
+    aligned = np.einsum("fmj,fji->fmi", points - t[:, None], rot) / s[:, None, None]
+    return aligned, rot
+
+
+def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float = 0.02, ridge: float = 1e-3,
+                  coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
+                  sparsity: float = 0.0) -> np.ndarray:
+    """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
+
+    Parameters
+    ----------
+    basis : (K, m, 3) float
+        Landmark displacement of each blendshape at weight 1.
+    targets : (f, m, 3) float
+        Observed displacement per frame (rig space).
+    smoothness, ridge : float
+        ``lambda`` and ``mu`` of the module docstring, relative to ``trace(A^T A) / K``.
+    sparsity : float
+        ``beta`` of an extra ``beta sum_k w_k`` term (same scale): few channels explain a frame.
+    coordinate_weights : (3,) float, optional
+        Weight of x, y, z residuals (MediaPipe's z is the least reliable).
+    sweeps : int
+        Block Gauss-Seidel sweeps over the frames (alternately forward and backward): each frame's
+        bounded least squares (:func:`scipy.optimize.lsq_linear`, BVLS) with its neighbours fixed.
+
+    Returns
+    -------
+    (f, K) float64 in [0, 1]
+    """
+    k = basis.shape[0]
+    f = targets.shape[0]
+    cw = np.ones(3) if coordinate_weights is None else np.sqrt(np.asarray(coordinate_weights, np.float64))
+    a = (basis * cw).reshape(k, -1).T  # (3m, K)
+    d = (targets * cw).reshape(f, -1)  # (f, 3m)
+    g = a.T @ a
+    scale = max(float(np.trace(g)) / max(k, 1), 1e-300)
+    chol = np.linalg.cholesky(g + (ridge * scale + 1e-12 * scale) * np.eye(k))  # G + mu = L L^T
+    c = np.linalg.solve(chol, a.T @ d.T).T  # |A w - d|^2 + mu |w|^2 = |L^T w - c|^2 + const
+    if sparsity > 0:  # + beta sum(w) (an L1 prior, linear since w >= 0) folds into c
+        c = c - 0.5 * sparsity * scale * np.linalg.solve(chol, np.ones(k))
+    lt = chol.T
+    lam = smoothness * scale if f > 1 else 0.0
+    root = np.sqrt(lam)
+    eye = np.eye(k)
+    w = np.zeros((f, k))
+    for t in range(f):  # frames alone first (the smoothness term is small)
+        w[t] = lsq_linear(lt, c[t], bounds=(0.0, 1.0), method="bvls").x
+    for sweep in range(sweeps if lam > 0 else 0):
+        order = range(f) if sweep % 2 == 0 else range(f - 1, -1, -1)
+        change = 0.0
+        for t in order:
+            nb = [w[u] for u in (t - 1, t + 1) if 0 <= u < f]
+            a_t = np.concatenate([lt] + [root * eye] * len(nb))
+            b_t = np.concatenate([c[t]] + [root * v for v in nb])
+            new = lsq_linear(a_t, b_t, bounds=(0.0, 1.0), method="bvls").x
+            change = max(change, float(np.abs(new - w[t]).max()))
+            w[t] = new
+        if change < 1e-4:
+            break
+    return np.clip(w, 0.0, 1.0)
+
+
+def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
+                        smoothness: float = 0.02, ridge: float = 1e-3, sparsity: float = 0.0,
+                        segment: int | None = None,
+                        neutral_frames: int = 5, coordinate_weights=(1.0, 1.0, 0.5)) -> Performance:
+    """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
+
+    Parameters
+    ----------
+    frames_or_tracks : VideoFrames or Tracks
+        The performer's video (tracked here) or its landmark tracks.
+    rig : Rig or Template
+        The target: ``rest`` Mesh, ``names``, ``deltas (K, N, 3)``.
+    rig_lm : RigLandmarks, optional
+        Precomputed :func:`rig_landmarks` (reuse it for several videos).
+    yup : bool, optional
+        See :func:`rig_landmarks`.
+    smoothness, ridge, sparsity : float
+        See :func:`solve_weights`.
+    segment : int, optional
+        Which face segment (one person) to follow; default the longest.
+    neutral_frames : int
+        The performer's neutral is the robust mean of this many most neutral frames.
+    coordinate_weights : (3,) float
+        Weight of the x, y, z landmark residuals.
+
+    Raises
+    ------
+    VideoError
+        No face in any frame.
+    """
+    if not isinstance(frames_or_tracks, (Tracks, VideoFrames)):
+        raise TypeError("capture_performance needs VideoFrames or Tracks")
+    tracks = frames_or_tracks if isinstance(frames_or_tracks, Tracks) else track_landmarks(frames_or_tracks)
+    if tracks.points.shape[1] != 478:
+        raise VideoError("performance capture needs the 478 MediaPipe landmarks per frame")
+    lost_all = ~tracks.tracked
+    tracks = tracks.restricted(tracks.segment_mask(segment))
+    sel = select_neutral(tracks)
+    ok = np.flatnonzero(tracks.tracked)
+    pts = tracks.points[ok]
+    order = np.argsort(np.where(sel.neutral[ok], sel.errors[ok], np.inf))[:max(1, neutral_frames)]
+    ref = pts[order[0]]
+    # Robust neutral: the best few neutral frames, aligned to the best one, averaged.
+    aligned_best, _ = align_to_neutral(pts[order], ref)
+    neutral = np.median(aligned_best, axis=0)
+    aligned, rotations = align_to_neutral(pts, neutral)
+    rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
+    # Performer neutral -> rig rest landmarks: one similarity (the chapter-4 landmark alignment).
+    r, s, _ = similarity_procrustes(neutral, rl.rest[None])
+    d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
+    weights = solve_weights(rl.deltas, d_rig, smoothness=smoothness, ridge=ridge, sparsity=sparsity,
+                            coordinate_weights=np.asarray(coordinate_weights, np.float64))
+    fit = np.einsum("fk,kmi->fmi", weights, rl.deltas)
+    size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
+    residual = np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
+    segment_lost = ~tracks.tracked & ~lost_all
+    logger.info("performance: %d frames solved (%d lost, %d of other faces), neutral = file frame %d, "
+                "median residual %.2f%% of the face", ok.size, int(lost_all.sum()), int(segment_lost.sum()),
+                tracks.indices[ok[order[0]]], 100 * float(np.median(residual)))
+    return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=tracks.times[ok],
+                       indices=tracks.indices[ok], neutral_index=int(tracks.indices[ok[order[0]]]),
+                       lost=tracks.indices[~tracks.tracked], residual=residual)

@@ -1,0 +1,53 @@
+"""Frontal grey rendering of a Y-up rig at a fixed framing (performer-like frames and the preview).
+
+Same look as :func:`lifelike.rig.landmarks.render_grey` (grey Lambert key light, skin tint) but the
+framing is fixed by a box the caller gives, so an animated rig does not re-centre frame by frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lifelike.render.raster import interpolate, rasterize, vertex_normals
+from lifelike.render.sh import directional_light, shading
+
+__all__ = ["Framing", "framing", "render_frontal"]
+
+_FLIP = np.array([1.0, -1.0, -1.0])
+
+
+class Framing:
+    """Y-up model -> image pixels: ``screen = scale * (x, -y, -z) + offset``."""
+
+    def __init__(self, scale: float, offset: np.ndarray, width: int, height: int):
+        self.scale, self.offset, self.width, self.height = float(scale), np.asarray(offset, np.float64), width, height
+
+    def to_screen(self, points_yup: np.ndarray) -> np.ndarray:
+        return self.scale * np.asarray(points_yup, np.float64) * _FLIP + self.offset
+
+    def to_model(self, vectors_screen: np.ndarray) -> np.ndarray:
+        """Screen *displacements* back to model units (no offset)."""
+        return np.asarray(vectors_screen, np.float64) * _FLIP / self.scale
+
+
+def framing(points_yup: np.ndarray, width: int = 640, height: int = 480, *, fill: float = 0.8) -> Framing:
+    """The framing where the x-y box of ``points_yup (k, 3)`` (e.g. the face landmarks) spans
+    ``fill`` of the image height, centred."""
+    p = np.asarray(points_yup, np.float64) * _FLIP
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    scale = fill * min(height / max(hi[1] - lo[1], 1e-12), width / max(hi[0] - lo[0], 1e-12))
+    offset = np.array([(width - 1) / 2.0, (height - 1) / 2.0, 0.0]) - scale * np.append((lo[:2] + hi[:2]) / 2, 0.0)
+    return Framing(scale, offset, width, height)
+
+
+def render_frontal(vertices_yup: np.ndarray, triangles: np.ndarray, frame: Framing) -> np.ndarray:
+    """``(h, w, 3) uint8`` grey-shaded rendering of the mesh in ``frame``."""
+    screen = frame.to_screen(vertices_yup)
+    screen[:, 2] -= screen[:, 2].min()
+    frags = rasterize(screen, triangles, frame.width, frame.height)
+    n_img = interpolate(frags, vertex_normals(screen, triangles))
+    n_img /= np.maximum(np.linalg.norm(n_img, axis=2, keepdims=True), 1e-12)
+    grey = np.clip(shading(n_img, directional_light((0.3, -0.4, -1.0), ambient=0.25)), 0.0, 1.0)
+    image = grey * np.array([0.86, 0.72, 0.64])
+    image[~frags.mask] = 0.1
+    return (np.clip(image, 0, 1) * 255 + 0.5).astype(np.uint8)
