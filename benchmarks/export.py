@@ -130,6 +130,7 @@ def main(argv=None) -> int:
     rig_writers = {
         "GLB sparse": (folder / "rig.glb", lambda p: write_glb(p, face, **common)),
         "GLB dense": (folder / "rig_dense.glb", lambda p: write_glb(p, face, sparse=False, **common)),
+        "GLB sparse + morph normals": (folder / "rig_normals.glb", lambda p: write_glb(p, face, morph_normals=True, **common)),
         "USD (usdc) sparse": (folder / "rig.usdc", lambda p: write_usd(p, face, **usd_common)),
         "USD (usdc) dense": (folder / "rig_dense.usdc", lambda p: write_usd(p, face, sparse=False, **usd_common)),
         "USD (usda) sparse": (folder / "rig.usda", lambda p: write_usd(p, face, **usd_common)),

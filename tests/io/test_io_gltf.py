@@ -197,3 +197,24 @@ def test_extra_meshes_are_named_nodes_with_their_own_targets(tmp_path, make_grid
     assert scene.mesh.n_vertices == face.n_vertices and list(scene.morph_targets) == ["smile", "blink"]
     with pytest.raises(ValueError, match="not in extra_meshes"):
         glb_bytes(face, extra_morph_targets={"nope": {}})
+
+
+def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, transform):
+    """Tilting a flat patch by a shear target: the NORMAL delta is the exact change of its normal."""
+    flat = make_grid(15, 15)
+    flat = Mesh(flat.vertices * [1, 1, 0], flat.triangles, None, flat.uv)
+    shear = np.zeros((flat.n_vertices, 3))
+    shear[:, 2] = 0.5 * flat.vertices[:, 0]  # z = 0.5 x: the plane turns about the y axis
+    path = write_glb(tmp_path / "m.glb", flat, transform=transform, morph_targets={"tilt": shear}, morph_normals=True)
+    assert validate_gltf(path)["issues"]["numErrors"] == 0
+    gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
+    target = gltf.meshes[0].primitives[0].targets[0]
+    assert "NORMAL" in target
+    scene = read_glb(path)
+    rest = scene.mesh.normals
+    expected = transform.apply_vectors(np.array([0.5, 0.0, -1.0]) / np.sqrt(1.25))  # (dz/dx, dz/dy, -1): to the camera
+    from lifelike.io.meshfile import _Accessors, _load_gltf
+
+    document, blob = _load_gltf(path, path.read_bytes())
+    delta = _Accessors(document, [blob], path)(target["NORMAL"])
+    assert np.allclose(rest + delta, expected, atol=1e-6)

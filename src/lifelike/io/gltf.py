@@ -274,6 +274,7 @@ def glb_bytes(
     extra_morph_targets: dict[str, dict[str, np.ndarray]] | None = None,
     sparse_tolerance: float = SPARSE_TOLERANCE,
     sparse: bool = True,
+    morph_normals: bool = False,
 ) -> bytes:
     """The GLB file of a character, as bytes (the same inputs give the same bytes).
 
@@ -315,13 +316,17 @@ def glb_bytes(
         Delta length (export units) below which a vertex counts as not moving.
     sparse : bool
         Allow sparse accessors for morph targets (False: always dense, for comparison).
+    morph_normals : bool
+        Also store NORMAL deltas per target (the change of the area-weighted vertex normals), so
+        viewers that use them (three.js) shade an expression with its own normals. Blender
+        recomputes normals and ignores them.
 
     Returns
     -------
     bytes
     """
     tf = transform
-    storage = (sparse_tolerance, sparse)
+    storage = (sparse_tolerance, sparse, morph_normals)
     b = _Builder()
     gltf = g.GLTF2(asset=g.Asset(generator=f"lifelike {__version__}", version="2.0"))
     if mesh.uv is None and (base_color is not None or normal_map is not None):
@@ -378,7 +383,8 @@ def _add_surface(gltf, b: _Builder, name: str, mesh: Mesh, targets: dict, tf, ma
         if tangents:
             attributes.TANGENT = b.accessor(vertex_tangents(positions, normals, uv, triangles).astype(np.float32), _FLOAT, target=_ARRAY)
     primitive = g.Primitive(attributes=attributes, indices=b.indices(triangles.reshape(-1), len(vertices)), mode=g.TRIANGLES, material=material)
-    _add_targets(b, primitive, targets, len(vertices), tf, *storage)
+    tolerance, sparse, morph_normals = storage
+    _add_targets(b, primitive, targets, len(vertices), tf, tolerance, sparse, (positions, triangles) if morph_normals else None)
     names = list(targets)
     gltf.meshes.append(g.Mesh(name=name, primitives=[primitive], weights=[0.0] * len(names), extras=_names_extras(names)))
     gltf.nodes.append(g.Node(name=name, mesh=len(gltf.meshes) - 1))
@@ -412,14 +418,51 @@ def _names_extras(names: list[str]) -> dict:
     return {"targetNames": list(names)} if names else {}
 
 
-def _add_targets(b: _Builder, primitive, deltas: dict, n: int, tf, tolerance: float, sparse: bool) -> None:
+def _add_targets(b: _Builder, primitive, deltas: dict, n: int, tf, tolerance: float, sparse: bool, surface=None) -> None:
+    """Morph targets of ``primitive``; with ``surface = (positions, triangles)`` NORMAL deltas too."""
     primitive.extras = _names_extras(list(deltas))
+    shading = None if surface is None else _NormalDeltas(*surface)
     for key, delta in deltas.items():
         d = np.asarray(delta, np.float64)
         if d.shape != (n, 3) or not np.all(np.isfinite(d)):
             raise ValueError(f"morph target {key!r} must be finite ({n}, 3), got {d.shape}")
         d = d if tf is None else tf.apply_offsets(d)
-        primitive.targets.append(g.Attributes(POSITION=b.delta(d, tolerance, key, sparse)))
+        target = g.Attributes(POSITION=b.delta(d, tolerance, key, sparse))
+        if shading is not None:
+            target.NORMAL = b.delta(shading(d, tolerance), 1e-6, f"{key}_normal", sparse)
+        primitive.targets.append(target)
+
+
+class _NormalDeltas:
+    """Change of the area-weighted vertex normals when a delta moves some vertices.
+
+    Only the triangles touching a moving vertex are recomputed, so a target that moves 7 % of a
+    50k-vertex face costs a few milliseconds.
+    """
+
+    def __init__(self, positions: np.ndarray, triangles: np.ndarray):
+        self.p, self.t = positions, triangles
+        self.cross = np.cross(positions[triangles[:, 1]] - positions[triangles[:, 0]], positions[triangles[:, 2]] - positions[triangles[:, 0]])
+        self.acc = np.zeros_like(positions)
+        for k in range(3):
+            np.add.at(self.acc, triangles[:, k], self.cross)
+        self.rest = _unit(self.acc)
+
+    def __call__(self, delta: np.ndarray, tolerance: float) -> np.ndarray:
+        moving = np.einsum("ij,ij->i", delta, delta) > tolerance**2
+        touched = np.flatnonzero(moving[self.t].any(axis=1))
+        out = np.zeros_like(self.p)
+        if not len(touched):
+            return out
+        t = self.t[touched]
+        q = self.p + delta
+        change = np.cross(q[t[:, 1]] - q[t[:, 0]], q[t[:, 2]] - q[t[:, 0]]) - self.cross[touched]
+        acc = np.zeros_like(self.p)
+        for k in range(3):
+            np.add.at(acc, t[:, k], change)
+        corners = np.unique(t)
+        out[corners] = _unit(self.acc[corners] + acc[corners]) - self.rest[corners]
+        return out
 
 
 def _material(gltf, b: _Builder, base_color, normal_map) -> int:
@@ -463,7 +506,7 @@ def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: lis
     primitive = g.Primitive(attributes=attributes, indices=b.indices(lines, len(points)), mode=g.LINES, material=material)
     # the face's order first, so that index k means the same expression on both meshes
     ordered = {k: deltas[k] for k in face_names if k in deltas} | {k: v for k, v in deltas.items() if k not in face_names}
-    _add_targets(b, primitive, ordered, len(points), tf, *storage)
+    _add_targets(b, primitive, ordered, len(points), tf, *storage[:2])
     names = list(ordered)
     gltf.meshes.append(g.Mesh(name="hair", primitives=[primitive], weights=[0.0] * len(names), extras=_names_extras(names)))
     gltf.nodes.append(g.Node(name="hair", mesh=len(gltf.meshes) - 1))
