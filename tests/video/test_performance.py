@@ -1,0 +1,102 @@
+"""Performance capture: weight solve, alignment, Live Link CSV, and the shared talking video."""
+
+import csv
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lifelike.video.livelink import LIVE_LINK_HEADER, head_angles, write_live_link_csv
+from lifelike.video.performance import Performance, align_to_neutral, solve_weights
+
+
+def test_bounded_solve_recovers_known_weights_and_smooths():
+    rng = np.random.default_rng(0)
+    k, m, f = 12, 478, 80
+    basis = rng.normal(size=(k, m, 3)) * 0.01
+    t = np.linspace(0, 1, f)
+    truth = np.clip(np.stack([0.5 + 0.5 * np.sin(2 * np.pi * (t * (j % 3 + 1) + j / k)) for j in range(k)], 1), 0, 1)
+    truth[:, ::3] = 0.0  # some channels stay at rest
+    targets = np.einsum("fk,kmi->fmi", truth, basis)
+    noisy = targets + rng.normal(scale=0.004, size=targets.shape)
+    rough = solve_weights(basis, noisy, smoothness=0.0, ridge=1e-4)
+    smooth = solve_weights(basis, noisy, smoothness=0.5, ridge=1e-4)
+    assert rough.min() >= 0 and rough.max() <= 1
+    assert np.abs(smooth - truth).mean() < 0.02
+    assert np.abs(np.diff(smooth, axis=0)).mean() < np.abs(np.diff(rough, axis=0)).mean()
+    assert np.abs(smooth - truth).mean() <= np.abs(rough - truth).mean()
+
+
+def test_alignment_ignores_the_moving_mouth():
+    rng = np.random.default_rng(1)
+    neutral = rng.normal(size=(478, 3)) * [60, 70, 30]
+    rot = Rotation.from_euler("yxz", [[20, -10, 5]], degrees=True).as_matrix()
+    frame = neutral.copy()
+    frame[:60] += [0, 25, 5]  # a jaw drop on 60 points
+    points = 1.3 * frame @ rot[0].T + [300, 200, 0]
+    aligned, r = align_to_neutral(points[None], neutral)
+    np.testing.assert_allclose(r[0], rot[0], atol=2e-3)
+    np.testing.assert_allclose(aligned[0, 60:], neutral[60:], atol=0.5)
+    assert np.linalg.norm(aligned[0, :60] - neutral[:60], axis=1).mean() > 20
+
+
+def _performance(names, weights, rotations):
+    f = weights.shape[0]
+    return Performance(weights=weights, names=tuple(names), head_rotations=rotations, times=np.arange(f) / 30.0,
+                       indices=np.arange(f), neutral_index=0, lost=np.zeros(0, np.int64), residual=np.zeros(f))
+
+
+def test_live_link_csv_layout(tmp_path):
+    names = ["jawOpen", "mouthSmileLeft", "eyeBlink_R", "customShape"]
+    w = np.array([[0.5, 0.25, 1.0, 0.7], [0.0, 0.1, 0.0, 0.2]])
+    yaw = Rotation.from_euler("y", [[0.0], [0.3]]).as_matrix()
+    c = np.diag([1.0, -1.0, -1.0])
+    perf = _performance(names, w, c @ yaw @ c)  # image-space rotations of a pure export-space yaw
+    path = write_live_link_csv(tmp_path / "take.csv", perf)
+    rows = list(csv.reader(path.open()))
+    assert tuple(rows[0]) == LIVE_LINK_HEADER and len(rows[0]) == 63
+    assert rows[0][2] == "EyeBlinkLeft" and rows[0][53] == "TongueOut" and rows[0][54] == "HeadYaw"
+    col = {n: i for i, n in enumerate(rows[0])}
+    assert rows[1][1] == "61"
+    assert float(rows[1][col["JawOpen"]]) == 0.5 and float(rows[1][col["MouthSmileLeft"]]) == 0.25
+    assert float(rows[1][col["EyeBlinkRight"]]) == 1.0 and float(rows[1][col["EyeBlinkLeft"]]) == 0.0
+    assert rows[1][0] == "00:00:00:00.000" and rows[2][0] == "00:00:00:01.000"
+    assert float(rows[2][col["HeadYaw"]]) == pytest.approx(0.3, abs=1e-5)
+    assert float(rows[2][col["HeadPitch"]]) == pytest.approx(0.0, abs=1e-5)
+    np.testing.assert_allclose(head_angles(perf.head_rotations)[1], [0.3, 0, 0], atol=1e-9)
+
+
+def test_shared_video_performance(shared_video, tmp_path):
+    from lifelike.rig.templates import default_template
+    from lifelike.video.animation import write_animation_glb
+    from lifelike.video.performance import capture_performance
+    from lifelike.video.reader import read_video
+    from lifelike.video.sfm import rest_shape_from_video
+    from lifelike.video.tracking import track_landmarks
+
+    sys_path = __import__("sys").path
+    frames = read_video(shared_video, step=2, end=9.0)
+    tracks = track_landmarks(frames)
+    assert tracks.tracked.mean() > 0.5 and tracks.segment_mask().sum() >= 20
+    # Rest shape by SfM on the longest one-person segment.
+    rec = rest_shape_from_video(frames, tracks=tracks, max_frames=20)
+    assert rec.selection.neutral[rec.reference]
+    assert np.isfinite(rec.mesh.vertices).all() and rec.mesh.n_triangles > 1000
+    assert rec.photo.pixels.shape == (480, 640, 3)
+    # Drive a small rig (a few ARKit units of the default head) with the performer.
+    full = default_template("arkit")
+    keep = [full.names.index(n) for n in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")]
+    rig = replace(full, names=tuple(full.names[i] for i in keep), deltas=full.deltas[keep])
+    perf = capture_performance(tracks, rig, sparsity=0.05)
+    assert perf.weights.shape == (int(tracks.segment_mask().sum()), 5)
+    assert perf.weights.std(axis=0).max() > 0.02  # the weights move
+    smile = perf.weights[:, 1:3].mean(axis=1)
+    assert smile.max() > 0.2  # the performer smiles in this clip
+    path = write_animation_glb(tmp_path / "anim.glb", rig, perf)
+    write_live_link_csv(tmp_path / "anim.csv", perf)
+    sys_path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[1]))
+    from gltf_validator import validate_gltf
+
+    report = validate_gltf(path)
+    assert report["issues"]["numErrors"] == 0
