@@ -186,8 +186,15 @@ def _digits(values: np.ndarray, *, blank: bool = True) -> np.ndarray:
     """
     top = int(values.max()) if values.size else 0
     groups = max(1, -(-len(str(top)) // 4))
-    rest = values.astype(np.int32 if top < 2**31 - 1 else np.int64)
     out = np.empty(values.shape + (groups,), dtype=np.uint32)
+    _words(values, out, blank)
+    return out.view(np.uint8).reshape(values.shape + (4 * groups,))
+
+
+def _words(values: np.ndarray, out: np.ndarray, blank: bool) -> None:
+    """Write the digit groups of ``values`` into ``out (..., groups) uint32`` (see :func:`_digits`)."""
+    groups = out.shape[-1]
+    rest = values.astype(np.int32 if groups <= 2 else np.int64)
     for k in range(groups):  # k = 0 is the units group
         index = rest % 10000
         if blank:
@@ -195,28 +202,34 @@ def _digits(values: np.ndarray, *, blank: bool = True) -> np.ndarray:
             index += np.where(values >= 10000 ** (k + 1), 0, 10000 if k else 20000).astype(index.dtype)
         out[..., groups - 1 - k] = _GROUPS[index]
         rest //= 10000
-    return out.view(np.uint8).reshape(values.shape + (4 * groups,))
+
+
+_SIGN = np.frombuffer(b" \0\0\0 -\0\0", dtype=np.uint32)
+_DOT = np.frombuffer(b".\0\0\0", dtype=np.uint32)[0]
 
 
 def _fixed(values: np.ndarray, decimals: int) -> np.ndarray:
     """Fixed-point text of ``(n, k)`` floats -> ``(n, width)`` uint8 with 0 bytes as padding.
 
-    ``decimals`` is rounded up to a multiple of 4 (the digit groups of :func:`_digits`).
+    ``decimals`` is rounded up to a multiple of 4 (the digit groups of :func:`_digits`). The
+    text is assembled as ``uint32`` words: sign, integer groups, point, fraction groups.
     """
     n, k = values.shape
     decimals = 4 * -(-decimals // 4)
-    scale = 10**decimals
-    q = np.rint(values * scale).astype(np.int64)
-    whole, frac = np.divmod(np.abs(q), scale)
-    parts = [np.full((n, k, 1), ord(" "), np.uint8), np.where(q < 0, ord("-"), 0).astype(np.uint8)[..., None]]
-    parts.append(_digits(whole))
+    scale = float(10**decimals)
+    q = np.rint(values * scale)  # exact integers in float64 for every magnitude a mesh has
+    magnitude = np.abs(q)
+    whole = np.floor(magnitude / scale)
+    frac = magnitude - whole * scale
+    top = int(whole.max()) if whole.size else 0
+    int_groups = max(1, -(-len(str(top)) // 4))
+    words = np.empty((n, k, 1 + int_groups + (1 + decimals // 4 if decimals else 0)), np.uint32)
+    words[..., 0] = _SIGN[(q < 0).view(np.uint8)]
+    _words(whole.astype(np.int64), words[..., 1 : 1 + int_groups], blank=True)
     if decimals:
-        fraction = np.zeros((n, k, decimals), np.uint8)
-        digits = _digits(frac, blank=False)
-        fraction[..., decimals - digits.shape[-1] :] = digits
-        fraction[fraction == 0] = ord("0")  # short fractions: the leading groups are zeros
-        parts += [np.full((n, k, 1), ord("."), np.uint8), fraction]
-    return np.concatenate(parts, axis=2).reshape(n, -1)
+        words[..., 1 + int_groups] = _DOT
+        _words(frac.astype(np.int64), words[..., 2 + int_groups :], blank=False)
+    return words.view(np.uint8).reshape(n, -1)
 
 
 def _vertex_tokens(n: int, has_uv: bool, has_normals: bool) -> np.ndarray:
