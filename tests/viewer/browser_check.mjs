@@ -26,7 +26,9 @@ function watch(page) {
 
 // wait for two animation frames so the viewer's on-demand render has run
 const settle = (page) => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
+const started = Date.now();
 async function shot(page, name) {
+  report.steps = (report.steps || []).concat(`${name} ${Date.now() - started}`);
   await settle(page);
   const file = path.join(artefacts, `${name}.png`);
   await page.locator('#stage canvas').screenshot({ path: file });
@@ -36,15 +38,17 @@ async function shot(page, name) {
 try {
   const page = await context.newPage();
   watch(page);
+  const t0 = Date.now();
   await page.goto(url);
   await page.waitForSelector('body[data-state="ready"], body[data-state="error"]', { timeout: 90000 });
+  report.loadMs = Date.now() - t0;
   report.state = await page.evaluate(() => document.body.dataset.state);
   report.message = await page.evaluate(() => document.getElementById('message').textContent);
   if (report.state === 'ready') {
     report.sliders = await page.$$eval('#targets input[type=range]', (els) => els.map((e) => e.dataset.target));
     report.presets = await page.$$eval('#presets button', (els) => els.map((e) => e.dataset.preset));
     report.api = await page.evaluate(() => ({ targetNames: lifelike.targetNames, hasHair: lifelike.hasHair,
-      hasCoarse: lifelike.hasCoarse, hairTargetNames: lifelike.hairTargetNames }));
+      hasCoarse: lifelike.hasCoarse, hairTargetNames: lifelike.hairTargetNames, softwareRendering: lifelike.softwareRendering }));
     report.rowsHidden = await page.evaluate(() => Object.fromEntries(['row-hair', 'row-coarse', 'section-presets']
       .map((id) => [id, document.getElementById(id).hidden])));
     await shot(page, 'neutral');
@@ -56,8 +60,23 @@ try {
     // move the slider as a person does: the range input's value, then its input event (playwright's fill)
     await page.locator(`#targets input[data-target="${target}"]`).fill('1');
     await shot(page, 'slider');
+    await page.screenshot({ path: path.join(artefacts, 'page.png') });  // the kept artefact: frontal, weight 1
     const hair1 = await page.evaluate(() => lifelike.hairPositions());
     report.weights = await page.evaluate(() => lifelike.weights());
+    // median time of one weight change + frame (software rendering here: an upper bound)
+    report.updateMs = await page.evaluate((t) => {
+      const times = [];
+      for (let i = 0; i < 5; i++) {
+        const start = performance.now();
+        lifelike.setWeight(t, i % 2 ? 1 : 0.5);
+        lifelike.timeFrame();
+        times.push(performance.now() - start);
+      }
+      lifelike.setWeight(t, 1);
+      lifelike.renderNow();
+      return times.sort((a, b) => a - b)[2];
+    }, target);
+    report.frameMs = await page.evaluate(() => [0, 1, 2].map(() => lifelike.timeFrame()).sort((a, b) => a - b)[1]);
     report.hairBefore = hair0;
     report.hairAfter = hair1;
     if (!report.rowsHidden['row-hair']) {
@@ -87,7 +106,7 @@ try {
     await page.mouse.move(box.x + box.width / 2 + 160, box.y + box.height / 2 + 20, { steps: 8 });
     await page.mouse.up();
     await shot(page, 'orbit');
-    await page.screenshot({ path: path.join(artefacts, 'page.png') });
+    await page.screenshot({ path: path.join(artefacts, 'page_orbit.png') });
   }
   await page.close();
   if (missingUrl) {

@@ -160,6 +160,16 @@ function readVec3(attr) {
   return out;
 }
 
+function softwareRenderer() {
+  const gl = document.createElement('canvas').getContext('webgl2');
+  if (!gl) return false;
+  const info = gl.getExtension('WEBGL_debug_renderer_info');
+  const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+  const lose = gl.getExtension('WEBGL_lose_context');
+  if (lose) lose.loseContext();
+  return /swiftshader|llvmpipe|softpipe|software/i.test(String(name));
+}
+
 function meshName(parser, object) {
   const assoc = parser.associations.get(object);
   if (assoc && assoc.meshes !== undefined) return parser.json.meshes[assoc.meshes].name || '';
@@ -168,8 +178,10 @@ function meshName(parser, object) {
 
 export async function start(config) {
   const stage = $('stage');
-  const renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-  renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+  // Multisampling costs 2-4x per frame on a software rasteriser (headless CI, VMs): only on GPUs.
+  const software = softwareRenderer();
+  const renderer = new THREE.WebGLRenderer({ antialias: !software, preserveDrawingBuffer: true });
+  renderer.setPixelRatio(software ? 1 : Math.min(window.devicePixelRatio || 1, 2));
   renderer.outputColorSpace = THREE.SRGBColorSpace;
   stage.prepend(renderer.domElement);
   const scene = new THREE.Scene();
@@ -393,6 +405,7 @@ export async function start(config) {
     presets: presetNames,
     hasHair: !!hair,
     hasCoarse: !!coarse,
+    softwareRendering: software,
     hairTargetNames: hair ? [...hair.deltas.keys()] : [],
     setWeight(name, w) { if (!weights.has(name)) throw new Error(`no blendshape ${name}`); weights.set(name, w); applyWeights(); },
     setPreset,
@@ -400,6 +413,12 @@ export async function start(config) {
     hairPositions: () => (hair ? Array.from(hair.current) : []),
     frames: () => frames,
     renderNow() { draw(); return frames; },
+    timeFrame() {  // milliseconds for one frame, finished (a one-pixel read waits for the GPU)
+      const gl = renderer.getContext(), pixel = new Uint8Array(4), start = performance.now();
+      draw();
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, pixel);
+      return performance.now() - start;
+    },
   };
   document.body.dataset.state = 'ready';
 }
