@@ -134,3 +134,14 @@ def test_usdz_and_determinism(tmp_path, rig):
     assert first == write_usd(tmp_path / "d.usda", mesh, **options).read_bytes()
     left = [p for folder in (tmp_path, tmp_path / "a") for p in folder.iterdir() if p.name.startswith(".")]
     assert not left  # no temporaries left
+
+
+def test_usd_validators_find_no_error(tmp_path, rig):
+    """usd-core's own validators (UsdValidation: schema types, shaders, skel bindings, packaging)."""
+    validation = pytest.importorskip("pxr.UsdValidation")
+    mesh, options = rig
+    context = validation.ValidationContext(validation.ValidationRegistry().GetOrLoadAllValidators())
+    for suffix in (".usda", ".usdz"):
+        stage = Usd.Stage.Open(str(write_usd(tmp_path / f"v{suffix}", mesh, **options)))
+        errors = [e for e in context.Validate(stage) if e.GetType() == validation.ValidationErrorType.Error]
+        assert errors == [], [e.GetMessage() for e in errors[:3]]

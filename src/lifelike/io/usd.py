@@ -307,7 +307,7 @@ def _skin_material(stage, prim_path: str, assets: dict, scale: float, bias: floa
         return material
     reader = UsdShade.Shader.Define(stage, f"{prim_path}/st")
     reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")
     st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
 
     def texture(key: str, space: str, scale4=None, bias4=None):
