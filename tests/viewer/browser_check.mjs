@@ -89,6 +89,11 @@ try {
       await shot(page, 'coarse');
       await page.locator('#toggle-coarse').uncheck();
     }
+    if (!(await page.evaluate(() => document.getElementById('row-clay').hidden))) {
+      await page.locator('#toggle-clay').check();
+      await shot(page, 'clay');
+      await page.locator('#toggle-clay').uncheck();
+    }
     await page.locator('#toggle-wireframe').check();
     await shot(page, 'wireframe');
     await page.locator('#toggle-wireframe').uncheck();

@@ -108,7 +108,7 @@ def test_moving_a_slider_changes_the_rendered_pixels(browser_report):
 
 def test_toggles_and_light_change_the_picture(browser_report):
     shots = browser_report["shots"]
-    for other in ("slider_nohair", "wireframe", "coarse", "light", "orbit"):
+    for other in ("slider_nohair", "wireframe", "coarse", "clay", "light", "orbit"):
         assert _changed(shots["slider"], shots[other]) > 0.002, other
     # the neutral picture has dark strand pixels that are gone without hair
     assert _changed(shots["slider"], shots["slider_nohair"]) < 0.05

@@ -317,6 +317,13 @@ export async function start(config) {
     for (const s of surfaces) for (const m of [s.material].flat()) m.wireframe = $('toggle-wireframe').checked;
     requestRender();
   });
+  const photoMaps = new Map();  // material -> its base colour texture, for the clay toggle
+  for (const s of surfaces) for (const m of [s.material].flat()) if (m.map) photoMaps.set(m, m.map);
+  $('row-clay').hidden = photoMaps.size === 0;
+  $('toggle-clay').addEventListener('change', () => {
+    for (const [m, map] of photoMaps) { m.map = $('toggle-clay').checked ? null : map; m.needsUpdate = true; }
+    requestRender();
+  });
   $('toggle-coarse').addEventListener('change', () => {
     if (!coarse) return;
     coarse.visible = $('toggle-coarse').checked;
