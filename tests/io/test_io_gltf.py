@@ -218,3 +218,11 @@ def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, tran
     document, blob = _load_gltf(path, path.read_bytes())
     delta = _Accessors(document, [blob], path)(target["NORMAL"])
     assert np.allclose(rest + delta, expected, atol=1e-6)
+
+
+def test_extras_accept_numpy_values(make_grid):
+    extras = {"sh": np.arange(6.0).reshape(2, 3), "count": np.int64(3), "rms": float("nan"), "ok": True}
+    scene = read_glb_bytes(glb_bytes(make_grid(4, 4), extras=extras))
+    assert scene.extras == {"sh": [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]], "count": 3, "ok": True}  # NaN: no value
+    with pytest.raises(ValueError, match="JSON data"):
+        glb_bytes(make_grid(4, 4), extras={"bad": object()})

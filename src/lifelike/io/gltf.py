@@ -347,7 +347,7 @@ def glb_bytes(
         part_names = _add_surface(gltf, b, key, part, extra_targets.get(key, {}), tf, plain, False, storage)
         animated.append((len(gltf.nodes) - 1, part_names))
     gltf.nodes.append(g.Node(name=name, children=list(range(len(gltf.nodes)))))
-    gltf.scenes.append(g.Scene(name=name, nodes=[len(gltf.nodes) - 1], extras=dict(extras or {})))
+    gltf.scenes.append(g.Scene(name=name, nodes=[len(gltf.nodes) - 1], extras=_jsonable(dict(extras or {}))))
     gltf.scene = 0
     if animation is not None:
         _add_animation(gltf, b, animation, animated)
@@ -395,6 +395,23 @@ def _plain_material(gltf, name: str, color) -> int:
     pbr = g.PbrMetallicRoughness(baseColorFactor=[*map(float, color), 1.0], metallicFactor=0.0, roughnessFactor=0.7)
     gltf.materials.append(g.Material(name=name, pbrMetallicRoughness=pbr))
     return len(gltf.materials) - 1
+
+
+def _jsonable(value):
+    """``value`` with numpy scalars and arrays turned into JSON types (extras come from results)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None  # JSON has no NaN
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return value
+    raise ValueError(f"extras must be JSON data, got {type(value).__name__}")
 
 
 def _export_normals(mesh: Mesh, positions: np.ndarray, triangles: np.ndarray, tf) -> np.ndarray:
