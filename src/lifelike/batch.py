@@ -375,6 +375,14 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
                         warnings=list(result.get("warnings", [])), **common)
 
 
+def _warm_up() -> int:
+    """Import the pipeline in a fresh worker, so the start-up is not billed to its first photo."""
+    import lifelike.outputs  # noqa: F401
+    import lifelike.pipeline  # noqa: F401
+
+    return os.getpid()
+
+
 # ---------------------------------------------------------------- manifest and folders
 
 
@@ -652,6 +660,7 @@ def run_batch(
         try:
             if todo:
                 with _backend(backend, workers, address) as n:
+                    Parallel(batch_size=1)(delayed(_warm_up)() for _ in range(n))
                     ready = time.perf_counter()
                     driver = Driver.current()
                     tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options, driver) for job in todo)

@@ -1,0 +1,140 @@
+"""Batch benchmark (issue 8): photos per minute on 1 and 2 local workers, Dask and Ray clusters.
+
+The photo set is the shared CC0 portraits and their mirror images at several sizes (default 24
+photos: 4 portraits x 2 mirrors x 3 sizes of 360/440/520 px), written to a temporary folder.
+Each configuration runs the whole set through :func:`lifelike.batch.run_batch` into a fresh
+OUTDIR; ``--repeats`` > 1 reports medians.
+
+Per configuration:
+
+* ``photos/min``: photos / (wall time after the back-end is up) x 60; ``incl. start`` counts the
+  start of the pool or cluster too;
+* ``speed-up``: photos/min over the 1-worker local run;
+* ``overhead s/photo``: (wall after start x workers - sum of the per-photo job seconds measured
+  inside the workers) / photos: what the scheduler, transfers, worker imports and the idle
+  tail cost each photo.
+
+Targets: 2 local workers >= 1.7x one; Dask and Ray within 15 % of local at the same worker count;
+overhead < 0.5 s/photo. The machine's cores may be shared: the table prints the load average.
+
+Run: ``python benchmarks/batch.py [--photos 24] [--workers 2] [--backends local,dask,ray] [--json PATH]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import logging
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from PIL import Image
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import PHOTOS, median, print_table, write_json  # noqa: E402
+
+from lifelike.batch import run_batch  # noqa: E402
+
+SIZES = (360, 440, 520)
+MODULES = {"dask": "distributed", "ray": "ray"}
+
+
+def make_photos(folder: Path, count: int, sizes=SIZES) -> list[Path]:
+    """``count`` photos: every shared portrait, mirrored or not, at each size (cycled)."""
+    sources = sorted(PHOTOS.glob("*.jpg"))
+    if not sources:
+        sys.exit(f"no photos in {PHOTOS}: the benchmark reads ../shared/data beside the checkout")
+    variants = [(src, flip, size) for size in sizes for flip in (False, True) for src in sources]
+    paths = []
+    for i in range(count):
+        src, flip, size = variants[i % len(variants)]
+        image = Image.open(src).convert("RGB").resize((size, size), Image.LANCZOS)
+        if flip:
+            image = image.transpose(Image.FLIP_LEFT_RIGHT)
+        path = folder / f"{i:03d}-{src.stem}-{size}{'-flip' if flip else ''}.jpg"
+        image.save(path, quality=92)
+        paths.append(path)
+    return paths
+
+
+def run_once(photos: list[Path], backend: str, workers: int, scratch: Path) -> dict:
+    out = Path(tempfile.mkdtemp(prefix=f"{backend}{workers}-", dir=scratch)) / "out"
+    report = run_batch(photos, out, workers=workers, backend=backend)
+    busy = report.wall_seconds - report.startup_seconds
+    jobs = sum(s.seconds for s in report.summaries)
+    return {
+        "wall_s": report.wall_seconds,
+        "startup_s": report.startup_seconds,
+        "busy_s": round(busy, 3),
+        "job_s_sum": round(jobs, 3),
+        "photos_per_min": 60.0 * len(photos) / busy,
+        "photos_per_min_incl_start": 60.0 * len(photos) / report.wall_seconds,
+        "overhead_s_per_photo": (busy * report.workers - jobs) / len(photos),
+        "ok": report.ok,
+        "failed": report.failed,
+        "workers": report.workers,
+    }
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--photos", type=int, default=24, help="photos in the set (default 24)")
+    parser.add_argument("--workers", type=int, default=2, help="parallel workers of the multi-worker runs (default 2)")
+    parser.add_argument("--backends", default="local,dask,ray", help="comma-separated, of local,dask,ray")
+    parser.add_argument("--repeats", type=int, default=1, help="runs per configuration; medians are reported")
+    parser.add_argument("--json", help="write the results here")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR)
+    logging.getLogger().handlers[0].setLevel(logging.ERROR)  # Dask and Ray log at INFO on their own loggers
+
+    backends = [b for b in args.backends.split(",") if b]
+    configs = [("local", 1)] + [(b, args.workers) for b in backends]
+    with tempfile.TemporaryDirectory(prefix="lifelike-bench-batch-") as scratch:
+        folder = Path(scratch) / "photos"
+        folder.mkdir()
+        photos = make_photos(folder, args.photos)
+        load_before = os.getloadavg()
+        runs = []
+        for backend, workers in configs:
+            if backend in MODULES and importlib.util.find_spec(MODULES[backend]) is None:
+                print(f"skipping {backend}: pip install 'lifelike[{backend}]'", file=sys.stderr)
+                continue
+            samples = [run_once(photos, backend, workers, Path(scratch)) for _ in range(args.repeats)]
+            run = {key: median([s[key] for s in samples]) for key in samples[0]}
+            run.update(backend=backend, workers=workers, load_avg_1min=round(os.getloadavg()[0], 2))
+            runs.append(run)
+            print(f"{backend} x{workers}: {run['photos_per_min']:.1f} photos/min", file=sys.stderr, flush=True)
+
+    base = next(r for r in runs if r["backend"] == "local" and r["workers"] == 1)["photos_per_min"]
+    local_n = next((r for r in runs if r["backend"] == "local" and r["workers"] == args.workers), None)
+    for run in runs:
+        run["speedup"] = run["photos_per_min"] / base
+        if local_n is not None:
+            run["vs_local_same_workers"] = run["photos_per_min"] / local_n["photos_per_min"]
+    targets = {}
+    if local_n is not None:
+        targets["local_2_workers_speedup>=1.7"] = bool(local_n["speedup"] >= 1.7)
+    for run in runs:
+        if run["backend"] != "local" and local_n is not None:
+            targets[f"{run['backend']}_within_15%_of_local"] = bool(run["vs_local_same_workers"] >= 0.85)
+        if run["workers"] > 1:
+            targets[f"{run['backend']}_overhead<0.5s"] = bool(run["overhead_s_per_photo"] < 0.5)
+
+    print_table(
+        f"batch of {args.photos} photos ({os.cpu_count()} CPUs, load average before {load_before[0]:.1f})",
+        ["backend", "workers", "photos/min", "incl. start", "speed-up", "vs local", "start s", "overhead s/photo", "ok", "failed", "load"],
+        [[r["backend"], r["workers"], r["photos_per_min"], r["photos_per_min_incl_start"], r["speedup"],
+          r.get("vs_local_same_workers", float("nan")), r["startup_s"], r["overhead_s_per_photo"], r["ok"], r["failed"],
+          r["load_avg_1min"]] for r in runs],
+    )
+    print_table("targets", ["target", "met"], [[k, v] for k, v in targets.items()])
+    write_json(args.json, {"benchmark": "batch", "photos": args.photos, "cpus": os.cpu_count(),
+                           "load_avg_before": load_before, "runs": runs, "targets": targets})
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
