@@ -11,7 +11,7 @@ import pytest
 from lifelike.errors import OutputError
 from lifelike.io import atomic, obj, ply
 from lifelike.io.atomic import atomic_path, atomic_write_bytes, atomic_write_text
-from lifelike.io.units import AXES_ONLY, ExportTransform, export_transform
+from lifelike.io.units import AXES_ONLY, export_transform
 from lifelike.types import Landmarks
 
 

@@ -114,7 +114,7 @@ def write_usd(
     names = list(blendshapes or {})
     hair_names = list(strand_blendshapes or {})
     all_names = names + [k for k in hair_names if k not in names]
-    skeleton, anim = _skeleton(stage, f"/{root_name}", all_names, animation)
+    skeleton = _skeleton(stage, f"/{root_name}", all_names, animation)
 
     textures = {"diffuse": texture_path, "normal": normal_map_path, "displacement": displacement_map_path}
     package = suffix == ".usdz"
@@ -171,6 +171,7 @@ def _vec3f(array: np.ndarray):
 
 
 def _skeleton(stage, root: str, names: list[str], animation: MorphAnimation | None):
+    """The Skeleton (one joint) and its Animation holding the blendshape weights."""
     from pxr import Gf, Vt, UsdSkel
 
     skeleton = UsdSkel.Skeleton.Define(stage, f"{root}/Skeleton")
@@ -194,7 +195,7 @@ def _skeleton(stage, root: str, names: list[str], animation: MorphAnimation | No
             values = [float(row[column[k]]) if k in column else 0.0 for k in names]
             weights.Set(Vt.FloatArray(values), float(time) * TIME_CODES_PER_SECOND)
     UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-    return skeleton, anim
+    return skeleton
 
 
 def _face(stage, prim_path: str, mesh: Mesh, tf):
