@@ -169,9 +169,8 @@ def vertex_tangents(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, t
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1) * ok
     tan = _unit(tan) * area[:, None]
     bit = _unit(bit) * area[:, None]
-    flat = t.reshape(-1)
-    acc_t = np.stack([np.bincount(flat, np.repeat(tan[:, k], 3), minlength=len(v)) for k in range(3)], axis=1)
-    acc_b = np.stack([np.bincount(flat, np.repeat(bit[:, k], 3), minlength=len(v)) for k in range(3)], axis=1)
+    acc_t = _corner_sum(t, tan, len(v))
+    acc_b = _corner_sum(t, bit, len(v))
     ortho = acc_t - n * np.sum(acc_t * n, axis=1, keepdims=True)
     length = np.linalg.norm(ortho, axis=1)
     bad = length < 1e-12
@@ -181,6 +180,12 @@ def vertex_tangents(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, t
     ortho = _unit(ortho)
     w = np.where(np.sum(np.cross(n, ortho) * acc_b, axis=1) < 0, -1.0, 1.0)
     return np.column_stack([ortho, w])
+
+
+def _corner_sum(triangles: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``(n, 3)``: each vertex's sum of ``values (m, 3)`` over the triangles it is a corner of."""
+    flat = triangles.reshape(-1)
+    return np.stack([np.bincount(flat, np.repeat(values[:, k], 3), minlength=n) for k in range(3)], axis=1)
 
 
 def _unit(a: np.ndarray) -> np.ndarray:
@@ -460,9 +465,7 @@ class _NormalDeltas:
     def __init__(self, positions: np.ndarray, triangles: np.ndarray):
         self.p, self.t = positions, triangles
         self.cross = np.cross(positions[triangles[:, 1]] - positions[triangles[:, 0]], positions[triangles[:, 2]] - positions[triangles[:, 0]])
-        self.acc = np.zeros_like(positions)
-        for k in range(3):
-            np.add.at(self.acc, triangles[:, k], self.cross)
+        self.acc = _corner_sum(triangles, self.cross, len(positions))
         self.rest = _unit(self.acc)
 
     def __call__(self, delta: np.ndarray, tolerance: float) -> np.ndarray:
@@ -474,9 +477,7 @@ class _NormalDeltas:
         t = self.t[touched]
         q = self.p + delta
         change = np.cross(q[t[:, 1]] - q[t[:, 0]], q[t[:, 2]] - q[t[:, 0]]) - self.cross[touched]
-        acc = np.zeros_like(self.p)
-        for k in range(3):
-            np.add.at(acc, t[:, k], change)
+        acc = _corner_sum(t, change, len(self.p))
         corners = np.unique(t)
         out[corners] = _unit(self.acc[corners] + acc[corners]) - self.rest[corners]
         return out
