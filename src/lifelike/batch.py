@@ -664,13 +664,20 @@ def run_batch(
                     ready = time.perf_counter()
                     driver = Driver.current()
                     tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options, driver) for job in todo)
-                    for summary in Parallel(return_as="generator_unordered", batch_size=1)(tasks):
-                        append_manifest(manifest, summary.record())
-                        summaries.append(summary)
-                        failed += summary.status != "ok"
-                        if progress is not None:
-                            progress(BatchProgress(len(jobs), len(summaries), failed, skipped,
-                                                   time.perf_counter() - ready, summary))
+                    try:
+                        for summary in Parallel(return_as="generator_unordered", batch_size=1)(tasks):
+                            append_manifest(manifest, summary.record())
+                            summaries.append(summary)
+                            failed += summary.status != "ok"
+                            if progress is not None:
+                                progress(BatchProgress(len(jobs), len(summaries), failed, skipped,
+                                                       time.perf_counter() - ready, summary))
+                    except LifelikeError:
+                        raise
+                    except Exception as exc:  # a worker process died (OOM killer, segfault) or the cluster failed
+                        reason = " ".join(str(exc).split())[:240]
+                        raise LifelikeError(f"the batch stopped: {type(exc).__name__}: {reason}; the {len(summaries)} photo(s) "
+                                            "finished are recorded, rerun with --resume to do the rest") from exc
             else:
                 ready = start
         finally:
