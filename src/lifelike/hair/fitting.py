@@ -245,7 +245,7 @@ def _group_chunk(obs, roots, normals, elev, az0, l0, arc, groups_members, m, seg
     for gi, mem in enumerate(groups_members):
         idx[gi, : mem.size] = mem
         wgt[gi, : mem.size] = 1.0
-    starts = np.array([0.05, 0.5, -0.5])
+    starts = np.array([0.05, 0.5])
     ns = starts.size
     idx_r = np.repeat(idx, ns, axis=0)
     w_r = np.repeat(wgt, ns, axis=0)
@@ -271,7 +271,7 @@ def _group_chunk(obs, roots, normals, elev, az0, l0, arc, groups_members, m, seg
     lower = np.concatenate([np.zeros((b, 1)), np.full((b, 1), -np.pi / 2), np.zeros((b, 1)),
                             np.full((b, m), -4 * np.pi), np.full((b, m), 1e-3)], axis=1)
     upper = np.concatenate([0.25 * big[:, None] + 1e-6, np.full((b, 1), np.pi / 2), np.full((b, 1), 4.0),
-                            np.full((b, m), 4 * np.pi), np.repeat(8.0 * big[:, None] + 1e-3, m, axis=1)], axis=1)
+                            np.full((b, m), 4 * np.pi), 2.5 * arc[idx_r] + 1e-3], axis=1)
     per = 5 + k  # residuals per hair
     colors = np.concatenate([[0, 1, 2], np.full(m, 3), np.full(m, 4)])
     sparsity = np.zeros((m * per, 3 + 2 * m), bool)
@@ -284,7 +284,7 @@ def _group_chunk(obs, roots, normals, elev, az0, l0, arc, groups_members, m, seg
 
 
 def fit_groups(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, elevation: np.ndarray,
-               groups: np.ndarray, *, members_per_group: int = 8, iterations: int = 20,
+               groups: np.ndarray, *, members_per_group: int = 6, iterations: int = 12,
                n_jobs: int = 1, chunk: int = 48) -> StrandParameters:
     """Fit the strand model per group (section 3.6.5), then each hair's own azimuth and length.
 
@@ -322,7 +322,8 @@ def fit_groups(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, ele
     chord = observed[:, -1] - observed[:, 0]
     arc = np.sum(np.linalg.norm(np.diff(observed, axis=1), axis=2), axis=1)
     az0, fore = initial_azimuth(normals, elev, chord)
-    l0 = np.minimum(np.clip(np.linalg.norm(chord, axis=1) / fore, 1e-3, None), 4.0 * arc + 1e-3)
+    # A hair seen nearly end-on could be arbitrarily long; the trace bounds it to 2.5x its length.
+    l0 = np.minimum(np.clip(np.linalg.norm(chord, axis=1) / fore, 1e-3, None), 2.5 * arc + 1e-3)
     ids = np.unique(groups)
     members = [_pick_members(np.nonzero(groups == g)[0], arc, members_per_group) for g in ids]
     # Chunks of similar-sized groups: each chunk pads its groups to its own largest one.
@@ -344,7 +345,7 @@ def fit_groups(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, ele
         return strand_energy_residuals(resample_arclength(proj, k), observed)
 
     lower = np.stack([np.full(t, -4 * np.pi), np.full(t, 1e-3)], axis=1)
-    upper = np.stack([np.full(t, 4 * np.pi), 8.0 * arc + 1e-3], axis=1)
+    upper = np.stack([np.full(t, 4 * np.pi), 2.5 * arc + 1e-3], axis=1)
     x, cost = batched_lm(residuals, np.stack([az0, l0], axis=1), lower, upper, iterations=iterations)
     log.debug("fitted %d hairs in %d groups, median energy %.3g px^2", t, ids.size, float(np.median(cost)))
     return StrandParameters(roots=np.asarray(roots, float), normals=np.asarray(normals, float), azimuth=x[:, 0],

@@ -7,8 +7,10 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial import cKDTree
 
-from lifelike.face.landmarks import LEFT_EYE_CENTER, NOSE_TOP, RIGHT_EYE_CENTER
+from lifelike.face.landmarks import (LEFT_EYE_CENTER, LEFT_LOWER_EYELID, LEFT_UPPER_EYELID, NOSE_TOP,
+                                     RIGHT_EYE_CENTER, RIGHT_LOWER_EYELID, RIGHT_UPPER_EYELID)
 from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
 
 from .attach import SurfaceSampler, mesh_attachment
@@ -62,6 +64,12 @@ class HairOptions:
     width_px : float
         Root width ``w`` of a strand in working pixels (H is thinned to centre lines, so the
         width is not measured: at the reference face size a facial hair is about one pixel).
+    lash_min_angle_deg : float
+        Eyelash traces closer than this to the eyelid's direction are the lid's edge (dropped).
+    max_trace_fraction : float
+        Traces longer than this fraction of the face size are edges, not hairs.
+    isolation_radius, min_neighbours : float, int
+        A trace needs ``min_neighbours`` other traces within ``isolation_radius`` face sizes.
     """
 
     threshold: float = 0.015
@@ -83,6 +91,10 @@ class HairOptions:
     n_jobs: int = 1
     detect_glasses: bool = True
     width_px: float = 1.0
+    lash_min_angle_deg: float = 35.0
+    max_trace_fraction: float = 0.12
+    isolation_radius: float = 0.04
+    min_neighbours: int = 2
 
 
 @dataclass(frozen=True)
@@ -247,6 +259,14 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
                                           np.clip(np.round(p[:, 0]).astype(int), 0, shape[1] - 1)] + 1,
                                    minlength=len(REGIONS) + 1).argmax() - 1 for p in paths], np.int64)
     mids = np.array([p[p.shape[0] // 2] for p in paths]) if paths else np.zeros((0, 2))
+    # Not hairs: traces longer than any facial hair (shading edges, the jaw's silhouette), and lone
+    # traces with no other hair nearby (pores, moles and noise on bare skin).
+    arc = np.array([np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)) for p in paths])
+    region[arc > options.max_trace_fraction * face] = -1
+    if len(paths) and options.min_neighbours > 0:
+        tree = cKDTree(mids)
+        near = np.array([len(n) - 1 for n in tree.query_ball_point(mids, options.isolation_radius * face)])
+        region[near < options.min_neighbours] = -1
     paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
     lap("tracing")
     return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px)
@@ -290,10 +310,11 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     det = detect_hairs(photo.pixels, landmarks, masks, options=options, wrinkle_mask=wrinkle_mask, lap=lap)
     zones, maps, hair, paths, region = det.zones, det.maps, det.hair, list(det.traces), det.region
     labels = zones.label
+    paths, lash_ok = _eyelid_roots(landmarks, paths, region, options.lash_min_angle_deg)
     sampler = SurfaceSampler(surface, max_snap=0.12 * face)
     roots_xy = np.array([p[0] for p in paths]) if paths else np.zeros((0, 2))
     roots, normals, ok = sampler(roots_xy)
-    keep = ok & (region >= 0)
+    keep = ok & (region >= 0) & lash_ok
     obs = (resample_arclength(_stack_paths(paths), SEGMENTS + 1) if paths
            else np.zeros((0, SEGMENTS + 1, 2)))
     group = np.full(len(paths), -1, np.int64)
@@ -315,7 +336,9 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
 
         def region_at(uv):
             xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
-            return labels[xy[:, 1], xy[:, 0]].astype(np.int64)
+            lab = labels[xy[:, 1], xy[:, 0]].astype(np.int64)
+            # Lid edges fill the lash ring's H: lashes are never densified.
+            return np.where(lab == EYELASH, -1, lab)
 
         thick = max(1, int(round(width / maps.scale)))
         grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
@@ -328,6 +351,40 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
              counts["low_added"], sum(seconds.values()))
     return HairResult(strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
+
+
+def _eyelid_roots(landmarks: Landmarks, paths: list, region: np.ndarray, min_angle_deg: float):
+    """Slide eyelash roots onto the eyelid contour (section 3.6.5) and drop lid edges.
+
+    Each eyelash trace's root moves to the nearest point of the nearest eyelid polyline; a trace
+    running within ``min_angle_deg`` of the lid there is the lid's own edge or crease, not a lash.
+
+    Returns
+    -------
+    paths : list
+        With eyelash roots replaced.
+    keep : (T,) bool
+    """
+    pts = landmarks.points[:, :2]
+    lids = [pts[c] for c in (RIGHT_UPPER_EYELID, RIGHT_LOWER_EYELID, LEFT_UPPER_EYELID, LEFT_LOWER_EYELID)]
+    a = np.concatenate([lid[:-1] for lid in lids])
+    b = np.concatenate([lid[1:] for lid in lids])
+    keep = np.ones(len(paths), bool)
+    out = list(paths)
+    for i in np.nonzero(region == EYELASH)[0]:
+        p = paths[i]
+        ab = b - a
+        t = np.clip(np.sum((p[0] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0, 1)
+        foot = a + t[:, None] * ab
+        j = int(np.argmin(np.linalg.norm(foot - p[0], axis=1)))
+        chord = p[-1] - p[0]
+        tangent = ab[j] / max(np.linalg.norm(ab[j]), 1e-12)
+        cos = abs(np.dot(chord, tangent)) / max(np.linalg.norm(chord), 1e-12)
+        if cos > np.cos(np.deg2rad(min_angle_deg)):
+            keep[i] = False
+            continue
+        out[i] = np.vstack([foot[j], p])
+    return out, keep
 
 
 def _stack_paths(paths: list[np.ndarray], size: int = 64) -> np.ndarray:

@@ -84,13 +84,17 @@ def projection_mask(points_2d: np.ndarray, shape: tuple[int, int], thickness: in
 
 
 def density_deficit(hair: np.ndarray, projected: np.ndarray) -> int:
-    """Eq. (3.15): ``G = sum (H - pi(F)) (pi(F) (+) D)`` with ``D`` a 5x5 dilation.
+    """Eq. (3.15) as the text describes it: ``G`` > 0 asks for more hairs, < 0 means too many.
 
-    Positive: hair pixels next to the strands are left uncovered (more hairs are needed);
-    negative: the strands cover more skin than hair.
+    ``G = sum H (1 - pi(F) (+) D) - sum pi(F) (1 - H (+) D)``, ``D`` a 5x5 dilation: hair pixels
+    farther than 2 px from every strand, minus strand pixels farther than 2 px from every hair
+    pixel. (The product printed in Eq. (3.15) only counts hair pixels *next to* strands, so it
+    never asks for hairs in the uncovered areas where the text grows them.)
     """
-    dil = cv2.dilate(projected.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
-    return int(np.sum(hair & ~projected & dil)) - int(np.sum(projected & ~hair))
+    ker = np.ones((5, 5), np.uint8)
+    near_strand = cv2.dilate(projected.astype(np.uint8), ker).astype(bool)
+    near_hair = cv2.dilate(hair.astype(np.uint8), ker).astype(bool)
+    return int(np.sum(hair & ~near_strand)) - int(np.sum(projected & ~near_hair))
 
 
 def densify(strands: StrandSet, hair: np.ndarray, to_mask: Callable[[np.ndarray], np.ndarray],

@@ -11,6 +11,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 __all__ = ["batched_lm", "resample_arclength", "strand_energy_residuals"]
 
@@ -47,6 +48,12 @@ def batched_lm(fun: Callable[[np.ndarray], np.ndarray], x0: np.ndarray, lower: n
     cost : (B,) float
         Final ``sum(residual**2)`` per problem.
     """
+    # Thousands of tiny solves: BLAS threads only add contention (10x slower on a busy machine).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _lm(fun, x0, lower, upper, iterations, rel_step, damping, colors, sparsity)
+
+
+def _lm(fun, x0, lower, upper, iterations, rel_step, damping, colors, sparsity):
     x = np.clip(np.array(x0, float), lower, upper)
     lower = np.broadcast_to(lower, x.shape)
     upper = np.broadcast_to(upper, x.shape)
