@@ -138,3 +138,17 @@ def test_large_obj_round_trip(tmp_path, make_grid, transform):
     back = read_mesh(write_obj(tmp_path / "big.obj", mesh, transform=transform))
     assert np.abs(back.vertices - transform.apply(mesh.vertices)).max() < 1e-8
     assert np.array_equal(back.triangles, mesh.triangles)
+
+
+def test_obj_hair_polylines(tmp_path, make_grid, make_hair, rng, transform):
+    mesh, hair = make_grid(6, 7), make_hair(rng, 5)
+    path = write_obj(tmp_path / "h.obj", mesh, transform=transform, strands=hair)
+    lines = path.read_text().splitlines()
+    polylines = [[int(i) for i in line.split()[1:]] for line in lines if line.startswith("l ")]
+    assert [len(p) for p in polylines] == hair.counts.tolist()
+    assert polylines[0][0] == mesh.n_vertices + 1 and polylines[-1][-1] == mesh.n_vertices + len(hair.points)
+    vertices = np.array([line.split()[1:] for line in lines if line.startswith("v ")], float)
+    assert np.allclose(vertices[mesh.n_vertices :], transform.apply(hair.points), atol=1e-8)
+    back = read_obj(path)  # the mesh reader keeps the faces (the lines are not faces)
+    assert np.array_equal(back.triangles, mesh.triangles)
+    assert "newmtl hair" in (tmp_path / "h.mtl").read_text()

@@ -17,7 +17,7 @@ import numpy as np
 
 from lifelike.io.atomic import atomic_path, atomic_write_text, output_error
 from lifelike.io.units import ExportTransform
-from lifelike.types import Mesh
+from lifelike.types import Mesh, Strands
 
 __all__ = ["write_obj", "texture_pixels"]
 
@@ -46,6 +46,7 @@ def write_obj(
     texture_image: np.ndarray | None = None,
     transform: ExportTransform | None = None,
     name: str = "character",
+    strands: Strands | None = None,
 ) -> Path:
     """Write ``mesh`` as an OBJ file with an MTL material and its texture beside it.
 
@@ -66,6 +67,9 @@ def write_obj(
         coordinates as they are.
     name : str
         Object and material name.
+    strands : Strands, optional
+        Hair as a second object ``hair`` of polylines (``l`` elements, Blender imports them as
+        edges); its points follow the mesh's vertices, so the mesh's vertex numbers are unchanged.
 
     Returns
     -------
@@ -78,15 +82,21 @@ def write_obj(
     vertices, normals, uv, triangles = _prepare(mesh, transform)
     texture_name = _write_texture(path, texture_path, texture_image)
     mtl = path.with_suffix(".mtl")
-    atomic_write_text(mtl, _mtl_text(name, texture_name))
+    atomic_write_text(mtl, _mtl_text(name, texture_name, strands is not None))
+    hair = np.zeros((0, 3)) if strands is None else np.asarray(strands.points, np.float64)
+    if transform is not None:
+        hair = transform.apply(hair)
 
-    decimals = _decimals(vertices)
+    decimals = _decimals(np.vstack([vertices, hair]))
     token = _vertex_tokens(len(vertices), uv is not None, normals is not None)
     jobs = [lambda rows=rows: _lines(b"v", [_fixed(rows, decimals)]) for rows in _chunks(vertices)]
+    jobs += [lambda rows=rows: _lines(b"v", [_fixed(rows, decimals)]) for rows in _chunks(hair)]
     jobs += [lambda rows=rows: _lines(b"vt", [_fixed(rows, 8)]) for rows in _chunks(uv)]
     jobs += [lambda rows=rows: _lines(b"vn", [_fixed(rows, 4)]) for rows in _chunks(normals)]
     jobs.append(lambda: f"usemtl {name}\ns off\n".encode())
     jobs += [lambda t=t: _rows(b"f", [token[t[:, 0]], token[t[:, 1]], token[t[:, 2]]]) for t in _chunks(triangles)]
+    if strands is not None:
+        jobs.append(lambda: _polylines(np.asarray(strands.counts, np.int64), len(vertices)))
     with atomic_path(path) as tmp, open(tmp, "wb") as fh:
         fh.write(f"# lifelike\nmtllib {mtl.name}\no {name}\n".encode())
         for job in jobs:  # one chunk at a time: bounded memory
@@ -158,11 +168,28 @@ def texture_pixels(image: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(np.asarray(image, np.float64) * 255.0), 0, 255).astype(np.uint8)
 
 
-def _mtl_text(name: str, texture_name: str | None) -> str:
+def _mtl_text(name: str, texture_name: str | None, hair: bool) -> str:
     lines = ["# lifelike", f"newmtl {name}", "Ka 0 0 0", "Kd 1 1 1", "Ks 0 0 0", "Ns 1", "d 1", "illum 1"]
     if texture_name is not None:
         lines.append(f"map_Kd {texture_name}")
+    if hair:
+        lines += ["", "newmtl hair", "Ka 0 0 0", "Kd 0.08 0.06 0.05", "Ks 0 0 0", "d 1", "illum 1"]
     return "\n".join(lines) + "\n"
+
+
+def _polylines(counts: np.ndarray, offset: int) -> bytes:
+    """The ``hair`` object: one ``l`` line per strand over the points after the first ``offset``."""
+    n = int(counts.sum())
+    if (counts < 1).any():
+        raise ValueError("strands: every strand needs at least one point")
+    index = _digits(np.arange(offset + 1, offset + n + 1, dtype=np.int64))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    head = np.zeros((n, 2), np.uint8)
+    head[starts] = (ord("l"), 0)
+    tail = np.zeros((n, 1), np.uint8)
+    tail[starts + counts - 1] = ord("\n")
+    table = np.concatenate([head, np.full((n, 1), ord(" "), np.uint8), index, tail], axis=1)
+    return b"o hair\nusemtl hair\n" + table.tobytes().translate(None, b"\0")
 
 
 def _chunks(array: np.ndarray | None) -> list[np.ndarray]:
