@@ -150,3 +150,35 @@ def test_presets_from_result_json(tmp_path):
     os.remove(tmp_path / "character.glb")
     (tmp_path / "other.glb").write_bytes(b"glTF")
     assert viewer_config(tmp_path, None)["glb"] == "out/other.glb"
+
+
+def test_view_serves_until_interrupted(served):
+    """`view` (what the CLI calls) prints its URL, serves, and returns cleanly on Ctrl-C."""
+    import _thread
+    import threading
+    import urllib.request
+
+    from lifelike.viewer.server import view
+
+    seen = {}
+
+    def fetch(url):
+        with urllib.request.urlopen(url + "_viewer/config.json", timeout=10) as response:
+            seen["config"] = json.loads(response.read())
+        _thread.interrupt_main()  # what Ctrl-C does
+
+    view(served.outdir, 0, open_browser=False, on_ready=lambda url: threading.Thread(target=fetch, args=(url,)).start())
+    assert seen["config"]["glb"] == "out/character.glb"
+
+
+def test_cli_view_errors(tmp_path):
+    from typer.testing import CliRunner
+
+    from lifelike.cli import app
+
+    runner = CliRunner()
+    missing = runner.invoke(app, ["view", str(tmp_path / "missing"), "--no-browser"])
+    assert missing.exit_code == InputFileError.exit_code and "not a folder" in missing.output
+    empty = runner.invoke(app, ["view", str(tmp_path), "--no-browser", "--port", "0"])
+    assert empty.exit_code == InputFileError.exit_code and "no .glb" in empty.output
+    assert "--no-browser" in runner.invoke(app, ["view", "--help"]).output
