@@ -178,9 +178,17 @@ class _ObjLines:
 
     def text(self, kind: int, lines: np.ndarray | None = None) -> bytes:
         """The bytes of all lines of ``kind`` (or of the given line numbers), keyword blanked."""
-        select = self.kind == kind if lines is None else np.isin(np.arange(len(self.kind)), lines)
-        per_byte = np.repeat(select, self.lengths)
-        return self.buffer[per_byte].tobytes()
+        rows = np.flatnonzero(self.kind == kind) if lines is None else np.asarray(lines)
+        if not len(rows):
+            return b""
+        breaks = np.flatnonzero(np.diff(rows) != 1)
+        firsts, lasts = rows[np.concatenate([[0], breaks + 1])], rows[np.concatenate([breaks, [len(rows) - 1]])]
+        if len(firsts) <= 64:  # the usual layout: each kind in a few contiguous blocks
+            ends = self.starts[lasts] + self.lengths[lasts]
+            return b"".join(self.buffer[a:b].tobytes() for a, b in zip(self.starts[firsts], ends))
+        select = np.zeros(len(self.kind), bool)
+        select[rows] = True
+        return self.buffer[np.repeat(select, self.lengths)].tobytes()
 
     def names(self) -> tuple[np.ndarray, list[str]]:
         """For every line, the index of the group (``g``/``o`` line) it follows (-1 before any)."""
