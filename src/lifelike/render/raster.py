@@ -88,24 +88,21 @@ def _check_mesh(vertices: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray
 
 
 def _edge_setup(fx: np.ndarray, fy: np.ndarray):
-    """Integer edge-function coefficients of triangles with fixed-point corners ``fx, fy (m, 3)``.
+    """Integer edge-function coefficients of triangles with fixed-point corners ``fx, fy (3, m)``.
 
     Corners must be ordered so that the doubled signed area is positive. Returns ``A, B, C``
     ``(3, m)`` int64 with ``E_i(p) = A_i p_x + B_i p_y + C_i`` (edge ``i`` is opposite corner
     ``i``), the top-left bias already folded into ``C`` so that "inside" is ``E_i >= 0`` for all i.
     """
-    a = np.array([1, 2, 0])
-    b = np.array([2, 0, 1])
-    xa, ya, xb, yb = fx[:, a].T, fy[:, a].T, fx[:, b].T, fy[:, b].T
+    a, b = [1, 2, 0], [2, 0, 1]
+    xa, ya, xb, yb = fx[a], fy[a], fx[b], fy[b]
     dx, dy = xb - xa, yb - ya
-    A = -dy
-    B = dx
     C = dy * xa - dx * ya
     # Tie rule: an edge owns the pixel centres on it iff it runs "up" (dy < 0) or is horizontal
     # and runs right. The rule is antisymmetric under reversal, so a shared edge has one owner.
     owned = (dy < 0) | ((dy == 0) & (dx > 0))
-    C = C - (~owned).astype(np.int64)
-    return A, B, C
+    C -= ~owned
+    return -dy, dx, C
 
 
 def rasterize(
@@ -160,39 +157,43 @@ def rasterize(
     depth_buf = np.full(width * height, np.inf)
     tri_buf = np.full(width * height, -1, dtype=np.int64)
 
-    x = vertices[triangles, 0]
-    y = vertices[triangles, 1]
-    z = vertices[triangles, 2]
-    usable = np.isfinite(vertices[triangles]).all(axis=(1, 2))
-    usable &= (np.abs(x) < _GUARD).all(axis=1) & (np.abs(y) < _GUARD).all(axis=1)
-    if perspective:
-        usable &= (z > 0).all(axis=1)
+    # Corner coordinates as (3, m) rows: row k holds corner k of every triangle.
+    corner = triangles.T
+    X, Y, Z = (column[corner] for column in np.ascontiguousarray(vertices.T))
+    with np.errstate(invalid="ignore"):
+        usable = (np.isfinite(X) & np.isfinite(Y) & np.isfinite(Z)).all(axis=0)
+        usable &= (np.abs(X) < _GUARD).all(axis=0) & (np.abs(Y) < _GUARD).all(axis=0)
+        if perspective:
+            usable &= (Z > 0).all(axis=0)
+    if not usable.all():
+        logger.debug("rasterize: %d triangles with unusable vertices skipped", int((~usable).sum()))
+        X, Y = np.where(usable, X, 0.0), np.where(usable, Y, 0.0)
     scale = float(1 << _SUB_BITS)
-    fx = np.rint(np.where(usable[:, None], x, 0.0) * scale).astype(np.int64)
-    fy = np.rint(np.where(usable[:, None], y, 0.0) * scale).astype(np.int64)
-    area2 = (fx[:, 1] - fx[:, 0]) * (fy[:, 2] - fy[:, 0]) - (fy[:, 1] - fy[:, 0]) * (fx[:, 2] - fx[:, 0])
-    usable &= area2 != 0
-    if cull_backfaces:
-        usable &= area2 < 0
-    # Pixel-centre bounding boxes (ceil of min, floor of max), clipped to the image.
-    x0 = np.maximum(-((-fx.min(axis=1)) >> _SUB_BITS), 0)
-    x1 = np.minimum(fx.max(axis=1) >> _SUB_BITS, width - 1)
-    y0 = np.maximum(-((-fy.min(axis=1)) >> _SUB_BITS), 0)
-    y1 = np.minimum(fy.max(axis=1) >> _SUB_BITS, height - 1)
+    fx = np.rint(X * scale).astype(np.int64)
+    fy = np.rint(Y * scale).astype(np.int64)
+    # Pixel-centre bounding boxes (ceil of min, floor of max), clipped to the image: in a dense
+    # mesh most triangles hold no pixel centre and leave here.
+    x0 = np.maximum(-((-np.minimum(np.minimum(fx[0], fx[1]), fx[2])) >> _SUB_BITS), 0)
+    x1 = np.minimum(np.maximum(np.maximum(fx[0], fx[1]), fx[2]) >> _SUB_BITS, width - 1)
+    y0 = np.maximum(-((-np.minimum(np.minimum(fy[0], fy[1]), fy[2])) >> _SUB_BITS), 0)
+    y1 = np.minimum(np.maximum(np.maximum(fy[0], fy[1]), fy[2]) >> _SUB_BITS, height - 1)
     usable &= (x1 >= x0) & (y1 >= y0)
-    n_dropped = int((~np.isfinite(vertices[triangles]).all(axis=(1, 2))).sum())
-    if n_dropped:
-        logger.debug("rasterize: %d triangles with non-finite vertices skipped", n_dropped)
-
     ids = np.flatnonzero(usable)
-    fx, fy = fx[ids], fy[ids]
+    fx, fy, x0, x1, y0, y1 = fx[:, ids], fy[:, ids], x0[ids], x1[ids], y0[ids], y1[ids]
+    area2 = (fx[1] - fx[0]) * (fy[2] - fy[0]) - (fy[1] - fy[0]) * (fx[2] - fx[0])
+    keep = (area2 < 0) if cull_backfaces else (area2 != 0)
+    if not keep.all():
+        ids, area2 = ids[keep], area2[keep]
+        fx, fy, x0, x1, y0, y1 = fx[:, keep], fy[:, keep], x0[keep], x1[keep], y0[keep], y1[keep]
     # Reorder corners of clockwise-in-fixed-point triangles so every area is positive.
-    flip = area2[ids] < 0
-    fx[flip] = fx[flip][:, [0, 2, 1]]
-    fy[flip] = fy[flip][:, [0, 2, 1]]
+    flip = area2 < 0
+    for f in (fx, fy):
+        f[1], f[2] = np.where(flip, f[2], f[1]), np.where(flip, f[1], f[2])
     A, B, C = _edge_setup(fx, fy)
-    plane = _depth_plane(x[ids], y[ids], 1.0 / z[ids] if perspective else z[ids])
-    items = _work_items(A, B, C, x0[ids], x1[ids], y0[ids], y1[ids])
+    zs = Z[:, ids]
+    plane = _depth_plane(X[:, ids], Y[:, ids], 1.0 / zs if perspective else zs)
+    del X, Y, Z, zs
+    items = _work_items(A, B, C, x0, x1, y0, y1)
 
     n_candidates = 0
     for item_t, ox, oy, iw, ih, pw, ph in _groups(items, chunk_pixels):
@@ -221,19 +222,23 @@ def rasterize(
 
 
 _TILE = 32  # large triangles are cut into tiles of at most this many pixels a side
-_SIZES = np.array([1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 20, 24, 32])  # padded box sizes of a group
+_SIZES = np.array([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 16, 20, 24, 28, 32])  # padded box sides
+_SIZE_CLASS = np.searchsorted(_SIZES, np.arange(_TILE + 1)).astype(np.int16)  # box side -> class
 
 
 def _depth_plane(xs, ys, zs) -> np.ndarray:
-    """``(3, m)`` coefficients ``(a, b, c)`` of ``z = a x + b y + c`` over each triangle."""
-    dx1, dy1 = xs[:, 1] - xs[:, 0], ys[:, 1] - ys[:, 0]
-    dx2, dy2 = xs[:, 2] - xs[:, 0], ys[:, 2] - ys[:, 0]
-    dz1, dz2 = zs[:, 1] - zs[:, 0], zs[:, 2] - zs[:, 0]
+    """``(3, m)`` coefficients ``(a, b, c)`` of ``z = a x + b y + c`` over each triangle.
+
+    ``xs, ys, zs`` are ``(3, m)``: one row per corner.
+    """
+    dx1, dy1 = xs[1] - xs[0], ys[1] - ys[0]
+    dx2, dy2 = xs[2] - xs[0], ys[2] - ys[0]
+    dz1, dz2 = zs[1] - zs[0], zs[2] - zs[0]
     det = dx1 * dy2 - dy1 * dx2
     with np.errstate(divide="ignore", invalid="ignore"):  # degenerate triangles are never drawn
         za = (dz1 * dy2 - dz2 * dy1) / det
         zb = (dz2 * dx1 - dz1 * dx2) / det
-        return np.stack([za, zb, zs[:, 0] - za * xs[:, 0] - zb * ys[:, 0]])
+        return np.stack([za, zb, zs[0] - za * xs[0] - zb * ys[0]])
 
 
 def _work_items(A, B, C, x0, x1, y0, y1):
@@ -243,6 +248,8 @@ def _work_items(A, B, C, x0, x1, y0, y1):
     (the corners of a large triangle's box).
     """
     bw, bh = x1 - x0 + 1, y1 - y0 + 1
+    if bw.size == 0 or (bw.max() <= _TILE and bh.max() <= _TILE):
+        return np.arange(bw.size), x0, y0, bw, bh
     ntx, nty = -(-bw // _TILE), -(-bh // _TILE)
     n = ntx * nty
     tri = np.repeat(np.arange(len(bw)), n)
@@ -268,9 +275,9 @@ def _groups(items, chunk_pixels):
     tri, ox, oy, w, h = items
     if tri.size == 0:
         return
-    cw = np.searchsorted(_SIZES, w)
-    ch = np.searchsorted(_SIZES, h)
-    key = cw * len(_SIZES) + ch
+    cw = _SIZE_CLASS[w]
+    ch = _SIZE_CLASS[h]
+    key = (cw * len(_SIZES) + ch).astype(np.int16)  # small ints: numpy's stable sort is a radix sort
     order = np.argsort(key, kind="stable")
     key = key[order]
     bounds = np.flatnonzero(np.diff(key)) + 1
@@ -312,20 +319,26 @@ def _covered(A, B, C, t, ox, oy, w, h, pw, ph):
 def _barycentrics(vertices, triangles, tri_buf, width, chunk) -> np.ndarray:
     """Float64 screen barycentrics ``(h*w, 3)`` of every covered pixel centre in its triangle."""
     bary = np.zeros((tri_buf.shape[0], 3))
-    covered = np.flatnonzero(tri_buf >= 0)
-    if covered.size == 0:
+    rows, cols = np.nonzero(tri_buf.reshape(-1, width) >= 0)
+    if rows.size == 0:
         return bary
-    corners = vertices[triangles]
-    # b1 and b2 as planes over pixel coordinates; b0 = 1 - b1 - b2.
-    zero = np.zeros((len(triangles), 3))
-    planes = [_depth_plane(corners[:, :, 0], corners[:, :, 1], zero + np.eye(3)[k]) for k in (1, 2)]
-    for a in range(0, covered.size, chunk):
-        pid = covered[a : a + chunk]
-        t = tri_buf[pid]
-        py, px = np.divmod(pid, width)
+    pids = rows * width + cols
+    used = np.zeros(len(triangles), bool)
+    used[tri_buf[pids]] = True
+    used = np.flatnonzero(used)
+    local = np.zeros(len(triangles), np.int64)
+    local[used] = np.arange(used.size)
+    corner = triangles[used].T
+    xs, ys = vertices[:, 0][corner], vertices[:, 1][corner]
+    # b1 and b2 as planes over pixel coordinates, one row of 6 per triangle; b0 = 1 - b1 - b2.
+    planes = np.concatenate([_depth_plane(xs, ys, np.eye(3)[:, k, None] + np.zeros(used.size)) for k in (1, 2)]).T.copy()
+    for a in range(0, pids.size, chunk):
+        pid = pids[a : a + chunk]
+        q = planes[local[tri_buf[pid]]]  # (k, 6)
+        px, py = cols[a : a + chunk], rows[a : a + chunk]
         b = np.empty((pid.size, 3))
-        for k, plane in zip((1, 2), planes):
-            b[:, k] = plane[0, t] * px + plane[1, t] * py + plane[2, t]
+        b[:, 1] = q[:, 0] * px + q[:, 1] * py + q[:, 2]
+        b[:, 2] = q[:, 3] * px + q[:, 4] * py + q[:, 5]
         b[:, 0] = 1.0 - b[:, 1] - b[:, 2]
         bary[pid] = b
     return bary
@@ -343,7 +356,7 @@ def render(vertices: np.ndarray, triangles: np.ndarray, camera, *, cull_backface
     )
 
 
-def interpolate(fragments: Fragments, vertex_values: np.ndarray, *, chunk_pixels: int = 1 << 21) -> np.ndarray:
+def interpolate(fragments: Fragments, vertex_values: np.ndarray, *, chunk_pixels: int = 1 << 20) -> np.ndarray:
     """Interpolate per-vertex values over the covered pixels.
 
     Parameters
@@ -359,6 +372,10 @@ def interpolate(fragments: Fragments, vertex_values: np.ndarray, *, chunk_pixels
         ``sum_i b_i v_i`` with the fragment's barycentrics (perspective-corrected when the
         fragments were rasterised with ``perspective=True``); 0 where empty.
     """
+    return _interpolate(fragments, vertex_values, chunk_pixels, normalise=False)
+
+
+def _interpolate(fragments, vertex_values, chunk_pixels, normalise):
     if fragments.triangles is None:
         raise ValueError("fragments carry no triangles; rasterise them with rasterize()")
     values = np.asarray(vertex_values, dtype=np.float64)
@@ -376,7 +393,10 @@ def interpolate(fragments: Fragments, vertex_values: np.ndarray, *, chunk_pixels
         if fragments.vertex_depth is not None:
             b = b / fragments.vertex_depth[corner]
             b /= b.sum(axis=1, keepdims=True)
-        out[pid] = np.einsum("kj,kjc->kc", b, values[corner])
+        v = b[:, 0, None] * values[corner[:, 0]]
+        v += b[:, 1, None] * values[corner[:, 1]]
+        v += b[:, 2, None] * values[corner[:, 2]]
+        out[pid] = _normalise(v) if normalise else v
     out = out.reshape(h, w, -1)
     return out[..., 0] if squeeze else out
 
@@ -432,8 +452,7 @@ def render_normals(
     frags = rasterize(mesh_vertices_screen, triangles, width, height, cull_backfaces=cull_backfaces)
     if normals is None:
         normals = vertex_normals(mesh_vertices_screen, triangles)
-    image = interpolate(frags, normals)
-    return frags, _normalise(image)
+    return frags, _interpolate(frags, normals, 1 << 20, normalise=True)
 
 
 def _cross(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
