@@ -94,22 +94,37 @@ def reconstruct(
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
+    preset: str = typer.Option("balanced", "--preset", help="fast | balanced | best: time against detail."),
+    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
+    detail: Optional[str] = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model)."),
+    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
+    expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (52 ARKit + the thesis's 7, default), arkit or thesis7."),
+    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
+    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
     """Reconstruct a 3D character from one photo into OUTPUT.
 
-    Writes character.glb, character.obj (+ .mtl, texture), landmarks.png, lighting.png, maps/ and
-    result.json.
+    Writes character.glb (mesh, photo texture, normal map, blendshapes on skin and hair),
+    character.usda, character.obj/.ply, maps/ (albedo, normal, displacement, wrinkles, hair
+    M/O/H), pictures of every stage, report.html and result.json.
     """
     from lifelike.outputs import prepare_output, write_outputs
-    from lifelike.pipeline import STAGES, ReconstructOptions, reconstruct as run
+    from lifelike.pipeline import STAGES, preset_options, reconstruct as run
 
     _setup_logging(quiet or json_output, verbose)
     try:
-        options = ReconstructOptions(face=face, stride=stride, vertex_budget=vertex_budget, max_pixels=max_pixels,
-                                     bomb_pixels=bomb_pixels, seed=seed)
+        options = preset_options(
+            preset, face=face, stride=stride, vertex_budget=vertex_budget if vertex_budget != 300_000 else None,
+            max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
+            hair=hair, template=None if template is None else str(template),
+        )
+        if no_expressions or expressions is not None:
+            from dataclasses import replace
+
+            options = replace(options, expressions=None if no_expressions else expressions)
         prepare_output(output, force=force)
         with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
@@ -120,8 +135,8 @@ def reconstruct(
     if json_output:
         typer.echo(json.dumps(result, indent=2))
     elif not quiet:
-        typer.echo(f"wrote {output}/ (character.glb, character.obj, result.json, pictures) in "
-                   f"{sum(result['seconds'].values()):.1f} s")
+        typer.echo(f"wrote {output}/ (character.glb, character.usda, report.html, ...) in "
+                   f"{sum(result['seconds'].values()):.1f} s; look at it with: lifelike view {output}")
 
 
 @app.command()
@@ -137,9 +152,13 @@ def demo(
 
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=300_000,
-                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, quiet=quiet, json_output=False, verbose=False)
+                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
+                hair=True, expressions=None, no_expressions=False, template=None, quiet=quiet, json_output=False,
+                verbose=False)
     typer.echo(f"results: {output.resolve()}")
-    typer.echo(f"  open {output / 'character.glb'} in Blender or any glTF viewer; landmarks.png and lighting.png show the fit")
+    typer.echo(f"  report:  {(output / 'report.html').resolve()}")
+    typer.echo(f"  viewer:  .venv/bin/lifelike view {output}")
+    typer.echo(f"  files:   {output / 'character.glb'} (Blender, Unreal, Unity, three.js), {output / 'character.usda'} (USD)")
 
 
 # ---- more commands: each engineer adds one function below this line (lazy imports inside) ----

@@ -120,6 +120,15 @@ def result_document(character, files: dict[str, str]) -> dict:
             "residual_rms": round(float(lighting.residual_rms), 6),
             "iterations": int(lighting.iterations),
         },
+        "detail": None if character.detail is None else _jsonable(character.detail.summary()),
+        "hair": None if character.hair is None else _jsonable(character.hair.summary()),
+        "rig": None if character.rig is None else {
+            "blendshapes": len(character.rig.names),
+            "names": list(character.rig.names),
+            "template": character.options.template or "anny default (MakeHuman + Face Units, CC0)",
+            "hair_follows": character.strand_deltas is not None,
+        },
+        "options": _options_document(character.options),
         "files": files,
         "warnings": list(character.warnings),
         "seconds": dict(character.seconds),
@@ -140,9 +149,11 @@ def write_outputs(character, output: str | os.PathLike, *, force: bool = False) 
         start = time.perf_counter()
         files = _write_files(character, staging)
         character.seconds["export"] = round(time.perf_counter() - start, 4)
+        files["report"] = "report.html"
         result = result_document(character, files)
         text = json.dumps(result, indent=1, sort_keys=False) + "\n"
         (staging / "result.json").write_text(text, encoding="utf-8")
+        _write_report(staging, result, files)
         _swap_into_place(staging, output)
     except OSError as exc:
         shutil.rmtree(staging, ignore_errors=True)
@@ -155,25 +166,125 @@ def write_outputs(character, output: str | os.PathLike, *, force: bool = False) 
 
 def _write_files(character, folder: Path) -> dict[str, str]:
     """Each writer puts its file(s) in ``folder``; returns {role: relative path}."""
+    from lifelike.face.coarse import grid_mesh
     from lifelike.io.gltf import GltfTexture, write_glb
+    from lifelike.io.ply import write_ply
+    from lifelike.io.usd import write_usd
 
-    (folder / "maps").mkdir()
+    maps = folder / "maps"
+    maps.mkdir()
     transform = export_transform(character.landmarks)
     photo_u8 = to_uint8(character.photo.pixels)
-    albedo_u8 = to_uint8(character.lighting.albedo)
-    files = {}
-    save_png(folder / "maps" / "albedo.png", albedo_u8)
-    files["albedo"] = "maps/albedo.png"
-    write_obj(folder / "character.obj", character.mesh, texture_image=photo_u8, transform=transform)
-    files["obj"] = "character.obj"
-    write_glb(folder / "character.glb", character.mesh, transform=transform,
-              base_color=GltfTexture(image=photo_u8, name="photo"))
+    files: dict[str, str] = {}
+
+    def save(role: str, relative: str, image: np.ndarray, bits: int = 8) -> None:
+        save_png(folder / relative, image, bits=bits)
+        files[role] = relative
+
+    save("texture", "maps/photo.png", photo_u8)
+    save("albedo", "maps/albedo.png", to_uint8(character.lighting.albedo))
+    save("landmarks_picture", "landmarks.png",
+         landmarks_picture(character.photo.pixels, character.landmarks, character.coarse))
+    save("lighting_picture", "lighting.png",
+         lighting_picture(character.photo.pixels, character.coarse_surface or character.surface, character.lighting))
+
+    normal_map = displacement = None
+    displacement_scale = 0.0
+    detail = character.detail
+    if detail is not None:
+        from lifelike.detail.maps import displacement_map, normal_map as detail_normal_map, side_by_side, wrinkle_picture
+
+        coarse_surface = character.coarse_surface
+        normal_map = detail_normal_map(detail, coarse_surface)
+        displacement, displacement_scale = displacement_map(detail, coarse_surface)
+        save("normal_map", "maps/normal.png", normal_map)
+        save("displacement_map", "maps/displacement.png", displacement, bits=16)
+        save("detail_map", "maps/detail.png", np.clip(detail.detail_map * 0.5 + 0.5, 0, 1))
+        save("wrinkles_map", "maps/wrinkles.png", detail.wrinkle_mask.astype(np.float32))
+        save("wrinkles_picture", "wrinkles.png", wrinkle_picture(character.photo.pixels, detail))
+        save("detail_picture", "detail.png",
+             side_by_side(detail, coarse_surface, character.lighting.coefficients))
+
+    hair = character.hair
+    if hair is not None:
+        from lifelike.hair.pictures import save_pictures
+
+        written = save_pictures(hair, character.photo.pixels, maps, surface_depth=character.surface.depth)
+        for name, path in written.items():
+            files[f"hair_{name}"] = str(Path(path).relative_to(folder))
+
+    rig = character.rig
+    morph_targets = strand_targets = None
+    if rig is not None:
+        morph_targets = {name: rig.deltas[k] for k, name in enumerate(rig.names)}
+        if character.strand_deltas is not None:
+            strand_targets = {name: character.strand_deltas[k] for k, name in enumerate(rig.names)}
+        from lifelike.rig.sheet import contact_sheet
+
+        shown = [k for k, name in enumerate(rig.names) if name in _SHEET_EXPRESSIONS] or list(range(min(8, len(rig.names))))
+        contact_sheet(character.mesh.vertices, character.mesh.triangles, rig.deltas[shown],
+                      [rig.names[k] for k in shown], folder / "expressions.png", columns=8)
+        files["expressions_picture"] = "expressions.png"
+
+    mesh = character.mesh
+    strands = None if hair is None or hair.strands.n_strands == 0 else hair.strands
+    extra_meshes = None
+    if detail is not None:  # the viewer's coarse-vs-detailed toggle
+        extra_meshes = {"coarse": grid_mesh(character.coarse_surface, stride=character.stride)}
+    write_glb(folder / "character.glb", mesh, transform=transform,
+              base_color=GltfTexture(image=photo_u8, name="photo"),
+              normal_map=None if normal_map is None else GltfTexture(image=normal_map, name="normal"),
+              morph_targets=morph_targets, strands=strands, strand_morph_targets=strand_targets,
+              extra_meshes=extra_meshes, extras={"lifelike": __version__})
     files["glb"] = "character.glb"
-    save_png(folder / "landmarks.png", landmarks_picture(character.photo.pixels, character.landmarks, character.coarse))
-    files["landmarks_picture"] = "landmarks.png"
-    save_png(folder / "lighting.png", lighting_picture(character.photo.pixels, character.surface, character.lighting))
-    files["lighting_picture"] = "lighting.png"
+    write_usd(folder / "character.usda", mesh, transform=transform, texture_path=folder / "maps/photo.png",
+              normal_map_path=None if normal_map is None else folder / "maps/normal.png",
+              displacement_map_path=None if displacement is None else folder / "maps/displacement.png",
+              displacement_scale=_displacement_metres(displacement_scale, transform),
+              displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
+              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets)
+    files["usd"] = "character.usda"
+    write_obj(folder / "character.obj", mesh, texture_path=folder / "maps/photo.png", transform=transform)
+    files["obj"] = "character.obj"
+    attributes = {}
+    if detail is not None and mesh.pixel is not None:
+        attributes["displacement"] = detail.displacement[mesh.pixel[:, 1], mesh.pixel[:, 0]]
+    write_ply(folder / "character.ply", mesh, transform=transform, vertex_attributes=attributes)
+    files["ply"] = "character.ply"
     return files
+
+
+#: The expressions the contact sheet shows (the thesis's Fig. 4.5 set, when the rig has them).
+_SHEET_EXPRESSIONS = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad",
+                      "jawOpen", "mouthSmileLeft", "browInnerUp", "eyeBlinkLeft")
+
+
+def _displacement_metres(scale_px_per_count: float, transform) -> float:
+    """Metres per 16-bit count of the displacement map (UsdPreviewSurface's scale)."""
+    return float(scale_px_per_count * transform.scale)
+
+
+def _write_report(folder: Path, result: dict, files: dict[str, str]) -> None:
+    from lifelike.viewer.report import write_report
+
+    pictures = {caption: folder / files[role] for role, caption in _CAPTIONS.items() if role in files}
+    write_report(folder, result, pictures)
+
+
+#: Report captions of the pictures, in the order the report shows them.
+_CAPTIONS = {
+    "landmarks_picture": "landmarks and coarse mesh",
+    "lighting_picture": "lighting fit (Eq. 2.1)",
+    "wrinkles_picture": "detected wrinkles (Fig. 2.2)",
+    "detail_picture": "coarse vs detailed, same light",
+    "hair_M": "hair: Gabor response M",
+    "hair_O": "hair: orientation O",
+    "hair_H": "hair: mask H",
+    "hair_traces": "hair: traces by group",
+    "hair_strands": "hair: strands over the photo",
+    "hair_side": "hair: strands from the side",
+    "expressions_picture": "expressions",
+}
 
 
 def _swap_into_place(staging: Path, output: Path) -> None:
@@ -190,6 +301,27 @@ def _swap_into_place(staging: Path, output: Path) -> None:
         os.replace(staging, output)
     # mkdtemp makes the folder 0700; results are ordinary files the user shares.
     os.chmod(output, 0o755)
+
+
+def _options_document(options) -> dict | None:
+    if options is None:
+        return None
+    return {k: v for k, v in vars(options).items() if isinstance(v, (int, float, str, bool, type(None)))}
+
+
+def _jsonable(value):
+    """Round floats and turn numpy values into JSON types (NaN becomes None)."""
+    if isinstance(value, dict):
+        return {str(k): _jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_jsonable(v) for v in value]
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return None if not np.isfinite(value) else round(float(value), 6)
+    if isinstance(value, np.ndarray):
+        return _jsonable(value.tolist())
+    return value
 
 
 def _round(array, decimals: int = 4):

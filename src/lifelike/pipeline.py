@@ -30,14 +30,17 @@ from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
 from lifelike.lighting import fit_lighting
-from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface
+from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface, Strands
 
-__all__ = ["ReconstructOptions", "Character", "reconstruct", "head_pose", "STAGES"]
+__all__ = ["ReconstructOptions", "Character", "reconstruct", "head_pose", "STAGES", "PRESETS", "preset_options"]
 
 logger = logging.getLogger(__name__)
 
 #: Stage names in order, as they appear in ``result.json``'s ``seconds`` and the progress bar.
-STAGES = ("load", "landmarks", "dense_mesh", "lighting")
+STAGES = ("load", "landmarks", "dense_mesh", "lighting", "hair_maps", "detail", "mesh", "hair", "rig")
+#: ``--preset`` names, fastest first.
+PRESETS = ("fast", "balanced", "best")
+EXPRESSION_SETS = ("all", "arkit", "thesis7")
 
 
 @dataclass(frozen=True)
@@ -62,6 +65,22 @@ class ReconstructOptions:
         Headers declaring more pixels are refused before decoding.
     seed : int
         Seed of every random choice (hair variations...): same photo + seed = same output.
+    wrinkles : bool
+        Run the detail stage (chapter 2).
+    detail_method : {"residual", "thesis"}
+        ``residual`` (default, measured best) or the thesis's per-wrinkle model.
+    hair : bool
+        Run the hair stage (chapter 3).
+    expressions : {"all", "arkit", "thesis7"} or None
+        Which blendshapes the rig gets (the template's 52 ARKit units, the thesis's 7, or both);
+        None skips the rig.
+    template : str or None
+        A user template (GLB with morph targets); None = the default MakeHuman head from anny.
+    preset : {"fast", "balanced", "best"}
+        Only recorded here; :func:`preset_options` turns a preset into options.
+    detail_options, hair_options :
+        The stages' own hyper-parameters (:class:`lifelike.detail.DetailOptions`,
+        :class:`lifelike.hair.HairOptions`); None = their defaults.
     """
 
     face: int = 0
@@ -71,8 +90,22 @@ class ReconstructOptions:
     max_pixels: int = DEFAULT_MAX_PIXELS
     bomb_pixels: int = DEFAULT_BOMB_PIXELS
     seed: int = 0
+    wrinkles: bool = True
+    detail_method: str = "residual"
+    hair: bool = True
+    expressions: str | None = "all"
+    template: str | None = None
+    preset: str = "balanced"
+    detail_options: object = None
+    hair_options: object = None
 
     def __post_init__(self):
+        if self.expressions is not None and self.expressions not in EXPRESSION_SETS:
+            raise UsageError(f"--expressions must be one of {', '.join(EXPRESSION_SETS)}, got {self.expressions!r}")
+        if self.detail_method not in ("residual", "thesis"):
+            raise UsageError(f"--detail must be 'residual' or 'thesis', got {self.detail_method!r}")
+        if self.preset not in PRESETS:
+            raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
         if self.stride is not None and self.stride < 1:
             raise UsageError(f"--stride must be 1 or more, got {self.stride}")
         if self.vertex_budget < 1000:
@@ -98,6 +131,12 @@ class Character:
     head_rotation : (3, 3) float64   head frame in image space (columns: right, down, forward).
     seconds : dict[str, float]       wall time per stage.
     warnings : list[str]             what the user should know (downscaled, several faces...).
+    coarse_surface : PixelSurface    the surface before the detail stage (== surface without it).
+    detail : DetailResult or None    chapter 2's result.
+    hair : HairResult or None        chapter 3's result (strands rooted on ``mesh``).
+    rig : Rig or None                chapter 4's blendshapes on ``mesh``.
+    strand_deltas : (K, P, 3) float32 or None   Eq. (5.1): the rig's blendshapes on the hair.
+    options : ReconstructOptions     what produced it.
     """
 
     photo: Photo
@@ -111,6 +150,16 @@ class Character:
     head_rotation: np.ndarray
     seconds: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    coarse_surface: PixelSurface | None = None
+    detail: object = None
+    hair: object = None
+    rig: object = None
+    strand_deltas: np.ndarray | None = None
+    options: ReconstructOptions | None = None
+
+    @property
+    def strands(self) -> Strands | None:
+        return None if self.hair is None else self.hair.strands
 
 
 Progress = Callable[[str], None]
@@ -176,17 +225,93 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         with timer.stage("dense_mesh"):
             coarse = coarse_mesh(landmarks)
             surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
-            stride = choose_stride(int(surface.mask.sum()), options)
-            mesh = grid_mesh(surface, stride=stride)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+        hair_mask = None
+        if options.hair or options.wrinkles:
+            with timer.stage("hair_maps"):
+                # H before both stages (5.3): the detail stage must not read beard as wrinkles.
+                hair_mask = _hair_mask(photo, landmarks, masks, options)
+        coarse_surface, detail = surface, None
+        if options.wrinkles:
+            with timer.stage("detail"):
+                detail = _detail(photo, surface, lighting, masks, hair_mask, options)
+                surface = PixelSurface(depth=detail.depth, normals=detail.normals, mask=surface.mask)
+        with timer.stage("mesh"):
+            stride = choose_stride(int(surface.mask.sum()), options)
+            mesh = grid_mesh(surface, stride=stride)
+        hair = None
+        if options.hair:
+            with timer.stage("hair"):
+                hair = _hair(photo, landmarks, masks, surface, mesh, detail, options)
+        rig, strand_deltas = None, None
+        if options.expressions is not None:
+            with timer.stage("rig"):
+                rig = _rig(mesh, landmarks, options)
+                if hair is not None and hair.strands.n_strands:
+                    from lifelike.rig.hair import strand_morph_targets
+
+                    strand_deltas = strand_morph_targets(mesh, hair.strands, rig.deltas).astype(np.float32)
     finally:
         root.removeHandler(collector)
     return Character(
         photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
         stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
-        warnings=collector.messages,
+        warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, rig=rig,
+        strand_deltas=strand_deltas, options=options,
     )
+
+
+def _hair_mask(photo, landmarks, masks, options) -> np.ndarray:
+    """The hair map H at full resolution (Eq. (3.4)), for the detail stage."""
+    from lifelike.hair.pipeline import HairOptions, detect_hairs
+
+    detection = detect_hairs(photo.pixels, landmarks, masks, options=options.hair_options or HairOptions())
+    return detection.maps.full_resolution(detection.maps.hair, (photo.height, photo.width)).astype(bool)
+
+
+def _detail(photo, surface, lighting, masks, hair_mask, options):
+    from lifelike.detail import DetailOptions, recover_detail
+
+    return recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair_mask,
+                          method=options.detail_method, options=options.detail_options or DetailOptions())
+
+
+def _hair(photo, landmarks, masks, surface, mesh, detail, options):
+    from lifelike.hair import HairOptions, grow_hair
+
+    return grow_hair(photo, landmarks, masks, surface, mesh,
+                     wrinkle_mask=None if detail is None else detail.wrinkle_mask,
+                     options=options.hair_options or HairOptions(), rng=np.random.default_rng(options.seed))
+
+
+def _rig(mesh, landmarks, options):
+    from lifelike.rig.templates import default_template, select_expressions, template_from_glb
+    from lifelike.rig.transfer import ExpressionTransfer
+
+    if options.template is None:
+        template = default_template(options.expressions)
+    else:
+        template = select_expressions(template_from_glb(options.template), options.expressions)
+    return ExpressionTransfer(template, mesh, landmarks).rig()
+
+
+def preset_options(preset: str = "balanced", **overrides) -> ReconstructOptions:
+    """Options for ``--preset``: ``fast`` (seconds: thesis detail, no hair densification, the 7
+    expressions, a smaller mesh), ``balanced`` (the defaults) or ``best`` (a larger mesh).
+    Explicit ``overrides`` win over the preset."""
+    if preset not in PRESETS:
+        raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    base = {"preset": preset}
+    if preset == "fast":
+        from lifelike.hair import HairOptions
+
+        base.update(vertex_budget=60_000, detail_method="thesis", expressions="thesis7",
+                    hair_options=HairOptions(densify=False))
+    elif preset == "best":
+        base.update(vertex_budget=500_000)
+    base.update({k: v for k, v in overrides.items() if v is not None})
+    return ReconstructOptions(**base)
 
 
 def choose_stride(mask_pixels: int, options: ReconstructOptions) -> int:
