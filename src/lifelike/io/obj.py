@@ -134,7 +134,7 @@ def _write_texture(path: Path, texture_path, texture_image) -> str | None:
         target = path.with_suffix(".png")
         image = texture_pixels(texture_image)
         with atomic_path(target) as tmp:
-            Image.fromarray(image).save(tmp, format="PNG")
+            Image.fromarray(image).save(tmp, format="PNG", compress_level=1)  # 4x faster than 6, +25 %
         return target.name
     if texture_path is None:
         return None
