@@ -260,8 +260,9 @@ def _group_chunk(obs, roots, normals, elev, az0, l0, arc, groups_members, m, seg
         gr = np.repeat(x[:, 2], m)
         az = x[:, 3: 3 + m].ravel()
         ln = x[:, 3 + m:].ravel()
-        proj = _project(o_roots, o_norm, az, o_elev, ln, r, th, gr, segments)
-        proj = resample_arclength(proj, k)
+        # Point-index correspondence here (exact for straight hairs, whose projection is evenly
+        # spaced; the per-hair refit after it resamples by arc length).
+        proj = _project(o_roots, o_norm, az, o_elev, ln, r, th, gr, k - 1)
         res = strand_energy_residuals(proj, o_obs).reshape(b, m, -1) * w_r[:, :, None]
         return res.reshape(b, -1)
 

@@ -95,9 +95,7 @@ def glasses_mask(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
     h, w = masks.face.shape
     out = np.zeros((h, w), bool)
     widths, found = [], []
-    v = cv2.cvtColor(np.ascontiguousarray(pixels, np.float32), cv2.COLOR_RGB2HSV)[..., 2]
     face = landmarks.face_size
-    lids = np.zeros((h, w), np.uint8)
     for upper, lower, centre in ((RIGHT_UPPER_EYELID, RIGHT_LOWER_EYELID, RIGHT_EYE_CENTER),
                                  (LEFT_UPPER_EYELID, LEFT_LOWER_EYELID, LEFT_EYE_CENTER)):
         eye_w = float(np.linalg.norm(pts[upper[0]] - pts[upper[-1]]))
@@ -107,15 +105,16 @@ def glasses_mask(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
         if x1 - x0 < 8 or y1 - y0 < 8:
             found.append(False)
             continue
-        crop = np.clip(v[y0:y1, x0:x1] * 255, 0, 255).astype(np.uint8)
+        v = cv2.cvtColor(np.ascontiguousarray(pixels[y0:y1, x0:x1], np.float32), cv2.COLOR_RGB2HSV)[..., 2]
+        crop = np.clip(v * 255, 0, 255).astype(np.uint8)
         crop = cv2.GaussianBlur(crop, (0, 0), max(1.0, eye_w / 40))
         edges = cv2.Canny(crop, 30, 80) > 0
-        lids[:] = 0
+        lids = np.zeros(crop.shape, np.uint8)
         for contour in (upper, lower):
-            cv2.polylines(lids, [np.round(pts[contour]).astype(np.int32)], False, 1,
+            cv2.polylines(lids, [np.round(pts[contour] - [x0, y0]).astype(np.int32)], False, 1,
                           thickness=max(1, int(eye_w * 0.12)))
-        explained = masks.eyes | (lids > 0) | masks.brows
-        edges &= ~explained[y0:y1, x0:x1]
+        explained = masks.eyes[y0:y1, x0:x1] | (lids > 0) | masks.brows[y0:y1, x0:x1]
+        edges &= ~explained
         lab = label(edges, connectivity=2)
         below = 0.0
         keep = np.zeros_like(edges)
@@ -134,7 +133,11 @@ def glasses_mask(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
     present = len(found) == 2 and all(found)
     if not present:
         return np.zeros((h, w), bool), False
-    out = cv2.dilate(out.astype(np.uint8), _disk(0.012 * face)).astype(bool)
+    ys, xs = np.nonzero(out)
+    pad = int(0.02 * face) + 2
+    by0, bx0 = max(ys.min() - pad, 0), max(xs.min() - pad, 0)
+    by1, bx1 = min(ys.max() + pad + 1, h), min(xs.max() + pad + 1, w)
+    out[by0:by1, bx0:bx1] = cv2.dilate(out[by0:by1, bx0:bx1].astype(np.uint8), _disk(0.012 * face)).astype(bool)
     log.info("glasses frames detected (%d px masked)", int(out.sum()))
     return out, True
 
@@ -174,16 +177,23 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     if np.dot(top[0] - top[1], spread[0] - spread[-1]) < 0:
         top = top[::-1]
     beard_poly = np.vstack([spread, top[::-1]])
-    beard = _fill(beard_poly, shape)
-    # Keep the side of the cheek line toward the chin (on the polygon's box only: 24 MP photos).
-    bx0, by0 = np.maximum(np.floor(beard_poly.min(axis=0)).astype(int), 0)
-    bx1, by1 = np.ceil(beard_poly.max(axis=0)).astype(int) + 1
-    yy, xx = np.mgrid[by0:min(by1, shape[0]), bx0:min(bx1, shape[1])]
-    below = np.zeros(shape, bool)
-    below[by0:by1, bx0:bx1] = ((xx - cut[0]) * down[0] + (yy - cut[1]) * down[1]) > 0
-    beard &= below
+    # Everything happens in the face's box (24 MP photos: full-size dilations would dominate).
+    allp = np.vstack([beard_poly, pts])
+    margin = 0.05 * face
+    x0, y0 = np.maximum(np.floor(allp.min(axis=0) - margin).astype(int), 0)
+    x1 = int(min(np.ceil(allp[:, 0].max() + margin) + 1, shape[1]))
+    y1 = int(min(np.ceil(allp[:, 1].max() + margin) + 1, shape[0]))
+    box = (slice(y0, y1), slice(x0, x1))
+    local = (y1 - y0, x1 - x0)
+    off = np.array([x0, y0], float)
+    pts = pts - off
+    beard_poly, cut, eyes_mid = beard_poly - off, cut - off, eyes_mid - off
+    beard = _fill(beard_poly, local)
+    # Keep the side of the cheek line toward the chin.
+    yy, xx = np.mgrid[0:local[0], 0:local[1]]
+    beard &= ((xx - cut[0]) * down[0] + (yy - cut[1]) * down[1]) > 0
     nose = cv2.convexHull(np.round(pts[IBUG68[27:36]] * 16).astype(np.int32))
-    nose_mask = np.zeros(shape, np.uint8)
+    nose_mask = np.zeros(local, np.uint8)
     cv2.fillConvexPoly(nose_mask, nose, 1, shift=4)
     nose_mask = cv2.dilate(nose_mask, _disk(0.012 * face)).astype(bool)
     beard &= ~nose_mask
@@ -197,17 +207,20 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     across = [np.dot(p - eyes_mid, side) * side for p in corners]
     quad = np.array([eyes_mid + top_y * down + across[0], eyes_mid + top_y * down + across[1],
                      eyes_mid + bottom_y * down + across[1], eyes_mid + bottom_y * down + across[0]])
-    moustache = _fill(quad, shape) & beard
-    lash = cv2.dilate(masks.eyes.astype(np.uint8), _disk(lash_ring * face)).astype(bool) & ~masks.eyes
+    moustache = _fill(quad, local) & beard
+    eyes = masks.eyes[box]
+    lash = cv2.dilate(eyes.astype(np.uint8), _disk(lash_ring * face)).astype(bool) & ~eyes
     glasses, has_glasses = (glasses_mask(pixels, landmarks, masks) if (detect_glasses and pixels is not None)
                             else (np.zeros(shape, bool), False))
-    lab = np.full(shape, -1, np.int8)
+    lab = np.full(local, -1, np.int8)
     lab[beard] = BEARD
     lab[moustache] = MOUSTACHE
     lab[lash] = EYELASH
-    lab[masks.brows & ~masks.eyes] = EYEBROW
-    lab[masks.eyes | masks.mouth | masks.lips | glasses] = -1
-    return HairZones(label=lab, glasses=glasses, has_glasses=has_glasses)
+    lab[masks.brows[box] & ~eyes] = EYEBROW
+    lab[eyes | masks.mouth[box] | masks.lips[box] | glasses[box]] = -1
+    full = np.full(shape, -1, np.int8)
+    full[box] = lab
+    return HairZones(label=full, glasses=glasses, has_glasses=has_glasses)
 
 
 def region_anchor(landmarks: Landmarks, region: np.ndarray, xy: np.ndarray) -> np.ndarray:
