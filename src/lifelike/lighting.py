@@ -238,24 +238,25 @@ def fit_lighting(
         mask (clipped to [0, 1], skin mean elsewhere); ``residual_rms`` of
         ``I - rho_low (l . Y)`` over the fitted pixels.
     """
-    image = np.asarray(image, dtype=np.float64)
-    normals = np.asarray(normals, dtype=np.float64)
-    mask = np.asarray(mask, dtype=bool)
+    image, normals, mask = np.asarray(image), np.asarray(normals), np.asarray(mask, dtype=bool)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image must be (h, w, 3), got shape {image.shape}")
     if normals.shape != image.shape or mask.shape != image.shape[:2]:
         raise ValueError(f"normals {normals.shape} and mask {mask.shape} must match image {image.shape}")
-    mask = mask & (np.linalg.norm(normals, axis=2) > 0.5) & np.isfinite(image).all(axis=2)
-    n_pix = int(mask.sum())
+    ys, xs = np.nonzero(mask)
+    I_all = image[ys, xs].astype(np.float64)
+    n_all = normals[ys, xs].astype(np.float64)
+    good = (np.einsum("ij,ij->i", n_all, n_all) > 0.25) & np.isfinite(I_all).all(axis=1) & np.isfinite(n_all).all(axis=1)
+    if not good.all():
+        ys, xs, I_all, n_all = ys[good], xs[good], I_all[good], n_all[good]
+    n_pix = int(ys.size)
     if n_pix < _MIN_PIXELS:
         raise NoFaceError(f"only {n_pix} face pixels to estimate the lighting from; use a photo with a larger face")
     sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(n_pix))
     ridge = 0.01 if prior_weight is None else float(prior_weight)
 
-    ys, xs = np.nonzero(mask)
     xy_all = np.stack([xs, ys], axis=1).astype(np.float64)
-    I_all = image[ys, xs]
-    Y_all = sh_basis(normals[ys, xs])
+    Y_all = sh_basis(n_all)
     sample = np.arange(0, ys.size, max(1, ys.size // max_samples))
     I, Y, xy = I_all[sample], Y_all[sample], xy_all[sample]
 
