@@ -151,3 +151,15 @@ def test_hair_cards_of_real_strands(grown):
     cards = hair_cards(grown.strands, min_width=0.2)
     assert cards.n_vertices == 2 * grown.strands.points.shape[0]
     assert np.isfinite(cards.vertices).all()
+
+
+def test_hair_blobs_on_wrinkles_are_removed(face071):
+    from lifelike.hair.pipeline import detect_hairs
+
+    photo, lm, masks, surface, mesh = face071
+    plain = detect_hairs(photo.pixels, lm, masks)
+    wrinkles = plain.zones.label == BEARD  # pretend the whole beard zone is wrinkled
+    cleaned = detect_hairs(photo.pixels, lm, masks, wrinkle_mask=wrinkles)
+    assert np.sum(plain.region == BEARD) > 100
+    assert np.sum(cleaned.region == BEARD) < 0.1 * np.sum(plain.region == BEARD)
+    assert np.sum(cleaned.region == EYEBROW) == np.sum(plain.region == EYEBROW)

@@ -5,8 +5,9 @@ HSV value ``V`` and saturation ``S``; ``F = |K * V| + |K * S|`` (Eq. 3.1), ``M =
 ``O`` its orientation (3.3), ``H = M > tau`` (3.4).
 
 Speed: both channels go through one complex FFT (``V + iS``: a real kernel keeps the two apart in
-the real and imaginary parts), each kernel costs one inverse FFT, and only the bounding box of the
-analysed region is filtered. Scale: the thesis's wavelengths are for its photos; when the face is
+the real and imaginary parts), two kernels share one forward FFT (a centred Gabor kernel has a real
+spectrum), each kernel costs one inverse FFT, and only the bounding box of the analysed region is
+filtered. Scale: the thesis's wavelengths are for its photos; when the face is
 larger than ``reference_face_px`` the box is first resized by ``1/k`` (``k = face / reference``),
 which is the same as scaling every wavelength by ``k`` but costs the same at any resolution, so
 the stage grows at most linearly with the pixel count (the resize).
@@ -244,15 +245,20 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     per_theta = np.zeros((orientations, hb, wb), np.float32)
     best = np.zeros((hb, wb), np.float32)
     dark = np.zeros((hb, wb), bool)  # the strongest answer is a line darker than its sides
-    for bank in kernels:
-        kh = bank.shape[-1] // 2
-        for j in range(orientations):
+    jobs = [(bank, j) for bank in kernels for j in range(orientations)]
+    for start in range(0, len(jobs), 2):
+        pair = jobs[start: start + 2]
+        # A centred Gabor kernel is real and even, so its spectrum is real: one FFT of
+        # k1 + i k2 gives both spectra as its real and imaginary parts.
+        both = np.zeros(shape, np.complex64)
+        for unit, (bank, j) in zip((1.0, 1j), pair):
+            kh = bank.shape[-1] // 2
             kernel = np.zeros(shape, np.float32)
             kernel[: bank.shape[1], : bank.shape[2]] = bank[j]
-            # Centre the kernel at the origin so responses line up with pixels.
-            kernel = np.roll(kernel, (-kh, -kh), axis=(0, 1))
-            resp = scipy.fft.ifft2(spectrum * scipy.fft.fft2(kernel, workers=workers), workers=workers)
-            resp = resp[pad: pad + hb, pad: pad + wb]
+            both += unit * np.roll(kernel, (-kh, -kh), axis=(0, 1))
+        spectra = scipy.fft.fft2(both, workers=workers)
+        for part, (bank, j) in zip((spectra.real, spectra.imag), pair):
+            resp = scipy.fft.ifft2(spectrum * part, workers=workers)[pad: pad + hb, pad: pad + wb]
             f = np.abs(resp.real) + np.abs(resp.imag)  # Eq. (3.1)
             np.maximum(per_theta[j], f, out=per_theta[j])
             up = f > best
