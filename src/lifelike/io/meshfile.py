@@ -140,7 +140,7 @@ def _parse(text: bytes, dtype, count: int, what: str, path: Path) -> np.ndarray:
         warnings.simplefilter("ignore", DeprecationWarning)
         flat = np.fromstring(text, dtype=dtype, sep=" ")
     if flat.size != count:
-        raise MeshInputError(f"{path}: a {what} line holds something unexpected (not {count // max(1, count)} numbers?); the file is malformed")
+        raise MeshInputError(f"{path}: a {what} line holds something that is not a number or index; the file is malformed")
     return flat
 
 
