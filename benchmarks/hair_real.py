@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -41,11 +42,12 @@ def _inputs(photo):
 def _timed(photo, lm, masks, surface, repeats):
     runs = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         res = grow_hair(photo, lm, masks, surface, rng=np.random.default_rng(0))
-        runs.append((time.perf_counter() - t0, res))
+        runs.append((time.perf_counter() - t0, res, time.process_time() - c0))
     total = float(np.median([r[0] for r in runs]))
     steps = {k: float(np.median([r[1].seconds[k] for r in runs])) for k in runs[0][1].seconds}
+    steps["cpu_seconds"] = float(np.median([r[2] for r in runs]))
     return total, steps, runs[0][1]
 
 
@@ -57,10 +59,12 @@ def main(argv=None) -> int:
     ap.add_argument("--scales", nargs="+", type=int, default=[1, 2, 4], help="linear factors for the scaling part")
     ap.add_argument("--pictures", help="write each photo's hair pictures under this folder")
     args = ap.parse_args(argv)
+    print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
+          "(wall seconds on a shared machine; cpu_seconds is this process's CPU time)")
     if not DATA.is_dir():
         print(f"skipped: {DATA} is absent (the shared test data)")
         return 0
-    out = {"photos": [], "scaling": []}
+    out = {"photos": [], "scaling": [], "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     print(f"{'photo':6s} {'res':>9s} {'hairs up':>10s} {'hairs low':>11s} {'beard':>10s} {'moust.':>9s} "
           f"{'brows':>8s} {'lashes':>7s} {'glasses':>7s} {'total s':>8s}")
     for name in args.photos:

@@ -66,3 +66,16 @@ def test_wrinkle_blobs_removed_hair_kept():
     wr[4:7, 0:25] = True
     out = remove_wrinkle_blobs(hair, wr)
     assert not out[5].any() and out[20].sum() == 18
+
+
+def test_reposed_moves_and_turns_strands_rigidly():
+    s = _set([(0, 0), (5, 5)])
+    c, sn = np.cos(0.3), np.sin(0.3)
+    rot = np.tile([[c, -sn, 0], [sn, c, 0], [0, 0, 1.0]], (2, 1, 1))
+    moved = s.reposed(np.array([[1.0, 2, 3], [0, 0, 0]]), rot)
+    before, after = s.points(), moved.points()
+    rel_b = before - before[:, :1]
+    rel_a = after - after[:, :1]
+    np.testing.assert_allclose(after[:, 0], s.roots + [[1, 2, 3], [0, 0, 0]])
+    # Straight strands: the shape turns with the root's triangle (gravity 0 here).
+    np.testing.assert_allclose(rel_a, np.einsum("ij,skj->ski", rot[0], rel_b), atol=1e-9)

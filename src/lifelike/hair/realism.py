@@ -56,6 +56,21 @@ class StrandSet:
         return strand_points(self.roots, frames, self.length, self.radius, self.theta, self.gravity,
                              segments=segments)
 
+    def reposed(self, root_offset: np.ndarray, rotation: np.ndarray | None = None) -> "StrandSet":
+        """Eq. (5.1): ``F(p + dp, n + dn, l, w, r, theta, g)`` for an expression.
+
+        Parameters
+        ----------
+        root_offset : (S, 3) float
+            ``dp``: how far each root's triangle point moved (barycentric transfer).
+        rotation : (S, 3, 3) float, optional
+            How each root's triangle turned; applied to ``n`` and ``N`` (gives ``dn``).
+        """
+        if rotation is None:
+            return replace(self, roots=self.roots + root_offset)
+        turn = lambda v: np.einsum("sij,sj->si", rotation, v)  # noqa: E731
+        return replace(self, roots=self.roots + root_offset, direction=turn(self.direction), normals=turn(self.normals))
+
     def take(self, index) -> "StrandSet":
         return StrandSet(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
 
