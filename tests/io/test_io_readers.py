@@ -143,3 +143,22 @@ def test_compressed_gltf_is_refused_with_the_fix(tmp_path):
     (tmp_path / "v1.gltf").write_text('{"asset":{"version":"1.0"}}')
     with pytest.raises(MeshInputError, match="not a glTF 2.0"):
         read_mesh(tmp_path / "v1.gltf")
+
+
+def test_reads_a_glb_written_by_another_tool(tmp_path):
+    """trimesh's GLB (its own layout, a node transform) reads back as the same placed surface."""
+    import trimesh
+
+    box = trimesh.creation.icosphere(subdivisions=2)
+    scene = trimesh.Scene()
+    placed = np.eye(4)
+    placed[:3, :3] = trimesh.transformations.rotation_matrix(0.7, [0, 1, 0])[:3, :3] * 2.0
+    placed[:3, 3] = [0.1, -0.2, 0.3]
+    scene.add_geometry(box, node_name="ball", transform=placed)
+    path = tmp_path / "other.glb"
+    path.write_bytes(trimesh.exchange.gltf.export_glb(scene))
+    mesh = read_mesh(path)
+    expected = trimesh.transform_points(box.vertices, placed)
+    assert mesh.n_vertices == len(box.vertices)
+    assert np.allclose(mesh.vertices, expected, atol=1e-5)
+    assert np.array_equal(mesh.triangles, box.faces)
