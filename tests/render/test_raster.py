@@ -213,3 +213,19 @@ def test_orthographic_camera_is_identity_and_inputs_are_validated():
     # NaN and degenerate triangles are skipped, not drawn.
     v = np.array([[1, 1, 0], [8, 1, 0], [1, 8, 0], [np.nan, 0, 0]], float)
     assert rasterize(v, [[0, 1, 3], [0, 0, 1]], 10, 10).mask.sum() == 0
+
+
+def test_frame_points_places_a_y_up_model_in_image_space():
+    from lifelike.render.camera import frame_points
+
+    # A front-facing (toward +Z) Y-up triangle, counter-clockwise seen from +Z.
+    model = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.5]])
+    p = frame_points(model, 100, 80, fill=0.5)
+    assert p[2, 1] < p[0, 1]  # Y up -> smaller row
+    assert p[2, 2] < p[0, 2] and p[:, 2].min() == 0.0  # nearer the viewer -> smaller depth
+    span = p.max(0) - p.min(0)
+    assert max(span[0] / 100, span[1] / 80) == pytest.approx(0.5)
+    np.testing.assert_allclose((p.max(0) + p.min(0))[:2] / 2, [49.5, 39.5])
+    # glTF's counter-clockwise front face stays a front face (visible with culling).
+    f = render(p, [[0, 1, 2]], OrthographicCamera(100, 80), cull_backfaces=True)
+    assert f.mask.sum() > 0 and face_normals(p, [[0, 1, 2]])[0, 2] < 0
