@@ -27,7 +27,7 @@ from scipy.optimize import lsq_linear
 
 from lifelike.errors import TemplateError, VideoError
 from lifelike.video.neutral import select_neutral
-from lifelike.video.procrustes import similarity_procrustes
+from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
 from lifelike.video.tracking import Tracks, track_landmarks
 
@@ -69,7 +69,7 @@ class Performance:
         The rig's ``K`` blendshape names.
     head_rotations : (f, 3, 3) float64
         Head rotation of each frame relative to the neutral frame, image space (x right, y down,
-        z away from the camera): ``aligned = s R^T (p - t)``.
+        z away from the camera).
     times : (f,) float64
         Seconds from the start of the video.
     indices : (f,) int64
@@ -132,7 +132,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 0.7, width: i
     from lifelike.errors import NoFaceError  # noqa: PLC0415
     from lifelike.face.landmarks import detect_landmarks  # noqa: PLC0415
     from lifelike.types import Photo  # noqa: PLC0415
-    from lifelike.video.render import framing, render_frontal  # noqa: PLC0415
+    from lifelike.video.render import face_colours, framing, render_frontal  # noqa: PLC0415
 
     rest, names, deltas, yup = _rig_arrays(rig, yup)
     flip = np.ones(3) if yup else _YUP
@@ -142,8 +142,10 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 0.7, width: i
     # A rig on a photo (image space) has only the face: frame the whole mesh then.
     frame = frame if lm_box is not None else framing(v0, width, height, fill=0.9)
 
+    colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
+
     def detect(vertices):
-        image = render_frontal(vertices, rest.triangles, frame).astype(np.float32) / 255.0
+        image = render_frontal(vertices, rest.triangles, frame, colours).astype(np.float32) / 255.0
         return detect_landmarks(Photo(pixels=image, path="rig rendering")).points
 
     try:
@@ -187,53 +189,59 @@ def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int
 
 def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float = 0.02, ridge: float = 1e-3,
                   coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
-                  sparsity: float = 0.0) -> np.ndarray:
+                  sparsity: float = 0.0, init: np.ndarray | None = None) -> np.ndarray:
     """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
 
     Parameters
     ----------
-    basis : (K, m, 3) float
-        Landmark displacement of each blendshape at weight 1.
-    targets : (f, m, 3) float
-        Observed displacement per frame (rig space).
+    basis : (K, m, c) or (f, K, m, c) float
+        Landmark displacement of each blendshape at weight 1 (the same for every frame, or one per
+        frame, e.g. projected by that frame's head pose).
+    targets : (f, m, c) float
+        Observed displacement per frame.
     smoothness, ridge : float
-        ``lambda`` and ``mu`` of the module docstring, relative to ``trace(A^T A) / K``.
+        ``lambda`` and ``mu`` of the module docstring, relative to the mean ``trace(A^T A) / K``.
     sparsity : float
         ``beta`` of an extra ``beta sum_k w_k`` term (same scale): few channels explain a frame.
-    coordinate_weights : (3,) float, optional
-        Weight of x, y, z residuals (MediaPipe's z is the least reliable).
+    coordinate_weights : (c,) float, optional
+        Weight of each coordinate's residual (MediaPipe's z is the least reliable).
     sweeps : int
         Block Gauss-Seidel sweeps over the frames (alternately forward and backward): each frame's
         bounded least squares (:func:`scipy.optimize.lsq_linear`, BVLS) with its neighbours fixed.
+    init : (f, K) float, optional
+        Starting weights (default: each frame solved alone).
 
     Returns
     -------
     (f, K) float64 in [0, 1]
     """
-    k = basis.shape[0]
-    f = targets.shape[0]
-    cw = np.ones(3) if coordinate_weights is None else np.sqrt(np.asarray(coordinate_weights, np.float64))
-    a = (basis * cw).reshape(k, -1).T  # (3m, K)
-    d = (targets * cw).reshape(f, -1)  # (f, 3m)
-    g = a.T @ a
-    scale = max(float(np.trace(g)) / max(k, 1), 1e-300)
-    chol = np.linalg.cholesky(g + (ridge * scale + 1e-12 * scale) * np.eye(k))  # G + mu = L L^T
-    c = np.linalg.solve(chol, a.T @ d.T).T  # |A w - d|^2 + mu |w|^2 = |L^T w - c|^2 + const
-    if sparsity > 0:  # + beta sum(w) (an L1 prior, linear since w >= 0) folds into c
-        c = c - 0.5 * sparsity * scale * np.linalg.solve(chol, np.ones(k))
-    lt = chol.T
+    f, m, dim = targets.shape
+    per_frame = basis.ndim == 4
+    b = basis if per_frame else basis[None]
+    k = b.shape[1]
+    cw = np.ones(dim) if coordinate_weights is None else np.sqrt(np.asarray(coordinate_weights, np.float64))
+    a = np.transpose((b * cw).reshape(b.shape[0], k, -1), (0, 2, 1))  # (f or 1, c m, K)
+    d = (targets * cw).reshape(f, -1)
+    g = np.einsum("fik,fil->fkl", a, a)
+    scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
+    chol = np.linalg.cholesky(g + (ridge + 1e-12) * scale * np.eye(k))  # G + mu = L L^T
+    atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
+    rhs = atd - 0.5 * sparsity * scale  # + beta sum(w): an L1 prior, linear since w >= 0
+    c = np.stack([np.linalg.solve(chol[t if per_frame else 0], rhs[t]) for t in range(f)])
+    lts = np.transpose(chol, (0, 2, 1))  # |A w - d|^2 + mu|w|^2 + beta sum w = |L^T w - c|^2 + const
     lam = smoothness * scale if f > 1 else 0.0
     root = np.sqrt(lam)
     eye = np.eye(k)
-    w = np.zeros((f, k))
-    for t in range(f):  # frames alone first (the smoothness term is small)
-        w[t] = lsq_linear(lt, c[t], bounds=(0.0, 1.0), method="bvls").x
+    w = np.zeros((f, k)) if init is None else np.clip(np.asarray(init, np.float64), 0, 1).copy()
+    if init is None:
+        for t in range(f):  # frames alone first (the smoothness term is small)
+            w[t] = lsq_linear(lts[t if per_frame else 0], c[t], bounds=(0.0, 1.0), method="bvls").x
     for sweep in range(sweeps if lam > 0 else 0):
         order = range(f) if sweep % 2 == 0 else range(f - 1, -1, -1)
         change = 0.0
         for t in order:
             nb = [w[u] for u in (t - 1, t + 1) if 0 <= u < f]
-            a_t = np.concatenate([lt] + [root * eye] * len(nb))
+            a_t = np.concatenate([lts[t if per_frame else 0]] + [root * eye] * len(nb))
             b_t = np.concatenate([c[t]] + [root * v for v in nb])
             new = lsq_linear(a_t, b_t, bounds=(0.0, 1.0), method="bvls").x
             change = max(change, float(np.abs(new - w[t]).max()))
@@ -243,10 +251,50 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     return np.clip(w, 0.0, 1.0)
 
 
+def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, *, iterations: int = 4,
+                  **solve_options):
+    """Fit head pose and blendshape weights to 2D landmarks: ``x ~ s R[:2] (N + sum_k w_k B_k) + t``.
+
+    Only the detector's x, y are used (its z is a guess that does not rotate rigidly with the
+    head); the model is the performer's neutral ``N`` and the rig's basis ``B`` in one space.
+    Alternates the scaled-orthographic pose of the current shape per frame
+    (:func:`~lifelike.video.procrustes.weak_perspective_fit`) and the weights for that pose
+    (:func:`solve_weights` with each frame's projected basis).
+
+    Parameters
+    ----------
+    points2d : (f, m, 2) float
+    neutral : (m, 3) float
+    basis : (K, m, 3) float
+    iterations : int
+    **solve_options
+        Passed to :func:`solve_weights`.
+
+    Returns
+    -------
+    weights : (f, K) float64
+    rotations : (f, 3, 3) float64
+        Head rotation (model -> camera) per frame.
+    residual : (f,) float64
+        RMS 2D residual, in units of ``neutral`` (divided by the scale).
+    """
+    f = points2d.shape[0]
+    w = np.zeros((f, basis.shape[0]))
+    for it in range(iterations):
+        shapes = neutral[None] + np.einsum("fk,kmi->fmi", w, basis)
+        rot, s, t, _ = weak_perspective_fit(shapes, points2d)
+        proj = s[:, None, None, None] * np.einsum("fij,kmj->fkmi", rot[:, :2], basis)
+        base = s[:, None, None] * np.einsum("fij,mj->fmi", rot[:, :2], neutral) + t[:, None]
+        w = solve_weights(proj, points2d - base, init=w if it else None, **solve_options)
+    shapes = neutral[None] + np.einsum("fk,kmi->fmi", w, basis)
+    rot, s, t, rms = weak_perspective_fit(shapes, points2d)
+    return w, rot, rms / s
+
+
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
                         smoothness: float = 0.02, ridge: float = 1e-3, sparsity: float = 0.0,
                         segment: int | None = None,
-                        neutral_frames: int = 5, coordinate_weights=(1.0, 1.0, 0.5)) -> Performance:
+                        neutral_frames: int = 5) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -265,8 +313,6 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
         The performer's neutral is the robust mean of this many most neutral frames.
-    coordinate_weights : (3,) float
-        Weight of the x, y, z landmark residuals.
 
     Raises
     ------
@@ -288,16 +334,16 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     # Robust neutral: the best few neutral frames, aligned to the best one, averaged.
     aligned_best, _ = align_to_neutral(pts[order], ref)
     neutral = np.median(aligned_best, axis=0)
-    aligned, rotations = align_to_neutral(pts, neutral)
     rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
-    # Performer neutral -> rig rest landmarks: one similarity (the chapter-4 landmark alignment).
-    r, s, _ = similarity_procrustes(neutral, rl.rest[None])
-    d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
-    weights = solve_weights(rl.deltas, d_rig, smoothness=smoothness, ridge=ridge, sparsity=sparsity,
-                            coordinate_weights=np.asarray(coordinate_weights, np.float64))
-    fit = np.einsum("fk,kmi->fmi", weights, rl.deltas)
+    # The performer's neutral in the rig's space (one similarity: the chapter-4 landmark alignment),
+    # then pose + weights from the 2D landmarks of every frame.
+    r, s, t = similarity_procrustes(neutral, rl.rest[None])
+    model = s[0] * neutral @ r[0].T + t[0]
+    weights, rot, rms = fit_projected(pts[:, :, :2], model, rl.deltas, smoothness=smoothness, ridge=ridge,
+                                      sparsity=sparsity)
+    rotations = rot @ np.transpose(rot[order[0]])  # head rotation relative to the neutral frame
     size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
-    residual = np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
+    residual = rms / size
     segment_lost = ~tracks.tracked & ~lost_all
     logger.info("performance: %d frames solved (%d lost, %d of other faces), neutral = file frame %d, "
                 "median residual %.2f%% of the face", ok.size, int(lost_all.sum()), int(segment_lost.sum()),

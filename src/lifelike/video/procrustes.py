@@ -73,8 +73,8 @@ def weak_perspective_fit(shape: np.ndarray, points2d: np.ndarray, weights=None, 
 
     Parameters
     ----------
-    shape : (m, 3) float
-        The 3D model (e.g. the template's rest landmarks).
+    shape : (m, 3) or (f, m, 3) float
+        The 3D model (e.g. the template's rest landmarks), or one per frame.
     points2d : (f, m, 2) float
         Observed image points; NaN where missing.
     weights : (f, m) or (m,) float, optional
@@ -95,9 +95,10 @@ def weak_perspective_fit(shape: np.ndarray, points2d: np.ndarray, weights=None, 
     xz = np.where(w[..., None] > 0, x, 0.0)
     wsum = np.maximum(w.sum(axis=1), 1e-12)
     mu_x = np.einsum("fm,fmk->fk", w, xz) / wsum[:, None]
-    mu_X = np.einsum("fm,mk->fk", w, X) / wsum[:, None]
+    X = np.broadcast_to(X, x.shape[:2] + (3,))
+    mu_X = np.einsum("fm,fmk->fk", w, X) / wsum[:, None]
     xc = xz - mu_x[:, None]
-    Xc = X[None] - mu_X[:, None]
+    Xc = X - mu_X[:, None]
     # Affine start: M (3x2) from weighted normal equations, then the nearest s * orthonormal pair.
     a = np.einsum("fm,fmi,fmj->fij", w, Xc, Xc) + 1e-9 * np.eye(3)
     b = np.einsum("fm,fmi,fmj->fij", w, Xc, xc)
@@ -111,7 +112,7 @@ def weak_perspective_fit(shape: np.ndarray, points2d: np.ndarray, weights=None, 
         target = np.concatenate([xc, z[..., None]], axis=2)
         rot, s, _ = similarity_procrustes(Xc, target, w)
     t = mu_x - s[:, None] * np.einsum("fij,fj->fi", rot[:, :2], mu_X)
-    pred = s[:, None, None] * np.einsum("mk,fik->fmi", X, rot[:, :2]) + t[:, None]
+    pred = s[:, None, None] * np.einsum("fmk,fik->fmi", X, rot[:, :2]) + t[:, None]
     res = np.where(w[..., None] > 0, x - pred, 0.0)
     rms = np.sqrt(np.einsum("fm,fmk,fmk->f", w, res, res) / wsum)
     return rot, s, t, rms

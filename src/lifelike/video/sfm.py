@@ -31,7 +31,7 @@ from lifelike.video.reader import VideoFrames, read_video
 from lifelike.video.tracking import Tracks, track_landmarks
 
 __all__ = ["RestShape", "VideoReconstruction", "reconstruct_rest_shape", "rest_shape_from_video",
-           "delaunay_mesh"]
+           "delaunay_mesh", "depth_information", "fuse_depth"]
 
 logger = logging.getLogger(__name__)
 
@@ -100,6 +100,48 @@ def reconstruct_rest_shape(dense: np.ndarray, landmarks2d: np.ndarray, rest_shap
     return RestShape(points=cam[:n], landmarks=cam[n:], factorization=fac, flipped=flipped)
 
 
+def depth_information(fac: Factorization, reference: int, n: int) -> np.ndarray:
+    """``(n,) float`` how well the views pin each point's depth (inverse variance, 1/px^2).
+
+    A point's depth moves its image in frame ``i`` by ``s_i (R_i R_ref^T)[:2, 2]`` per unit; summed
+    squared over the frames where it is observed, divided by the residual variance.
+    """
+    rel = fac.rotations @ np.transpose(fac.rotations[reference])
+    lever = (fac.scales[:, None] / fac.scales[reference]) ** 2 * (rel[:, :2, 2] ** 2).sum(axis=1)[:, None]
+    sigma2 = max(fac.rms ** 2 / 2.0, 1e-6)
+    return (np.where(fac.weights[:, :n] > 0, fac.weights[:, :n], 0.0) * lever).sum(axis=0) / sigma2
+
+
+def fuse_depth(depth: np.ndarray, information: np.ndarray, prior: np.ndarray, prior_sigma: float,
+               pixels: np.ndarray, stride: int, smooth: float = 1.5) -> np.ndarray:
+    """Depth where the views determine it, the prior's depth where they do not, smoothed.
+
+    ``z = z_prior + G * [info (z_sfm - z_prior) / (info + 1/sigma_p^2)]``: the per-point
+    minimum-variance blend of the structure-from-motion depth and the prior (both in reference
+    camera pixels, offsets matched by the median), and a normalised Gaussian of ``smooth`` samples
+    over the stride grid on the residual (it removes track noise, not the prior's shape).
+    """
+    import cv2  # noqa: PLC0415
+
+    offset = np.median(depth - prior)
+    gain = information / (information + 1.0 / prior_sigma ** 2)
+    residual = gain * (depth - offset - prior)
+    spread = 3.0 * 1.4826 * float(np.median(np.abs(residual - np.median(residual)))) + 1e-9
+    residual = np.clip(residual, np.median(residual) - spread, np.median(residual) + spread)  # flow outliers
+    if smooth > 0:
+        g = (pixels // stride).astype(np.int64)
+        shape = tuple(int(v) for v in g.max(axis=0)[::-1] + 1)
+        grid = np.zeros(shape)
+        mass = np.zeros(shape)
+        grid[g[:, 1], g[:, 0]] = residual
+        mass[g[:, 1], g[:, 0]] = 1.0
+        k = int(2 * np.ceil(3 * smooth) + 1)
+        num = cv2.GaussianBlur(grid, (k, k), smooth)
+        den = cv2.GaussianBlur(mass, (k, k), smooth)
+        residual = num[g[:, 1], g[:, 0]] / np.maximum(den[g[:, 1], g[:, 0]], 1e-12)
+    return prior + offset + residual
+
+
 def delaunay_mesh(points: np.ndarray, pixels: np.ndarray, mask: np.ndarray, stride: int) -> Mesh:
     """Delaunay triangulation of the reference pixels, kept inside the face mask (4.4).
 
@@ -163,7 +205,8 @@ class VideoReconstruction:
 def rest_shape_from_video(source, *, rest_shape: np.ndarray | None = None, step: int = 1,
                           start: float | None = None, end: float | None = None, stride: int = 2,
                           method: str = "dis", max_frames: int = 60, k: float = 3.0, max_missing: float = 0.5,
-                          segment: int | None = None, tracks: Tracks | None = None) -> VideoReconstruction:
+                          segment: int | None = None, tracks: Tracks | None = None,
+                          prior_sigma: float = 0.02, smooth: float = 1.5) -> VideoReconstruction:
     """Reconstruct the 3D rest shape of the face in a video (thesis 4.4).
 
     Parameters
@@ -188,6 +231,11 @@ def rest_shape_from_video(source, *, rest_shape: np.ndarray | None = None, step:
         Which face segment (one person, see :func:`track_landmarks`); default the longest.
     tracks : Tracks, optional
         Landmark tracks already computed for these frames.
+    prior_sigma : float
+        Standard deviation of the depth prior (the landmark model's depth of the reference frame)
+        as a fraction of the face size; 0 = structure from motion alone (:func:`fuse_depth`).
+    smooth : float
+        Gaussian smoothing of the SfM-minus-prior depth, in grid samples.
 
     Raises
     ------
@@ -226,6 +274,15 @@ def rest_shape_from_video(source, *, rest_shape: np.ndarray | None = None, step:
     shape = reconstruct_rest_shape(dense.points, tracks.points[dense.frames][:, lm_cols, :2], rest, pos)
     points = shape.points.copy()
     points[:, :2] = dense.pixels  # the reference frame's track is the pixel itself
+    if prior_sigma > 0:
+        # Depth prior: the landmark model's own depth of the reference frame, piecewise linear.
+        from lifelike.video.flow import landmark_warp_matrix  # noqa: PLC0415
+
+        lm_ref = tracks.points[ref]
+        prior = landmark_warp_matrix(lm_ref[:, :2], dense.pixels.astype(np.float64)) @ lm_ref[:, 2]
+        info = depth_information(shape.factorization, pos, dense.pixels.shape[0])
+        points[:, 2] = fuse_depth(points[:, 2], info, prior, prior_sigma * ref_lm.face_size,
+                                  dense.pixels, stride, smooth)
     mesh = delaunay_mesh(points, dense.pixels, mask, stride)
     logger.info("video rest shape: %d vertices, %d triangles from %d frames (reference = file frame %d), rms %.2f px",
                 mesh.n_vertices, mesh.n_triangles, dense.frames.size, frames.indices[ref], shape.factorization.rms)

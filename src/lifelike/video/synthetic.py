@@ -165,25 +165,27 @@ def render_performance(template, weights: np.ndarray, rotations: np.ndarray | No
                        width: int = 640, height: int = 480, fps: float = 30.0, face_fill: float = 0.8):
     """Render a Y-up template animated by ``weights (f, K)`` (and head ``rotations``, Y-up frame):
     a synthetic performer video, framed like a webcam (the template's landmark box fills
-    ``face_fill`` of the height), grey Lambert shading with a skin tint as the rig stage renders.
+    ``face_fill`` of the height), Lambert shading of skin with brows, eyes and lips painted
+    (:func:`~lifelike.video.render.face_colours`; they move with the vertices).
 
     Returns
     -------
     VideoFrames
     """
     from lifelike.video.reader import VideoFrames  # noqa: PLC0415
-    from lifelike.video.render import framing, render_frontal  # noqa: PLC0415
+    from lifelike.video.render import face_colours, framing, render_frontal  # noqa: PLC0415
 
     rest = template.rest.vertices
     deltas = np.asarray(template.deltas, np.float64)
     frame = framing(template.landmarks if template.landmarks is not None else rest, width, height, fill=face_fill)
     centre = rest.mean(axis=0)
+    colours = face_colours(rest, template.landmarks) if template.landmarks is not None else None
     frames = []
     for i in range(weights.shape[0]):
         v = rest + np.tensordot(weights[i], deltas, axes=1)
         if rotations is not None:
             v = (v - centre) @ rotations[i].T + centre
-        frames.append(render_frontal(v, template.rest.triangles, frame))
+        frames.append(render_frontal(v, template.rest.triangles, frame, colours))
     f = len(frames)
     return VideoFrames(pixels=np.stack(frames), times=np.arange(f) / fps, indices=np.arange(f, dtype=np.int64),
                        fps=fps, path="synthetic performance")
