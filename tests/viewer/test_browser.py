@@ -143,8 +143,9 @@ def test_report_opens_offline_with_every_picture(browser_report):
 
 @pytest.mark.slow
 def test_real_reconstruction_with_its_rig(tmp_path):
-    """A real photo through `reconstruct` (and, until the pipeline writes targets itself, its rig
-    from the default template), viewed in the browser: the rig's names as sliders, all 7 presets."""
+    """A real photo through `reconstruct` (and, until the pipeline writes targets itself, the
+    thesis-7 rig from the default template), viewed in the browser: the rig's names as sliders,
+    a button for each of the 7 expressions, pixels that move with the smile."""
     from shared_data import PHOTOS, shared
 
     from lifelike.io.gltf import GltfTexture, read_glb, write_glb
@@ -156,14 +157,14 @@ def test_real_reconstruction_with_its_rig(tmp_path):
     photo = shared(PHOTOS / "071.jpg")
     _need_browser()
     out = tmp_path / "out"
-    character = reconstruct(photo, ReconstructOptions(stride=3))
+    character = reconstruct(photo, ReconstructOptions(stride=4))
     write_outputs(character, out)
     scene = read_glb(out / "character.glb")
     if not scene.morph_targets:
         from lifelike.rig.templates import default_template
         from lifelike.rig.transfer import transfer_expressions
 
-        rig = transfer_expressions(default_template("all"), character.mesh, character.landmarks)
+        rig = transfer_expressions(default_template("thesis7"), character.mesh, character.landmarks)
         write_glb(out / "character.glb", character.mesh, transform=export_transform(character.landmarks),
                   base_color=GltfTexture(image=to_uint8(character.photo.pixels), name="photo"),
                   morph_targets={n: rig.deltas[k].astype(np.float64) for k, n in enumerate(rig.names)})
