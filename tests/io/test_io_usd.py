@@ -145,3 +145,47 @@ def test_usd_validators_find_no_error(tmp_path, rig):
         stage = Usd.Stage.Open(str(write_usd(tmp_path / f"v{suffix}", mesh, **options)))
         errors = [e for e in context.Validate(stage) if e.GetType() == validation.ValidationErrorType.Error]
         assert errors == [], [e.GetMessage() for e in errors[:3]]
+
+
+def test_read_usd_returns_what_was_written(tmp_path, rig):
+    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.usd import read_usd
+
+    mesh, options = rig
+    tf = options["transform"]
+    for suffix in (".usda", ".usdz"):
+        scene = read_usd(write_usd(tmp_path / f"r{suffix}", mesh, **options), require_targets=True)
+        assert np.allclose(scene.mesh.vertices, tf.apply(mesh.vertices), atol=1e-7)
+        assert np.array_equal(scene.mesh.triangles, mesh.triangles) and np.allclose(scene.mesh.uv, mesh.uv, atol=1e-7)
+        assert list(scene.morph_targets) == list(options["blendshapes"])
+        for name, delta in options["blendshapes"].items():
+            assert np.allclose(scene.morph_targets[name], tf.apply_offsets(delta), atol=1e-9)
+        hair = options["strands"]
+        assert np.array_equal(scene.strands.counts, hair.counts) and np.array_equal(scene.strands.region, hair.region)
+        assert np.allclose(scene.strands.widths, tf.apply_lengths(hair.widths), atol=1e-9)
+        assert np.allclose(scene.strand_morph_targets["hair_only"], tf.apply_offsets(options["strand_blendshapes"]["hair_only"]), atol=1e-8)
+        assert scene.extras == {"metersPerUnit": 1.0, "upAxis": "Y"}
+    assert read_mesh(tmp_path / "r.usda").n_vertices == mesh.n_vertices
+
+
+def test_read_usd_quads_transforms_and_errors(tmp_path):
+    from lifelike.errors import MeshInputError, TemplateError
+    from lifelike.io.usd import read_usd
+
+    stage = Usd.Stage.CreateInMemory()
+    xform = UsdGeom.Xform.Define(stage, "/root")
+    xform.AddTranslateOp().Set((1.0, 2.0, 3.0))
+    quad = UsdGeom.Mesh.Define(stage, "/root/quad")
+    quad.CreatePointsAttr([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+    quad.CreateFaceVertexCountsAttr([4])
+    quad.CreateFaceVertexIndicesAttr([0, 1, 2, 3])
+    path = tmp_path / "quad.usda"
+    stage.GetRootLayer().Export(str(path))
+    scene = read_usd(path)
+    assert scene.mesh.triangles.tolist() == [[0, 1, 2], [0, 2, 3]]
+    assert np.allclose(scene.mesh.vertices[2], [2.0, 3.0, 3.0])  # the parent's translation applied
+    with pytest.raises(TemplateError, match="no UsdSkel blendshapes"):
+        read_usd(path, require_targets=True)
+    (tmp_path / "bad.usda").write_text("#usda 1.0\ndef Mesh \"m\" {\n")
+    with pytest.raises(MeshInputError, match="not a readable USD"):
+        read_usd(tmp_path / "bad.usda")

@@ -25,11 +25,11 @@ __all__ = ["read_mesh", "read_obj", "read_ply", "read_ply_attributes", "read_glb
 
 logger = logging.getLogger(__name__)
 
-MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf", ".usd", ".usda", ".usdc", ".usdz")
 
 
 def read_mesh(path: os.PathLike | str, *, transform: ExportTransform | None = None, drop_degenerate: bool = False) -> Mesh:
-    """Read a triangle mesh from ``.obj``, ``.ply``, ``.glb`` or ``.gltf`` (chosen by suffix).
+    """Read a triangle mesh from OBJ, PLY, glTF/GLB or USD (chosen by the suffix).
 
     Parameters
     ----------
@@ -59,6 +59,10 @@ def read_mesh(path: os.PathLike | str, *, transform: ExportTransform | None = No
         mesh = read_ply(path, drop_degenerate=drop_degenerate)
     elif suffix in (".glb", ".gltf"):
         mesh = read_glb(path, drop_degenerate=drop_degenerate).mesh
+    elif suffix in (".usd", ".usda", ".usdc", ".usdz"):
+        from lifelike.io.usd import read_usd
+
+        mesh = read_usd(path, drop_degenerate=drop_degenerate).mesh
     else:
         raise InputFileError(f"{path}: unsupported mesh format {suffix!r}; give one of {', '.join(MESH_SUFFIXES)}")
     if transform is None:
