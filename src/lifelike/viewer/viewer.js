@@ -311,7 +311,10 @@ export async function start(config) {
   $('row-hair').hidden = !hair;
   $('row-hair-px').hidden = !hair;
   $('row-coarse').hidden = !coarse;
-  if (coarse) coarse.visible = false;
+  if (coarse) {
+    coarse.visible = false;
+    if (!coarse.morphTargetDictionary) $('row-coarse').querySelector('label').textContent += ' (no expressions)';
+  }
   $('toggle-hair').addEventListener('change', () => { if (hair) hair.mesh.visible = $('toggle-hair').checked; requestRender(); });
   $('toggle-wireframe').addEventListener('change', () => {
     for (const s of surfaces) for (const m of [s.material].flat()) m.wireframe = $('toggle-wireframe').checked;
