@@ -259,11 +259,43 @@ def _bounds(array: np.ndarray) -> tuple[list, list]:
     return [float(x) for x in a.min(axis=0)], [float(x) for x in a.max(axis=0)]
 
 
-def write_glb(path: os.PathLike | str, mesh: Mesh, **options) -> Path:
-    """Write the character as a binary glTF 2.0 file (atomically); see :func:`glb_bytes`."""
+def write_glb(
+    path: os.PathLike | str,
+    mesh: Mesh,
+    *,
+    transform: ExportTransform | None = None,
+    base_color: GltfTexture | None = None,
+    normal_map: GltfTexture | None = None,
+    morph_targets: dict[str, np.ndarray] | None = None,
+    strands: Strands | None = None,
+    strand_morph_targets: dict[str, np.ndarray] | None = None,
+    animation: MorphAnimation | None = None,
+    extras: dict | None = None,
+    name: str = "character",
+    hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
+    extra_meshes: dict[str, Mesh] | None = None,
+    extra_morph_targets: dict[str, dict[str, np.ndarray]] | None = None,
+    sparse_tolerance: float = SPARSE_TOLERANCE,
+    sparse: bool = True,
+    morph_normals: bool = False,
+) -> Path:
+    """Write the character as a binary glTF 2.0 file, atomically.
+
+    The parameters after ``path`` are those of :func:`glb_bytes`, which documents them.
+
+    Returns
+    -------
+    Path
+    """
+    data = glb_bytes(
+        mesh, transform=transform, base_color=base_color, normal_map=normal_map, morph_targets=morph_targets,
+        strands=strands, strand_morph_targets=strand_morph_targets, animation=animation, extras=extras, name=name,
+        hair_color=hair_color, extra_meshes=extra_meshes, extra_morph_targets=extra_morph_targets,
+        sparse_tolerance=sparse_tolerance, sparse=sparse, morph_normals=morph_normals,
+    )  # fmt: skip
     path = Path(path)
-    atomic_write_bytes(path, glb_bytes(mesh, **options))
-    logger.info("wrote %s", path)
+    atomic_write_bytes(path, data)
+    logger.info("wrote %s (%d bytes)", path, len(data))
     return path
 
 
