@@ -6,6 +6,7 @@ import http.client
 import json
 import os
 import socket
+import time
 
 import pytest
 
@@ -182,3 +183,14 @@ def test_cli_view_errors(tmp_path):
     empty = runner.invoke(app, ["view", str(tmp_path), "--no-browser", "--port", "0"])
     assert empty.exit_code == InputFileError.exit_code and "no .glb" in empty.output
     assert "--no-browser" in runner.invoke(app, ["view", "--help"]).output
+
+
+def test_client_leaving_mid_download_is_quiet(tmp_path, capsys):
+    (tmp_path / "character.glb").write_bytes(b"glTF" + bytes(32 << 20))  # 32 MB
+    with ViewerServer(tmp_path, port=0) as server:
+        with socket.create_connection(("127.0.0.1", server.port), timeout=10) as s:
+            s.sendall(f"GET /out/character.glb HTTP/1.1\r\nHost: 127.0.0.1:{server.port}\r\n\r\n".encode())
+            assert s.recv(64).startswith(b"HTTP/1.0 200")
+        time.sleep(0.5)  # let the server's write hit the closed socket
+        assert _get(server, "/out/character.glb", method="HEAD")[0] == 200  # still serving
+    assert "Traceback" not in capsys.readouterr().err

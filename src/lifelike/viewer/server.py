@@ -21,6 +21,8 @@ import json
 import logging
 import mimetypes
 import os
+import shutil
+import sys
 import threading
 import webbrowser
 from http import HTTPStatus
@@ -221,23 +223,29 @@ class _Handler(BaseHTTPRequestHandler):
         if path is None or not path.is_file():
             self.send_error(HTTPStatus.NOT_FOUND)
             return
+        kind = _TYPES.get(path.suffix.lower()) or mimetypes.guess_type(path.name)[0] or "application/octet-stream"
         try:
-            data = path.read_bytes()
+            stream = path.open("rb")
         except OSError:
             self.send_error(HTTPStatus.FORBIDDEN, "cannot read the file")
             return
-        kind = _TYPES.get(path.suffix.lower()) or mimetypes.guess_type(path.name)[0] or "application/octet-stream"
-        self._send_bytes(data, kind, body)
+        with stream:  # streamed: a GLB of hundreds of MB is not held in memory
+            self._headers(kind, os.fstat(stream.fileno()).st_size)
+            if body:
+                shutil.copyfileobj(stream, self.wfile, 1 << 20)
 
     def _send_bytes(self, data: bytes, kind: str, body: bool) -> None:
+        self._headers(kind, len(data))
+        if body:
+            self.wfile.write(data)
+
+    def _headers(self, kind: str, length: int) -> None:
         self.send_response(HTTPStatus.OK)
         self.send_header("Content-Type", kind)
-        self.send_header("Content-Length", str(len(data)))
+        self.send_header("Content-Length", str(length))
         self.send_header("Cache-Control", "no-store")
         self.send_header("X-Content-Type-Options", "nosniff")
         self.end_headers()
-        if body:
-            self.wfile.write(data)
 
 
 class _Server(ThreadingHTTPServer):
@@ -248,6 +256,14 @@ class _Server(ThreadingHTTPServer):
         self.outdir = outdir
         self.three_dir = three_dir
         super().__init__(address, _Handler)
+
+    def handle_error(self, request, client_address) -> None:
+        """A browser that reloads mid-download is not an error worth a traceback on stderr."""
+        error = sys.exc_info()[1]
+        if isinstance(error, (ConnectionError, TimeoutError)):
+            logger.debug("%s: %s", client_address, error)
+        else:
+            logger.exception("viewer request from %s failed", client_address)
 
 
 class ViewerServer:
