@@ -189,3 +189,21 @@ def test_read_usd_quads_transforms_and_errors(tmp_path):
     (tmp_path / "bad.usda").write_text("#usda 1.0\ndef Mesh \"m\" {\n")
     with pytest.raises(MeshInputError, match="not a readable USD"):
         read_usd(tmp_path / "bad.usda")
+
+
+@pytest.mark.parametrize("suffix", [".usda", ".usdz"])
+def test_full_disk_leaves_no_usd(tmp_path, rig, monkeypatch, suffix):
+    import errno
+
+    from lifelike.errors import OutputError
+    from lifelike.io import atomic
+
+    mesh, options = rig
+
+    def no_space(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(atomic.os, "replace", no_space)
+    with pytest.raises(OutputError, match="disk is full"):
+        write_usd(tmp_path / f"c{suffix}", mesh, **options)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]  # no file, no temporary, no package folder
