@@ -40,8 +40,10 @@ class SurfaceSampler:
         self._box = (max(0, xs.min() - pad), max(0, ys.min() - pad), min(w, xs.max() + 1 + pad),
                      min(h, ys.max() + 1 + pad))
         x0, y0, x1, y1 = self._box
-        dist, index = distance_transform_edt(~valid[y0:y1, x0:x1], return_indices=True)
-        self._dist, self._index = dist, index
+        # On a grid of about a megapixel: snapping needs no finer answer, and 24 MP stays cheap.
+        self._step = q = max(1, int(np.ceil(np.sqrt((x1 - x0) * (y1 - y0) / 1e6))))
+        dist, index = distance_transform_edt(~valid[y0:y1:q, x0:x1:q], return_indices=True)
+        self._dist, self._index = dist * q, index * q
 
     def __call__(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Sample roots.
@@ -68,12 +70,20 @@ class SurfaceSampler:
         if self._index is None or n == 0:
             return roots, normals, np.zeros(n, bool)
         x0, y0, x1, y1 = self._box
-        c = np.clip(np.round(xy[:, 0]).astype(int) - x0, 0, x1 - x0 - 1)
-        r = np.clip(np.round(xy[:, 1]).astype(int) - y0, 0, y1 - y0 - 1)
+        q = self._step
+        px = np.round(xy).astype(int)
+        c = np.clip((px[:, 0] - x0 + q // 2) // q, 0, self._dist.shape[1] - 1)
+        r = np.clip((px[:, 1] - y0 + q // 2) // q, 0, self._dist.shape[0] - 1)
         inside = (xy[:, 0] >= x0 - 0.5) & (xy[:, 0] < x1 - 0.5) & (xy[:, 1] >= y0 - 0.5) & (xy[:, 1] < y1 - 0.5)
         ok = inside & (self._dist[r, c] <= self.max_snap)
         rr = self._index[0][r, c] + y0
         cc = self._index[1][r, c] + x0
+        # A root on the surface keeps its own pixel.
+        h, w = self.surface.mask.shape
+        on = inside & (px[:, 0] >= 0) & (px[:, 0] < w) & (px[:, 1] >= 0) & (px[:, 1] < h)
+        on[on] = self.surface.mask[px[on, 1], px[on, 0]] & np.isfinite(self.surface.depth[px[on, 1], px[on, 0]])
+        rr, cc = np.where(on, px[:, 1], rr), np.where(on, px[:, 0], cc)
+        ok |= on
         roots[:, 2] = np.where(ok, self.surface.depth[rr, cc], 0.0)
         normals = np.where(ok[:, None], self.surface.normals[rr, cc], normals)
         return roots, normals, ok

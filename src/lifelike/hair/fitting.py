@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from joblib import Parallel, delayed
 from sklearn.cluster import KMeans
+from threadpoolctl import threadpool_limits
 
 from .solver import batched_lm, resample_arclength, strand_energy_residuals
 from .strand_model import SEGMENTS, growth_direction, helix_frame, strand_points
@@ -331,9 +332,12 @@ def fit_groups(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, ele
     order = np.argsort([mem.size for mem in members], kind="stable")
     tasks = [order[i: i + chunk] for i in range(0, order.size, chunk)]
     run = Parallel(n_jobs=n_jobs, prefer="threads")
-    fitted = run(delayed(_group_chunk)(observed, roots, normals, elev, az0, l0, arc, [members[j] for j in task],
-                                       max(members[j].size for j in task), segments, iterations)
-                 for task in tasks)
+    # One BLAS thread for every worker, set once outside them (a limit set and restored inside
+    # each thread would race, and BLAS thread counts change the last bits of the sums).
+    with threadpool_limits(limits=1, user_api="blas"):
+        fitted = run(delayed(_group_chunk)(observed, roots, normals, elev, az0, l0, arc,
+                                           [members[j] for j in task], max(members[j].size for j in task),
+                                           segments, iterations) for task in tasks)
     shared = np.zeros((ids.size, 3))
     for task, values in zip(tasks, fitted):
         shared[task] = values

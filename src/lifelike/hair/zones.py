@@ -62,6 +62,20 @@ def _fill(poly: np.ndarray, shape) -> np.ndarray:
     return mask.astype(bool)
 
 
+def _grow(mask: np.ndarray, radius: float) -> np.ndarray:
+    """``mask`` dilated by a disk of ``radius`` px, in time independent of the radius."""
+    if not mask.any():
+        return mask.copy()
+    ys, xs = np.nonzero(mask)
+    r = int(np.ceil(radius)) + 1
+    h, w = mask.shape
+    y0, y1, x0, x1 = max(ys.min() - r, 0), min(ys.max() + r + 1, h), max(xs.min() - r, 0), min(xs.max() + r + 1, w)
+    out = np.zeros_like(mask)
+    dist = cv2.distanceTransform((~mask[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    out[y0:y1, x0:x1] = dist <= radius
+    return out
+
+
 def _disk(radius: float) -> np.ndarray:
     r = max(1, int(round(radius)))
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
@@ -137,7 +151,7 @@ def glasses_mask(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
     pad = int(0.02 * face) + 2
     by0, bx0 = max(ys.min() - pad, 0), max(xs.min() - pad, 0)
     by1, bx1 = min(ys.max() + pad + 1, h), min(xs.max() + pad + 1, w)
-    out[by0:by1, bx0:bx1] = cv2.dilate(out[by0:by1, bx0:bx1].astype(np.uint8), _disk(0.012 * face)).astype(bool)
+    out[by0:by1, bx0:bx1] = _grow(out[by0:by1, bx0:bx1], 0.012 * face)
     log.info("glasses frames detected (%d px masked)", int(out.sum()))
     return out, True
 
@@ -195,7 +209,7 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     nose = cv2.convexHull(np.round(pts[IBUG68[27:36]] * 16).astype(np.int32))
     nose_mask = np.zeros(local, np.uint8)
     cv2.fillConvexPoly(nose_mask, nose, 1, shift=4)
-    nose_mask = cv2.dilate(nose_mask, _disk(0.012 * face)).astype(bool)
+    nose_mask = _grow(nose_mask.astype(bool), 0.012 * face)
     beard &= ~nose_mask
     # Moustache: between the nose bottom and the upper lip, a little wider than the mouth.
     mouth_l, mouth_r = pts[IBUG68[48]], pts[IBUG68[54]]
@@ -209,7 +223,7 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
                      eyes_mid + bottom_y * down + across[1], eyes_mid + bottom_y * down + across[0]])
     moustache = _fill(quad, local) & beard
     eyes = masks.eyes[box]
-    lash = cv2.dilate(eyes.astype(np.uint8), _disk(lash_ring * face)).astype(bool) & ~eyes
+    lash = _grow(eyes, lash_ring * face) & ~eyes
     glasses, has_glasses = (glasses_mask(pixels, landmarks, masks) if (detect_glasses and pixels is not None)
                             else (np.zeros(shape, bool), False))
     lab = np.full(local, -1, np.int8)
