@@ -67,6 +67,16 @@ def hair(rng: np.random.Generator, n: int, span: float) -> Strands:
     return Strands(points, counts.astype(np.int64), widths, rng.integers(0, 4, n))
 
 
+def textures(mesh: Mesh, side: int) -> tuple[np.ndarray, np.ndarray]:
+    """A photo-like texture (scikit-image's astronaut at ``side`` px) and the grid's normal map."""
+    import cv2
+    import skimage.data
+
+    photo = cv2.resize(skimage.data.astronaut(), (side, side), interpolation=cv2.INTER_CUBIC)
+    n = mesh.normals.reshape(side, side, 3) * [1, -1, -1]  # tangent space of a frontal grid
+    return photo, np.clip(np.rint((n + 1) * 127.5), 0, 255).astype(np.uint8)
+
+
 def timed(fn, repeats: int) -> tuple[float, float]:
     """Median wall-clock and CPU seconds of ``fn`` (CPU time is what the code costs on a shared machine)."""
     wall, cpu = [], []
@@ -96,13 +106,12 @@ def main(argv=None) -> int:
     tf = ExportTransform(scale=0.063 / (0.3 * args.grid), origin=np.array([args.grid / 2, args.grid / 2, 0.0]))
 
     big = grid(args.grid)
-    photo = (rng.uniform(size=(args.grid, args.grid, 3)) * 255).astype(np.uint8)
-    normal_map = np.full((args.grid, args.grid, 3), (128, 128, 255), np.uint8)
+    photo, normal_map = textures(big, args.grid)
     writers = {
         "OBJ": (folder / "big.obj", lambda p: write_obj(p, big, transform=tf)),
         "PLY (+2 attributes)": (folder / "big.ply", lambda p: write_ply(p, big, transform=tf, vertex_attributes={"displacement": big.vertices[:, 2], "region": np.arange(big.n_vertices) % 5})),
         "GLB": (folder / "big.glb", lambda p: write_glb(p, big, transform=tf)),
-        "GLB + photo and normal map (PNG)": (folder / "big_tex.glb", lambda p: write_glb(p, big, transform=tf, base_color=GltfTexture(photo, "photo"), normal_map=GltfTexture(normal_map, "normal"))),
+        "GLB + photo and normal map (PNG, level 1)": (folder / "big_tex.glb", lambda p: write_glb(p, big, transform=tf, base_color=GltfTexture(photo, "photo"), normal_map=GltfTexture(normal_map, "normal"))),
         "USD (usdc)": (folder / "big.usdc", lambda p: write_usd(p, big, transform=tf)),
         "USD (usda text)": (folder / "big.usda", lambda p: write_usd(p, big, transform=tf)),
     }
