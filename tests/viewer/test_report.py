@@ -91,6 +91,7 @@ def test_every_picture_resolves_and_tables_read_result_json(outdir):
     assert text.index("<h2>Expressions</h2>") > 0
     assert "<td>rig</td><td><span class=\"na\">not run</span>" in text.replace("'", '"')
     assert "<td>hair</td><td>6.000</td>" in text and "<th>total</th><th>11.870</th>" in text
+    assert text.index("<td>detail</td>") < text.index("<td>export</td>") < text.index("<td>rig</td>")  # as run
     assert "photo downscaled &lt;by&gt; 2" in text  # escaped
     assert "... 478 items" in text  # long lists shortened
 

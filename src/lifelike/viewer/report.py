@@ -29,8 +29,9 @@ logger = logging.getLogger(__name__)
 
 #: Pictures with a longer side are embedded reduced to this size (the page stays a few MB).
 MAX_EMBED_SIDE = 1600
-#: Stages in pipeline order, for the seconds table (others result.json names follow them).
-STAGE_ORDER = ("load", "landmarks", "dense_mesh", "lighting", "detail", "hair", "rig", "export")
+#: The pipeline's stages: the seconds table lists result.json's in their order (the order they ran),
+#: then these if missing, as "not run".
+STAGE_ORDER = ("load", "landmarks", "dense_mesh", "lighting", "hair_maps", "detail", "mesh", "hair", "rig", "export")
 _NOT_RUN = '<span class="na">not run</span>'
 _STYLE = """
 body{font:14px/1.4 system-ui,sans-serif;margin:24px auto;max-width:1200px;padding:0 16px;color:#222}
@@ -197,7 +198,7 @@ def _table5(result: dict) -> str:
 
 
 def _seconds(seconds: dict) -> str:
-    names = list(STAGE_ORDER) + [s for s in seconds if s not in STAGE_ORDER]
+    names = list(seconds) + [s for s in STAGE_ORDER if s not in seconds]  # as run, then what did not
     rows, total = [], 0.0
     for name in names:
         value = seconds.get(name)
