@@ -110,7 +110,7 @@ def _warp_jacobians(rbf: RBFInterpolator, points: np.ndarray, step: float) -> np
 def build_mapping(source_vertices, source_triangles, source_landmarks, target_vertices, target_triangles,
                   target_landmarks, *, frame_correction: float = 0.0, warp_smoothing: float = 1e-3,
                   restrict_to_regions: bool = True, falloff: tuple[float, float] = (0.08, 0.2),
-                  knn: int = 2) -> ExpressionMapping:
+                  knn: int = 2, projection: str = "view", view_offset: float = 0.01) -> ExpressionMapping:
     """Build the mapping of Eqs. (4.3)-(4.6) from a source rig's rest shape to a target mesh.
 
     Parameters
@@ -136,6 +136,16 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
         displacement faded out, reaching 0 at ``falloff[1]`` (surface the source does not have).
     knn : int
         ``K`` of the iterative KNN repair.
+    projection : {"view", "closest"}
+        How a warped target vertex finds its source element: along the face's frontal axis (the
+        thesis's projection on the XY plane; continuous where the two faces' depth profiles
+        differ, e.g. a flat photo reconstruction over a sculpted template), falling back to the
+        closest point where no source element lies in front or behind (holes, outside); or the
+        exact closest point in 3D.
+    view_offset : float
+        With ``"view"``: a target vertex whose in-line element is farther than ``1.5 x`` its
+        closest distance plus this (face sizes) is hidden from the front (the inside of a lip)
+        and keeps its closest point.
 
     Returns
     -------
@@ -155,17 +165,24 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
     vs_a = s * vs @ rot.T + shift
     ls_a = s * ls @ rot.T + shift
     size = _face_size(lt)
-    rbf = RBFInterpolator(lt, ls_a - lt, kernel="thin_plate_spline", degree=1,
-                          smoothing=warp_smoothing * size**2 / 68)
-    warped = np.empty_like(vt)
-    for a in range(0, len(vt), 200_000):
-        warped[a:a + 200_000] = vt[a:a + 200_000] + rbf(vt[a:a + 200_000])
-
     reg_t = classify_vertices(vt, vertex_adjacency(ft, len(vt)), lt, k=knn)
     reg_s = classify_vertices(vs_a, vertex_adjacency(fs, len(vs)), ls_a, k=knn)
     tri_regions = reg_s[fs]  # (m_s, 3): a source element belongs to the regions of its vertices
 
+    rbf = RBFInterpolator(lt, ls_a - lt, kernel="thin_plate_spline", degree=1,
+                          smoothing=warp_smoothing * size**2 / 68)
+    warped = np.empty_like(vt)
+    for a in range(0, len(vt), 100_000):
+        warped[a:a + 100_000] = vt[a:a + 100_000] + rbf(vt[a:a + 100_000])
+
     tri, bary, dist = _project(warped, reg_t, vs_a, fs, tri_regions, restrict_to_regions)
+    if projection == "view":
+        axes = face_frame(ls_a).axes
+        tri, bary, dist = _project_view(warped, reg_t, vs_a, fs, tri_regions, restrict_to_regions, axes,
+                                        (tri, bary, dist), falloff[1] * size,
+                                        view_offset * size)
+    elif projection != "closest":
+        raise ValueError(f"projection must be 'view' or 'closest', not {projection!r}")
 
     a0, a1 = falloff
     fade = np.clip((a1 * size - dist) / max((a1 - a0) * size, 1e-300), 0.0, 1.0)
@@ -213,6 +230,59 @@ def _project(points, point_regions, vs, fs, tri_regions, restrict):
         best_bary[a:a + _CHUNK] = bary.reshape(len(p), k, 3)[rows, j]
         best_d2[a:a + _CHUNK] = d2[rows, j]
     return best_tri, best_bary, np.sqrt(best_d2)
+
+
+def _project_view(points, point_regions, vs, fs, tri_regions, restrict, axes, fallback, max_gap, hidden_tol):
+    """Along the frontal axis: the front-most source element in line with each point (a z-buffer)."""
+    p2, pz = points @ axes[:2].T, points @ axes[2]
+    q = vs @ axes.T  # (n_s, 3): frontal x, y, depth
+    t2 = q[fs][:, :, :2]
+    area = (t2[:, 1, 0] - t2[:, 0, 0]) * (t2[:, 2, 1] - t2[:, 0, 1]) - (t2[:, 2, 0] - t2[:, 0, 0]) * (t2[:, 1, 1] - t2[:, 0, 1])
+    # Only elements facing the viewer (the back of the head and the mouth's inside are not what a
+    # frontal view of the source shows); the winding's sign is taken from the face itself.
+    normal_z = np.cross(q[fs[:, 1]] - q[fs[:, 0]], q[fs[:, 2]] - q[fs[:, 0]])[:, 2]
+    near_face = (np.abs(t2.mean(axis=1) - p2.mean(axis=0)) < 0.3 * np.ptp(p2, axis=0)).all(axis=1)
+    facing = normal_z * np.sign(normal_z[near_face].sum() or 1.0) > 0
+    usable = facing & (np.abs(area) > 1e-12 * max(float(np.ptp(q[:, 0])) ** 2, 1e-300))
+    ids = np.flatnonzero(usable)
+    tree = cKDTree(t2[ids].mean(axis=1))
+    k = min(_CANDIDATES, len(ids))
+    tri, bary, dist = (x.copy() for x in fallback)
+    for a in range(0, len(points), _CHUNK):
+        pa = p2[a:a + _CHUNK]
+        _, cand = tree.query(pa, k=k)
+        cand = ids[cand.reshape(len(pa), k)]
+        t = t2[cand]  # (b, k, 3, 2)
+        d0, d1, d2 = t[:, :, 0], t[:, :, 1], t[:, :, 2]
+        det = area[cand]
+        l1 = ((pa[:, None, 0] - d0[..., 0]) * (d2[..., 1] - d0[..., 1]) - (d2[..., 0] - d0[..., 0]) * (pa[:, None, 1] - d0[..., 1])) / det
+        l2 = ((d1[..., 0] - d0[..., 0]) * (pa[:, None, 1] - d0[..., 1]) - (pa[:, None, 0] - d0[..., 0]) * (d1[..., 1] - d0[..., 1])) / det
+        b = np.stack([1 - l1 - l2, l1, l2], axis=2)
+        inside = (b >= -1e-9).all(axis=2)
+        depth = np.einsum("bkj,bkj->bk", b, q[fs[cand]][..., 2])
+        gap = np.abs(depth - pz[a:a + _CHUNK, None])
+        inside &= gap < max_gap
+        front = -depth  # smaller = nearer the viewer: what a frontal photo of the source shows
+        if restrict:
+            allowed = (tri_regions[cand] == point_regions[a:a + _CHUNK, None, None]).any(axis=2)
+            pref = inside & allowed
+            use = np.where(pref.any(axis=1)[:, None], pref, inside)
+        else:
+            use = inside
+        front = np.where(use, front, np.inf)
+        j = front.argmin(axis=1)
+        rows = np.arange(len(pa))
+        hit = np.isfinite(front[rows, j])
+        # A point hidden from the front (inside of a lip, an eyelid rim) is much nearer some
+        # element than the one in line with it: it keeps its closest point.
+        near = dist[a:a + _CHUNK]
+        hit &= (gap[rows, j] <= 1.5 * near + hidden_tol) & (near > 1e-6 * hidden_tol)  # on it: exact
+        sel = a + np.flatnonzero(hit)
+        tri[sel] = cand[rows, j][hit]
+        bary[sel] = np.clip(b[rows, j][hit], 0.0, 1.0)
+        bary[sel] /= bary[sel].sum(axis=1, keepdims=True)
+        dist[sel] = gap[rows, j][hit]
+    return tri, bary, dist
 
 
 def _sparse_mapping(tri, weights, fs, blocks, n_t, n_s) -> sp.csr_matrix:

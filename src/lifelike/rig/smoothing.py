@@ -8,9 +8,10 @@ target's own relief rides on ``v(0)`` untouched, Eq. (4.7))::
 with ``N_l`` the vertices exactly ``l`` rings away (disjoint levels, as in the thesis) and the
 Gaussian level weight ``g_l = exp(-(l - 1)^2 / (2 sigma^2))`` (the thesis's ``1 / (omega_l omega_d)``).
 The data term, which Eq. (4.8) leaves implicit, keeps the expression from flattening. Landmark
-vertices are not smoothed. The minimiser is found by iteratively reweighted least squares: each
-pass freezes ``w_ij = g_l / max(|d_i - d_j|, delta)`` and relaxes the quadratic with Jacobi steps,
-on the vertices the shape actually moves (plus ``L`` rings), so a local blendshape costs little.
+vertices are not smoothed. The minimiser is approximated by iteratively reweighted least squares:
+each pass freezes ``w_ij = g_l / max(|d_i - d_j|, delta)`` (normalised per vertex, the thesis's
+``omega_d``) and relaxes the quadratic with Jacobi steps, on the vertices the shape actually moves
+(plus ``L`` rings), so a local blendshape costs little.
 """
 
 from __future__ import annotations
@@ -18,11 +19,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from lifelike.rig.geometry import ring_edges, vertex_adjacency
 
-__all__ = ["TVSmoother"]
+__all__ = ["TVSmoother", "unfold"]
 
 
 @dataclass(frozen=True)
@@ -44,16 +44,24 @@ class TVSmoother:
     sigma : float
         Width of the Gaussian level weight, in rings.
     data_weight : float
-        ``lambda`` in units of the shape's largest displacement (dimensionless): larger keeps more
-        of the transferred shape.
+        ``lambda``: in a smooth region one pass blends each vertex with its neighbours' weighted
+        mean by ``lambda : 1`` (larger keeps more of the transferred shape).
     iterations : int
         IRLS reweightings (each followed by ``sweeps`` Jacobi steps).
+    delta : float
+        TV threshold, relative to the shape's largest displacement: neighbour differences below it
+        are smoothed like a Laplacian, larger ones get the TV weight ``delta / |d_i - d_j|``.
     fixed : (k,) int, optional
         Vertices kept exactly (the landmarks).
+    region : (n,) bool, optional
+        Only these vertices are smoothed (with ``L`` rings of context): e.g. where the mapping
+        tears (:func:`lifelike.rig.transfer.mapping_seams`); elsewhere the transferred field is
+        the source's own smooth field and is left as it is.
     """
 
     def __init__(self, triangles, n_vertices: int, *, levels: int = 2, sigma: float = 1.0,
-                 data_weight: float = 4.0, iterations: int = 3, sweeps: int = 2, fixed=None):
+                 data_weight: float = 1.0, iterations: int = 2, sweeps: int = 1, delta: float = 0.05,
+                 fixed=None, region=None):
         adj = vertex_adjacency(np.asarray(triangles), n_vertices)
         rings = ring_edges(adj, levels)
         g = [np.full(len(e), np.exp(-((l) ** 2) / (2 * sigma**2))) for l, e in enumerate(rings)]
@@ -65,9 +73,34 @@ class TVSmoother:
         self.data_weight = float(data_weight)
         self.iterations = int(iterations)
         self.sweeps = int(sweeps)
+        self.delta = float(delta)
         self._free = np.ones(n_vertices, bool)
         if fixed is not None:
             self._free[np.asarray(fixed, np.int64)] = False
+        self._local = None
+        if region is not None:
+            # One active set for every shape: localise its edges once.
+            grown = self._dilate(np.asarray(region, bool))
+            self._free &= np.asarray(region, bool)
+            self._local = self._localise(grown)
+
+    @property
+    def adjacency(self):
+        """The target's ``(n, n)`` 0/1 vertex adjacency."""
+        return self._adjacency
+
+    def _localise(self, active: np.ndarray):
+        e = self._edges
+        keep = active[e.i] & active[e.j]
+        idx = np.flatnonzero(active)
+        local = np.full(self.n_vertices, -1, np.int64)
+        local[idx] = np.arange(idx.size)
+        i, j, g = local[e.i[keep]], local[e.j[keep]], e.g[keep]
+        # omega_d: normalise each vertex's Gaussian ring weights to sum 1, so that in a smooth
+        # region one pass blends the vertex with its weighted neighbour mean by lambda : 1.
+        norm = np.bincount(i, g, idx.size) + np.bincount(j, g, idx.size)
+        gi, gj = g / np.maximum(norm[i], 1e-300), g / np.maximum(norm[j], 1e-300)
+        return idx, i, j, gi, gj, self._free[idx]
 
     def smooth(self, deltas: np.ndarray) -> np.ndarray:
         """Smoothed copy of displacements ``(K, n, 3)`` or ``(n, 3)`` (float64)."""
@@ -79,39 +112,89 @@ class TVSmoother:
             out[k] = self._smooth_one(d[k])
         return out[0] if single else out
 
-    def _active(self, mag: np.ndarray, scale: float) -> np.ndarray:
-        active = mag > 1e-4 * scale
-        reach = active.astype(np.float32)
+    def _dilate(self, mask: np.ndarray) -> np.ndarray:
         for _ in range(self.levels):
-            reach = reach + self._adjacency @ reach
-        return reach > 0
+            mask = mask | (self._adjacency @ mask.astype(np.float32) > 0)
+        return mask
 
     def _smooth_one(self, target: np.ndarray) -> np.ndarray:
-        mag = np.linalg.norm(target, axis=1)
-        scale = float(mag.max())
-        if scale == 0.0 or self.iterations == 0:
+        if self.iterations == 0:
             return target.copy()
-        active = self._active(mag, scale)
-        e = self._edges
-        keep = active[e.i] & active[e.j]
-        idx = np.flatnonzero(active)
-        local = np.full(self.n_vertices, -1, np.int64)
-        local[idx] = np.arange(idx.size)
-        i, j, g = local[e.i[keep]], local[e.j[keep]], e.g[keep]
-        y = target[idx] / scale
-        x = y.copy()
-        free = self._free[idx]
-        lam = self.data_weight
-        n = idx.size
-        delta = 1e-3
-        for _ in range(self.iterations):
-            w = g / np.maximum(np.linalg.norm(x[i] - x[j], axis=1), delta)
-            wmat = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
-                                 shape=(n, n))
-            deg = np.asarray(wmat.sum(axis=1)).ravel()
-            for _ in range(self.sweeps):
-                x_new = (lam * y + wmat @ x) / (lam + deg)[:, None]
-                x[free] = x_new[free]
+        if self._local is not None:
+            idx, i, j, gi, gj, free = self._local
+        else:
+            mag = np.linalg.norm(target, axis=1)
+            idx, i, j, gi, gj, free = self._localise(self._dilate(mag > 1e-3 * float(mag.max())))
         out = target.copy()
-        out[idx] = x * scale
+        if idx.size == 0:
+            return out
+        y = target[idx]
+        scale = float(np.sqrt((y**2).sum(axis=1).max()))
+        if scale == 0.0:
+            return out
+        y = y / scale
+        x = y.copy()
+        m, lam = idx.size, self.data_weight
+        for _ in range(self.iterations):
+            # TV reweighting (Huber-capped at delta): large jumps get small weights and survive.
+            tv = self.delta / np.maximum(np.linalg.norm(x[i] - x[j], axis=1), self.delta)
+            wi, wj = gi * tv, gj * tv
+            den = np.bincount(i, wi, m) + np.bincount(j, wj, m)
+            for _ in range(self.sweeps):
+                num = np.stack([np.bincount(i, wi * x[j, c], m) + np.bincount(j, wj * x[i, c], m)
+                                for c in range(3)], axis=1)
+                x_new = (lam * y + num) / (lam + den)[:, None]
+                x[free] = x_new[free]
+        out[idx[free]] = x[free] * scale  # the rest keeps its exact input values
         return out
+
+
+def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacency, *, rounds: int = 60,
+           rings: int = 2, allowed: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Remove folded triangles from transferred displacements by local Laplacian relaxation.
+
+    Where ``rest + d`` turns a triangle over (its normal flips), the displacements of its vertices
+    and ``rings`` rings around them are replaced by their neighbours' mean, again and again until
+    no triangle is folded or ``rounds`` is reached. A constant displacement folds nothing, so this
+    converges; it touches only the folds' surroundings.
+
+    Parameters
+    ----------
+    rest : (n, 3) float
+    deltas : (n, 3) float
+    triangles : (m, 3) int
+    adjacency : (n, n) sparse 0/1
+    allowed : (m,) bool, optional
+        Triangles that may fold (the source folds there too: a lip rolling over, an eyelid
+        closing); they are neither counted nor relaxed.
+
+    Returns
+    -------
+    deltas : (n, 3) float64, a corrected copy
+    folds : int
+        Triangles still folded at the end.
+    """
+    d = np.array(deltas, np.float64)
+    t = np.asarray(triangles)
+    n0 = np.cross(rest[t[:, 1]] - rest[t[:, 0]], rest[t[:, 2]] - rest[t[:, 0]])
+    deg = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1)
+    moving = np.abs(d[t]).reshape(len(t), -1).max(axis=1) > 0
+    if allowed is not None:
+        moving &= ~np.asarray(allowed, bool)
+    moving = np.flatnonzero(moving)
+    folds = 0
+    for _ in range(rounds + 1):
+        tm = t[moving]
+        v = rest + d
+        n1 = np.cross(v[tm[:, 1]] - v[tm[:, 0]], v[tm[:, 2]] - v[tm[:, 0]])
+        bad = np.einsum("ij,ij->i", n0[moving], n1) < 0
+        folds = int(bad.sum())
+        if folds == 0:
+            break
+        region = np.zeros(len(rest), bool)
+        region[tm[bad].ravel()] = True
+        for _ in range(rings):
+            region |= adjacency @ region.astype(np.float32) > 0
+        idx = np.flatnonzero(region)
+        d[idx] = (adjacency[idx] @ d) / deg[idx, None]
+    return d, folds

@@ -18,11 +18,12 @@ import numpy as np
 from lifelike.errors import TemplateError
 from lifelike.face.landmarks import IBUG68
 from lifelike.rig.mapping import ExpressionMapping, build_mapping
-from lifelike.rig.smoothing import TVSmoother
+from lifelike.rig.geometry import vertex_adjacency
+from lifelike.rig.smoothing import TVSmoother, unfold
 from lifelike.rig.templates import Template
 from lifelike.types import Landmarks, Mesh
 
-__all__ = ["Rig", "ExpressionTransfer", "transfer_expressions", "target_landmarks68", "write_expression_objs"]
+__all__ = ["Rig", "ExpressionTransfer", "mapping_seams", "transfer_expressions", "target_landmarks68", "write_expression_objs"]
 
 logger = logging.getLogger(__name__)
 
@@ -76,6 +77,38 @@ def target_landmarks68(landmarks, target: Mesh | None = None) -> np.ndarray:
     return np.asarray(pts, np.float64)
 
 
+def _folded(rest: np.ndarray, moved: np.ndarray, triangles: np.ndarray, grow: bool = True) -> np.ndarray:
+    """(m,) bool: triangles that the move turns over (with ``grow``: or that touch one that does)."""
+    t = triangles
+    n0 = np.cross(rest[t[:, 1]] - rest[t[:, 0]], rest[t[:, 2]] - rest[t[:, 0]])
+    n1 = np.cross(moved[t[:, 1]] - moved[t[:, 0]], moved[t[:, 2]] - moved[t[:, 0]])
+    bad = np.einsum("ij,ij->i", n0, n1) < 0
+    if not grow:
+        return bad
+    near = np.zeros(len(rest), bool)
+    near[t[bad].ravel()] = True
+    return near[t].any(axis=1)
+
+
+def mapping_seams(mapping: ExpressionMapping, source: Mesh, target: Mesh, stretch: float = 3.0) -> np.ndarray:
+    """Target vertices ``(n_t,) bool`` on an edge whose two ends land far apart on the source.
+
+    An edge is a seam when its mapped source points are more than ``stretch`` times farther apart
+    (after the Procrustes scale) than its ends on the target: a super-triangle border, a lip line
+    that the target bridges, a hole of the source. Only there can the transferred field tear.
+    """
+    tri = source.triangles[mapping.source_triangle]
+    p = np.einsum("kj,kjc->kc", mapping.barycentric, source.vertices[tri]) * mapping.scale
+    t = target.triangles
+    e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    lt = np.linalg.norm(target.vertices[e[:, 0]] - target.vertices[e[:, 1]], axis=1)
+    ls = np.linalg.norm(p[e[:, 0]] - p[e[:, 1]], axis=1)
+    seam = ls > stretch * np.maximum(lt, 1e-12 * mapping.face_size)
+    out = np.zeros(target.n_vertices, bool)
+    out[e[seam].ravel()] = True
+    return out
+
+
 class ExpressionTransfer:
     """Precompute-once transfer of a template's blendshapes to one target mesh.
 
@@ -92,11 +125,17 @@ class ExpressionTransfer:
         See :func:`lifelike.rig.mapping.build_mapping`.
     smoothing_levels, data_weight, iterations :
         See :class:`lifelike.rig.smoothing.TVSmoother`.
+    unfold : bool
+        Relax the displacements around any triangle they fold (:func:`lifelike.rig.smoothing.unfold`).
+    seams_only : bool
+        Smooth only around the mapping's seams (:func:`mapping_seams`), which is where transferred
+        displacements can be rough; the rest of the field is the source's own, already smooth.
     """
 
     def __init__(self, template: Template, target: Mesh, landmarks=None, *, smooth: bool = True,
                  frame_correction: float = 0.0, warp_smoothing: float = 1e-3, restrict_to_regions: bool = True,
-                 smoothing_levels: int = 2, data_weight: float = 4.0, iterations: int = 3):
+                 smoothing_levels: int = 2, data_weight: float = 1.0, iterations: int = 2,
+                 seams_only: bool = True, unfold: bool = True):
         if template.landmarks is None:
             raise TemplateError(f"{template.source}: the template has no landmarks; build it with template_landmarks")
         self.template = template
@@ -108,18 +147,46 @@ class ExpressionTransfer:
             frame_correction=frame_correction, warp_smoothing=warp_smoothing,
             restrict_to_regions=restrict_to_regions,
         )
+        self.unfold = unfold
         self.smoother = None
         if smooth:
+            seams = mapping_seams(self.mapping, template.rest, target) if seams_only else None
             self.smoother = TVSmoother(target.triangles, target.n_vertices, levels=smoothing_levels,
                                        data_weight=data_weight, iterations=iterations,
-                                       fixed=self.mapping.landmark_vertices)
+                                       fixed=self.mapping.landmark_vertices, region=seams)
 
     def transfer(self, deltas: np.ndarray) -> np.ndarray:
         """Target displacements ``(K, N_t, 3) float32`` for source displacements ``(K, N_s, 3)``."""
         d = self.mapping.apply(deltas)
+        single = d.ndim == 2
+        d = d[None] if single else d
         if self.smoother is not None:
             d = self.smoother.smooth(d)
-        return d.astype(np.float32)
+        if self.unfold:
+            adj = self.smoother.adjacency if self.smoother is not None else vertex_adjacency(
+                self.target.triangles, self.target.n_vertices)
+            src_deltas = np.asarray(deltas, np.float64).reshape((-1,) + self.template.rest.vertices.shape)
+            for k in range(d.shape[0]):
+                # Folds the source has itself (a lip rolling over) are the expression: keep them.
+                allowed = self.inherited_folds(src_deltas[k])
+                d[k], left = unfold(self.target.vertices, d[k], self.target.triangles, adj, allowed=allowed)
+                if left:
+                    logger.debug("blendshape %d: %d folded triangles left after unfolding", k, left)
+        d = d.astype(np.float32)
+        return d[0] if single else d
+
+    def inherited_folds(self, source_delta: np.ndarray) -> np.ndarray:
+        """(m_t,) bool: target triangles over a part of the source that this shape folds itself."""
+        src = self.template.rest
+        folded = _folded(src.vertices, src.vertices + np.asarray(source_delta, np.float64), src.triangles)
+        return folded[self.mapping.source_triangle][self.target.triangles].any(axis=1)
+
+    def new_folds(self, source_delta: np.ndarray, target_delta: np.ndarray) -> int:
+        """Target triangles that ``target_delta`` folds where the source shape folds nothing."""
+        t = self.target.triangles
+        v = self.target.vertices
+        flipped = _folded(v, v + np.asarray(target_delta, np.float64), t, grow=False)
+        return int(np.count_nonzero(flipped & ~self.inherited_folds(source_delta)))
 
     def rig(self) -> Rig:
         """All the template's blendshapes on the target."""

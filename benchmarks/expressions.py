@@ -1,0 +1,224 @@
+"""Expression-transfer benchmark (issue 5, thesis Table 4.2 and Fig. 4.5).
+
+Source: the ICT-FaceKit generic face (face area) as a user template, its 57 shapes + the thesis's 7
+mixes (64). Target kinds: ICT identities sampled over all 100 modes (N(0,1), clipped at 3 sigma)
+re-meshed as pixel grids at 3 resolutions (no vertex correspondence), a noisy target, a cyclops
+(left eye removed, hole closed), and dense meshes of the shared photos. Per kind:
+
+(a) round trip source -> target -> source, Eq. (4.9) after Procrustes, beside the do-nothing
+    baseline and the share of motion recovered;
+(b) one-way error against the exact ICT answer (ICT kinds), mm and % of face size;
+(c) seconds: mapping build and all blendshapes applied;
+plus triangle flips and the share of the target's high-frequency relief that survives.
+
+Run: ``python benchmarks/expressions.py [--json PATH] [--sheets DIR] [--full]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lifelike.rig.geometry import similarity_procrustes, triangle_flips, vertex_adjacency
+from lifelike.rig.landmarks import template_landmarks
+from lifelike.rig.remesh import resample_surface
+from lifelike.rig.sheet import contact_sheet
+from lifelike.rig.templates import Template, template_from_arrays, with_mixes
+from lifelike.rig.transfer import ExpressionTransfer
+from lifelike.synthetic import load_ict, sample_identity
+from lifelike.types import Mesh
+
+SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+ICT = SHARED / "ict-facekit" / "ict_facekit_light.npz"
+THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
+
+
+def eq49(result: np.ndarray, truth: np.ndarray) -> float:
+    """Eq. (4.9): mean_i |S_STS^i - S_S^i| / |S_S^i| after similarity Procrustes, in %."""
+    s, r, t = similarity_procrustes(result, truth)
+    aligned = s * result @ r.T + t
+    return 100 * float(np.mean(np.linalg.norm(aligned - truth, axis=1) / np.linalg.norm(truth, axis=1)))
+
+
+def relief_survival(rest: np.ndarray, moved: np.ndarray, adjacency, iterations: int = 10) -> float:
+    """1 - |r(moved) - r(rest)| / |r(rest)| with r = v - umbrella-smoothed v (high-frequency relief)."""
+    deg = np.asarray(adjacency.sum(axis=1)).ravel()
+    deg = np.maximum(deg, 1)
+
+    def relief(v):
+        s = v.copy()
+        for _ in range(iterations):
+            s = 0.5 * s + 0.5 * (adjacency @ s) / deg[:, None]
+        return v - s
+
+    r0, r1 = relief(rest), relief(moved)
+    return float(1 - np.linalg.norm(r1 - r0) / max(np.linalg.norm(r0), 1e-300))
+
+
+def ict_template(model) -> tuple[Template, np.ndarray]:
+    nf = model.face_vertices
+    faces = model.face_triangles()
+    rest = model.neutral[:nf]
+    deltas = model.expression_deltas[:, :nf]
+    lm = template_landmarks(Mesh(rest, faces))
+    tpl = template_from_arrays(rest, faces, list(model.expression_names), deltas, lm, source="ICT-FaceKit generic")
+    recipes = json.loads((SHARED / "ict-facekit" / "thesis7_recipes.json").read_text())
+    tpl = with_mixes(tpl, {k: v for k, v in recipes.items() if k in THESIS7})
+    return tpl, faces
+
+
+def make_targets(model, faces, rng, sizes, photos):
+    """(kind, Mesh, exact-correspondence (tri, bary) or None, vertices-with-truth mask, extra)."""
+    nf = model.face_vertices
+    out = []
+    for n in sizes:
+        ident = sample_identity(model, rng)[:nf]
+        mesh, tri, bary = resample_surface(ident, faces, n)
+        out.append((f"ict-{n // 1000}k", mesh, tri, bary, tri >= 0))
+    ident = sample_identity(model, rng)[:nf]
+    mesh, tri, bary = resample_surface(ident, faces, sizes[1] if len(sizes) > 1 else sizes[0])
+    lm = ident[model.landmarks68]
+    size = float(np.linalg.norm(lm.max(0) - lm.min(0)))
+    noisy = Mesh(mesh.vertices + rng.normal(0, 0.005 * size, mesh.vertices.shape), mesh.triangles)
+    # The detector does not see a face in a rendering of the noise, so the landmarks are the clean
+    # surface's (as a scanner's landmarking would be done before or despite the noise).
+    out.append(("noisy", noisy, tri, bary, tri >= 0, template_landmarks(mesh)))
+    eye = ident[model.landmarks68[42:48]]
+    radius = 0.9 * float(np.linalg.norm(eye[3] - eye[0]))
+    mesh, tri, bary = resample_surface(ident, faces, sizes[1] if len(sizes) > 1 else sizes[0],
+                                       remove_centre=eye.mean(0), remove_radius=radius)
+    out.append(("cyclops", mesh, tri, bary, tri >= 0))
+    for path in photos:
+        mesh = photo_mesh(path)
+        if mesh is not None:
+            out.append((f"photo-{path.stem}", mesh[0], None, None, None) + (mesh[1],))
+    return out
+
+
+def photo_mesh(path: Path):
+    """Dense pixel-grid face mesh of a shared photo via the face stage (about 50k vertices)."""
+    try:
+        from lifelike.face.coarse import grid_mesh, pixel_surface
+        from lifelike.face.landmarks import detect_landmarks
+        from lifelike.face.regions import face_masks
+        from lifelike.io.images import load_photo
+    except ImportError:
+        return None
+    photo = load_photo(path)
+    lms = detect_landmarks(photo)
+    masks = face_masks(lms, (photo.height, photo.width))
+    surface = pixel_surface(lms, masks, (photo.height, photo.width))
+    stride = max(1, int(round(np.sqrt(surface.mask.sum() / 50_000))))
+    return grid_mesh(surface, stride=stride), lms
+
+
+def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, sheets, timing_only=False):
+    row = {"kind": kind, "vertices": mesh.n_vertices}
+    t0 = time.perf_counter()
+    fwd = ExpressionTransfer(tpl, mesh, target_lm)
+    row["build_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    d_t = fwd.transfer(tpl.deltas)
+    row["apply_s"] = time.perf_counter() - t0
+    row["n_shapes"] = len(tpl.names)
+    if timing_only:
+        return row
+    size = fwd.mapping.face_size
+    # (b) one-way error against the exact answer
+    if tri is not None:
+        src_faces = tpl.rest.triangles
+        ok = has_truth
+        truth = np.einsum("kj,ekjc->ekc", bary[ok], tpl.deltas[:, src_faces[tri[ok]]].astype(np.float64))
+        err = np.linalg.norm(d_t[:, ok] - truth, axis=2).mean(axis=1)
+        row["oneway_mm_mean"] = 10 * float(err.mean())
+        row["oneway_pct_mean"] = 100 * float(err.mean() / size)
+        row["oneway_pct_max"] = 100 * float(err.max() / size)
+    # (a) round trip back to the source
+    back_tpl = template_from_arrays(mesh.vertices, mesh.triangles, tpl.names, d_t, fwd.landmarks, source=kind)
+    bwd = ExpressionTransfer(back_tpl, tpl.rest, tpl.landmarks)
+    d_s = bwd.transfer(d_t)
+    rest = tpl.rest.vertices[source_mask]
+    e3d, base, rec, per = [], [], [], {}
+    for k, name in enumerate(tpl.names):
+        truth = rest + tpl.deltas[k][source_mask]
+        back = rest + d_s[k][source_mask]
+        e3d.append(eq49(back, truth))
+        base.append(eq49(rest, truth))
+        s, r, t = similarity_procrustes(back, truth)
+        moved = np.linalg.norm(tpl.deltas[k][source_mask], axis=1).mean()
+        rec.append(1 - np.linalg.norm(s * back @ r.T + t - truth, axis=1).mean() / max(moved, 1e-12))
+        if name in THESIS7:
+            per[name] = e3d[-1]
+    row.update(rt_e3d_mean=float(np.mean(e3d)), rt_nothing_mean=float(np.mean(base)),
+               rt_recovered_mean=100 * float(np.mean(rec)), rt_recovered_min=100 * float(np.min(rec)),
+               rt_thesis7=per)
+    adj = vertex_adjacency(mesh.triangles, mesh.n_vertices)
+    flips, relief = 0, []
+    src_flips = 0
+    for k in range(len(tpl.names)):
+        flips += triangle_flips(mesh.vertices, mesh.vertices + d_t[k], mesh.triangles)
+        src_flips += triangle_flips(tpl.rest.vertices, tpl.rest.vertices + tpl.deltas[k], tpl.rest.triangles)
+        if tpl.names[k] in THESIS7:
+            relief.append(relief_survival(mesh.vertices, mesh.vertices + d_t[k], adj))
+    row.update(flips=flips, source_flips=src_flips, relief_survival_pct=100 * float(np.mean(relief)))
+    if sheets is not None:
+        idx = [tpl.names.index(n) for n in THESIS7]
+        yup = not kind.startswith("photo")
+        contact_sheet(mesh.vertices, mesh.triangles, d_t[idx], THESIS7, sheets / f"sheet_{kind}.png",
+                      yup=yup, crop=fwd.landmarks, title=f"ICT expressions on {kind} ({mesh.n_vertices} vertices)")
+    return row
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", type=Path, help="write the results here")
+    ap.add_argument("--sheets", type=Path, help="folder for the contact sheets (default: beside --json)")
+    ap.add_argument("--no-photos", action="store_true", help="skip the photo targets")
+    ap.add_argument("--seed", type=int, default=5)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING)
+    if not ICT.is_file():
+        print(f"skipped: {ICT} not found (the shared data folder is needed)")
+        return 0
+    sheets = args.sheets or (args.json.parent if args.json else None)
+    if sheets is not None:
+        sheets.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(args.seed)
+    model = load_ict(ICT)
+    tpl, faces = ict_template(model)
+    source_mask = np.ones(tpl.rest.n_vertices, bool)
+    photos = [] if args.no_photos else [SHARED / "photos" / f"{n}.jpg" for n in ("028", "071")]
+    targets = make_targets(model, faces, rng, (5_000, 50_000, 200_000), photos)
+    rows = []
+    for kind, mesh, tri, bary, truth, *extra in targets:
+        lm = extra[0] if extra else template_landmarks(mesh)
+        row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, source_mask, sheets)
+        rows.append(row)
+        print(f"  {kind}: done", file=sys.stderr)
+    head = ("kind", "verts", "build s", "apply s", "rt e3d %", "nothing %", "recov %", "min recov %",
+            "1way mm", "1way %", "1way max %", "flips", "relief %")
+    print(" | ".join(head))
+    for r in rows:
+        print(" | ".join([
+            r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['rt_e3d_mean']:.3f}",
+            f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
+            f"{r.get('oneway_mm_mean', float('nan')):.3f}", f"{r.get('oneway_pct_mean', float('nan')):.3f}",
+            f"{r.get('oneway_pct_max', float('nan')):.3f}", str(r["flips"]), f"{r['relief_survival_pct']:.1f}",
+        ]))
+    print("\nround trip Eq. (4.9) per thesis expression (%):")
+    print("kind | " + " | ".join(THESIS7))
+    for r in rows:
+        print(r["kind"] + " | " + " | ".join(f"{r['rt_thesis7'][n]:.3f}" for n in THESIS7))
+    if args.json:
+        args.json.write_text(json.dumps({"rows": rows, "n_shapes": len(tpl.names)}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

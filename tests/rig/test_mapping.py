@@ -1,0 +1,78 @@
+"""Transfers with exact answers (issue 5, "Done means")."""
+
+import numpy as np
+import pytest
+
+from lifelike.rig.mapping import build_mapping
+from lifelike.rig.remesh import resample_surface
+from lifelike.rig.templates import template_from_arrays
+from lifelike.rig.transfer import ExpressionTransfer, transfer_expressions
+from lifelike.types import Mesh
+
+
+def test_identity_transfer_returns_the_template_deltas(ict_face):
+    v, t, d, lm = ict_face
+    m = build_mapping(v, t, v[lm], v, t, v[lm])
+    assert np.abs(m.apply(d) - d).max() < 1e-9 * np.abs(d).max() + 1e-12
+    # Every vertex maps onto one of its own triangles at distance 0.
+    assert np.all(m.distance < 1e-9)
+
+
+def test_moved_and_scaled_target_gets_moved_and_scaled_expressions(ict_face):
+    v, t, d, lm = ict_face
+    tpl = template_from_arrays(v, t, [f"e{k}" for k in range(8)], d[:8], v[lm])
+    a = np.radians(35.0)
+    rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]) @ np.diag([1, -1, -1])
+    target = Mesh(1.7 * v @ rot.T + np.array([100.0, 50.0, -20.0]), t)
+    rig = transfer_expressions(tpl, target, 1.7 * v[lm] @ rot.T + np.array([100.0, 50.0, -20.0]))
+    expected = 1.7 * d[:8] @ rot.T
+    assert np.abs(rig.deltas - expected).max() < 1e-5 * np.abs(expected).max()
+
+
+@pytest.fixture(scope="module")
+def remeshed_identity(ict):
+    from lifelike.synthetic import sample_identity
+
+    n = ict.face_vertices
+    faces = ict.face_triangles()
+    rng = np.random.default_rng(11)
+    ident = sample_identity(ict, rng, sigma=1.0, clip=3.0)[:n]  # all 100 modes
+    mesh, tri, bary = resample_surface(ident, faces, 12_000, turn_degrees=23.0)
+    truth = np.einsum("kj,ekjc->ekc", bary, ict.expression_deltas[:, :n][:, faces[tri]].astype(np.float64))
+    return ident, mesh, truth
+
+
+def test_ict_ground_truth_on_a_remeshed_identity(ict, ict_face, remeshed_identity):
+    from lifelike.rig.landmarks import template_landmarks
+
+    v, t, d, lm_idx = ict_face
+    ident, mesh, truth = remeshed_identity
+    tpl = template_from_arrays(v, t, list(ict.expression_names), d, template_landmarks(Mesh(v, t)))
+    xfer = ExpressionTransfer(tpl, mesh, template_landmarks(mesh))  # automatic landmarks on both
+    out = xfer.transfer(d)
+    size = xfer.mapping.face_size
+    err = np.linalg.norm(out - truth, axis=2).mean(axis=1)  # per expression
+    motion = np.linalg.norm(truth, axis=2).mean(axis=1)
+    assert err.mean() < 0.02 * size and err.max() < 0.04 * size
+    moving = motion > 0.01  # cm: skip the pupil shapes that do not move the face
+    # Far better than transferring nothing. Part of what is left is by construction: ICT's deltas
+    # do not grow with the face, ours follow the Procrustes scale (a few % between identities).
+    assert np.all(err[moving] < 0.3 * motion[moving])
+    assert np.median(err[moving] / motion[moving]) < 0.2
+
+
+def test_round_trip_recovers_the_motion(ict, ict_face, remeshed_identity):
+    v, t, d, lm_idx = ict_face
+    ident, mesh, _ = remeshed_identity
+    names = ["jawOpen", "mouthSmile_L", "browInnerUp_R", "eyeBlink_L"]
+    idx = [list(ict.expression_names).index(n) for n in names]
+    tpl = template_from_arrays(v, t, names, d[idx], v[lm_idx])
+    fwd = ExpressionTransfer(tpl, mesh, ident[lm_idx])
+    back_tpl = template_from_arrays(mesh.vertices, mesh.triangles, names, fwd.transfer(d[idx]), ident[lm_idx])
+    bwd = ExpressionTransfer(back_tpl, Mesh(v, t), v[lm_idx])
+    back = bwd.transfer(back_tpl.deltas)
+    on_target = bwd.mapping.distance < 0.01 * bwd.mapping.face_size
+    for k in range(len(names)):
+        err = np.linalg.norm(back[k] - d[idx][k], axis=1)[on_target].mean()
+        motion = np.linalg.norm(d[idx][k], axis=1)[on_target].mean()
+        assert 1 - err / motion > 0.85, names[k]
