@@ -74,8 +74,10 @@ def write_usd(
     texture_path, normal_map_path, displacement_map_path : path-like, optional
         Image files of the skin material: diffuse colour (the photo), tangent-space normal map
         (read raw, ``2 c - 1``), and displacement (red channel, ``value * displacement_scale +
-        displacement_bias`` metres along the normal, UsdPreviewSurface's ``displacement``). Paths
-        are written relative to the USD file when they lie below its folder; a ``.usdz`` packs them.
+        displacement_bias`` metres along the normal, UsdPreviewSurface's ``displacement``, where
+        ``value`` is the *normalised* texel in [0, 1]: a 16-bit count divided by 65535, an 8-bit
+        one by 255). Paths are written relative to the USD file when they lie below its folder;
+        a ``.usdz`` packs them.
     blendshapes : dict of str -> (n, 3) float, optional
         Image-space vertex deltas by name (Eq. (4.7)), as UsdSkel BlendShapes, sparse
         (``pointIndices``) when most vertices do not move.
