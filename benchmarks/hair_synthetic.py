@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 import numpy as np
@@ -26,11 +27,12 @@ from lifelike.hair.synthetic import BANDS, half_sphere_strands
 def run(per_band: int, seed: int, repeats: int) -> dict:
     rng = np.random.default_rng(seed)
     truth = half_sphere_strands(rng, per_band)
-    times, fit = [], None
+    times, cpu, fit = [], [], None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fit = fit_strands(truth.points[..., :2], truth.roots, truth.normals, np.pi / 2)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     err = np.linalg.norm(fit.points() - truth.points, axis=2).mean(axis=1)
     bands = []
     for b, spec in enumerate(BANDS):
@@ -42,7 +44,8 @@ def run(per_band: int, seed: int, repeats: int) -> dict:
                       "gravity_error": float(np.mean(np.abs(fit.gravity[sel] - truth.gravity[sel])))})
     return {"strands": int(err.size), "mean_3d_error": float(err.mean()), "median_3d_error": float(np.median(err)),
             "p95_3d_error": float(np.percentile(err, 95)), "seconds_median": float(np.median(times)),
-            "seconds_all": times, "targets": {"mean_3d_error": 0.005, "seconds": 2.0},
+            "seconds_all": times,
+            "cpu_seconds_median": float(np.median(cpu)), "load_average": os.getloadavg()[0], "targets": {"mean_3d_error": 0.005, "seconds": 2.0},
             "thesis": {"mean_3d_error": 0.011, "seconds_per_case": 52.17}, "bands": bands}
 
 
@@ -63,7 +66,8 @@ def main(argv=None) -> int:
     ok_t = res["seconds_median"] < 2.0
     print(f"mean 3D error {res['mean_3d_error']:.5f} (target <= 0.005, thesis 0.011): {'met' if ok_err else 'NOT met'}")
     print(f"seconds for the set (median of {len(res['seconds_all'])}): {res['seconds_median']:.3f} "
-          f"(target < 2): {'met' if ok_t else 'NOT met'}")
+          f"(target < 2): {'met' if ok_t else 'NOT met'}; CPU {res['cpu_seconds_median']:.3f} s, "
+          f"load average {res['load_average']:.1f} on {os.cpu_count()} CPUs")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

@@ -190,15 +190,22 @@ def fit_strands(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, el
     upper = np.stack([np.full(s * starts, 4 * np.pi), rep(8.0 * arc + 1e-3), rep(rmax + 1e-6),
                       np.full(s * starts, np.pi / 2), np.full(s * starts, 8.0)], axis=1)
 
-    def residuals(x):
-        proj = _project(r_roots, r_normals, x[:, 0], r_elev, x[:, 1], x[:, 2], x[:, 3], x[:, 4], segments)
-        if correspondence == "arclength":
-            proj = resample_arclength(proj, k)
-        return strand_energy_residuals(proj, r_obs, along=along)
+    def residuals_of(sel):
+        rr, rn, re, ro = r_roots[sel], r_normals[sel], r_elev[sel], r_obs[sel]
 
-    x, cost = batched_lm(residuals, x0, lower, upper, iterations=iterations)
+        def residuals(x):
+            proj = _project(rr, rn, x[:, 0], re, x[:, 1], x[:, 2], x[:, 3], x[:, 4], segments)
+            if correspondence == "arclength":
+                proj = resample_arclength(proj, k)
+            return strand_energy_residuals(proj, ro, along=along)
+        return residuals
+
+    # A few steps from every start pick each strand's basin; only the best start goes on.
+    probe = min(iterations, 10)
+    everything = np.arange(s * starts)
+    x, cost = batched_lm(residuals_of(everything), x0, lower, upper, iterations=probe)
     best = np.argmin(cost.reshape(s, starts), axis=1) + np.arange(s) * starts
-    x, cost = x[best], cost[best]
+    x, cost = batched_lm(residuals_of(best), x[best], lower[best], upper[best], iterations=iterations - probe)
     return StrandParameters(roots=roots, normals=normals, azimuth=x[:, 0], elevation=elev, length=x[:, 1],
                             radius=x[:, 2], theta=x[:, 3], gravity=x[:, 4], cost=cost)
 
