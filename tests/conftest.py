@@ -19,3 +19,32 @@ def ict_model():
     from lifelike.synthetic import load_ict
 
     return load_ict(shared(ICT_NPZ))
+
+
+@pytest.fixture(scope="session")
+def bearded_photo(tmp_path_factory, photo_paths) -> Path:
+    """The bearded, smiling face (071) downscaled to 500 px: a real photo that runs fast."""
+    import cv2
+
+    image = cv2.imread(str(photo_paths["071"]))
+    path = tmp_path_factory.mktemp("photo") / "bearded man.jpg"  # a space in the name on purpose
+    cv2.imwrite(str(path), cv2.resize(image, (500, 500), interpolation=cv2.INTER_AREA))
+    return path
+
+
+@pytest.fixture(scope="session")
+def character(bearded_photo):
+    """The whole pipeline run once in-process on ``bearded_photo`` (default options)."""
+    from lifelike.pipeline import reconstruct
+
+    return reconstruct(bearded_photo)
+
+
+@pytest.fixture(scope="session")
+def character_dir(tmp_path_factory, character) -> Path:
+    """``character`` written out as ``lifelike reconstruct`` does."""
+    from lifelike.outputs import write_outputs
+
+    out = tmp_path_factory.mktemp("character") / "out"
+    write_outputs(character, out)
+    return out
