@@ -140,7 +140,7 @@ def _ridge(m: np.ndarray, o: np.ndarray, ratio: float, lobe_ratio: float, reach:
     A pixel is kept when ``M`` there is at least ``ratio`` times ``M`` one pixel to either side
     across its orientation, at least ``lobe_ratio`` times ``M`` up to ``reach`` pixels across (the
     bank's side lobes make weaker ridges beside every hair), and at least ``tip_ratio`` times the
-    ``M`` up to ``tip_reach`` pixels along it on one side (the bank's answer runs on past a tip,
+    ``M`` up to ``tip_reach`` pixels along it on either side (the bank's answer runs on past a tip,
     halving at the tip itself and fading beyond).
     """
     h, w = m.shape
