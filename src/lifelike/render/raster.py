@@ -113,7 +113,7 @@ def rasterize(
     *,
     cull_backfaces: bool = False,
     perspective: bool = False,
-    chunk_pixels: int = 1 << 21,
+    chunk_pixels: int = 1 << 17,
 ) -> Fragments:
     """Rasterise triangles with a z-buffer (nearest, i.e. smallest depth, wins).
 
@@ -207,7 +207,7 @@ def rasterize(
         win = d <= depth_buf[pid]
         tri_buf[pid[win]] = ids[t[win]]
 
-    bary = _barycentrics(vertices, triangles, tri_buf, width, chunk_pixels)
+    bary = _barycentrics(vertices, triangles, tri_buf, width, max(chunk_pixels, 1 << 20))
     logger.debug(
         "rasterize: %d of %d triangles, %d candidates, %d pixels covered",
         len(ids), len(triangles), n_candidates, int((tri_buf >= 0).sum()),
@@ -224,6 +224,8 @@ def rasterize(
 _TILE = 32  # large triangles are cut into tiles of at most this many pixels a side
 _SIZES = np.array([1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 14, 16, 20, 24, 28, 32])  # padded box sides
 _SIZE_CLASS = np.searchsorted(_SIZES, np.arange(_TILE + 1)).astype(np.int16)  # box side -> class
+_COARSE_CLASS = np.searchsorted(_SIZES, 2 ** np.ceil(np.log2(_SIZES))).astype(np.int16)  # class -> power of 2
+_MIN_GROUP = 512  # items below which a group is merged into the power-of-two classes
 
 
 def _depth_plane(xs, ys, zs) -> np.ndarray:
@@ -277,6 +279,11 @@ def _groups(items, chunk_pixels):
         return
     cw = _SIZE_CLASS[w]
     ch = _SIZE_CLASS[h]
+    key = cw * len(_SIZES) + ch
+    # Each group costs a few dozen numpy calls: sparse groups take the power-of-two classes.
+    sparse = np.bincount(key, minlength=len(_SIZES) ** 2)[key] < _MIN_GROUP
+    cw = np.where(sparse, _COARSE_CLASS[cw], cw)
+    ch = np.where(sparse, _COARSE_CLASS[ch], ch)
     key = (cw * len(_SIZES) + ch).astype(np.int16)  # small ints: numpy's stable sort is a radix sort
     order = np.argsort(key, kind="stable")
     key = key[order]
