@@ -130,6 +130,10 @@ class HairResult:
     counts: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
 
+    def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """``H`` at the photo's resolution, ``(h, w) bool``."""
+        return self.maps.full_resolution(self.maps.hair, shape)
+
     def summary(self) -> dict:
         """JSON-ready counts and timings for ``result.json``."""
         return {"hairs_up": f"{self.counts['up']}({self.counts['up_added']})",
@@ -212,6 +216,10 @@ class Detection:
     traces: tuple
     region: np.ndarray
     traced_pixels: int
+
+    def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """``H`` at the photo's resolution, ``(h, w) bool`` (e.g. the detail stage's ``hair_mask``)."""
+        return self.maps.full_resolution(self.hair, shape)
 
 
 def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, options: HairOptions = HairOptions(),
