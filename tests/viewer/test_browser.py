@@ -157,7 +157,8 @@ def test_real_reconstruction_with_its_rig(tmp_path):
     photo = shared(PHOTOS / "071.jpg")
     _need_browser()
     out = tmp_path / "out"
-    character = reconstruct(photo, ReconstructOptions(stride=4))
+    # the stages the viewer shows (rig, hair on it); no wrinkles, which only cost time here
+    character = reconstruct(photo, ReconstructOptions(stride=4, wrinkles=False, expressions="thesis7"))
     write_outputs(character, out)
     scene = read_glb(out / "character.glb")
     if not scene.morph_targets:
@@ -171,9 +172,16 @@ def test_real_reconstruction_with_its_rig(tmp_path):
         scene = read_glb(out / "character.glb")
     names = list(scene.morph_targets)
     target = next((n for n in ("smile", "mouthSmileLeft", "jawOpen") if n in names), names[0])
+    page = out / "report.html"
     with ViewerServer(out, port=0) as server:
-        report = _run(server.url, ARTEFACTS / "real", "", target)
+        report = _run(server.url, ARTEFACTS / "real", "", target, *([str(page)] if page.is_file() else []))
     assert report["state"] == "ready" and report["errors"] == [] and report["failedRequests"] == []
     assert report["sliders"][:len(names)] == names
     assert report["presets"] == ["neutral", "surprise", "kiss", "pain", "angry", "sing", "smile", "sad"]
     assert _changed(report["shots"]["neutral"], report["shots"]["slider"]) > 0.002
+    if scene.strands is not None and target in scene.strand_morph_targets:  # the beard follows the slider
+        moved = np.subtract(report["hairAfter"], report["hairBefore"]).reshape(-1, 3)
+        np.testing.assert_allclose(moved, scene.strand_morph_targets[target], atol=1e-6)
+    if page.is_file():  # the pipeline's own report, offline
+        assert report["reportImages"] and all(i["complete"] and i["width"] > 0 for i in report["reportImages"])
+        assert report.get("reportRequests") is None
