@@ -179,7 +179,8 @@ def test_real_reconstruction_with_its_rig(tmp_path):
     assert report["sliders"][:len(names)] == names
     assert report["presets"] == ["neutral", "surprise", "kiss", "pain", "angry", "sing", "smile", "sad"]
     assert _changed(report["shots"]["neutral"], report["shots"]["slider"]) > 0.002
-    if scene.strands is not None and target in scene.strand_morph_targets:  # the beard follows the slider
+    assert scene.strands is not None and scene.strands.n_strands > 50  # 071 has a full beard
+    if target in scene.strand_morph_targets:  # the beard follows the slider
         moved = np.subtract(report["hairAfter"], report["hairBefore"]).reshape(-1, 3)
         np.testing.assert_allclose(moved, scene.strand_morph_targets[target], atol=1e-6)
     if page.is_file():  # the pipeline's own report, offline
