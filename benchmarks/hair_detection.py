@@ -12,7 +12,7 @@ and the same scene is rendered at 1, 4 and 16 MP (hairs as wide as the magnifica
 
 Targets: F1 >= 0.8, median orientation error <= 10 deg, traced count within 20%.
 
-    python benchmarks/hair_detection.py [--json PATH] [--photos 071 028] [--scales 1 2 4]
+    python benchmarks/hair_detection.py [--json PATH] [--photos 071 028] [--scales 1 2 4] [--quick]
 """
 
 from __future__ import annotations
@@ -75,7 +75,10 @@ def main(argv=None) -> int:
     ap.add_argument("--beard", type=int, default=500, help="planted beard hairs per face")
     ap.add_argument("--brow", type=int, default=50, help="planted eyebrow hairs per face")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--quick", action="store_true", help="one photo at 1 and 4 MP")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.photos, args.scales = args.photos[:1], [s for s in args.scales if s <= 2]
     if not DATA.is_dir():
         print(f"skipped: {DATA} is absent (the shared test data)")
         return 0

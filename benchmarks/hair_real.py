@@ -8,7 +8,7 @@ Part 2, scaling: photo 071 resampled to 1, 4 and 16 MP (landmarks scaled with it
 stage's median seconds against the pixel count. Targets: under 10 s at 1000x1000; time growing
 no faster than the pixel count up to 16 MP.
 
-    python benchmarks/hair_real.py [--json PATH] [--repeats 3] [--scales 1 2 4] [--pictures DIR]
+    python benchmarks/hair_real.py [--json PATH] [--repeats 3] [--scales 1 2 4] [--pictures DIR] [--quick]
 """
 
 from __future__ import annotations
@@ -58,7 +58,10 @@ def main(argv=None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--scales", nargs="+", type=int, default=[1, 2, 4], help="linear factors for the scaling part")
     ap.add_argument("--pictures", help="write each photo's hair pictures under this folder")
+    ap.add_argument("--quick", action="store_true", help="one run each, scaling to 4 MP only")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.repeats, args.scales = 1, [s for s in args.scales if s <= 2]
     print(f"load average at start: {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs "
           "(wall seconds on a shared machine; cpu_seconds is this process's CPU time)")
     if not DATA.is_dir():

@@ -147,10 +147,18 @@ def test_strands_open_in_glb_and_usd(tmp_path, face071, grown):
     del pxr
 
 
-def test_hair_cards_of_real_strands(grown):
+def test_hair_cards_of_real_strands(tmp_path, face071, grown):
+    from gltf_validator import issues, validate_gltf
+
+    from lifelike.io.gltf import write_glb
+    from lifelike.io.units import export_transform
+
     cards = hair_cards(grown.strands, min_width=0.2)
     assert cards.n_vertices == 2 * grown.strands.points.shape[0]
     assert np.isfinite(cards.vertices).all()
+    path = write_glb(tmp_path / "cards.glb", cards, transform=export_transform(face071[1]))
+    report = validate_gltf(path)
+    assert report["issues"]["numErrors"] == 0, issues(report, 0)[:5]
 
 
 def test_hair_blobs_on_wrinkles_are_removed(face071):
