@@ -144,9 +144,9 @@ def vertex_tangents(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, t
     """Per-vertex tangents with handedness, from the UV layout (MikkTSpace-like).
 
     Per triangle, the tangent ``dP/du`` and bitangent ``dP/dv`` of the texture mapping (``uv``
-    with v *up*, as in :class:`~lifelike.types.Mesh`; the same frame as Blender's) are normalised,
-    accumulated per vertex weighted by triangle area, made orthogonal to the normal (Gram-Schmidt)
-    and given the handedness ``w = sign((n x t) . b)``. glTF's ``bitangent = cross(n, t) * w``
+    with v *up*, as in :class:`~lifelike.types.Mesh`; the same frame as Blender's) are
+    accumulated per vertex weighted by the triangle's UV area, made orthogonal to the normal
+    (Gram-Schmidt) and given the handedness ``w = sign((n x t) . b)``. glTF's ``bitangent = cross(n, t) * w``
     then points toward +v, where a normal map's green channel points.
 
     Parameters
@@ -163,22 +163,19 @@ def vertex_tangents(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, t
         UV gradient get an arbitrary unit vector perpendicular to their normal.
     """
     v, n, uv, t = (np.asarray(a) for a in (vertices, normals, uv, triangles))
-    p0, p1, p2 = v[t[:, 0]], v[t[:, 1]], v[t[:, 2]]
-    e1, e2 = p1 - p0, p2 - p0
+    p0 = v[t[:, 0]]
+    e1, e2 = v[t[:, 1]] - p0, v[t[:, 2]] - p0
     d1, d2 = uv[t[:, 1]] - uv[t[:, 0]], uv[t[:, 2]] - uv[t[:, 0]]
-    det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
-    ok = np.abs(det) > 1e-20
-    det = np.where(ok, det, 1.0)[:, None]
-    tan = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) / det
-    bit = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) / det
-    area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1) * ok
-    tan = _unit(tan) * area[:, None]
-    bit = _unit(bit) * area[:, None]
+    # det * dP/du and det * dP/dv, times sign(det): |det| (twice the UV area) weights each triangle
+    # as its area does for a uniform UV layout, and a triangle without UV extent adds nothing
+    sign = np.sign(d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1])[:, None]
+    tan = (e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * sign
+    bit = (e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * sign
     acc_t = _corner_sum(t, tan, len(v))
     acc_b = _corner_sum(t, bit, len(v))
     ortho = acc_t - n * np.sum(acc_t * n, axis=1, keepdims=True)
-    length = np.linalg.norm(ortho, axis=1)
-    bad = length < 1e-12
+    length = np.sqrt(np.einsum("ij,ij->i", ortho, ortho))
+    bad = ~(length > 1e-9 * (length.max() if len(length) else 0.0))  # relative: any unit system
     if bad.any():  # any perpendicular: cross with the axis least aligned with the normal
         axis = np.eye(3)[np.argmin(np.abs(n[bad]), axis=1)]
         ortho[bad] = np.cross(n[bad], axis)
