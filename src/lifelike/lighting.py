@@ -127,7 +127,6 @@ def _one_light(G, b):
     intensity are per channel and non-negative (solved in closed form per direction).
     """
     u, e = _LOBES, _AMBIENT
-    best, best_l = -np.inf, None
     gain = np.zeros(u.shape[1])
     coef = np.zeros((3, 2, u.shape[1]))
     for c in range(3):
@@ -140,17 +139,14 @@ def _one_light(G, b):
         with np.errstate(divide="ignore", invalid="ignore"):
             alpha = (a22 * r1 - a12 * r2) / det
             beta = (a11 * r2 - a12 * r1) / det
-        # Negative parts: fall back to the better single term.
+        # Where the joint optimum has a negative part, the better single term (light or ambient).
         only_a = np.maximum(r1 / a11, 0.0)
         only_b = max(r2 / a22, 0.0)
         both = (alpha >= 0) & (beta >= 0) & (det > 0)
-        g_both = alpha * r1 + beta * r2
-        g_a = only_a * r1
-        g_b = only_b * r2
-        use_a = ~both & (g_a >= g_b)
+        use_a = ~both & (only_a * r1 >= only_b * r2)
         alpha = np.where(both, alpha, np.where(use_a, only_a, 0.0))
         beta = np.where(both, beta, np.where(use_a, 0.0, only_b))
-        # Reduction of the quadratic cost achieved: 2 x.r - x.A.x = x.r at the optimum of a face.
+        # How much each candidate lowers the quadratic cost x.A.x - 2 x.r.
         gain += 2 * (alpha * r1 + beta * r2) - (alpha**2 * a11 + 2 * alpha * beta * a12 + beta**2 * a22)
         coef[c, 0], coef[c, 1] = alpha, beta
     j = int(np.argmax(gain))
@@ -328,6 +324,6 @@ def residual(image: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: n
     mask = np.asarray(mask, dtype=bool)
     sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(mask.sum()))
     rho_low = low_frequency_albedo(lighting.albedo, mask, sigma)
-    out = np.asarray(image, np.float64) - rho_low * shading(normals, lighting.coefficients)
-    out[~mask] = 0.0
+    out = np.zeros(mask.shape + (3,))
+    out[mask] = np.asarray(image)[mask] - rho_low[mask] * shading(np.asarray(normals)[mask], lighting.coefficients)
     return out

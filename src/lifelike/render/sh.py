@@ -37,6 +37,7 @@ _C22 = np.sqrt(15.0 / (16.0 * np.pi))
 
 #: The constant in front of each basis function, in basis order.
 SH_CONSTANTS = np.array([_C0, _C1, _C1, _C1, _C2, _C2, _C20, _C2, _C22])
+_CHUNK = 1 << 18
 #: Lambertian (clamped-cosine) convolution factor of each basis function's band.
 LAMBERT_BANDS = np.array([np.pi] + [2.0 * np.pi / 3.0] * 3 + [np.pi / 4.0] * 5)
 
@@ -94,7 +95,15 @@ def shading(normals: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
     -------
     (..., 3) float64
     """
-    return sh_basis(normals) @ _coefficients(coefficients).T
+    n = np.asarray(normals, dtype=np.float64)
+    if n.shape[-1] != 3:
+        raise ValueError(f"normals must have a last axis of 3, got shape {n.shape}")
+    lt = _coefficients(coefficients).T
+    flat = n.reshape(-1, 3)
+    out = np.empty((flat.shape[0], 3))
+    for a in range(0, flat.shape[0], _CHUNK):  # the (k, 9) basis of a 16 MP image would be 1.2 GB
+        out[a : a + _CHUNK] = sh_basis(flat[a : a + _CHUNK]) @ lt
+    return out.reshape(n.shape[:-1] + (3,))
 
 
 def shade(normals: np.ndarray, coefficients: np.ndarray, albedo: np.ndarray) -> np.ndarray:
