@@ -2,14 +2,14 @@
 
 How it works
 ------------
-Every triangle's pixel-centre bounding box is enumerated as a flat list of *candidate* pixels
-(``np.repeat`` over the boxes, so small and large triangles share one code path with no per-triangle
-loop), processed in chunks of ``chunk_pixels`` candidates (a huge triangle is simply split across
-chunks, which is the tiling). Coverage uses exact integer edge functions on vertices snapped to
-1/256 pixel with the top-left tie rule, so two triangles that share an edge never both cover, nor
-both miss, a pixel centre on it. The z-test is ``np.minimum.at`` into a depth buffer; each
-candidate equal to the buffer after the update writes its triangle id. Barycentrics are computed
-once at the end for the winning triangle of each pixel, in float64 from the unsnapped vertices.
+Vertices are snapped to 1/256 pixel and coverage is decided by exact integer edge functions with
+the top-left tie rule, so two triangles that share an edge never both cover, nor both miss, a
+pixel centre on it. Each triangle's pixel-centre box is cut into tiles of at most 32 pixels a
+side; tiles are grouped by padded box size and every group is tested with broadcasting (the edge
+function is separable in x and y), in chunks of ``chunk_pixels`` candidates, with no Python loop
+per triangle or pixel. The z-test is ``np.minimum.at`` into a depth buffer; each candidate equal
+to the buffer after the update writes its triangle id. Barycentrics are computed once at the
+end for the winning triangle of each pixel, in float64 from the unsnapped vertices.
 """
 
 from __future__ import annotations
