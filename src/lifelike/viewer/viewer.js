@@ -19,10 +19,12 @@ attribute float width;  // strand width at this point (model units, from _WIDTH)
 uniform vec2 resolution;
 uniform float minPixels;
 varying vec3 vTangent;
+varying vec3 vView;
 void main() {
   vec4 a = modelViewMatrix * vec4(position, 1.0);
   vec4 b = modelViewMatrix * vec4(other, 1.0);
   vTangent = normalize(b.xyz - a.xyz + vec3(1e-9));
+  vView = -a.xyz;
   vec4 ca = projectionMatrix * a;
   vec4 cb = projectionMatrix * b;
   vec2 sa = ca.xy / ca.w * resolution * 0.5;
@@ -42,12 +44,20 @@ const RIBBON_FRAGMENT = /* glsl */ `
 uniform vec3 color;
 uniform vec3 lightDir;  // view space, toward the light
 uniform float lightIntensity;
+uniform float ambient;  // the hemisphere light's intensity
 varying vec3 vTangent;
+varying vec3 vView;
 void main() {
-  // Kajiya-Kay diffuse: strands are lit by the sine of the light-tangent angle.
-  float t = dot(normalize(vTangent), lightDir);
-  float diffuse = sqrt(max(0.0, 1.0 - t * t));
-  gl_FragColor = vec4(color * (0.35 + 0.25 * lightIntensity * diffuse), 1.0);
+  // Kajiya-Kay: diffuse by the sine of the light-tangent angle, a highlight by the sine of the
+  // half-vector-tangent angle; scaled like three's Lambert (albedo / pi) so the beard and the
+  // skin texture keep their relative brightness under the same lights.
+  vec3 t = normalize(vTangent);
+  float tl = dot(t, lightDir);
+  float th = dot(t, normalize(lightDir + normalize(vView)));
+  float diffuse = sqrt(max(0.0, 1.0 - tl * tl));
+  float highlight = pow(sqrt(max(0.0, 1.0 - th * th)), 60.0);
+  vec3 lit = color * (ambient + lightIntensity * diffuse) / 3.14159265 + 0.025 * lightIntensity * highlight;
+  gl_FragColor = vec4(lit, 1.0);
   #include <colorspace_fragment>
 }`;
 
@@ -98,6 +108,7 @@ class HairRibbons {
         color: { value: srcColor.clone() },
         lightDir: { value: new THREE.Vector3(0, 0, 1) },
         lightIntensity: { value: 1 },
+        ambient: { value: 0.6 },
       },
     });
     this.mesh = new THREE.Mesh(this.geometry, this.material);
@@ -188,7 +199,8 @@ export async function start(config) {
   scene.background = new THREE.Color(0x1d1f22);
   const camera = new THREE.PerspectiveCamera(30, 1, 0.001, 100);
   const controls = new OrbitControls(camera, renderer.domElement);
-  scene.add(new THREE.HemisphereLight(0xdde4ff, 0x332a22, 0.6));
+  const hemisphere = new THREE.HemisphereLight(0xdde4ff, 0x332a22, 0.6);
+  scene.add(hemisphere);
   const light = new THREE.DirectionalLight(0xffffff, 2.8);
   scene.add(light, light.target);
 
@@ -200,6 +212,7 @@ export async function start(config) {
       const dir = light.position.clone().sub(light.target.position).normalize().transformDirection(camera.matrixWorldInverse);
       hair.material.uniforms.lightDir.value.copy(dir);
       hair.material.uniforms.lightIntensity.value = light.intensity;
+      hair.material.uniforms.ambient.value = hemisphere.intensity;
       renderer.getDrawingBufferSize(size);
       hair.material.uniforms.resolution.value.copy(size);
     }
