@@ -19,7 +19,7 @@ from skimage.feature import hessian_matrix, hessian_matrix_eigvals
 
 from lifelike.types import FaceMasks
 
-__all__ = ["allowed_region", "glasses_mask", "derivative_candidates", "spot_mask", "line_energy", "clusters",
+__all__ = ["allowed_region", "glasses_mask", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
            "px_per_mm"]
 
 _EIGHT = np.ones((3, 3), bool)
@@ -90,12 +90,14 @@ def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_
 
 
 def derivative_candidates(gray: np.ndarray, region: np.ndarray, *, threshold: float = 0.25,
-                          sigma: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+                          sigma: float = 1.0, min_contrast: float = 0.04) -> tuple[np.ndarray, np.ndarray]:
     """Section 2.4.1: pixels whose image derivative in x or y exceeds ``threshold``.
 
     Normalisation (the thesis gives 0.25 without one): derivatives of the Gaussian-smoothed grey
     image (``sigma`` px) divided by the 99th percentile of ``max(|Ix|, |Iy|)`` over ``region``, so
-    0.25 means "a quarter of the strongest edges of this face" whatever its contrast.
+    0.25 means "a quarter of the strongest edges of this face" whatever its contrast. The
+    percentile is floored at ``min_contrast`` (image units per pixel), so a smooth, evenly lit face
+    whose strongest "edges" are sensor noise gives no candidates.
 
     Returns
     -------
@@ -105,10 +107,12 @@ def derivative_candidates(gray: np.ndarray, region: np.ndarray, *, threshold: fl
     """
     g = ndi.gaussian_filter(np.asarray(gray, float), sigma)
     iy, ix = np.gradient(g)
+    # the derivative's support must lie inside the region: the region's own border is no wrinkle
+    region = ndi.binary_erosion(region, iterations=int(2 * sigma) + 2)
     ax, ay = np.abs(ix), np.abs(iy)
     peak = np.maximum(ax, ay)
     scale = float(np.percentile(peak[region], 99)) if np.any(region) else 1.0
-    scale = max(scale, 1e-6)
+    scale = max(scale, min_contrast)
     cand = region & ((ax / scale > threshold) | (ay / scale > threshold))
     return cand, ax > ay
 
@@ -151,21 +155,65 @@ def _line_bank(sigma: float, n_orient: int = 8, elongation: float = 3.0):
         yield (odd / np.linalg.norm(odd)).astype(np.float32), (even / np.linalg.norm(even)).astype(np.float32)
 
 
-def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.9, 2.0)) -> np.ndarray:
+def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Oriented quadrature energy ``odd^2 + even^2``, the maximum over 8 orientations and 2 scales.
 
     A furrow under a directional light leaves an odd (dark/bright) pattern across it, under a
     frontal one an even (dark) line; the filters are three times longer than wide, so compact
     spots answer far less than lines.
+
+    Returns
+    -------
+    energy : (h, w) float64
+    angle : (h, w) float64
+        Direction *along* the line of the strongest answer, radians in [0, pi).
+    centre : (h, w) float64
+        The strongest odd answer alone: its maximum across a line is the furrow's centre under a
+        directional light (the quadrature energy peaks on the flanks when the scales differ).
     """
     r = np.asarray(residual, np.float32)
     best = np.zeros(r.shape, np.float32)
+    centre = np.zeros(r.shape, np.float32)
+    angle = np.zeros(r.shape, np.float64)
+    n_orient = 8
     for s in scales_mm:
-        for odd, even in _line_bank(max(s * mm, 0.8)):
+        for k, (odd, even) in enumerate(_line_bank(max(s * mm, 0.8), n_orient)):
             o = cv2.filter2D(r, -1, odd, borderType=cv2.BORDER_REFLECT)
             e = cv2.filter2D(r, -1, even, borderType=cv2.BORDER_REFLECT)
-            np.maximum(best, o * o + e * e, out=best)
-    return best.astype(np.float64)
+            en = o * o + e * e
+            np.maximum(centre, o * o, out=centre)
+            better = en > best
+            best[better] = en[better]
+            angle[better] = k * np.pi / n_orient
+    return best.astype(np.float64), angle, centre.astype(np.float64)
+
+
+def line_ridges(energy: np.ndarray, angle: np.ndarray, region: np.ndarray, *, high: float, low: float,
+                centre: np.ndarray | None = None) -> np.ndarray:
+    """Centre lines of the furrows: non-maximum suppression across each line, then hysteresis.
+
+    A pixel is kept when its energy is a maximum along the normal of its line direction (its two
+    neighbours that way are not stronger) and it is connected to a pixel above ``high`` through
+    pixels above ``low`` (Canny's rule applied to line energy). The maximum is taken of ``centre``
+    when given (see :func:`line_energy`), the thresholds apply to ``energy``.
+    """
+    h, w = energy.shape
+    nx = np.rint(-np.sin(angle)).astype(int)
+    ny = np.rint(np.cos(angle)).astype(int)
+    rows, cols = np.mgrid[0:h, 0:w]
+    c = energy if centre is None else centre
+
+    def at(dr, dc):
+        return c[np.clip(rows + dr, 0, h - 1), np.clip(cols + dc, 0, w - 1)]
+    peak = (c >= at(ny, nx)) & (c >= at(-ny, -nx)) & region
+    weak = peak & (energy > low)
+    lab, n = ndi.label(weak, _EIGHT)
+    if n == 0:
+        return weak
+    strong = np.zeros(n + 1, bool)
+    strong[np.unique(lab[weak & (energy > high)])] = True
+    strong[0] = False
+    return strong[lab]
 
 
 def clusters(candidates: np.ndarray, *, min_area: int) -> tuple[list[np.ndarray], int, int]:

@@ -7,10 +7,10 @@ Two methods, selected by ``method``:
     detail map DT (Eq. (2.8)) and one depth scale per wrinkle (Eqs. (2.9)-(2.10)).
 ``"residual"`` (default)
     Issue 3 step 6, measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
-    elongated line patterns of the *shading residual* (compact spots in it are albedo), and the
-    displacement is solved per pixel in a band around them by regularised linearised
-    shape-from-shading (:mod:`lifelike.detail.sfs`), with an albedo estimated outside the bands;
-    a wrinkle whose relief does not lower the photometric energy is dropped.
+    elongated line patterns of the *shading residual* (compact spots in it are albedo), their
+    centre lines by non-maximum suppression, and each gets a valley profile (depth and width,
+    :mod:`lifelike.detail.profile`) fitted to Eq. (2.10) with an albedo estimated outside the
+    furrows; a wrinkle whose depth does not lower the photometric energy is dropped.
 
 Both run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
 downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
@@ -27,11 +27,10 @@ import cv2
 import numpy as np
 from scipy import ndimage as ndi
 
-from lifelike.detail import detect
+from lifelike.detail import detect, profile
 from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
                                       photometric_energy, shade_gradients)
 from lifelike.detail.model import Wrinkle, detail_map_values, wrinkle_geometry
-from lifelike.detail.sfs import solve_relief
 from lifelike.detail.thesis import wrinkle_depths
 from lifelike.errors import UsageError
 from lifelike.types import FaceMasks, Lighting, PixelSurface
@@ -55,16 +54,20 @@ class DetailOptions:
         Clusters smaller than this are dropped (section 2.4.1's area threshold).
     albedo_sigma_mm : float
         Smoothing of the albedo ``rho`` (``I / l.Y`` of the coarse surface): wider than any furrow.
+    band_albedo_sigma_mm : float
+        Residual method: smoothing of the albedo the solve uses, estimated *outside* the bands
+        (so it can follow blotches closely without absorbing the furrows).
     line_threshold : float
-        Residual detector: line energy above this many times its median over the face.
-    band_mm : float
-        Residual method: the solve's band around each detected furrow.
-    lam_bend, lam_zero : float
-        Regularisation of the per-pixel solve (:func:`lifelike.detail.sfs.solve_relief`).
-    iterations : int
-        Gauss-Newton steps of the per-pixel solve.
-    thesis_iterations : int
-        Gauss-Newton steps of the per-wrinkle depth scales.
+        Residual detector: centre lines whose line energy exceeds this many times its median over
+        the face (hysteresis down to half of it).
+    min_length_mm : float
+        Residual detector: shortest centre line kept.
+    widths_mm : tuple of float
+        Candidate furrow widths (profile standard deviations) of :func:`lifelike.detail.profile.fit_profiles`.
+    max_depth_mm : float
+        Largest depth a wrinkle may get (both methods).
+    thesis_iterations, profile_iterations : int
+        Gauss-Newton steps of the per-wrinkle depth scales (thesis) and profile depths (residual).
     working_px_per_mm : float
         Photos finer than this are solved on an integer-downsampled grid.
     """
@@ -72,12 +75,13 @@ class DetailOptions:
     threshold: float = 0.25
     min_area_mm2: float = 4.0
     albedo_sigma_mm: float = 6.0
+    band_albedo_sigma_mm: float = 2.5
     line_threshold: float = 10.0
-    band_mm: float = 1.5
-    lam_bend: float = 0.02
-    lam_zero: float = 1e-5
-    iterations: int = 3
+    min_length_mm: float = 4.0
+    widths_mm: tuple = (0.6, 1.0, 1.6, 2.5)
+    max_depth_mm: float = 3.0
     thesis_iterations: int = 8
+    profile_iterations: int = 3
     working_px_per_mm: float = 5.0
 
 
@@ -99,7 +103,7 @@ class DetailResult:
     detail_map : (h, w) float64
         DT of Eq. (2.8) in [-1, 1] (thesis); for the residual method ``-dz / max dz``.
     albedo : (h, w, 3) float32
-        The albedo ``rho`` both energies use.
+        The albedo ``rho`` the method solved with; the coarse and detailed energies both use it.
     wrinkles : tuple of Wrinkle
     n_small : int
         Clusters dropped by the area threshold.
@@ -148,13 +152,32 @@ class DetailResult:
         }
 
 
+def _blur(a: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur, computed on an area-downsampled copy when ``sigma`` is large (same result
+    to within the interpolation, and a hundred times cheaper at 8 x 15 px)."""
+    k = max(1, int(sigma // 4))
+    if k == 1:
+        return cv2.GaussianBlur(a, (0, 0), sigma)
+    h, w = a.shape[:2]
+    small = cv2.resize(a, (max(w // k, 1), max(h // k, 1)), interpolation=cv2.INTER_AREA)
+    return cv2.resize(cv2.GaussianBlur(small, (0, 0), sigma / k), (w, h), interpolation=cv2.INTER_LINEAR)
+
+
 def _smooth(values: np.ndarray, weight: np.ndarray, sigma: float) -> np.ndarray:
-    """Normalised Gaussian smoothing of ``values`` (h, w, c) using only pixels with ``weight``."""
+    """Normalised Gaussian smoothing of ``values`` (h, w, c) using only pixels with ``weight``.
+
+    Pixels far from any weighted pixel (inside a wide band) take the estimate of the smallest of
+    ``2 sigma, 4 sigma, ...`` that reaches them, so holes are filled from their own surroundings.
+    """
     w = weight.astype(np.float32)
-    num = cv2.GaussianBlur((values * w[..., None]).astype(np.float32), (0, 0), sigma)
-    den = cv2.GaussianBlur(w, (0, 0), sigma)[..., None]
     fallback = values[weight].mean(axis=0) if weight.any() else np.ones(values.shape[-1])
-    return np.where(den > 1e-3, num / np.maximum(den, 1e-6), fallback).astype(np.float64)
+    out = np.broadcast_to(fallback, values.shape).astype(np.float64).copy()
+    vw = (values * w[..., None]).astype(np.float32)
+    for k in (8, 4, 2, 1):
+        num = _blur(vw, k * sigma)
+        den = _blur(w, k * sigma)[..., None]
+        out = np.where(den > 0.05, num / np.maximum(den, 1e-6), out)
+    return out
 
 
 def _down(a: np.ndarray, f: int) -> np.ndarray:
@@ -246,61 +269,50 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
             dt[cl[:, 1], cl[:, 0]] = detail_map_values(g["dP"], g["dC"], g["h"], g["w"])
             fits.append((cl, swapped))
         nz = -1.0 / np.sqrt(1 + p0 * p0 + q0 * q0)
-        depths, gains = wrinkle_depths(img, rho0, p0, q0, nz, coef, labels, dt, mask,
-                                       iterations=options.thesis_iterations, max_depth=3.0 * mm)
-        dz = np.where(labels >= 0, nz * depths[np.maximum(labels, 0)] * dt, 0.0)
+        depths, gains = wrinkle_depths(img, rho0, p0, q0, coef, labels, nz * dt, mask,
+                                       iterations=options.thesis_iterations, max_depth=options.max_depth_mm * mm)
+        dz = np.where(labels >= 0, nz * np.append(depths, 0.0)[labels] * dt, 0.0)
         wrinkles = []
         for (cl, swapped), d_k, gain in zip(fits, depths, gains):
             wrinkles.append(replace(_wrinkle(cl, swapped, f)[0], depth=float(d_k) * f, energy_gain=float(gain)))
         wri = ndi.binary_dilation(labels >= 0, iterations=1) & mask
         detail = dt
+        rho_e = rho0
     else:
         residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
         spots = detect.spot_mask(residual, mask, mm)
-        energy = detect.line_energy(np.where(spots, 0.0, residual), mm)
+        energy, angle, centre = detect.line_energy(np.where(spots, 0.0, residual), mm)
         inner = ndi.binary_erosion(allowed, iterations=max(int(2 * mm), 1))
         level = float(np.median(energy[inner])) if inner.any() else 0.0
-        cand = inner & (energy > options.line_threshold * level)
-        found, n_small, n_dropped = detect.clusters(cand, min_area=min_area)
+        ridges = detect.line_ridges(energy, angle, inner, high=options.line_threshold * level,
+                                    low=0.5 * options.line_threshold * level, centre=centre)
+        found, n_small, n_dropped = detect.clusters(ridges, min_area=max(3, int(round(options.min_length_mm * mm))))
         seeds = np.full(mask.shape, -1, np.int64)
         for k, cl in enumerate(found):
             seeds[cl[:, 1], cl[:, 0]] = k
-        dist, (ri, ci) = ndi.distance_transform_edt(seeds < 0, return_indices=True)
-        owner = np.where((dist <= options.band_mm * mm) & allowed, seeds[ri, ci], -1)
-        band = owner >= 0
-        rho1 = _smooth(ratio, mask & ~band & ~spots, sigma_a)
-        dz = solve_relief(img, rho1, p0, q0, coef, band, weights=(~spots).astype(float),
-                          lam_bend=options.lam_bend, lam_zero=options.lam_zero, iterations=options.iterations)
-        # drop the wrinkles whose relief does not lower the energy of their band (and its rim)
-        gx, gy = masked_gradient(dz, mask)
-        s1 = shade_gradients(p0 + gx, q0 + gy, coef)
-        e_with = np.sum((img - rho1 * s1) ** 2, axis=2)
-        e_without = np.sum((img - rho1 * s0) ** 2, axis=2)
-        rim_d, (rr, rc) = ndi.distance_transform_edt(owner < 0, return_indices=True)
-        rim_owner = np.where(rim_d <= 1.5, owner[rr, rc], -1)
-        sel = (rim_owner >= 0) & mask & ~spots
-        k_count = len(found)
-        gain = (np.bincount(rim_owner[sel], e_without[sel], minlength=k_count)
-                - np.bincount(rim_owner[sel], e_with[sel], minlength=k_count))
+        widths = tuple(w * mm for w in options.widths_mm)
+        near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
+        rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
+        dz, owner, depths, wk, gain = profile.fit_profiles(
+            img, rho1, p0, q0, coef, seeds, allowed, widths=widths, iterations=options.profile_iterations,
+            max_depth=options.max_depth_mm * mm)
         keep = gain > 0
         n_rejected = int(np.sum(~keep))
-        kept_band = band & np.append(keep, False)[owner]
-        dz = np.where(kept_band, dz, 0.0)
-        ry, rx = np.gradient(ndi.gaussian_filter(residual, 1.0))
         wrinkles = []
         for k, cl in enumerate(found):
-            if not keep[k]:
-                continue
-            swapped = np.mean(np.abs(rx[cl[:, 1], cl[:, 0]])) > np.mean(np.abs(ry[cl[:, 1], cl[:, 0]]))
-            wrinkles.append(replace(_wrinkle(cl, bool(swapped), f)[0], depth=float(dz[owner == k].max()) * f,
-                                    energy_gain=float(gain[k])))
-        wri = kept_band
+            if keep[k]:
+                span = np.ptp(cl, axis=0)
+                wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0], depth=float(depths[k]) * f,
+                                        energy_gain=float(gain[k])))
+        dist = ndi.distance_transform_edt(seeds < 0) if found else np.full(mask.shape, np.inf)
+        wri = (owner >= 0) & np.append(keep, False)[owner] & (dist <= 2.5 * np.append(wk, 0.0)[owner])
         peak = float(np.max(np.abs(dz))) if dz.size else 0.0
         detail = -dz / peak if peak > 0 else np.zeros_like(dz)
+        rho_e = rho1
 
     dz_full = np.where(mask_full, _up(dz, f, shape) * f, 0.0)
     wri_full = (_up(wri.astype(float), f, shape) > 0.5) & mask_full
-    rho_full = np.clip(_up(rho0, f, shape), 0.0, 1.0) if f > 1 else rho0
+    rho_full = np.clip(_up(rho_e, f, shape), 0.0, 1.0) if f > 1 else rho_e
     gx, gy = masked_gradient(dz_full, mask_full)
     normals = np.where(mask_full[..., None], normals_from_gradients(p0f + gx, q0f + gy), surface.normals)
     s_coarse = shade_gradients(p0f, q0f, coef)

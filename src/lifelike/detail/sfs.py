@@ -76,6 +76,42 @@ def grid_operators(region: np.ndarray):
     return index, difference(right, left), difference(down, up), lap
 
 
+def _albedo_grid(region: np.ndarray, cell: float, lam: float):
+    """Bilinear interpolation (n, m) from a coarse grid over ``region``'s box, and its membrane."""
+    rows, cols = np.nonzero(region)
+    r0, c0 = rows.min(), cols.min()
+    gr = (rows - r0) / cell
+    gc = (cols - c0) / cell
+    nr, nc = int(np.floor(gr.max())) + 2, int(np.floor(gc.max())) + 2
+    i0, j0 = np.floor(gr).astype(int), np.floor(gc).astype(int)
+    fr, fc = gr - i0, gc - j0
+    n = rows.size
+    ids = np.arange(n)
+    r_l, c_l, v_l = [], [], []
+    for di, dj, wv in ((0, 0, (1 - fr) * (1 - fc)), (1, 0, fr * (1 - fc)), (0, 1, (1 - fr) * fc), (1, 1, fr * fc)):
+        r_l.append(ids)
+        c_l.append((i0 + di) * nc + (j0 + dj))
+        v_l.append(wv)
+    interp = sp.csr_matrix((np.concatenate(v_l), (np.concatenate(r_l), np.concatenate(c_l))), shape=(n, nr * nc))
+    used = np.flatnonzero(np.asarray(interp.sum(axis=0)).ravel() > 0)
+    interp = interp[:, used].tocsr()
+    full = np.full(nr * nc, -1)
+    full[used] = np.arange(used.size)
+    gi, gj = np.divmod(used, nc)
+    e_r, e_c = [], []
+    for di, dj in ((0, 1), (1, 0)):
+        ok = (gi + di < nr) & (gj + dj < nc)
+        nb = full[((gi + di) * nc + gj + dj)[ok]]
+        good = nb >= 0
+        e_r.append(np.arange(used.size)[ok][good])
+        e_c.append(nb[good])
+    e_r, e_c = np.concatenate(e_r), np.concatenate(e_c)
+    k = e_r.size
+    grad = sp.csr_matrix((np.concatenate([np.ones(k), -np.ones(k)]), (np.tile(np.arange(k), 2), np.concatenate([e_r, e_c]))),
+                         shape=(k, used.size))
+    return interp, (lam * (grad.T @ grad) + 1e-6 * sp.identity(used.size)).tocsr()
+
+
 def solve_relief(
     pixels: np.ndarray,
     albedo: np.ndarray,
@@ -89,6 +125,8 @@ def solve_relief(
     lam_zero: float = 1e-3,
     iterations: int = 4,
     initial: np.ndarray | None = None,
+    albedo_cell: float | None = None,
+    lam_albedo: float = 1.0,
 ) -> np.ndarray:
     """Minimise the regularised photometric energy over a per-pixel displacement.
 
@@ -111,6 +149,10 @@ def solve_relief(
         Gauss-Newton steps.
     initial : (h, w) float, optional
         Starting displacement (e.g. a coarser level, upsampled).
+    albedo_cell : float, optional
+        If given, a smooth relative albedo correction ``rho (1 + a)`` is solved jointly, ``a``
+        bilinear on a grid of this spacing (pixels) with a membrane penalty ``lam_albedo``: the
+        low-frequency part of the residual goes to the albedo, the sharp part to the relief.
 
     Returns
     -------
@@ -132,12 +174,16 @@ def solve_relief(
     reg = lam_bend * (lap.T @ lap) + lam_zero * sp.identity(n, format="csr")
     reg = reg.tocsr()
     dxt, dyt = dx.T.tocsr(), dy.T.tocsr()
+    interp, reg_a = _albedo_grid(region, albedo_cell, lam_albedo) if albedo_cell else (None, None)
+    alb = np.zeros(interp.shape[1]) if interp is not None else None
     for it in range(iterations):
         p = p0[sel] + dx @ x
         q = q0[sel] + dy @ x
         s, s_p, s_q = shade_jacobian(p, q, coefficients)
-        r = img - rho * s
-        jp, jq = rho * s_p, rho * s_q
+        gain = 1.0 + (interp @ alb if interp is not None else 0.0)
+        rho_k = rho * np.reshape(gain, (-1, 1))
+        r = img - rho_k * s
+        jp, jq = rho_k * s_p, rho_k * s_q
         ww = w * scale
         a_pp = ww * np.sum(jp * jp, axis=1)
         a_qq = ww * np.sum(jq * jq, axis=1)
@@ -147,7 +193,19 @@ def solve_relief(
         cross = dxt @ sp.diags(a_pq) @ dy
         a = dxt @ sp.diags(a_pp) @ dx + dyt @ sp.diags(a_qq) @ dy + cross + cross.T + reg
         b = dxt @ b_p + dyt @ b_q - reg @ x
+        if interp is not None:
+            # joint system [dz, a]: d r / d a = rho s (per channel) through the interpolation
+            ja = rho * s
+            c_pa = ww * np.sum(jp * ja, axis=1)
+            c_qa = ww * np.sum(jq * ja, axis=1)
+            off = dxt @ sp.diags(c_pa) @ interp + dyt @ sp.diags(c_qa) @ interp
+            a_aa = interp.T @ sp.diags(ww * np.sum(ja * ja, axis=1)) @ interp + reg_a
+            a = sp.bmat([[a, off], [off.T, a_aa]])
+            b = np.concatenate([b, interp.T @ (ww * np.sum(ja * r, axis=1)) - reg_a @ alb])
         step = spla.spsolve(a.tocsc(), b, permc_spec="MMD_AT_PLUS_A")
+        if interp is not None:
+            alb = alb + step[n:]
+            step = step[:n]
         x = x + step
         logger.debug("sfs iteration %d: |step| %.3g, data %.4g", it, np.abs(step).max(), float(np.mean(r * r)))
     dz[sel] = x

@@ -20,29 +20,33 @@ from lifelike.detail._shading import masked_gradient, shade_gradients, shade_jac
 __all__ = ["wrinkle_depths"]
 
 
-def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray, nz: np.ndarray,
-                   coefficients: np.ndarray, labels: np.ndarray, dt: np.ndarray, region: np.ndarray,
-                   *, iterations: int = 8, max_depth: float | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Depth scales ``d_k`` of Eq. (2.10) for all wrinkles at once.
+def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray,
+                   coefficients: np.ndarray, labels: np.ndarray, basis: np.ndarray, region: np.ndarray,
+                   *, iterations: int = 8, max_depth: float | None = None, rim: float = 1.5,
+                   min_depth: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Depth scales ``d_k`` of Eq. (2.10) for all wrinkles at once: ``dz = d_k basis`` on wrinkle ``k``.
 
     Parameters
     ----------
     pixels, albedo : (h, w, 3) float
     p0, q0 : (h, w) float
         Coarse gradients.
-    nz : (h, w) float
-        z component of the coarse normals (negative).
     coefficients : (3, 9) float
     labels : (h, w) int
         Wrinkle index per pixel (0..K-1), -1 elsewhere.
-    dt : (h, w) float
-        The detail map DT (Eq. (2.8)) in [-1, 1] on wrinkle pixels, 0 elsewhere.
+    basis : (h, w) float
+        Displacement per unit depth: ``n_z DT`` for Eq. (2.9) (DT of Eq. (2.8), n_z < 0), or any
+        profile; only its values on wrinkle pixels are used.
     region : (h, w) bool
         The surface's mask (displacement is 0 outside).
     iterations : int
         Gauss-Newton steps.
     max_depth : float, optional
         Clamp of ``|d_k|`` (pixels), against runaway scales on wrinkles the light cannot see.
+    rim : float
+        Pixels within this distance of a wrinkle count in its energy (their normals change).
+    min_depth : float, optional
+        Lower clamp of ``d_k`` (0: valleys only); default ``-max_depth``.
 
     Returns
     -------
@@ -56,11 +60,11 @@ def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: n
         return np.zeros(0), np.zeros(0)
     # every pixel whose normal a wrinkle changes (its pixels and their 1-pixel rim) belongs to it
     dist, (ri, ci) = ndi.distance_transform_edt(labels < 0, return_indices=True)
-    owner = np.where(dist <= 1.5, labels[ri, ci], -1)
+    owner = np.where(dist <= rim, labels[ri, ci], -1)
     owner[~region] = -1
     sel = owner >= 0
     own = owner[sel]
-    basis = np.where(labels >= 0, nz * dt, 0.0)
+    basis = np.where(labels >= 0, basis, 0.0)
     bx, by = masked_gradient(basis, region)
     img, rho = pixels[sel], albedo[sel]
     p0s, q0s, bxs, bys = p0[sel], q0[sel], bx[sel], by[sel]
@@ -72,6 +76,9 @@ def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: n
         return np.bincount(own, e, minlength=k_count)
 
     e0 = energy(d)
+    e_d = e0
+    lo = -np.inf if min_depth is None and max_depth is None else (-max_depth if min_depth is None else min_depth)
+    hi = np.inf if max_depth is None else max_depth
     for _ in range(iterations):
         p, q = p0s + d[own] * bxs, q0s + d[own] * bys
         s, s_p, s_q = shade_jacobian(p, q, coefficients)
@@ -80,12 +87,12 @@ def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: n
         num = np.bincount(own, np.sum(j * r, axis=1), minlength=k_count)
         den = np.bincount(own, np.sum(j * j, axis=1), minlength=k_count)
         step = np.where(den > 1e-12, num / np.maximum(den, 1e-12), 0.0)
-        trial = d + step
-        if max_depth is not None:
-            trial = np.clip(trial, -max_depth, max_depth)
+        trial = np.clip(d + step, lo, hi)
         # keep a step only where it lowers that wrinkle's energy (monotone, per wrinkle)
-        better = energy(trial) < energy(d)
+        e_t = energy(trial)
+        better = e_t < e_d
         d = np.where(better, trial, d)
+        e_d = np.where(better, e_t, e_d)
         if not better.any():
             break
-    return d, e0 - energy(d)
+    return d, e0 - e_d

@@ -1,0 +1,86 @@
+"""The detail stage on synthetic ground truth: detection, depth sign and size, nothing on smooth skin."""
+
+import numpy as np
+import pytest
+
+from lifelike.detail import DetailOptions, recover_detail
+from lifelike.errors import UsageError
+
+
+def _centre_depth(furrow, field):
+    pts = np.round(furrow.points).astype(int)
+    pts = pts[len(pts) // 4: 3 * len(pts) // 4]
+    return float(np.median(field[pts[:, 1], pts[:, 0]]))
+
+
+@pytest.fixture(scope="module")
+def residual(furrow_scene):
+    s = furrow_scene
+    return recover_detail(s["image"], s["surface"], s["lighting"], s["masks"])
+
+
+def test_residual_detects_every_planted_furrow(furrow_scene, residual):
+    labels = furrow_scene["labels"]
+    for k, f in enumerate(furrow_scene["furrows"]):
+        hit = [np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] == k) for w in residual.wrinkles]
+        assert max(hit, default=0) > 0.5, f"{f.name} not detected"
+    # detections lie on furrows (precision; the issue's target is 0.8)
+    on = [np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] >= 0) > 0.5 for w in residual.wrinkles]
+    assert np.mean(on) >= 0.75
+
+
+def test_residual_depth_sign_and_magnitude(furrow_scene, residual):
+    for f in furrow_scene["furrows"]:
+        truth = _centre_depth(f, furrow_scene["dz"])
+        got = _centre_depth(f, residual.displacement)
+        assert got > 0, f"{f.name} came out as a ridge"
+        # a constant-depth profile fitted to a tapering furrow lands 25-45 % shallow at its middle
+        assert abs(got - truth) / truth < 0.5, f"{f.name}: {got:.2f} px vs {truth:.2f} px"
+    wri = furrow_scene["labels"] >= 0
+    err0 = np.mean(np.abs(furrow_scene["dz"][wri]))
+    err = np.mean(np.abs(furrow_scene["dz"] - residual.displacement)[wri])
+    assert err < 0.7 * err0
+    assert residual.energy_wrinkle < 0.7 * residual.energy_wrinkle_coarse
+
+
+def test_detailed_normals_follow_the_displacement(furrow_scene, residual):
+    n = residual.normals[furrow_scene["surface"].mask]
+    assert np.allclose(np.linalg.norm(n, axis=1), 1.0)
+    changed = np.abs(residual.displacement) > 0
+    assert np.any(np.abs(residual.normals - furrow_scene["surface"].normals)[changed] > 1e-3)
+    assert np.array_equal(residual.depth[~changed & furrow_scene["surface"].mask],
+                          furrow_scene["surface"].depth[~changed & furrow_scene["surface"].mask])
+
+
+@pytest.mark.parametrize("method", ["residual", "thesis"])
+def test_no_wrinkles_on_a_flat_shaded_scene(flat_scene, method):
+    s = flat_scene
+    r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], method=method)
+    assert r.n_wrinkles == 0
+    assert np.max(np.abs(r.displacement)) == 0.0
+
+
+def test_thesis_finds_the_furrows_and_sinks_them(furrow_scene):
+    s = furrow_scene
+    r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], method="thesis")
+    assert r.n_wrinkles >= len(s["furrows"])
+    assert r.n_dropped <= r.n_small
+    assert np.all(np.abs(r.detail_map) <= 1.0 + 1e-9)
+    on = [w for w in r.wrinkles if np.mean(s["labels"][w.pixels[:, 1], w.pixels[:, 0]] >= 0) > 0.8 and w.n_pixels > 30]
+    assert on and np.median([w.depth for w in on]) > 0
+    assert r.energy_wrinkle <= r.energy_wrinkle_coarse
+
+
+def test_hair_mask_excludes_wrinkles(furrow_scene):
+    s = furrow_scene
+    hair = np.zeros(s["surface"].shape, bool)
+    hair[: s["surface"].shape[0] // 2] = True  # the forehead furrow is under "hair"
+    r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], hair_mask=hair)
+    assert all(not hair[w.pixels[:, 1], w.pixels[:, 0]].any() for w in r.wrinkles)
+    assert np.all(r.displacement[hair] == 0)
+
+
+def test_unknown_method_is_a_usage_error(flat_scene):
+    s = flat_scene
+    with pytest.raises(UsageError):
+        recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], method="magic")
