@@ -165,9 +165,20 @@ def test_hair_blobs_on_wrinkles_are_removed(face071):
     from lifelike.hair.pipeline import detect_hairs
 
     photo, lm, masks, surface, mesh = face071
+    import cv2
+
     plain = detect_hairs(photo.pixels, lm, masks)
-    wrinkles = plain.zones.label == BEARD  # pretend the whole beard zone is wrinkled
+    shape = (photo.height, photo.width)
+    # Furrow-like wrinkle bands along some of the beard's traces remove those hairs; a wrinkle map
+    # marking the whole brow area as adjusted does not remove the brows.
+    beard = [p for p, r in zip(plain.traces, plain.region) if r == BEARD]
+    chosen = beard[::8]
+    wr = np.zeros(shape, np.uint8)
+    cv2.polylines(wr, [np.round(p).astype(np.int32) for p in chosen], False, 1, 5)
+    wrinkles = wr.astype(bool)
+    wrinkles |= cv2.dilate((plain.zones.label == EYEBROW).astype(np.uint8), np.ones((25, 25), np.uint8)).astype(bool)
     cleaned = detect_hairs(photo.pixels, lm, masks, wrinkle_mask=wrinkles)
-    assert np.sum(plain.region == BEARD) > 100
-    assert np.sum(cleaned.region == BEARD) < 0.1 * np.sum(plain.region == BEARD)
+    n_plain, n_clean = np.sum(plain.region == BEARD), np.sum(cleaned.region == BEARD)
+    assert n_plain > 100
+    assert n_plain - 2.5 * len(chosen) <= n_clean <= n_plain - 0.6 * len(chosen)
     assert np.sum(cleaned.region == EYEBROW) == np.sum(plain.region == EYEBROW)

@@ -59,13 +59,15 @@ def test_variations_are_seeded_and_small():
 
 
 def test_wrinkle_blobs_removed_hair_kept():
-    hair = np.zeros((30, 30), bool)
-    hair[5, 2:20] = True           # lies on a wrinkle
+    hair = np.zeros((60, 60), bool)
+    hair[5, 2:20] = True           # lies on a wrinkle (a furrow's band)
     hair[20, 2:20] = True          # a hair
+    hair[45, 5:25] = True          # a hair inside a broad "adjusted" area of the wrinkle map
     wr = np.zeros_like(hair)
     wr[4:7, 0:25] = True
+    wr[30:60, 0:60] = True
     out = remove_wrinkle_blobs(hair, wr)
-    assert not out[5].any() and out[20].sum() == 18
+    assert not out[5].any() and out[20].sum() == 18 and out[45].sum() == 20
 
 
 def test_reposed_moves_and_turns_strands_rigidly():

@@ -232,16 +232,26 @@ def vary(strands: StrandSet, rng: np.random.Generator, *, length_jitter: float =
     return replace(strands, direction=d, length=strands.length * (1.0 + lam_l))
 
 
-def remove_wrinkle_blobs(hair: np.ndarray, wrinkles: np.ndarray, *, coverage: float = 0.8) -> np.ndarray:
-    """Drop the blobs of ``H`` that a wrinkle blob covers (section 5.3).
+def remove_wrinkle_blobs(hair: np.ndarray, wrinkles: np.ndarray, *, coverage: float = 0.8,
+                         band: int = 3, size_ratio: float = 3.0) -> np.ndarray:
+    """Drop the blobs of ``H`` that coincide with a wrinkle blob (section 5.3).
+
+    A hair blob and a wrinkle blob coincide when at least ``coverage`` of the hair blob lies on
+    that wrinkle blob (dilated by one pixel) *and* the wrinkle blob is not much larger than the
+    hair blob's band (its pixels times ``2 band + 1``, the area of a furrow's mask around its
+    centre line): a wrinkle map that marks a whole cheek or brow as adjusted must not erase the
+    beard or the eyebrow lying in it.
 
     Parameters
     ----------
     hair : (h, w) bool
     wrinkles : (h, w) bool
-        Wrinkle map at the same resolution (dilated by one pixel here).
+        Wrinkle map at the same resolution.
     coverage : float
-        A hair blob goes when at least this fraction of it lies on a wrinkle.
+    band : int
+        Half-width in pixels of a wrinkle's mask around its line.
+    size_ratio : float
+        A wrinkle blob larger than this times the hair blob's band is an area, not that hair.
 
     Returns
     -------
@@ -250,9 +260,21 @@ def remove_wrinkle_blobs(hair: np.ndarray, wrinkles: np.ndarray, *, coverage: fl
     if not wrinkles.any() or not hair.any():
         return hair
     wr = cv2.dilate(wrinkles.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    lab_w = label(wr, connectivity=2)
+    w_area = np.bincount(lab_w.ravel())
     lab = label(hair, connectivity=2)
     total = np.bincount(lab.ravel())
-    on = np.bincount(lab[wr].ravel(), minlength=total.size)
-    drop = (on >= coverage * total)
+    # The wrinkle blob under most of each hair blob, and how much of the hair blob it holds.
+    on = lab_w[hair] > 0
+    pairs = np.stack([lab[hair][on], lab_w[hair][on]], axis=1)
+    drop = np.zeros(total.size, bool)
+    if pairs.size:
+        uniq, count = np.unique(pairs, axis=0, return_counts=True)
+        best = np.zeros(total.size, np.int64)
+        held = np.zeros(total.size, np.int64)
+        order = np.argsort(count, kind="stable")
+        best[uniq[order, 0]] = uniq[order, 1]  # the largest count is written last
+        held[uniq[order, 0]] = count[order]
+        drop = (held >= coverage * total) & (w_area[best] <= size_ratio * (2 * band + 1) * total)
     drop[0] = False
     return hair & ~drop[lab]
