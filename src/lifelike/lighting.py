@@ -251,10 +251,9 @@ def fit_lighting(
     sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(n_pix))
     ridge = 0.01 if prior_weight is None else float(prior_weight)
 
-    xy_all = np.stack([xs, ys], axis=1).astype(np.float64)
-    Y_all = sh_basis(n_all)
     sample = np.arange(0, ys.size, max(1, ys.size // max_samples))
-    I, Y, xy = I_all[sample], Y_all[sample], xy_all[sample]
+    I, Y = I_all[sample], sh_basis(n_all[sample])
+    xy = np.stack([xs[sample], ys[sample]], axis=1).astype(np.float64)
 
     skin = _trimmed_mean(I_all)
     rho = np.broadcast_to(skin, I.shape).copy()
@@ -274,13 +273,21 @@ def fit_lighting(
         rho = _skin_normalised(_albedo_field(I, Y, xy, w, l, sigma, xy), skin)
         l = _solve_light(Y, rho, I, w, ridge)
 
-    rho_low = _skin_normalised(_albedo_field(I, Y, xy, w, l, sigma, xy_all), skin)
-    s_all = Y_all @ l.T
-    rms = float(np.sqrt(np.mean((I_all - rho_low * s_all) ** 2)))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        per_pixel = np.where(s_all > 1e-3, I_all / s_all, rho_low)
+    # The per-pixel albedo and the residual over every mask pixel, in chunks (16 MP photos).
+    rho_sample = _albedo_field(I, Y, xy, w, l, sigma, xy)
+    scale = skin / np.maximum(rho_sample, 0.02).mean(axis=0)
     albedo = np.broadcast_to(skin.astype(np.float32), image.shape).copy()
-    albedo[ys, xs] = np.clip(per_pixel, 0.0, 1.0)
+    sq = 0.0
+    for a in range(0, ys.size, 1 << 18):
+        part = slice(a, a + (1 << 18))
+        q = np.stack([xs[part], ys[part]], axis=1).astype(np.float64)
+        rho_low = np.maximum(_albedo_field(I, Y, xy, w, l, sigma, q), 0.02) * scale
+        s_part = shading(n_all[part], l)
+        sq += float(np.sum((I_all[part] - rho_low * s_part) ** 2))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            per_pixel = np.where(s_part > 1e-3, I_all[part] / s_part, rho_low)
+        albedo[ys[part], xs[part]] = np.clip(per_pixel, 0.0, 1.0)
+    rms = float(np.sqrt(sq / (3 * ys.size)))
     logger.debug("fit_lighting: %d pixels, %d iterations, residual rms %.4f", n_pix, iterations, rms)
     return Lighting(coefficients=l, albedo=albedo, skin_albedo=skin, residual_rms=rms, iterations=iterations)
 
@@ -304,7 +311,7 @@ def _albedo_field(I, Y, xy, w, l, sigma, queries):
 
 def _skin_normalised(rho, skin):
     """Albedo samples ``(k, 3)`` rescaled so their mean is the skin colour (fixes the scale)."""
-    rho = np.where(rho > 0.02, rho, 0.02)
+    rho = np.maximum(rho, 0.02)
     return rho * (skin / rho.mean(axis=0))
 
 
@@ -322,8 +329,17 @@ def residual(image: np.ndarray, normals: np.ndarray, lighting: Lighting, mask: n
     wrinkle-scale shading stays in the residual); 0 off the mask. ``(h, w, 3)`` float64.
     """
     mask = np.asarray(mask, dtype=bool)
-    sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(mask.sum()))
-    rho_low = low_frequency_albedo(lighting.albedo, mask, sigma)
+    ys, xs = np.nonzero(mask)
+    sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(ys.size))
     out = np.zeros(mask.shape + (3,))
-    out[mask] = np.asarray(image)[mask] - rho_low[mask] * shading(np.asarray(normals)[mask], lighting.coefficients)
+    if ys.size == 0:
+        return out
+    # The smooth albedo from an even stride of samples (it is smooth), read at every pixel.
+    sample = np.arange(0, ys.size, max(1, ys.size // 200_000))
+    xy = np.stack([xs[sample], ys[sample]], axis=1).astype(np.float64)
+    rho = np.asarray(lighting.albedo, np.float64)[ys[sample], xs[sample]]
+    for a in range(0, ys.size, 1 << 18):
+        yy, xx = ys[a : a + (1 << 18)], xs[a : a + (1 << 18)]
+        rho_low = _smooth_at(xy, rho, np.ones(len(sample)), sigma, np.stack([xx, yy], axis=1).astype(np.float64))
+        out[yy, xx] = np.asarray(image)[yy, xx] - rho_low * shading(np.asarray(normals)[yy, xx], lighting.coefficients)
     return out
