@@ -229,3 +229,21 @@ def test_frame_points_places_a_y_up_model_in_image_space():
     # glTF's counter-clockwise front face stays a front face (visible with culling).
     f = render(p, [[0, 1, 2]], OrthographicCamera(100, 80), cull_backfaces=True)
     assert f.mask.sum() > 0 and face_normals(p, [[0, 1, 2]])[0, 2] < 0
+
+
+def test_edge_cases_empty_offscreen_and_guard_band():
+    # Nothing to draw: empty output of the right shape.
+    f = rasterize(np.zeros((0, 3)), np.zeros((0, 3), np.int64), 7, 5)
+    assert f.mask.shape == (5, 7) and not f.mask.any() and f.barycentric.shape == (5, 7, 3)
+    # Entirely off-screen, and a triangle covering the whole image including border centres.
+    off = np.array([[-30, -30, 0], [-10, -30, 0], [-30, -10, 0]], float)
+    assert not rasterize(off, [[0, 1, 2]], 20, 20).mask.any()
+    big = np.array([[-100, -100, 1], [300, -100, 1], [-100, 300, 1]], float)
+    assert rasterize(big, [[0, 1, 2]], 20, 20).mask.all()
+    # A vertex beyond the 2**20-pixel guard band cannot be rasterised exactly: skipped.
+    far = np.array([[0, 0, 0], [2.0**21, 0, 0], [0, 10, 0]])
+    assert not rasterize(far, [[0, 1, 2]], 20, 20).mask.any()
+    # Pinhole: a triangle crossing the camera plane is skipped (no near-plane clipping).
+    cam = PinholeCamera(20, 20, 10.0, 9.5, 9.5)
+    crossing = np.array([[0, 0, -1.0], [1, 0, 2.0], [0, 1, 2.0]])
+    assert not render(crossing, [[0, 1, 2]], cam).mask.any()
