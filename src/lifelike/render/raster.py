@@ -337,8 +337,15 @@ def _barycentrics(vertices, triangles, tri_buf, width, chunk) -> np.ndarray:
     local[used] = np.arange(used.size)
     corner = triangles[used].T
     xs, ys = vertices[:, 0][corner], vertices[:, 1][corner]
-    # b1 and b2 as planes over pixel coordinates, one row of 6 per triangle; b0 = 1 - b1 - b2.
-    planes = np.concatenate([_depth_plane(xs, ys, np.eye(3)[:, k, None] + np.zeros(used.size)) for k in (1, 2)]).T.copy()
+    # b1 and b2 as planes a x + b y + c over pixel coordinates, one row of 6 per triangle (both
+    # vanish at corner 0); b0 = 1 - b1 - b2.
+    dx1, dy1, dx2, dy2 = xs[1] - xs[0], ys[1] - ys[0], xs[2] - xs[0], ys[2] - ys[0]
+    inv = 1.0 / (dx1 * dy2 - dy1 * dx2)
+    planes = np.empty((used.size, 6))
+    planes[:, 0], planes[:, 1] = dy2 * inv, -dx2 * inv
+    planes[:, 3], planes[:, 4] = -dy1 * inv, dx1 * inv
+    planes[:, 2] = -(planes[:, 0] * xs[0] + planes[:, 1] * ys[0])
+    planes[:, 5] = -(planes[:, 3] * xs[0] + planes[:, 4] * ys[0])
     for a in range(0, pids.size, chunk):
         pid = pids[a : a + chunk]
         q = planes[local[tri_buf[pid]]]  # (k, 6)
