@@ -42,6 +42,7 @@ def _run(url: str, artefacts: Path, *extra: str) -> dict:
     done = subprocess.run(["node", str(SCRIPT), url, str(artefacts), *extra], cwd=ROOT, capture_output=True,
                           text=True, timeout=240, env={**os.environ, "CHROMIUM": CHROMIUM})
     assert done.returncode == 0, done.stderr[-3000:]
+    (artefacts / "browser_report.json").write_text(done.stdout)  # what the browser saw, for a failing CI run
     report = json.loads(done.stdout)
     assert "exception" not in report, report["exception"]
     return report

@@ -229,7 +229,7 @@ export async function start(config) {
     camera.updateProjectionMatrix();
     requestRender();
   }
-  new ResizeObserver(resize).observe(stage);
+  new ResizeObserver(() => requestAnimationFrame(resize)).observe(stage);  // not inside the observer: no "loop" error
   controls.addEventListener('change', requestRender);
 
   const gltf = await new GLTFLoader().loadAsync(config.glb);
