@@ -8,7 +8,7 @@
 2. The shared clip (../shared/data/video): frames tracked per second at 640x480 and the fraction of
    frames with a tracked face (target >= 10 frames/s), plus the weight solve's time.
 
-    python benchmarks/performance.py [--json PATH] [--frames 60] [--seeds 1] [--no-video]
+    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video]
 """
 
 from __future__ import annotations
@@ -39,15 +39,18 @@ def synthetic_case(template, rl, seed: int, frames: int) -> dict:
     t0 = time.perf_counter()
     tracks = track_landmarks(video)
     t1 = time.perf_counter()
-    perf = capture_performance(tracks, template, rig_lm=rl, sparsity=0.05)
-    t2 = time.perf_counter()
-    est, tru = perf.weights, truth[perf.indices]
-    moving = np.flatnonzero(tru.std(axis=0) > 0.05)
-    corr = {template.names[j]: float(np.corrcoef(est[:, j], tru[:, j])[0, 1]) if est[:, j].std() > 0 else 0.0
-            for j in moving}
-    return {"seed": seed, "frames": frames, "tracked": int(tracks.tracked.sum()), "mae": float(np.abs(est - tru).mean()),
-            "mae_moving": float(np.abs(est - tru)[:, moving].mean()), "correlation": corr,
-            "track_fps": frames / (t1 - t0), "solve_s": t2 - t1}
+    out = {"seed": seed, "frames": frames, "tracked": int(tracks.tracked.sum()), "track_fps": frames / (t1 - t0)}
+    for method in ("aligned", "projected"):
+        t1 = time.perf_counter()
+        perf = capture_performance(tracks, template, rig_lm=rl, method=method)
+        t2 = time.perf_counter()
+        est, tru = perf.weights, truth[perf.indices]
+        moving = np.flatnonzero(tru.std(axis=0) > 0.05)
+        corr = {template.names[j]: float(np.corrcoef(est[:, j], tru[:, j])[0, 1]) if est[:, j].std() > 0 else 0.0
+                for j in moving}
+        out[method] = {"mae": float(np.abs(est - tru).mean()), "mae_moving": float(np.abs(est - tru)[:, moving].mean()),
+                       "correlation": corr, "solve_s": t2 - t1}
+    return out
 
 
 def video_case(step: int) -> dict | None:
@@ -67,7 +70,7 @@ def video_case(step: int) -> dict | None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--json", type=Path)
-    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--frames", type=int, default=90)
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--step", type=int, default=1, help="frame step on the shared clip")
     parser.add_argument("--no-video", action="store_true")
@@ -79,11 +82,14 @@ def main() -> None:
     cases = [synthetic_case(template, rl, s, args.frames) for s in range(args.seeds)]
     print(f"synthetic performance on the default template ({args.frames} frames, 640x480; rig basis {basis_s:.1f} s)")
     for c in cases:
-        print(f"seed {c['seed']}: MAE {c['mae']:.3f} (moving channels {c['mae_moving']:.3f}; target <= 0.1), "
-              f"tracked {c['tracked']}/{c['frames']}, tracking {c['track_fps']:.1f} frames/s, solve {c['solve_s']:.2f} s")
-        print(f"  {'channel':<18} {'corr':>6}  (target >= 0.9)")
-        for name, r in c["correlation"].items():
-            print(f"  {name:<18} {r:>6.2f}")
+        print(f"seed {c['seed']}: tracked {c['tracked']}/{c['frames']} frames, tracking {c['track_fps']:.1f} frames/s")
+        a, p = c["aligned"], c["projected"]
+        print(f"  {'':<18} {'aligned':>9} {'projected':>9}")
+        print(f"  {'MAE (<= 0.1)':<18} {a['mae']:>9.3f} {p['mae']:>9.3f}")
+        print(f"  {'MAE moving':<18} {a['mae_moving']:>9.3f} {p['mae_moving']:>9.3f}")
+        print(f"  {'solve s':<18} {a['solve_s']:>9.2f} {p['solve_s']:>9.2f}")
+        for name in a["correlation"]:
+            print(f"  corr {name:<13} {a['correlation'][name]:>9.2f} {p['correlation'][name]:>9.2f}  (>= 0.9)")
     video = None if args.no_video else video_case(args.step)
     if video:
         print(f"\nshared clip: {video['frames']} frames {video['size'][1]}x{video['size'][0]}, tracking "

@@ -100,3 +100,33 @@ def test_shared_video_performance(shared_video, tmp_path):
 
     report = validate_gltf(path)
     assert report["issues"]["numErrors"] == 0
+
+
+def test_synthetic_performance_recovers_known_weights():
+    """The default head animated with known weights, rendered, tracked and solved on the same rig."""
+    from lifelike.rig.templates import default_template
+    from lifelike.video.performance import capture_performance
+    from lifelike.video.synthetic import performance_weights, render_performance
+    from lifelike.video.tracking import track_landmarks
+
+    full = default_template("arkit")
+    names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")
+    keep = [full.names.index(n) for n in names]
+    rig = replace(full, names=names, deltas=full.deltas[keep])
+    truth = performance_weights(names, 40, np.random.default_rng(3))
+    yaw = Rotation.from_euler("y", 6 * np.sin(np.linspace(0, 4, 40))[:, None], degrees=True).as_matrix()
+    tracks = track_landmarks(render_performance(rig, truth, yaw))
+    assert tracks.tracked.all()
+    perf = capture_performance(tracks, rig)
+    est = perf.weights
+    assert np.abs(est - truth).mean() < 0.1
+    assert truth[:, 1].std() > 0.1  # this seed's performance smiles (and blinks)
+    for j in (1, 2, 3):  # smiles and the left blink follow the truth
+        assert np.corrcoef(est[:, j], truth[:, j])[0, 1] > 0.9
+    # Head rotation relative to the neutral frame follows the rendered yaw (export-space yaw).
+    from lifelike.video.livelink import head_angles
+
+    got = np.degrees(head_angles(perf.head_rotations)[:, 0])
+    want = 6 * np.sin(np.linspace(0, 4, 40))
+    want = want - want[np.flatnonzero(perf.indices == perf.neutral_index)[0]]
+    assert np.corrcoef(got, want)[0, 1] > 0.9

@@ -2,11 +2,16 @@
 
 Data flow: :func:`read_video` -> :func:`track_landmarks` -> :func:`select_neutral` ->
 :func:`rest_shape_from_video` (dense flow, rigid factorisation, Delaunay mesh); and
-:func:`capture_performance` -> :func:`write_live_link_csv` / preview.
+:func:`capture_performance` -> :func:`write_live_link_csv`, :func:`write_animation_glb`,
+:func:`performance_sheet`.
 """
 
+from lifelike.video.animation import write_animation_glb
 from lifelike.video.factorization import Factorization, factorize, measurement_matrix
+from lifelike.video.livelink import LIVE_LINK_HEADER, write_live_link_csv
 from lifelike.video.neutral import NeutralSelection, select_neutral
+from lifelike.video.performance import Performance, RigLandmarks, capture_performance, rig_landmarks
+from lifelike.video.preview import SHARED_CLIP_CREDIT, performance_sheet
 from lifelike.video.reader import VideoFrames, read_video
 from lifelike.video.sfm import VideoReconstruction, reconstruct_rest_shape, rest_shape_from_video
 from lifelike.video.tracking import Tracks, track_landmarks
@@ -24,4 +29,13 @@ __all__ = [
     "VideoReconstruction",
     "reconstruct_rest_shape",
     "rest_shape_from_video",
+    "Performance",
+    "RigLandmarks",
+    "rig_landmarks",
+    "capture_performance",
+    "write_live_link_csv",
+    "LIVE_LINK_HEADER",
+    "write_animation_glb",
+    "performance_sheet",
+    "SHARED_CLIP_CREDIT",
 ]

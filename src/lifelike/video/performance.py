@@ -189,7 +189,8 @@ def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int
 
 def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float = 0.02, ridge: float = 1e-3,
                   coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
-                  sparsity: float = 0.0, init: np.ndarray | None = None) -> np.ndarray:
+                  sparsity: float = 0.0, init: np.ndarray | None = None, solver: str = "fista",
+                  iterations: int = 3000) -> np.ndarray:
     """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
 
     Parameters
@@ -200,9 +201,11 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     targets : (f, m, c) float
         Observed displacement per frame.
     smoothness, ridge : float
-        ``lambda`` and ``mu`` of the module docstring, relative to the mean ``trace(A^T A) / K``.
+        ``lambda`` relative to the mean ``trace(A^T A) / K``; ``mu`` per channel relative to that
+        channel's ``(A^T A)_kk``.
     sparsity : float
-        ``beta`` of an extra ``beta sum_k w_k`` term (same scale): few channels explain a frame.
+        ``beta`` of an extra ``sum_k beta (A^T A)_kk w_k`` term: few channels explain a frame, and
+        each is shrunk by about ``beta / 2`` in weight.
     coordinate_weights : (c,) float, optional
         Weight of each coordinate's residual (MediaPipe's z is the least reliable).
     sweeps : int
@@ -210,6 +213,11 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
         bounded least squares (:func:`scipy.optimize.lsq_linear`, BVLS) with its neighbours fixed.
     init : (f, K) float, optional
         Starting weights (default: each frame solved alone).
+    solver : {"fista", "bvls"}
+        ``"fista"``: accelerated projected gradient on all frames at once (vectorised);
+        ``"bvls"``: block Gauss-Seidel of exact per-frame BVLS solves (slow, the reference).
+    iterations : int
+        FISTA iterations at most.
 
     Returns
     -------
@@ -224,17 +232,33 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     d = (targets * cw).reshape(f, -1)
     g = np.einsum("fik,fil->fkl", a, a)
     scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
-    chol = np.linalg.cholesky(g + (ridge + 1e-12) * scale * np.eye(k))  # G + mu = L L^T
+    # Ridge and L1 per channel in proportion to the channel's own strength diag(G): a weak shape
+    # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
+    diag = np.einsum("fkk->fk", g) + 1e-12 * scale
+    h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
+    chol = np.linalg.cholesky(h)
     atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
-    rhs = atd - 0.5 * sparsity * scale  # + beta sum(w): an L1 prior, linear since w >= 0
+    rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
+    lam = smoothness * scale if f > 1 else 0.0
+    if solver == "bvls":
+        w = _block_gauss_seidel(chol, rhs, lam, sweeps, init)
+    elif solver == "fista":
+        w = _fista(h, rhs, lam, init, iterations)
+    else:
+        raise ValueError(f"unknown solver {solver!r}; use 'fista' or 'bvls'")
+    return np.clip(w, 0.0, 1.0)
+
+
+def _block_gauss_seidel(chol, rhs, lam, sweeps, init):
+    """Exact per-frame BVLS (:func:`scipy.optimize.lsq_linear`) with the neighbours fixed, swept."""
+    f, k = rhs.shape
+    per_frame = chol.shape[0] > 1
     c = np.stack([np.linalg.solve(chol[t if per_frame else 0], rhs[t]) for t in range(f)])
     lts = np.transpose(chol, (0, 2, 1))  # |A w - d|^2 + mu|w|^2 + beta sum w = |L^T w - c|^2 + const
-    lam = smoothness * scale if f > 1 else 0.0
-    root = np.sqrt(lam)
-    eye = np.eye(k)
+    root, eye = np.sqrt(lam), np.eye(k)
     w = np.zeros((f, k)) if init is None else np.clip(np.asarray(init, np.float64), 0, 1).copy()
     if init is None:
-        for t in range(f):  # frames alone first (the smoothness term is small)
+        for t in range(f):
             w[t] = lsq_linear(lts[t if per_frame else 0], c[t], bounds=(0.0, 1.0), method="bvls").x
     for sweep in range(sweeps if lam > 0 else 0):
         order = range(f) if sweep % 2 == 0 else range(f - 1, -1, -1)
@@ -248,7 +272,48 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
             w[t] = new
         if change < 1e-4:
             break
-    return np.clip(w, 0.0, 1.0)
+    return w
+
+
+def _fista(h, rhs, lam, init, iterations):
+    """Accelerated projected gradient on all frames at once (vectorised; monotone restarts).
+
+    Minimises ``sum_t 1/2 w_t^T H_t w_t - rhs_t . w_t + lam/2 sum_t |w_t - w_{t-1}|^2`` over
+    ``[0, 1]``; ``h`` is ``(1 or f, K, K)``.
+    """
+    f, k = rhs.shape
+    step = 1.0 / (float(np.linalg.eigvalsh(h).max()) + 4.0 * lam)
+
+    def grad(w):
+        g = np.einsum("fkl,fl->fk", np.broadcast_to(h, (f, k, k)), w) - rhs
+        if lam > 0 and f > 1:
+            lap = 2 * w
+            lap[0] -= w[0]
+            lap[-1] -= w[-1]
+            lap[1:] -= w[:-1]
+            lap[:-1] -= w[1:]
+            g = g + lam * lap
+        return g
+
+    def energy(w):
+        e = 0.5 * np.einsum("fk,fkl,fl->", w, np.broadcast_to(h, (f, k, k)), w) - (rhs * w).sum()
+        return e + 0.5 * lam * float((np.diff(w, axis=0) ** 2).sum())
+
+    w = np.zeros((f, k)) if init is None else np.clip(np.asarray(init, np.float64), 0, 1)
+    y, t, e_prev = w.copy(), 1.0, energy(w)
+    for _ in range(iterations):
+        w_new = np.clip(y - step * grad(y), 0.0, 1.0)
+        e_new = energy(w_new)
+        if e_new > e_prev:  # restart the momentum (keeps the descent monotone)
+            y, t = w.copy(), 1.0
+            continue
+        t_new = 0.5 * (1 + np.sqrt(1 + 4 * t * t))
+        y = w_new + ((t - 1) / t_new) * (w_new - w)
+        if np.abs(w_new - w).max() < 1e-6:
+            w = w_new
+            break
+        w, t, e_prev = w_new, t_new, e_new
+    return w
 
 
 def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, *, iterations: int = 4,
@@ -292,9 +357,9 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
 
 
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
-                        smoothness: float = 0.02, ridge: float = 1e-3, sparsity: float = 0.0,
+                        smoothness: float = 0.2, ridge: float = 1e-3, sparsity: float = 0.05,
                         segment: int | None = None,
-                        neutral_frames: int = 5) -> Performance:
+                        neutral_frames: int = 5, method: str = "aligned") -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -313,6 +378,10 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
         The performer's neutral is the robust mean of this many most neutral frames.
+    method : {"projected", "aligned"}
+        ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
+        ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
+        the weights on the 3D displacement (x, y, z weighted 1, 1, 0.5).
 
     Raises
     ------
@@ -326,7 +395,10 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         raise VideoError("performance capture needs the 478 MediaPipe landmarks per frame")
     lost_all = ~tracks.tracked
     tracks = tracks.restricted(tracks.segment_mask(segment))
-    sel = select_neutral(tracks)
+    rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
+    # Neutral = closest to the rig's rest landmarks (the thesis's S_S(0)); the performer's own
+    # median shape would be a mid-expression shape in a lively clip.
+    sel = select_neutral(tracks, rl.rest, refine=0)
     ok = np.flatnonzero(tracks.tracked)
     pts = tracks.points[ok]
     order = np.argsort(np.where(sel.neutral[ok], sel.errors[ok], np.inf))[:max(1, neutral_frames)]
@@ -334,16 +406,24 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     # Robust neutral: the best few neutral frames, aligned to the best one, averaged.
     aligned_best, _ = align_to_neutral(pts[order], ref)
     neutral = np.median(aligned_best, axis=0)
-    rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
     # The performer's neutral in the rig's space (one similarity: the chapter-4 landmark alignment),
     # then pose + weights from the 2D landmarks of every frame.
     r, s, t = similarity_procrustes(neutral, rl.rest[None])
     model = s[0] * neutral @ r[0].T + t[0]
-    weights, rot, rms = fit_projected(pts[:, :, :2], model, rl.deltas, smoothness=smoothness, ridge=ridge,
-                                      sparsity=sparsity)
-    rotations = rot @ np.transpose(rot[order[0]])  # head rotation relative to the neutral frame
     size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
-    residual = rms / size
+    options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity)
+    if method == "projected":
+        weights, rot, rms = fit_projected(pts[:, :, :2], model, rl.deltas, **options)
+        rotations = rot @ np.transpose(rot[order[0]])  # head rotation relative to the neutral frame
+        residual = rms / size
+    elif method == "aligned":
+        aligned, rotations = align_to_neutral(pts, neutral)
+        d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
+        weights = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), **options)
+        fit = np.einsum("fk,kmi->fmi", weights, rl.deltas)
+        residual = np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
+    else:
+        raise ValueError(f"unknown method {method!r}; use 'projected' or 'aligned'")
     segment_lost = ~tracks.tracked & ~lost_all
     logger.info("performance: %d frames solved (%d lost, %d of other faces), neutral = file frame %d, "
                 "median residual %.2f%% of the face", ok.size, int(lost_all.sum()), int(segment_lost.sum()),

@@ -15,7 +15,8 @@ from scipy.spatial.transform import Rotation
 
 from lifelike.synthetic import IctModel, sample_identity
 
-__all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT", "performance_weights", "render_performance"]
+__all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT", "performance_weights", "render_performance",
+           "PERFORMANCE_TRACKS"]
 
 #: ICT (y up, face toward +z) -> image-space orientation (y down, z away from the camera).
 IMAGE_FROM_ICT = np.diag([1.0, -1.0, -1.0])
@@ -138,26 +139,41 @@ def synthetic_sequence(model: IctModel, rng: np.random.Generator, *, frames: int
                              weights=all_weights)
 
 
+#: Channels of each facial region's track in :func:`performance_weights` (pairs move together).
+PERFORMANCE_TRACKS = (
+    (("jawOpen",), ("mouthSmileLeft", "mouthSmileRight"), ("mouthPucker",), ("mouthFunnel",)),
+    (("browInnerUp",), ("browDownLeft", "browDownRight")),
+    (("eyeBlinkLeft", "eyeBlinkRight"),),
+)
+
+
 def performance_weights(names, frames: int, rng: np.random.Generator, *, fps: float = 30.0,
-                        channels=("jawOpen", "mouthSmileLeft", "mouthSmileRight", "browInnerUp", "eyeBlinkLeft",
-                                  "eyeBlinkRight", "mouthPucker", "browDownLeft", "browDownRight", "mouthFunnel"),
-                        peak: tuple[float, float] = (0.5, 0.9)) -> np.ndarray:
-    """Known ARKit weights over time ``(frames, K)``: smooth bumps (raised cosines of 0.3-0.8 s) on a
-    few channels, at random times, peaks uniform in ``peak``; smiles come as left+right pairs."""
+                        tracks=PERFORMANCE_TRACKS, peak: tuple[float, float] = (0.5, 0.9)) -> np.ndarray:
+    """Known ARKit weights over time ``(frames, K)``, like a performance: per facial region (mouth,
+    brows, eyes) a sequence of expression events, each a raised-cosine bump of 0.3-0.8 s with a
+    peak uniform in ``peak``; events of one region follow each other with rests of 0.2-0.7 s (a
+    mouth does not pucker and funnel at once, brows do not rise and frown at once), regions overlap
+    freely; the first 0.4-0.6 s are neutral (a capture starts from the neutral face)."""
     k = len(names)
     w = np.zeros((frames, k))
     t = np.arange(frames) / fps
     index = {n: i for i, n in enumerate(names)}
-    used = [c for c in channels if c in index]
-    for c in used:
-        for _ in range(max(1, int(frames / fps / 2.0))):
-            centre, width = rng.uniform(0, t[-1]), rng.uniform(0.3, 0.8)
+    for groups in tracks:
+        groups = [[index[c] for c in g if c in index] for g in groups]
+        groups = [g for g in groups if g]
+        if not groups:
+            continue
+        start = rng.uniform(0.4, 0.6)  # the performer starts neutral, as in a capture session
+        order = list(rng.permutation(len(groups)))
+        while start < t[-1]:
+            group = groups[order.pop() if order else rng.integers(len(groups))]
+            width = rng.uniform(0.3, 0.8)
+            centre = start + width
             bump = np.where(np.abs(t - centre) < width, 0.5 * (1 + np.cos(np.pi * (t - centre) / width)), 0.0)
-            w[:, index[c]] = np.maximum(w[:, index[c]], rng.uniform(*peak) * bump)
-    for a, b in (("mouthSmileLeft", "mouthSmileRight"), ("eyeBlinkLeft", "eyeBlinkRight"),
-                 ("browDownLeft", "browDownRight")):
-        if a in index and b in index:
-            w[:, index[b]] = w[:, index[a]]
+            amplitude = rng.uniform(*peak)
+            for j in group:
+                w[:, j] = np.maximum(w[:, j], amplitude * bump)
+            start = centre + width + rng.uniform(0.2, 0.7)
     return w
 
 
