@@ -267,7 +267,9 @@ def _displacement_metres(scale_px_per_count: float, transform) -> float:
 def _write_report(folder: Path, result: dict, files: dict[str, str]) -> None:
     from lifelike.viewer.report import write_report
 
-    pictures = {caption: folder / files[role] for role, caption in _CAPTIONS.items() if role in files}
+    # The decoded photo, not the input file: the report must not depend on the input's format.
+    pictures = {"input": folder / files["texture"]}
+    pictures.update({caption: folder / files[role] for role, caption in _CAPTIONS.items() if role in files})
     write_report(folder, result, pictures)
 
 
