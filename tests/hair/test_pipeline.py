@@ -67,9 +67,14 @@ def test_strands_sit_on_the_beard_and_brows(face071, grown):
 
 
 def test_same_seed_same_strands(face071, grown):
+    from lifelike.hair.pipeline import detect_hairs
+
     photo, lm, masks, surface, mesh = face071
+    # Also: a detection reused (as the pipeline does after the detail stage) changes nothing.
+    earlier = detect_hairs(photo.pixels, lm, masks)
     again = grow_hair(photo, lm, masks, surface, mesh, rng=np.random.default_rng(0),
-                      options=HairOptions(n_jobs=2))
+                      options=HairOptions(n_jobs=2), detection=earlier)
+    assert "orientation" not in again.seconds
     np.testing.assert_array_equal(again.strands.points, grown.strands.points)
     np.testing.assert_array_equal(again.strands.region, grown.strands.region)
 

@@ -223,7 +223,7 @@ class Detection:
 
 
 def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, options: HairOptions = HairOptions(),
-                 wrinkle_mask: np.ndarray | None = None, lap=None) -> Detection:
+                 wrinkle_mask: np.ndarray | None = None, lap=None, reuse: Detection | None = None) -> Detection:
     """Zones, orientation maps (Eqs. 3.1-3.4), wrinkle-blob removal (5.3), traces (3.5) and roots (3.6).
 
     Parameters
@@ -234,6 +234,9 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
     wrinkle_mask : (h, w) bool, optional
     lap : callable, optional
         Called with a step name after each step (timing).
+    reuse : Detection, optional
+        An earlier detection of the same photo and options: its zones and ``M, O, H`` are kept
+        (the Gabor bank is the stage's costliest step), only wrinkle removal and tracing rerun.
 
     Returns
     -------
@@ -242,14 +245,17 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
     lap = lap or (lambda name: None)
     shape = pixels.shape[:2]
     face = landmarks.face_size
-    zones = hair_zones(landmarks, masks, pixels=pixels, detect_glasses=options.detect_glasses)
-    lap("zones")
-    skin = masks.face & ~zones.region & ~zones.glasses
-    maps = orientation_maps(pixels, zones.region, face_px=face, threshold=options.threshold,
-                            reference=skin, threshold_factor=options.threshold_factor,
-                            wavelengths=options.wavelengths, orientations=options.orientations,
-                            reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
-    lap("orientation")
+    if reuse is not None:
+        zones, maps = reuse.zones, reuse.maps
+    else:
+        zones = hair_zones(landmarks, masks, pixels=pixels, detect_glasses=options.detect_glasses)
+        lap("zones")
+        skin = masks.face & ~zones.region & ~zones.glasses
+        maps = orientation_maps(pixels, zones.region, face_px=face, threshold=options.threshold,
+                                reference=skin, threshold_factor=options.threshold_factor,
+                                wavelengths=options.wavelengths, orientations=options.orientations,
+                                reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
+        lap("orientation")
     hair = maps.hair
     if wrinkle_mask is not None:
         hb, wb = hair.shape
@@ -282,7 +288,7 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
 
 def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: PixelSurface, mesh: Mesh | None = None,
               *, wrinkle_mask: np.ndarray | None = None, options: HairOptions = HairOptions(),
-              rng: np.random.Generator) -> HairResult:
+              rng: np.random.Generator, detection: Detection | None = None) -> HairResult:
     """Detect, trace and grow 3D facial-hair strands from one photo (chapter 3, Algorithm 2).
 
     Parameters
@@ -299,6 +305,9 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     options : HairOptions
     rng : numpy.random.Generator
         k-means seeds, density roots and Eq. (3.16)'s variations.
+    detection : Detection, optional
+        :func:`detect_hairs` of this photo with the same options, computed earlier (e.g. for the
+        detail stage's ``hair_mask``): its Gabor maps are reused (same result, one bank less).
 
     Returns
     -------
@@ -315,7 +324,8 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
 
     shape = (photo.height, photo.width)
     face = landmarks.face_size
-    det = detect_hairs(photo.pixels, landmarks, masks, options=options, wrinkle_mask=wrinkle_mask, lap=lap)
+    det = detect_hairs(photo.pixels, landmarks, masks, options=options, wrinkle_mask=wrinkle_mask, lap=lap,
+                       reuse=detection)
     zones, maps, hair, paths, region = det.zones, det.maps, det.hair, list(det.traces), det.region
     labels = zones.label
     paths, lash_ok = _eyelid_roots(landmarks, paths, region, options.lash_min_angle_deg)
