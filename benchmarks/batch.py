@@ -1,7 +1,9 @@
 """Batch benchmark (issue 8): photos per minute on 1 and 2 local workers, Dask and Ray clusters.
 
 The photo set is the shared CC0 portraits and their mirror images at several sizes (default 24
-photos: 4 portraits x 2 mirrors x 3 sizes of 360/440/520 px), written to a temporary folder.
+photos: 4 portraits x 2 mirrors x 3 sizes of 240/300/360 px, meshed at ``--stride 2`` so that a
+photo takes seconds, not a minute: the rig's cost follows the vertex count), written to a
+temporary folder. ``--sizes 500,750,1000 --stride 0`` runs full-size photos at the default stride.
 Each configuration runs the whole set through :func:`lifelike.batch.run_batch` into a fresh
 OUTDIR; ``--repeats`` > 1 reports medians.
 
@@ -17,7 +19,8 @@ Per configuration:
 Targets: 2 local workers >= 1.7x one; Dask and Ray within 15 % of local at the same worker count;
 overhead < 0.5 s/photo. The machine's cores may be shared: the table prints the load average.
 
-Run: ``python benchmarks/batch.py [--photos 24] [--workers 2] [--backends local,dask,ray] [--json PATH]``.
+Run: ``python benchmarks/batch.py [--photos 24] [--workers 2] [--backends local,dask,ray] [--sizes 240,300,360]
+[--stride 2] [--repeats 1] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -37,8 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import PHOTOS, median, print_table, write_json  # noqa: E402
 
 from lifelike.batch import run_batch  # noqa: E402
+from lifelike.pipeline import ReconstructOptions  # noqa: E402
 
-SIZES = (360, 440, 520)
+SIZES = (240, 300, 360)
 MODULES = {"dask": "distributed", "ray": "ray"}
 
 
@@ -60,9 +64,9 @@ def make_photos(folder: Path, count: int, sizes=SIZES) -> list[Path]:
     return paths
 
 
-def run_once(photos: list[Path], backend: str, workers: int, scratch: Path) -> dict:
+def run_once(photos: list[Path], backend: str, workers: int, scratch: Path, options: ReconstructOptions) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"{backend}{workers}-", dir=scratch)) / "out"
-    report = run_batch(photos, out, workers=workers, backend=backend)
+    report = run_batch(photos, out, options, workers=workers, backend=backend)
     busy = report.wall_seconds - report.startup_seconds
     jobs = sum(s.seconds for s in report.summaries)
     return {
@@ -84,6 +88,8 @@ def main(argv=None) -> int:
     parser.add_argument("--photos", type=int, default=24, help="photos in the set (default 24)")
     parser.add_argument("--workers", type=int, default=2, help="parallel workers of the multi-worker runs (default 2)")
     parser.add_argument("--backends", default="local,dask,ray", help="comma-separated, of local,dask,ray")
+    parser.add_argument("--sizes", default=",".join(map(str, SIZES)), help="photo sizes in px, comma-separated")
+    parser.add_argument("--stride", type=int, default=2, help="mesh stride of every photo (0 = the pipeline's default)")
     parser.add_argument("--repeats", type=int, default=1, help="runs per configuration; medians are reported")
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)
@@ -95,14 +101,15 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="lifelike-bench-batch-") as scratch:
         folder = Path(scratch) / "photos"
         folder.mkdir()
-        photos = make_photos(folder, args.photos)
+        photos = make_photos(folder, args.photos, [int(v) for v in args.sizes.split(",")])
+        options = ReconstructOptions(stride=args.stride or None)
         load_before = os.getloadavg()
         runs = []
         for backend, workers in configs:
             if backend in MODULES and importlib.util.find_spec(MODULES[backend]) is None:
                 print(f"skipping {backend}: pip install 'lifelike[{backend}]'", file=sys.stderr)
                 continue
-            samples = [run_once(photos, backend, workers, Path(scratch)) for _ in range(args.repeats)]
+            samples = [run_once(photos, backend, workers, Path(scratch), options) for _ in range(args.repeats)]
             run = {key: median([s[key] for s in samples]) for key in samples[0]}
             run.update(backend=backend, workers=workers, load_avg_1min=round(os.getloadavg()[0], 2))
             runs.append(run)
@@ -124,14 +131,16 @@ def main(argv=None) -> int:
             targets[f"{run['backend']}_overhead<0.5s"] = bool(run["overhead_s_per_photo"] < 0.5)
 
     print_table(
-        f"batch of {args.photos} photos ({os.cpu_count()} CPUs, load average before {load_before[0]:.1f})",
+        f"batch of {args.photos} photos of {args.sizes} px, stride {args.stride or 'default'} ({os.cpu_count()} CPUs, "
+        f"load average before {load_before[0]:.1f})",
         ["backend", "workers", "photos/min", "incl. start", "speed-up", "vs local", "start s", "overhead s/photo", "ok", "failed", "load"],
         [[r["backend"], r["workers"], r["photos_per_min"], r["photos_per_min_incl_start"], r["speedup"],
           r.get("vs_local_same_workers", float("nan")), r["startup_s"], r["overhead_s_per_photo"], r["ok"], r["failed"],
           r["load_avg_1min"]] for r in runs],
     )
     print_table("targets", ["target", "met"], [[k, v] for k, v in targets.items()])
-    write_json(args.json, {"benchmark": "batch", "photos": args.photos, "cpus": os.cpu_count(),
+    write_json(args.json, {"benchmark": "batch", "photos": args.photos, "sizes": args.sizes, "stride": args.stride,
+                           "cpus": os.cpu_count(),
                            "load_avg_before": load_before, "runs": runs, "targets": targets})
     return 0
 

@@ -58,7 +58,7 @@ MANIFEST = "manifest.jsonl"
 MANIFEST_SCHEMA = "lifelike.batch/1"
 #: Exit code of a batch that finished but where at least one photo failed (see the manifest).
 EXIT_SOME_FAILED = 13
-_STAGING = re.compile(r"^\..+\.(tmp|old)-[^/]+$")  # write_outputs' staging / swap folders
+_STAGING = re.compile(r"^\..+\.(tmp|old|run)-[^/]+$")  # write_outputs' staging / swap folders, job markers
 _NAME_HASH = 10  # hex digits of sha1(resolved path) in a folder name: 40 bits
 
 
@@ -353,6 +353,11 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
     out = Path(output)
     common = dict(input=str(source), name=out.name, worker=f"{socket.gethostname()}:{os.getpid()}")
     digest = None
+    marker = out.parent / f".{out.name}.run-{socket.gethostname()}-{os.getpid()}"
+    try:
+        marker.touch()  # left behind only if this worker dies: the driver then knows the suspect
+    except OSError:
+        marker = None
     try:
         with _one_thread():
             try:
@@ -368,19 +373,14 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
         message = str(error) if isinstance(error, LifelikeError) else f"internal error: {type(error).__name__}: {error}"
         return PhotoSummary(sha256=digest, status="failed", error=message, error_type=type(error).__name__,
                             exit_code=code, seconds=round(time.perf_counter() - start, 4), **common)
+    finally:
+        if marker is not None:
+            marker.unlink(missing_ok=True)
     outputs = {role: f"{out.name}/{rel}" for role, rel in result["files"].items()}
     outputs["result"] = f"{out.name}/result.json"
     return PhotoSummary(sha256=digest, status="ok", error=None, error_type=None, exit_code=0,
                         seconds=round(time.perf_counter() - start, 4), outputs=outputs,
                         warnings=list(result.get("warnings", [])), **common)
-
-
-def _warm_up() -> int:
-    """Import the pipeline in a fresh worker, so the start-up is not billed to its first photo."""
-    import lifelike.outputs  # noqa: F401
-    import lifelike.pipeline  # noqa: F401
-
-    return os.getpid()
 
 
 # ---------------------------------------------------------------- manifest and folders
@@ -453,11 +453,15 @@ def outputs_complete(outdir: str | os.PathLike, name: str) -> bool:
 
 
 def remove_stale_staging(outdir: str | os.PathLike) -> int:
-    """Remove the hidden ``.<name>.tmp-*`` / ``.<name>.old-*`` folders a killed run left; return how many."""
+    """Remove the hidden staging folders (``.<name>.tmp-*``, ``.<name>.old-*``) and job markers
+    (``.<name>.run-*``) a killed run left; return how many."""
     removed = 0
     for entry in Path(outdir).iterdir():
-        if entry.is_dir() and _STAGING.match(entry.name):
-            shutil.rmtree(entry, ignore_errors=True)
+        if _STAGING.match(entry.name):
+            if entry.is_dir():
+                shutil.rmtree(entry, ignore_errors=True)
+            else:
+                entry.unlink(missing_ok=True)
             removed += 1
     if removed:
         logger.info("removed %d unfinished staging folder(s) in %s", removed, outdir)
@@ -583,6 +587,73 @@ def _already_done(job: BatchJob, record: dict | None, outdir: Path) -> bool:
         return False
 
 
+class _Recorder:
+    """The driver's side of each finished photo: the manifest line, then the progress callback."""
+
+    def __init__(self, manifest: Path, total: int, skipped: int, ready: float, progress):
+        self.manifest, self.total, self.skipped, self.ready, self.progress = manifest, total, skipped, ready, progress
+        self.summaries: list[PhotoSummary] = []
+
+    def __call__(self, summary: PhotoSummary) -> None:
+        append_manifest(self.manifest, summary.record())
+        self.summaries.append(summary)
+        if self.progress is not None:
+            failed = sum(s.status != "ok" for s in self.summaries)
+            self.progress(BatchProgress(self.total, len(self.summaries), failed, self.skipped,
+                                        time.perf_counter() - self.ready, summary))
+
+
+_MAX_UNEXPLAINED = 3  # crashes in a row that no photo could be blamed for, before the batch stops
+
+
+def _run_jobs(todo: list[BatchJob], outdir: Path, options: ReconstructOptions, n: int, record: _Recorder) -> None:
+    """Run ``todo`` on the active joblib back-end, recording each photo as it finishes.
+
+    When a worker dies (the OOM killer, a crash in native code), joblib abandons the whole round.
+    The photos whose job markers are left are the suspects: each is rerun alone in a fresh
+    worker, and one that kills its worker again is recorded as failed; the rest go on.
+    """
+    from joblib import Parallel, delayed
+
+    driver = Driver.current()
+    pending = {job.name: job for job in todo}
+    unexplained = 0
+    while pending:
+        tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options, driver) for job in list(pending.values()))
+        try:
+            for summary in Parallel(return_as="generator_unordered", batch_size=1)(tasks):
+                record(summary)
+                pending.pop(summary.name, None)
+            return
+        except LifelikeError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - a worker died or the cluster failed
+            reason = f"{type(exc).__name__}: {' '.join(str(exc).split())[:200]}"
+            suspects = sorted({m.name[1:].rsplit(".run-", 1)[0] for m in outdir.glob(".*.run-*")} & set(pending))
+            remove_stale_staging(outdir)
+            if n < 2 or unexplained >= _MAX_UNEXPLAINED:
+                raise LifelikeError(f"the batch stopped: {reason}; the {len(record.summaries)} photo(s) finished are "
+                                    "recorded, rerun with --resume to do the rest") from exc
+            logger.warning("a worker died (%s); rerunning %d photo(s) one by one, then the rest", reason, len(suspects))
+            blamed = 0
+            for name in suspects:
+                job = pending.pop(name)
+                try:
+                    # two jobs allowed, one given: joblib runs it in a worker, never in the driver
+                    summary = Parallel(n_jobs=2)([delayed(process_photo)(str(job.source), str(outdir / name), options, driver)])[0]
+                except LifelikeError:
+                    raise
+                except Exception:  # noqa: BLE001 - it killed its worker again
+                    remove_stale_staging(outdir)
+                    blamed += 1
+                    summary = PhotoSummary(input=str(job.source), name=name, sha256=None, status="failed",
+                                           error=f"{job.source}: the worker died while reconstructing this photo, twice "
+                                                 "(out of memory, or a crash); try a smaller --max-pixels",
+                                           error_type="WorkerDied", exit_code=1, seconds=0.0)
+                record(summary)
+            unexplained = 0 if blamed else unexplained + 1
+
+
 def run_batch(
     inputs: Sequence[str | os.PathLike],
     outdir: str | os.PathLike,
@@ -632,8 +703,6 @@ def run_batch(
     KeyboardInterrupt
         Ctrl-C: finished photos stay recorded, unfinished staging folders are removed.
     """
-    from joblib import Parallel, delayed
-
     outdir = Path(outdir).resolve()
     if workers is not None and workers < 1:
         raise UsageError(f"--workers must be 1 or more, got {workers}")
@@ -653,31 +722,16 @@ def run_batch(
         logger.info("%d photo(s): %d to do, %d already done", len(jobs), len(todo), skipped)
         start = time.perf_counter()
         summaries: list[PhotoSummary] = []
-        failed = 0
         if progress is not None:
             progress(BatchProgress(len(jobs), 0, 0, skipped, 0.0))
         n = 0
         try:
             if todo:
                 with _backend(backend, workers, address) as n:
-                    Parallel(batch_size=1)(delayed(_warm_up)() for _ in range(n))
                     ready = time.perf_counter()
-                    driver = Driver.current()
-                    tasks = (delayed(process_photo)(str(job.source), str(outdir / job.name), options, driver) for job in todo)
-                    try:
-                        for summary in Parallel(return_as="generator_unordered", batch_size=1)(tasks):
-                            append_manifest(manifest, summary.record())
-                            summaries.append(summary)
-                            failed += summary.status != "ok"
-                            if progress is not None:
-                                progress(BatchProgress(len(jobs), len(summaries), failed, skipped,
-                                                       time.perf_counter() - ready, summary))
-                    except LifelikeError:
-                        raise
-                    except Exception as exc:  # a worker process died (OOM killer, segfault) or the cluster failed
-                        reason = " ".join(str(exc).split())[:240]
-                        raise LifelikeError(f"the batch stopped: {type(exc).__name__}: {reason}; the {len(summaries)} photo(s) "
-                                            "finished are recorded, rerun with --resume to do the rest") from exc
+                    on_summary = _Recorder(manifest, len(jobs), skipped, ready, progress)
+                    _run_jobs(todo, outdir, options, n, on_summary)
+                    summaries = on_summary.summaries
             else:
                 ready = start
         finally:

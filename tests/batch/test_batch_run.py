@@ -1,7 +1,7 @@
 """Batches through the real pipeline: bad photos, kill -9 then --resume, Dask/Ray == local.
 
-Photos are the shared CC0 portraits downscaled to 360 px in a temporary folder, so the whole file
-runs in about a minute on two busy cores.
+Photos are the shared CC0 portraits downscaled to 240 px in a temporary folder and meshed at
+stride 2 (the rig's cost follows the vertex count), to keep the file near a minute on two cores.
 """
 
 from __future__ import annotations
@@ -22,8 +22,10 @@ from PIL import Image
 from shared_data import PHOTOS, shared
 
 from lifelike.batch import EXIT_SOME_FAILED, MANIFEST, read_manifest, run_batch
+from lifelike.pipeline import ReconstructOptions
 
-SIZE = 360
+SIZE = 240
+OPTIONS = ReconstructOptions(stride=2)
 GOOD = ("071", "016")
 
 
@@ -48,10 +50,34 @@ def photos(tmp_path_factory) -> Path:
     return folder
 
 
+class _KillAWorker:
+    """Progress callback that SIGKILLs the loky worker running a good photo (as the OOM killer would)."""
+
+    def __init__(self, out: Path):
+        self.out = out
+        self.killed: list[str] = []
+
+    def __call__(self, state) -> None:
+        import psutil
+
+        deadline = time.monotonic() + 20
+        while not self.killed and state.done >= 1 and time.monotonic() < deadline:
+            for marker in self.out.glob(".*.run-*"):
+                name, pid = marker.name[1:].rsplit(".run-", 1)[0], int(marker.name.rsplit("-", 1)[1])
+                if name.startswith(GOOD) and pid != os.getpid():
+                    psutil.Process(pid).kill()
+                    self.killed.append(name)
+                    return
+            time.sleep(0.05)
+
+
 @pytest.fixture(scope="module")
 def local_batch(photos, tmp_path_factory):
+    """2 good and 3 bad photos on 2 local workers; one worker is killed mid-photo on the way."""
     out = tmp_path_factory.mktemp("local") / "out"
-    return out, run_batch([photos], out, workers=2)
+    killer = _KillAWorker(out)
+    report = run_batch([photos], out, OPTIONS, workers=2, progress=killer)
+    return out, report, killer.killed
 
 
 def _staging(out: Path) -> list[str]:
@@ -59,7 +85,7 @@ def _staging(out: Path) -> list[str]:
 
 
 def test_bad_photos_are_recorded_and_the_good_ones_finish(local_batch, photos):
-    out, report = local_batch
+    out, report, _ = local_batch
     assert report.total == 5 and report.ok == 2 and report.failed == 3
     assert report.exit_code == EXIT_SOME_FAILED
     records = read_manifest(out / MANIFEST)
@@ -77,12 +103,19 @@ def test_bad_photos_are_recorded_and_the_good_ones_finish(local_batch, photos):
         for rel in record["outputs"].values():
             assert (out / rel).is_file() and (out / rel).stat().st_size > 0
         result = json.loads((out / record["outputs"]["result"]).read_text())
-        assert result["input"]["width"] == SIZE and result["mesh"]["vertices"] > 1000
+        assert result["input"]["width"] == SIZE and result["mesh"]["stride_px"] == 2 and result["mesh"]["vertices"] > 1000
     for record in records.values():
         if record["status"] != "ok":
             assert record["outputs"] == {} and not (out / record["name"]).exists()
     assert _staging(out) == []
     assert len((out / MANIFEST).read_text().splitlines()) == 5  # one line per photo
+
+
+def test_a_worker_killed_mid_photo_is_rerun_and_the_batch_goes_on(local_batch):
+    out, report, killed = local_batch
+    assert len(killed) == 1, "no worker was running a good photo after the first one finished"
+    assert killed[0] in {s.name for s in report.summaries if s.status == "ok"}
+    assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no markers, no staging
 
 
 def _comparable(folder: Path) -> tuple[dict, bytes]:
@@ -108,13 +141,13 @@ def test_cluster_backends_give_the_same_bytes_as_local(backend, local_batch, pho
     module = {"dask": "distributed", "ray": "ray"}[backend]
     if importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} is not installed (pip install 'lifelike[{backend}]')")
-    out_local, _ = local_batch
+    out_local, _, _ = local_batch
     names = _good_names(out_local)
     inputs = [photos / f"{name}.jpg" for name in GOOD]
     if backend == "ray":
         inputs = inputs[:1]  # a Ray cluster is slow to start: one photo shows the same bytes
         names = [n for n in names if n.startswith(GOOD[0])]
-    report = run_batch(inputs, tmp_path / "out", workers=2, backend=backend)
+    report = run_batch(inputs, tmp_path / "out", OPTIONS, workers=2, backend=backend)
     assert report.ok == len(inputs) and report.failed == 0 and report.backend == backend
     assert sorted(s.name for s in report.summaries) == names
     _assert_same_outputs(out_local, tmp_path / "out", names)
@@ -130,7 +163,7 @@ def test_kill_9_mid_run_then_resume_does_every_photo_exactly_once(photos, tmp_pa
         _small(photos / f"{name}.jpg", folder / f"{name}-flipped.jpg", flip=True)
     out = tmp_path / "out"
     manifest = out / MANIFEST
-    command = [sys.executable, "-m", "lifelike.cli", "batch", str(folder), "-o", str(out), "--workers", "2", "--json"]
+    command = [sys.executable, "-m", "lifelike.cli", "batch", str(folder), "-o", str(out), "--workers", "2", "--stride", "2", "--json"]
     driver = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 120
@@ -150,7 +183,7 @@ def test_kill_9_mid_run_then_resume_does_every_photo_exactly_once(photos, tmp_pa
     psutil.wait_procs(workers, timeout=10)
     assert not any(w.is_running() and w.status() != psutil.STATUS_ZOMBIE for w in workers), "orphaned workers"
 
-    report = run_batch([folder], out, workers=2, resume=True)
+    report = run_batch([folder], out, OPTIONS, workers=2, resume=True)
     assert report.skipped == len(before) and report.ok == 4 - len(before) and report.failed == 0
     lines = [json.loads(line) for line in manifest.read_text().splitlines()]
     names = [line["name"] for line in lines]
@@ -158,9 +191,9 @@ def test_kill_9_mid_run_then_resume_does_every_photo_exactly_once(photos, tmp_pa
     assert all(line["status"] == "ok" for line in lines)
     assert _staging(out) == []
     assert sorted(p.name for p in out.iterdir()) == sorted(names + [MANIFEST])
-    again = run_batch([folder], out, workers=2, resume=True)
+    again = run_batch([folder], out, OPTIONS, workers=2, resume=True)
     assert again.skipped == 4 and again.summaries == ()
     # a changed photo is redone on resume, the others are not
     _small(photos / "016.jpg", folder / "071-flipped.jpg")
-    third = run_batch([folder], out, workers=1, resume=True)
+    third = run_batch([folder], out, OPTIONS, workers=1, resume=True)
     assert [Path(s.input).name for s in third.summaries] == ["071-flipped.jpg"]
