@@ -41,9 +41,14 @@ demo: venv js
 test: $(VENV)/.test-extras js
 	$(PY) -m pytest -q
 
-bench: venv js
+# Every benchmark prints its table and writes JSON into benchmarks/results/.
+BENCHMARKS := coarse render export wrinkles_synthetic wrinkles_real hair_synthetic hair_detection hair_real \
+              expressions video_sfm performance batch pipeline head_wrap
+bench: $(VENV)/.test-extras js
 	mkdir -p benchmarks/results
-	$(PY) benchmarks/coarse.py --json benchmarks/results/coarse.json
+	for b in $(BENCHMARKS); do \
+	  if [ -f benchmarks/$$b.py ]; then $(PY) benchmarks/$$b.py --json benchmarks/results/$$b.json || exit 1; fi; \
+	done
 
 clean:
 	rm -rf $(VENV) node_modules demo-out .pytest_cache

@@ -69,8 +69,10 @@ def test_every_case(corpus, tmp_path):
                 problems.append(f"exit {done.returncode}: {done.stderr.strip()[-300:]}")
             elif not (out / "result.json").is_file() or not (out / "character.glb").is_file():
                 problems.append("incomplete result")
-            elif case.get("warning") and case["warning"] not in done.stderr:
-                problems.append(f"no warning {case['warning']!r} in {done.stderr!r}")
+            elif case.get("warning"):
+                warnings = json.loads((out / "result.json").read_text())["warnings"]
+                if not any(case["warning"] in w for w in warnings):
+                    problems.append(f"no warning {case['warning']!r} in result.json: {warnings}")
         else:
             lines = done.stderr.strip().splitlines()
             if done.returncode != case["expect"]:

@@ -232,7 +232,8 @@ def _write_files(character, folder: Path) -> dict[str, str]:
     if detail is not None:  # the viewer's coarse-vs-detailed toggle
         extra_meshes = {"coarse": grid_mesh(character.coarse_surface, stride=character.stride)}
     write_glb(folder / "character.glb", mesh, transform=transform,
-              base_color=GltfTexture(image=photo_u8, name="photo"),
+              # JPEG for the photo: 10x smaller and ~50x faster to encode than PNG; it was a JPEG anyway.
+              base_color=GltfTexture(image=photo_u8, name="photo", mime_type="image/jpeg"),
               normal_map=None if normal_map is None else GltfTexture(image=normal_map, name="normal"),
               morph_targets=morph_targets, strands=strands, strand_morph_targets=strand_targets,
               extra_meshes=extra_meshes, extras={"lifelike": __version__})
@@ -240,7 +241,8 @@ def _write_files(character, folder: Path) -> dict[str, str]:
     write_usd(folder / "character.usda", mesh, transform=transform, texture_path=folder / "maps/photo.png",
               normal_map_path=None if normal_map is None else folder / "maps/normal.png",
               displacement_map_path=None if displacement is None else folder / "maps/displacement.png",
-              displacement_scale=_displacement_metres(displacement_scale, transform),
+              # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
+              displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
               displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
               blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets)
     files["usd"] = "character.usda"

@@ -227,11 +227,13 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
             surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
-        hair_mask = None
+        hair_mask = detection = None
         if options.hair or options.wrinkles:
             with timer.stage("hair_maps"):
-                # H before both stages (5.3): the detail stage must not read beard as wrinkles.
-                hair_mask = _hair_mask(photo, landmarks, masks, options)
+                # H before both stages (5.3): the detail stage must not read beard as wrinkles;
+                # the hair stage reuses this detection (the Gabor bank is its costliest step).
+                detection = _hair_detection(photo, landmarks, masks, options)
+                hair_mask = detection.hair_mask((photo.height, photo.width))
         coarse_surface, detail = surface, None
         if options.wrinkles:
             with timer.stage("detail"):
@@ -243,7 +245,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         hair = None
         if options.hair:
             with timer.stage("hair"):
-                hair = _hair(photo, landmarks, masks, surface, mesh, detail, options)
+                hair = _hair(photo, landmarks, masks, surface, mesh, detail, detection, options)
         rig, strand_deltas = None, None
         if options.expressions is not None:
             with timer.stage("rig"):
@@ -262,12 +264,11 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     )
 
 
-def _hair_mask(photo, landmarks, masks, options) -> np.ndarray:
-    """The hair map H at full resolution (Eq. (3.4)), for the detail stage."""
+def _hair_detection(photo, landmarks, masks, options):
+    """Orientation maps M, O and the hair map H (Eqs. (3.1)-(3.4)) with the traces."""
     from lifelike.hair.pipeline import HairOptions, detect_hairs
 
-    detection = detect_hairs(photo.pixels, landmarks, masks, options=options.hair_options or HairOptions())
-    return detection.maps.full_resolution(detection.maps.hair, (photo.height, photo.width)).astype(bool)
+    return detect_hairs(photo.pixels, landmarks, masks, options=options.hair_options or HairOptions())
 
 
 def _detail(photo, surface, lighting, masks, hair_mask, options):
@@ -277,12 +278,13 @@ def _detail(photo, surface, lighting, masks, hair_mask, options):
                           method=options.detail_method, options=options.detail_options or DetailOptions())
 
 
-def _hair(photo, landmarks, masks, surface, mesh, detail, options):
+def _hair(photo, landmarks, masks, surface, mesh, detail, detection, options):
     from lifelike.hair import HairOptions, grow_hair
 
     return grow_hair(photo, landmarks, masks, surface, mesh,
                      wrinkle_mask=None if detail is None else detail.wrinkle_mask,
-                     options=options.hair_options or HairOptions(), rng=np.random.default_rng(options.seed))
+                     options=options.hair_options or HairOptions(), rng=np.random.default_rng(options.seed),
+                     detection=detection)
 
 
 def _rig(mesh, landmarks, options):
