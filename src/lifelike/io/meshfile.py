@@ -353,7 +353,10 @@ def _read_ply(path: Path) -> tuple[Mesh, dict[str, np.ndarray]]:
     end = data.find(b"end_header")
     if not data.startswith(b"ply") or end < 0:
         raise MeshInputError(f"{path}: not a PLY file (no 'ply' magic or 'end_header'); give a valid PLY")
-    body_start = data.index(b"\n", end) + 1
+    newline = data.find(b"\n", end)
+    if newline < 0:
+        raise MeshInputError(f"{path}: the PLY header never ends (no line break after 'end_header'); the file is truncated")
+    body_start = newline + 1
     header = data[:end].decode("ascii", "replace").splitlines()
     fmt, elements = None, []
     try:
