@@ -155,7 +155,7 @@ def _line_bank(sigma: float, n_orient: int = 8, elongation: float = 3.0):
         yield (odd / np.linalg.norm(odd)).astype(np.float32), (even / np.linalg.norm(even)).astype(np.float32)
 
 
-def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)):
     """Oriented quadrature energy ``odd^2 + even^2``, the maximum over 8 orientations and 2 scales.
 
     A furrow under a directional light leaves an odd (dark/bright) pattern across it, under a
@@ -168,12 +168,18 @@ def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)) -
     angle : (h, w) float64
         Direction *along* the line of the strongest answer, radians in [0, pi).
     centre : (h, w) float64
-        The strongest odd answer alone: its maximum across a line is the furrow's centre under a
-        directional light (the quadrature energy peaks on the flanks when the scales differ).
+        The strongest odd answer alone, squared: its maximum across a line is the furrow's centre
+        under a directional light (the quadrature energy peaks on the flanks when the scales differ).
+    odd : (h, w) float64
+        That odd answer with its sign, and ``odd_angle`` its orientation (the sign tells a valley
+        from a ridge once the light's direction is known).
+    odd_angle : (h, w) float64
     """
     r = np.asarray(residual, np.float32)
     best = np.zeros(r.shape, np.float32)
     centre = np.zeros(r.shape, np.float32)
+    odd_signed = np.zeros(r.shape, np.float32)
+    odd_angle = np.zeros(r.shape, np.float64)
     angle = np.zeros(r.shape, np.float64)
     n_orient = 8
     for s in scales_mm:
@@ -181,11 +187,14 @@ def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)) -
             o = cv2.filter2D(r, -1, odd, borderType=cv2.BORDER_REFLECT)
             e = cv2.filter2D(r, -1, even, borderType=cv2.BORDER_REFLECT)
             en = o * o + e * e
-            np.maximum(centre, o * o, out=centre)
+            stronger = o * o > centre
+            centre[stronger] = (o * o)[stronger]
+            odd_signed[stronger] = o[stronger]
+            odd_angle[stronger] = k * np.pi / n_orient
             better = en > best
             best[better] = en[better]
             angle[better] = k * np.pi / n_orient
-    return best.astype(np.float64), angle, centre.astype(np.float64)
+    return best.astype(np.float64), angle, centre.astype(np.float64), odd_signed.astype(np.float64), odd_angle
 
 
 def line_ridges(energy: np.ndarray, angle: np.ndarray, region: np.ndarray, *, high: float, low: float,

@@ -18,10 +18,12 @@ import numpy as np
 
 from lifelike.detail._shading import gradients_from_normals
 from lifelike.detail.recover import DetailResult
-from lifelike.render.sh import shading
+from lifelike.face.coarse import grid_mesh
+from lifelike.render.raster import render_normals, vertex_normals
+from lifelike.render.sh import directional_light, shading
 from lifelike.types import PixelSurface
 
-__all__ = ["displacement_map", "normal_map", "wrinkle_picture", "side_by_side"]
+__all__ = ["displacement_map", "normal_map", "wrinkle_picture", "side_by_side", "render_views"]
 
 
 def displacement_map(result: DetailResult, surface: PixelSurface) -> tuple[np.ndarray, float]:
@@ -107,3 +109,32 @@ def side_by_side(result: DetailResult, surface: PixelSurface, coefficients: np.n
     sl = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1)) if rows.size else (slice(None), slice(None))
     pair = np.concatenate([out[0][sl], out[1][sl]], axis=1)
     return (np.clip(pair, 0, 1) * 255).astype(np.uint8)
+
+
+def render_views(depth: np.ndarray, surface: PixelSurface, *, yaws=(0.0, 60.0), stride: int = 1,
+                 size: int = 700) -> list[np.ndarray]:
+    """Grey renders of a depth surface's *geometry* (normals from its triangles) turned by ``yaws``.
+
+    ``depth`` is the coarse or the detailed depth; the grid mesh is rotated about the vertical axis
+    through the face's centre and lit from the front-left, so relief shows only if it is in the
+    vertices. Returns one ``(size', size', 3)`` uint8 image per yaw (degrees).
+    """
+    mesh = grid_mesh(PixelSurface(depth=depth, normals=surface.normals, mask=surface.mask), stride=stride)
+    v = mesh.vertices
+    centre = np.nanmean(v, axis=0)
+    light = directional_light((-0.4, -0.35, -0.85), colour=0.8, ambient=0.2)
+    out = []
+    for yaw in yaws:
+        a = np.deg2rad(yaw)
+        rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        w = (v - centre) @ rot.T
+        span = np.ptp(w[:, :2], axis=0).max()
+        screen = w * (0.9 * size / span)
+        screen[:, :2] += size / 2
+        frags, normals = render_normals(screen, mesh.triangles, size, size,
+                                        normals=vertex_normals(screen, mesh.triangles))
+        img = np.zeros((size, size, 3))
+        m = frags.mask
+        img[m] = shading(normals[m], light)
+        out.append((np.clip(img, 0, 1) * 255).astype(np.uint8))
+    return out

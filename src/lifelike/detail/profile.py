@@ -25,7 +25,7 @@ __all__ = ["fit_profiles"]
 
 def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray, coefficients: np.ndarray,
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
-                 iterations: int = 4, max_depth: float | None = None):
+                 iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0):
     """Depth and width of every wrinkle's valley profile.
 
     Parameters
@@ -42,6 +42,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         Candidate profile widths ``s`` (pixels).
     reach : float
         The profile extends to ``reach * max(widths)`` from the centre line.
+    aspect : float
+        Largest depth / width of a profile (skin folds, not cuts: steeper fits are clamped).
 
     Returns
     -------
@@ -66,11 +68,22 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         basis = np.exp(-0.5 * (dist / s) ** 2)
         support = np.where(dist <= reach * s, owner, -1)
         d, gain = wrinkle_depths(pixels, albedo, p0, q0, coefficients, support, basis, region,
-                                 iterations=iterations, max_depth=max_depth, rim=1.5, min_depth=0.0)
+                                 iterations=iterations, rim=1.5, min_depth=0.0,
+                                 max_depth=aspect * s if max_depth is None else min(max_depth, aspect * s))
         better = gain > best_gain
         best_gain[better], best_depth[better], best_width[better] = gain[better], d[better], s
     ok = best_gain > 0
-    sel = owner >= 0
-    k = owner[sel]
-    dz[sel] = np.where(ok[k], best_depth[k] * np.exp(-0.5 * (dist[sel] / np.maximum(best_width[k], 1e-6)) ** 2), 0.0)
+    # compose the kept profiles by their maximum, each from its own distance map, so two
+    # neighbouring wrinkles never leave a seam (a jump of the relief where their supports meet)
+    h, w = region.shape
+    for k in np.flatnonzero(ok & (best_depth > 0)):
+        rows, cols = np.nonzero(ridges == k)
+        m = int(np.ceil(reach * best_width[k])) + 1
+        r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, h)
+        c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, w)
+        d_k = ndi.distance_transform_edt(ridges[r0:r1, c0:c1] != k)
+        prof = best_depth[k] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
+        prof[d_k > reach * best_width[k]] = 0.0
+        np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
+    dz[~region] = 0.0
     return dz, owner, best_depth, best_width, best_gain

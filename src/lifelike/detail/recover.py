@@ -60,6 +60,9 @@ class DetailOptions:
     line_threshold : float
         Residual detector: centre lines whose line energy exceeds this many times its median over
         the face (hysteresis down to half of it).
+    min_line_contrast : float
+        Residual detector: the threshold never falls below the energy of a line of this relative
+        shading contrast (a clean, evenly lit face has no wrinkles, however low its median).
     min_length_mm : float
         Residual detector: shortest centre line kept.
     widths_mm : tuple of float
@@ -76,7 +79,8 @@ class DetailOptions:
     min_area_mm2: float = 4.0
     albedo_sigma_mm: float = 6.0
     band_albedo_sigma_mm: float = 2.5
-    line_threshold: float = 10.0
+    line_threshold: float = 5.0
+    min_line_contrast: float = 0.01
     min_length_mm: float = 4.0
     widths_mm: tuple = (0.6, 1.0, 1.6, 2.5)
     max_depth_mm: float = 3.0
@@ -281,9 +285,11 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
     else:
         residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
         spots = detect.spot_mask(residual, mask, mm)
-        energy, angle, centre = detect.line_energy(np.where(spots, 0.0, residual), mm)
+        energy, angle, centre, _, _ = detect.line_energy(np.where(spots, 0.0, residual), mm)
         inner = ndi.binary_erosion(allowed, iterations=max(int(2 * mm), 1))
         level = float(np.median(energy[inner])) if inner.any() else 0.0
+        # floor: a line of residual contrast `min_line_contrast` across the smallest filter's area
+        level = max(level, options.min_line_contrast**2 * 20.0 * (0.7 * mm) ** 2 / options.line_threshold)
         ridges = detect.line_ridges(energy, angle, inner, high=options.line_threshold * level,
                                     low=0.5 * options.line_threshold * level, centre=centre)
         found, n_small, n_dropped = detect.clusters(ridges, min_area=max(3, int(round(options.min_length_mm * mm))))
