@@ -50,3 +50,8 @@ def furrow_scene():
 @pytest.fixture(scope="session")
 def flat_scene():
     return sphere_scene(furrows=False, textured=False)
+
+
+@pytest.fixture(scope="session")
+def make_sphere_scene():
+    return sphere_scene

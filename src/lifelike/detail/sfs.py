@@ -127,6 +127,7 @@ def solve_relief(
     initial: np.ndarray | None = None,
     albedo_cell: float | None = None,
     lam_albedo: float = 1.0,
+    prior: np.ndarray | None = None,
 ) -> np.ndarray:
     """Minimise the regularised photometric energy over a per-pixel displacement.
 
@@ -143,12 +144,14 @@ def solve_relief(
     weights : (h, w) float, optional
         Per-pixel confidence of the data term (1 by default).
     lam_bend, lam_zero : float
-        Weights of ``||L dz||^2`` and ``||dz||^2``, relative to a data term in image units
+        Weights of ``||L dz||^2`` and ``||dz - prior||^2``, relative to a data term in image units
         scaled by the mean squared albedo (so they do not depend on how bright the skin is).
     iterations : int
         Gauss-Newton steps.
     initial : (h, w) float, optional
         Starting displacement (e.g. a coarser level, upsampled).
+    prior : (h, w) float, optional
+        What ``lam_zero`` pulls toward (default 0), e.g. fitted furrow profiles.
     albedo_cell : float, optional
         If given, a smooth relative albedo correction ``rho (1 + a)`` is solved jointly, ``a``
         bilinear on a grid of this spacing (pixels) with a membrane penalty ``lam_albedo``: the
@@ -171,6 +174,7 @@ def solve_relief(
     w = np.ones(n) if weights is None else weights[sel].astype(float)
     scale = 1.0 / max(float(np.mean(rho * rho)), 1e-6)
     x = np.zeros(n) if initial is None else initial[sel].astype(float)
+    target = np.zeros(n) if prior is None else prior[sel].astype(float)
     reg = lam_bend * (lap.T @ lap) + lam_zero * sp.identity(n, format="csr")
     reg = reg.tocsr()
     dxt, dyt = dx.T.tocsr(), dy.T.tocsr()
@@ -192,7 +196,7 @@ def solve_relief(
         b_q = ww * np.sum(jq * r, axis=1)
         cross = dxt @ sp.diags(a_pq) @ dy
         a = dxt @ sp.diags(a_pp) @ dx + dyt @ sp.diags(a_qq) @ dy + cross + cross.T + reg
-        b = dxt @ b_p + dyt @ b_q - reg @ x
+        b = dxt @ b_p + dyt @ b_q - reg @ x + lam_zero * target
         if interp is not None:
             # joint system [dz, a]: d r / d a = rho s (per channel) through the interpolation
             ja = rho * s
