@@ -11,6 +11,7 @@ const executablePath = process.env.CHROMIUM || '/usr/bin/chromium';
 const args = ['--no-sandbox', '--disable-gpu', '--use-angle=swiftshader', '--enable-unsafe-swiftshader',
   '--disable-background-networking', '--disable-component-update', '--disable-sync', '--no-first-run',
   '--disable-quic', '--disable-default-apps', '--disable-extensions'];
+const started = Date.now();
 const userDataDir = await mkdtemp(path.join(os.tmpdir(), 'lifelike-chromium-'));
 const report = { console: [], errors: [], failedRequests: [], shots: {} };
 const context = await chromium.launchPersistentContext(userDataDir, {
@@ -20,13 +21,12 @@ const context = await chromium.launchPersistentContext(userDataDir, {
 function watch(page) {
   page.on('console', (m) => { report.console.push({ type: m.type(), text: m.text() }); if (m.type() === 'error') report.errors.push(m.text()); });
   page.on('pageerror', (e) => report.errors.push(`pageerror: ${e.message}`));
-  page.on('requestfailed', (r) => report.failedRequests.push(`${r.url()} ${r.failure() && r.failure().errorText}`));
+  page.on('requestfailed', (r) => report.failedRequests.push(`${r.url()} ${r.failure() && r.failure().errorText} at ${Date.now() - started} ms`));
   page.on('response', (r) => { if (r.status() >= 400) report.failedRequests.push(`${r.url()} ${r.status()}`); });
 }
 
 // wait for two animation frames so the viewer's on-demand render has run
 const settle = (page) => page.evaluate(() => new Promise((r) => requestAnimationFrame(() => requestAnimationFrame(r))));
-const started = Date.now();
 async function shot(page, name) {
   report.steps = (report.steps || []).concat(`${name} ${Date.now() - started}`);
   await settle(page);

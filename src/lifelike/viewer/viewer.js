@@ -232,7 +232,11 @@ export async function start(config) {
   new ResizeObserver(() => requestAnimationFrame(resize)).observe(stage);  // not inside the observer: no "loop" error
   controls.addEventListener('change', requestRender);
 
-  const gltf = await new GLTFLoader().loadAsync(config.glb);
+  // fetch + parse rather than loader.loadAsync: three's progress stream re-wraps the body, and
+  // chromium then now and then logs the fully read GLB request as net::ERR_ABORTED
+  const response = await fetch(config.glb, { cache: 'no-store' });
+  if (!response.ok) throw new Error(`${config.glb}: HTTP ${response.status}`);
+  const gltf = await new GLTFLoader().parseAsync(await response.arrayBuffer(), config.glb.replace(/[^/]*$/, ''));
   scene.add(gltf.scene);
   gltf.scene.updateMatrixWorld(true);
   const parser = gltf.parser;
