@@ -32,7 +32,7 @@ from lifelike.video.reader import VideoFrames
 from lifelike.video.tracking import Tracks, track_landmarks
 
 __all__ = ["Performance", "RigLandmarks", "rig_landmarks", "capture_performance", "solve_weights",
-           "align_to_neutral"]
+           "align_to_neutral", "fit_projected", "mirror_pairs"]
 
 logger = logging.getLogger(__name__)
 
@@ -190,7 +190,7 @@ def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int
 def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float = 0.02, ridge: float = 1e-3,
                   coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
                   sparsity: float = 0.0, init: np.ndarray | None = None, solver: str = "fista",
-                  iterations: int = 3000) -> np.ndarray:
+                  iterations: int = 3000, pairs=(), symmetry: float = 0.0) -> np.ndarray:
     """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
 
     Parameters
@@ -218,6 +218,10 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
         ``"bvls"``: block Gauss-Seidel of exact per-frame BVLS solves (slow, the reference).
     iterations : int
         FISTA iterations at most.
+    pairs : sequence of (int, int)
+        Left/right channel pairs (:func:`mirror_pairs`).
+    symmetry : float
+        ``gamma`` of ``gamma (A^T A)_kk (w_left - w_right)^2`` per pair.
 
     Returns
     -------
@@ -236,6 +240,14 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
     diag = np.einsum("fkk->fk", g) + 1e-12 * scale
     h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
+    for left, right in (pairs if symmetry > 0 else ()):
+        # + gamma (w_L - w_R)^2: the detector moves both eyes (brows) together, so a lone left or
+        # right basis vector cannot tell a blink from a wink; a mild symmetry prior splits it.
+        gam = symmetry * 0.5 * (diag[:, left] + diag[:, right])
+        h[:, left, left] += gam
+        h[:, right, right] += gam
+        h[:, left, right] -= gam
+        h[:, right, left] -= gam
     chol = np.linalg.cholesky(h)
     atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
     rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
@@ -316,6 +328,17 @@ def _fista(h, rhs, lam, init, iterations):
     return w
 
 
+def mirror_pairs(names) -> list[tuple[int, int]]:
+    """Index pairs of left/right channels: ``...Left``/``...Right`` (ARKit) or ``..._L``/``..._R``."""
+    index = {n: i for i, n in enumerate(names)}
+    out = []
+    for n, i in index.items():
+        for a, b in (("Left", "Right"), ("_L", "_R")):
+            if n.endswith(a) and n[: -len(a)] + b in index:
+                out.append((i, index[n[: -len(a)] + b]))
+    return out
+
+
 def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, *, iterations: int = 4,
                   **solve_options):
     """Fit head pose and blendshape weights to 2D landmarks: ``x ~ s R[:2] (N + sum_k w_k B_k) + t``.
@@ -359,7 +382,8 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
                         smoothness: float = 0.2, ridge: float = 1e-3, sparsity: float = 0.05,
                         segment: int | None = None,
-                        neutral_frames: int = 5, method: str = "aligned") -> Performance:
+                        neutral_frames: int = 5, method: str = "aligned",
+                        reference: str = "performer", symmetry: float = 2.0) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -372,12 +396,16 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         Precomputed :func:`rig_landmarks` (reuse it for several videos).
     yup : bool, optional
         See :func:`rig_landmarks`.
-    smoothness, ridge, sparsity : float
-        See :func:`solve_weights`.
+    smoothness, ridge, sparsity, symmetry : float
+        See :func:`solve_weights` (symmetry acts on the rig's left/right pairs).
     segment : int, optional
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
         The performer's neutral is the robust mean of this many most neutral frames.
+    reference : {"performer", "rig"}
+        Expressions are displacements from the performer's own neutral (robust mean of the most
+        neutral frames), or from the rig's rest landmarks (absolute: works when the performer is
+        never neutral, at the price of the identity difference showing as a constant offset).
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -409,9 +437,14 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     # The performer's neutral in the rig's space (one similarity: the chapter-4 landmark alignment),
     # then pose + weights from the 2D landmarks of every frame.
     r, s, t = similarity_procrustes(neutral, rl.rest[None])
+    if reference == "rig":  # displacements from the rig's own rest, seen in the performer's space
+        neutral = (rl.rest - t[0]) @ r[0] / s[0]
+    elif reference != "performer":
+        raise ValueError(f"unknown reference {reference!r}; use 'performer' or 'rig'")
     model = s[0] * neutral @ r[0].T + t[0]
     size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
-    options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity)
+    options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity, pairs=mirror_pairs(rl.names),
+                   symmetry=symmetry)
     if method == "projected":
         weights, rot, rms = fit_projected(pts[:, :, :2], model, rl.deltas, **options)
         rotations = rot @ np.transpose(rot[order[0]])  # head rotation relative to the neutral frame
