@@ -231,7 +231,8 @@ def _write_files(character, folder: Path) -> dict[str, str]:
     extra_meshes = None
     if detail is not None:  # the viewer's coarse-vs-detailed toggle
         extra_meshes = {"coarse": grid_mesh(character.coarse_surface, stride=character.stride)}
-    write_glb(folder / "character.glb", mesh, transform=transform,
+    hair_color = _hair_colour(character)
+    write_glb(folder / "character.glb", mesh, transform=transform, hair_color=hair_color,
               # JPEG for the photo: 10x smaller and ~50x faster to encode than PNG; it was a JPEG anyway.
               base_color=GltfTexture(image=photo_u8, name="photo", mime_type="image/jpeg"),
               normal_map=None if normal_map is None else GltfTexture(image=normal_map, name="normal"),
@@ -244,7 +245,7 @@ def _write_files(character, folder: Path) -> dict[str, str]:
               # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
               displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
               displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
-              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets)
+              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets, hair_color=hair_color)
     files["usd"] = "character.usda"
     write_obj(folder / "character.obj", mesh, texture_path=folder / "maps/photo.png", transform=transform)
     files["obj"] = "character.obj"
@@ -259,6 +260,17 @@ def _write_files(character, folder: Path) -> dict[str, str]:
 #: The expressions the contact sheet shows (the thesis's Fig. 4.5 set, when the rig has them).
 _SHEET_EXPRESSIONS = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad",
                       "jawOpen", "mouthSmileLeft", "browInnerUp", "eyeBlinkLeft")
+
+
+def _hair_colour(character) -> tuple[float, float, float]:
+    """The median photo colour under the hair map H (a black beard renders black, a grey one grey)."""
+    default = (0.08, 0.06, 0.05)
+    if character.hair is None:
+        return default
+    mask = character.hair.hair_mask((character.photo.height, character.photo.width))
+    if mask.sum() < 20:
+        return default
+    return tuple(float(c) for c in np.median(character.photo.pixels[mask], axis=0))
 
 
 def _displacement_metres(scale_px_per_count: float, transform) -> float:
