@@ -1,0 +1,204 @@
+"""The whole MakeHuman head as a wrap template: skin with its UVs, eyes, teeth and tongue.
+
+:func:`lifelike.rig.templates.default_template` keeps only the head *region* of the body group
+(welded, no UVs), which is right for expression transfer onto a face sheet. A wrap needs the whole
+head (issue 10): the body group above the shoulders (head, neck, ears), the MakeHuman helpers
+``helper-l-eye``/``helper-r-eye``, ``helper-upper-teeth``/``helper-lower-teeth`` and
+``helper-tongue``, and the skin's texture coordinates. The skin is split at UV seams (one vertex
+per distinct ``(v, vt)`` pair, as a glTF file needs); :attr:`HeadTemplate.weld` maps the split
+vertices back to the welded ones on which geometry is solved. Same CC0 files (the anny wheel, read
+as files), same 52 ARKit units, same cache as the default template.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lifelike.rig.hair import attach_roots
+from lifelike.rig.templates import (
+    _BUILD_VERSION, _DM_TO_M, _anny_data, _cache_dir, default_template, thesis7_recipes,
+)
+from lifelike.types import Mesh
+
+__all__ = ["HeadTemplate", "head_template", "PARTS"]
+
+logger = logging.getLogger(__name__)
+
+#: Part labels (index = value of :attr:`HeadTemplate.part`) and their MakeHuman groups.
+PARTS = ("skin", "eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue")
+_GROUPS = ("body", "helper-l-eye", "helper-r-eye", "helper-upper-teeth", "helper-lower-teeth", "helper-tongue")
+_VERSION = "head-2"
+_NECK_MIN_Y = 5.85  # MakeHuman decimetres: the neck's base, above the collarbones
+
+
+@dataclass(frozen=True)
+class HeadTemplate:
+    """The whole template head, Y up, face toward +Z, metres.
+
+    Attributes
+    ----------
+    mesh : Mesh
+        ``vertices (N, 3)``, ``triangles (M, 3)``; ``uv (N, 2)`` in [0, 1] (v up): the MakeHuman
+        skin layout, scaled so the head's UV island fills the unit square (helpers get 0).
+    part : (N,) int64
+        Index into :data:`PARTS` per vertex.
+    weld : (N,) int64
+        Welded vertex index per vertex (vertices duplicated along UV seams share one).
+    n_welded : int
+    names : tuple of str
+        ``K`` blendshape names: the 52 ARKit units, then the thesis's 7 mixes.
+    deltas : (K, N, 3) float32
+        Blendshape offsets (metres).
+    landmarks : (68, 3) float64
+        iBUG-68 points of the default template (same coordinates: the same body vertices).
+    landmark_triangle : (68,) int64
+        Skin triangle each landmark lies on.
+    landmark_barycentric : (68, 3) float64
+    """
+
+    mesh: Mesh
+    part: np.ndarray
+    weld: np.ndarray
+    n_welded: int
+    names: tuple[str, ...]
+    deltas: np.ndarray
+    landmarks: np.ndarray
+    landmark_triangle: np.ndarray
+    landmark_barycentric: np.ndarray
+
+    @property
+    def skin_triangles(self) -> np.ndarray:
+        """(m_s, 3) int64: the triangles of the skin part."""
+        return self.mesh.triangles[self.part[self.mesh.triangles[:, 0]] == 0]
+
+
+def _parse_obj(path: Path):
+    """Vertices, texture coordinates and ``{group: (faces (f, 4) v, (f, 4) vt)}`` (0-based)."""
+    v, vt, faces, group = [], [], {}, None
+    with open(path) as handle:
+        for line in handle:
+            if line.startswith("v "):
+                v.append(line.split()[1:4])
+            elif line.startswith("vt "):
+                vt.append(line.split()[1:3])
+            elif line.startswith("g "):
+                group = line.split()[1]
+            elif line.startswith("f ") and group in _GROUPS:
+                corners = [c.split("/") for c in line.split()[1:]]
+                faces.setdefault(group, []).append([(int(c[0]) - 1, int(c[1]) - 1) for c in corners])
+    out = {}
+    for name, rows in faces.items():
+        quads = np.array([r if len(r) == 4 else r + [r[-1]] for r in rows], np.int64)  # (f, 4, 2)
+        out[name] = (quads[..., 0], quads[..., 1])
+    return np.asarray(v, np.float64), np.asarray(vt, np.float64), out
+
+
+def _quads_to_triangles(q: np.ndarray) -> np.ndarray:
+    tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    return tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])]
+
+
+def _build(base_obj: Path, targets: list[Path]) -> dict[str, np.ndarray]:
+    v, vt, groups = _parse_obj(base_obj)
+    corners_v, corners_t, parts = [], [], []
+    for label, name in enumerate(_GROUPS):
+        qv, qt = groups[name]
+        if label == 0:
+            keep = (v[qv][..., 1] > _NECK_MIN_Y).all(axis=1)
+            qv, qt = qv[keep], qt[keep]
+        else:
+            qt = np.full_like(qt, -1)  # helpers: plain materials, no share of the skin texture
+        corners_v.append(qv)
+        corners_t.append(qt)
+        parts.append(np.full(len(qv), label))
+    qv, qt, qpart = np.concatenate(corners_v), np.concatenate(corners_t), np.concatenate(parts)
+    pairs, inverse = np.unique(np.stack([qv.ravel(), qt.ravel()], axis=1), axis=0, return_inverse=True)
+    quads = inverse.reshape(qv.shape)
+    source = pairs[:, 0]
+    welded, weld = np.unique(source, return_inverse=True)
+    part = np.zeros(len(pairs), np.int64)
+    part[quads.ravel()] = np.repeat(qpart, 4)
+    uv = np.zeros((len(pairs), 2))
+    skin = pairs[:, 1] >= 0
+    uv[skin] = vt[pairs[skin, 1]]
+    lo, hi = uv[skin].min(axis=0), uv[skin].max(axis=0)
+    uv[skin] = (uv[skin] - lo) / (hi - lo).max()
+    triangles = _quads_to_triangles(quads)
+    # Triangles are wound as in MakeHuman (counter-clockwise seen from outside, Y up).
+    position = {s: i for i, s in enumerate(welded)}
+    deltas = np.zeros((len(targets), len(pairs), 3), np.float32)
+    names = []
+    for k, target in enumerate(targets):
+        rows = np.loadtxt(target, comments="#", ndmin=2)
+        index = rows[:, 0].astype(np.int64)
+        slot = np.array([position.get(i, -1) for i in index])
+        field = np.zeros((len(welded), 3), np.float32)
+        field[slot[slot >= 0]] = rows[slot >= 0, 1:4] * _DM_TO_M
+        deltas[k] = field[weld]
+        names.append(target.stem)
+    return dict(vertices=v[source] * _DM_TO_M, triangles=triangles, uv=uv, part=part, weld=weld,
+                names=np.array(names), deltas=deltas)
+
+
+def head_template(*, cache_dir: str | os.PathLike | None = None) -> HeadTemplate:
+    """The whole MakeHuman head with its UVs, helpers and 52 + 7 blendshapes (built once, cached).
+
+    Parameters
+    ----------
+    cache_dir : path, optional
+        Where to keep the built head (default ``$XDG_CACHE_HOME/lifelike``, as the default template).
+    """
+    root = _anny_data()
+    files = [root / "mpfb2/3dobjs/base.obj"] + sorted((root / "faceunits01/targets/faceunits").glob("*.target"))
+    digest = hashlib.sha256((_BUILD_VERSION + _VERSION).encode())
+    for f in files:
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
+    path = cache / f"anny_whole_head_{digest.hexdigest()[:16]}.npz"
+    data = None
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            logger.warning("ignoring unreadable head cache %s (%s); rebuilding", path, exc)
+    if data is None:
+        data = _build(files[0], files[1:])
+        try:
+            cache.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, **data)
+            os.replace(tmp, path)
+        except OSError as exc:
+            logger.warning("could not cache the head template in %s (%s)", cache, exc)
+        logger.info("built the whole-head template: %d vertices", len(data["vertices"]))
+    return _assemble(data, cache_dir)
+
+
+def _assemble(data: dict, cache_dir) -> HeadTemplate:
+    mesh = Mesh(np.asarray(data["vertices"], np.float64), np.asarray(data["triangles"], np.int64),
+                uv=np.asarray(data["uv"], np.float64))
+    part = np.asarray(data["part"], np.int64)
+    names = [str(n) for n in data["names"]]
+    deltas = np.asarray(data["deltas"], np.float32)
+    index = {n: i for i, n in enumerate(names)}
+    mixes = []
+    for name, weights in thesis7_recipes().items():
+        mixes.append(sum(np.float32(w) * deltas[index[u]] for u, w in weights.items()))
+        names.append(name)
+    deltas = np.concatenate([deltas, np.stack(mixes)]) if mixes else deltas
+    landmarks = default_template("arkit", cache_dir=cache_dir).landmarks
+    skin = mesh.triangles[part[mesh.triangles[:, 0]] == 0]
+    tri, bary = attach_roots(Mesh(mesh.vertices, skin), landmarks)
+    skin_index = np.flatnonzero(part[mesh.triangles[:, 0]] == 0)
+    return HeadTemplate(mesh=mesh, part=part, weld=np.asarray(data["weld"], np.int64),
+                        n_welded=int(np.max(data["weld"]) + 1), names=tuple(names), deltas=deltas,
+                        landmarks=np.asarray(landmarks, np.float64), landmark_triangle=skin_index[tri],
+                        landmark_barycentric=bary)

@@ -1,0 +1,311 @@
+"""Wrap the template head onto the reconstructed face (issue 10, after Algorithm 3's alignment).
+
+1. **Similarity**: Umeyama Procrustes of the template's 68 landmarks onto the photo's
+   (:func:`lifelike.rig.geometry.similarity_procrustes`, Algorithm 3 "mesh aligning").
+2. **Non-rigid registration** (a Laplacian non-rigid ICP on the welded skin): the displacement
+   field ``D`` of the aligned template minimises
+
+   ``lambda ||L D||^2 + w_l sum_l ||B_l D - r_l||^2 + sum_{i visible} w_i (D_iz - r_iz)^2 + eps ||D||^2``
+
+   where ``L`` is the uniform graph Laplacian (so ``||L D||^2`` is a bending energy of the
+   *displacement*, not of the shape: the template's own shape is kept where nothing pulls),
+   ``B_l`` the barycentric rows of the 68 landmarks (x, y for all, z for the inner 51), and the
+   data term pulls every template vertex that the camera sees inside the reconstructed face along
+   the view ray onto the detailed depth map (the surface is a height field in an orthographic
+   view, so the closest point along the ray is exact and cheap). ``eps`` keeps the far side at the
+   template's aligned shape; the bending energy extrapolates the face's change smoothly over the
+   back of the head, the ears and under the chin. ``lambda`` decreases over the ICP rounds
+   (stiff first, then detailed). Each round is three sparse Cholesky-like solves (``splu``).
+3. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
+   landmark (x, y) at the depth change of the surrounding eyelids; teeth and tongue move rigidly
+   with the mean displacement of the lips and mouth cavity around them.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import scipy.sparse as sp
+from scipy.ndimage import binary_erosion, map_coordinates
+from scipy.sparse.linalg import splu
+from scipy.spatial import cKDTree
+
+from lifelike.face.landmarks import IBUG68
+from lifelike.head.template import HeadTemplate
+from lifelike.io.units import eye_centres
+from lifelike.render.raster import rasterize, vertex_normals
+from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
+from lifelike.rig.smoothing import unfold
+from lifelike.types import Landmarks, Mesh, PixelSurface
+
+__all__ = ["WrapOptions", "WrapResult", "wrap_head", "welded"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class WrapOptions:
+    """Parameters of :func:`wrap_head` (defaults measured in ``benchmarks/head_wrap.py``).
+
+    Attributes
+    ----------
+    stiffness : tuple of float
+        ``lambda`` per ICP round, relative to the data weight (1 per vertex).
+    landmark_weight : float
+        ``w_l`` per landmark coordinate.
+    landmarks : tuple of int
+        The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
+        the eye corners and the outer lips. The eyelid and inner-lip points fold the thin
+        eyelids and lips when the template's eyes or mouth open differently from the photo's
+        (300 and 200 flipped triangles on ICT faces), so they do not pull.
+    spatial_radius : float
+        Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
+        (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids.
+    anchor : float
+        ``eps``, the pull of every vertex toward the aligned template.
+    erode : int
+        Pixels of the face mask's rim that do not pull (the depth there is least reliable).
+    min_facing : float
+        A vertex pulls only if its normal faces the camera by at least this cosine.
+    unfold_rounds : int
+        Rounds of :func:`lifelike.rig.smoothing.unfold` on the result (local Laplacian relaxation
+        of any fold the fit made).
+    feature_margin : float
+        Around the eyes, the lips and the nostrils (this fraction of the face size beyond their
+        landmark contours) nothing pulls: the reconstructed surface is smooth there while the
+        template has eyelids, lips and nostrils, and flattening them onto it folds them.
+        Landmarks place those features instead.
+    """
+
+    stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
+    landmark_weight: float = 20.0
+    anchor: float = 1e-3
+    erode: int = 3
+    min_facing: float = 0.3
+    unfold_rounds: int = 60
+    feature_margin: float = 0.03
+    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
+    spatial_radius: float = 0.02
+
+
+@dataclass(frozen=True)
+class WrapResult:
+    """The wrapped head in image space.
+
+    Attributes
+    ----------
+    mesh : Mesh
+        The template's topology and UVs, vertices in image space (pixels, y down, z away).
+    aligned : (N, 3) float64
+        The template after the similarity only (the rest the rig's correction starts from).
+    scale : float
+    rotation : (3, 3) float64
+    translation : (3,) float64
+        ``aligned = scale * rotation @ template + translation``.
+    landmarks : (68, 3) float64
+        The template's landmarks on the wrapped head.
+    pulled : (N,) bool
+        Vertices the data term pulled onto the detailed surface in the last round.
+    seconds : float
+    """
+
+    mesh: Mesh
+    aligned: np.ndarray
+    scale: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    landmarks: np.ndarray
+    pulled: np.ndarray
+    seconds: float
+
+
+def welded(template: HeadTemplate, vertices: np.ndarray) -> np.ndarray:
+    """(n_welded, 3): one position per welded vertex (seam duplicates coincide)."""
+    out = np.zeros((template.n_welded, 3))
+    out[template.weld] = vertices
+    return out
+
+
+def _landmark_rows(template: HeadTemplate) -> sp.csr_matrix:
+    """(68, n_welded) barycentric rows of the landmarks on the welded mesh."""
+    corners = template.weld[template.mesh.triangles[template.landmark_triangle]]
+    rows = np.repeat(np.arange(68), 3)
+    return sp.csr_matrix((template.landmark_barycentric.ravel(), (rows, corners.ravel())), shape=(68, template.n_welded))
+
+
+def _feature_mask(points68: np.ndarray, shape: tuple[int, int], margin: float) -> np.ndarray:
+    """(h, w) bool: the convex hulls of each eye, the lips and the nostrils, grown by ``margin`` px."""
+    out = np.zeros(shape, np.uint8)
+    for group in (range(36, 42), range(42, 48), range(48, 60), range(31, 36)):
+        hull = cv2.convexHull(np.round(points68[list(group), :2]).astype(np.int32))
+        cv2.fillConvexPoly(out, hull, 1)
+    r = max(int(round(margin)), 0)
+    if r:
+        out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    return out.astype(bool)
+
+
+def _spatial_smooth(rest: np.ndarray, disp: np.ndarray, active: np.ndarray, radius: float) -> np.ndarray:
+    """Gaussian average of ``disp`` over the *3D* neighbourhood (``radius`` = 2 sigma) of each vertex.
+
+    The bending energy is smooth along the mesh graph; where two layers are close in space but far
+    apart on the graph (an eyelid over its socket, the lips' inner rolls) a graph-smooth field can
+    still differ between them and fold one through the other. A spatial average cannot.
+    """
+    idx = np.flatnonzero(active)
+    tree = cKDTree(rest[idx])
+    pairs = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix")
+    weight = np.exp(-2.0 * (pairs.data / radius) ** 2)
+    kernel = sp.csr_matrix((weight, (pairs.row, pairs.col)), shape=(idx.size, idx.size)) + sp.identity(idx.size)
+    norm = np.asarray(kernel.sum(axis=1)).ravel()
+    out = disp.copy()
+    out[idx] = (kernel @ disp[idx]) / norm[:, None]
+    return out
+
+
+def _vertex_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(n,) one third of the area of the triangles around each vertex."""
+    area = 0.5 * np.linalg.norm(np.cross(vertices[triangles[:, 1]] - vertices[triangles[:, 0]],
+                                         vertices[triangles[:, 2]] - vertices[triangles[:, 0]]), axis=1)
+    return np.bincount(triangles.ravel(), np.repeat(area / 3, 3), minlength=len(vertices))
+
+
+def _sample(image: np.ndarray, xy: np.ndarray, order: int = 1) -> np.ndarray:
+    return map_coordinates(image, [xy[:, 1], xy[:, 0]], order=order, mode="nearest")
+
+
+def _visible(vertices: np.ndarray, triangles: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(n,) bool: vertices not hidden by the mesh itself from the orthographic camera."""
+    h, w = shape
+    frags = rasterize(vertices, triangles, w, h, cull_backfaces=True)
+    xy = np.rint(vertices[:, :2]).astype(np.int64)
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] < w) & (xy[:, 1] >= 0) & (xy[:, 1] < h)
+    front = np.full(len(vertices), np.inf)
+    front[inside] = frags.depth[xy[inside, 1], xy[inside, 0]]
+    span = np.ptp(vertices[:, 2])
+    return inside & (vertices[:, 2] <= front + 0.01 * span)
+
+
+def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmarks,
+              options: WrapOptions = WrapOptions()) -> WrapResult:
+    """Wrap the template head onto a detailed face surface (see the module docstring).
+
+    Parameters
+    ----------
+    template : HeadTemplate
+    surface : PixelSurface
+        The detailed face: ``depth (h, w)``, ``mask (h, w)`` in image space.
+    landmarks : Landmarks
+        478 MediaPipe points of the same face (iris centres included).
+    options : WrapOptions
+
+    Returns
+    -------
+    WrapResult
+    """
+    start = time.perf_counter()
+    target68 = landmarks.points[IBUG68]
+    s, rot, t = similarity_procrustes(template.landmarks, target68)
+    aligned = s * template.mesh.vertices @ rot.T + t
+    rest = welded(template, aligned)
+    tri_w = template.weld[template.mesh.triangles]
+    skin_w = np.zeros(template.n_welded, bool)
+    skin_w[template.weld[template.part == 0]] = True
+    skin_tris = tri_w[skin_w[tri_w[:, 0]]]
+
+    adjacency = vertex_adjacency(skin_tris, template.n_welded)
+    degree = np.asarray(adjacency.sum(axis=1)).ravel()
+    lap = sp.identity(template.n_welded, format="csr") - sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency
+    # Area weights make both energies integrals over the surface, whatever the local density:
+    # the uniform Laplacian scales as edge^2, so its rows are divided by the vertex area.
+    area = _vertex_areas(rest, skin_tris)
+    area = area / area[skin_w].mean()
+    lap = sp.diags(skin_w / np.sqrt(np.maximum(area, 1e-6))) @ lap
+    bend = (lap.T @ lap).tocsc()
+    rows = _landmark_rows(template)
+    use = np.zeros(68, bool)
+    use[list(options.landmarks)] = True
+    rows = sp.diags(use.astype(float)) @ rows
+    residual68 = target68 - rows @ rest
+    inner = np.arange(68) >= 17  # the jaw contour is a silhouette: its depth is not the surface's
+    lm = [rows.T @ rows * options.landmark_weight,
+          rows.T @ rows * options.landmark_weight,
+          rows[inner].T @ rows[inner] * options.landmark_weight]
+    lm_rhs = [rows.T @ residual68[:, 0] * options.landmark_weight,
+              rows.T @ residual68[:, 1] * options.landmark_weight,
+              rows[inner].T @ residual68[inner, 2] * options.landmark_weight]
+
+    mask = binary_erosion(surface.mask, iterations=options.erode) if options.erode else surface.mask
+    mask = mask & ~_feature_mask(target68, surface.shape, options.feature_margin * landmarks.face_size)
+    depth = np.where(surface.mask, np.nan_to_num(surface.depth, nan=0.0), 0.0)
+    eye = sp.identity(template.n_welded, format="csc") * options.anchor
+    # helpers are solved rigidly below: keep them out of the system (pure anchor rows)
+    freeze = sp.diags((~skin_w).astype(float)) * 1.0
+    disp = np.zeros((template.n_welded, 3))
+    pulled = np.zeros(template.n_welded, bool)
+    h, w = surface.shape
+    for stiffness in options.stiffness:
+        current = rest + disp
+        normals = vertex_normals(current, skin_tris)
+        xy = current[:, :2]
+        inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
+        on_face = np.zeros(len(current), bool)
+        on_face[inside] = _sample(mask.astype(np.float32), xy[inside], order=0) > 0.5
+        pulled = skin_w & on_face & (-normals[:, 2] >= options.min_facing) & _visible(current, skin_tris, (h, w))
+        target_z = np.zeros(len(current))
+        target_z[pulled] = _sample(depth, xy[pulled]) - rest[pulled, 2]
+        data = sp.diags(pulled * area)
+        new = np.empty_like(disp)
+        for axis in range(3):
+            a = stiffness * bend + lm[axis] + eye + freeze
+            rhs = lm_rhs[axis].copy()
+            if axis == 2:
+                a = a + data
+                rhs = rhs + area * target_z
+            new[:, axis] = splu(a.tocsc()).solve(rhs)
+        disp = new
+    disp[~skin_w] = 0.0
+    if options.spatial_radius > 0:
+        disp = _spatial_smooth(rest, disp, skin_w, options.spatial_radius * landmarks.face_size)
+    disp, folds = unfold(rest, disp, skin_tris, adjacency, rounds=options.unfold_rounds)
+    if folds:
+        logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
+    disp = _helpers(template, rest, disp, skin_w, landmarks)
+    vertices = (rest + disp)[template.weld]
+    mesh = Mesh(vertices, template.mesh.triangles, uv=template.mesh.uv)
+    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
+    seconds = time.perf_counter() - start
+    logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(vertices), pulled.sum(), seconds)
+    return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
+                      pulled=pulled[template.weld], seconds=seconds)
+
+
+def _helpers(template: HeadTemplate, rest: np.ndarray, disp: np.ndarray, skin_w: np.ndarray,
+             landmarks: Landmarks) -> np.ndarray:
+    """Rigid moves of the eyes (onto the irises) and of the teeth and tongue (with the lips)."""
+    part_w = np.zeros(template.n_welded, np.int64)
+    part_w[template.weld] = template.part
+    skin_idx = np.flatnonzero(skin_w)
+    tree = cKDTree(rest[skin_idx])
+    irises = sorted(eye_centres(landmarks.points), key=lambda p: p[0])
+    eyes = sorted((1, 2), key=lambda p: rest[part_w == p, 0].mean())
+    disp = disp.copy()
+    for label in range(1, 6):
+        members = np.flatnonzero(part_w == label)
+        if not members.size:
+            continue
+        centre = rest[members].mean(axis=0)
+        radius = np.linalg.norm(rest[members] - centre, axis=1).max()
+        near = tree.query_ball_point(centre, 2.0 * radius)
+        near = skin_idx[near] if len(near) else skin_idx[tree.query(centre, k=20)[1]]
+        move = disp[near].mean(axis=0)
+        if label in eyes:
+            front = members[np.argmin(rest[members, 2])]  # nearest the camera: the cornea
+            iris = irises[eyes.index(label)]
+            move[:2] = iris[:2] - rest[front, :2]
+        disp[members] = move
+    return disp
