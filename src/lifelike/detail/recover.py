@@ -235,10 +235,55 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
     t0 = time.perf_counter()
     if method not in METHODS:
         raise UsageError(f"unknown detail method {method!r}; use one of {', '.join(METHODS)}")
+    pixels = np.asarray(photo_pixels)
+    shape = surface.shape
+    if pixels.shape != shape + (3,) or masks.face.shape != shape:
+        raise ValueError(f"photo {pixels.shape}, surface {shape} and masks {masks.face.shape} must match")
+    rows, cols = np.nonzero(surface.mask)
+    if rows.size == 0:
+        raise ValueError("the surface covers no face pixel")
+    # work on the face's box only (plus a margin for the filters): the rest of the photo is not used
+    m = int(np.ceil(12 * detect.px_per_mm(masks)))
+    r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, shape[0])
+    c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, shape[1])
+    box = (slice(r0, r1), slice(c0, c1))
+    crop = _recover(pixels[box], PixelSurface(depth=surface.depth[box], normals=surface.normals[box], mask=surface.mask[box]),
+                    lighting, FaceMasks(*(getattr(masks, k)[box] for k in ("face", "eyes", "mouth", "brows", "lips"))),
+                    None if hair_mask is None else np.asarray(hair_mask, bool)[box], method, options)
+
+    def paste(small, fill, dtype=None):
+        out = np.full(shape + small.shape[2:], fill, dtype or small.dtype)
+        out[box] = small
+        return out
+
+    dz = paste(crop.displacement, 0.0)
+    normals = surface.normals.copy()
+    normals[box] = crop.normals
+    albedo = np.empty(shape + (3,), np.float32)
+    albedo[:] = np.asarray(lighting.skin_albedo, np.float32)
+    albedo[box] = crop.albedo
+    result = replace(crop, displacement=dz, depth=surface.depth + dz, normals=normals,
+                     wrinkle_mask=paste(crop.wrinkle_mask, False), detail_map=paste(crop.detail_map, 0.0),
+                     albedo=albedo, wrinkles=tuple(_shifted(w, c0, r0) for w in crop.wrinkles),
+                     seconds=time.perf_counter() - t0)
+    logger.info("detail (%s): %d wrinkles, E_wri %.4g -> %.4g, %.2f s", method, result.n_wrinkles,
+                result.energy_wrinkle_coarse, result.energy_wrinkle, result.seconds)
+    return result
+
+
+def _shifted(w: Wrinkle, dx: int, dy: int) -> Wrinkle:
+    """The same wrinkle in a frame moved by ``(dx, dy)`` (Eq. (2.2)'s coefficients follow)."""
+    du, dv = (dy, dx) if w.swapped else (dx, dy)
+    return replace(w, pixels=w.pixels + np.array([dx, dy]), centroid=w.centroid + np.array([dx, dy], float),
+                   b=w.b - 2 * w.a * du, c=w.a * du * du - w.b * du + w.c + dv)
+
+
+def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
+             hair_mask: np.ndarray | None, method: str, options: DetailOptions) -> DetailResult:
+    """:func:`recover_detail` on arrays already cropped to the face."""
+    t0 = time.perf_counter()
     img_full = np.asarray(photo_pixels, np.float64)
     shape = surface.shape
-    if img_full.shape != shape + (3,) or masks.face.shape != shape:
-        raise ValueError(f"photo {img_full.shape}, surface {shape} and masks {masks.face.shape} must match")
     coef = np.asarray(lighting.coefficients, float)
     mm_full = detect.px_per_mm(masks)
     f = max(1, int(mm_full // options.working_px_per_mm))
@@ -334,6 +379,4 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
         energy_wrinkle=photometric_energy(img_full, rho_full, s_detail, wri_full),
         seconds=time.perf_counter() - t0, working_factor=f,
     )
-    logger.info("detail (%s): %d wrinkles, E_wri %.4g -> %.4g, %.2f s", method, result.n_wrinkles,
-                result.energy_wrinkle_coarse, result.energy_wrinkle, result.seconds)
     return result
