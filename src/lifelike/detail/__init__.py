@@ -6,5 +6,6 @@ Entry point :func:`recover_detail`; :func:`refine_mesh` writes the detail onto a
 
 from lifelike.detail.model import Wrinkle
 from lifelike.detail.recover import METHODS, DetailOptions, DetailResult, recover_detail
+from lifelike.detail.refine import refine_mesh
 
-__all__ = ["recover_detail", "DetailOptions", "DetailResult", "Wrinkle", "METHODS"]
+__all__ = ["recover_detail", "refine_mesh", "DetailOptions", "DetailResult", "Wrinkle", "METHODS"]
