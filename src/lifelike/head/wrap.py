@@ -284,6 +284,12 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
                       pulled=pulled[template.weld], seconds=seconds)
 
 
+def _cornea(eye: np.ndarray) -> np.ndarray:
+    """(3,) centre of the front tenth (nearest the camera) of an eyeball's vertices: the cornea."""
+    z = eye[:, 2]
+    return eye[z <= z.min() + 0.1 * np.ptp(z)].mean(axis=0)
+
+
 def _helpers(template: HeadTemplate, rest: np.ndarray, disp: np.ndarray, skin_w: np.ndarray,
              landmarks: Landmarks) -> np.ndarray:
     """Rigid moves of the eyes (onto the irises) and of the teeth and tongue (with the lips)."""
@@ -304,8 +310,7 @@ def _helpers(template: HeadTemplate, rest: np.ndarray, disp: np.ndarray, skin_w:
         near = skin_idx[near] if len(near) else skin_idx[tree.query(centre, k=20)[1]]
         move = disp[near].mean(axis=0)
         if label in eyes:
-            front = members[np.argmin(rest[members, 2])]  # nearest the camera: the cornea
             iris = irises[eyes.index(label)]
-            move[:2] = iris[:2] - rest[front, :2]
+            move[:2] = iris[:2] - _cornea(rest[members])[:2]
         disp[members] = move
     return disp

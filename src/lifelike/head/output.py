@@ -1,0 +1,194 @@
+"""The whole head as files: ``head.glb``, ``head.usda``, its maps and ``head.png`` (issue 10, part 4).
+
+:func:`build_head` runs wrap, bake and rig on a reconstructed character; :func:`write_head`
+writes the result beside ``character.glb``.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+
+from lifelike.head.bake import HeadMaps, bake_maps, mirror_vertices
+from lifelike.head.rig import head_deltas, reroot_strands
+from lifelike.head.template import PARTS, HeadTemplate, head_template
+from lifelike.head.wrap import WrapOptions, WrapResult, wrap_head
+from lifelike.io.units import export_transform
+from lifelike.types import Mesh, Strands
+
+__all__ = ["Head", "build_head", "write_head", "head_picture"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Head:
+    """A wrapped, baked and rigged head (image space).
+
+    Attributes
+    ----------
+    template : HeadTemplate
+    wrap : WrapResult
+    parts : dict of str -> Mesh
+        The wrapped head split by :data:`lifelike.head.template.PARTS` (``skin`` has the UVs).
+    part_index : dict of str -> (n_i,) int64
+        Vertices of ``wrap.mesh`` each part keeps.
+    deltas : (K, N, 3) float32
+        Blendshapes of the whole wrapped head (:func:`lifelike.head.rig.head_deltas`).
+    maps : HeadMaps
+    strands : Strands or None
+        Hair rooted on the skin; ``strand_deltas (K, P, 3)`` follow the shapes (Eq. (5.1)).
+    strand_deltas : (K, P, 3) float64 or None
+    seconds : dict of str -> float
+    """
+
+    template: HeadTemplate
+    wrap: WrapResult
+    parts: dict
+    part_index: dict
+    deltas: np.ndarray
+    maps: HeadMaps
+    strands: Strands | None
+    strand_deltas: np.ndarray | None
+    seconds: dict
+
+
+def _split(template: HeadTemplate, vertices: np.ndarray) -> tuple[dict, dict]:
+    parts, index = {}, {}
+    part_of_tri = template.part[template.mesh.triangles[:, 0]]
+    for label, name in enumerate(PARTS):
+        keep = np.flatnonzero(template.part == label)
+        remap = np.full(len(vertices), -1, np.int64)
+        remap[keep] = np.arange(keep.size)
+        tris = remap[template.mesh.triangles[part_of_tri == label]]
+        uv = template.mesh.uv[keep] if label == 0 else None
+        parts[name] = Mesh(vertices[keep], tris, uv=uv)
+        index[name] = keep
+    return parts, index
+
+
+def build_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
+               map_size: int = 1024) -> Head:
+    """Wrap the template head onto ``character`` (a :class:`lifelike.pipeline.Character`), bake, rig."""
+    template = template or head_template()
+    seconds = {}
+    t0 = time.perf_counter()
+    wrap = wrap_head(template, character.surface, character.landmarks, options)
+    seconds["wrap"] = time.perf_counter() - t0
+    parts, index = _split(template, wrap.mesh.vertices)
+    skin = parts["skin"]
+    t0 = time.perf_counter()
+    albedo = character.lighting.albedo
+    photo = character.photo.pixels
+    mirror = mirror_vertices(template.mesh.vertices[index["skin"]])
+    maps = bake_maps(skin, mirror, character.surface, photo, albedo, export_transform(character.landmarks),
+                     skin_colour=character.lighting.skin_albedo, size=map_size)
+    seconds["bake"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    deltas = head_deltas(template, wrap)
+    strands = strand_deltas = None
+    if character.strands is not None and character.strands.n_strands:
+        strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]])
+    seconds["rig"] = time.perf_counter() - t0
+    logger.info("head: wrap %.2f s, bake %.2f s, rig %.2f s", seconds["wrap"], seconds["bake"], seconds["rig"])
+    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds)
+
+
+def _png(path: Path, image: np.ndarray, bits: int = 8) -> None:
+    a = np.asarray(image, np.float64)
+    if bits == 16:
+        Image.fromarray(np.clip(a * 65535 + 0.5, 0, 65535).astype(np.uint16)).save(path)
+    else:
+        Image.fromarray(np.clip(a * 255 + 0.5, 0, 255).astype(np.uint8)).save(path)
+
+
+def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024) -> dict[str, str]:
+    """Write ``head.glb``, ``head.usda``, ``maps/head_*.png`` and ``head.png`` into ``outdir``.
+
+    Parameters
+    ----------
+    character : lifelike.pipeline.Character
+    outdir : path
+        Existing or new folder (the files go beside ``character.glb``).
+    head : Head, optional
+        A head already built by :func:`build_head` (default: built here).
+    map_size : int
+        Texels per side of the baked maps.
+
+    Returns
+    -------
+    dict of str -> str
+        File kind -> path written.
+    """
+    from lifelike.io.gltf import GltfTexture, write_glb
+    from lifelike.io.usd import write_usd
+
+    head = head or build_head(character, map_size=map_size)
+    out = Path(outdir)
+    (out / "maps").mkdir(parents=True, exist_ok=True)
+    tf = export_transform(character.landmarks)
+    maps = head.maps
+    files = {}
+    d = maps.displacement
+    lo, hi = float(d.min()), float(d.max())
+    span = max(hi - lo, 1e-9)
+    paths = {"head_color": out / "maps/head_color.png", "head_albedo": out / "maps/head_albedo.png",
+             "head_normal": out / "maps/head_normal.png", "head_displacement": out / "maps/head_displacement.png"}
+    _png(paths["head_color"], maps.color)
+    _png(paths["head_albedo"], maps.albedo)
+    _png(paths["head_normal"], maps.normal)
+    _png(paths["head_displacement"], (d - lo) / span, bits=16)
+    files.update({k: str(v) for k, v in paths.items()})
+    names = head.template.names
+    skin_idx = head.part_index["skin"]
+    morph = {n: head.deltas[k, skin_idx] for k, n in enumerate(names)}
+    extra = {name: mesh for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices}
+    extra_targets = {name: {n: head.deltas[k, head.part_index[name]] for k, n in enumerate(names)} for name in extra}
+    strand_targets = None if head.strands is None else {n: head.strand_deltas[k] for k, n in enumerate(names)}
+    files["head_glb"] = str(write_glb(
+        out / "head.glb", head.parts["skin"], transform=tf,
+        base_color=GltfTexture(maps.color, name="head_color", mime_type="image/jpeg"),
+        normal_map=GltfTexture(maps.normal, name="head_normal"), morph_targets=morph, strands=head.strands,
+        strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
+        extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
+    ))
+    files["head_usda"] = str(write_usd(
+        out / "head.usda", head.parts["skin"], transform=tf, texture_path=paths["head_color"],
+        normal_map_path=paths["head_normal"], displacement_map_path=paths["head_displacement"],
+        displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale, blendshapes=morph,
+        strands=head.strands, strand_blendshapes=strand_targets, name="head",
+    ))
+    files["head_png"] = str(head_picture(character, head, out / "head.png"))
+    return files
+
+
+def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384) -> Path:
+    """``photo | wrapped head front | side | with smile`` as one PNG."""
+    from lifelike.rig.sheet import render_shapes
+
+    v = head.wrap.mesh.vertices
+    tri = head.template.mesh.triangles
+    centre = v[head.template.part == 0].mean(axis=0)
+    side = v - centre
+    side = np.column_stack([-side[:, 2], side[:, 1], side[:, 0]]) + centre  # 90 degrees about the y axis
+    k = head.template.names.index("smile") if "smile" in head.template.names else 0
+    smile = v + head.deltas[k]
+    front, smiled = render_shapes([v, smile], tri, size)
+    (turned,) = render_shapes([side], tri, size)
+    pts = character.landmarks.points[:, :2]
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    c, r = (lo + hi) / 2, 0.75 * (hi - lo).max()
+    photo = character.photo.pixels
+    box = [int(max(c[0] - r, 0)), int(max(c[1] - r, 0)), int(min(c[0] + r, photo.shape[1])), int(min(c[1] + r, photo.shape[0]))]
+    crop = Image.fromarray(np.clip(photo[box[1]:box[3], box[0]:box[2]] * 255, 0, 255).astype(np.uint8)).resize((size, size))
+    panels = [np.asarray(crop)] + [np.repeat((np.clip(g, 0, 1) * 255).astype(np.uint8)[..., None], 3, axis=2)
+                                   for g in (front, turned, smiled)]
+    path = Path(path)
+    Image.fromarray(np.concatenate(panels, axis=1)).save(path)
+    return path

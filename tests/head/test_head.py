@@ -1,0 +1,145 @@
+"""Head wrap (issue 10): the template onto itself, onto a similarity of itself, and the bake."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from lifelike.errors import MissingDependencyError  # noqa: E402
+from lifelike.face.landmarks import IBUG68  # noqa: E402
+from lifelike.head.bake import apply_displacement, bake_maps, mirror_vertices  # noqa: E402
+from lifelike.head.template import PARTS, head_template  # noqa: E402
+from lifelike.head.wrap import wrap_head  # noqa: E402
+from lifelike.io.units import export_transform  # noqa: E402
+from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
+from lifelike.types import Landmarks, PixelSurface  # noqa: E402
+
+SIZE = 400
+_YUP_TO_IMAGE = np.diag([1.0, -1.0, -1.0])
+
+
+@pytest.fixture(scope="module")
+def template():
+    try:
+        return head_template()
+    except MissingDependencyError as exc:
+        pytest.skip(f"the head template needs the anny wheel's data files: {exc}")
+
+
+def _place(template, scale=1500.0, rotation=np.eye(3)):
+    """Template vertices in image space: a similarity of the Y-up template, head centred."""
+    r = _YUP_TO_IMAGE @ rotation
+    v = scale * template.mesh.vertices @ r.T
+    centre = v[template.part == 0].mean(axis=0)
+    return v - centre + np.array([SIZE / 2, SIZE / 2, 0.0]), scale, r
+
+
+def _scene(template, vertices, bump=None):
+    """A PixelSurface rendered from the placed skin (optionally displaced) and matching Landmarks."""
+    skin = template.skin_triangles
+    shown = vertices if bump is None else bump
+    frags = rasterize(shown, skin, SIZE, SIZE, cull_backfaces=True)
+    normals = interpolate(frags, vertex_normals(shown, skin))
+    normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-12)
+    lm = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
+    # the face: inside the jaw and brow contour, facing the camera
+    import cv2
+
+    face = np.zeros((SIZE, SIZE), np.uint8)
+    cv2.fillConvexPoly(face, cv2.convexHull(np.round(lm[:27, :2]).astype(np.int32)), 1)
+    mask = frags.mask & face.astype(bool) & (normals[..., 2] < -0.3)
+    depth = np.where(frags.mask, frags.depth, np.nan)
+    points = np.repeat(lm.mean(axis=0, keepdims=True), 478, axis=0)
+    points[IBUG68] = lm
+    for label, index in ((1, 473), (2, 468)):  # iris landmarks on the corneas of the placed eyes
+        eye = np.flatnonzero(template.part == label)
+        z = vertices[eye, 2]
+        points[index] = vertices[eye[z <= z.min() + 0.1 * np.ptp(z)]].mean(axis=0)
+    landmarks = Landmarks(points=points, box=np.r_[lm[:, :2].min(0), lm[:, :2].max(0)], confidence=1.0)
+    return PixelSurface(depth=depth, normals=normals, mask=mask), landmarks
+
+
+def test_template_is_a_whole_head(template):
+    mesh = template.mesh
+    assert mesh.uv is not None and mesh.uv.min() >= 0 and mesh.uv.max() <= 1
+    counts = np.bincount(template.part, minlength=len(PARTS))
+    assert (counts > 0).all()
+    skin = mesh.vertices[template.part == 0]
+    # head and neck: taller than wide, from above the crown to below the chin
+    assert np.ptp(skin[:, 1]) > np.ptp(skin[:, 0])
+    assert len(template.names) == 59 and "smile" in template.names and "jawOpen" in template.names
+    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, mesh.vertices[mesh.triangles[template.landmark_triangle]])
+    assert np.abs(fitted - template.landmarks).max() < 1e-3  # metres: on the skin
+    # seam copies share a welded vertex and the same position
+    w = np.zeros((template.n_welded, 3))
+    w[template.weld] = mesh.vertices
+    assert np.abs(w[template.weld] - mesh.vertices).max() == 0
+
+
+def _face_size(template, vertices):
+    lm = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
+    return float(np.linalg.norm(np.ptp(lm, axis=0)))
+
+
+def test_wrap_onto_itself_is_unchanged(template):
+    placed, _, _ = _place(template)
+    surface, landmarks = _scene(template, placed)
+    result = wrap_head(template, surface, landmarks)
+    error = np.linalg.norm(result.mesh.vertices - placed, axis=1)
+    size = _face_size(template, placed)
+    assert error.max() < 0.005 * size, error.max() / size
+    assert result.pulled.sum() > 300  # the data term was active, not just the landmarks
+
+
+def test_wrap_onto_a_similarity_gives_the_similarity(template):
+    rotation = Rotation.from_euler("xyz", [8, -20, 12], degrees=True).as_matrix()
+    placed, scale, r = _place(template, scale=1200.0, rotation=rotation)
+    surface, landmarks = _scene(template, placed)
+    result = wrap_head(template, surface, landmarks)
+    assert result.scale == pytest.approx(scale, rel=1e-3)
+    assert np.abs(result.rotation - r).max() < 1e-3
+    error = np.linalg.norm(result.mesh.vertices - placed, axis=1)
+    assert error.max() < 0.005 * _face_size(template, placed)
+
+
+def test_baked_displacement_reproduces_the_detailed_surface(template):
+    placed, _, _ = _place(template)
+    skin_v = template.part == 0
+    # detail: smooth bumps along the normals, up to 1.5 px (~1 mm)
+    normals = vertex_normals(placed, template.skin_triangles)
+    rng = np.random.default_rng(3)
+    centres = placed[rng.choice(np.flatnonzero(skin_v), 12, replace=False)]
+    d2 = ((placed[:, None, :] - centres[None]) ** 2).sum(axis=2)
+    height = 1.5 * np.exp(-d2 / (2 * 8.0 ** 2)).sum(axis=1) * skin_v
+    bumped = placed + height[:, None] * normals
+    surface, landmarks = _scene(template, placed, bump=bumped)
+    result = wrap_head(template, surface, landmarks)
+    keep = np.flatnonzero(skin_v)
+    remap = np.full(len(placed), -1)
+    remap[keep] = np.arange(keep.size)
+    from lifelike.types import Mesh
+
+    skin = Mesh(result.mesh.vertices[keep], remap[template.skin_triangles], uv=template.mesh.uv[keep])
+    tf = export_transform(landmarks)
+    photo = np.full((SIZE, SIZE, 3), 0.6, np.float32)
+    maps = bake_maps(skin, mirror_vertices(template.mesh.vertices[keep]), surface, photo, photo, tf, size=1024)
+    assert np.abs(maps.displacement[maps.seen]).max() > 0.5  # the bumps are in the map
+    moved = apply_displacement(skin, maps.displacement)
+    # compare where the vertex's own texel was measured and the surface covers
+    col = np.clip(np.rint(skin.uv[:, 0] * 1024 - 0.5).astype(int), 0, 1023)
+    row = np.clip(np.rint((1 - skin.uv[:, 1]) * 1024 - 0.5).astype(int), 0, 1023)
+    seen = maps.seen[row, col]
+    from scipy.ndimage import binary_erosion, map_coordinates
+
+    inner = binary_erosion(surface.mask, iterations=3)
+    xy = moved[:, :2]
+    seen &= map_coordinates(inner.astype(float), [xy[:, 1], xy[:, 0]], order=0) > 0.5
+    assert seen.sum() > 300
+    truth = map_coordinates(np.nan_to_num(surface.depth), [xy[seen, 1], xy[seen, 0]], order=1)
+    # depth difference times |n_z|: the distance to the (locally planar) surface, not along z
+    nz = np.abs(map_coordinates(surface.normals[..., 2], [xy[seen, 1], xy[seen, 0]], order=1))
+    error_mm = np.abs(moved[seen, 2] - truth) * nz * tf.scale * 1000
+    before_mm = np.abs(skin.vertices[seen, 2] - map_coordinates(np.nan_to_num(surface.depth), [skin.vertices[seen, 1], skin.vertices[seen, 0]], order=1)) * tf.scale * 1000
+    assert np.percentile(error_mm, 99) < 0.5, np.percentile(error_mm, 99)
+    assert before_mm.max() > 0.5  # without the map the detail is missing
