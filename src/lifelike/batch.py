@@ -255,14 +255,21 @@ def file_sha256(path: str | os.PathLike) -> str:
 
 @contextmanager
 def _one_thread() -> Iterator[None]:
-    """One BLAS/OpenMP/OpenCV thread in this worker: the pool already uses every core."""
+    """One thread per photo: the pool already uses every core.
+
+    BLAS/OpenMP (threadpoolctl) and OpenCV get one thread, and joblib calls inside the pipeline
+    run sequentially: in a Dask task joblib's nested default is the Dask back-end itself, which
+    secedes the worker's thread and sent the hair fits of one photo across the cluster (measured:
+    3 photos at a time on 2 single-thread workers).
+    """
     import cv2
+    from joblib import parallel_config
     from threadpoolctl import threadpool_limits
 
     before = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
-        with threadpool_limits(limits=1):
+        with threadpool_limits(limits=1), parallel_config(backend="sequential"):
             yield
     finally:
         cv2.setNumThreads(before)
