@@ -103,7 +103,7 @@ def _rig_arrays(rig, yup: bool | None):
     return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
 
 
-def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 0.7, width: int = 640,
+def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 1.0, width: int = 640,
                   height: int = 480) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
@@ -122,7 +122,8 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 0.7, width: i
     yup : bool, optional
         Whether the rig is Y up / facing +Z (default: True for a ``Template``, else image space).
     amount : float
-        Blendshape weight rendered for each basis vector (the detector is not linear in it).
+        Blendshape weight rendered for each basis vector (the detector is not linear in it: on a
+        9-shape rig, 1.0 beat 0.7 and a 0.4 + 1.0 slope fit, e.g. pucker correlation 0.49 -> 0.95).
 
     Raises
     ------
