@@ -12,11 +12,13 @@ Reported per face (medians over the faces in the summary):
 * ``surface %``: mean distance from the true face's visible vertices (inside the reconstructed
   face) to the wrapped skin, % of the face size (diagonal of the true 68 landmarks' box);
   ``recon %`` is the same for the reconstructed surface itself (the floor the wrap inherits);
-* ``landmarks %``: mean 2D distance of the wrapped head's 68 landmarks to the true ones;
+* ``landmarks %``: mean 2D distance of the wrapped head's 68 landmarks to the true ones (ICT's
+  own landmark vertices: the detector's and the template's conventions differ from them), and
+  ``fit lm %`` to the detected landmarks that pull;
 * ``flips``: skin triangles whose normal turns over against the similarity-aligned template;
-* ``stretch``: worst singular-value ratio of the wrap on a face triangle (how far the UV layout's
-  texel density changes: 1 = unchanged, the target is within 2x), and ``stretch all`` on the whole
-  skin;
+* ``stretch``: worst singular-value ratio of the wrap on a face triangle (a skin triangle the
+  camera sees inside the reconstructed face): how anisotropically the UV layout's texels are
+  stretched (1 = unchanged, the target is within 2x); ``stretch all`` on the whole skin;
 * ``seconds``: the wrap alone (``recon s``: the reconstruction before it).
 
 Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--json PATH]``.
@@ -36,7 +38,9 @@ from scipy.spatial import cKDTree
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import ICT_NPZ, median, print_table  # noqa: E402
 
+from lifelike.face.landmarks import IBUG68  # noqa: E402
 from lifelike.head.template import head_template  # noqa: E402
+from lifelike.render.raster import rasterize  # noqa: E402
 from lifelike.head.wrap import WrapOptions, wrap_head  # noqa: E402
 from lifelike.rig.geometry import closest_point_on_triangles, similarity_procrustes, triangle_flips  # noqa: E402
 
@@ -109,14 +113,19 @@ def evaluate(character, render, vertices, model, template, result) -> dict:
     fitted = s * result.landmarks @ rot.T + t
     lm_err = np.linalg.norm(fitted[:, :2] - vertices[model.landmarks68][:, :2], axis=1)
     stretch = wrap_stretch(result.aligned, result.mesh.vertices, skin)
-    centroid = result.mesh.vertices[skin].mean(axis=1)
-    cxy = np.rint(centroid[:, :2]).astype(np.int64).clip(0, size - 1)
-    on_face = surface.mask[cxy[:, 1], cxy[:, 0]] & (centroid[:, 2] < np.nan_to_num(surface.depth, nan=np.inf)[cxy[:, 1], cxy[:, 0]] + 0.05 * size)
+    # the face: skin triangles the camera sees inside the reconstructed face
+    frags = rasterize(result.mesh.vertices, skin, size, size, cull_backfaces=True)
+    seen_tris = np.unique(frags.triangle[surface.mask & (frags.triangle >= 0)])
+    on_face = np.zeros(len(skin), bool)
+    on_face[seen_tris] = True
+    detected = character.landmarks.points[IBUG68]
+    lm_fit = np.linalg.norm(result.landmarks[:, :2] - detected[:, :2], axis=1)[list(WrapOptions().landmarks)]
     return {
         "surface %": 100 * float(surface_d.mean()) / face_size,
         "surface p95 %": 100 * float(np.percentile(surface_d, 95)) / face_size,
         "recon %": 100 * float(recon_d.mean()) / face_size,
         "landmarks %": 100 * float(lm_err.mean()) / face_size,
+        "fit lm %": 100 * float(lm_fit.mean()) / face_size,
         "flips": triangle_flips(result.aligned, result.mesh.vertices, template.mesh.triangles),
         "stretch": float(stretch[on_face].max()),
         "stretch all": float(stretch.max()),

@@ -82,7 +82,7 @@ class WrapOptions:
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
-    landmark_weight: float = 20.0
+    landmark_weight: float = 2.0
     anchor: float = 1e-3
     erode: int = 3
     min_facing: float = 0.3
