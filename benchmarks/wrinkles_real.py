@@ -1,9 +1,10 @@
 """Wrinkle recovery on real photos (issue 3, the thesis's Table 2.2 columns).
 
 The shared photos (028 old man, 071, 050 and 016 bearded, 050/016 with glasses) and the astronaut
-(scikit-image), at native size and 2x (``--quick``: native only). Per photo and method: nW, E(d)_tot
+(scikit-image), at native size and 2x (``--quick``: native only), with the hair stage's mask H as in the pipeline (``--no-hair``: without).
+Per photo and method: nW, E(d)_tot
 and E(d)_wri of the coarse surface and the detailed one (Eq. (2.10) as a mean, each method's own
-albedo for both), the stage's seconds, and how long the face stage took to give it its inputs.
+albedo for both), the stage's seconds, and how long the face and hair-map stages took to give it its inputs.
 Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): wrinkle picture (Fig. 2.2),
 coarse-vs-detailed side-by-side, and for 028 front and side renders of the coarse and detailed
 *geometry*.
@@ -55,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="native sizes only")
     ap.add_argument("--json", type=Path)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "wrinkles")
+    ap.add_argument("--no-hair", action="store_true",
+                    help="do not give the stage the hair stage's mask H (the pipeline always does)")
     args = ap.parse_args(argv)
     if not PHOTOS.exists():
         print(f"note: {PHOTOS} is absent; only the astronaut runs", file=sys.stderr)
@@ -66,10 +69,16 @@ def main(argv=None) -> int:
         masks = face_masks(landmarks, shape)
         surface = pixel_surface(landmarks, masks, shape)
         lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+        hair = None
+        if not args.no_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
+            from lifelike.hair.pipeline import HairOptions, detect_hairs
+
+            hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
         face_s = time.perf_counter() - t0
         for method in METHODS:
-            r = recover_detail(photo.pixels, surface, lighting, masks, method=method)
+            r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method)
             row = {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
+                   "hair_mask": hair is not None,
                    "nW": r.n_wrinkles, "dropped_under_3px": r.n_dropped, "E_tot_coarse": r.energy_total_coarse,
                    "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
                    "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
