@@ -143,3 +143,46 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     before_mm = np.abs(skin.vertices[seen, 2] - map_coordinates(np.nan_to_num(surface.depth), [skin.vertices[seen, 1], skin.vertices[seen, 0]], order=1)) * tf.scale * 1000
     assert np.percentile(error_mm, 99) < 0.5, np.percentile(error_mm, 99)
     assert before_mm.max() > 0.5  # without the map the detail is missing
+
+
+def test_write_head_files_and_rig(template, tmp_path):
+    from PIL import Image
+
+    from lifelike.head.output import write_head
+    from lifelike.io.gltf import read_glb
+    from lifelike.pipeline import Character
+    from lifelike.types import Lighting, Photo
+
+    rotation = Rotation.from_euler("y", 10, degrees=True).as_matrix()
+    placed, _, _ = _place(template, rotation=rotation)
+    surface, landmarks = _scene(template, placed)
+    pixels = np.full((SIZE, SIZE, 3), 0.5, np.float32)
+    pixels[surface.mask] = (0.8, 0.6, 0.5)
+    character = Character(photo=Photo(pixels), landmarks=landmarks, masks=None, coarse=None, surface=surface,
+                          mesh=None, stride=1, head_rotation=np.eye(3),
+                          lighting=Lighting(np.zeros((3, 9)), pixels, np.array([0.8, 0.6, 0.5])))
+    files = write_head(character, tmp_path, map_size=512)
+    for key in ("head_glb", "head_usda", "head_png", "head_color", "head_normal", "head_displacement"):
+        assert (tmp_path / files[key]).is_file(), key
+    scene = read_glb(files["head_glb"])
+    assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
+    assert Image.open(files["head_png"]).size == (4 * 384, 384)
+    colour = np.asarray(Image.open(files["head_color"]), np.float64) / 255
+    assert np.abs(colour.reshape(-1, 3).mean(axis=0) - (0.8, 0.6, 0.5)).max() < 0.05  # seen, mirrored, filled
+
+
+def test_smile_lifts_the_mouth_corners_of_the_wrapped_head(template):
+    from lifelike.head.rig import head_deltas
+
+    placed, _, _ = _place(template, scale=1300.0)
+    surface, landmarks = _scene(template, placed)
+    wrap = wrap_head(template, surface, landmarks)
+    deltas = head_deltas(template, wrap)
+    smile = deltas[template.names.index("smile")]
+    corners = template.mesh.triangles[template.landmark_triangle[[48, 54]]]
+    lift = np.einsum("kj,kjd->kd", template.landmark_barycentric[[48, 54]], smile[corners])
+    assert (lift[:, 1] < -0.5).all()  # image y is down: the corners go up
+    assert lift[0, 0] < 0 < lift[1, 0]  # and outward
+    # the same topology: on an unchanged wrap the correction is the similarity alone
+    plain = head_deltas(template, wrap, correct=False)
+    assert np.abs(deltas - plain).max() < 0.05 * np.abs(plain).max()
