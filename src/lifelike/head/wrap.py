@@ -59,9 +59,10 @@ class WrapOptions:
         ``w_l`` per landmark coordinate.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
-        the eye corners and the outer lips. The eyelid and inner-lip points fold the thin
-        eyelids and lips when the template's eyes or mouth open differently from the photo's
-        (300 and 200 flipped triangles on ICT faces), so they do not pull.
+        the eye corners, the mouth corners and the lips' midpoints. The eyelid and inner-lip
+        points fold the thin eyelids and lips when the template's eyes or mouth open differently
+        from the photo's (300 and 200 flipped triangles on ICT faces), and the other outer-lip
+        points stretch the lips 2-2.7x; so they do not pull.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
         (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids.
@@ -88,7 +89,7 @@ class WrapOptions:
     min_facing: float = 0.3
     unfold_rounds: int = 60
     feature_margin: float = 0.03
-    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
+    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
     spatial_radius: float = 0.02
 
 
