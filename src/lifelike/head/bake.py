@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import map_coordinates
+from scipy.ndimage import binary_fill_holes, map_coordinates
 from scipy.spatial import cKDTree
 
 from lifelike.head.wrap import _sample
@@ -50,7 +50,8 @@ class HeadMaps:
     albedo : (S, S, 3) float32
         The de-lit albedo, filled alike.
     seen : (S, S) bool
-        Texels the displacement and colours were measured at (not filled).
+        Texels the displacement (and normal) was measured at; colours are read from the photo at
+        more texels (see ``colour_margin``).
     covered : (S, S) bool
         Texels inside the UV layout.
     """
@@ -117,7 +118,7 @@ def _hit(points, normals, depth, mask, visible_depth, max_offset, iterations: in
 
 def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.ndarray, albedo: np.ndarray,
               transform: ExportTransform, skin_colour: np.ndarray | None = None, size: int = 1024,
-              max_offset_fraction: float = 0.03) -> HeadMaps:
+              max_offset_fraction: float = 0.03, colour_margin: float = 0.04) -> HeadMaps:
     """Bake displacement, normal, colour and albedo maps of the wrapped skin.
 
     Parameters
@@ -139,6 +140,11 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     max_offset_fraction : float
         Largest displacement kept, as a fraction of the head's diagonal: farther hits (grazing
         rays, the eye sockets and the mouth, which the photo's surface bridges) are not detail.
+    colour_margin : float
+        Colours are read from the photo straight under every texel the camera sees (front-most,
+        facing it) inside the face mask, its holes filled and grown by this fraction of the
+        head's diagonal (cheeks, nose sides, the lids over the eyes), not only where the depth
+        map is hit.
     """
     v, tri = mesh.vertices, mesh.triangles
     normals = seam_normals(v, tri)
@@ -182,26 +188,49 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     pm = _interp(flat, tex, v[mirror])
     nm = _interp(flat, tex, normals[mirror])
     nm /= np.maximum(np.linalg.norm(nm, axis=1, keepdims=True), 1e-12)
-    _, xy_m, ok_m = _hit(pm, nm, depth, surface.mask, zbuf, max_offset)
-    ok_m &= ~ok
+    region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
+    ok_c = _seen(p, n, zbuf, region, max_offset)
+    ok_m = _seen(pm, nm, zbuf, region, max_offset) & ~ok_c
+    xy, xy_m = p[:, :2], pm[:, :2]
     covered = frags.triangle >= 0
     seen = np.zeros((size, size), bool)
     seen[tex2[0][ok], tex2[1][ok]] = True
+    seen_colour = np.zeros((size, size), bool)
+    seen_colour[tex2[0][ok_c], tex2[1][ok_c]] = True
     maps = []
     for image in (photo, albedo):
         colour = np.zeros((size, size, 3), np.float32)
         have = np.zeros((size, size), np.float32)
-        for where, at in ((ok, xy), (ok_m, xy_m)):
+        for where, at in ((ok_c, xy), (ok_m, xy_m)):
             c = np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1)
             colour[tex2[0][where], tex2[1][where]] = c
             have[tex2[0][where], tex2[1][where]] = 1.0
-        fill = np.median(colour[seen], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
-        if not seen.any():
+        fill = np.median(colour[seen_colour], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
+        if not seen_colour.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
         maps.append(_fill(colour, have, fill, size))
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
                 100 * ok.mean() if ok.size else 0, 100 * ok_m.mean() if ok_m.size else 0)
     return HeadMaps(displacement=displacement, normal=normal, color=maps[0], albedo=maps[1], seen=seen, covered=covered)
+
+
+def _colour_region(mask: np.ndarray, margin: float) -> np.ndarray:
+    """(h, w) bool: the face mask with its holes (eyes, mouth) filled, grown by ``margin`` px."""
+    region = binary_fill_holes(mask).astype(np.uint8)
+    r = max(int(round(margin)), 0)
+    if r:
+        region = cv2.dilate(region, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    return region.astype(bool)
+
+
+def _seen(points, normals, zbuf, region, tolerance, min_facing: float = 0.3) -> np.ndarray:
+    """(k,) bool: points the camera sees (front-most, facing it) inside ``region``."""
+    h, w = region.shape
+    xy = points[:, :2]
+    ok = (-normals[:, 2] >= min_facing) & (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
+    ok[ok] = _sample(region.astype(np.float32), xy[ok], order=0) > 0.5
+    ok[ok] &= points[ok, 2] <= _sample(zbuf, xy[ok], order=0) + 0.25 * tolerance
+    return ok
 
 
 def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int) -> np.ndarray:
