@@ -169,7 +169,7 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
 
 
 def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384) -> Path:
-    """``photo | wrapped head front | side | with smile`` as one PNG."""
+    """``photo | wrapped head front | side | with smile`` as one PNG, the skin textured with the bake."""
     from lifelike.rig.sheet import render_shapes
 
     v = head.wrap.mesh.vertices
@@ -179,16 +179,46 @@ def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384
     side = np.column_stack([-side[:, 2], side[:, 1], side[:, 0]]) + centre  # 90 degrees about the y axis
     k = head.template.names.index("smile") if "smile" in head.template.names else 0
     smile = v + head.deltas[k]
-    front, smiled = render_shapes([v, smile], tri, size)
-    (turned,) = render_shapes([side], tri, size)
+    shapes = [v, side, smile]
+    grey = render_shapes([v, smile], tri, size)
+    grey = [grey[0], render_shapes([side], tri, size)[0], grey[1]]
+    frames = [v, side, v]  # render_shapes frames each call by its first shape
+    panels = [_photo_panel(character, size)]
+    for shape, frame, shade in zip(shapes, frames, grey):
+        panels.append(_textured(shape, frame, tri, head, shade, size))
+    path = Path(path)
+    Image.fromarray(np.concatenate(panels, axis=1)).save(path)
+    return path
+
+
+def _photo_panel(character, size: int) -> np.ndarray:
     pts = character.landmarks.points[:, :2]
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     c, r = (lo + hi) / 2, 0.75 * (hi - lo).max()
     photo = character.photo.pixels
     box = [int(max(c[0] - r, 0)), int(max(c[1] - r, 0)), int(min(c[0] + r, photo.shape[1])), int(min(c[1] + r, photo.shape[0]))]
-    crop = Image.fromarray(np.clip(photo[box[1]:box[3], box[0]:box[2]] * 255, 0, 255).astype(np.uint8)).resize((size, size))
-    panels = [np.asarray(crop)] + [np.repeat((np.clip(g, 0, 1) * 255).astype(np.uint8)[..., None], 3, axis=2)
-                                   for g in (front, turned, smiled)]
-    path = Path(path)
-    Image.fromarray(np.concatenate(panels, axis=1)).save(path)
-    return path
+    crop = np.clip(photo[box[1]:box[3], box[0]:box[2]] * 255, 0, 255).astype(np.uint8)
+    return np.asarray(Image.fromarray(crop).resize((size, size)))
+
+
+def _textured(shape: np.ndarray, frame: np.ndarray, tri: np.ndarray, head: Head, shade: np.ndarray, size: int) -> np.ndarray:
+    """The grey rendering with the skin's baked colour (the framing of ``render_shapes``)."""
+    from lifelike.render.raster import interpolate, rasterize
+
+    lo, hi = frame[:, :2].min(0), frame[:, :2].max(0)
+    pad = 0.12 * (hi - lo).max()
+    lo, hi = lo - pad, hi + pad
+    scale = (size - 1) / (hi - lo).max()
+    screen = np.column_stack([(shape[:, :2] - (lo + hi) / 2) * scale + (size - 1) / 2, shape[:, 2] * scale])
+    frags = rasterize(screen, tri, size, size)
+    uv = interpolate(frags, head.template.mesh.uv)
+    texture = head.maps.color
+    n = texture.shape[0]
+    skin = frags.mask & (head.template.part[tri[np.maximum(frags.triangle, 0), 0]] == 0)
+    col = np.clip(np.rint(uv[..., 0] * n - 0.5), 0, n - 1).astype(np.int64)
+    row = np.clip(np.rint((1 - uv[..., 1]) * n - 0.5), 0, n - 1).astype(np.int64)
+    rgb = np.repeat(shade[..., None], 3, axis=2) * np.array([0.85, 0.85, 0.85])
+    lit = np.clip(shade / max(float(np.percentile(shade[frags.mask], 95)), 1e-6), 0, 1.2)[..., None] if frags.mask.any() else 1.0
+    rgb = np.where(skin[..., None], texture[row, col] * lit, rgb)
+    rgb[~frags.mask] = 1.0
+    return (np.clip(rgb, 0, 1) * 255).astype(np.uint8)
