@@ -29,12 +29,14 @@ _state = {"quiet": False}
 
 
 def _setup_logging(quiet: bool, verbose: bool) -> None:
-    level = logging.ERROR if quiet else (logging.DEBUG if verbose else logging.WARNING)
+    # The level goes on the stderr handler, not on the logger: warnings must still reach
+    # result.json's "warnings" when --quiet hides them from the terminal.
     handler = logging.StreamHandler(sys.stderr)
+    handler.setLevel(logging.ERROR if quiet else (logging.DEBUG if verbose else logging.WARNING))
     handler.setFormatter(logging.Formatter("%(levelname)s: %(message)s"))
     root = logging.getLogger("lifelike")
     root.handlers = [h for h in root.handlers if not isinstance(h, logging.StreamHandler)] + [handler]
-    root.setLevel(level)
+    root.setLevel(logging.DEBUG if verbose else logging.INFO)
 
 
 class _StageProgress:
