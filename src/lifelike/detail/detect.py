@@ -31,7 +31,7 @@ def px_per_mm(masks: FaceMasks) -> float:
     return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
 
 
-def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 0.6) -> np.ndarray:
+def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 1.0) -> np.ndarray:
     """Frames of glasses: long, smooth Canny edges in a ring around each eye and across the bridge.
 
     Parameters

@@ -1,0 +1,28 @@
+"""Glasses frames are found on the shared photos that have them (050, 016) and not on the others."""
+
+import pytest
+
+from lifelike.detail.detect import allowed_region, glasses_mask
+from lifelike.face.landmarks import detect_landmarks
+from lifelike.face.regions import face_masks
+from lifelike.io.images import load_photo
+
+
+@pytest.fixture(scope="module")
+def glasses_fraction(photo_paths):
+    out = {}
+    for name in ("050", "016", "028", "071"):
+        photo = load_photo(photo_paths[name])
+        masks = face_masks(detect_landmarks(photo), (photo.height, photo.width))
+        frames = glasses_mask(photo.pixels.mean(axis=2), masks)
+        out[name] = frames.sum() / masks.face.sum()
+        assert not (allowed_region(masks, glasses=frames) & frames).any()
+    return out
+
+
+def test_frames_found_only_where_there_are_glasses(glasses_fraction):
+    # measured: 050 7.6 %, 016 4.4 % of the face; 028 0.5 %, 071 1.3 % (eyelid creases)
+    with_glasses = min(glasses_fraction["050"], glasses_fraction["016"])
+    without = max(glasses_fraction["028"], glasses_fraction["071"])
+    assert with_glasses > 0.03
+    assert with_glasses > 3 * without
