@@ -163,6 +163,49 @@ def demo(
     typer.echo(f"  files:   {output / 'character.glb'} (Blender, Unreal, Unity, three.js), {output / 'character.usda'} (USD)")
 
 
+@app.command()
+def refine(
+    photo: Path = typer.Argument(..., help="The photo the mesh is aligned with."),
+    mesh: Path = typer.Option(..., "--mesh", help="Your mesh (OBJ, PLY, GLB), e.g. from DECA, 3DDFA or a scanner, aligned with the photo."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for the refined mesh, maps and result.json."),
+    camera: Optional[Path] = typer.Option(None, "--camera", help="Camera sidecar JSON: {'matrix': 4x4 mesh->image pixels} or lifelike's export scale/origin. Default: MESH.camera.json if present, else the mesh is in image pixels."),
+    detail: str = typer.Option("residual", "--detail", help="residual (default) or thesis."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Add the photo's wrinkles to anyone's mesh, on its own vertices and topology (thesis 1.2.4, 2.3)."""
+    from lifelike.jobs import refine_job
+
+    _setup_logging(quiet, False)
+    try:
+        summary = refine_job(photo, mesh, output, camera=camera, method=detail, force=force)
+    except LifelikeError as error:
+        _fail(error)
+    if not quiet:
+        typer.echo(f"wrote {output / summary['output']}: {summary['vertices_moved']} of {summary['vertices']} vertices moved")
+
+
+@app.command()
+def transfer(
+    target: Path = typer.Option(..., "--target", help="The mesh to rig (OBJ, PLY, GLB, USD), Y up, facing +Z."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for rig.glb, rig.usda, expressions/*.obj, expressions.png."),
+    template: Optional[Path] = typer.Option(None, "--template", help="A template with morph targets (GLB/USD); default: the MakeHuman head with 52 ARKit units."),
+    expressions: str = typer.Option("all", "--expressions", help="all, arkit or thesis7."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Transfer a template's blendshapes onto any face mesh (chapter 4)."""
+    from lifelike.jobs import transfer_job
+
+    _setup_logging(quiet, False)
+    try:
+        summary = transfer_job(target, output, template=template, expressions=expressions, force=force)
+    except LifelikeError as error:
+        _fail(error)
+    if not quiet:
+        typer.echo(f"wrote {output}/rig.glb with {summary['blendshapes']} blendshapes")
+
+
 # ---- more commands: each engineer adds one function below this line (lazy imports inside) ----
 
 

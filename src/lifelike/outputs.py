@@ -10,7 +10,7 @@ ones that change between runs on the same photo and seed.
 
 from __future__ import annotations
 
-import errno
+import contextlib
 import json
 import logging
 import os
@@ -28,7 +28,7 @@ from lifelike.io.obj import write_obj
 from lifelike.io.units import export_transform
 from lifelike.pictures import landmarks_picture, lighting_picture, to_uint8
 
-__all__ = ["prepare_output", "write_outputs", "result_document", "RESULT_SCHEMA", "save_png"]
+__all__ = ["prepare_output", "staged_output", "write_outputs", "write_json", "result_document", "RESULT_SCHEMA", "save_png"]
 
 logger = logging.getLogger(__name__)
 
@@ -135,10 +135,13 @@ def result_document(character, files: dict[str, str]) -> dict:
     }
 
 
-def write_outputs(character, output: str | os.PathLike, *, force: bool = False) -> dict:
-    """Write every output of ``character`` into ``output`` atomically; return result.json's dict."""
-    import time
+@contextlib.contextmanager
+def staged_output(output: str | os.PathLike, *, force: bool = False):
+    """Yield a hidden staging folder beside ``output``; on success it replaces ``output``.
 
+    Any exception removes the staging folder and leaves ``output`` as it was; an ``OSError``
+    becomes an :class:`~lifelike.errors.OutputError` naming the path and the fix.
+    """
     output = prepare_output(output, force=force)
     parent = output.resolve().parent
     try:
@@ -146,14 +149,7 @@ def write_outputs(character, output: str | os.PathLike, *, force: bool = False) 
     except OSError as exc:
         raise output_error(parent, exc) from None
     try:
-        start = time.perf_counter()
-        files = _write_files(character, staging)
-        character.seconds["export"] = round(time.perf_counter() - start, 4)
-        files["report"] = "report.html"
-        result = result_document(character, files)
-        text = json.dumps(result, indent=1, sort_keys=False) + "\n"
-        (staging / "result.json").write_text(text, encoding="utf-8")
-        _write_report(staging, result, files)
+        yield staging
         _swap_into_place(staging, output)
     except OSError as exc:
         shutil.rmtree(staging, ignore_errors=True)
@@ -161,7 +157,26 @@ def write_outputs(character, output: str | os.PathLike, *, force: bool = False) 
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
+
+
+def write_outputs(character, output: str | os.PathLike, *, force: bool = False) -> dict:
+    """Write every output of ``character`` into ``output`` atomically; return result.json's dict."""
+    import time
+
+    with staged_output(output, force=force) as staging:
+        start = time.perf_counter()
+        files = _write_files(character, staging)
+        character.seconds["export"] = round(time.perf_counter() - start, 4)
+        files["report"] = "report.html"
+        result = result_document(character, files)
+        write_json(staging / "result.json", result)
+        _write_report(staging, result, files)
     return result
+
+
+def write_json(path: Path, document: dict) -> None:
+    """result.json style: indented, key order kept, a final newline."""
+    path.write_text(json.dumps(document, indent=1, sort_keys=False) + "\n", encoding="utf-8")
 
 
 def _write_files(character, folder: Path) -> dict[str, str]:

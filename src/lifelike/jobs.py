@@ -1,0 +1,174 @@
+"""The CLI's other jobs: refine anyone's mesh with a photo's detail, and transfer expressions.
+
+* ``refine`` (thesis 1.2.4 and 2.3: "a refinement step for any coarse reconstruction method"):
+  a mesh already aligned with the photo gains the photo's wrinkles on its own vertices.
+* ``transfer`` (chapter 4): a template's blendshapes onto any mesh file.
+
+Both write their folder all-or-nothing (:func:`lifelike.outputs.staged_output`).
+
+Mesh alignment for ``refine`` — the *camera sidecar*: by default the mesh's vertices are in image
+space (x, y in pixels of the photo, z in the same units, away from the camera). Otherwise a JSON
+file (``--camera``, or ``MESH.camera.json`` beside the mesh) gives the mapping::
+
+    {"matrix": [[...4 numbers...], x4]}            # homogeneous 4x4: mesh coords -> image space
+    {"export_scale_m_per_px": s, "export_origin_px": [ox, oy, oz]}   # lifelike's own export space
+
+The second form is what ``result.json``'s ``camera`` section holds, so a lifelike GLB/OBJ (metres,
+Y up) can be refined with another photo of the same framing.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from lifelike.errors import MeshInputError, UsageError
+from lifelike.types import Mesh
+
+__all__ = ["refine_job", "transfer_job", "load_camera", "EXPORT_FLIP"]
+
+logger = logging.getLogger(__name__)
+
+#: Image space <-> a Y-up, +Z-facing file (a rotation by 180 degrees about X).
+EXPORT_FLIP = np.array([1.0, -1.0, -1.0])
+
+
+def load_camera(path: str | os.PathLike) -> np.ndarray:
+    """The 4x4 matrix of a camera sidecar (see the module docstring)."""
+    try:
+        document = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise UsageError(f"{path}: cannot read the camera sidecar ({exc}); give a JSON file") from None
+    if "matrix" in document:
+        matrix = np.asarray(document["matrix"], dtype=np.float64)
+        if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+            raise UsageError(f"{path}: 'matrix' must be a finite 4x4 array")
+        return matrix
+    camera = document.get("camera", document)
+    if "export_scale_m_per_px" in camera:
+        scale = float(camera["export_scale_m_per_px"])
+        origin = np.asarray(camera["export_origin_px"], dtype=np.float64)
+        matrix = np.diag(np.append(EXPORT_FLIP / scale, 1.0))
+        matrix[:3, 3] = origin
+        return matrix
+    raise UsageError(f"{path}: a camera sidecar needs 'matrix' or 'export_scale_m_per_px' + 'export_origin_px'")
+
+
+def refine_job(photo_path, mesh_path, output, *, camera=None, method: str = "residual", force: bool = False) -> dict:
+    """Refine ``mesh_path`` with the wrinkles of ``photo_path``; write OUTPUT; return its summary."""
+    from lifelike.detail.maps import displacement_map, normal_map, wrinkle_picture
+    from lifelike.detail.refine import refine_mesh
+    from lifelike.face.coarse import surface_from_mesh
+    from lifelike.io.images import load_photo
+    from lifelike.io.meshfile import read_mesh
+    from lifelike.outputs import save_png, staged_output, write_json, prepare_output
+
+    prepare_output(output, force=force)
+    photo = load_photo(photo_path)
+    mesh = read_mesh(mesh_path, drop_degenerate=True)
+    sidecar = Path(camera) if camera else Path(str(mesh_path) + ".camera.json")
+    matrix = load_camera(sidecar) if (camera or sidecar.is_file()) else np.eye(4)
+    image_mesh = Mesh(_apply(matrix, mesh.vertices), mesh.triangles, uv=mesh.uv)
+    _check_overlap(image_mesh, photo, mesh_path)
+    masks = _face_masks_or_none(photo)
+    refined, detail = refine_mesh(photo.pixels, image_mesh, masks=masks, method=method)
+    surface = surface_from_mesh(image_mesh, (photo.height, photo.width))
+    back = Mesh(_apply(np.linalg.inv(matrix), refined.vertices), mesh.triangles, uv=mesh.uv)
+    suffix = Path(mesh_path).suffix.lower()
+    with staged_output(output, force=force) as folder:
+        (folder / "maps").mkdir()
+        name = "refined" + (suffix if suffix in (".obj", ".ply", ".glb") else ".obj")
+        _write_mesh(folder / name, back)
+        displacement, scale = displacement_map(detail, surface)
+        save_png(folder / "maps" / "displacement.png", displacement, bits=16)
+        save_png(folder / "maps" / "normal.png", normal_map(detail, surface))
+        save_png(folder / "wrinkles.png", wrinkle_picture(photo.pixels, detail))
+        moved = np.linalg.norm(refined.vertices - image_mesh.vertices, axis=1)  # pixels
+        summary = {"schema": "lifelike.refine/1", "photo": str(photo_path), "mesh": str(mesh_path), "output": name,
+                   "vertices": mesh.n_vertices, "vertices_moved": int((moved > 1e-3).sum()),
+                   "max_displacement_px": float(moved.max(initial=0.0)), "displacement_px_per_count": scale,
+                   "detail": detail.summary()}
+        write_json(folder / "result.json", _plain(summary))
+    return summary
+
+
+def transfer_job(target_path, output, *, template=None, expressions: str = "all", force: bool = False) -> dict:
+    """The template's blendshapes on the mesh in ``target_path``; write OUTPUT; return its summary."""
+    from lifelike.io.gltf import write_glb
+    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.usd import write_usd
+    from lifelike.io.units import AXES_ONLY
+    from lifelike.outputs import prepare_output, staged_output, write_json
+    from lifelike.rig.sheet import contact_sheet
+    from lifelike.rig.templates import default_template, select_expressions, template_from_file
+    from lifelike.rig.transfer import ExpressionTransfer, write_expression_objs
+
+    prepare_output(output, force=force)
+    target_file = read_mesh(target_path)  # Y-up, +Z-facing, like every exchange format
+    if template is None:
+        source = default_template(expressions)
+    else:
+        source = select_expressions(template_from_file(template), expressions)
+    # The library's image space is y down, z away: flip the file's axes in and out.
+    target = Mesh(target_file.vertices * EXPORT_FLIP, target_file.triangles, uv=target_file.uv)
+    rig = ExpressionTransfer(source, target).rig()
+    targets = {name: rig.deltas[k] for k, name in enumerate(rig.names)}
+    with staged_output(output, force=force) as folder:
+        write_glb(folder / "rig.glb", target, transform=AXES_ONLY, morph_targets=targets)
+        write_usd(folder / "rig.usda", target, transform=AXES_ONLY, blendshapes=targets)
+        write_expression_objs(rig, folder / "expressions", transform=AXES_ONLY)
+        contact_sheet(target.vertices, target.triangles, rig.deltas, list(rig.names), folder / "expressions.png")
+        summary = {"schema": "lifelike.transfer/1", "target": str(target_path), "template": str(template or "default"),
+                   "vertices": target.n_vertices, "blendshapes": len(rig.names), "names": list(rig.names)}
+        write_json(folder / "result.json", summary)
+    return summary
+
+
+def _apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return points @ matrix[:3, :3].T + matrix[:3, 3]
+
+
+def _check_overlap(mesh: Mesh, photo, path) -> None:
+    inside = ((mesh.vertices[:, 0] >= -0.5) & (mesh.vertices[:, 0] <= photo.width - 0.5)
+              & (mesh.vertices[:, 1] >= -0.5) & (mesh.vertices[:, 1] <= photo.height - 0.5))
+    if inside.mean() < 0.5:
+        raise MeshInputError(
+            f"{path}: only {inside.mean():.0%} of the mesh falls inside the {photo.width}x{photo.height} photo; "
+            "give vertices in the photo's pixels or a camera sidecar (--camera, see `lifelike refine --help`)"
+        )
+
+
+def _face_masks_or_none(photo):
+    """Landmark masks when the photo has a face (eyes, mouth and brows stay out of the detail)."""
+    from lifelike.errors import NoFaceError
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.face.regions import face_masks
+
+    try:
+        return face_masks(detect_landmarks(photo), (photo.height, photo.width))
+    except NoFaceError:
+        logger.warning("no face found in the photo: the detail is sought over the whole mesh")
+        return None
+
+
+def _write_mesh(path: Path, mesh: Mesh) -> None:
+    from lifelike.io.gltf import write_glb
+    from lifelike.io.obj import write_obj
+    from lifelike.io.ply import write_ply
+
+    writer = {".obj": write_obj, ".ply": write_ply, ".glb": write_glb}[path.suffix]
+    writer(path, mesh)
+
+
+def _plain(value):
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (np.floating, float)):
+        return None if not np.isfinite(value) else float(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    return value

@@ -1,0 +1,93 @@
+"""lifelike refine (anyone's mesh gains the photo's wrinkles) and lifelike transfer (any mesh gets
+the template's blendshapes), end to end through the CLI."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gltf_validator import issues, validate_gltf
+
+CLI = [sys.executable, "-m", "lifelike.cli"]
+
+
+@pytest.fixture(scope="module")
+def old_man(tmp_path_factory, photo_paths):
+    import cv2
+
+    folder = tmp_path_factory.mktemp("refine")
+    image = cv2.resize(cv2.imread(str(photo_paths["028"])), (600, 600), interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(folder / "old man.jpg"), image)
+    return folder / "old man.jpg"
+
+
+def test_refine_puts_the_wrinkles_on_the_users_own_vertices(old_man, tmp_path):
+    from lifelike.face.coarse import smooth_coarse_mesh
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.io.images import load_photo
+    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.obj import write_obj
+
+    # "Someone else's" coarse reconstruction, aligned with the photo, in image pixels.
+    user = smooth_coarse_mesh(detect_landmarks(load_photo(old_man)), subdivisions=3)
+    write_obj(tmp_path / "user.obj", user)
+    out = tmp_path / "refined"
+    done = subprocess.run([*CLI, "refine", str(old_man), "--mesh", str(tmp_path / "user.obj"), "-o", str(out), "--quiet"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    refined, original = read_mesh(out / "refined.obj"), read_mesh(tmp_path / "user.obj")
+    assert refined.n_vertices == user.n_vertices and np.array_equal(refined.triangles, original.triangles)
+    moved = np.linalg.norm(refined.vertices - original.vertices, axis=1)
+    summary = json.loads((out / "result.json").read_text())
+    # OBJ text rounds to its printed precision: "moved" is more than rounding.
+    assert abs(summary["vertices_moved"] - int((moved > 1e-3).sum())) < 0.05 * user.n_vertices
+    assert (moved > 0.5).sum() > 100  # pixels: the furrows moved hundreds of vertices
+    assert summary["detail"]["nW"] > 0 and summary["detail"]["E_wri"] < summary["detail"]["E_wri_coarse"]
+    assert (out / "maps" / "displacement.png").is_file() and (out / "maps" / "normal.png").is_file()
+
+
+def test_refine_with_a_camera_sidecar(old_man, tmp_path):
+    from lifelike.face.coarse import smooth_coarse_mesh
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.io.images import load_photo
+    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.obj import write_obj
+    from lifelike.io.units import export_transform
+    from lifelike.types import Mesh
+
+    landmarks = detect_landmarks(load_photo(old_man))
+    user = smooth_coarse_mesh(landmarks, subdivisions=2)
+    transform = export_transform(landmarks)
+    metres = Mesh(transform.apply(user.vertices), user.triangles)
+    write_obj(tmp_path / "metres.obj", metres)
+    (tmp_path / "metres.obj.camera.json").write_text(json.dumps(
+        {"export_scale_m_per_px": transform.scale, "export_origin_px": transform.origin.tolist()}))
+    out = tmp_path / "refined"
+    done = subprocess.run([*CLI, "refine", str(old_man), "--mesh", str(tmp_path / "metres.obj"), "-o", str(out), "-q"],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    refined = read_mesh(out / "refined.obj")
+    shift = np.linalg.norm(refined.vertices - read_mesh(tmp_path / "metres.obj").vertices, axis=1)
+    assert 0 < shift.max() < 0.01  # metres: millimetre wrinkles, in the file's own units
+
+
+def test_transfer_rigs_any_mesh_file(tmp_path, character):
+    from lifelike.face.coarse import grid_mesh
+    from lifelike.io.obj import write_obj
+    from lifelike.io.units import export_transform
+
+    mesh = grid_mesh(character.surface, stride=4)
+    write_obj(tmp_path / "face.obj", mesh, transform=export_transform(character.landmarks))
+    out = tmp_path / "rig"
+    done = subprocess.run([*CLI, "transfer", "--target", str(tmp_path / "face.obj"), "-o", str(out),
+                           "--expressions", "thesis7", "-q"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "result.json").read_text())
+    assert summary["blendshapes"] == 7 and "smile" in summary["names"]
+    assert len(list((out / "expressions").glob("*.obj"))) == 8  # neutral + 7
+    report = validate_gltf(out / "rig.glb")
+    assert issues(report, 0) == []
