@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -143,30 +144,40 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
     back_tpl = template_from_arrays(mesh.vertices, mesh.triangles, tpl.names, d_t, fwd.landmarks, source=kind)
     bwd = ExpressionTransfer(back_tpl, tpl.rest, tpl.landmarks)
     d_s = bwd.transfer(d_t)
-    rest = tpl.rest.vertices[source_mask]
-    e3d, base, rec, per = [], [], [], {}
+    # Source vertices the target represents: within 1 % of the face size of its surface (a frontal
+    # grid has no inside of the lips, no back of the ears); the cyclops's removed eye is left out.
+    on_target = source_mask & (bwd.mapping.distance < 0.01 * bwd.mapping.face_size)
+    row["on_target_share"] = 100 * float(on_target.mean())
+    rest = tpl.rest.vertices
+    e3d, base, rec, rec_on, per = [], [], [], [], {}
     for k, name in enumerate(tpl.names):
-        truth = rest + tpl.deltas[k][source_mask]
-        back = rest + d_s[k][source_mask]
-        e3d.append(eq49(back, truth))
-        base.append(eq49(rest, truth))
-        s, r, t = similarity_procrustes(back, truth)
-        moved = np.linalg.norm(tpl.deltas[k][source_mask], axis=1).mean()
-        rec.append(1 - np.linalg.norm(s * back @ r.T + t - truth, axis=1).mean() / max(moved, 1e-12))
+        truth = rest + tpl.deltas[k]
+        back = rest + d_s[k]
+        e3d.append(eq49(back[source_mask], truth[source_mask]))
+        base.append(eq49(rest[source_mask], truth[source_mask]))
+        s, r, t = similarity_procrustes(back[source_mask], truth[source_mask])
+        err = np.linalg.norm(s * back @ r.T + t - truth, axis=1)
+        moved = np.linalg.norm(tpl.deltas[k], axis=1)
+        if moved.max() > 1e-3 * size / max(fwd.mapping.scale, 1e-12):  # the pupil shapes move nothing
+            rec.append(1 - err[source_mask].mean() / moved[source_mask].mean())
+            rec_on.append(1 - err[on_target].mean() / moved[on_target].mean())
         if name in THESIS7:
             per[name] = e3d[-1]
     row.update(rt_e3d_mean=float(np.mean(e3d)), rt_nothing_mean=float(np.mean(base)),
                rt_recovered_mean=100 * float(np.mean(rec)), rt_recovered_min=100 * float(np.min(rec)),
-               rt_thesis7=per)
+               rt_recovered_on_target=100 * float(np.mean(rec_on)),
+               rt_recovered_on_target_min=100 * float(np.min(rec_on)), rt_thesis7=per)
     adj = vertex_adjacency(mesh.triangles, mesh.n_vertices)
-    flips, relief = 0, []
+    flips, new_folds, relief = 0, 0, []
     src_flips = 0
     for k in range(len(tpl.names)):
         flips += triangle_flips(mesh.vertices, mesh.vertices + d_t[k], mesh.triangles)
+        new_folds += fwd.new_folds(tpl.deltas[k], d_t[k])
         src_flips += triangle_flips(tpl.rest.vertices, tpl.rest.vertices + tpl.deltas[k], tpl.rest.triangles)
         if tpl.names[k] in THESIS7:
             relief.append(relief_survival(mesh.vertices, mesh.vertices + d_t[k], adj))
-    row.update(flips=flips, source_flips=src_flips, relief_survival_pct=100 * float(np.mean(relief)))
+    row.update(flips=flips, new_folds=new_folds, source_flips=src_flips,
+               relief_survival_pct=100 * float(np.mean(relief)))
     if sheets is not None:
         idx = [tpl.names.index(n) for n in THESIS7]
         yup = not kind.startswith("photo")
@@ -193,23 +204,31 @@ def main(argv=None) -> int:
     model = load_ict(ICT)
     tpl, faces = ict_template(model)
     source_mask = np.ones(tpl.rest.n_vertices, bool)
-    photos = [] if args.no_photos else [SHARED / "photos" / f"{n}.jpg" for n in ("028", "071")]
+    photos = [] if args.no_photos else [SHARED / "photos" / f"{n}.jpg" for n in ("028", "071", "050", "016")]
     targets = make_targets(model, faces, rng, (5_000, 50_000, 200_000), photos)
     rows = []
+    eye = model.neutral[model.landmarks68[42:48]]
+    outside_eye = np.linalg.norm(tpl.rest.vertices - eye.mean(0), axis=1) > 1.3 * np.linalg.norm(eye[3] - eye[0])
     for kind, mesh, tri, bary, truth, *extra in targets:
         lm = extra[0] if extra else template_landmarks(mesh)
-        row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, source_mask, sheets)
+        mask = outside_eye if kind == "cyclops" else source_mask
+        row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, mask, sheets)
         rows.append(row)
         print(f"  {kind}: done", file=sys.stderr)
-    head = ("kind", "verts", "build s", "apply s", "rt e3d %", "nothing %", "recov %", "min recov %",
-            "1way mm", "1way %", "1way max %", "flips", "relief %")
+    head = ("kind", "verts", "build s", "apply s", "rt e3d %", "nothing %", "recov %", "min %",
+            "recov on-surf %", "min %", "on-surf share %", "1way mm", "1way %", "1way max %", "new folds",
+            "flips", "src flips", "relief %")
+    print(f"{len(tpl.names)} blendshapes; timings on {os.cpu_count()} CPUs")
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([
             r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['rt_e3d_mean']:.3f}",
             f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
+            f"{r['rt_recovered_on_target']:.1f}", f"{r['rt_recovered_on_target_min']:.1f}",
+            f"{r['on_target_share']:.0f}",
             f"{r.get('oneway_mm_mean', float('nan')):.3f}", f"{r.get('oneway_pct_mean', float('nan')):.3f}",
-            f"{r.get('oneway_pct_max', float('nan')):.3f}", str(r["flips"]), f"{r['relief_survival_pct']:.1f}",
+            f"{r.get('oneway_pct_max', float('nan')):.3f}", str(r["new_folds"]), str(r["flips"]),
+            str(r["source_flips"]), f"{r['relief_survival_pct']:.1f}",
         ]))
     print("\nround trip Eq. (4.9) per thesis expression (%):")
     print("kind | " + " | ".join(THESIS7))

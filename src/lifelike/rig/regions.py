@@ -226,5 +226,25 @@ def classify_vertices(vertices: np.ndarray, adjacency: sp.csr_matrix, landmarks6
     """
     frame = face_frame(landmarks68) if frame is None else frame
     corners = region_points(frame.project(landmarks68))
-    labels = inside_outside(frame.project(vertices), corners, SUPER_TRIANGLES)
+    labels = _label_image_lookup(frame.project(vertices), corners, SUPER_TRIANGLES)
     return knn_repair(labels, adjacency, k=k, points=np.asarray(vertices, np.float64))
+
+
+def _label_image_lookup(points2d: np.ndarray, corners2d: np.ndarray, triangles: np.ndarray,
+                        size: int = 1024) -> np.ndarray:
+    """Eq. (4.2) for many points at once: rasterise the super-triangles into a label image.
+
+    Same answer as :func:`inside_outside` except within half a pixel (1/1024 of the layout) of a
+    super-triangle edge, where either neighbour is as good; O(n) instead of O(n T).
+    """
+    from lifelike.render.raster import rasterize
+
+    lo = corners2d.min(axis=0)
+    scale = (size - 1) / max(float((corners2d.max(axis=0) - lo).max()), 1e-300)
+    screen = np.column_stack([(corners2d - lo) * scale, np.zeros(len(corners2d))])
+    frags = rasterize(screen, triangles, size, size)
+    pix = np.rint((np.asarray(points2d, np.float64) - lo) * scale).astype(np.int64)
+    ok = (pix >= 0).all(axis=1) & (pix < size).all(axis=1)
+    out = np.full(len(pix), -1, np.int64)
+    out[ok] = frags.triangle[pix[ok, 1], pix[ok, 0]]
+    return out

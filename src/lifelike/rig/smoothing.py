@@ -104,13 +104,16 @@ class TVSmoother:
 
     def smooth(self, deltas: np.ndarray) -> np.ndarray:
         """Smoothed copy of displacements ``(K, n, 3)`` or ``(n, 3)`` (float64)."""
-        d = np.asarray(deltas, np.float64)
-        single = d.ndim == 2
-        d = d[None] if single else d
-        out = np.empty_like(d)
-        for k in range(d.shape[0]):
-            out[k] = self._smooth_one(d[k])
-        return out[0] if single else out
+        d = np.array(deltas, np.float64)
+        for k in range(d.shape[0] if d.ndim == 3 else 0):
+            self.smooth_inplace(d[k])
+        if d.ndim == 2:
+            self.smooth_inplace(d)
+        return d
+
+    def smooth_inplace(self, delta: np.ndarray) -> None:
+        """Smooth one shape's displacements ``(n, 3) float64`` in place."""
+        self._smooth_one(delta)
 
     def _dilate(self, mask: np.ndarray) -> np.ndarray:
         for _ in range(self.levels):
@@ -118,14 +121,26 @@ class TVSmoother:
         return mask
 
     def _smooth_one(self, target: np.ndarray) -> np.ndarray:
+        """Smooth ``target (n, 3)`` in place and return it."""
         if self.iterations == 0:
-            return target.copy()
+            return target
         if self._local is not None:
             idx, i, j, gi, gj, free = self._local
+            # Only where this shape moves: a local shape (a blink) touches few seam vertices.
+            mag = np.abs(target[idx]).max(axis=1)
+            moving = mag > 1e-3 * float(mag.max()) if mag.size and mag.max() > 0 else np.zeros(idx.size, bool)
+            if not moving.all():
+                keep = moving[i] | moving[j]
+                touched = np.zeros(idx.size, bool)
+                touched[i[keep]] = touched[j[keep]] = True
+                sub = np.flatnonzero(touched)
+                local = np.full(idx.size, -1, np.int64)
+                local[sub] = np.arange(sub.size)
+                idx, i, j, gi, gj, free = idx[sub], local[i[keep]], local[j[keep]], gi[keep], gj[keep], free[sub] & moving[sub]
         else:
             mag = np.linalg.norm(target, axis=1)
             idx, i, j, gi, gj, free = self._localise(self._dilate(mag > 1e-3 * float(mag.max())))
-        out = target.copy()
+        out = target
         if idx.size == 0:
             return out
         y = target[idx]
@@ -149,14 +164,16 @@ class TVSmoother:
         return out
 
 
-def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacency, *, rounds: int = 60,
-           rings: int = 2, allowed: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacency, *, rounds: int = 8,
+           rings: int = 2, allowed: np.ndarray | None = None, rest_normals: np.ndarray | None = None,
+           incidence=None, watch: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Remove folded triangles from transferred displacements by local Laplacian relaxation.
 
     Where ``rest + d`` turns a triangle over (its normal flips), the displacements of its vertices
     and ``rings`` rings around them are replaced by their neighbours' mean, again and again until
     no triangle is folded or ``rounds`` is reached. A constant displacement folds nothing, so this
-    converges; it touches only the folds' surroundings.
+    converges; it touches only the folds' surroundings, and after the first pass only the
+    triangles around what it changed are tested again.
 
     Parameters
     ----------
@@ -167,6 +184,12 @@ def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacenc
     allowed : (m,) bool, optional
         Triangles that may fold (the source folds there too: a lip rolling over, an eyelid
         closing); they are neither counted nor relaxed.
+    rest_normals : (m, 3) float, optional
+        ``cross(v1 - v0, v2 - v0)`` of the rest triangles (precomputed by the caller).
+    incidence : (n, m) sparse 0/1, optional
+        Vertex-triangle incidence (precomputed by the caller).
+    watch : (w,) int, optional
+        The only triangles to test (default: all that move); ``allowed`` is then ``(w,)`` too.
 
     Returns
     -------
@@ -174,27 +197,51 @@ def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacenc
     folds : int
         Triangles still folded at the end.
     """
-    d = np.array(deltas, np.float64)
+    d = np.asarray(deltas, np.float64)
+    d = d.copy() if d is deltas or not d.flags.writeable else d
     t = np.asarray(triangles)
-    n0 = np.cross(rest[t[:, 1]] - rest[t[:, 0]], rest[t[:, 2]] - rest[t[:, 0]])
-    deg = np.maximum(np.asarray(adjacency.sum(axis=1)).ravel(), 1)
-    moving = np.abs(d[t]).reshape(len(t), -1).max(axis=1) > 0
-    if allowed is not None:
-        moving &= ~np.asarray(allowed, bool)
-    moving = np.flatnonzero(moving)
+    n0 = _tri_normals(rest, t) if rest_normals is None else rest_normals
+    if incidence is None:
+        incidence = _incidence(t, len(rest))
+    deg = np.maximum(np.diff(adjacency.indptr), 1)
+    may_fold = np.zeros(len(t), bool)
+    if watch is None:
+        candidates = np.flatnonzero((np.abs(d).max(axis=1) > 0)[t].any(axis=1))
+        may_fold[candidates] = True
+        if allowed is not None:
+            may_fold &= ~np.asarray(allowed, bool)
+    else:
+        watch = np.asarray(watch, np.int64)
+        ok = np.abs(d[t[watch]]).reshape(len(watch), 9).max(axis=1) > 0 if len(watch) else np.zeros(0, bool)
+        if allowed is not None:
+            ok &= ~np.asarray(allowed, bool)
+        may_fold[watch[ok]] = True
+    candidates = np.flatnonzero(may_fold)
     folds = 0
     for _ in range(rounds + 1):
-        tm = t[moving]
-        v = rest + d
-        n1 = np.cross(v[tm[:, 1]] - v[tm[:, 0]], v[tm[:, 2]] - v[tm[:, 0]])
-        bad = np.einsum("ij,ij->i", n0[moving], n1) < 0
-        folds = int(bad.sum())
-        if folds == 0:
+        tc = t[candidates]
+        p = rest[tc] + d[tc]  # (c, 3, 3): only the watched corners
+        n1 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        bad = candidates[np.einsum("ij,ij->i", n0[candidates], n1) < 0]
+        folds = int(bad.size)
+        if folds == 0 or _ == rounds:
             break
-        region = np.zeros(len(rest), bool)
-        region[tm[bad].ravel()] = True
-        for _ in range(rings):
-            region |= adjacency @ region.astype(np.float32) > 0
-        idx = np.flatnonzero(region)
+        idx = np.unique(t[bad].ravel())
+        for _ in range(rings):  # grow by rings, touching only the rows of the region
+            idx = np.union1d(idx, adjacency[idx].indices)
         d[idx] = (adjacency[idx] @ d) / deg[idx, None]
+        near = np.unique(incidence[idx].indices)
+        candidates = near[may_fold[near]]
     return d, folds
+
+
+def _tri_normals(v: np.ndarray, t: np.ndarray) -> np.ndarray:
+    a = v[t[:, 0]]
+    return np.cross(v[t[:, 1]] - a, v[t[:, 2]] - a)
+
+
+def _incidence(triangles: np.ndarray, n: int):
+    import scipy.sparse as sp
+
+    m = len(triangles)
+    return sp.csr_matrix((np.ones(3 * m, np.float32), (triangles.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))

@@ -9,7 +9,7 @@ convention), any unit; :mod:`lifelike.rig.mapping` aligns them to the target by 
 * the thesis's 7 expressions (surprise, kiss, pain, angry, sing, smile, sad) as named mixes of the
   52 units: :func:`thesis7_recipes`, :func:`with_mixes`.
 * a user's own rig: :func:`template_from_obj` (rest + one OBJ per expression) or
-  :func:`template_from_glb` (morph targets).
+  :func:`template_from_file` (GLB morph targets or USD blendshapes).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ __all__ = [
     "Template",
     "default_template",
     "template_from_obj",
-    "template_from_glb",
+    "template_from_file",
     "template_from_arrays",
     "thesis7_recipes",
     "with_mixes",
@@ -253,20 +253,31 @@ def template_from_obj(rest_path, expression_paths: Mapping[str, str | os.PathLik
     return template_from_arrays(rest, tris, list(expression_paths), np.stack(deltas), landmarks, source=str(rest_path))
 
 
-def template_from_glb(path, landmarks: np.ndarray | None = None) -> Template:
-    """A user template from a GLB whose mesh has morph targets (named via ``extras.targetNames``)."""
+def template_from_file(path, landmarks: np.ndarray | None = None) -> Template:
+    """A user template from a rig file: GLB/glTF morph targets or USD (UsdSkel) blendshapes.
+
+    The file's mesh must face +Z with Y up (glTF's convention; USD stages with ``upAxis = Y``).
+    Landmarks are found automatically unless given.
+    """
     from lifelike.rig.landmarks import template_landmarks
 
-    try:
-        from lifelike.io.gltf import read_glb
-    except ImportError as exc:  # the reader is another stage's; fail like a missing asset
-        raise MissingDependencyError("reading GLB templates needs lifelike.io.gltf.read_glb") from exc
-    glb = read_glb(path)
-    mesh, targets = glb.mesh, glb.morph_targets
+    suffix = Path(path).suffix.lower()
+    if suffix in (".glb", ".gltf"):
+        from lifelike.io.gltf import read_glb as reader
+    elif suffix in (".usd", ".usda", ".usdc", ".usdz"):
+        from lifelike.io.usd import read_usd as reader
+    else:
+        raise TemplateError(f"{path}: a template file must be .glb, .gltf or .usd[a|c|z] (or OBJ files via --expressions)")
+    scene = reader(path, require_targets=True)
+    mesh, targets = scene.mesh, scene.morph_targets
     if not targets:
-        raise TemplateError(f"{path}: the GLB has no morph targets; export the blendshapes with it")
+        raise TemplateError(f"{path}: the file has no morph targets / blendshapes; export the expressions with it")
     names = list(targets)
     if landmarks is None:
         landmarks = template_landmarks(mesh)
     return template_from_arrays(mesh.vertices, mesh.triangles, names, np.stack([targets[n] for n in names]),
                                 landmarks, source=str(path))
+
+
+#: The name the pipeline first wired (a GLB template); the same reader.
+template_from_glb = template_from_file

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from lifelike.errors import TemplateError
 from lifelike.face.landmarks import IBUG68
 from lifelike.rig.mapping import ExpressionMapping, build_mapping
 from lifelike.rig.geometry import vertex_adjacency
-from lifelike.rig.smoothing import TVSmoother, unfold
+from lifelike.rig.smoothing import TVSmoother, _incidence, unfold
 from lifelike.rig.templates import Template
 from lifelike.types import Landmarks, Mesh
 
@@ -127,6 +128,8 @@ class ExpressionTransfer:
         See :class:`lifelike.rig.smoothing.TVSmoother`.
     unfold : bool
         Relax the displacements around any triangle they fold (:func:`lifelike.rig.smoothing.unfold`).
+    workers : int, optional
+        Threads for the per-shape smoothing and unfolding (default: the CPUs, at most 8).
     seams_only : bool
         Smooth only around the mapping's seams (:func:`mapping_seams`), which is where transferred
         displacements can be rough; the rest of the field is the source's own, already smooth.
@@ -135,7 +138,7 @@ class ExpressionTransfer:
     def __init__(self, template: Template, target: Mesh, landmarks=None, *, smooth: bool = True,
                  frame_correction: float = 0.0, warp_smoothing: float = 1e-3, restrict_to_regions: bool = True,
                  smoothing_levels: int = 2, data_weight: float = 1.0, iterations: int = 2,
-                 seams_only: bool = True, unfold: bool = True):
+                 seams_only: bool = True, unfold: bool = True, workers: int | None = None):
         if template.landmarks is None:
             raise TemplateError(f"{template.source}: the template has no landmarks; build it with template_landmarks")
         self.template = template
@@ -148,6 +151,8 @@ class ExpressionTransfer:
             restrict_to_regions=restrict_to_regions,
         )
         self.unfold = unfold
+        self.workers = int(workers) if workers else min(8, os.cpu_count() or 1)
+        self._fold_cache = None
         self.smoother = None
         if smooth:
             seams = mapping_seams(self.mapping, template.rest, target) if seams_only else None
@@ -156,30 +161,53 @@ class ExpressionTransfer:
                                        fixed=self.mapping.landmark_vertices, region=seams)
 
     def transfer(self, deltas: np.ndarray) -> np.ndarray:
-        """Target displacements ``(K, N_t, 3) float32`` for source displacements ``(K, N_s, 3)``."""
+        """Target displacements ``(K, N_t, 3) float32`` for source displacements ``(K, N_s, 3)``.
+
+        One sparse product (Eqs. (4.5)-(4.6)) for all shapes, then per shape the TV smoothing of
+        Eq. (4.8) and the unfolding, on ``workers`` threads (numpy releases the GIL).
+        """
         d = self.mapping.apply(deltas)
         single = d.ndim == 2
         d = d[None] if single else d
-        if self.smoother is not None:
-            d = self.smoother.smooth(d)
-        if self.unfold:
-            adj = self.smoother.adjacency if self.smoother is not None else vertex_adjacency(
-                self.target.triangles, self.target.n_vertices)
-            src_deltas = np.asarray(deltas, np.float64).reshape((-1,) + self.template.rest.vertices.shape)
-            for k in range(d.shape[0]):
+        src_deltas = np.asarray(deltas, np.float64).reshape((-1,) + self.template.rest.vertices.shape)
+        if self.unfold and self._fold_cache is None:
+            t, v = self.target.triangles, self.target.vertices
+            adj = self.smoother.adjacency if self.smoother is not None else vertex_adjacency(t, len(v))
+            # Folds come from where the mapping tears: test the triangles within 3 rings of a seam.
+            near = mapping_seams(self.mapping, self.template.rest, self.target)
+            for _ in range(3):
+                near |= adj @ near.astype(np.float32) > 0
+            self._fold_cache = (np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), _incidence(t, len(v)), adj,
+                                np.flatnonzero(near[t].any(axis=1)))
+
+        def post(k: int) -> None:
+            if self.smoother is not None:
+                self.smoother.smooth_inplace(d[k])
+            if self.unfold:
+                n0, inc, adj, watch = self._fold_cache
                 # Folds the source has itself (a lip rolling over) are the expression: keep them.
-                allowed = self.inherited_folds(src_deltas[k])
-                d[k], left = unfold(self.target.vertices, d[k], self.target.triangles, adj, allowed=allowed)
+                allowed = self.inherited_folds(src_deltas[k], watch)
+                d[k], left = unfold(self.target.vertices, d[k], self.target.triangles, adj, allowed=allowed,
+                                    rest_normals=n0, incidence=inc, watch=watch)
                 if left:
                     logger.debug("blendshape %d: %d folded triangles left after unfolding", k, left)
+
+        if self.workers > 1 and d.shape[0] > 1:
+            with ThreadPoolExecutor(max_workers=self.workers) as pool:
+                list(pool.map(post, range(d.shape[0])))
+        else:
+            for k in range(d.shape[0]):
+                post(k)
         d = d.astype(np.float32)
         return d[0] if single else d
 
-    def inherited_folds(self, source_delta: np.ndarray) -> np.ndarray:
-        """(m_t,) bool: target triangles over a part of the source that this shape folds itself."""
+    def inherited_folds(self, source_delta: np.ndarray, triangles: np.ndarray | None = None) -> np.ndarray:
+        """Which target triangles (all, or the given indices) lie over a part of the source that
+        this shape folds itself: ``(m_t,)`` or ``(len(triangles),)`` bool."""
         src = self.template.rest
         folded = _folded(src.vertices, src.vertices + np.asarray(source_delta, np.float64), src.triangles)
-        return folded[self.mapping.source_triangle][self.target.triangles].any(axis=1)
+        t = self.target.triangles if triangles is None else self.target.triangles[triangles]
+        return folded[self.mapping.source_triangle][t].any(axis=1)
 
     def new_folds(self, source_delta: np.ndarray, target_delta: np.ndarray) -> int:
         """Target triangles that ``target_delta`` folds where the source shape folds nothing."""
