@@ -167,6 +167,9 @@ def test_write_head_files_and_rig(template, tmp_path):
     scene = read_glb(files["head_glb"])
     assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
     assert Image.open(files["head_png"]).size == (4 * 384, 384)
+    from gltf_validator import validate_gltf
+
+    assert validate_gltf(files["head_glb"])["issues"]["numErrors"] == 0
     colour = np.asarray(Image.open(files["head_color"]), np.float64) / 255
     assert np.abs(colour.reshape(-1, 3).mean(axis=0) - (0.8, 0.6, 0.5)).max() < 0.05  # seen, mirrored, filled
 

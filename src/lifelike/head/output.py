@@ -67,10 +67,63 @@ def _split(template: HeadTemplate, vertices: np.ndarray) -> tuple[dict, dict]:
         remap = np.full(len(vertices), -1, np.int64)
         remap[keep] = np.arange(keep.size)
         tris = remap[template.mesh.triangles[part_of_tri == label]]
-        uv = template.mesh.uv[keep] if label == 0 else None
-        parts[name] = Mesh(vertices[keep], tris, uv=uv)
+        uv = template.mesh.uv[keep] if label == 0 else _helper_uv(template.mesh.vertices[keep], name)
+        parts[name] = Mesh(vertices[keep], tris, uv=uv)  # helpers: their painted patch (write_head)
         index[name] = keep
     return parts, index
+
+
+#: Free squares of the skin's UV layout (u0, u1, v0, v1) painted for the helpers' materials.
+_PATCHES = {"eye": (0.25, 0.45, 0.15, 0.35), "teeth": (0.25, 0.35, 0.40, 0.45), "tongue": (0.38, 0.48, 0.40, 0.45)}
+_HELPER_COLOURS = {"sclera": (0.86, 0.84, 0.80), "pupil": (0.02, 0.02, 0.02), "teeth": (0.88, 0.85, 0.76),
+                   "tongue": (0.66, 0.33, 0.33)}
+
+
+def _helper_uv(vertices_yup: np.ndarray, name: str) -> np.ndarray:
+    """UVs of a helper in its patch: eyes by their front view (the cornea at the patch centre)."""
+    u0, u1, v0, v1 = _PATCHES["eye" if name.startswith("eye") else name.split("_")[0]]
+    c = vertices_yup.mean(axis=0)
+    r = np.abs(vertices_yup[:, :2] - c[:2]).max(axis=0)
+    local = 0.5 + 0.5 * (vertices_yup[:, :2] - c[:2]) / np.maximum(r, 1e-12)
+    return np.column_stack([u0 + local[:, 0] * (u1 - u0), v0 + local[:, 1] * (v1 - v0)])
+
+
+def _paint_helpers(texture: np.ndarray, iris_colour: np.ndarray, iris_fraction: float) -> np.ndarray:
+    """A copy of ``texture`` with the helpers' patches painted (sclera, iris, pupil, teeth, tongue)."""
+    out = texture.copy()
+    n = out.shape[0]
+    for key, (u0, u1, v0, v1) in _PATCHES.items():
+        r0, r1, c0, c1 = int((1 - v1) * n), int(np.ceil((1 - v0) * n)), int(u0 * n), int(np.ceil(u1 * n))
+        if key == "eye":
+            yy, xx = np.mgrid[r0:r1, c0:c1]
+            d = np.hypot((xx + 0.5) / n - (u0 + u1) / 2, (yy + 0.5) / n - (1 - (v0 + v1) / 2)) / ((u1 - u0) / 2)
+            patch = np.empty(d.shape + (3,), np.float32)
+            patch[...] = _HELPER_COLOURS["sclera"]
+            patch[d < iris_fraction] = iris_colour
+            patch[d < 0.4 * iris_fraction] = _HELPER_COLOURS["pupil"]
+            out[r0:r1, c0:c1] = patch
+        else:
+            out[r0:r1, c0:c1] = _HELPER_COLOURS[key]
+    return out
+
+
+def _iris(character, head: "Head") -> tuple[np.ndarray, float]:
+    """Mean photo colour inside the irises and the iris radius as a fraction of the eyeball's."""
+    pts = character.landmarks.points
+    photo = character.photo.pixels
+    colours, fractions = [], []
+    for centre, ring in ((468, range(469, 473)), (473, range(474, 478))):
+        radius = np.linalg.norm(pts[list(ring), :2] - pts[centre, :2], axis=1).mean()
+        x0, y0 = (np.maximum(np.floor(pts[centre, :2] - radius), 0)).astype(int)
+        x1, y1 = (np.ceil(pts[centre, :2] + radius) + 1).astype(int)
+        yy, xx = np.mgrid[y0:min(y1, photo.shape[0]), x0:min(x1, photo.shape[1])]
+        inside = np.hypot(xx - pts[centre, 0], yy - pts[centre, 1]) < 0.8 * radius
+        if inside.any():
+            colours.append(np.median(photo[yy[inside], xx[inside]], axis=0))
+        eye = head.parts["eye_left"].vertices
+        fractions.append(radius / max(0.5 * np.ptp(eye[:, 0]), 1e-9))
+    colour = np.mean(colours, axis=0) if colours else np.array([0.3, 0.2, 0.1])
+    return colour.astype(np.float32), float(np.clip(np.mean(fractions), 0.3, 0.8))
 
 
 def build_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
@@ -140,8 +193,10 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     span = max(hi - lo, 1e-9)
     paths = {"head_color": out / "maps/head_color.png", "head_albedo": out / "maps/head_albedo.png",
              "head_normal": out / "maps/head_normal.png", "head_displacement": out / "maps/head_displacement.png"}
-    _png(paths["head_color"], maps.color)
-    _png(paths["head_albedo"], maps.albedo)
+    iris_colour, iris_fraction = _iris(character, head)
+    color = _paint_helpers(maps.color, iris_colour, iris_fraction)
+    _png(paths["head_color"], color)
+    _png(paths["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction))
     _png(paths["head_normal"], maps.normal)
     _png(paths["head_displacement"], (d - lo) / span, bits=16)
     files.update({k: str(v) for k, v in paths.items()})
@@ -153,7 +208,7 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     strand_targets = None if head.strands is None else {n: head.strand_deltas[k] for k, n in enumerate(names)}
     files["head_glb"] = str(write_glb(
         out / "head.glb", head.parts["skin"], transform=tf,
-        base_color=GltfTexture(maps.color, name="head_color", mime_type="image/jpeg"),
+        base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
         normal_map=GltfTexture(maps.normal, name="head_normal"), morph_targets=morph, strands=head.strands,
         strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
         extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
@@ -164,12 +219,15 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
         displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale, blendshapes=morph,
         strands=head.strands, strand_blendshapes=strand_targets, name="head",
     ))
-    files["head_png"] = str(head_picture(character, head, out / "head.png"))
+    files["head_png"] = str(head_picture(character, head, out / "head.png", texture=color))
     return files
 
 
-def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384) -> Path:
-    """``photo | wrapped head front | side | with smile`` as one PNG, the skin textured with the bake."""
+def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384, texture: np.ndarray | None = None) -> Path:
+    """``photo | wrapped head front | side | with smile`` as one PNG, textured with the bake.
+
+    ``texture`` is the colour map to show (default: ``head.maps.color``, helpers unpainted).
+    """
     from lifelike.rig.sheet import render_shapes
 
     v = head.wrap.mesh.vertices
@@ -185,7 +243,7 @@ def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384
     frames = [v, side, v]  # render_shapes frames each call by its first shape
     panels = [_photo_panel(character, size)]
     for shape, frame, shade in zip(shapes, frames, grey):
-        panels.append(_textured(shape, frame, tri, head, shade, size))
+        panels.append(_textured(shape, frame, tri, head, shade, size, head.maps.color if texture is None else texture))
     path = Path(path)
     Image.fromarray(np.concatenate(panels, axis=1)).save(path)
     return path
@@ -201,8 +259,9 @@ def _photo_panel(character, size: int) -> np.ndarray:
     return np.asarray(Image.fromarray(crop).resize((size, size)))
 
 
-def _textured(shape: np.ndarray, frame: np.ndarray, tri: np.ndarray, head: Head, shade: np.ndarray, size: int) -> np.ndarray:
-    """The grey rendering with the skin's baked colour (the framing of ``render_shapes``)."""
+def _textured(shape: np.ndarray, frame: np.ndarray, tri: np.ndarray, head: Head, shade: np.ndarray, size: int,
+              texture: np.ndarray) -> np.ndarray:
+    """The grey rendering coloured by ``texture`` (the framing of ``render_shapes``)."""
     from lifelike.render.raster import interpolate, rasterize
 
     lo, hi = frame[:, :2].min(0), frame[:, :2].max(0)
@@ -211,10 +270,12 @@ def _textured(shape: np.ndarray, frame: np.ndarray, tri: np.ndarray, head: Head,
     scale = (size - 1) / (hi - lo).max()
     screen = np.column_stack([(shape[:, :2] - (lo + hi) / 2) * scale + (size - 1) / 2, shape[:, 2] * scale])
     frags = rasterize(screen, tri, size, size)
-    uv = interpolate(frags, head.template.mesh.uv)
-    texture = head.maps.color
+    all_uv = np.zeros((len(shape), 2))
+    for name, index in head.part_index.items():
+        all_uv[index] = head.parts[name].uv
+    uv = interpolate(frags, all_uv)
     n = texture.shape[0]
-    skin = frags.mask & (head.template.part[tri[np.maximum(frags.triangle, 0), 0]] == 0)
+    skin = frags.mask
     col = np.clip(np.rint(uv[..., 0] * n - 0.5), 0, n - 1).astype(np.int64)
     row = np.clip(np.rint((1 - uv[..., 1]) * n - 0.5), 0, n - 1).astype(np.int64)
     rgb = np.repeat(shade[..., None], 3, axis=2) * np.array([0.85, 0.85, 0.85])
