@@ -119,14 +119,21 @@ def photo_mesh(path: Path):
     return grid_mesh(surface, stride=stride), lms
 
 
-def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, sheets, timing_only=False):
+def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, sheets, timing_only=False, repeat=1):
     row = {"kind": kind, "vertices": mesh.n_vertices}
     t0 = time.perf_counter()
     fwd = ExpressionTransfer(tpl, mesh, target_lm)
     row["build_s"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    d_t = fwd.transfer(tpl.deltas)
-    row["apply_s"] = time.perf_counter() - t0
+    times, linear = [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        d_t = fwd.transfer(tpl.deltas)
+        times.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        fwd.mapping.apply(tpl.deltas)  # the sparse product alone (Eqs. (4.5)-(4.6))
+        linear.append(time.perf_counter() - t0)
+    row["apply_s"] = float(np.median(times))
+    row["apply_linear_s"] = float(np.median(linear))
     row["n_shapes"] = len(tpl.names)
     if timing_only:
         return row
@@ -192,6 +199,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sheets", type=Path, help="folder for the contact sheets (default: beside --json)")
     ap.add_argument("--no-photos", action="store_true", help="skip the photo targets")
     ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of the blendshape application (median)")
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
     if not ICT.is_file():
@@ -212,17 +220,19 @@ def main(argv=None) -> int:
     for kind, mesh, tri, bary, truth, *extra in targets:
         lm = extra[0] if extra else template_landmarks(mesh)
         mask = outside_eye if kind == "cyclops" else source_mask
-        row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, mask, sheets)
+        row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, mask, sheets, repeat=args.repeat)
         rows.append(row)
         print(f"  {kind}: done", file=sys.stderr)
-    head = ("kind", "verts", "build s", "apply s", "rt e3d %", "nothing %", "recov %", "min %",
+    head = ("kind", "verts", "build s", "apply s", "linear s", "rt e3d %", "nothing %", "recov %", "min %",
             "recov on-surf %", "min %", "on-surf share %", "1way mm", "1way %", "1way max %", "new folds",
             "flips", "src flips", "relief %")
-    print(f"{len(tpl.names)} blendshapes; timings on {os.cpu_count()} CPUs")
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"{len(tpl.names)} blendshapes; timings on {os.cpu_count()} CPUs (load average {load:.1f} at the end)")
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([
-            r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['rt_e3d_mean']:.3f}",
+            r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['apply_linear_s']:.2f}",
+            f"{r['rt_e3d_mean']:.3f}",
             f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
             f"{r['rt_recovered_on_target']:.1f}", f"{r['rt_recovered_on_target_min']:.1f}",
             f"{r['on_target_share']:.0f}",
