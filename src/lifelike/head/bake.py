@@ -235,9 +235,15 @@ def _seen(points, normals, zbuf, region, tolerance, min_facing: float = 0.3) -> 
 
 def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int) -> np.ndarray:
     """Unknown texels: a wide normalised-convolution average of the known ones, fading into ``fill``."""
-    sigma = size / 40
-    weight = cv2.GaussianBlur(have, (0, 0), sigma)
-    spread = cv2.GaussianBlur(colour * have[..., None], (0, 0), sigma) / np.maximum(weight, 1e-6)[..., None]
+    # a wide blur: done on a grid 8x coarser (the same result within the blur's smoothness, 50x faster)
+    small = max(size // 8, 8)
+    sigma = small / 40
+    low_have = cv2.resize(have, (small, small), interpolation=cv2.INTER_AREA)
+    low_colour = cv2.resize(colour * have[..., None], (small, small), interpolation=cv2.INTER_AREA)
+    weight = cv2.GaussianBlur(low_have, (0, 0), sigma)
+    spread = cv2.GaussianBlur(low_colour, (0, 0), sigma) / np.maximum(weight, 1e-6)[..., None]
+    weight = cv2.resize(weight, (size, size), interpolation=cv2.INTER_LINEAR)
+    spread = cv2.resize(spread, (size, size), interpolation=cv2.INTER_LINEAR)
     alpha = np.clip(weight / 0.2, 0, 1)[..., None]
     out = alpha * spread + (1 - alpha) * np.asarray(fill, np.float32)
     return np.where(have[..., None] > 0, colour, out).astype(np.float32)
