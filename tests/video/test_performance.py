@@ -89,7 +89,11 @@ def test_shared_video_performance(shared_video, tmp_path):
     keep = [full.names.index(n) for n in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")]
     rig = replace(full, names=tuple(full.names[i] for i in keep), deltas=full.deltas[keep])
     perf = capture_performance(tracks, rig, sparsity=0.05)
-    assert perf.weights.shape == (int(tracks.segment_mask().sum()), 5)
+    in_segment = int(tracks.segment_mask().sum())
+    assert perf.weights.shape[1] == 5 and 0.8 * in_segment <= perf.weights.shape[0] <= in_segment
+    # every frame of the clip is either solved or reported as skipped, never both
+    assert perf.indices.size + perf.lost.size == frames.n_frames
+    assert not np.intersect1d(perf.indices, perf.lost).size
     assert perf.weights.std(axis=0).max() > 0.02  # the weights move
     smile = perf.weights[:, 1:3].mean(axis=1)
     assert smile.max() > 0.2  # the performer smiles in this clip

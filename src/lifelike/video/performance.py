@@ -77,7 +77,8 @@ class Performance:
     neutral_index : int
         File frame index of the performer's neutral frame.
     lost : (k,) int64
-        File frame indices that were skipped (no face, or another person's face).
+        File frame indices that were skipped (no face, another person's face, or a face no
+        expression of the rig explains, e.g. covered by a hand).
     residual : (f,) float64
         RMS landmark residual of the fit per frame, as a fraction of the rig's face size.
     """
@@ -384,7 +385,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
                         smoothness: float = 0.2, ridge: float = 1e-3, sparsity: float = 0.05,
                         segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned",
-                        reference: str = "rig", symmetry: float = 2.0) -> Performance:
+                        reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -403,6 +404,9 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
         The performer's neutral is the robust mean of this many most neutral frames.
+    max_residual : float
+        Frames whose fit residual exceeds ``max(median + max_residual * 1.4826 MAD, 1.5 median)``
+        are dropped (occlusions the detector does not report) and listed in ``lost``.
     reference : {"rig", "performer"}
         Expressions are displacements from the rig's rest landmarks, seen in the performer's space
         (default: works when the performer is never neutral, as in the shared clip, where the
@@ -450,22 +454,38 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
     options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity, pairs=mirror_pairs(rl.names),
                    symmetry=symmetry)
-    if method == "projected":
-        weights, rot, rms = fit_projected(pts[:, :, :2], model, rl.deltas, **options)
-        rotations = rot @ np.transpose(rot[order[0]])  # head rotation relative to the neutral frame
-        residual = rms / size
-    elif method == "aligned":
-        aligned, rotations = align_to_neutral(pts, neutral)
-        d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
-        weights = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), **options)
-        fit = np.einsum("fk,kmi->fmi", weights, rl.deltas)
-        residual = np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
-    else:
+
+    def solve(rows):
+        if method == "projected":
+            w, rot, rms = fit_projected(pts[rows, :, :2], model, rl.deltas, **options)
+            return w, rot @ np.transpose(rot[int(np.argmin(np.abs(rows - order[0])))]), rms / size
+        if method == "aligned":
+            aligned, rot = align_to_neutral(pts[rows], neutral)
+            d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
+            w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), **options)
+            fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
+            return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
         raise ValueError(f"unknown method {method!r}; use 'projected' or 'aligned'")
+
+    rows = np.arange(ok.size)
+    weights, rotations, residual = solve(rows)
+    # Frames no blend of the rig explains (a hand over the face: the detector still returns a face)
+    # are dropped and reported like lost frames, and the rest solved again without them.
+    med = float(np.median(residual))
+    mad = 1.4826 * float(np.median(np.abs(residual - med)))
+    bad = residual > max(med + max_residual * mad, 1.5 * med)
+    if bad.any() and (~bad).sum() >= 2:
+        logger.warning("performance: %d frame(s) dropped, no expression of the rig explains their landmarks "
+                       "(occluded?): file frames %s", int(bad.sum()),
+                       ", ".join(map(str, tracks.indices[ok[bad]][:20])))
+        rows = rows[~bad]
+        weights, rotations, residual = solve(rows)
     segment_lost = ~tracks.tracked & ~lost_all
     logger.info("performance: %d frames solved (%d lost, %d of other faces), neutral = file frame %d, "
-                "median residual %.2f%% of the face", ok.size, int(lost_all.sum()), int(segment_lost.sum()),
+                "median residual %.2f%% of the face", rows.size, int(lost_all.sum()), int(segment_lost.sum()),
                 tracks.indices[ok[order[0]]], 100 * float(np.median(residual)))
-    return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=tracks.times[ok],
-                       indices=tracks.indices[ok], neutral_index=int(tracks.indices[ok[order[0]]]),
-                       lost=tracks.indices[~tracks.tracked], residual=residual)
+    used = ok[rows]
+    dropped = np.setdiff1d(np.arange(tracks.n_frames), used)
+    return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=tracks.times[used],
+                       indices=tracks.indices[used], neutral_index=int(tracks.indices[ok[order[0]]]),
+                       lost=tracks.indices[dropped], residual=residual)
