@@ -14,7 +14,10 @@ Per configuration:
 * ``speed-up``: photos/min over the 1-worker local run;
 * ``overhead s/photo``: (wall after start x workers - sum of the per-photo job seconds measured
   inside the workers) / photos: what the scheduler, transfers, worker imports and the idle
-  tail cost each photo.
+  tail cost each photo;
+* ``CPU s/photo``: CPU time of the worker during each job: on a machine shared with other
+  sessions (Linux autogroup shares the CPU per session, not per process) the wall-clock speed-up
+  of more workers is capped by the session's share, while this column shows what a photo costs.
 
 Targets: 2 local workers >= 1.7x one; Dask and Ray within 15 % of local at the same worker count;
 overhead < 0.5 s/photo. The machine's cores may be shared: the table prints the load average.
@@ -31,7 +34,6 @@ import logging
 import os
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from PIL import Image
@@ -69,7 +71,9 @@ def run_once(photos: list[Path], backend: str, workers: int, scratch: Path, opti
     report = run_batch(photos, out, options, workers=workers, backend=backend)
     busy = report.wall_seconds - report.startup_seconds
     jobs = sum(s.seconds for s in report.summaries)
+    cpu = sum(s.cpu_seconds for s in report.summaries)
     return {
+        "cpu_s_per_photo": cpu / len(photos),
         "wall_s": report.wall_seconds,
         "startup_s": report.startup_seconds,
         "busy_s": round(busy, 3),
@@ -133,10 +137,11 @@ def main(argv=None) -> int:
     print_table(
         f"batch of {args.photos} photos of {args.sizes} px, stride {args.stride or 'default'} ({os.cpu_count()} CPUs, "
         f"load average before {load_before[0]:.1f})",
-        ["backend", "workers", "photos/min", "incl. start", "speed-up", "vs local", "start s", "overhead s/photo", "ok", "failed", "load"],
+        ["backend", "workers", "photos/min", "incl. start", "speed-up", "vs local", "start s", "overhead s/photo",
+         "CPU s/photo", "ok", "failed", "load"],
         [[r["backend"], r["workers"], r["photos_per_min"], r["photos_per_min_incl_start"], r["speedup"],
-          r.get("vs_local_same_workers", float("nan")), r["startup_s"], r["overhead_s_per_photo"], r["ok"], r["failed"],
-          r["load_avg_1min"]] for r in runs],
+          r.get("vs_local_same_workers", float("nan")), r["startup_s"], r["overhead_s_per_photo"], r["cpu_s_per_photo"],
+          int(r["ok"]), int(r["failed"]), r["load_avg_1min"]] for r in runs],
     )
     print_table("targets", ["target", "met"], [[k, v] for k, v in targets.items()])
     write_json(args.json, {"benchmark": "batch", "photos": args.photos, "sizes": args.sizes, "stride": args.stride,

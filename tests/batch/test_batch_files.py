@@ -10,7 +10,6 @@ import pytest
 
 from lifelike.batch import (
     MANIFEST,
-    _close_torn_line,
     append_manifest,
     discover_inputs,
     output_name,
@@ -19,6 +18,7 @@ from lifelike.batch import (
     read_manifest,
     remove_stale_staging,
 )
+from lifelike.batch.manifest import _close_torn_line
 from lifelike.errors import InputFileError, UsageError
 
 

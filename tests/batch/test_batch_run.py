@@ -118,18 +118,35 @@ def test_a_worker_killed_mid_photo_is_rerun_and_the_batch_goes_on(local_batch):
     assert [p.name for p in out.iterdir() if p.name.startswith(".")] == []  # no markers, no staging
 
 
+def _without_timings(value):
+    """result.json minus its timing fields: every key named ``seconds``, at any depth."""
+    if isinstance(value, dict):
+        return {k: _without_timings(v) for k, v in value.items() if k != "seconds"}
+    if isinstance(value, list):
+        return [_without_timings(v) for v in value]
+    return value
+
+
 def _comparable(folder: Path) -> tuple[dict, bytes]:
     result = json.loads((folder / "result.json").read_text())
-    result.pop("seconds")
-    return result, (folder / "character.glb").read_bytes()
+    assert "seconds" in result
+    return _without_timings(result), (folder / "character.glb").read_bytes()
 
 
 def _assert_same_outputs(out_a: Path, out_b: Path, names: list[str]) -> None:
     for name in names:
         result_a, glb_a = _comparable(out_a / name)
         result_b, glb_b = _comparable(out_b / name)
-        assert result_a == result_b, name
+        assert result_a == result_b, (name, _differences(result_a, result_b))
         assert glb_a == glb_b, name
+
+
+def _differences(a, b, path: str = "") -> list[str]:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return [d for key in sorted(set(a) | set(b)) for d in _differences(a.get(key), b.get(key), f"{path}.{key}")]
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in _differences(x, y, f"{path}[{i}]")][:5]
+    return [] if a == b else [f"{path}: {str(a)[:60]} != {str(b)[:60]}"]
 
 
 def _good_names(out: Path) -> list[str]:
