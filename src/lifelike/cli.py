@@ -87,7 +87,7 @@ def _main(
 
 @app.command()
 def reconstruct(
-    photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face."),
+    photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the results (created; must be empty unless --force)."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
     face: int = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest)."),
@@ -103,6 +103,7 @@ def reconstruct(
     expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (52 ARKit + the thesis's 7, default), arkit or thesis7."),
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
+    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face: head.glb, head.usda (default: on in --preset best)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
@@ -121,7 +122,7 @@ def reconstruct(
         options = preset_options(
             preset, face=face, stride=stride, vertex_budget=vertex_budget if vertex_budget != 300_000 else None,
             max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
-            hair=hair, template=None if template is None else str(template),
+            hair=hair, template=None if template is None else str(template), head=head,
         )
         if no_expressions or expressions is not None:
             from dataclasses import replace
@@ -155,7 +156,7 @@ def demo(
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=300_000,
                 max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
-                hair=True, expressions=None, no_expressions=False, template=None, quiet=quiet, json_output=False,
+                hair=True, expressions=None, no_expressions=False, template=None, head=None, quiet=quiet, json_output=False,
                 verbose=False)
     typer.echo(f"results: {output.resolve()}")
     typer.echo(f"  report:  {(output / 'report.html').resolve()}")
@@ -204,6 +205,30 @@ def transfer(
         _fail(error)
     if not quiet:
         typer.echo(f"wrote {output}/rig.glb with {summary['blendshapes']} blendshapes")
+
+
+@app.command()
+def animate(
+    video: Path = typer.Argument(..., help="The performer's video (MP4, MOV, AVI...)."),
+    rig: Path = typer.Option(..., "--rig", help="The rig to drive: a GLB/USD with named morph targets, e.g. OUT/character.glb."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for animation.glb, animation.csv (Live Link Face layout), preview.png."),
+    step: int = typer.Option(1, "--step", help="Use every STEP-th frame."),
+    start: Optional[float] = typer.Option(None, "--start", help="Start time, seconds."),
+    end: Optional[float] = typer.Option(None, "--end", help="End time, seconds."),
+    credit: Optional[str] = typer.Option(None, "--credit", help="A credit line for the preview (the bundled test clip's author is credited automatically)."),
+    force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Capture a performer's expressions from a video and put them on a rig (thesis 4.7)."""
+    from lifelike.jobs import animate_job
+
+    _setup_logging(quiet, False)
+    try:
+        summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, force=force)
+    except LifelikeError as error:
+        _fail(error)
+    if not quiet:
+        typer.echo(f"wrote {output}/animation.glb: {summary['frames']} frames, {len(summary['lost_frames'])} skipped")
 
 
 # ---- more commands: each engineer adds one function below this line (lazy imports inside) ----

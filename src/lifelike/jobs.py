@@ -3,6 +3,7 @@
 * ``refine`` (thesis 1.2.4 and 2.3: "a refinement step for any coarse reconstruction method"):
   a mesh already aligned with the photo gains the photo's wrinkles on its own vertices.
 * ``transfer`` (chapter 4): a template's blendshapes onto any mesh file.
+* ``animate`` (section 4.7): a performer's video drives a rig, frame by frame.
 
 Both write their folder all-or-nothing (:func:`lifelike.outputs.staged_output`).
 
@@ -29,7 +30,7 @@ import numpy as np
 from lifelike.errors import MeshInputError, UsageError
 from lifelike.types import Mesh
 
-__all__ = ["refine_job", "transfer_job", "load_camera", "EXPORT_FLIP"]
+__all__ = ["refine_job", "transfer_job", "animate_job", "load_camera", "EXPORT_FLIP"]
 
 logger = logging.getLogger(__name__)
 
@@ -172,3 +173,30 @@ def _plain(value):
     if isinstance(value, np.integer):
         return int(value)
     return value
+
+
+def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | None = None, end: float | None = None,
+                credit: str | None = None, force: bool = False) -> dict:
+    """A performer's video drives a rig (thesis 4.7): animation GLB, Live Link CSV, preview sheet."""
+    from lifelike.outputs import prepare_output, staged_output, write_json
+    from lifelike.rig.templates import template_from_file
+    from lifelike.video import (SHARED_CLIP_CREDIT, capture_performance, performance_sheet, read_video,
+                                track_landmarks, write_animation_glb, write_live_link_csv)
+
+    prepare_output(output, force=force)
+    frames = read_video(video_path, step=step, start=start, end=end)
+    tracks = track_landmarks(frames)  # a video without a face fails here, before the rig is read
+    rig = template_from_file(rig_path)
+    performance = capture_performance(tracks, rig)
+    if credit is None and Path(video_path).name == "openmpf_new_face_video-90.mp4":
+        credit = SHARED_CLIP_CREDIT  # CC BY 2.0: its author is credited wherever its frames are shown
+    with staged_output(output, force=force) as folder:
+        write_animation_glb(folder / "animation.glb", rig, performance)
+        write_live_link_csv(folder / "animation.csv", performance)
+        performance_sheet(folder / "preview.png", frames, performance, rig, credit=credit)
+        summary = {"schema": "lifelike.animate/1", "video": str(video_path), "rig": str(rig_path),
+                   "frames": int(len(performance.weights)), "lost_frames": [int(i) for i in performance.lost],
+                   "neutral_frame": int(performance.neutral_index), "blendshapes": list(performance.names),
+                   "credit": credit}
+        write_json(folder / "result.json", summary)
+    return summary

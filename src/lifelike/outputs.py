@@ -269,6 +269,10 @@ def _write_files(character, folder: Path) -> dict[str, str]:
         attributes["displacement"] = detail.displacement[mesh.pixel[:, 1], mesh.pixel[:, 0]]
     write_ply(folder / "character.ply", mesh, transform=transform, vertex_attributes=attributes)
     files["ply"] = "character.ply"
+    if character.head is not None:
+        from lifelike.head.output import write_head
+
+        files.update(write_head(character, folder, head=character.head))
     return files
 
 
@@ -314,6 +318,7 @@ _CAPTIONS = {
     "hair_traces": "hair: traces by group",
     "hair_strands": "hair: strands over the photo",
     "hair_side": "hair: strands from the side",
+    "head_png": "the whole head on the standard topology",
     "expressions_picture": "expressions",
 }
 

@@ -25,7 +25,7 @@ from typing import Callable
 import numpy as np
 
 from lifelike.errors import UsageError
-from lifelike.face.coarse import coarse_mesh, grid_mesh, pixel_surface
+from lifelike.face.coarse import coarse_mesh, grid_mesh, pixel_surface, surface_from_mesh
 from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
@@ -37,7 +37,7 @@ __all__ = ["ReconstructOptions", "Character", "reconstruct", "head_pose", "STAGE
 logger = logging.getLogger(__name__)
 
 #: Stage names in order, as they appear in ``result.json``'s ``seconds`` and the progress bar.
-STAGES = ("load", "landmarks", "dense_mesh", "lighting", "hair_maps", "detail", "mesh", "hair", "rig")
+STAGES = ("load", "landmarks", "dense_mesh", "lighting", "hair_maps", "detail", "mesh", "hair", "rig", "head")
 #: ``--preset`` names, fastest first.
 PRESETS = ("fast", "balanced", "best")
 EXPRESSION_SETS = ("all", "arkit", "thesis7")
@@ -76,6 +76,9 @@ class ReconstructOptions:
         None skips the rig.
     template : str or None
         A user template (GLB with morph targets); None = the default MakeHuman head from anny.
+    head : bool
+        Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face
+        (issue 10; on in the ``best`` preset).
     preset : {"fast", "balanced", "best"}
         Only recorded here; :func:`preset_options` turns a preset into options.
     detail_options, hair_options :
@@ -95,6 +98,7 @@ class ReconstructOptions:
     hair: bool = True
     expressions: str | None = "all"
     template: str | None = None
+    head: bool = False
     preset: str = "balanced"
     detail_options: object = None
     hair_options: object = None
@@ -137,6 +141,7 @@ class Character:
     rig : Rig or None                chapter 4's blendshapes on ``mesh``.
     strand_deltas : (K, P, 3) float32 or None   Eq. (5.1): the rig's blendshapes on the hair.
     options : ReconstructOptions     what produced it.
+    head : lifelike.head.output.Head or None   the wrapped standard-topology head.
     """
 
     photo: Photo
@@ -156,6 +161,7 @@ class Character:
     rig: object = None
     strand_deltas: np.ndarray | None = None
     options: ReconstructOptions | None = None
+    head: object = None
 
     @property
     def strands(self) -> Strands | None:
@@ -215,16 +221,27 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     root = logging.getLogger("lifelike")
     root.addHandler(collector)
     try:
+        video = None
         with timer.stage("load"):
-            if not isinstance(photo, Photo):
+            if not isinstance(photo, Photo) and is_video(photo):
+                # Section 4.4: the rest shape by structure from motion; the image stages run on
+                # the reference (most neutral) frame.
+                from lifelike.video import rest_shape_from_video
+
+                video = rest_shape_from_video(photo)
+                photo = video.photo
+            elif not isinstance(photo, Photo):
                 photo = load_photo(photo, max_pixels=options.max_pixels, bomb_pixels=options.bomb_pixels)
         shape = (photo.height, photo.width)
         with timer.stage("landmarks"):
-            landmarks = detect_landmarks(photo, face=options.face)
+            landmarks = video.landmarks if video is not None else detect_landmarks(photo, face=options.face)
             masks = face_masks(landmarks, shape)
         with timer.stage("dense_mesh"):
             coarse = coarse_mesh(landmarks)
-            surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
+            if video is not None:
+                surface = surface_from_mesh(video.mesh, shape, region=masks.face)
+            else:
+                surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
         hair_mask = detection = None
@@ -254,14 +271,31 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
                     from lifelike.rig.hair import strand_morph_targets
 
                     strand_deltas = strand_morph_targets(mesh, hair.strands, rig.deltas).astype(np.float32)
+        character = Character(
+            photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
+            stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
+            warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, rig=rig,
+            strand_deltas=strand_deltas, options=options,
+        )
+        if video is not None:
+            character.warnings.append(
+                f"video: reference frame {video.reference_index}; {len(video.rejected)} overreacted and "
+                f"{len(video.lost)} untracked frames left out")
+        if options.head:
+            with timer.stage("head"):
+                from dataclasses import replace
+
+                from lifelike.head.output import build_head
+
+                character = replace(character, head=build_head(character, map_size=_head_map_size(options)))
     finally:
         root.removeHandler(collector)
-    return Character(
-        photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
-        stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
-        warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, rig=rig,
-        strand_deltas=strand_deltas, options=options,
-    )
+    return character
+
+
+def _head_map_size(options: ReconstructOptions) -> int:
+    # MakeHuman's UV layout gives the face a small part of the atlas: 2048 keeps more of the photo.
+    return 2048 if options.preset == "best" else 1024
 
 
 def _hair_detection(photo, landmarks, masks, options):
@@ -311,9 +345,17 @@ def preset_options(preset: str = "balanced", **overrides) -> ReconstructOptions:
         base.update(vertex_budget=60_000, detail_method="thesis", expressions="thesis7",
                     hair_options=HairOptions(densify=False))
     elif preset == "best":
-        base.update(vertex_budget=500_000)
+        base.update(vertex_budget=500_000, head=True)
     base.update({k: v for k, v in overrides.items() if v is not None})
     return ReconstructOptions(**base)
+
+
+VIDEO_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v")
+
+
+def is_video(path) -> bool:
+    """Whether ``path`` names a video (by suffix): ``reconstruct`` then runs section 4.4 on it."""
+    return Path(path).suffix.lower() in VIDEO_SUFFIXES
 
 
 def choose_stride(mask_pixels: int, options: ReconstructOptions) -> int:

@@ -381,8 +381,16 @@ def glb_bytes(
     unknown = set(extra_targets) - set(extra_meshes or {})
     if unknown:
         raise ValueError(f"extra_morph_targets for meshes that are not in extra_meshes: {sorted(unknown)}")
+    flat_skin = None
     for key, part in (extra_meshes or {}).items():
-        plain = skin if part.uv is not None and base_color is not None else _plain_material(gltf, key, (0.75, 0.6, 0.5))
+        if part.uv is not None and base_color is not None:
+            # The photo texture without the normal map: an extra mesh (the viewer's "coarse") must
+            # not borrow the main surface's detail, and a normal map would need its own tangents.
+            if flat_skin is None:
+                flat_skin = skin if normal_map is None else _flat_skin_material(gltf, skin)
+            plain = flat_skin
+        else:
+            plain = _plain_material(gltf, key, (0.75, 0.6, 0.5))
         part_names = _add_surface(gltf, b, key, part, extra_targets.get(key, {}), tf, plain, False, storage)
         animated.append((len(gltf.nodes) - 1, part_names))
     gltf.nodes.append(g.Node(name=name, children=list(range(len(gltf.nodes)))))
@@ -527,6 +535,15 @@ def _material(gltf, b: _Builder, base_color, normal_map) -> int:
     if normal_map is not None:
         skin.normalTexture = g.NormalMaterialTexture(index=_texture(gltf, b, normal_map), scale=1.0)
     gltf.materials.append(skin)
+    return len(gltf.materials) - 1
+
+
+def _flat_skin_material(gltf, skin: int) -> int:
+    """A copy of the skin material that shares its base colour texture but has no normal map."""
+    source = gltf.materials[skin]
+    pbr = g.PbrMetallicRoughness(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0, roughnessFactor=0.7,
+                                 baseColorTexture=source.pbrMetallicRoughness.baseColorTexture)
+    gltf.materials.append(g.Material(name="skin_without_detail", pbrMetallicRoughness=pbr, doubleSided=False))
     return len(gltf.materials) - 1
 
 
