@@ -214,6 +214,20 @@ def main(argv=None) -> int:
     source_mask = np.ones(tpl.rest.n_vertices, bool)
     photos = [] if args.no_photos else [SHARED / "photos" / f"{n}.jpg" for n in ("028", "071", "050", "016")]
     targets = make_targets(model, faces, rng, (5_000, 50_000, 200_000), photos)
+    if sheets is not None:
+        from lifelike.rig.regions import classify_vertices
+        from lifelike.rig.sheet import draw_regions
+
+        labels = classify_vertices(tpl.rest.vertices, vertex_adjacency(tpl.rest.triangles, tpl.rest.n_vertices), tpl.landmarks)
+        draw_regions(tpl.rest.vertices, labels, tpl.landmarks, sheets / "regions_ict.png")
+        try:
+            from lifelike.rig.templates import default_template
+
+            anny = default_template("thesis7")
+            contact_sheet(anny.rest.vertices, anny.rest.triangles, anny.deltas, anny.names, sheets / "sheet_template.png",
+                          yup=True, crop=anny.landmarks, title="the default template (MakeHuman head), thesis 7")
+        except Exception as exc:  # noqa: BLE001 - the template is optional here
+            print(f"default template sheet skipped: {exc}", file=sys.stderr)
     rows = []
     eye = model.neutral[model.landmarks68[42:48]]
     outside_eye = np.linalg.norm(tpl.rest.vertices - eye.mean(0), axis=1) > 1.3 * np.linalg.norm(eye[3] - eye[0])
