@@ -91,3 +91,37 @@ def test_transfer_rigs_any_mesh_file(tmp_path, character):
     assert len(list((out / "expressions").glob("*.obj"))) == 8  # neutral + 7
     report = validate_gltf(out / "rig.glb")
     assert issues(report, 0) == []
+
+
+def test_reconstruct_a_video_uses_its_rest_shape(tmp_path):
+    from shared_data import VIDEO, shared
+
+    out = tmp_path / "video"
+    done = subprocess.run([*CLI, "reconstruct", str(shared(VIDEO)), "-o", str(out), "--no-wrinkles", "--no-hair",
+                           "--no-expressions", "-q"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert "#frame" in result["input"]["path"] and result["mesh"]["vertices"] > 5000
+    assert any("reference frame" in w for w in result["warnings"])  # which frame, what was left out
+
+
+def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
+    from shared_data import VIDEO, shared
+
+    from lifelike.face.coarse import grid_mesh
+    from lifelike.io.obj import write_obj
+    from lifelike.io.units import export_transform
+    from lifelike.jobs import transfer_job
+
+    write_obj(tmp_path / "face.obj", grid_mesh(character.surface, stride=6), transform=export_transform(character.landmarks))
+    transfer_job(tmp_path / "face.obj", tmp_path / "rig", expressions="thesis7")
+    out = tmp_path / "anim"
+    done = subprocess.run([*CLI, "animate", str(shared(VIDEO)), "--rig", str(tmp_path / "rig" / "rig.glb"), "-o", str(out),
+                           "--step", "3", "-q"], capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "result.json").read_text())
+    assert summary["frames"] > 10 and "Tang" in summary["credit"]
+    header = (out / "animation.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["Timecode", "BlendShapeCount"] and "JawOpen" in header and "EyeBlinkLeft" in header
+    assert issues(validate_gltf(out / "animation.glb"), 0) == []
+    assert (out / "preview.png").is_file()
