@@ -73,7 +73,8 @@ def test_no_folds_and_objs(photo_rig, tmp_path):
     # The photo mesh joins the lips (its mouth is closed), so opening the jaw must stretch and may
     # fold the triangles across the lip line; no other shape folds what the template does not.
     bridged = {"jawOpen", "mouthClose", "surprise", "sing"}  # the last two open the jaw too
-    assert all(v <= 0.001 * rig.rest.n_triangles for n, v in flips.items() if n not in bridged), flips
+    worst = {n: v for n, v in flips.items() if n not in bridged and v}
+    assert all(v <= 0.001 * rig.rest.n_triangles for v in worst.values()), worst
     assert sum(v == 0 for n, v in flips.items() if n not in bridged) >= 0.9 * (len(flips) - len(bridged))
     assert all(flips[n] < 0.05 * rig.rest.n_triangles for n in bridged)
     total = sum(triangle_flips(rig.rest.vertices, rig.shape(n), rig.rest.triangles) for n in rig.names)
