@@ -198,6 +198,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--sheets", type=Path, help="folder for the contact sheets (default: beside --json)")
     ap.add_argument("--no-photos", action="store_true", help="skip the photo targets")
+    ap.add_argument("--quick", action="store_true", help="5k and 20k grids, one photo, one run (about a minute)")
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--repeat", type=int, default=3, help="runs of the blendshape application (median)")
     args = ap.parse_args(argv)
@@ -213,7 +214,10 @@ def main(argv=None) -> int:
     tpl, faces = ict_template(model)
     source_mask = np.ones(tpl.rest.n_vertices, bool)
     photos = [] if args.no_photos else [SHARED / "photos" / f"{n}.jpg" for n in ("028", "071", "050", "016")]
-    targets = make_targets(model, faces, rng, (5_000, 50_000, 200_000), photos)
+    sizes = (5_000, 50_000, 200_000)
+    if args.quick:
+        photos, sizes, args.repeat = photos[:1], (5_000, 20_000), 1
+    targets = make_targets(model, faces, rng, sizes, photos)
     if sheets is not None:
         from lifelike.rig.regions import classify_vertices
         from lifelike.rig.sheet import draw_regions
