@@ -24,6 +24,7 @@ import numpy as np
 from lifelike import __version__
 from lifelike.errors import OutputError, UsageError
 from lifelike.io.atomic import output_error
+from lifelike.io.images import save_png
 from lifelike.io.obj import write_obj
 from lifelike.io.units import export_transform
 from lifelike.pictures import landmarks_picture, lighting_picture, to_uint8
@@ -51,18 +52,6 @@ def prepare_output(output: str | os.PathLike, *, force: bool = False) -> Path:
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write into {parent}: permission denied (choose a folder you can write to)")
     return output
-
-
-def save_png(path: Path, image: np.ndarray, *, bits: int = 8) -> None:
-    """Save an RGB (or grey) image as PNG, 8 or 16 bits, raising OutputError on failure."""
-    array = np.asarray(image)
-    if array.dtype != np.uint8 and array.dtype != np.uint16:
-        array = to_uint8(array) if bits == 8 else np.clip(array * 65535.0 + 0.5, 0, 65535).astype(np.uint16)
-    if array.ndim == 3:
-        array = array[:, :, ::-1]  # OpenCV writes BGR
-    ok = cv2.imwrite(str(path), array)
-    if not ok:
-        raise OutputError(f"cannot write {path} (check free disk space and permissions)")
 
 
 def result_document(character, files: dict[str, str]) -> dict:

@@ -226,7 +226,16 @@ def grid_mesh(surface: PixelSurface, *, stride: int = 1) -> Mesh:
     height, width = surface.shape
     rows = np.arange(0, height, stride)
     cols = np.arange(0, width, stride)
-    valid = surface.mask[np.ix_(rows, cols)]
+    mask = surface.mask
+    if stride > 1:
+        # A vertex stands for its whole stride x stride block: it is valid only if the block is,
+        # so a grid step can never jump over a thin gap in the mask (the cut between the lips).
+        import cv2
+
+        kernel = np.ones((stride, stride), np.uint8)
+        mask = cv2.erode(mask.astype(np.uint8), kernel, anchor=(0, 0), borderType=cv2.BORDER_CONSTANT,
+                         borderValue=0).astype(bool)
+    valid = mask[np.ix_(rows, cols)]
     index = np.full(valid.shape, -1, dtype=np.int64)
     index[valid] = np.arange(int(valid.sum()))
     rr, cc = np.nonzero(valid)

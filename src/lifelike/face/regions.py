@@ -106,6 +106,13 @@ def face_masks(landmarks: Landmarks, shape: tuple[int, int], *, brow_margin: flo
     oval = _fill([points[loops["oval"]]], shape)
     eyes = _fill([points[loops["left_eye"]], points[loops["right_eye"]]], shape)
     mouth = _fill([points[loops["inner_lips"]]], shape)
+    # A closed mouth's inner-lip polygon has almost no area, and a grid mesh would then bridge the
+    # lips with a curtain that tears when the jaw opens: cut along the lip line (a few pixels wide).
+    cut = np.zeros(shape, np.uint8)
+    width = max(2, int(round(0.006 * landmarks.face_size)))
+    lip_line = np.round(points[loops["inner_lips"], :2] * (1 << _SHIFT)).astype(np.int32)
+    cv2.polylines(cut, [lip_line], True, 1, width, cv2.LINE_8, shift=_SHIFT)
+    mouth |= cut.astype(bool)
     outer_lips = _fill([points[loops["outer_lips"]]], shape)
     brows = _fill([points[LEFT_BROW], points[RIGHT_BROW]], shape)
     radius = max(1, int(round(brow_margin * landmarks.face_size)))

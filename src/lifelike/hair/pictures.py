@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lifelike.errors import OutputError
+from lifelike.io.images import save_png
 
 from .pipeline import HairResult
 
@@ -126,7 +126,6 @@ def save_pictures(result: HairResult, pixels: np.ndarray, folder: str | Path, *,
     out = {}
     for name, img in images.items():
         path = folder / f"{prefix}{name}.png"
-        if not cv2.imwrite(str(path), cv2.cvtColor(img, cv2.COLOR_RGB2BGR)):
-            raise OutputError(f"cannot write {path}: check the folder is writable and the disk not full")
+        save_png(path, img)
         out[name] = str(path)
     return out

@@ -28,7 +28,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from lifelike.errors import DecompressionBombError, ImageDecodeError, InputFileError
 from lifelike.types import Photo
 
-__all__ = ["load_photo", "photo_from_array", "DEFAULT_MAX_PIXELS", "DEFAULT_BOMB_PIXELS"]
+__all__ = ["load_photo", "photo_from_array", "save_png", "DEFAULT_MAX_PIXELS", "DEFAULT_BOMB_PIXELS"]
 
 logger = logging.getLogger(__name__)
 
@@ -271,3 +271,30 @@ def _limit_pixels(pixels: np.ndarray, max_pixels: int, name: str) -> tuple[np.nd
     )
     resized = cv2.resize(pixels, new_size, interpolation=cv2.INTER_AREA)
     return np.ascontiguousarray(resized, dtype=np.float32), new_size[0] / width
+
+
+def save_png(path: str | os.PathLike, image: np.ndarray, *, bits: int = 8) -> None:
+    """Save an RGB (or grey) image as PNG, 8 or 16 bits per channel.
+
+    Parameters
+    ----------
+    path : path-like
+    image : (h, w, 3) or (h, w) uint8, uint16 or float in [0, 1]
+    bits : {8, 16}
+        For float input: the bit depth to quantise to.
+
+    Encoded in memory and written by Python, so a full disk raises ``OSError`` (which the output
+    stage turns into an ``OutputError`` naming the folder) instead of libpng printing on stderr.
+    """
+    array = np.asarray(image)
+    if array.dtype == bool:
+        array = array.astype(np.uint8) * 255
+    if array.dtype != np.uint8 and array.dtype != np.uint16:
+        scale = 255.0 if bits == 8 else 65535.0
+        array = np.clip(array.astype(np.float64) * scale + 0.5, 0, scale).astype(np.uint8 if bits == 8 else np.uint16)
+    if array.ndim == 3:
+        array = np.ascontiguousarray(array[:, :, ::-1])  # OpenCV encodes BGR
+    ok, encoded = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+    if not ok:
+        raise ValueError(f"cannot encode {os.fspath(path)} as PNG (shape {array.shape}, {array.dtype})")
+    Path(path).write_bytes(encoded.tobytes())
