@@ -17,7 +17,6 @@ from __future__ import annotations
 import io
 import logging
 import os
-import struct
 import warnings
 from pathlib import Path
 
@@ -25,7 +24,7 @@ import cv2
 import numpy as np
 from PIL import Image, ImageOps, UnidentifiedImageError
 
-from lifelike.errors import DecompressionBombError, ImageDecodeError, InputFileError
+from lifelike.errors import DecompressionBombError, ImageDecodeError, InputFileError, LifelikeError
 from lifelike.types import Photo
 
 __all__ = ["load_photo", "photo_from_array", "save_png", "DEFAULT_MAX_PIXELS", "DEFAULT_BOMB_PIXELS"]
@@ -108,8 +107,9 @@ def photo_from_array(array: np.ndarray, *, path: str | None = None) -> Photo:
 def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
     try:
         with warnings.catch_warnings():
-            # Pillow's own bomb warning fires at 89 MP; our limit below is the one that counts.
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            # Pillow's own bomb warning fires at 89 MP (our limit below is the one that counts), and
+            # it warns about corrupt EXIF on stderr: neither may break the CLI's one-line errors.
+            warnings.simplefilter("ignore")
             Image.MAX_IMAGE_PIXELS = None
             image = Image.open(io.BytesIO(data))  # reads the header only
             width, height = image.size
@@ -143,7 +143,9 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
         raise ImageDecodeError(
             f"{name}: not an image file (or a format we cannot read); give a JPEG, PNG, TIFF or WebP photo"
         ) from None
-    except (OSError, SyntaxError, ValueError, EOFError, struct.error) as exc:
+    except LifelikeError:
+        raise
+    except Exception as exc:  # untrusted data: Pillow raises OSError, ValueError, TypeError, IndexError...
         raise ImageDecodeError(
             f"{name}: the image data is corrupt or truncated ({_short(exc)}); re-export or re-download it"
         ) from None
