@@ -43,7 +43,7 @@ class _StageProgress:
     """A rich status line on stderr naming the running stage (nothing when quiet or not a TTY)."""
 
     def __init__(self, quiet: bool, total: int):
-        self.enabled = not quiet
+        self.enabled = not quiet and sys.stderr.isatty()  # no bar, and no stray newline, in logs
         self._progress = None
         self._task = None
         self._total = total
@@ -103,6 +103,8 @@ def reconstruct(
     expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (52 ARKit + the thesis's 7, default), arkit or thesis7."),
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
+    stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
+    memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
     head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face: head.glb, head.usda (default: on in --preset best)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
@@ -124,9 +126,10 @@ def reconstruct(
             max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
             hair=hair, template=None if template is None else str(template), head=head,
         )
-        if no_expressions or expressions is not None:
-            from dataclasses import replace
+        from dataclasses import replace
 
+        options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None)
+        if no_expressions or expressions is not None:
             options = replace(options, expressions=None if no_expressions else expressions)
         prepare_output(output, force=force)
         with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
@@ -156,7 +159,8 @@ def demo(
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=300_000,
                 max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
-                hair=True, expressions=None, no_expressions=False, template=None, head=None, quiet=quiet, json_output=False,
+                hair=True, expressions=None, no_expressions=False, template=None, head=None, stage_timeout=900.0,
+                memory_limit=0.0, quiet=quiet, json_output=False,
                 verbose=False)
     typer.echo(f"results: {output.resolve()}")
     typer.echo(f"  report:  {(output / 'report.html').resolve()}")

@@ -76,6 +76,10 @@ class ReconstructOptions:
         None skips the rig.
     template : str or None
         A user template (GLB with morph targets); None = the default MakeHuman head from anny.
+    stage_timeout : float or None
+        Seconds any one stage may run before it stops with ``LimitExceededError`` (None: no limit).
+    memory_limit_mb : float or None
+        Resident memory the process may reach during a stage (None: no limit).
     head : bool
         Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face
         (issue 10; on in the ``best`` preset).
@@ -98,6 +102,8 @@ class ReconstructOptions:
     hair: bool = True
     expressions: str | None = "all"
     template: str | None = None
+    stage_timeout: float | None = 900.0
+    memory_limit_mb: float | None = None
     head: bool = False
     preset: str = "balanced"
     detail_options: object = None
@@ -172,17 +178,21 @@ Progress = Callable[[str], None]
 
 
 class _Timer:
-    def __init__(self, progress: Progress | None):
+    def __init__(self, progress: Progress | None, options: "ReconstructOptions"):
         self.seconds: dict[str, float] = {}
         self._progress = progress
+        self._options = options
 
     @contextmanager
     def stage(self, name: str):
+        from lifelike.limits import guarded
+
         if self._progress is not None:
             self._progress(name)
         start = time.perf_counter()
         try:
-            yield
+            with guarded(name, seconds=self._options.stage_timeout, memory_mb=self._options.memory_limit_mb):
+                yield
         finally:
             self.seconds[name] = round(time.perf_counter() - start, 4)
 
@@ -216,7 +226,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     LifelikeError
         Any user-caused failure (bad file, no face, ...), with a message saying what to do.
     """
-    timer = _Timer(progress)
+    timer = _Timer(progress, options)
     collector = _WarningCollector()
     root = logging.getLogger("lifelike")
     root.addHandler(collector)

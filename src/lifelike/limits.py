@@ -1,0 +1,73 @@
+"""Per-stage guards: a stage that runs too long or grows too large stops with a clear error.
+
+A photo can blow a stage up (hair tracing on a 24 MP dense beard, a huge mesh); unattended batch
+runs must not hang or swap the machine to death. :func:`guarded` runs one stage under
+
+* a wall-time limit (``SIGALRM``; only in the main thread, where signals are delivered), and
+* a resident-memory limit (a watchdog thread polls the process's RSS with psutil and interrupts
+  the main thread when it is exceeded).
+
+Either raises :class:`~lifelike.errors.LimitExceededError` naming the stage, the limit and the
+option that raises it.
+"""
+
+from __future__ import annotations
+
+import _thread
+import contextlib
+import signal
+import threading
+
+import psutil
+
+from lifelike.errors import LimitExceededError
+
+__all__ = ["guarded"]
+
+_POLL_SECONDS = 0.1
+
+
+@contextlib.contextmanager
+def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None = None):
+    """Run the ``with`` body under a time and a memory limit (None = unlimited)."""
+    in_main = threading.current_thread() is threading.main_thread()
+    hit: dict[str, float] = {}
+    previous_handler = None
+    if seconds and in_main:
+        def on_alarm(signum, frame):
+            raise LimitExceededError(
+                f"the {stage} stage ran longer than its {seconds:g} s limit; "
+                "raise --stage-timeout, or use a smaller photo (--max-pixels) or --preset fast")
+
+        previous_handler = signal.signal(signal.SIGALRM, on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+    stop = threading.Event()
+    watchdog = None
+    if memory_mb and in_main:
+        process = psutil.Process()
+
+        def watch():
+            while not stop.wait(_POLL_SECONDS):
+                rss = process.memory_info().rss / 2 ** 20
+                if rss > memory_mb:
+                    hit["rss"] = rss
+                    _thread.interrupt_main()
+                    return
+
+        watchdog = threading.Thread(target=watch, name=f"lifelike-memory-{stage}", daemon=True)
+        watchdog.start()
+    try:
+        yield
+    except KeyboardInterrupt:
+        if "rss" in hit:
+            raise LimitExceededError(
+                f"the {stage} stage used {hit['rss']:.0f} MB, above its {memory_mb:g} MB memory limit; "
+                "raise --memory-limit, or use a smaller photo (--max-pixels) or --preset fast") from None
+        raise
+    finally:
+        stop.set()
+        if watchdog is not None:
+            watchdog.join()
+        if seconds and in_main:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous_handler or signal.SIG_DFL)
