@@ -31,7 +31,6 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     from lifelike.io.images import photo_from_array
-    from lifelike.outputs import write_outputs
     from lifelike.pipeline import ReconstructOptions, reconstruct
 
     rows, records = [], []
@@ -44,13 +43,14 @@ def main(argv=None) -> int:
                 start = time.perf_counter()
                 photo = photo_from_array(image, path=name)  # decode cost measured separately below
                 load = time.perf_counter() - start
-                # stride 1 at native size (the target's setting); the vertex budget above that
-                options = ReconstructOptions(stride=1 if scale == 1 else None)
+                # The foundation stages only; stride 1 at native size (the target's setting), the
+                # vertex budget above that.
+                options = ReconstructOptions(stride=1 if scale == 1 else None, wrinkles=False, hair=False,
+                                             expressions=None)
                 character = reconstruct(photo, options)
-                out = Path(tempfile.mkdtemp()) / "out"
-                write_outputs(character, out)
-                shutil.rmtree(out.parent)
                 seconds = dict(character.seconds)
+                seconds["dense_mesh"] += seconds.pop("mesh", 0.0)
+                seconds["export"] = _export_seconds(character)
                 seconds["load"] = load + _decode_seconds(image)
                 runs.append(seconds)
             med = {s: median(r[s] for r in runs) for s in stages}
@@ -78,6 +78,28 @@ def main(argv=None) -> int:
         print(f"\n1000x1000 at stride 1: median total {median(native):.2f} s (target < 1.5 s)")
     write_json(args.json, {"benchmark": "coarse", "runs": records, "ict_depth_error": depth})
     return 0
+
+
+def _export_seconds(character) -> float:
+    """The foundation's exports: character.glb (photo texture), character.obj (+ MTL, texture)
+    and result.json, into a temporary folder."""
+    from lifelike.io.gltf import GltfTexture, write_glb
+    from lifelike.io.obj import write_obj
+    from lifelike.io.units import export_transform
+    from lifelike.outputs import result_document, write_json
+    from lifelike.pictures import to_uint8
+
+    folder = Path(tempfile.mkdtemp())
+    start = time.perf_counter()
+    transform = export_transform(character.landmarks)
+    photo = to_uint8(character.photo.pixels)
+    write_glb(folder / "character.glb", character.mesh, transform=transform,
+              base_color=GltfTexture(image=photo, name="photo", mime_type="image/jpeg"))
+    write_obj(folder / "character.obj", character.mesh, texture_image=photo, transform=transform)
+    write_json(folder / "result.json", result_document(character, {}))
+    elapsed = time.perf_counter() - start
+    shutil.rmtree(folder)
+    return elapsed
 
 
 def _decode_seconds(image: np.ndarray) -> float:
