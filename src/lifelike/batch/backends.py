@@ -35,8 +35,12 @@ def open_backend(backend: str, workers: int | None, address: str | None) -> Iter
             if address:
                 client = Client(address, timeout="30s")
             else:
-                cluster = LocalCluster(n_workers=workers or _cpu_count(), threads_per_worker=1, processes=True,
-                                       dashboard_address=None, silence_logs=logging.ERROR)
+                import dask
+
+                # the workers' 10 ms stack sampling cost 13 % more CPU per photo (measured, 8 photos)
+                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                    cluster = LocalCluster(n_workers=workers or _cpu_count(), threads_per_worker=1, processes=True,
+                                           dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
         except OSError as exc:
             raise LifelikeError(f"cannot reach the Dask scheduler at {address}: {exc}; check the address "
