@@ -85,6 +85,24 @@ def _main(
         raise typer.Exit()
 
 
+def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
+             expressions, no_expressions, template, head, stage_timeout, memory_limit):
+    """The CLI's stage options (shared by reconstruct and batch) as ReconstructOptions."""
+    from dataclasses import replace
+
+    from lifelike.pipeline import preset_options
+
+    options = preset_options(
+        preset, face=face, stride=stride, vertex_budget=vertex_budget if vertex_budget != 300_000 else None,
+        max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
+        hair=hair, template=None if template is None else str(template), head=head,
+    )
+    options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None)
+    if no_expressions or expressions is not None:
+        options = replace(options, expressions=None if no_expressions else expressions)
+    return options
+
+
 @app.command()
 def reconstruct(
     photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
@@ -117,20 +135,12 @@ def reconstruct(
     M/O/H), pictures of every stage, report.html and result.json.
     """
     from lifelike.outputs import prepare_output, write_outputs
-    from lifelike.pipeline import STAGES, preset_options, reconstruct as run
+    from lifelike.pipeline import STAGES, reconstruct as run
 
     _setup_logging(quiet or json_output, verbose)
     try:
-        options = preset_options(
-            preset, face=face, stride=stride, vertex_budget=vertex_budget if vertex_budget != 300_000 else None,
-            max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
-            hair=hair, template=None if template is None else str(template), head=head,
-        )
-        from dataclasses import replace
-
-        options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None)
-        if no_expressions or expressions is not None:
-            options = replace(options, expressions=None if no_expressions else expressions)
+        options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
+                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
         prepare_output(output, force=force)
         with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
@@ -314,6 +324,16 @@ def batch(
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
+    preset: str = typer.Option("balanced", "--preset", help="fast | balanced | best: time against detail."),
+    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
+    detail: Optional[str] = typer.Option(None, "--detail", help="Detail method: residual (default) or thesis."),
+    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
+    expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (default), arkit or thesis7."),
+    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
+    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
+    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (default: on in --preset best)."),
+    stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
+    memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="JSON lines on stdout: one per finished photo, then a summary."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
@@ -327,13 +347,12 @@ def batch(
     otherwise the error's code (README) when the batch could not start.
     """
     from lifelike.batch import run_batch
-    from lifelike.pipeline import ReconstructOptions
 
     _setup_logging(quiet or json_output, verbose)
     view = _BatchView(json_output, quiet)
     try:
-        options = ReconstructOptions(face=face, stride=stride, vertex_budget=vertex_budget, max_pixels=max_pixels,
-                                     bomb_pixels=bomb_pixels, seed=seed)
+        options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
+                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
         report = run_batch(inputs, output, options, workers=workers, backend=backend, address=address,
                            resume=resume, force=force, progress=view)
     except LifelikeError as error:
