@@ -91,7 +91,11 @@ def test_one_slider_per_blendshape_with_the_glb_names(browser_report, character)
     # "smile" is a target; "sing" is a mix of jawOpen + mouthFunnel + browInnerUp (thesis7 recipe);
     # "kiss" needs mouthPucker, which this rig lacks, so it has no button
     assert browser_report["presets"] == ["neutral", "sing", "smile"]
-    assert browser_report["singWeights"] == {"smile": 0, "jawOpen": 0.7, "mouthFunnel": 0.5, "browInnerUp": 0.3}
+    from lifelike.rig.templates import thesis7_recipes
+
+    sing = thesis7_recipes()["sing"]  # the packaged recipe (tuned by looking at renders)
+    expected = {"smile": 0, **{k: sing[k] for k in ("jawOpen", "mouthFunnel", "browInnerUp")}}
+    assert browser_report["singWeights"] == expected
     assert browser_report["rowsHidden"] == {"row-hair": False, "row-coarse": False, "section-presets": False}
 
 

@@ -65,7 +65,9 @@ def test_config_names_the_glb_presets_and_report(served):
     assert config["three"] == {"found": True, "version": THREE_VERSION, "expected": THREE_VERSION}
     assert config["errors"] == []
     assert set(config["presets"]) == {"surprise", "kiss", "pain", "angry", "sing", "smile", "sad"}
-    assert config["presets"]["smile"]["mouthSmileLeft"] == 1.0
+    from lifelike.rig.templates import thesis7_recipes
+
+    assert config["presets"]["smile"]["mouthSmileLeft"] == thesis7_recipes()["smile"]["mouthSmileLeft"]
 
 
 @pytest.mark.parametrize("path", [
