@@ -45,7 +45,7 @@ def main(outdir: str) -> None:
     bpy.ops.import_scene.gltf(filepath=str(Path(outdir) / "character.glb"))
     out["glb"] = [_mesh_report(o) for o in bpy.data.objects if o.type == "MESH"]
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.wm.usd_import(filepath=str(Path(outdir) / "character.usda"))
+    bpy.ops.wm.usd_import(filepath=str(Path(outdir) / "character.usdz"))
     out["usd"] = [{"name": o.name, "type": o.type,
                    "shape_keys": [k.name for k in o.data.shape_keys.key_blocks] if getattr(o.data, "shape_keys", None) else []}
                   for o in bpy.data.objects]

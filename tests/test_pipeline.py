@@ -94,7 +94,7 @@ def test_outputs_of_the_whole_pipeline(character_dir):
 def test_usd_has_blendshapes_on_skin_and_hair(character_dir):
     from pxr import Usd, UsdGeom, UsdSkel
 
-    stage = Usd.Stage.Open(str(character_dir / "character.usda"))
+    stage = Usd.Stage.Open(str(character_dir / "character.usdz"))
     shapes = [p for p in stage.Traverse() if p.IsA(UsdSkel.BlendShape)]
     curves = [p for p in stage.Traverse() if p.IsA(UsdGeom.BasisCurves)]
     assert curves and len(shapes) >= 2 * 59

@@ -93,7 +93,7 @@ def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed,
     from lifelike.pipeline import preset_options
 
     options = preset_options(
-        preset, face=face, stride=stride, vertex_budget=vertex_budget if vertex_budget != 300_000 else None,
+        preset, face=face, stride=stride, vertex_budget=vertex_budget,
         max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
         hair=hair, template=None if template is None else str(template), head=head,
     )
@@ -110,7 +110,7 @@ def reconstruct(
     force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
     face: int = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest)."),
     stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices (1 = every pixel). Default: 1, or what fits the vertex budget."),
-    vertex_budget: int = typer.Option(300_000, "--vertex-budget", help="Most vertices the character mesh may have."),
+    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices the character mesh may have (default: the preset's, 150k balanced; full-resolution detail stays in the maps)."),
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
@@ -131,7 +131,7 @@ def reconstruct(
     """Reconstruct a 3D character from one photo into OUTPUT.
 
     Writes character.glb (mesh, photo texture, normal map, blendshapes on skin and hair),
-    character.usda, character.obj/.ply, maps/ (albedo, normal, displacement, wrinkles, hair
+    character.usdz, character.obj/.ply, maps/ (albedo, normal, displacement, wrinkles, hair
     M/O/H), pictures of every stage, report.html and result.json.
     """
     from lifelike.outputs import prepare_output, write_outputs
@@ -151,7 +151,7 @@ def reconstruct(
     if json_output:
         typer.echo(json.dumps(result, indent=2))
     elif not quiet:
-        typer.echo(f"wrote {output}/ (character.glb, character.usda, report.html, ...) in "
+        typer.echo(f"wrote {output}/ (character.glb, character.usdz, report.html, ...) in "
                    f"{sum(result['seconds'].values()):.1f} s; look at it with: lifelike view {output}")
 
 
@@ -167,7 +167,7 @@ def demo(
         import matplotlib.cbook
 
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
-    reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=300_000,
+    reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
                 max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
                 hair=True, expressions=None, no_expressions=False, template=None, head=None, stage_timeout=900.0,
                 memory_limit=0.0, quiet=quiet, json_output=False,
@@ -175,7 +175,7 @@ def demo(
     typer.echo(f"results: {output.resolve()}")
     typer.echo(f"  report:  {(output / 'report.html').resolve()}")
     typer.echo(f"  viewer:  .venv/bin/lifelike view {output}")
-    typer.echo(f"  files:   {output / 'character.glb'} (Blender, Unreal, Unity, three.js), {output / 'character.usda'} (USD)")
+    typer.echo(f"  files:   {output / 'character.glb'} (Blender, Unreal, Unity, three.js), {output / 'character.usdz'} (USD)")
 
 
 @app.command()
@@ -320,7 +320,7 @@ def batch(
     force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
     face: int = typer.Option(0, "--face", help="Which face when a photo has several (0 = largest)."),
     stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices. Default: 1, or what fits the vertex budget."),
-    vertex_budget: int = typer.Option(300_000, "--vertex-budget", help="Most vertices a character mesh may have."),
+    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices a character mesh may have (default: the preset's)."),
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),

@@ -92,7 +92,7 @@ class ReconstructOptions:
 
     face: int = 0
     stride: int | None = None
-    vertex_budget: int = 300_000
+    vertex_budget: int = 150_000
     subdivisions: int = 2
     max_pixels: int = DEFAULT_MAX_PIXELS
     bomb_pixels: int = DEFAULT_BOMB_PIXELS
