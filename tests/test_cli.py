@@ -23,12 +23,9 @@ def run(*args, cwd=None) -> subprocess.CompletedProcess:
 
 
 @pytest.fixture(scope="module")
-def small_photo(tmp_path_factory, photo_paths) -> Path:
-    """A bearded face downscaled to 500 px: fast, still a real photo."""
-    image = cv2.imread(str(photo_paths["071"]))
-    path = tmp_path_factory.mktemp("in") / "bearded man.jpg"  # a space in the name on purpose
-    cv2.imwrite(str(path), cv2.resize(image, (500, 500), interpolation=cv2.INTER_AREA))
-    return path
+def small_photo(bearded_photo) -> Path:
+    """The bearded face downscaled to 500 px (conftest): fast, still a real photo."""
+    return bearded_photo
 
 
 @pytest.fixture(scope="module")

@@ -226,10 +226,16 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     LifelikeError
         Any user-caused failure (bad file, no face, ...), with a message saying what to do.
     """
+    from threadpoolctl import threadpool_limits
+
     timer = _Timer(progress, options)
     collector = _WarningCollector()
     root = logging.getLogger("lifelike")
     root.addHandler(collector)
+    # One BLAS thread: the thread count changes the last bits of dense products, and the same
+    # photo and seed must give the same bytes whatever the machine or the worker count. The
+    # pipeline's heavy parts are sparse solves and image filters, which this does not slow.
+    blas = threadpool_limits(limits=1, user_api="blas")
     try:
         video = None
         with timer.stage("load"):
@@ -299,6 +305,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
 
                 character = replace(character, head=build_head(character, map_size=_head_map_size(options)))
     finally:
+        blas.unregister()
         root.removeHandler(collector)
     return character
 
