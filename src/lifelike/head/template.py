@@ -12,7 +12,6 @@ as files), same 52 ARKit units, same cache as the default template.
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 from dataclasses import dataclass
@@ -22,7 +21,7 @@ import numpy as np
 
 from lifelike.rig.hair import attach_roots
 from lifelike.rig.templates import (
-    _BUILD_VERSION, _DM_TO_M, _anny_data, _cache_dir, default_template, thesis7_recipes,
+    _BUILD_VERSION, _DM_TO_M, anny_files, cached_build, default_template, thesis7_recipes,
 )
 from lifelike.types import Mesh
 
@@ -154,31 +153,8 @@ def head_template(*, cache_dir: str | os.PathLike | None = None) -> HeadTemplate
     cache_dir : path, optional
         Where to keep the built head (default ``$XDG_CACHE_HOME/lifelike``, as the default template).
     """
-    root = _anny_data()
-    files = [root / "mpfb2/3dobjs/base.obj"] + sorted((root / "faceunits01/targets/faceunits").glob("*.target"))
-    digest = hashlib.sha256((_BUILD_VERSION + _VERSION).encode())
-    for f in files:
-        digest.update(f.name.encode())
-        digest.update(f.read_bytes())
-    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
-    path = cache / f"anny_whole_head_{digest.hexdigest()[:16]}.npz"
-    data = None
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            logger.warning("ignoring unreadable head cache %s (%s); rebuilding", path, exc)
-    if data is None:
-        data = _build(files[0], files[1:])
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp.npz")
-            np.savez(tmp, **data)
-            os.replace(tmp, path)
-        except OSError as exc:
-            logger.warning("could not cache the head template in %s (%s)", cache, exc)
-        logger.info("built the whole-head template: %d vertices", len(data["vertices"]))
+    data = cached_build("anny_whole_head", _BUILD_VERSION + _VERSION, lambda: _build(*anny_files()),
+                        cache_dir=cache_dir)
     return _assemble(data, cache_dir)
 
 

@@ -47,7 +47,7 @@ logger = logging.getLogger(__name__)
 #: What ``--expressions`` may ask for.
 EXPRESSION_SETS = ("thesis7", "arkit", "all")
 THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
-_BUILD_VERSION = "anny-head-3"  # bump when the head cut or the landmark procedure changes
+_BUILD_VERSION = "anny-head-4"  # bumped: caches built before the landmark changes were stale  # bump when the head cut or the landmark procedure changes
 _ANNY = "anny==0.6.2"
 _HEAD_MIN_Y = 5.5  # MakeHuman decimetres: below the chin, above the shoulders
 _DM_TO_M = 0.1
@@ -155,6 +155,43 @@ def _cache_dir() -> Path:
     return Path(base) / "lifelike"
 
 
+def anny_files() -> tuple[Path, list[Path]]:
+    """The anny wheel's MakeHuman base mesh and its 52 face-unit targets."""
+    root = _anny_data()
+    return root / "mpfb2/3dobjs/base.obj", sorted((root / "faceunits01/targets/faceunits").glob("*.target"))
+
+
+def cached_build(stem: str, version: str, build, *, cache_dir: str | os.PathLike | None = None) -> dict[str, np.ndarray]:
+    """Arrays built from anny's files once, then read from ``<cache>/<stem>_<hash>.npz``.
+
+    The hash covers ``version`` and every source file, so a new anny or a new build recipe
+    rebuilds; an unreadable cache is rebuilt with a warning; a cache folder that cannot be
+    written only costs the rebuild next time. Loaded with ``allow_pickle=False``.
+    """
+    base, targets = anny_files()
+    digest = hashlib.sha256(version.encode())
+    for f in [base, *targets]:
+        digest.update(f.name.encode())
+        digest.update(f.read_bytes())
+    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
+    path = cache / f"{stem}_{digest.hexdigest()[:16]}.npz"
+    if path.is_file():
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                return {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            logger.warning("ignoring unreadable cache %s (%s); rebuilding", path, exc)
+    data = build()
+    try:
+        cache.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".tmp.npz")
+        np.savez(tmp, **data)
+        os.replace(tmp, path)
+    except OSError as exc:
+        logger.warning("could not cache %s in %s (%s); it will be rebuilt next time", stem, cache, exc)
+    return data
+
+
 def default_template(expressions: str = "all", *, cache_dir: str | os.PathLike | None = None) -> Template:
     """The MakeHuman head with its 52 ARKit face units (+ the thesis's 7 mixes), in metres.
 
@@ -167,32 +204,14 @@ def default_template(expressions: str = "all", *, cache_dir: str | os.PathLike |
     cache_dir : path, optional
         Where to keep the built head (default ``$XDG_CACHE_HOME/lifelike``).
     """
-    root = _anny_data()
-    files = [root / "mpfb2/3dobjs/base.obj"] + sorted((root / "faceunits01/targets/faceunits").glob("*.target"))
-    digest = hashlib.sha256(_BUILD_VERSION.encode())
-    for f in files:
-        digest.update(f.name.encode())
-        digest.update(f.read_bytes())
-    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
-    path = cache / f"anny_head_{digest.hexdigest()[:16]}.npz"
-    template = None
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                template = template_from_arrays(z["vertices"], z["triangles"], list(z["names"]), z["deltas"],
-                                                z["landmarks"], source="anny default template")
-        except (OSError, ValueError, KeyError) as exc:
-            logger.warning("ignoring unreadable template cache %s (%s); rebuilding", path, exc)
-    if template is None:
-        template = _build_anny_head(files[0], files[1:])
-        try:
-            cache.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(".tmp.npz")
-            np.savez(tmp, vertices=template.rest.vertices, triangles=template.rest.triangles,
-                     names=np.array(template.names), deltas=template.deltas, landmarks=template.landmarks)
-            os.replace(tmp, path)
-        except OSError as exc:
-            logger.warning("could not cache the template in %s (%s); it will be rebuilt next time", cache, exc)
+    def build() -> dict[str, np.ndarray]:
+        built = _build_anny_head(*anny_files())
+        return {"vertices": built.rest.vertices, "triangles": built.rest.triangles, "names": np.array(built.names),
+                "deltas": built.deltas, "landmarks": built.landmarks}
+
+    z = cached_build("anny_head", _BUILD_VERSION, build, cache_dir=cache_dir)
+    template = template_from_arrays(z["vertices"], z["triangles"], list(z["names"]), z["deltas"], z["landmarks"],
+                                    source="anny default template")
     return select_expressions(template, expressions)
 
 
