@@ -103,10 +103,11 @@ def test_wrap_onto_a_similarity_gives_the_similarity(template):
     assert error.max() < 0.005 * _face_size(template, placed)
 
 
-def test_baked_displacement_reproduces_the_detailed_surface(template):
+def _bumped_scene(template):
+    """The placed template with smooth bumps along its normals (up to 1.5 px, about 1 mm): the
+    detailed surface, known exactly, and the scene rendered from it."""
     placed, _, _ = _place(template)
     skin_v = template.part == 0
-    # detail: smooth bumps along the normals, up to 1.5 px (~1 mm)
     normals = vertex_normals(placed, template.skin_triangles)
     rng = np.random.default_rng(3)
     centres = placed[rng.choice(np.flatnonzero(skin_v), 12, replace=False)]
@@ -114,38 +115,63 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     height = 1.5 * np.exp(-d2 / (2 * 8.0 ** 2)).sum(axis=1) * skin_v
     bumped = placed + height[:, None] * normals
     surface, landmarks = _scene(template, placed, bump=bumped)
-    result = wrap_head(template, surface, landmarks)
-    keep = np.flatnonzero(skin_v)
-    remap = np.full(len(placed), -1)
-    remap[keep] = np.arange(keep.size)
+    return placed, bumped, surface, landmarks
+
+
+def test_baked_displacement_reproduces_the_detailed_surface(template):
+    from scipy.ndimage import map_coordinates
+
+    from lifelike.head.bake import seam_normals, texel_samples
     from lifelike.types import Mesh
 
+    _, bumped, surface, landmarks = _bumped_scene(template)
+    result = wrap_head(template, surface, landmarks)
+    keep = np.flatnonzero(template.part == 0)
+    remap = np.full(len(bumped), -1)
+    remap[keep] = np.arange(keep.size)
     skin = Mesh(result.mesh.vertices[keep], remap[template.skin_triangles], uv=template.mesh.uv[keep])
+    truth = Mesh(bumped[keep], skin.triangles)
     tf = export_transform(landmarks)
     photo = np.full((SIZE, SIZE, 3), 0.6, np.float32)
-    maps = bake_maps(skin, mirror_vertices(template.mesh.vertices[keep]), surface, photo, photo, tf, size=1024)
-    assert np.abs(maps.displacement[maps.seen]).max() > 0.5  # the bumps are in the map
-    moved = apply_displacement(skin, maps.displacement)
-    # compare where the vertex's own texel was measured and the surface covers
-    col = np.clip(np.rint(skin.uv[:, 0] * 1024 - 0.5).astype(int), 0, 1023)
-    row = np.clip(np.rint((1 - skin.uv[:, 1]) * 1024 - 0.5).astype(int), 0, 1023)
-    seen = maps.seen[row, col]
-    from scipy.ndimage import binary_erosion, map_coordinates
+    size = 1024
+    maps = bake_maps(skin, mirror_vertices(template.mesh.vertices[keep]), surface, photo, photo, tf, size=size)
+    mm = tf.scale * 1000
+    depth = np.nan_to_num(surface.depth)
 
-    inner = binary_erosion(surface.mask, iterations=3)
-    xy = moved[:, :2]
-    seen &= map_coordinates(inner.astype(float), [xy[:, 1], xy[:, 0]], order=0) > 0.5
-    assert seen.sum() > 300
-    truth = map_coordinates(np.nan_to_num(surface.depth), [xy[seen, 1], xy[seen, 0]], order=1)
-    # depth difference times |n_z|: the distance to the (locally planar) surface, not along z
-    nz = np.abs(map_coordinates(surface.normals[..., 2], [xy[seen, 1], xy[seen, 0]], order=1))
-    error_mm = np.abs(moved[seen, 2] - truth) * nz * tf.scale * 1000
-    before_mm = np.abs(skin.vertices[seen, 2] - map_coordinates(np.nan_to_num(surface.depth), [skin.vertices[seen, 1], skin.vertices[seen, 0]], order=1)) * tf.scale * 1000
-    # With the freshly built template (what CI builds) the error is 0.017 mm median, 0.10 mm at the
-    # 95th percentile and 0.57 mm at the 99th: the last percent are vertices next to occlusion
-    # folds, where the wrap lands on the other side of the fold. Issue 10 stays open on that.
-    assert np.percentile(error_mm, 95) < 0.5, np.percentile(error_mm, 95)
-    assert before_mm.max() > 0.5  # without the map the detail is missing
+    def hidden(points):  # the true point is behind the surface the camera sees
+        return points[:, 2] > map_coordinates(depth, [points[:, 1], points[:, 0]], order=1) + 0.5
+
+    def off_surface(points, true_points, true_normals):  # distance to the true surface's tangent plane there
+        return np.abs(np.einsum("ij,ij->i", points - true_points, true_normals)) * mm
+
+    # 1. every texel the bake measured: P + d N against the same (triangle, barycentric) point of
+    # the detailed mesh. Excluded: texels whose true point the camera cannot see (a handful at the
+    # mouth corners, where bumps along the normals fold the test's surface over itself).
+    samples = texel_samples(skin, size)
+    seen = maps.seen[samples.rows, samples.cols]
+    p = samples.interpolate(skin.triangles, skin.vertices)[seen]
+    n = samples.interpolate(skin.triangles, seam_normals(skin.vertices, skin.triangles))[seen]
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    q = samples.interpolate(truth.triangles, truth.vertices)[seen]
+    e1, e2 = (truth.vertices[truth.triangles[samples.triangle[seen], k]] - truth.vertices[truth.triangles[samples.triangle[seen], 0]] for k in (1, 2))
+    qn = np.cross(e1, e2)
+    qn /= np.linalg.norm(qn, axis=1, keepdims=True)
+    visible = ~hidden(q)
+    baked = p + maps.displacement[samples.rows, samples.cols][seen, None] * n
+    error = off_surface(baked, q, qn)[visible]
+    assert seen.sum() > 15000 and (~visible).sum() < 0.002 * seen.sum(), (seen.sum(), (~visible).sum())
+    assert error.max() < 0.5, np.sort(error)[-5:]  # measured: 0.21 mm max, 0.05 mm p99
+    assert np.percentile(off_surface(p, q, qn)[visible], 99) > 0.5  # without the map the detail is missing
+
+    # 2. the map applied to the wrapped head's vertices (bilinear lookup, along the vertex normal),
+    # at every vertex whose own texel was measured and whose true point is visible
+    moved = apply_displacement(skin, maps.displacement)
+    col = np.clip(np.rint(skin.uv[:, 0] * size - 0.5).astype(int), 0, size - 1)
+    row = np.clip(np.rint((1 - skin.uv[:, 1]) * size - 0.5).astype(int), 0, size - 1)
+    measured = maps.seen[row, col] & ~hidden(truth.vertices)
+    vertex_error = off_surface(moved, truth.vertices, vertex_normals(truth.vertices, truth.triangles))[measured]
+    assert measured.sum() > 1000
+    assert vertex_error.max() < 0.5, np.sort(vertex_error)[-5:]  # measured: 0.39 mm max, 0.19 mm p99
 
 
 def test_write_head_files_and_rig(template, tmp_path):

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import binary_fill_holes, map_coordinates
+from scipy.ndimage import binary_fill_holes, distance_transform_edt, map_coordinates
 from scipy.spatial import cKDTree
 
 from lifelike.head.wrap import _sample
@@ -29,7 +29,8 @@ from lifelike.io.units import ExportTransform
 from lifelike.render.raster import rasterize, vertex_normals
 from lifelike.types import Mesh, PixelSurface
 
-__all__ = ["HeadMaps", "bake_maps", "apply_displacement", "mirror_vertices", "seam_normals"]
+__all__ = ["HeadMaps", "TexelSamples", "bake_maps", "apply_displacement", "depth_steps", "mirror_vertices",
+           "seam_normals", "texel_samples"]
 
 logger = logging.getLogger(__name__)
 
@@ -84,21 +85,145 @@ def _first(values: np.ndarray, index: np.ndarray) -> np.ndarray:
     return out
 
 
-def _texel_frags(mesh: Mesh, size: int):
+@dataclass(frozen=True)
+class TexelSamples:
+    """The texels a mesh's UV layout covers, as points on the mesh.
+
+    Attributes
+    ----------
+    rows, cols : (k,) int64
+        Texel of each sample (row 0 at ``v = 1``).
+    triangle : (k,) int64
+        Triangle of the mesh under the texel centre.
+    barycentric : (k, 3) float64
+    covered : (S, S) bool
+    """
+
+    rows: np.ndarray
+    cols: np.ndarray
+    triangle: np.ndarray
+    barycentric: np.ndarray
+    covered: np.ndarray
+
+    def interpolate(self, triangles: np.ndarray, values: np.ndarray) -> np.ndarray:
+        """(k, c): per-vertex ``values (n, c)`` at every sample (``triangles`` of the same mesh)."""
+        return np.einsum("kj,kjc->kc", self.barycentric, values[triangles[self.triangle]])
+
+
+def texel_samples(mesh: Mesh, size: int) -> TexelSamples:
+    """Rasterise ``mesh``'s UV layout (:func:`lifelike.render.raster.rasterize` in UV space) into
+    ``size x size`` texels: which triangle and barycentrics each covered texel centre has."""
     uv = mesh.uv
     screen = np.column_stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5, np.zeros(len(uv))])
-    return rasterize(screen, mesh.triangles, size, size)
+    frags = rasterize(screen, mesh.triangles, size, size)
+    covered = frags.triangle >= 0
+    rows, cols = np.nonzero(covered)
+    return TexelSamples(rows, cols, frags.triangle[rows, cols], frags.barycentric[rows, cols].astype(np.float64), covered)
 
 
-def _interp(frags, tex: np.ndarray, values: np.ndarray) -> np.ndarray:
-    corner = frags.triangles[frags.triangle[tex]]
-    b = frags.barycentric[tex]
-    return np.einsum("kj,kjc->kc", b, values[corner])
+def depth_steps(depth: np.ndarray, mask: np.ndarray, normals: np.ndarray, jump: float = 1.0) -> np.ndarray:
+    """(h, w) bool: pixels on either side of a *step* of the depth map, and outside the mask.
+
+    The detailed surface is a height field ``z = D(x, y)`` whose unit normals ``n`` (facing the
+    camera, ``n_z < 0``) give its slope ``D_x = -n_x / n_z``, ``D_y = -n_y / n_z``. Between two
+    neighbouring pixels the depth changes by about the mean slope; where it changes by more than
+    ``jump + |slope| / 2`` pixels the two pixels lie on different layers (an upper lip over the
+    lower one, an eyelid over its socket, a slit seen through to the back of the mouth) and a bake
+    ray that crosses there, or a bilinear lookup that mixes them, lands on the wrong layer.
+    """
+    nz = np.minimum(np.nan_to_num(normals[..., 2], nan=-1.0), -0.05)
+    slope = [np.clip(-np.nan_to_num(normals[..., k]) / nz, -20, 20) for k in (1, 0)]  # D_y, D_x
+    blocked = ~mask.copy()
+    for axis in (0, 1):
+        a = [slice(None), slice(None)]
+        b = [slice(None), slice(None)]
+        a[axis], b[axis] = slice(1, None), slice(None, -1)
+        a, b = tuple(a), tuple(b)
+        predicted = 0.5 * (slope[axis][a] + slope[axis][b])
+        step = np.abs(depth[a] - depth[b] - predicted) > jump + 0.5 * np.abs(predicted)
+        step &= mask[a] & mask[b]
+        blocked[a] |= step
+        blocked[b] |= step
+    return blocked
 
 
-def _hit(points, normals, depth, mask, visible_depth, max_offset, iterations: int = 8, min_facing: float = 0.2):
-    """Displacement ``t`` along ``normals`` onto the depth map, and where it is valid (converged,
-    within ``max_offset`` pixels, seen by the camera)."""
+def _crosses(start: np.ndarray, end: np.ndarray, blocked: np.ndarray, spacing: float = 0.5) -> np.ndarray:
+    """(k,) bool: the image segments ``start -> end`` (pixels) touch a ``blocked`` pixel with the
+    2 x 2 footprint of a bilinear lookup anywhere along them."""
+    h, w = blocked.shape
+    foot = blocked.copy()
+    foot[:-1] |= blocked[1:]
+    foot[:, :-1] |= foot[:, 1:]
+    length = np.linalg.norm(end - start, axis=1)
+    steps = int(np.ceil(length.max() / spacing)) + 1 if len(length) else 1
+    out = np.zeros(len(start), bool)
+    for f in np.linspace(0.0, 1.0, max(steps, 2)):
+        xy = np.floor(start + f * (end - start)).astype(np.int64)
+        xy[:, 0] = xy[:, 0].clip(0, w - 1)
+        xy[:, 1] = xy[:, 1].clip(0, h - 1)
+        out |= foot[xy[:, 1], xy[:, 0]]
+    return out
+
+
+def _nearest_root(points, normals, depth, t, reach: float, samples: int = 16, bisections: int = 10):
+    """The root of ``f(s) = P_z + s N_z - D(P_xy + s N_xy)`` nearest to ``s = 0``.
+
+    The fixed-point iteration can settle on a far root where the ray runs nearly along the surface
+    (a mouth corner, the side of the nose); this scans ``[-r, r]`` (``r = max(|t|, reach)``) on both
+    sides of the texel and bisects the first sign change, keeping ``t`` where there is none.
+    """
+    def f(s):
+        return points[:, 2] + s * normals[:, 2] - _sample(depth, points[:, :2] + s[:, None] * normals[:, :2])
+
+    r = np.maximum(np.abs(t), reach)
+    f0 = f(np.zeros(len(t)))
+    best = np.full(len(t), np.inf)
+    lo_best, hi_best = np.zeros(len(t)), np.zeros(len(t))
+    for side in (1.0, -1.0):
+        prev_s, prev_f = np.zeros(len(t)), f0
+        found = np.zeros(len(t), bool)
+        for j in range(1, samples + 1):
+            s = side * r * j / samples
+            fs = f(s)
+            new = ~found & (np.sign(fs) != np.sign(prev_f)) & (np.abs(s) < best)
+            best[new], lo_best[new], hi_best[new] = np.abs(s[new]), prev_s[new], s[new]
+            found |= new
+            prev_s, prev_f = s, fs
+    hit = np.isfinite(best)
+    lo, hi = lo_best[hit], hi_best[hit]
+    sub = points[hit], normals[hit]
+    f_lo = sub[0][:, 2] + lo * sub[1][:, 2] - _sample(depth, sub[0][:, :2] + lo[:, None] * sub[1][:, :2])
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        fm = sub[0][:, 2] + mid * sub[1][:, 2] - _sample(depth, sub[0][:, :2] + mid[:, None] * sub[1][:, :2])
+        left = np.sign(fm) == np.sign(f_lo)
+        lo, f_lo = np.where(left, mid, lo), np.where(left, fm, f_lo)
+        hi = np.where(left, hi, mid)
+    out = t.copy()
+    out[hit] = 0.5 * (lo + hi)
+    out[f0 == 0] = 0.0
+    return out
+
+
+def _unoccluded(points: np.ndarray, normals: np.ndarray, zbuf: np.ndarray) -> np.ndarray:
+    """(k,) bool: points of the rasterised mesh that are its front-most layer at their pixel.
+
+    ``zbuf`` is that mesh's own depth buffer, read at the nearest pixel centre (at most 0.71 px
+    away), so a visible point can differ from it by its slope times 0.71 px; anything farther
+    behind is another layer (the lower lip under the upper one).
+    """
+    h, w = zbuf.shape
+    xy = np.rint(points[:, :2]).astype(np.int64)
+    xy[:, 0] = xy[:, 0].clip(0, w - 1)
+    xy[:, 1] = xy[:, 1].clip(0, h - 1)
+    slope = np.linalg.norm(normals[:, :2], axis=1) / np.maximum(-normals[:, 2], 0.05)
+    return points[:, 2] <= zbuf[xy[:, 1], xy[:, 0]] + 0.25 + 0.75 * slope
+
+
+def _hit(points, normals, depth, blocked, visible_depth, max_offset, iterations: int = 8, min_facing: float = 0.2):
+    """Displacement ``t`` along ``normals`` onto the depth map (the root nearest the texel,
+    :func:`_nearest_root`), and where it is valid: converged, within ``max_offset`` pixels, the texel seen by the camera, and the ray from the texel to the
+    hit crossing no step of the depth map (:func:`depth_steps`) nor leaving the face mask."""
     h, w = depth.shape
     t = np.zeros(len(points))
     facing = -normals[:, 2] >= min_facing
@@ -106,19 +231,37 @@ def _hit(points, normals, depth, mask, visible_depth, max_offset, iterations: in
         xy = points[:, :2] + t[:, None] * normals[:, :2]
         d = _sample(depth, xy)
         t = np.where(facing, (d - points[:, 2]) / np.minimum(normals[:, 2], -1e-6), 0.0)
+    t = np.clip(t, -2 * max_offset, 2 * max_offset)
+    t[facing] = _nearest_root(points[facing], normals[facing], depth, t[facing], 0.25 * max_offset)
     xy = points[:, :2] + t[:, None] * normals[:, :2]
     inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
     residual = np.abs(points[:, 2] + t * normals[:, 2] - _sample(depth, xy))
-    ok = facing & inside & (np.abs(t) <= max_offset) & (residual <= 0.01 * max_offset)
-    ok[ok] = _sample(mask.astype(np.float32), xy[ok], order=0) > 0.5
-    front = _sample(visible_depth, points[:, :2], order=0)
-    ok &= points[:, 2] <= front + 0.25 * max_offset
+    # the depth map's distance straight along the view ray bounds the distance to the surface,
+    # which is at most |t|: a much longer normal ray grazes the surface and lands on another
+    # part of it (a lip over the mouth corner), not on the detail above the texel
+    gap = np.abs(points[:, 2] - _sample(depth, points[:, :2]))
+    ok = facing & inside & (np.abs(t) <= max_offset) & (residual <= 0.01 * max_offset) & (np.abs(t) <= 2 * gap + 0.5)
+    ok[ok] = _unoccluded(points[ok], normals[ok], visible_depth)
+    ok[ok] = ~_crosses(points[ok, :2], xy[ok], blocked)
     return t, xy, ok
+
+
+def _pad(image: np.ndarray, covered: np.ndarray, gutter: int) -> np.ndarray:
+    """``image`` with the texels outside the layout within ``gutter`` texels of it set to their
+    nearest covered texel (a bake's gutter: bilinear lookups and mipmaps at the islands' borders
+    then read the island's values, not the background)."""
+    if gutter <= 0 or covered.all() or not covered.any():
+        return image
+    distance, (rows, cols) = distance_transform_edt(~covered, return_indices=True)
+    near = (distance > 0) & (distance <= gutter)
+    out = image.copy()
+    out[near] = image[rows[near], cols[near]]
+    return out
 
 
 def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.ndarray, albedo: np.ndarray,
               transform: ExportTransform, skin_colour: np.ndarray | None = None, size: int = 1024,
-              max_offset_fraction: float = 0.03, colour_margin: float = 0.04) -> HeadMaps:
+              max_offset_fraction: float = 0.03, colour_margin: float = 0.04, gutter: int | None = None) -> HeadMaps:
     """Bake displacement, normal, colour and albedo maps of the wrapped skin.
 
     Parameters
@@ -145,21 +288,24 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         facing it) inside the face mask, its holes filled and grown by this fraction of the
         head's diagonal (cheeks, nose sides, the lids over the eyes), not only where the depth
         map is hit.
+    gutter : int, optional
+        Texels outside the UV islands that take the nearest island texel's displacement and normal
+        (:func:`_pad`; default ``size // 128``), so bilinear lookups at the islands' borders and
+        seams read the island.
     """
     v, tri = mesh.vertices, mesh.triangles
     normals = seam_normals(v, tri)
-    frags = _texel_frags(mesh, size)
-    tex = np.flatnonzero(frags.triangle.ravel() >= 0)
-    tex2 = np.unravel_index(tex, (size, size))
-    flat = type(frags)(frags.depth.reshape(-1), frags.triangle.reshape(-1), frags.barycentric.reshape(-1, 3), frags.triangles)
-    p = _interp(flat, tex, v)
-    n = _interp(flat, tex, normals)
+    samples = texel_samples(mesh, size)
+    tex2 = (samples.rows, samples.cols)
+    p = samples.interpolate(tri, v)
+    n = samples.interpolate(tri, normals)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     h, w = surface.shape
     zbuf = rasterize(v, tri, w, h, cull_backfaces=True).depth
     depth = np.where(surface.mask, np.nan_to_num(surface.depth, nan=0.0), 0.0)
     max_offset = max_offset_fraction * np.linalg.norm(np.ptp(v, axis=0))
-    t, xy, ok = _hit(p, n, depth, surface.mask, zbuf, max_offset)
+    blocked = depth_steps(depth, surface.mask, surface.normals)
+    t, xy, ok = _hit(p, n, depth, blocked, zbuf, max_offset)
 
     displacement = np.zeros((size, size))
     displacement[tex2[0][ok], tex2[1][ok]] = t[ok]
@@ -168,9 +314,9 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     ne = transform.apply_vectors(normals)
     ne /= np.maximum(np.linalg.norm(ne, axis=1, keepdims=True), 1e-12)
     tangents = vertex_tangents(pe, ne, mesh.uv, tri)
-    tt = _interp(flat, tex, tangents[:, :3])
-    sign = np.sign(_interp(flat, tex, tangents[:, 3:4])[:, 0])
-    nn = _interp(flat, tex, ne)
+    tt = samples.interpolate(tri, tangents[:, :3])
+    sign = np.sign(samples.interpolate(tri, tangents[:, 3:4])[:, 0])
+    nn = samples.interpolate(tri, ne)
     nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12)
     tt -= nn * np.einsum("ij,ij->i", tt, nn)[:, None]
     tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
@@ -185,14 +331,14 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     normal[tex2[0][ok], tex2[1][ok]] = (local + 1) / 2
 
     # colours: seen texels, then their mirror points, then a local average into the skin colour
-    pm = _interp(flat, tex, v[mirror])
-    nm = _interp(flat, tex, normals[mirror])
+    pm = samples.interpolate(tri, v[mirror])
+    nm = samples.interpolate(tri, normals[mirror])
     nm /= np.maximum(np.linalg.norm(nm, axis=1, keepdims=True), 1e-12)
     region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
-    ok_c = _seen(p, n, zbuf, region, max_offset)
-    ok_m = _seen(pm, nm, zbuf, region, max_offset) & ~ok_c
+    ok_c = _seen(p, n, zbuf, region)
+    ok_m = _seen(pm, nm, zbuf, region) & ~ok_c
     xy, xy_m = p[:, :2], pm[:, :2]
-    covered = frags.triangle >= 0
+    covered = samples.covered
     seen = np.zeros((size, size), bool)
     seen[tex2[0][ok], tex2[1][ok]] = True
     seen_colour = np.zeros((size, size), bool)
@@ -211,6 +357,8 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         maps.append(_fill(colour, have, fill, size))
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
                 100 * ok.mean() if ok.size else 0, 100 * ok_m.mean() if ok_m.size else 0)
+    gutter = max(size // 128, 1) if gutter is None else gutter
+    displacement, normal = _pad(displacement, covered, gutter), _pad(normal, covered, gutter)
     return HeadMaps(displacement=displacement, normal=normal, color=maps[0], albedo=maps[1], seen=seen, covered=covered)
 
 
@@ -223,13 +371,13 @@ def _colour_region(mask: np.ndarray, margin: float) -> np.ndarray:
     return region.astype(bool)
 
 
-def _seen(points, normals, zbuf, region, tolerance, min_facing: float = 0.3) -> np.ndarray:
+def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:
     """(k,) bool: points the camera sees (front-most, facing it) inside ``region``."""
     h, w = region.shape
     xy = points[:, :2]
     ok = (-normals[:, 2] >= min_facing) & (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
     ok[ok] = _sample(region.astype(np.float32), xy[ok], order=0) > 0.5
-    ok[ok] &= points[ok, 2] <= _sample(zbuf, xy[ok], order=0) + 0.25 * tolerance
+    ok[ok] = _unoccluded(points[ok], normals[ok], zbuf)
     return ok
 
 
