@@ -77,6 +77,24 @@ def test_template_is_a_whole_head(template):
     assert np.abs(w[template.weld] - mesh.vertices).max() == 0
 
 
+def test_atlas_islands_fill_the_square_without_overlap(template):
+    from lifelike.head.layout import uv_islands
+
+    skin = template.skin_triangles
+    uv = template.mesh.uv
+    label = uv_islands(uv, skin)
+    boxes = [(uv[label == i].min(axis=0), uv[label == i].max(axis=0)) for i in np.unique(label[label >= 0])]
+    boxes += [(np.array([u0, v0]), np.array([u1, v1])) for u0, u1, v0, v1 in template.patches.values()]
+    assert set(template.patches) == {"eye", "teeth", "tongue"}
+    for i, (lo, hi) in enumerate(boxes):
+        assert lo.min() >= 0 and hi.max() <= 1
+        for lo2, hi2 in boxes[i + 1:]:
+            assert (hi <= lo2).any() or (hi2 <= lo).any()  # disjoint rectangles
+    e1, e2 = uv[skin[:, 1]] - uv[skin[:, 0]], uv[skin[:, 2]] - uv[skin[:, 0]]
+    coverage = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]).sum()
+    assert coverage > 0.4, coverage  # MakeHuman's layout, bounding-box scaled: 0.22
+
+
 def _face_size(template, vertices):
     lm = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
     return float(np.linalg.norm(np.ptp(lm, axis=0)))

@@ -67,32 +67,31 @@ def _split(template: HeadTemplate, vertices: np.ndarray) -> tuple[dict, dict]:
         remap = np.full(len(vertices), -1, np.int64)
         remap[keep] = np.arange(keep.size)
         tris = remap[template.mesh.triangles[part_of_tri == label]]
-        uv = template.mesh.uv[keep] if label == 0 else _helper_uv(template.mesh.vertices[keep], name)
+        uv = template.mesh.uv[keep] if label == 0 else _helper_uv(template.mesh.vertices[keep], name, template.patches)
         parts[name] = Mesh(vertices[keep], tris, uv=uv)  # helpers: their painted patch (write_head)
         index[name] = keep
     return parts, index
 
 
-#: Free squares of the skin's UV layout (u0, u1, v0, v1) painted for the helpers' materials.
-_PATCHES = {"eye": (0.25, 0.45, 0.15, 0.35), "teeth": (0.25, 0.35, 0.40, 0.45), "tongue": (0.38, 0.48, 0.40, 0.45)}
 _HELPER_COLOURS = {"sclera": (0.86, 0.84, 0.80), "pupil": (0.02, 0.02, 0.02), "teeth": (0.88, 0.85, 0.76),
                    "tongue": (0.66, 0.33, 0.33)}
 
 
-def _helper_uv(vertices_yup: np.ndarray, name: str) -> np.ndarray:
-    """UVs of a helper in its patch: eyes by their front view (the cornea at the patch centre)."""
-    u0, u1, v0, v1 = _PATCHES["eye" if name.startswith("eye") else name.split("_")[0]]
+def _helper_uv(vertices_yup: np.ndarray, name: str, patches: dict) -> np.ndarray:
+    """UVs of a helper in its patch of the atlas (:attr:`HeadTemplate.patches`): eyes by their
+    front view (the cornea at the patch centre)."""
+    u0, u1, v0, v1 = patches["eye" if name.startswith("eye") else name.split("_")[0]]
     c = vertices_yup.mean(axis=0)
     r = np.abs(vertices_yup[:, :2] - c[:2]).max(axis=0)
     local = 0.5 + 0.5 * (vertices_yup[:, :2] - c[:2]) / np.maximum(r, 1e-12)
     return np.column_stack([u0 + local[:, 0] * (u1 - u0), v0 + local[:, 1] * (v1 - v0)])
 
 
-def _paint_helpers(texture: np.ndarray, iris_colour: np.ndarray, iris_fraction: float) -> np.ndarray:
+def _paint_helpers(texture: np.ndarray, iris_colour: np.ndarray, iris_fraction: float, patches: dict) -> np.ndarray:
     """A copy of ``texture`` with the helpers' patches painted (sclera, iris, pupil, teeth, tongue)."""
     out = texture.copy()
     n = out.shape[0]
-    for key, (u0, u1, v0, v1) in _PATCHES.items():
+    for key, (u0, u1, v0, v1) in patches.items():
         r0, r1, c0, c1 = int((1 - v1) * n), int(np.ceil((1 - v0) * n)), int(u0 * n), int(np.ceil(u1 * n))
         if key == "eye":
             yy, xx = np.mgrid[r0:r1, c0:c1]
@@ -194,9 +193,9 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     paths = {"head_color": out / "maps/head_color.png", "head_albedo": out / "maps/head_albedo.png",
              "head_normal": out / "maps/head_normal.png", "head_displacement": out / "maps/head_displacement.png"}
     iris_colour, iris_fraction = _iris(character, head)
-    color = _paint_helpers(maps.color, iris_colour, iris_fraction)
+    color = _paint_helpers(maps.color, iris_colour, iris_fraction, head.template.patches)
     _png(paths["head_color"], color)
-    _png(paths["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction))
+    _png(paths["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction, head.template.patches))
     _png(paths["head_normal"], maps.normal)
     _png(paths["head_displacement"], (d - lo) / span, bits=16)
     files.update({k: str(v) for k, v in paths.items()})

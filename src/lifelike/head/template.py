@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lifelike.head.layout import pack_islands
 from lifelike.rig.hair import attach_roots
 from lifelike.rig.templates import (
     _BUILD_VERSION, _DM_TO_M, anny_files, cached_build, default_template, thesis7_recipes,
@@ -32,7 +33,7 @@ logger = logging.getLogger(__name__)
 #: Part labels (index = value of :attr:`HeadTemplate.part`) and their MakeHuman groups.
 PARTS = ("skin", "eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue")
 _GROUPS = ("body", "helper-l-eye", "helper-r-eye", "helper-upper-teeth", "helper-lower-teeth", "helper-tongue")
-_VERSION = "head-2"
+_VERSION = "head-3"
 _NECK_MIN_Y = 5.85  # MakeHuman decimetres: the neck's base, above the collarbones
 
 
@@ -44,7 +45,8 @@ class HeadTemplate:
     ----------
     mesh : Mesh
         ``vertices (N, 3)``, ``triangles (M, 3)``; ``uv (N, 2)`` in [0, 1] (v up): the MakeHuman
-        skin layout, scaled so the head's UV island fills the unit square (helpers get 0).
+        skin layout's islands, repacked to fill the unit square (:mod:`lifelike.head.layout`;
+        helpers get 0).
     part : (N,) int64
         Index into :data:`PARTS` per vertex.
     weld : (N,) int64
@@ -59,6 +61,9 @@ class HeadTemplate:
     landmark_triangle : (68,) int64
         Skin triangle each landmark lies on.
     landmark_barycentric : (68, 3) float64
+    patches : dict of str -> (u0, u1, v0, v1)
+        Free rectangles of the atlas for the helpers' painted textures (``eye``, ``teeth``,
+        ``tongue``; :func:`lifelike.head.layout.pack_islands`).
     """
 
     mesh: Mesh
@@ -70,6 +75,7 @@ class HeadTemplate:
     landmarks: np.ndarray
     landmark_triangle: np.ndarray
     landmark_barycentric: np.ndarray
+    patches: dict = field(default_factory=dict)
 
     @property
     def skin_triangles(self) -> np.ndarray:
@@ -126,9 +132,9 @@ def _build(base_obj: Path, targets: list[Path]) -> dict[str, np.ndarray]:
     uv = np.zeros((len(pairs), 2))
     skin = pairs[:, 1] >= 0
     uv[skin] = vt[pairs[skin, 1]]
-    lo, hi = uv[skin].min(axis=0), uv[skin].max(axis=0)
-    uv[skin] = (uv[skin] - lo) / (hi - lo).max()
     triangles = _quads_to_triangles(quads)
+    skin_tris = triangles[part[triangles[:, 0]] == 0]
+    uv, patches = pack_islands(uv, skin_tris)
     # Triangles are wound as in MakeHuman (counter-clockwise seen from outside, Y up).
     position = {s: i for i, s in enumerate(welded)}
     deltas = np.zeros((len(targets), len(pairs), 3), np.float32)
@@ -142,7 +148,8 @@ def _build(base_obj: Path, targets: list[Path]) -> dict[str, np.ndarray]:
         deltas[k] = field[weld]
         names.append(target.stem)
     return dict(vertices=v[source] * _DM_TO_M, triangles=triangles, uv=uv, part=part, weld=weld,
-                names=np.array(names), deltas=deltas)
+                names=np.array(names), deltas=deltas, patch_names=np.array(list(patches)),
+                patch_boxes=np.array(list(patches.values())))
 
 
 def head_template(*, cache_dir: str | os.PathLike | None = None) -> HeadTemplate:
@@ -177,4 +184,5 @@ def _assemble(data: dict, cache_dir) -> HeadTemplate:
     return HeadTemplate(mesh=mesh, part=part, weld=np.asarray(data["weld"], np.int64),
                         n_welded=int(np.max(data["weld"]) + 1), names=tuple(names), deltas=deltas,
                         landmarks=np.asarray(landmarks, np.float64), landmark_triangle=skin_index[tri],
-                        landmark_barycentric=bary)
+                        landmark_barycentric=bary,
+                        patches={str(n): tuple(float(x) for x in b) for n, b in zip(data["patch_names"], data["patch_boxes"])})
