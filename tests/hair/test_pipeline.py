@@ -11,7 +11,7 @@ from lifelike.hair import REGIONS, HairOptions, grow_hair
 from lifelike.hair.cards import hair_cards
 from lifelike.hair.pictures import save_pictures
 from lifelike.hair.synthetic import face_hair_scene
-from lifelike.hair.zones import BEARD, EYEBROW, MOUSTACHE, hair_zones
+from lifelike.hair.zones import BEARD, EYEBROW, EYELASH, MOUSTACHE, hair_zones
 from lifelike.types import Photo
 
 
@@ -82,8 +82,56 @@ def test_same_seed_same_strands(face071, grown):
 def test_bald_synthetic_face_has_no_hair(face071):
     photo, lm, masks, surface, mesh = face071
     scene = face_hair_scene(lm, masks, surface.normals, np.random.default_rng(2), bald=True)
-    res = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0))
+    res = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0),
+                    options=HairOptions(lash_rows=False))
     assert res.strands.n_strands == 0
+    # With the template lash rows (on by default) the only strands are those rows: nothing detected.
+    rows = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0))
+    assert rows.strands.n_strands > 0
+    assert np.all(rows.strand_set.region == EYELASH) and rows.strand_set.added.all()
+
+
+def test_full_lash_rows_on_the_lids(face071, grown):
+    from lifelike.hair.attach import SurfaceSampler
+    from lifelike.hair.lashes import eyelid_splines
+
+    photo, lm, masks, surface, mesh = face071
+    lids = eyelid_splines(lm, SurfaceSampler(surface, 0.12 * lm.face_size))
+    assert lids.valid.all()
+    st = grown.strand_set
+    lash = st.region == EYELASH
+    which, t, dist = lids.closest(st.roots[lash, :2])
+    # Roots sit on the lid splines; every lid carries a full row (upper 120, lower 60 by default).
+    assert dist.max() < 0.5
+    per_lid = np.bincount(which, minlength=4)
+    np.testing.assert_array_equal(per_lid, [60, 120, 60, 120])
+    # Lashes grow out of the eye (tips on the lid's outer side), toward the camera, and stay off
+    # the eye opening.
+    s = grown.strands
+    starts = np.concatenate([[0], np.cumsum(s.counts)[:-1]])
+    roots, tips = s.points[starts[lash]], s.points[starts[lash] + s.counts[lash] - 1]
+    assert np.all(s.counts[lash] == HairOptions().lash_segments + 1)
+    out = lids.outward_at(which, t)
+    assert np.mean(np.sum((tips[:, :2] - roots[:, :2]) * out, axis=1) > 0) > 0.97
+    assert np.mean(tips[:, 2] < roots[:, 2]) > 0.9
+    import cv2
+
+    pts = lm.points[:, :2]
+    from lifelike.face.landmarks import LEFT_LOWER_EYELID, LEFT_UPPER_EYELID, RIGHT_LOWER_EYELID, RIGHT_UPPER_EYELID
+
+    inside = np.zeros((photo.height, photo.width), np.uint8)
+    for up, low in ((RIGHT_UPPER_EYELID, RIGHT_LOWER_EYELID), (LEFT_UPPER_EYELID, LEFT_LOWER_EYELID)):
+        poly = np.vstack([pts[up], pts[low][::-1]])
+        cv2.fillPoly(inside, [np.round(poly).astype(np.int32)], 1)
+    inside = cv2.erode(inside, np.ones((3, 3), np.uint8))
+    lash_pts = np.concatenate([s.points[a + 1: a + c, :2] for a, c in zip(starts[lash], s.counts[lash])])
+    xy = np.round(lash_pts).astype(int)
+    assert inside[xy[:, 1], xy[:, 0]].mean() < 0.03
+    # Lengths: upper lashes longer than lower ones, both a fraction of the eye's width.
+    length = st.length[lash]
+    upper = lids.upper[which]
+    assert np.median(length[upper]) > 1.4 * np.median(length[~upper])
+    assert 0.1 < np.median(length[upper]) / lids.eye_width.mean() < 0.4
 
 
 def test_planted_beard_is_found(face071):

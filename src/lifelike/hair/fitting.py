@@ -24,7 +24,7 @@ from threadpoolctl import threadpool_limits
 from .solver import batched_lm, resample_arclength, strand_energy_residuals
 from .strand_model import SEGMENTS, growth_direction, helix_frame, strand_points
 
-__all__ = ["StrandParameters", "fit_strands", "fit_groups", "cluster_hairs", "initial_azimuth",
+__all__ = ["StrandParameters", "fit_strands", "fit_groups", "cluster_hairs", "initial_azimuth", "project_strands",
            "coil_turn_estimate"]
 
 log = logging.getLogger(__name__)
@@ -102,7 +102,8 @@ class StrandParameters:
                              segments=segments)
 
 
-def _project(roots, normals, azimuth, elevation, length, radius, theta, gravity, segments):
+def project_strands(roots, normals, azimuth, elevation, length, radius, theta, gravity, segments):
+    """``(S, segments + 1, 2)`` image-plane points of strands given by their parameters (Eq. 3.7)."""
     frames = helix_frame(growth_direction(normals, azimuth, elevation), normals)
     return strand_points(roots, frames, length, radius, theta, gravity, segments=segments)[..., :2]
 
@@ -194,7 +195,7 @@ def fit_strands(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, el
         rr, rn, re, ro = r_roots[sel], r_normals[sel], r_elev[sel], r_obs[sel]
 
         def residuals(x):
-            proj = _project(rr, rn, x[:, 0], re, x[:, 1], x[:, 2], x[:, 3], x[:, 4], segments)
+            proj = project_strands(rr, rn, x[:, 0], re, x[:, 1], x[:, 2], x[:, 3], x[:, 4], segments)
             if correspondence == "arclength":
                 proj = resample_arclength(proj, k)
             return strand_energy_residuals(proj, ro, along=along)
@@ -270,7 +271,7 @@ def _group_chunk(obs, roots, normals, elev, az0, l0, arc, groups_members, m, seg
         ln = x[:, 3 + m:].ravel()
         # Point-index correspondence here (exact for straight hairs, whose projection is evenly
         # spaced; the per-hair refit after it resamples by arc length).
-        proj = _project(o_roots, o_norm, az, o_elev, ln, r, th, gr, k - 1)
+        proj = project_strands(o_roots, o_norm, az, o_elev, ln, r, th, gr, k - 1)
         res = strand_energy_residuals(proj, o_obs).reshape(b, m, -1) * w_r[:, :, None]
         return res.reshape(b, -1)
 
@@ -353,7 +354,7 @@ def fit_groups(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, ele
     r, th, gr = per_group[groups].T
 
     def residuals(x):
-        proj = _project(roots, normals, x[:, 0], elev, x[:, 1], r, th, gr, segments)
+        proj = project_strands(roots, normals, x[:, 0], elev, x[:, 1], r, th, gr, segments)
         return strand_energy_residuals(resample_arclength(proj, k), observed)
 
     lower = np.stack([np.full(t, -4 * np.pi), np.full(t, 1e-3)], axis=1)

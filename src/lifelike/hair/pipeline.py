@@ -9,12 +9,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
-from lifelike.face.landmarks import (LEFT_EYE_CENTER, LEFT_LOWER_EYELID, LEFT_UPPER_EYELID, NOSE_TOP,
-                                     RIGHT_EYE_CENTER, RIGHT_LOWER_EYELID, RIGHT_UPPER_EYELID)
+from lifelike.face.landmarks import NOSE_TOP
 from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
 
 from .attach import SurfaceSampler, mesh_attachment
-from .fitting import cluster_hairs, fit_groups
+from .fitting import StrandParameters, cluster_hairs, fit_groups
+from .lashes import assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
 from .realism import StrandSet, densify, remove_wrinkle_blobs, vary
 from .solver import resample_arclength
@@ -66,6 +66,17 @@ class HairOptions:
         width is not measured: at the reference face size a facial hair is about one pixel).
     lash_min_angle_deg : float
         Eyelash traces closer than this to the eyelid's direction are the lid's edge (dropped).
+    lash_slide : float
+        How far (fraction of the lid) a detected lash's root may slide along the lid spline in
+        the fit (section 3.6.5).
+    lash_rows : bool
+        Grow a full lash row on every lid from the lash template (:func:`lifelike.hair.lashes.lash_rows`),
+        oriented and sized from the detected lashes where there are any.
+    lash_count, lash_length, lash_curl : (2,) float
+        (upper, lower) lid: lashes per lid, template length in eye widths, curl ``g`` (negative:
+        toward the top of the photo).
+    lash_segments : int
+        Segments of an eyelash strand in the output (lashes have no coil: fewer points suffice).
     max_trace_fraction : float
         Traces longer than this fraction of the face size are edges, not hairs.
     isolation_radius, min_neighbours : float, int
@@ -84,7 +95,7 @@ class HairOptions:
     beard_groups: int = 70
     eyebrow_groups: int = 10
     eyelash_groups: int = 4
-    elevation_deg: tuple = (20.0, 15.0, 0.0, 35.0)
+    elevation_deg: tuple = (20.0, 15.0, 0.0, 50.0)
     densify: bool = True
     length_jitter: float = 0.05
     rotation_jitter_deg: float = 1.0
@@ -92,6 +103,12 @@ class HairOptions:
     detect_glasses: bool = True
     width_px: float = 1.0
     lash_min_angle_deg: float = 35.0
+    lash_slide: float = 0.2
+    lash_rows: bool = True
+    lash_count: tuple = (120, 60)
+    lash_length: tuple = (0.30, 0.17)
+    lash_curl: tuple = (-0.6, 0.3)
+    lash_segments: int = 10
     max_trace_fraction: float = 0.12
     isolation_radius: float = 0.04
     min_neighbours: int = 2
@@ -164,31 +181,33 @@ def _groups(region: np.ndarray, obs: np.ndarray, landmarks: Landmarks, options: 
     assign((region == BEARD) | (region == MOUSTACHE), options.beard_groups)
     for sgn in (-1, 1):
         assign((region == EYEBROW) & (side == sgn), options.eyebrow_groups)
-    if np.any(region == EYELASH):
-        eye = np.where(np.linalg.norm(root - pts[LEFT_EYE_CENTER], axis=1)
-                       < np.linalg.norm(root - pts[RIGHT_EYE_CENTER], axis=1), 1, 0)
-        centre = np.where(eye[:, None] == 1, pts[LEFT_EYE_CENTER], pts[RIGHT_EYE_CENTER])
-        upper = (root[:, 1] < centre[:, 1]).astype(int)
-        line = eye * 2 + upper
-        if options.eyelash_groups < 4:
-            line = line % max(1, options.eyelash_groups)
-        for v in np.unique(line[region == EYELASH]):
-            sel = (region == EYELASH) & (line == v)
-            group[sel] = nxt
-            nxt += 1
     return group
 
 
-def strands_from_set(strand_set: StrandSet, mesh: Mesh | None = None, segments: int = SEGMENTS) -> Strands:
-    """Lay a :class:`StrandSet` out as :class:`lifelike.types.Strands` (USD ``BasisCurves``)."""
+def strands_from_set(strand_set: StrandSet, mesh: Mesh | None = None, segments: int = SEGMENTS,
+                     lash_segments: int | None = None) -> Strands:
+    """Lay a :class:`StrandSet` out as :class:`lifelike.types.Strands` (USD ``BasisCurves``).
+
+    ``lash_segments`` (optional) gives eyelash strands their own segment count.
+    """
     s = strand_set.n_strands
-    pts = strand_set.points(segments)
-    widths = taper_widths(strand_set.width, segments)
+    seg = np.full(s, segments, np.int64)
+    if lash_segments is not None:
+        seg[strand_set.region == EYELASH] = lash_segments
+    start = np.concatenate([[0], np.cumsum(seg + 1)[:-1]]).astype(np.int64)
+    pts = np.zeros((int(np.sum(seg + 1)), 3))
+    widths = np.zeros(pts.shape[0])
+    for n in np.unique(seg):
+        sel = np.nonzero(seg == n)[0]
+        part = strand_set.take(sel)
+        at = start[sel][:, None] + np.arange(n + 1)
+        pts[at] = part.points(int(n))
+        widths[at] = taper_widths(part.width, int(n))
     if mesh is not None and s:
         tri, bary = mesh_attachment(mesh, strand_set.roots)
     else:
         tri, bary = np.full(s, -1, np.int64), np.zeros((s, 3))
-    return Strands(points=pts.reshape(-1, 3), counts=np.full(s, segments + 1, np.int64), widths=widths.ravel(),
+    return Strands(points=pts, counts=seg + 1, widths=widths,
                    region=strand_set.region.astype(np.int64), root_triangle=tri, root_barycentric=bary)
 
 
@@ -328,24 +347,36 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
                        reuse=detection)
     zones, maps, hair, paths, region = det.zones, det.maps, det.hair, list(det.traces), det.region
     labels = zones.label
-    paths, lash_ok = _eyelid_roots(landmarks, paths, region, options.lash_min_angle_deg)
     sampler = SurfaceSampler(surface, max_snap=0.12 * face)
+    lids = eyelid_splines(landmarks, sampler)
+    is_lash = region == EYELASH
+    lid = np.zeros(len(paths), np.int64)
+    t0 = np.zeros(len(paths))
+    lash_ok = ~is_lash
+    if is_lash.any():
+        lid[is_lash], t0[is_lash], lash_ok[is_lash] = assign_lids(
+            lids, [paths[i] for i in np.nonzero(is_lash)[0]], min_angle_deg=options.lash_min_angle_deg)
     roots_xy = np.array([p[0] for p in paths]) if paths else np.zeros((0, 2))
     roots, normals, ok = sampler(roots_xy)
     keep = ok & (region >= 0) & lash_ok
+    hairs, lashes = keep & ~is_lash, keep & is_lash
     obs = (resample_arclength(_stack_paths(paths), SEGMENTS + 1) if paths
            else np.zeros((0, SEGMENTS + 1, 2)))
     group = np.full(len(paths), -1, np.int64)
-    group[keep] = _groups(region[keep], obs[keep], landmarks, options, face, rng)
+    group[hairs] = _groups(region[hairs], obs[hairs], landmarks, options, face, rng)
+    # The 4 eyelash groups are the lid lines (section 3.6).
+    group[lashes] = group.max(initial=-1) + 1 + lid[lashes]
     lap("grouping")
-    elev = np.deg2rad(np.asarray(options.elevation_deg, float))[np.maximum(region[keep], 0)]
-    params = fit_groups(obs[keep], roots[keep], normals[keep], elev, group[keep], n_jobs=options.n_jobs)
+    elev = np.deg2rad(np.asarray(options.elevation_deg, float))
+    params = fit_groups(obs[hairs], roots[hairs], normals[hairs], elev[region[hairs]], group[hairs],
+                        n_jobs=options.n_jobs)
+    lash_params, lash_t = fit_lashes(obs[lashes], lids, lid[lashes], t0[lashes], elev[EYELASH],
+                                     curl=options.lash_curl, slide=options.lash_slide)
+    for i, root in zip(np.nonzero(lashes)[0], lash_params.roots):
+        paths[i] = np.vstack([root[:2], paths[i]])  # the trace from the root found on the lid
     width = options.width_px * maps.scale
-    fitted = StrandSet(roots=params.roots, normals=params.normals,
-                       direction=growth_direction(params.normals, params.azimuth, params.elevation),
-                       length=params.length, width=np.full(params.roots.shape[0], width), radius=params.radius,
-                       theta=params.theta, gravity=params.gravity, region=region[keep],
-                       added=np.zeros(params.roots.shape[0], bool))
+    fitted = StrandSet.concatenate([_strand_set(params, region[hairs], width),
+                                    _strand_set(lash_params, np.full(lash_t.size, EYELASH), width)])
     lap("fitting")
     grown = fitted
     if options.densify and fitted.n_strands >= 3:
@@ -360,9 +391,14 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
 
         thick = max(1, int(round(width / maps.scale)))
         grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
+    if options.lash_rows:
+        rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
+                         length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
+                         fitted_lid=lid[lashes], fitted_t=lash_t)
+        grown = StrandSet.concatenate([grown, rows])
     grown = vary(grown, rng, length_jitter=options.length_jitter, rotation_jitter_deg=options.rotation_jitter_deg)
     lap("realism")
-    strands = strands_from_set(grown, mesh)
+    strands = strands_from_set(grown, mesh, lash_segments=options.lash_segments)
     lap("output")
     counts = _counts(grown)
     log.info("hair: %d up (%d added), %d low (%d added) in %.2f s", counts["up"], counts["up_added"], counts["low"],
@@ -371,38 +407,12 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
 
 
-def _eyelid_roots(landmarks: Landmarks, paths: list, region: np.ndarray, min_angle_deg: float):
-    """Slide eyelash roots onto the eyelid contour (section 3.6.5) and drop lid edges.
-
-    Each eyelash trace's root moves to the nearest point of the nearest eyelid polyline; a trace
-    running within ``min_angle_deg`` of the lid there is the lid's own edge or crease, not a lash.
-
-    Returns
-    -------
-    paths : list
-        With eyelash roots replaced.
-    keep : (T,) bool
-    """
-    pts = landmarks.points[:, :2]
-    lids = [pts[c] for c in (RIGHT_UPPER_EYELID, RIGHT_LOWER_EYELID, LEFT_UPPER_EYELID, LEFT_LOWER_EYELID)]
-    a = np.concatenate([lid[:-1] for lid in lids])
-    b = np.concatenate([lid[1:] for lid in lids])
-    keep = np.ones(len(paths), bool)
-    out = list(paths)
-    for i in np.nonzero(region == EYELASH)[0]:
-        p = paths[i]
-        ab = b - a
-        t = np.clip(np.sum((p[0] - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0, 1)
-        foot = a + t[:, None] * ab
-        j = int(np.argmin(np.linalg.norm(foot - p[0], axis=1)))
-        chord = p[-1] - p[0]
-        tangent = ab[j] / max(np.linalg.norm(ab[j]), 1e-12)
-        cos = abs(np.dot(chord, tangent)) / max(np.linalg.norm(chord), 1e-12)
-        if cos > np.cos(np.deg2rad(min_angle_deg)):
-            keep[i] = False
-            continue
-        out[i] = np.vstack([foot[j], p])
-    return out, keep
+def _strand_set(params: StrandParameters, region: np.ndarray, width: float) -> StrandSet:
+    s = params.roots.shape[0]
+    return StrandSet(roots=params.roots, normals=params.normals,
+                     direction=growth_direction(params.normals, params.azimuth, params.elevation),
+                     length=params.length, width=np.full(s, width), radius=params.radius, theta=params.theta,
+                     gravity=params.gravity, region=np.asarray(region, np.int64), added=np.zeros(s, bool))
 
 
 def _stack_paths(paths: list[np.ndarray], size: int = 64) -> np.ndarray:

@@ -22,7 +22,7 @@ from lifelike.face.landmarks import (IBUG68, LEFT_EYE_CENTER, LEFT_LOWER_EYELID,
 from lifelike.types import FaceMasks, Landmarks
 
 __all__ = ["REGIONS", "BEARD", "MOUSTACHE", "EYEBROW", "EYELASH", "UPPER_REGIONS", "HairZones", "hair_zones",
-           "glasses_mask", "region_anchor"]
+           "glasses_mask", "region_anchor", "face_axes"]
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,8 @@ def _disk(radius: float) -> np.ndarray:
     return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
 
 
-def _face_axes(pts: np.ndarray):
+def face_axes(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Midpoint of the iris centres ``(2,)`` and the face's unit "down" direction ``(2,)`` (toward the mouth)."""
     eyes_mid = 0.5 * (pts[LEFT_EYE_CENTER] + pts[RIGHT_EYE_CENTER])
     mouth = 0.5 * (pts[IBUG68[51]] + pts[IBUG68[57]])
     down = mouth - eyes_mid
@@ -179,7 +180,7 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     shape = masks.face.shape
     pts = landmarks.points[:, :2]
     face = landmarks.face_size
-    eyes_mid, down = _face_axes(pts)
+    eyes_mid, down = face_axes(pts)
     nose_tip = pts[NOSE_TIP]
     jaw = pts[IBUG68[:17]]
     spread = nose_tip + beard_spread * (jaw - nose_tip)
