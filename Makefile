@@ -50,5 +50,13 @@ bench: $(VENV)/.test-extras js
 	  if [ -f benchmarks/$$b.py ]; then $(PY) benchmarks/$$b.py --json benchmarks/results/$$b.json || exit 1; fi; \
 	done
 
+# Open-ended fuzzing of every file parser (fresh random seed; crash inputs land in fuzz-out/):
+# add each crash input to tests/data/fuzz-corpus/ so the tests replay it forever.
+FUZZ_SECONDS ?= 600
+fuzz: $(VENV)/.test-extras
+	mkdir -p fuzz-out/corpus && cp tests/data/fuzz-corpus/* fuzz-out/corpus/
+	$(PY) fuzz/fuzz_loaders.py -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=3072 -timeout=20 \
+	  -artifact_prefix=fuzz-out/ fuzz-out/corpus
+
 clean:
-	rm -rf $(VENV) node_modules demo-out .pytest_cache
+	rm -rf $(VENV) node_modules demo-out fuzz-out .pytest_cache

@@ -49,9 +49,23 @@ def run_one(data: bytes) -> None:
         pass
 
 
+def _absolute(arg: str) -> str:
+    if arg.startswith("-artifact_prefix="):
+        prefix = arg.split("=", 1)[1]
+        return "-artifact_prefix=" + os.path.abspath(prefix) + ("/" if prefix.endswith("/") else "")
+    return arg if arg.startswith("-") else os.path.abspath(arg)
+
+
 def main() -> None:
+    global _FOLDER
+    # Inputs go under a fixed relative name in the working folder: a random absolute path would reach
+    # the error messages, whose string comparisons steer libFuzzer's mutations, and the same -seed
+    # would then explore different inputs on different runs (CI relies on it being reproducible).
+    argv = [sys.argv[0]] + [_absolute(arg) for arg in sys.argv[1:]]
+    os.chdir(_FOLDER)
+    _FOLDER = Path(".")
     os.environ.setdefault("OPENCV_IO_MAX_IMAGE_PIXELS", str(4_000_000))
-    atheris.Setup(sys.argv, run_one)
+    atheris.Setup(argv, run_one)
     atheris.Fuzz()
 
 
