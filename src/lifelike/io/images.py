@@ -27,7 +27,7 @@ from PIL import Image, ImageOps, UnidentifiedImageError
 from lifelike.errors import DecompressionBombError, ImageDecodeError, InputFileError, LifelikeError
 from lifelike.types import Photo
 
-__all__ = ["load_photo", "photo_from_array", "save_png", "DEFAULT_MAX_PIXELS", "DEFAULT_BOMB_PIXELS"]
+__all__ = ["load_photo", "photo_from_array", "save_png", "encode_png", "DEFAULT_MAX_PIXELS", "DEFAULT_BOMB_PIXELS"]
 
 logger = logging.getLogger(__name__)
 
@@ -276,27 +276,46 @@ def _limit_pixels(pixels: np.ndarray, max_pixels: int, name: str) -> tuple[np.nd
 
 
 def save_png(path: str | os.PathLike, image: np.ndarray, *, bits: int = 8) -> None:
-    """Save an RGB (or grey) image as PNG, 8 or 16 bits per channel.
-
-    Parameters
-    ----------
-    path : path-like
-    image : (h, w, 3) or (h, w) uint8, uint16 or float in [0, 1]
-    bits : {8, 16}
-        For float input: the bit depth to quantise to.
+    """Save an RGB (or grey) image as PNG, 8 or 16 bits per channel (see :func:`encode_png`).
 
     Encoded in memory and written by Python, so a full disk raises ``OSError`` (which the output
     stage turns into an ``OutputError`` naming the folder) instead of libpng printing on stderr.
+    """
+    Path(path).write_bytes(encode_png(image, bits=bits))
+
+
+#: zlib level 1 with the run-length strategy: on photos, normal maps and masks it is 2-3x faster
+#: than level 3 and the files are as small or smaller (measured in docs/DESIGN.md, issue 7).
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
+
+
+def encode_png(image: np.ndarray, *, bits: int = 8) -> bytes:
+    """An RGB (or grey) image as PNG file bytes, 8 or 16 bits per channel.
+
+    Parameters
+    ----------
+    image : (h, w, 3) or (h, w) uint8, uint16, bool or float in [0, 1]
+    bits : {8, 16}
+        For float input: the bit depth to quantise to.
+
+    Returns
+    -------
+    bytes
+        The PNG file (lossless; also what a glTF texture embeds).
     """
     array = np.asarray(image)
     if array.dtype == bool:
         array = array.astype(np.uint8) * 255
     if array.dtype != np.uint8 and array.dtype != np.uint16:
         scale = 255.0 if bits == 8 else 65535.0
-        array = np.clip(array.astype(np.float64) * scale + 0.5, 0, scale).astype(np.uint8 if bits == 8 else np.uint16)
+        # float32 is exact enough for 16-bit counts and half the memory of a float64 copy.
+        quantised = np.multiply(array, np.float32(scale), dtype=np.float32)
+        quantised += np.float32(0.5)
+        np.clip(quantised, 0, scale, out=quantised)
+        array = quantised.astype(np.uint8 if bits == 8 else np.uint16)
     if array.ndim == 3:
-        array = np.ascontiguousarray(array[:, :, ::-1])  # OpenCV encodes BGR
-    ok, encoded = cv2.imencode(".png", array, [cv2.IMWRITE_PNG_COMPRESSION, 3])
+        array = array[:, :, ::-1]  # OpenCV encodes BGR (it copies a non-contiguous view itself)
+    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(array), _PNG_PARAMS)
     if not ok:
-        raise ValueError(f"cannot encode {os.fspath(path)} as PNG (shape {array.shape}, {array.dtype})")
-    Path(path).write_bytes(encoded.tobytes())
+        raise ValueError(f"cannot encode a PNG (shape {array.shape}, {array.dtype})")
+    return encoded.tobytes()

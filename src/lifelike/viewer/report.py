@@ -21,6 +21,8 @@ import math
 import os
 from pathlib import Path
 
+import numpy as np
+
 from lifelike.io.atomic import atomic_write_text
 
 __all__ = ["write_report", "report_html", "MAX_EMBED_SIDE", "STAGE_ORDER"]
@@ -44,7 +46,8 @@ pre{background:#f6f6f6;padding:8px;overflow:auto;font-size:12px;max-height:480px
 """
 
 
-def write_report(outdir: os.PathLike | str, result: dict, pictures: dict[str, Path]) -> Path:
+def write_report(outdir: os.PathLike | str, result: dict, pictures: dict[str, Path], *,
+                 reduced: dict | None = None) -> Path:
     """Write ``OUTDIR/report.html`` (atomically) and return its path.
 
     Parameters
@@ -57,6 +60,10 @@ def write_report(outdir: os.PathLike | str, result: dict, pictures: dict[str, Pa
         Caption -> picture (PNG/JPEG), in the order they are shown; ``"input"`` first when given
         (default: ``result["input"]["path"]`` when that file exists). ``expressions.png`` in
         OUTDIR (or a picture captioned ``"expressions"``) becomes the contact-sheet section.
+    reduced : dict of path -> (h, w, 3) uint8, optional
+        Copies, at most :data:`MAX_EMBED_SIDE` on a side, of pictures larger than that (keyed by
+        their path as in ``pictures``): embedded instead of decoding the file again (a 16 MP PNG
+        takes a second to decode).
 
     Returns
     -------
@@ -65,14 +72,16 @@ def write_report(outdir: os.PathLike | str, result: dict, pictures: dict[str, Pa
     """
     outdir = Path(outdir)
     path = outdir / "report.html"
-    atomic_write_text(path, report_html(outdir, result, pictures))
+    atomic_write_text(path, report_html(outdir, result, pictures, reduced=reduced))
     logger.info("wrote %s", path)
     return path
 
 
-def report_html(outdir: os.PathLike | str, result: dict, pictures: dict[str, Path]) -> str:
+def report_html(outdir: os.PathLike | str, result: dict, pictures: dict[str, Path], *,
+                reduced: dict | None = None) -> str:
     """The page :func:`write_report` writes, as a string."""
     outdir = Path(outdir)
+    reduced = {_resolve(outdir, Path(k)).resolve(): v for k, v in (reduced or {}).items()}
     pictures = {str(k): Path(v) for k, v in pictures.items()}
     source = (result.get("input") or {}).get("path")
     if "input" not in pictures and source and Path(source).is_file():
@@ -83,11 +92,12 @@ def report_html(outdir: os.PathLike | str, result: dict, pictures: dict[str, Pat
              f"<style>{_STYLE}</style></head><body><h1>lifelike: {title}</h1>"]
     parts += [f"<p class='warn'>warning: {html.escape(str(w))}</p>" for w in result.get("warnings") or []]
     parts.append("<h2>Pictures</h2>")
-    parts += [_figure(outdir, caption, p) for caption, p in pictures.items()]
+    parts += [_figure(outdir, caption, p, reduced) for caption, p in pictures.items()]
     parts += ["<h2>Results (thesis Table 5.1 for this photo)</h2>", _table5(result),
               "<h2>Seconds per stage</h2>", _seconds(result.get("seconds") or {})]
     if _resolve(outdir, sheet).is_file():
-        parts += ["<h2>Expressions</h2><div class='sheet'>", _img(outdir, sheet, "expressions contact sheet"), "</div>"]
+        parts += ["<h2>Expressions</h2><div class='sheet'>", _img(outdir, sheet, "expressions contact sheet", reduced),
+                  "</div>"]
     parts += ["<h2>Everything in result.json</h2>", f"<pre>{html.escape(json.dumps(_shorten(result), indent=1))}</pre>"]
     if result.get("lifelike_version") or result.get("schema"):
         parts.append(f"<p>lifelike {html.escape(str(result.get('lifelike_version', '?')))}, result schema "
@@ -100,24 +110,28 @@ def _resolve(outdir: Path, path: Path) -> Path:
     return path if path.is_absolute() else outdir / path
 
 
-def _figure(outdir: Path, caption: str, path: Path) -> str:
+def _figure(outdir: Path, caption: str, path: Path, reduced: dict) -> str:
     if not _resolve(outdir, path).is_file():
         return f"<figure><figcaption>{html.escape(caption)}: <span class='na'>missing ({html.escape(path.name)})</span></figcaption></figure>"
-    return f"<figure>{_img(outdir, path, caption)}<figcaption>{html.escape(caption)}</figcaption></figure>"
+    return f"<figure>{_img(outdir, path, caption, reduced)}<figcaption>{html.escape(caption)}</figcaption></figure>"
 
 
-def _img(outdir: Path, path: Path, alt: str) -> str:
+def _img(outdir: Path, path: Path, alt: str, reduced: dict) -> str:
     """An <img> with the picture as a data: URI (reduced if large, linking to the full file)."""
     from PIL import Image
 
     full = _resolve(outdir, path)
     data = full.read_bytes()
-    with Image.open(io.BytesIO(data)) as image:
+    with Image.open(io.BytesIO(data)) as image:  # reads the header only
         big = max(image.size) > MAX_EMBED_SIDE
         mime = Image.MIME.get(image.format or "", "")
         if big or mime not in ("image/png", "image/jpeg"):
-            image = image.convert("RGB")
-            image.thumbnail((MAX_EMBED_SIDE, MAX_EMBED_SIDE))
+            copy = reduced.get(full.resolve())
+            if copy is not None and max(copy.shape[:2]) <= MAX_EMBED_SIDE:
+                image = Image.fromarray(np.ascontiguousarray(copy if copy.ndim == 2 else copy[..., :3]))
+            else:
+                image = image.convert("RGB")
+                image.thumbnail((MAX_EMBED_SIDE, MAX_EMBED_SIDE))
             buffer = io.BytesIO()
             image.save(buffer, format="JPEG", quality=88)
             data, mime = buffer.getvalue(), "image/jpeg"
