@@ -121,6 +121,32 @@ def test_wrap_onto_a_similarity_gives_the_similarity(template):
     assert error.max() < 0.005 * _face_size(template, placed)
 
 
+def test_an_open_mouth_is_posed_and_the_neutral_head_recovered(template):
+    from dataclasses import replace
+
+    from lifelike.head.wrap import WrapOptions
+
+    placed, scale, r = _place(template)
+    truth = {"jawOpen": 0.4, "mouthSmileLeft": 0.5, "mouthSmileRight": 0.5}
+    offsets = sum(w * template.deltas[template.names.index(u)] for u, w in truth.items())
+    posed = placed + scale * offsets @ r.T  # the photo: an open smile
+    surface, landmarks = _scene(template, posed)
+    size = _face_size(template, placed)
+    skin = template.part == 0
+    result = wrap_head(template, surface, landmarks)
+    for unit, weight in truth.items():
+        assert result.pose[unit] == pytest.approx(weight, abs=0.1), result.pose
+    neutral_error = np.linalg.norm(result.mesh.vertices - placed, axis=1)[skin].max() / size
+    posed_error = np.linalg.norm(result.posed - posed, axis=1)[skin].max() / size
+    assert neutral_error < 0.012 and posed_error < 0.012, (neutral_error, posed_error)  # measured 0.63 %, 0.49 %
+    # without the pose the closed template is dragged open: lips over the teeth, 6 % off
+    unposed = wrap_head(template, surface, landmarks, replace(WrapOptions(), mouth_units=()))
+    assert np.linalg.norm(unposed.posed - posed, axis=1)[skin].max() / size > 3 * posed_error
+    # a closed mouth is not posed
+    closed, _ = _scene(template, placed)
+    assert wrap_head(template, closed, _scene(template, placed)[1]).pose == {}
+
+
 def _bumped_scene(template):
     """The placed template with smooth bumps along its normals (up to 1.5 px, about 1 mm): the
     detailed surface, known exactly, and the scene rendered from it."""

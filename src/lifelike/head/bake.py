@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from scipy.ndimage import binary_fill_holes, distance_transform_edt, map_coordinates
+from scipy.ndimage import binary_fill_holes, map_coordinates
 from scipy.spatial import cKDTree
 
 from lifelike.head.wrap import _sample
@@ -105,9 +105,11 @@ class TexelSamples:
     barycentric: np.ndarray
     covered: np.ndarray
 
-    def interpolate(self, triangles: np.ndarray, values: np.ndarray) -> np.ndarray:
-        """(k, c): per-vertex ``values (n, c)`` at every sample (``triangles`` of the same mesh)."""
-        return np.einsum("kj,kjc->kc", self.barycentric, values[triangles[self.triangle]])
+    def interpolate(self, triangles: np.ndarray, values: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
+        """(k, c): per-vertex ``values (n, c)`` at every sample (``triangles`` of the same mesh),
+        or at the samples ``where`` selects."""
+        tri, bary = (self.triangle, self.barycentric) if where is None else (self.triangle[where], self.barycentric[where])
+        return np.einsum("kj,kjc->kc", bary, values[triangles[tri]])
 
 
 def texel_samples(mesh: Mesh, size: int) -> TexelSamples:
@@ -221,41 +223,70 @@ def _unoccluded(points: np.ndarray, normals: np.ndarray, zbuf: np.ndarray) -> np
 
 
 def _hit(points, normals, depth, blocked, visible_depth, max_offset, iterations: int = 8, min_facing: float = 0.2):
-    """Displacement ``t`` along ``normals`` onto the depth map (the root nearest the texel,
-    :func:`_nearest_root`), and where it is valid: converged, within ``max_offset`` pixels, the texel seen by the camera, and the ray from the texel to the
-    hit crossing no step of the depth map (:func:`depth_steps`) nor leaving the face mask."""
-    h, w = depth.shape
+    """Displacement ``t`` along ``normals`` onto the depth map, and where it is valid.
+
+    A fixed-point iteration, then, where it did not converge or settled on a root much farther
+    than the depth map's gap straight along the view ray, the root nearest the texel
+    (:func:`_nearest_root`). Valid: converged, within ``max_offset`` pixels, the texel seen by the
+    camera, and the ray from the texel to the hit crossing no step of the depth map
+    (:func:`depth_steps`) nor leaving the face mask.
+    """
     t = np.zeros(len(points))
-    facing = -normals[:, 2] >= min_facing
+    xy = points[:, :2].copy()
+    ok = -normals[:, 2] >= min_facing
+    ok[ok] = _inside(points[ok, :2], depth.shape)
+    if ok.any():
+        t[ok], xy[ok], ok[ok] = _hit_facing(points[ok], normals[ok], depth, blocked, visible_depth, max_offset, iterations)
+    return t, xy, ok
+
+
+def _inside(xy: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    return (xy[:, 0] >= 0) & (xy[:, 0] <= shape[1] - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= shape[0] - 1)
+
+
+def _hit_facing(points, normals, depth, blocked, visible_depth, max_offset, iterations):
+    """:func:`_hit` on texels that face the camera inside the image."""
+    t = np.zeros(len(points))
     for _ in range(iterations):
-        xy = points[:, :2] + t[:, None] * normals[:, :2]
-        d = _sample(depth, xy)
-        t = np.where(facing, (d - points[:, 2]) / np.minimum(normals[:, 2], -1e-6), 0.0)
+        d = _sample(depth, points[:, :2] + t[:, None] * normals[:, :2])
+        t = (d - points[:, 2]) / np.minimum(normals[:, 2], -1e-6)
     t = np.clip(t, -2 * max_offset, 2 * max_offset)
-    t[facing] = _nearest_root(points[facing], normals[facing], depth, t[facing], 0.25 * max_offset)
-    xy = points[:, :2] + t[:, None] * normals[:, :2]
-    inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
-    residual = np.abs(points[:, 2] + t * normals[:, 2] - _sample(depth, xy))
     # the depth map's distance straight along the view ray bounds the distance to the surface,
     # which is at most |t|: a much longer normal ray grazes the surface and lands on another
     # part of it (a lip over the mouth corner), not on the detail above the texel
     gap = np.abs(points[:, 2] - _sample(depth, points[:, :2]))
-    ok = facing & inside & (np.abs(t) <= max_offset) & (residual <= 0.01 * max_offset) & (np.abs(t) <= 2 * gap + 0.5)
+
+    def settled(t):
+        xy = points[:, :2] + t[:, None] * normals[:, :2]
+        residual = np.abs(points[:, 2] + t * normals[:, 2] - _sample(depth, xy))
+        return (residual <= 0.01 * max_offset) & (np.abs(t) <= 2 * gap + 0.5), xy
+
+    good, xy = settled(t)
+    retry = ~good  # not converged, or a far root: scan for the nearest one
+    t[retry] = _nearest_root(points[retry], normals[retry], depth, t[retry], 0.25 * max_offset)
+    again, xy_again = settled(t)
+    good[retry], xy[retry] = again[retry], xy_again[retry]
+    ok = good & _inside(xy, depth.shape) & (np.abs(t) <= max_offset)
     ok[ok] = _unoccluded(points[ok], normals[ok], visible_depth)
     ok[ok] = ~_crosses(points[ok, :2], xy[ok], blocked)
     return t, xy, ok
 
 
-def _pad(image: np.ndarray, covered: np.ndarray, gutter: int) -> np.ndarray:
-    """``image`` with the texels outside the layout within ``gutter`` texels of it set to their
+def _pad(images: list[np.ndarray], covered: np.ndarray, gutter: int) -> list[np.ndarray]:
+    """``images`` with the texels outside the layout within ``gutter`` texels of it set to their
     nearest covered texel (a bake's gutter: bilinear lookups and mipmaps at the islands' borders
     then read the island's values, not the background)."""
     if gutter <= 0 or covered.all() or not covered.any():
-        return image
-    distance, (rows, cols) = distance_transform_edt(~covered, return_indices=True)
+        return images
+    source = np.where(covered, 0, 1).astype(np.uint8)
+    distance, label = cv2.distanceTransformWithLabels(source, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
     near = (distance > 0) & (distance <= gutter)
-    out = image.copy()
-    out[near] = image[rows[near], cols[near]]
+    nearest = np.flatnonzero(covered.ravel())[label[near] - 1]  # labels number the covered texels in scan order
+    out = []
+    for image in images:
+        flat = image.reshape(covered.size, -1).copy()
+        flat[np.flatnonzero(near.ravel())] = flat[nearest]
+        out.append(flat.reshape(image.shape))
     return out
 
 
@@ -314,9 +345,9 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     ne = transform.apply_vectors(normals)
     ne /= np.maximum(np.linalg.norm(ne, axis=1, keepdims=True), 1e-12)
     tangents = vertex_tangents(pe, ne, mesh.uv, tri)
-    tt = samples.interpolate(tri, tangents[:, :3])
-    sign = np.sign(samples.interpolate(tri, tangents[:, 3:4])[:, 0])
-    nn = samples.interpolate(tri, ne)
+    tt = samples.interpolate(tri, tangents[:, :3], ok)
+    sign = np.sign(samples.interpolate(tri, tangents[:, 3:4], ok)[:, 0])
+    nn = samples.interpolate(tri, ne, ok)
     nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12)
     tt -= nn * np.einsum("ij,ij->i", tt, nn)[:, None]
     tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
@@ -324,8 +355,8 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     detail_n = np.stack([_sample(surface.normals[..., k], xy[ok]) for k in range(3)], axis=1)
     detail_n = transform.apply_vectors(detail_n)
     detail_n /= np.maximum(np.linalg.norm(detail_n, axis=1, keepdims=True), 1e-12)
-    local = np.stack([np.einsum("ij,ij->i", detail_n, tt[ok]), np.einsum("ij,ij->i", detail_n, bb[ok]),
-                      np.einsum("ij,ij->i", detail_n, nn[ok])], axis=1)
+    local = np.stack([np.einsum("ij,ij->i", detail_n, tt), np.einsum("ij,ij->i", detail_n, bb),
+                      np.einsum("ij,ij->i", detail_n, nn)], axis=1)
     normal = np.zeros((size, size, 3), np.float32)
     normal[...] = (0.5, 0.5, 1.0)
     normal[tex2[0][ok], tex2[1][ok]] = (local + 1) / 2
@@ -358,7 +389,7 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
                 100 * ok.mean() if ok.size else 0, 100 * ok_m.mean() if ok_m.size else 0)
     gutter = max(size // 128, 1) if gutter is None else gutter
-    displacement, normal = _pad(displacement, covered, gutter), _pad(normal, covered, gutter)
+    displacement, normal = _pad([displacement, normal], covered, gutter)
     return HeadMaps(displacement=displacement, normal=normal, color=maps[0], albedo=maps[1], seen=seen, covered=covered)
 
 

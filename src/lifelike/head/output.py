@@ -139,14 +139,17 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
     albedo = character.lighting.albedo
     photo = character.photo.pixels
     mirror = mirror_vertices(template.mesh.vertices[index["skin"]])
-    maps = bake_maps(skin, mirror, character.surface, photo, albedo, export_transform(character.landmarks),
+    # baked in the photo's pose (an open mouth's lips where the photo has them), worn neutral
+    seen_skin = Mesh(wrap.posed[index["skin"]], skin.triangles, uv=skin.uv) if wrap.posed is not None else skin
+    maps = bake_maps(seen_skin, mirror, character.surface, photo, albedo, export_transform(character.landmarks),
                      skin_colour=character.lighting.skin_albedo, size=map_size)
     seconds["bake"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     deltas = head_deltas(template, wrap)
     strands = strand_deltas = None
     if character.strands is not None and character.strands.n_strands:
-        strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]])
+        strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]],
+                                                posed=None if not wrap.pose else seen_skin.vertices)
     seconds["rig"] = time.perf_counter() - t0
     logger.info("head: wrap %.2f s, bake %.2f s, rig %.2f s", seconds["wrap"], seconds["bake"], seconds["rig"])
     return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds)

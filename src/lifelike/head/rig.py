@@ -64,9 +64,20 @@ def head_deltas(template: HeadTemplate, wrap: WrapResult, *, correct: bool = Tru
     return d.astype(np.float32)
 
 
-def reroot_strands(skin: Mesh, strands: Strands, deltas: np.ndarray) -> tuple[Strands, np.ndarray]:
-    """Strands rooted on the wrapped skin and their Eq. (5.1) offsets ``(K, P, 3)`` for its shapes."""
+def reroot_strands(skin: Mesh, strands: Strands, deltas: np.ndarray,
+                   posed: np.ndarray | None = None) -> tuple[Strands, np.ndarray]:
+    """Strands rooted on the wrapped skin and their Eq. (5.1) offsets ``(K, P, 3)`` for its shapes.
+
+    ``posed`` (the skin's vertices in the photo's mouth pose, :attr:`WrapResult.posed`) is where
+    the strands grew: the roots are found on it and each strand moves with its root to the
+    neutral skin (a beard follows the jaw as it closes).
+    """
     starts = np.concatenate([[0], np.cumsum(strands.counts)[:-1]]).astype(np.int64)
-    triangle, bary = attach_roots(skin, strands.points[starts])
+    where = skin if posed is None else Mesh(posed, skin.triangles)
+    triangle, bary = attach_roots(where, strands.points[starts])
+    if posed is not None:
+        change = skin.vertices - posed
+        move = np.einsum("sj,sjd->sd", bary, change[skin.triangles[triangle]])
+        strands = replace(strands, points=strands.points + np.repeat(move, strands.counts, axis=0))
     rooted = replace(strands, root_triangle=triangle, root_barycentric=bary)
     return rooted, strand_morph_targets(skin, rooted, deltas)

@@ -57,7 +57,9 @@ class HeadTemplate:
     deltas : (K, N, 3) float32
         Blendshape offsets (metres).
     landmarks : (68, 3) float64
-        iBUG-68 points of the default template (same coordinates: the same body vertices).
+        iBUG-68 points of the default template (the same body vertices), on the skin: the inner
+        lips' upper points on the upper lip, the lower ones on the lower lip (they part as the
+        jaw opens).
     landmark_triangle : (68,) int64
         Skin triangle each landmark lies on.
     landmark_barycentric : (68, 3) float64
@@ -165,6 +167,27 @@ def head_template(*, cache_dir: str | os.PathLike | None = None) -> HeadTemplate
     return _assemble(data, cache_dir)
 
 
+def _split_inner_lips(vertices, skin, jaw_open, landmarks, tri, bary, radius: float = 0.004):
+    """Attach the inner lips' upper points (61-63) to the upper lip and the lower ones (65-67) to
+    the lower lip: on the closed mouth each pair meets, and the nearest triangle alone puts both
+    on one lip, so they would not part as the jaw opens. Of the triangles within ``radius``
+    (metres) of each point, the upper ones are the half that ``jawOpen`` moves least, the lower
+    ones the half it moves most."""
+    motion = np.linalg.norm(jaw_open, axis=1)[skin].mean(axis=1)  # per skin triangle
+    centroids = vertices[skin].mean(axis=1)
+    tri, bary = tri.copy(), bary.copy()
+    for points, lower in (([61, 62, 63], False), ([65, 66, 67], True)):
+        for k in points:
+            near = np.flatnonzero(np.linalg.norm(centroids - landmarks[k], axis=1) < radius)
+            if near.size < 2:
+                continue
+            split = np.median(motion[near])
+            near = near[motion[near] >= split] if lower else near[motion[near] <= split]
+            t, b = attach_roots(Mesh(vertices, skin[near]), landmarks[k][None])
+            tri[k], bary[k] = near[t[0]], b[0]
+    return tri, bary
+
+
 def _assemble(data: dict, cache_dir) -> HeadTemplate:
     mesh = Mesh(np.asarray(data["vertices"], np.float64), np.asarray(data["triangles"], np.int64),
                 uv=np.asarray(data["uv"], np.float64))
@@ -180,6 +203,9 @@ def _assemble(data: dict, cache_dir) -> HeadTemplate:
     landmarks = default_template("arkit", cache_dir=cache_dir).landmarks
     skin = mesh.triangles[part[mesh.triangles[:, 0]] == 0]
     tri, bary = attach_roots(Mesh(mesh.vertices, skin), landmarks)
+    if "jawOpen" in index:
+        tri, bary = _split_inner_lips(mesh.vertices, skin, deltas[index["jawOpen"]], landmarks, tri, bary)
+        landmarks = np.einsum("kj,kjd->kd", bary, mesh.vertices[skin[tri]])  # on the lips they now follow
     skin_index = np.flatnonzero(part[mesh.triangles[:, 0]] == 0)
     return HeadTemplate(mesh=mesh, part=part, weld=np.asarray(data["weld"], np.int64),
                         n_welded=int(np.max(data["weld"]) + 1), names=tuple(names), deltas=deltas,

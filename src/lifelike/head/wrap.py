@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 import scipy.sparse as sp
 from scipy.ndimage import binary_erosion, map_coordinates
+from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
@@ -42,7 +43,7 @@ from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
 from lifelike.rig.smoothing import unfold
 from lifelike.types import Landmarks, Mesh, PixelSurface
 
-__all__ = ["WrapOptions", "WrapResult", "wrap_head", "welded"]
+__all__ = ["WrapOptions", "WrapResult", "fit_mouth", "wrap_head", "welded"]
 
 logger = logging.getLogger(__name__)
 
@@ -80,6 +81,12 @@ class WrapOptions:
         landmark contours) nothing pulls: the reconstructed surface is smooth there while the
         template has eyelids, lips and nostrils, and flattening them onto it folds them.
         Landmarks place those features instead.
+    mouth_units : tuple of str
+        Template blendshapes posed to the photo's mouth when it is open (:func:`fit_mouth`).
+    open_mouth : float
+        Gap between the inner lips (landmarks 62, 66), as a fraction of the face size, above which
+        the mouth counts as open and is posed; a closed mouth is wrapped neutral (posing it would
+        read a wide or full mouth as an expression).
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
@@ -91,6 +98,10 @@ class WrapOptions:
     feature_margin: float = 0.03
     landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
     spatial_radius: float = 0.02
+    mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
+                                    "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
+                                    "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
+    open_mouth: float = 0.015
 
 
 @dataclass(frozen=True)
@@ -100,7 +111,8 @@ class WrapResult:
     Attributes
     ----------
     mesh : Mesh
-        The template's topology and UVs, vertices in image space (pixels, y down, z away).
+        The template's topology and UVs, vertices in image space (pixels, y down, z away); the
+        neutral head (the photo's mouth pose, if any, taken off).
     aligned : (N, 3) float64
         The template after the similarity only (the rest the rig's correction starts from).
     scale : float
@@ -108,10 +120,15 @@ class WrapResult:
     translation : (3,) float64
         ``aligned = scale * rotation @ template + translation``.
     landmarks : (68, 3) float64
-        The template's landmarks on the wrapped head.
+        The template's landmarks on the wrapped head in the photo's pose (``posed``).
     pulled : (N,) bool
         Vertices the data term pulled onto the detailed surface in the last round.
     seconds : float
+    posed : (N, 3) float64
+        The wrapped head in the photo's mouth pose (what the camera saw: the bake reads colours
+        and detail with it); ``mesh`` is this minus the pose, the neutral head.
+    pose : dict of str -> float
+        Weights of the template's mouth blendshapes fitted to the photo (empty: mouth closed).
     """
 
     mesh: Mesh
@@ -122,6 +139,8 @@ class WrapResult:
     landmarks: np.ndarray
     pulled: np.ndarray
     seconds: float
+    posed: np.ndarray | None = None
+    pose: dict = field(default_factory=dict)
 
 
 def welded(template: HeadTemplate, vertices: np.ndarray) -> np.ndarray:
@@ -191,6 +210,43 @@ def _visible(vertices: np.ndarray, triangles: np.ndarray, shape: tuple[int, int]
     return inside & (vertices[:, 2] <= front + 0.01 * span)
 
 
+def fit_mouth(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rounds: int = 3,
+              ridge: float = 0.05):
+    """Pose the template's mouth to the photo's: blendshape weights in [0, 1] and the similarity.
+
+    Alternates Umeyama (:func:`similarity_procrustes`) of the posed template's 68 landmarks onto
+    ``target68`` with a bounded linear least-squares fit (:func:`scipy.optimize.lsq_linear`) of
+    the weights to the image-plane residual of the mouth (48-67) and chin (6-10) landmarks, with
+    a ridge ``ridge * mean(diag(A^T A))`` toward 0.
+
+    Returns
+    -------
+    weights : (k,) float64
+    offsets : (N, 3) float64
+        ``sum_k w_k delta_k`` in template space (metres, Y up).
+    s, rot, t :
+        The similarity of the posed template onto the photo.
+    """
+    index = [template.names.index(u) for u in units if u in template.names]
+    deltas = template.deltas[index].astype(np.float64)
+    corners = template.mesh.triangles[template.landmark_triangle]
+    lm_deltas = np.einsum("lj,kljd->kld", template.landmark_barycentric, deltas[:, corners])  # (k, 68, 3)
+    rows = np.r_[np.arange(48, 68), np.arange(6, 11)]
+    weights = np.zeros(len(index))
+    for _ in range(rounds):
+        posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
+        s, rot, t = similarity_procrustes(posed, target68)
+        base = s * template.landmarks[rows] @ rot.T + t
+        a = (s * np.einsum("kld,ed->kle", lm_deltas[:, rows], rot))[..., :2].reshape(len(index), -1).T
+        b = (target68[rows] - base)[:, :2].ravel()
+        lam = np.sqrt(ridge * np.mean(np.sum(a * a, axis=0)))
+        weights = lsq_linear(np.vstack([a, lam * np.eye(len(index))]), np.r_[b, np.zeros(len(index))],
+                             bounds=(0.0, 1.0)).x
+    posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
+    s, rot, t = similarity_procrustes(posed, target68)
+    return weights, np.einsum("k,knd->nd", weights, deltas), s, rot, t
+
+
 def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmarks,
               options: WrapOptions = WrapOptions()) -> WrapResult:
     """Wrap the template head onto a detailed face surface (see the module docstring).
@@ -210,9 +266,18 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     """
     start = time.perf_counter()
     target68 = landmarks.points[IBUG68]
-    s, rot, t = similarity_procrustes(template.landmarks, target68)
+    gap = np.linalg.norm(target68[66, :2] - target68[62, :2]) / max(landmarks.face_size, 1e-9)
+    pose, offsets = {}, np.zeros_like(template.mesh.vertices)
+    if options.mouth_units and gap > options.open_mouth:
+        weights, offsets, s, rot, t = fit_mouth(template, target68, options.mouth_units)
+        pose = {u: float(w) for u, w in zip([u for u in options.mouth_units if u in template.names], weights)}
+        logger.info("open mouth (gap %.1f %% of the face): posed %s", 100 * gap,
+                    ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05))
+    else:
+        s, rot, t = similarity_procrustes(template.landmarks, target68)
     aligned = s * template.mesh.vertices @ rot.T + t
-    rest = welded(template, aligned)
+    pose_image = s * offsets @ rot.T
+    rest = welded(template, aligned + pose_image)
     tri_w = template.weld[template.mesh.triangles]
     skin_w = np.zeros(template.n_welded, bool)
     skin_w[template.weld[template.part == 0]] = True
@@ -276,13 +341,13 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     if folds:
         logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
     disp = _helpers(template, rest, disp, skin_w, landmarks)
-    vertices = (rest + disp)[template.weld]
-    mesh = Mesh(vertices, template.mesh.triangles, uv=template.mesh.uv)
-    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
+    posed = (rest + disp)[template.weld]
+    mesh = Mesh(posed - pose_image, template.mesh.triangles, uv=template.mesh.uv)
+    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
     seconds = time.perf_counter() - start
-    logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(vertices), pulled.sum(), seconds)
+    logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
     return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
-                      pulled=pulled[template.weld], seconds=seconds)
+                      pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
 
 
 def _cornea(eye: np.ndarray) -> np.ndarray:
