@@ -2,7 +2,8 @@
 
 Part 1, Tables 3.2/3.3 style: the bearded photos 071, 050, 016 and the old man 028 from
 ../shared/data/photos: hairs up/low with the densified ones in parentheses, per region, and the
-seconds of each step (landmarks and the pixel surface are inputs, not timed).
+seconds of each step (landmarks and the pixel surface are inputs, not timed). Eyelashes in
+parentheses are the template lash rows (``lifelike.hair.lashes.lash_rows``), the rest detected.
 
 Part 2, scaling: photo 071 resampled to 1, 4 and 16 MP (landmarks scaled with it): the whole hair
 stage's median seconds against the pixel count. Targets: under 10 s at 1000x1000; time growing
@@ -69,7 +70,7 @@ def main(argv=None) -> int:
         return 0
     out = {"photos": [], "scaling": [], "load_average": os.getloadavg()[0], "cpus": os.cpu_count()}
     print(f"{'photo':6s} {'res':>9s} {'hairs up':>10s} {'hairs low':>11s} {'beard':>10s} {'moust.':>9s} "
-          f"{'brows':>8s} {'lashes':>7s} {'glasses':>7s} {'total s':>8s}")
+          f"{'brows':>8s} {'lashes':>9s} {'glasses':>7s} {'total s':>8s}")
     for name in args.photos:
         photo = load_photo(DATA / f"{name}.jpg")
         lm, masks, surface = _inputs(photo)
@@ -80,7 +81,8 @@ def main(argv=None) -> int:
         out["photos"].append(row)
         print(f"{name:6s} {photo.width}x{photo.height} {c['up']:5d}({c['up_added']:3d}) {c['low']:6d}({c['low_added']:3d}) "
               f"{c['beard']:5d}({c['beard_added']:3d}) {c['moustache']:4d}({c['moustache_added']:3d}) "
-              f"{c['eyebrow']:4d}({c['eyebrow_added']:2d}) {c['eyelash']:7d} {str(res.zones.has_glasses):>7s} {total:8.2f}")
+              f"{c['eyebrow']:4d}({c['eyebrow_added']:2d}) {c['eyelash']:4d}({c['eyelash_added']:3d}) "
+              f"{str(res.zones.has_glasses):>7s} {total:8.2f}")
         print("       steps: " + ", ".join(f"{k} {v:.2f}" for k, v in steps.items()))
         if args.pictures:
             from lifelike.hair.pictures import save_pictures

@@ -8,7 +8,13 @@ mean 3D distance between true and recovered points (unit-sphere units).
 Targets (issue 4): mean 3D error <= 0.005 (thesis 0.011), the whole set under 2 s (thesis ~52 s
 per case).
 
-    python benchmarks/hair_synthetic.py [--json PATH] [--repeats 3] [--per-band 10] [--seed 0]
+Part 2, eyelash roots (section 3.6.5): ``lifelike.hair.synthetic.eyelash_scene``, lashes on four
+synthetic lids (60 px eyes on a curved surface) slanted 25-55 degrees off the lid normal with the
+first 15-40 % of each lash hidden; ``fit_lashes`` with the root's lid parameter ``t`` optimised
+("slide") against the same fit with ``t`` fixed at the lid point nearest the trace's start (what
+snapping the root afterwards gives): root error and mean 3D point error in pixels.
+
+    python benchmarks/hair_synthetic.py [--json PATH] [--repeats 3] [--per-band 10] [--seed 0] [--lashes-per-lid 30]
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ import time
 import numpy as np
 
 from lifelike.hair.fitting import fit_strands
-from lifelike.hair.synthetic import BANDS, half_sphere_strands
+from lifelike.hair.lashes import LID_NAMES, assign_lids, fit_lashes
+from lifelike.hair.synthetic import BANDS, eyelash_scene, half_sphere_strands
 
 
 def run(per_band: int, seed: int, repeats: int) -> dict:
@@ -49,12 +56,41 @@ def run(per_band: int, seed: int, repeats: int) -> dict:
             "thesis": {"mean_3d_error": 0.011, "seconds_per_case": 52.17}, "bands": bands}
 
 
+def run_lashes(per_lid: int, seed: int, repeats: int) -> dict:
+    scene = eyelash_scene(np.random.default_rng(seed), per_lid)
+    lid, t0, keep = assign_lids(scene.lids, list(scene.observed))
+    times, fit = [], None
+    for _ in range(repeats):
+        t_start = time.perf_counter()
+        fit, _ = fit_lashes(scene.observed, scene.lids, lid, t0, scene.elevation)
+        times.append(time.perf_counter() - t_start)
+    fixed, _ = fit_lashes(scene.observed, scene.lids, lid, t0, scene.elevation, slide=0.0)
+    root_slide = np.linalg.norm(fit.roots - scene.roots, axis=1)
+    root_fixed = np.linalg.norm(fixed.roots - scene.roots, axis=1)
+    pt_slide = np.linalg.norm(fit.points() - scene.points, axis=2).mean(axis=1)
+    pt_fixed = np.linalg.norm(fixed.points() - scene.points, axis=2).mean(axis=1)
+    rows = []
+    for v in range(scene.lids.n_lids):
+        sel = lid == v
+        rows.append({"lid": LID_NAMES[v], "lashes": int(sel.sum()), "root_error_fixed": float(root_fixed[sel].mean()),
+                     "root_error_slide": float(root_slide[sel].mean()),
+                     "root_error_slide_p95": float(np.percentile(root_slide[sel], 95)),
+                     "point_error_fixed": float(pt_fixed[sel].mean()), "point_error_slide": float(pt_slide[sel].mean()),
+                     "curl_true": float(scene.curl[v]), "curl_fitted": float(np.median(fit.gravity[sel]))})
+    return {"lashes": int(lid.size), "kept_as_lashes": int(keep.sum()), "eye_width_px": 60.0,
+            "root_error_fixed": float(root_fixed.mean()), "root_error_slide": float(root_slide.mean()),
+            "root_error_slide_median": float(np.median(root_slide)),
+            "point_error_fixed": float(pt_fixed.mean()), "point_error_slide": float(pt_slide.mean()),
+            "seconds_median": float(np.median(times)), "lids": rows}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the results here")
     ap.add_argument("--per-band", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--lashes-per-lid", type=int, default=30)
     args = ap.parse_args(argv)
     res = run(args.per_band, args.seed, args.repeats)
     print(f"{'band':28s} {'n':>3s} {'mean err':>9s} {'median':>9s} {'|dl|':>8s} {'|dr|':>8s} {'|dg|':>7s}")
@@ -68,6 +104,20 @@ def main(argv=None) -> int:
     print(f"seconds for the set (median of {len(res['seconds_all'])}): {res['seconds_median']:.3f} "
           f"(target < 2): {'met' if ok_t else 'NOT met'}; CPU {res['cpu_seconds_median']:.3f} s, "
           f"load average {res['load_average']:.1f} on {os.cpu_count()} CPUs")
+    lash = res["eyelash_roots"] = run_lashes(args.lashes_per_lid, args.seed, args.repeats)
+    print(f"\neyelash roots, {lash['lashes']} lashes on 4 lids (60 px eyes), px: root fixed at the nearest lid "
+          "point vs sliding along the lid in the fit")
+    print(f"{'lid':12s} {'n':>3s} {'root fixed':>10s} {'root slide':>10s} {'p95':>6s} {'pts fixed':>9s} "
+          f"{'pts slide':>9s} {'curl true':>9s} {'fitted':>7s}")
+    for r in lash["lids"] + [{"lid": "all", "lashes": lash["lashes"], "root_error_fixed": lash["root_error_fixed"],
+                              "root_error_slide": lash["root_error_slide"], "root_error_slide_p95": float("nan"),
+                              "point_error_fixed": lash["point_error_fixed"],
+                              "point_error_slide": lash["point_error_slide"], "curl_true": float("nan"),
+                              "curl_fitted": float("nan")}]:
+        print(f"{r['lid']:12s} {r['lashes']:3d} {r['root_error_fixed']:10.3f} {r['root_error_slide']:10.3f} "
+              f"{r['root_error_slide_p95']:6.3f} {r['point_error_fixed']:9.3f} {r['point_error_slide']:9.3f} "
+              f"{r['curl_true']:9.3f} {r['curl_fitted']:7.3f}")
+    print(f"{lash['kept_as_lashes']}/{lash['lashes']} traces kept as lashes; fit {lash['seconds_median']:.3f} s")
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

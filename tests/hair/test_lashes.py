@@ -6,8 +6,7 @@ import pytest
 from lifelike.hair.fitting import StrandParameters, initial_azimuth
 from lifelike.hair.lashes import (UPPER_SPAN, assign_lids, eyelid_splines_from_curves, fit_lashes, lash_rows,
                                   lash_template)
-from lifelike.hair.solver import resample_arclength
-from lifelike.hair.strand_model import growth_direction, helix_frame, strand_points
+from lifelike.hair.synthetic import eyelash_scene
 from lifelike.hair.zones import EYELASH
 
 
@@ -25,18 +24,6 @@ def lid():
     return eyelid_splines_from_curves([curve], [True], _flat_sampler, down=(0, 1))
 
 
-def _lashes(lid, t_true, tilt_deg, length, curl, elevation):
-    n = t_true.size
-    which = np.zeros(n, int)
-    root, nrm = lid.at(which, t_true)
-    out = lid.outward_at(which, t_true)
-    a = np.deg2rad(tilt_deg)
-    d2 = np.column_stack([np.cos(a) * out[:, 0] - np.sin(a) * out[:, 1], np.sin(a) * out[:, 0] + np.cos(a) * out[:, 1]])
-    az, _ = initial_azimuth(nrm, np.full(n, elevation), d2)
-    pts = strand_points(root, helix_frame(growth_direction(nrm, az, np.full(n, elevation)), nrm), length, 0, 0, curl)
-    return root, pts
-
-
 def test_lid_spline_follows_its_points(lid):
     t = np.linspace(0, 1, 11)
     p, n = lid.at(np.zeros(11, int), t)
@@ -48,28 +35,25 @@ def test_lid_spline_follows_its_points(lid):
     assert dist.max() < 1e-6
 
 
-def test_lash_roots_slide_along_the_lid_to_the_truth(lid):
-    """The base of each slanted lash is hidden: the lid point nearest the trace is 6-8 px off the
-    true root; with the root's lid parameter t in the optimisation the fit recovers it."""
-    rng = np.random.default_rng(0)
-    t_true = np.linspace(0.3, 0.8, 6)
-    tilt = rng.uniform(40, 55, 6) * rng.choice([-1, 1], 6)
-    root, pts = _lashes(lid, t_true, tilt, 40.0, -0.6, np.deg2rad(50))
-    obs = resample_arclength(pts[:, 8:, :2], 26)  # the first 30 % of every lash is hidden
-    which, t0, keep = assign_lids(lid, list(obs))
-    assert keep.all()
-    foot = lid.at(which, t0)[0]
-    assert np.linalg.norm(foot[:, :2] - root[:, :2], axis=1).min() > 4.0
-    fit, t = fit_lashes(obs, lid, which, t0, np.deg2rad(50))
-    assert np.abs(t - t_true).max() < 2e-3
-    assert np.linalg.norm(fit.roots - root, axis=1).max() < 0.3
-    np.testing.assert_allclose(fit.gravity, -0.6, atol=0.05)  # the line's shared curl
-    np.testing.assert_allclose(fit.length, 40.0, rtol=0.02)
-    err = np.linalg.norm(fit.points()[..., :2] - pts[..., :2], axis=2).mean(axis=1)
-    assert err.max() < 0.3
-    # Without the slide (t fixed at the nearest lid point) the same strands are far off.
-    stuck, _ = fit_lashes(obs, lid, which, t0, np.deg2rad(50), slide=0.0)
-    assert np.linalg.norm(stuck.points()[..., :2] - pts[..., :2], axis=2).mean() > 3 * err.mean()
+def test_lash_roots_slide_along_the_lid_to_the_truth():
+    """Slanted lashes whose first 15-40 % is hidden by the lid: the lid point nearest each trace is
+    px off the true root; with the root's lid parameter t in the optimisation the fit recovers it."""
+    scene = eyelash_scene(np.random.default_rng(0), per_lid=8)
+    which, t0, keep = assign_lids(scene.lids, list(scene.observed))
+    assert keep.all() and np.array_equal(which, scene.lid)
+    foot = scene.lids.at(which, t0)[0]
+    assert np.linalg.norm(foot - scene.roots, axis=1).mean() > 1.5
+    fit, t = fit_lashes(scene.observed, scene.lids, which, t0, scene.elevation)
+    assert np.abs(t - scene.t).max() < 0.01
+    root_err = np.linalg.norm(fit.roots - scene.roots, axis=1)
+    assert root_err.mean() < 0.15 and root_err.max() < 0.6
+    for v in range(4):  # each lid line's shared curl (lower lids: it trades off with length, 0.02-0.14 off)
+        assert fit.gravity[which == v][0] == pytest.approx(scene.curl[v], abs=0.2)
+    err = np.linalg.norm(fit.points() - scene.points, axis=2).mean(axis=1)
+    assert err.mean() < 0.3
+    # Without the slide (t fixed at the nearest lid point, i.e. snapping afterwards) the strands are off.
+    fixed, _ = fit_lashes(scene.observed, scene.lids, which, t0, scene.elevation, slide=0.0)
+    assert np.linalg.norm(fixed.points() - scene.points, axis=2).mean() > 5 * err.mean()
 
 
 def test_lid_edges_and_inward_traces_are_not_lashes(lid):

@@ -223,7 +223,7 @@ def _empty_parameters() -> StrandParameters:
 
 
 def fit_lashes(observed: np.ndarray, lids: EyelidSplines, lid: np.ndarray, t0: np.ndarray, elevation,
-               *, curl=(-0.6, 0.3), slide: float = 0.2, iterations: int = 30) -> tuple[StrandParameters, np.ndarray]:
+               *, curl=(-0.6, 0.3), slide: float = 0.2, iterations: int = 20) -> tuple[StrandParameters, np.ndarray]:
     """Fit eyelashes per lid line with their roots sliding along the lid (section 3.6.5).
 
     Per line, minimise Eq. (3.10) ``E_len + E_ori + E_tip + E_cur`` over the line's shared curl
@@ -324,14 +324,14 @@ def _azimuth_of(normals: np.ndarray, image_dir: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sum(w * t2, axis=1), np.sum(w * t1, axis=1))
 
 
-def lash_template(lids: EyelidSplines, lid: np.ndarray, t: np.ndarray, *, length=(0.30, 0.17),
+def lash_template(lids: EyelidSplines, lid: np.ndarray, t: np.ndarray, *, length=(0.30, 0.12),
                   fan_deg: float = 45.0) -> tuple[np.ndarray, np.ndarray]:
     """Template lash at ``c_lid(t)``: image direction ``(n, 2)`` and 3D length ``(n,)`` in pixels.
 
     Over the lid's lash span (``s`` = 0 at its inner end, 1 at the outer corner) the length is
     ``length * eye width * (0.45 + 0.55 exp(-((s - 0.6) / 0.35)^2))`` (longest a little lateral of
     the middle, half as long at the ends; ``length`` = (upper, lower) in eye widths: about 9 and
-    5 mm on a 30 mm eye) and the direction is the outward lid normal turned toward the outer
+    3.6 mm on a 30 mm eye) and the direction is the outward lid normal turned toward the outer
     corner by ``fan_deg * (s - 0.3)``.
     """
     lid = np.asarray(lid, np.int64)
@@ -347,9 +347,10 @@ def lash_template(lids: EyelidSplines, lid: np.ndarray, t: np.ndarray, *, length
 
 
 def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float, width: float,
-              counts=(120, 60), length=(0.30, 0.17), curl=(-0.6, 0.3), fan_deg: float = 45.0,
+              counts=(120, 60), length=(0.30, 0.12), curl=(-0.6, 0.3), fan_deg: float = 45.0,
               fitted: StrandParameters | None = None, fitted_lid=None, fitted_t=None,
-              prior_weight: float = 3.0, jitter_deg: float = 6.0, length_spread: float = 0.15) -> StrandSet:
+              prior_weight: float = 3.0, consistent_deg: float = 45.0, jitter_deg: float = 6.0,
+              length_spread: float = 0.15) -> StrandSet:
     """A full row of lashes on every valid lid (section 3.7's template where detection is sparse).
 
     Parameters
@@ -369,6 +370,9 @@ def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float
         azimuth offset from the template, length ratio and curl (the lid's own lashes, else those
         of the lids of the same kind), weighted ``n / (n + prior_weight)`` against the template;
         each detected lash replaces the template lash nearest to it (the lid keeps its count).
+    consistent_deg : float
+        Detected lashes whose image direction is farther than this from the template's at their
+        root inform nothing (lid creases and frame edges that passed the lid-edge test).
     jitter_deg, length_spread : float
         Per-lash direction (uniform degrees) and relative length variation.
 
@@ -393,10 +397,14 @@ def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float
                 if t.size:
                     t = np.delete(t, np.argmin(np.abs(t - td)))
             det = mine if mine.any() else lids.upper[np.asarray(fitted_lid)] == up
+            d_t, l_t = lash_template(lids, np.asarray(fitted_lid), np.asarray(fitted_t), length=length,
+                                     fan_deg=fan_deg)
+            seen = growth_direction(fitted.normals, fitted.azimuth, fitted.elevation)[:, :2]
+            # A "lash" more than consistent_deg off the template is a crease or a frame: not evidence.
+            det &= np.sum(_unit(seen) * d_t, axis=1) > np.cos(np.deg2rad(consistent_deg))
+            d_t, l_t = d_t[det], l_t[det]
             n_det = int(det.sum())
             if n_det:
-                d_t, l_t = lash_template(lids, np.asarray(fitted_lid)[det], np.asarray(fitted_t)[det],
-                                         length=length, fan_deg=fan_deg)
                 w = n_det / (n_det + prior_weight)
                 delta = np.angle(np.exp(1j * (fitted.azimuth[det] - _azimuth_of(fitted.normals[det], d_t))))
                 offset = float(np.clip(w * np.median(delta), -np.deg2rad(25), np.deg2rad(25)))

@@ -106,7 +106,7 @@ class HairOptions:
     lash_slide: float = 0.2
     lash_rows: bool = True
     lash_count: tuple = (120, 60)
-    lash_length: tuple = (0.30, 0.17)
+    lash_length: tuple = (0.30, 0.12)
     lash_curl: tuple = (-0.6, 0.3)
     lash_segments: int = 10
     max_trace_fraction: float = 0.12

@@ -16,6 +16,7 @@ import numpy as np
 from .strand_model import SEGMENTS, growth_direction, helix_frame, strand_points
 
 __all__ = ["BANDS", "SphereStrands", "half_sphere_strands", "draw_strands", "HairScene", "face_hair_scene",
+           "LashScene", "eyelash_scene",
            "scale_landmarks"]
 
 #: ``(name, length, radius, |theta|, gravity)`` ranges; 3 rows x 5 columns like Table 3.1.
@@ -260,3 +261,87 @@ def face_hair_scene(landmarks, masks, normals: np.ndarray, rng: np.random.Genera
     image, cover, orient = draw_strands(image, strands, widths, cols)
     return HairScene(image=image, coverage=cover, orientation=orient, strands_2d=tuple(strands),
                      region=np.asarray(regions, np.int64), landmarks=lm, masks=big_masks)
+
+
+@dataclass(frozen=True)
+class LashScene:
+    """Eyelashes with known roots on four synthetic lids whose bases are hidden (section 3.6.5).
+
+    Attributes
+    ----------
+    lids : lifelike.hair.lashes.EyelidSplines
+        Upper and lower lids of two eyes on a curved surface (depth varies along each lid).
+    lid : (S,) int64
+    t : (S,) float64
+        True root parameters along the lids.
+    roots : (S, 3) float64
+    points : (S, s + 1, 3) float64
+        True lash points.
+    observed : (S, K, 2) float64
+        The visible part (the first ``hidden`` fraction of each lash removed), ``K`` points by arc length.
+    hidden : (S,) float64
+    curl : (L,) float64
+        True curl ``g`` of each lid line (shared by its lashes, the model's groups).
+    elevation : float
+    """
+
+    lids: object
+    lid: np.ndarray
+    t: np.ndarray
+    roots: np.ndarray
+    points: np.ndarray
+    observed: np.ndarray
+    hidden: np.ndarray
+    curl: np.ndarray
+    elevation: float
+
+
+def eyelash_scene(rng: np.random.Generator, per_lid: int = 30, *, eye_width: float = 60.0,
+                  elevation_deg: float = 50.0, hidden=(0.15, 0.4), tilt_deg=(25.0, 55.0),
+                  length=(0.2, 0.35), samples: int = SEGMENTS + 1) -> LashScene:
+    """``per_lid`` lashes on each of four lids, slanted ``tilt_deg`` off the lid normal (either way).
+
+    The surface is the bowl ``z = 0.002 |xy - c|^2`` (pixels) with its true normals; lash lengths
+    are ``length`` eye widths, the curl of each line is drawn per lid (upper: up, lower: down).
+    """
+    from .lashes import eyelid_splines_from_curves
+
+    centre = np.array([200.0, 150.0])
+
+    def sampler(xy):
+        d = np.asarray(xy, float) - centre
+        z = 0.002 * np.sum(d * d, axis=1)
+        nrm = np.column_stack([0.004 * d, -np.ones(len(d))])
+        return np.column_stack([xy, z]), nrm / np.linalg.norm(nrm, axis=1, keepdims=True), np.ones(len(d), bool)
+
+    curves, upper = [], []
+    for cx in (130.0, 270.0):
+        x = np.linspace(cx - eye_width / 2, cx + eye_width / 2, 9)
+        inner_first = x if cx > centre[0] else x[::-1]
+        for up in (False, True):
+            bow = (1.0 - ((inner_first - cx) / (eye_width / 2)) ** 2) * eye_width * (0.25 if up else 0.15)
+            curves.append(np.column_stack([inner_first, 150.0 + (-bow if up else bow)]))
+            upper.append(up)
+    lids = eyelid_splines_from_curves(curves, upper, sampler, down=(0.0, 1.0))
+    n_lids = len(curves)
+    lid = np.repeat(np.arange(n_lids), per_lid)
+    s = lid.size
+    t = rng.uniform(0.15, 0.9, s)
+    curl = np.where(lids.upper, rng.uniform(-1.0, -0.3, n_lids), rng.uniform(0.2, 0.6, n_lids))
+    roots, nrm = lids.at(lid, t)
+    out = lids.outward_at(lid, t)
+    a = np.deg2rad(rng.uniform(*tilt_deg, s)) * rng.choice([-1.0, 1.0], s)
+    d2 = np.column_stack([np.cos(a) * out[:, 0] - np.sin(a) * out[:, 1], np.sin(a) * out[:, 0] + np.cos(a) * out[:, 1]])
+    from .fitting import initial_azimuth
+
+    elev = np.full(s, np.deg2rad(elevation_deg))
+    az, _ = initial_azimuth(nrm, elev, d2)
+    ln = rng.uniform(*length, s) * eye_width
+    pts = strand_points(roots, helix_frame(growth_direction(nrm, az, elev), nrm), ln, 0.0, 0.0, curl[lid])
+    hid = rng.uniform(*hidden, s)
+    from .solver import resample_arclength
+
+    dense = resample_arclength(pts[..., :2], 201)
+    obs = np.stack([resample_arclength(dense[i:i + 1, int(round(h * 200)):], samples)[0] for i, h in enumerate(hid)])
+    return LashScene(lids=lids, lid=lid, t=t, roots=roots, points=pts, observed=obs, hidden=hid, curl=curl,
+                     elevation=float(np.deg2rad(elevation_deg)))
