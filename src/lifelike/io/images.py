@@ -216,10 +216,12 @@ def _pil_to_float_rgb(image: Image.Image) -> np.ndarray:
 def _to_float_rgb(array: np.ndarray) -> np.ndarray:
     if array.size == 0:
         raise ImageDecodeError("the image has no pixels")
-    if array.dtype == np.uint8:
-        pixels = array.astype(np.float32) / 255.0
-    elif array.dtype == np.uint16:
-        pixels = array.astype(np.float32) / 65535.0
+    if array.dtype in (np.uint8, np.uint16):
+        # One float32 copy, divided in place (the same bits as ``/``): a 16 MP photo is 192 MB a copy.
+        pixels = array.astype(np.float32)
+        np.divide(pixels, 255.0 if array.dtype == np.uint8 else 65535.0, out=pixels)
+        if pixels.ndim == 3 and pixels.shape[2] == 3:
+            return np.ascontiguousarray(pixels)  # already in [0, 1]
     elif array.dtype in (np.int32, np.uint32):
         pixels = array.astype(np.float32) / max(float(array.max()), 1.0)
     elif array.dtype.kind == "f":
