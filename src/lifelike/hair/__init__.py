@@ -2,7 +2,8 @@
 
 Stages (Algorithm 2): :mod:`.zones` (where hair may grow, glasses), :mod:`.orientation`
 (Gabor bank: M, O, H, Eqs. 3.1-3.4), :mod:`.tracing` (Eqs. 3.5-3.6), :mod:`.strand_model`
-(Eqs. 3.7-3.9), :mod:`.fitting` and :mod:`.solver` (Eqs. 3.10-3.14), :mod:`.realism`
+(Eqs. 3.7-3.9), :mod:`.fitting` and :mod:`.solver` (Eqs. 3.10-3.14), :mod:`.lashes` (eyelid
+splines, sliding lash roots, full lash rows), :mod:`.realism`
 (Eqs. 3.15-3.16, wrinkle blobs), :mod:`.pipeline` (:func:`grow_hair`), :mod:`.pictures` and
 :mod:`.cards` (outputs).
 """
