@@ -4,13 +4,16 @@ Beyond the thesis: DT (Eq. (2.8)) is defined only on the detected pixels and is 
 furrow. Here each wrinkle ``k`` is a valley along its centre line (the ridge of the line energy,
 :func:`lifelike.detail.detect.line_ridges`)::
 
-    dz(x) = d_k exp(-D_k(x)^2 / (2 s_k^2))
+    dz(x) = d_k(t) exp(-D_k(x)^2 / (2 s_k^2))
 
-with ``D_k`` the distance to the centre line and ``d_k >= 0`` (wrinkles sink). The depth ``d_k`` is solved by the vectorised
-Gauss-Newton of :func:`lifelike.detail.thesis.wrinkle_depths` (Eq. (2.10) with the normals of the
-displaced surface) for each width ``s`` of a small ladder, and each wrinkle keeps the width that
-lowers its energy most. Two numbers per wrinkle cannot turn albedo gradients into drifting relief,
-which a free per-pixel solve over a wide band does (docs/DESIGN.md).
+with ``D_k`` the distance to the centre line, ``t`` the position along it of the nearest centre
+pixel and ``d_k(t) >= 0`` (wrinkles sink). A furrow is deepest in its middle and fades at its ends,
+so the depth is not one number: the centre line is cut into segments of about ``segment`` pixels,
+each segment's depth is solved by the vectorised Gauss-Newton of
+:func:`lifelike.detail.thesis.wrinkle_depths` (Eq. (2.10) with the normals of the displaced
+surface), and ``d_k(t)`` interpolates them linearly. The width ``s_k`` is one per wrinkle, the rung
+of a small ladder that lowers its energy most. A few numbers per wrinkle cannot turn albedo
+gradients into drifting relief, which a free per-pixel solve over a wide band does (docs/DESIGN.md).
 """
 
 from __future__ import annotations
@@ -18,15 +21,60 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage as ndi
 
-from lifelike.detail.thesis import wrinkle_depths
+from lifelike.detail._shading import masked_gradient, shade_gradients, shade_jacobian
 
-__all__ = ["fit_profiles"]
+__all__ = ["fit_profiles", "segment_ridges"]
+
+
+def segment_ridges(ridges: np.ndarray, segment: float):
+    """Cut every centre line into segments of about ``segment`` pixels along its main axis.
+
+    Parameters
+    ----------
+    ridges : (h, w) int
+        Wrinkle index per centre-line pixel (0..K-1), -1 elsewhere.
+    segment : float
+        Target segment length (pixels); a line shorter than 1.5 segments stays whole.
+
+    Returns
+    -------
+    segments : (h, w) int64
+        Segment index per centre-line pixel (0..S-1), -1 elsewhere.
+    owner : (S,) int64
+        The wrinkle of each segment.
+    position : (h, w) float64
+        Position of each centre-line pixel along its line's main axis (pixels from its start).
+    centres : (S,) float64
+        Position of each segment's middle.
+    """
+    segments = np.full(ridges.shape, -1, np.int64)
+    position = np.zeros(ridges.shape)
+    owner, centres = [], []
+    k_count = int(ridges.max()) + 1 if ridges.size and ridges.max() >= 0 else 0
+    for k, sl in enumerate(ndi.find_objects(ridges + 1, max_label=k_count)):
+        if sl is None:
+            continue
+        rr, cc = np.nonzero(ridges[sl] == k)
+        pts = np.column_stack([cc, rr]).astype(float)
+        centred = pts - pts.mean(axis=0)
+        axis = np.linalg.svd(centred, full_matrices=False)[2][0] if len(pts) > 1 else np.array([1.0, 0.0])
+        t = centred @ axis
+        t -= t.min()
+        length = float(t.max()) + 1.0
+        n = max(1, int(round(length / segment)))
+        idx = np.minimum((t / length * n).astype(int), n - 1)
+        segments[sl][rr, cc] = len(owner) + idx
+        position[sl][rr, cc] = t
+        owner.extend([k] * n)
+        centres.extend((np.arange(n) + 0.5) * length / n)
+    return segments, np.asarray(owner, np.int64), position, np.asarray(centres, float)
 
 
 def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray, coefficients: np.ndarray,
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
-                 iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0):
-    """Depth and width of every wrinkle's valley profile.
+                 iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0,
+                 segment: float | None = None):
+    """Depth along and width of every wrinkle's valley profile.
 
     Parameters
     ----------
@@ -44,6 +92,9 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         The profile extends to ``reach * max(widths)`` from the centre line.
     aspect : float
         Largest depth / width of a profile (skin folds, not cuts: steeper fits are clamped).
+    segment : float, optional
+        Length (pixels) of the pieces of centre line that get their own depth; one depth per
+        wrinkle when not given.
 
     Returns
     -------
@@ -51,28 +102,45 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         The fitted relief (0 where no wrinkle, or where its best depth does not lower the energy).
     owner : (h, w) int64
         Wrinkle of each pixel of the profiles' support, -1 elsewhere.
-    depths, widths_k, gains : (K,) float64
-        ``d_k`` (pixels), ``s_k`` (pixels) and the energy gain of each wrinkle.
+    depths, widths_k, gains, energies : (K,) float64
+        Largest ``d_k`` (pixels), ``s_k`` (pixels), the energy gain of each wrinkle and the
+        energy of its support at ``dz = 0`` (``gains / energies`` is its relative gain).
     """
     k_count = int(ridges.max()) + 1 if ridges.size and ridges.max() >= 0 else 0
     dz = np.zeros(region.shape)
     if k_count == 0:
         empty = np.zeros(0)
-        return dz, np.full(region.shape, -1, np.int64), empty, empty, empty
+        return dz, np.full(region.shape, -1, np.int64), empty, empty, empty, empty
+    if segment is None:
+        segs, seg_owner = ridges.astype(np.int64), np.arange(k_count)
+        position, centres = np.zeros(ridges.shape), np.zeros(k_count)
+    else:
+        segs, seg_owner, position, centres = segment_ridges(ridges, segment)
+    n_seg = seg_owner.size
     dist, (ri, ci) = ndi.distance_transform_edt(ridges < 0, return_indices=True)
     owner = np.where((dist <= reach * max(widths)) & region, ridges[ri, ci], -1)
+    near_seg = segs[ri, ci]
     best_gain = np.full(k_count, -np.inf)
-    best_depth = np.zeros(k_count)
+    best_energy = np.zeros(k_count)
     best_width = np.zeros(k_count)
+    seg_depth = np.zeros(n_seg)
     for s in widths:
         basis = np.exp(-0.5 * (dist / s) ** 2)
-        support = np.where(dist <= reach * s, owner, -1)
-        d, gain = wrinkle_depths(pixels, albedo, p0, q0, coefficients, support, basis, region,
-                                 iterations=iterations, rim=1.5, min_depth=0.0,
-                                 max_depth=aspect * s if max_depth is None else min(max_depth, aspect * s))
-        better = gain > best_gain
-        best_gain[better], best_depth[better], best_width[better] = gain[better], d[better], s
+        support = np.where((dist <= reach * s) & region, near_seg, -1)
+        d, gain, e0 = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support, basis, region, n_seg,
+                                       iterations=iterations,
+                                       max_depth=aspect * s if max_depth is None else min(max_depth, aspect * s))
+        g_k = np.bincount(seg_owner, gain, minlength=k_count)
+        better = g_k > best_gain
+        best_gain[better], best_width[better] = g_k[better], s
+        best_energy[better] = np.bincount(seg_owner, e0, minlength=k_count)[better]
+        seg_depth = np.where(better[seg_owner], d, seg_depth)
     ok = best_gain > 0
+    first = np.searchsorted(seg_owner, np.arange(k_count + 1))
+    if segment is not None:
+        seg_depth = _smooth_along(seg_depth, first)
+    best_depth = np.zeros(k_count)
+    np.maximum.at(best_depth, seg_owner, seg_depth)
     # compose the kept profiles by their maximum, each from its own distance map, so two
     # neighbouring wrinkles never leave a seam (a jump of the relief where their supports meet)
     h, w = region.shape
@@ -81,9 +149,80 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         m = int(np.ceil(reach * best_width[k])) + 1
         r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, h)
         c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, w)
-        d_k = ndi.distance_transform_edt(ridges[r0:r1, c0:c1] != k)
-        prof = best_depth[k] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
+        d_k, (ai, aj) = ndi.distance_transform_edt(ridges[r0:r1, c0:c1] != k, return_indices=True)
+        sk = slice(first[k], first[k + 1])
+        along = np.interp(position[r0:r1, c0:c1], centres[sk], seg_depth[sk]) if segment is not None \
+            else np.full((r1 - r0, c1 - c0), seg_depth[sk][0])
+        prof = along[ai, aj] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
         prof[d_k > reach * best_width[k]] = 0.0
         np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
     dz[~region] = 0.0
-    return dz, owner, best_depth, best_width, best_gain
+    return dz, owner, best_depth, best_width, best_gain, best_energy
+
+
+def _smooth_along(values: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Median of each segment's depth and its two neighbours on the same wrinkle (a segment the
+    light barely sees, or a freckle on it, must not make a pit or a spike along the furrow)."""
+    out = values.copy()
+    for a, b in zip(first[:-1], first[1:]):
+        if b - a >= 3:
+            v = np.concatenate([values[a:a + 1], values[a:b], values[b - 1:b]])
+            out[a:b] = np.median(np.stack([v[:-2], v[1:-1], v[2:]]), axis=0)
+    return out
+
+
+def _depth_and_shade(pixels, albedo, p0, q0, coefficients, labels, basis, region, count, *, iterations, max_depth,
+                     rim: float = 1.5, max_offset: float = 0.3):
+    """Per label ``k``: depth ``d_k`` of ``dz = d_k basis`` and a brightness offset ``a_k`` of the
+    albedo (``rho (1 + a_k)``), by a vectorised 2x2 Gauss-Newton on Eq. (2.10).
+
+    The offset takes what is even and smooth in the residual (an albedo estimate a few percent off
+    over a crowded forehead); without it a wide, deep valley "explains" such a darkening. The gain
+    is counted against the best offset alone (``d = 0``), so only what the depth explains counts.
+
+    Returns
+    -------
+    depths, gains, energies : (count,) float64
+        ``d_k``, energy at ``(0, a_k^0)`` minus at ``(d_k, a_k)``, and the energy at ``(0, 0)``.
+    """
+    dist, (ri, ci) = ndi.distance_transform_edt(labels < 0, return_indices=True)
+    owner = np.where((dist <= rim) & region, labels[ri, ci], -1)
+    sel = owner >= 0
+    own = owner[sel]
+    bx, by = masked_gradient(np.where(labels >= 0, basis, 0.0), region)
+    img, rho = pixels[sel], albedo[sel]
+    p0s, q0s, bxs, bys = p0[sel], q0[sel], bx[sel], by[sel]
+    s0 = shade_gradients(p0s, q0s, coefficients)
+    sums = lambda v: np.bincount(own, v, minlength=count)
+
+    def energy(d, a):
+        s = shade_gradients(p0s + d[own] * bxs, q0s + d[own] * bys, coefficients)
+        return sums(np.sum((img - rho * (1 + a[own, None]) * s) ** 2, axis=1))
+
+    e00 = sums(np.sum((img - rho * s0) ** 2, axis=1))
+    ja = rho * s0
+    a = np.clip(sums(np.sum(ja * (img - ja), axis=1)) / np.maximum(sums(np.sum(ja * ja, axis=1)), 1e-12),
+                -max_offset, max_offset)
+    d = np.zeros(count)
+    e_ref = energy(d, a)
+    e_d = e_ref
+    for _ in range(iterations):
+        s, s_p, s_q = shade_jacobian(p0s + d[own] * bxs, q0s + d[own] * bys, coefficients)
+        g = (1 + a[own, None]) * rho
+        r = img - g * s
+        jd = g * (s_p * bxs[:, None] + s_q * bys[:, None])
+        ja = rho * s
+        m_dd, m_da, m_aa = (sums(np.sum(u * v, axis=1)) for u, v in ((jd, jd), (jd, ja), (ja, ja)))
+        b_d, b_a = sums(np.sum(jd * r, axis=1)), sums(np.sum(ja * r, axis=1))
+        m_dd, m_aa = m_dd * (1 + 1e-6) + 1e-12, m_aa * (1 + 1e-6) + 1e-12
+        det = m_dd * m_aa - m_da * m_da
+        step_d = (m_aa * b_d - m_da * b_a) / det
+        step_a = (m_dd * b_a - m_da * b_d) / det
+        trial_d = np.clip(d + step_d, 0.0, max_depth)
+        trial_a = np.clip(a + step_a, -max_offset, max_offset)
+        e_t = energy(trial_d, trial_a)
+        better = e_t < e_d
+        d, a, e_d = np.where(better, trial_d, d), np.where(better, trial_a, a), np.where(better, e_t, e_d)
+        if not better.any():
+            break
+    return d, e_ref - e_d, e00

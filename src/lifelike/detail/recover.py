@@ -73,6 +73,9 @@ class DetailOptions:
         Gauss-Newton steps of the per-wrinkle depth scales (thesis) and profile depths (residual).
     working_px_per_mm : float
         Photos finer than this are solved on an integer-downsampled grid.
+    segment_mm : float or None
+        Residual method: each piece of this length of a centre line gets its own depth (a furrow
+        fades toward its ends); ``None``: one depth per wrinkle.
     """
 
     threshold: float = 0.25
@@ -82,11 +85,12 @@ class DetailOptions:
     line_threshold: float = 5.0
     min_line_contrast: float = 0.01
     min_length_mm: float = 4.0
-    widths_mm: tuple = (0.6, 1.0, 1.6, 2.5)
+    widths_mm: tuple = (0.6, 0.9, 1.35, 2.0)
     max_depth_mm: float = 3.0
     thesis_iterations: int = 8
     profile_iterations: int = 3
     working_px_per_mm: float = 5.0
+    segment_mm: float | None = 6.0
 
 
 @dataclass(frozen=True)
@@ -344,9 +348,10 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         widths = tuple(w * mm for w in options.widths_mm)
         near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
         rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
-        dz, owner, depths, wk, gain = profile.fit_profiles(
+        dz, owner, depths, wk, gain, e_k = profile.fit_profiles(
             img, rho1, p0, q0, coef, seeds, allowed, widths=widths, iterations=options.profile_iterations,
-            max_depth=options.max_depth_mm * mm)
+            max_depth=options.max_depth_mm * mm,
+            segment=None if options.segment_mm is None else options.segment_mm * mm)
         keep = gain > 0
         n_rejected = int(np.sum(~keep))
         wrinkles = []

@@ -115,7 +115,10 @@ def face_furrows(lm68: np.ndarray, *, px_per_mm: float) -> list[Furrow]:
     cx = 0.5 * (x0 + x1)
     half = 0.42 * (x1 - x0)
     out: list[Furrow] = []
-    for i, (dy, depth) in enumerate([(9, 0.7), (17, 0.6), (25, 0.5)]):
+    # the lowest line 11 mm above the brows' top landmark: the brow band (12 mm tall, as the real
+    # pipeline's MediaPipe brow polygon plus margin) must not cover it (at 7 mm, 35 % of it lay
+    # under the band, where no detector may look in a photo: brow hair)
+    for i, (dy, depth) in enumerate([(13, 0.7), (21, 0.6), (29, 0.5)]):
         y = brow_top - dy * mm
         out.append(Furrow(f"forehead_{i}", _curve((cx - half, y + 2 * mm), (cx + half, y + 2 * mm), 0.05), depth * mm, 1.2 * mm))
     for side, corner, sign in (("right", lm[36], -1.0), ("left", lm[45], 1.0)):
@@ -127,7 +130,8 @@ def face_furrows(lm68: np.ndarray, *, px_per_mm: float) -> list[Furrow]:
     for side, ala, mouth, sign in (("right", lm[31], lm[48], -1.0), ("left", lm[35], lm[54], 1.0)):
         start = ala + np.array([sign * 3 * mm, -1 * mm])
         end = mouth + np.array([sign * 5 * mm, 8 * mm])
-        out.append(Furrow(f"nasolabial_{side}", _curve(start, end, 0.08 * sign), 1.2 * mm, 2.2 * mm))
+        # the fold curves around the mouth, away from it (bulging toward the lips crossed them)
+        out.append(Furrow(f"nasolabial_{side}", _curve(start, end, -0.08 * sign), 1.2 * mm, 2.2 * mm))
     cheek = 0.5 * (lm[2] + lm[31])
     out.append(Furrow("scar", _curve(cheek + np.array([-6, -9]) * mm, cheek + np.array([3, 7]) * mm, 0.03), 0.5 * mm, 0.7 * mm))
     return out

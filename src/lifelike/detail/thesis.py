@@ -23,7 +23,7 @@ __all__ = ["wrinkle_depths"]
 def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray,
                    coefficients: np.ndarray, labels: np.ndarray, basis: np.ndarray, region: np.ndarray,
                    *, iterations: int = 8, max_depth: float | None = None, rim: float = 1.5,
-                   min_depth: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                   min_depth: float | None = None, return_energy: bool = False):
     """Depth scales ``d_k`` of Eq. (2.10) for all wrinkles at once: ``dz = d_k basis`` on wrinkle ``k``.
 
     Parameters
@@ -54,10 +54,13 @@ def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: n
         ``d_k`` in pixel units (positive: the centre sinks).
     gains : (K,) float64
         Energy of the wrinkle's pixels at ``d = 0`` minus at ``d_k``.
+    energies : (K,) float64
+        Only with ``return_energy``: the energy of the wrinkle's pixels at ``d = 0`` (so
+        ``gains / energies`` is the relative gain).
     """
     k_count = int(labels.max()) + 1 if labels.size and labels.max() >= 0 else 0
     if k_count == 0:
-        return np.zeros(0), np.zeros(0)
+        return (np.zeros(0),) * (3 if return_energy else 2)
     # every pixel whose normal a wrinkle changes (its pixels and their 1-pixel rim) belongs to it
     dist, (ri, ci) = ndi.distance_transform_edt(labels < 0, return_indices=True)
     owner = np.where(dist <= rim, labels[ri, ci], -1)
@@ -95,4 +98,4 @@ def wrinkle_depths(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: n
         e_d = np.where(better, e_t, e_d)
         if not better.any():
             break
-    return d, e0 - e_d
+    return (d, e0 - e_d, e0) if return_energy else (d, e0 - e_d)
