@@ -92,3 +92,23 @@ def test_lash_rows_take_detected_orientation_and_size(lid):
     assert np.median(turned) == pytest.approx(15.0 * w, abs=1.5)
     # Each detected lash takes the place of the nearest template lash: the lid keeps its count.
     assert rows.n_strands + 6 == 120
+
+
+def test_lash_rows_ignore_detections_far_off_the_template(lid):
+    """A 'lash' 80 degrees off the template (a lid crease) does not turn or stretch the row."""
+    elev = np.deg2rad(50)
+    t_det = np.array([0.4, 0.6])
+    d2, ln = lash_template(lid, np.zeros(2, int), t_det)
+    a = np.deg2rad(80.0)
+    d2 = np.column_stack([np.cos(a) * d2[:, 0] - np.sin(a) * d2[:, 1], np.sin(a) * d2[:, 0] + np.cos(a) * d2[:, 1]])
+    root, nrm = lid.at(np.zeros(2, int), t_det)
+    az, _ = initial_azimuth(nrm, np.full(2, elev), d2)
+    z = np.zeros(2)
+    crease = StrandParameters(root, nrm, az, np.full(2, elev), 2.0 * ln, z, z, np.full(2, -2.0), z)
+    rows = lash_rows(lid, np.random.default_rng(1), elevation=elev, width=1.0, fitted=crease,
+                     fitted_lid=np.zeros(2, int), fitted_t=t_det, jitter_deg=0.0, length_spread=0.0)
+    t_rows = lid.closest(rows.roots[:, :2])[1]
+    d_t, l_t = lash_template(lid, np.zeros(rows.n_strands, int), t_rows)
+    np.testing.assert_allclose(rows.length, l_t, rtol=1e-6)
+    np.testing.assert_allclose(rows.gravity, -0.6)
+    assert np.all(np.sum(d_t * rows.direction[:, :2], axis=1) / np.linalg.norm(rows.direction[:, :2], axis=1) > 0.999)
