@@ -24,6 +24,18 @@ def lid():
     return eyelid_splines_from_curves([curve], [True], _flat_sampler, down=(0, 1))
 
 
+def _detected(lid, t, turn_deg, length_factor, curl, elevation):
+    """Lashes rooted at ``c(t)``, turned ``turn_deg`` from the template and ``length_factor`` times as long."""
+    n = t.size
+    d2, ln = lash_template(lid, np.zeros(n, int), t)
+    a = np.deg2rad(turn_deg)
+    d2 = np.column_stack([np.cos(a) * d2[:, 0] - np.sin(a) * d2[:, 1], np.sin(a) * d2[:, 0] + np.cos(a) * d2[:, 1]])
+    root, nrm = lid.at(np.zeros(n, int), t)
+    az, _ = initial_azimuth(nrm, np.full(n, elevation), d2)
+    z = np.zeros(n)
+    return StrandParameters(root, nrm, az, np.full(n, elevation), length_factor * ln, z, z, np.full(n, curl), z)
+
+
 def test_lid_spline_follows_its_points(lid):
     t = np.linspace(0, 1, 11)
     p, n = lid.at(np.zeros(11, int), t)
@@ -72,15 +84,8 @@ def test_lash_rows_take_detected_orientation_and_size(lid):
     assert plain.n_strands == 120 and np.all(plain.region == EYELASH) and plain.added.all()
     assert UPPER_SPAN[0] <= lid.closest(plain.roots[:, :2])[1].min()
     # Detected lashes turned 15 degrees from the template and 1.4 times longer.
-    t_det = np.linspace(0.3, 0.8, 6)
-    d2, ln = lash_template(lid, np.zeros(6, int), t_det)
-    a = np.deg2rad(15.0)
-    d2 = np.column_stack([np.cos(a) * d2[:, 0] - np.sin(a) * d2[:, 1], np.sin(a) * d2[:, 0] + np.cos(a) * d2[:, 1]])
-    root, nrm = lid.at(np.zeros(6, int), t_det)
-    az, _ = initial_azimuth(nrm, np.full(6, elev), d2)
-    z = np.zeros(6)
-    det = StrandParameters(root, nrm, az, np.full(6, elev), 1.4 * ln, z, z, np.full(6, -1.0), z)
-    t_fit = t_det
+    t_fit = np.linspace(0.3, 0.8, 6)
+    det = _detected(lid, t_fit, 15.0, 1.4, -1.0, elev)
     rows = lash_rows(lid, np.random.default_rng(1), elevation=elev, width=1.0, counts=(120, 60),
                      fitted=det, fitted_lid=np.zeros(6, int), fitted_t=t_fit, jitter_deg=0.0, length_spread=0.0)
     w = 6 / (6 + 3.0)  # shrinkage toward the template
@@ -98,13 +103,7 @@ def test_lash_rows_ignore_detections_far_off_the_template(lid):
     """A 'lash' 80 degrees off the template (a lid crease) does not turn or stretch the row."""
     elev = np.deg2rad(50)
     t_det = np.array([0.4, 0.6])
-    d2, ln = lash_template(lid, np.zeros(2, int), t_det)
-    a = np.deg2rad(80.0)
-    d2 = np.column_stack([np.cos(a) * d2[:, 0] - np.sin(a) * d2[:, 1], np.sin(a) * d2[:, 0] + np.cos(a) * d2[:, 1]])
-    root, nrm = lid.at(np.zeros(2, int), t_det)
-    az, _ = initial_azimuth(nrm, np.full(2, elev), d2)
-    z = np.zeros(2)
-    crease = StrandParameters(root, nrm, az, np.full(2, elev), 2.0 * ln, z, z, np.full(2, -2.0), z)
+    crease = _detected(lid, t_det, 80.0, 2.0, -2.0, elev)
     rows = lash_rows(lid, np.random.default_rng(1), elevation=elev, width=1.0, fitted=crease,
                      fitted_lid=np.zeros(2, int), fitted_t=t_det, jitter_deg=0.0, length_spread=0.0)
     t_rows = lid.closest(rows.roots[:, :2])[1]
