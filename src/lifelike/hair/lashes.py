@@ -40,7 +40,7 @@ from .strand_model import SEGMENTS, growth_direction, tangent_basis
 from .zones import EYELASH, face_axes
 
 __all__ = ["LID_NAMES", "UPPER_SPAN", "LOWER_SPAN", "EyelidSplines", "eyelid_splines", "eyelid_splines_from_curves",
-           "assign_lids", "fit_lashes", "lash_template", "lash_rows"]
+           "assign_lids", "fit_lashes", "lash_template", "agrees_with_template", "lash_rows"]
 
 log = logging.getLogger(__name__)
 
@@ -346,6 +346,20 @@ def lash_template(lids: EyelidSplines, lid: np.ndarray, t: np.ndarray, *, length
     return direction, ln
 
 
+def agrees_with_template(lids: EyelidSplines, params: StrandParameters, lid, t, *, max_deg: float = 45.0,
+                         fan_deg: float = 45.0) -> np.ndarray:
+    """``(T,) bool``: fitted lashes whose image direction is within ``max_deg`` of the template's at their root.
+
+    Traces that pass the lid-edge test of :func:`assign_lids` but run far from where lashes grow
+    (a lid crease, a glasses frame) fail.
+    """
+    if params.roots.shape[0] == 0:
+        return np.zeros(0, bool)
+    d_t, _ = lash_template(lids, np.asarray(lid), np.asarray(t), fan_deg=fan_deg)
+    seen = _unit(growth_direction(params.normals, params.azimuth, params.elevation)[:, :2])
+    return np.sum(seen * d_t, axis=1) > np.cos(np.deg2rad(max_deg))
+
+
 def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float, width: float,
               counts=(120, 60), length=(0.30, 0.12), curl=(-0.6, 0.3), fan_deg: float = 45.0,
               fitted: StrandParameters | None = None, fitted_lid=None, fitted_t=None,
@@ -399,9 +413,8 @@ def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float
             det = mine if mine.any() else lids.upper[np.asarray(fitted_lid)] == up
             d_t, l_t = lash_template(lids, np.asarray(fitted_lid), np.asarray(fitted_t), length=length,
                                      fan_deg=fan_deg)
-            seen = growth_direction(fitted.normals, fitted.azimuth, fitted.elevation)[:, :2]
             # A "lash" more than consistent_deg off the template is a crease or a frame: not evidence.
-            det &= np.sum(_unit(seen) * d_t, axis=1) > np.cos(np.deg2rad(consistent_deg))
+            det &= agrees_with_template(lids, fitted, fitted_lid, fitted_t, max_deg=consistent_deg, fan_deg=fan_deg)
             d_t, l_t = d_t[det], l_t[det]
             n_det = int(det.sum())
             if n_det:

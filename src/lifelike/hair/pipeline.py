@@ -14,7 +14,7 @@ from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Stra
 
 from .attach import SurfaceSampler, mesh_attachment
 from .fitting import StrandParameters, cluster_hairs, fit_groups
-from .lashes import assign_lids, eyelid_splines, fit_lashes, lash_rows
+from .lashes import agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
 from .realism import StrandSet, densify, remove_wrinkle_blobs, vary
 from .solver import resample_arclength
@@ -66,6 +66,9 @@ class HairOptions:
         width is not measured: at the reference face size a facial hair is about one pixel).
     lash_min_angle_deg : float
         Eyelash traces closer than this to the eyelid's direction are the lid's edge (dropped).
+    lash_max_turn_deg : float
+        Fitted lashes farther than this from the lash template's direction at their root are
+        creases or frame edges (dropped).
     lash_slide : float
         How far (fraction of the lid) a detected lash's root may slide along the lid spline in
         the fit (section 3.6.5).
@@ -103,6 +106,7 @@ class HairOptions:
     detect_glasses: bool = True
     width_px: float = 1.0
     lash_min_angle_deg: float = 35.0
+    lash_max_turn_deg: float = 45.0
     lash_slide: float = 0.2
     lash_rows: bool = True
     lash_count: tuple = (120, 60)
@@ -372,6 +376,12 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
                         n_jobs=options.n_jobs)
     lash_params, lash_t = fit_lashes(obs[lashes], lids, lid[lashes], t0[lashes], elev[EYELASH],
                                      curl=options.lash_curl, slide=options.lash_slide)
+    agree = agrees_with_template(lids, lash_params, lid[lashes], lash_t, max_deg=options.lash_max_turn_deg)
+    lash_params = StrandParameters(*(getattr(lash_params, f)[agree] for f in StrandParameters.__dataclass_fields__))
+    lash_t = lash_t[agree]
+    keep[np.nonzero(lashes)[0][~agree]] = False
+    lashes &= keep
+    group[~keep] = -1
     for i, root in zip(np.nonzero(lashes)[0], lash_params.roots):
         paths[i] = np.vstack([root[:2], paths[i]])  # the trace from the root found on the lid
     width = options.width_px * maps.scale
@@ -394,7 +404,7 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     if options.lash_rows:
         rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
                          length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
-                         fitted_lid=lid[lashes], fitted_t=lash_t)
+                         fitted_lid=lid[lashes], fitted_t=lash_t, consistent_deg=options.lash_max_turn_deg)
         grown = StrandSet.concatenate([grown, rows])
     grown = vary(grown, rng, length_jitter=options.length_jitter, rotation_jitter_deg=options.rotation_jitter_deg)
     lap("realism")
