@@ -73,7 +73,7 @@ def segment_ridges(ridges: np.ndarray, segment: float):
 def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray, coefficients: np.ndarray,
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
                  iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0,
-                 segment: float | None = None):
+                 segment: float | None = None, min_gain: float = 0.0):
     """Depth along and width of every wrinkle's valley profile.
 
     Parameters
@@ -95,6 +95,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     segment : float, optional
         Length (pixels) of the pieces of centre line that get their own depth; one depth per
         wrinkle when not given.
+    min_gain : float
+        A wrinkle whose depth lowers its pixels' energy by less than this fraction is dropped.
 
     Returns
     -------
@@ -105,12 +107,16 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     depths, widths_k, gains, energies : (K,) float64
         Largest ``d_k`` (pixels), ``s_k`` (pixels), the energy gain of each wrinkle and the
         energy of its support at ``dz = 0`` (``gains / energies`` is its relative gain).
+    shade : (h, w) float64
+        The albedo factor ``1 + a`` the depths were solved with (1 off the kept profiles).
+    kept : (K,) bool
+        Wrinkles whose relief is in ``dz``.
     """
     k_count = int(ridges.max()) + 1 if ridges.size and ridges.max() >= 0 else 0
     dz = np.zeros(region.shape)
     if k_count == 0:
         empty = np.zeros(0)
-        return dz, np.full(region.shape, -1, np.int64), empty, empty, empty, empty
+        return dz, np.full(region.shape, -1, np.int64), empty, empty, empty, empty, np.ones(region.shape), empty > 0
     if segment is None:
         segs, seg_owner = ridges.astype(np.int64), np.arange(k_count)
         position, centres = np.zeros(ridges.shape), np.zeros(k_count)
@@ -124,10 +130,11 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     best_energy = np.zeros(k_count)
     best_width = np.zeros(k_count)
     seg_depth = np.zeros(n_seg)
+    seg_offset = np.zeros(n_seg)
     for s in widths:
         basis = np.exp(-0.5 * (dist / s) ** 2)
         support = np.where((dist <= reach * s) & region, near_seg, -1)
-        d, gain, e0 = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support, basis, region, n_seg,
+        d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support, basis, region, n_seg,
                                        iterations=iterations,
                                        max_depth=aspect * s if max_depth is None else min(max_depth, aspect * s))
         g_k = np.bincount(seg_owner, gain, minlength=k_count)
@@ -135,7 +142,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         best_gain[better], best_width[better] = g_k[better], s
         best_energy[better] = np.bincount(seg_owner, e0, minlength=k_count)[better]
         seg_depth = np.where(better[seg_owner], d, seg_depth)
-    ok = best_gain > 0
+        seg_offset = np.where(better[seg_owner], off, seg_offset)
+    ok = (best_gain > 0) & (best_gain >= min_gain * best_energy)
     first = np.searchsorted(seg_owner, np.arange(k_count + 1))
     if segment is not None:
         seg_depth = _smooth_along(seg_depth, first)
@@ -157,7 +165,10 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         prof[d_k > reach * best_width[k]] = 0.0
         np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
     dz[~region] = 0.0
-    return dz, owner, best_depth, best_width, best_gain, best_energy
+    own_ok = np.append(ok & (best_depth > 0), False)[owner]
+    inside = own_ok & (dist <= reach * np.append(best_width, 0.0)[owner])
+    shade = np.where(inside, 1.0 + np.append(seg_offset, 0.0)[near_seg], 1.0)
+    return dz, owner, best_depth, best_width, best_gain, best_energy, shade, ok
 
 
 def _smooth_along(values: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -182,8 +193,8 @@ def _depth_and_shade(pixels, albedo, p0, q0, coefficients, labels, basis, region
 
     Returns
     -------
-    depths, gains, energies : (count,) float64
-        ``d_k``, energy at ``(0, a_k^0)`` minus at ``(d_k, a_k)``, and the energy at ``(0, 0)``.
+    depths, gains, energies, offsets : (count,) float64
+        ``d_k``, energy at ``(0, a_k^0)`` minus at ``(d_k, a_k)``, the energy at ``(0, 0)`` and ``a_k``.
     """
     dist, (ri, ci) = ndi.distance_transform_edt(labels < 0, return_indices=True)
     owner = np.where((dist <= rim) & region, labels[ri, ci], -1)
@@ -225,4 +236,4 @@ def _depth_and_shade(pixels, albedo, p0, q0, coefficients, labels, basis, region
         d, a, e_d = np.where(better, trial_d, d), np.where(better, trial_a, a), np.where(better, e_t, e_d)
         if not better.any():
             break
-    return d, e_ref - e_d, e00
+    return d, e_ref - e_d, e00, a

@@ -76,6 +76,9 @@ class DetailOptions:
     segment_mm : float or None
         Residual method: each piece of this length of a centre line gets its own depth (a furrow
         fades toward its ends); ``None``: one depth per wrinkle.
+    min_gain : float
+        Residual method: a wrinkle is kept only if its depth lowers the photometric energy of its
+        pixels by at least this fraction (``n_rejected`` counts the others).
     """
 
     threshold: float = 0.25
@@ -91,6 +94,7 @@ class DetailOptions:
     profile_iterations: int = 3
     working_px_per_mm: float = 5.0
     segment_mm: float | None = 6.0
+    min_gain: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -348,11 +352,10 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         widths = tuple(w * mm for w in options.widths_mm)
         near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
         rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
-        dz, owner, depths, wk, gain, e_k = profile.fit_profiles(
+        dz, owner, depths, wk, gain, e_k, shade, keep = profile.fit_profiles(
             img, rho1, p0, q0, coef, seeds, allowed, widths=widths, iterations=options.profile_iterations,
             max_depth=options.max_depth_mm * mm,
-            segment=None if options.segment_mm is None else options.segment_mm * mm)
-        keep = gain > 0
+            segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain)
         n_rejected = int(np.sum(~keep))
         wrinkles = []
         for k, cl in enumerate(found):
@@ -364,7 +367,8 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         wri = (owner >= 0) & np.append(keep, False)[owner] & (dist <= 2.5 * np.append(wk, 0.0)[owner])
         peak = float(np.max(np.abs(dz))) if dz.size else 0.0
         detail = -dz / peak if peak > 0 else np.zeros_like(dz)
-        rho_e = rho1
+        # the albedo the depths were solved with: the per-segment offsets, softened by 1 mm
+        rho_e = rho1 * cv2.GaussianBlur(shade.astype(np.float32), (0, 0), max(mm, 0.5))[..., None]
 
     dz_full = np.where(mask_full, _up(dz, f, shape) * f, 0.0)
     wri_full = (_up(wri.astype(float), f, shape) > 0.5) & mask_full
