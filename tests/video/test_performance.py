@@ -107,30 +107,38 @@ def test_shared_video_performance(shared_video, tmp_path):
 
 
 def test_synthetic_performance_recovers_known_weights():
-    """The default head animated with known weights, rendered, tracked and solved on the same rig."""
+    """The default head animated with known weights, rendered under head motion, tracked and solved
+    on the same rig: brows included, with the shapes that look like them to the detector."""
     from lifelike.rig.templates import default_template
-    from lifelike.video.performance import capture_performance
+    from lifelike.video.performance import capture_performance, rig_landmarks
     from lifelike.video.synthetic import performance_weights, render_performance
     from lifelike.video.tracking import track_landmarks
 
     full = default_template("arkit")
-    names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")
+    names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight", "browInnerUp",
+             "browDownLeft", "browDownRight", "browOuterUpLeft", "browOuterUpRight", "noseSneerLeft",
+             "noseSneerRight", "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight")
     keep = [full.names.index(n) for n in names]
     rig = replace(full, names=names, deltas=full.deltas[keep])
     truth = performance_weights(names, 40, np.random.default_rng(3))
-    yaw = Rotation.from_euler("y", 6 * np.sin(np.linspace(0, 4, 40))[:, None], degrees=True).as_matrix()
-    tracks = track_landmarks(render_performance(rig, truth, yaw))
+    angles = np.stack([10 * np.sin(np.linspace(0, 4, 40)), 5 * np.cos(np.linspace(0, 3, 40))], 1)
+    tracks = track_landmarks(render_performance(rig, truth, Rotation.from_euler("yx", angles, degrees=True).as_matrix()))
     assert tracks.tracked.all()
-    perf = capture_performance(tracks, rig)
+    rl = rig_landmarks(rig)
+    assert rl.pose_residuals is not None and rl.pose_residuals.shape == (24, 478, 3)
+    perf = capture_performance(tracks, rig, rig_lm=rl)
     est = perf.weights
-    assert np.abs(est - truth).mean() < 0.1
-    assert truth[:, 1].std() > 0.1  # this seed's performance smiles (and blinks)
-    for j in (1, 2, 3):  # smiles and the left blink follow the truth
-        assert np.corrcoef(est[:, j], truth[:, j])[0, 1] > 0.9
+    moving = [j for j in range(len(names)) if truth[:, j].std() > 0.1]
+    assert {1, 2, 3, 6, 7} <= set(moving)  # this seed smiles, blinks and frowns
+    for j in moving:
+        assert np.corrcoef(est[:, j], truth[:, j])[0, 1] > 0.9, names[j]
+    # Without the detector's pose residuals, head turns read as expressions (measured: MAE 0.064 vs
+    # 0.032, browDownRight correlation 0.91 vs 0.97).
+    plain = capture_performance(tracks, rig, rig_lm=rl, pose_noise=None).weights
+    assert np.abs(est - truth).mean() < 0.05 < np.abs(plain - truth).mean()
     # Head rotation relative to the neutral frame follows the rendered yaw (export-space yaw).
     from lifelike.video.livelink import head_angles
 
     got = np.degrees(head_angles(perf.head_rotations)[:, 0])
-    want = 6 * np.sin(np.linspace(0, 4, 40))
-    want = want - want[np.flatnonzero(perf.indices == perf.neutral_index)[0]]
+    want = angles[:, 0] - angles[np.flatnonzero(perf.indices == perf.neutral_index)[0], 0]
     assert np.corrcoef(got, want)[0, 1] > 0.9

@@ -6,15 +6,15 @@ what remains is the expression ``d_t = aligned_t - neutral`` (478 x 3). It is ca
 target rig by the similarity between the performer's neutral landmarks and the same landmarks on
 the rig (found by rendering the rig's rest mesh and running the same detector, as the rig stage
 does for templates), and solved for the rig's blendshape weights: the rig's own landmark response
-per blendshape ``A (478*3 x K)``, and for all frames at once
+per blendshape ``A (478*3 x K)``, by bounded least squares over all frames with a temporal
+smoothness term (:func:`~lifelike.video.weights.solve_weights`).
 
-    min_w  sum_t |A w_t - d_t|^2 + lambda sum_t |w_t - w_{t-1}|^2 + mu |w|^2,   0 <= w <= 1,
-
-by block Gauss-Seidel over the frames, each a small bounded least-squares problem solved exactly
-by :func:`scipy.optimize.lsq_linear` (BVLS), with the data term reduced through the Cholesky factor
-of ``A^T A`` (K x K, so its size does not grow with the 1434 landmark coordinates). The joint
-sparse problem through ``lsq_linear``'s trust-region solver took 74 s for 90 frames; the sweeps
-take well under a second.
+Both the basis and the detector's non-rigid response to head rotation are *measured*: the rig is
+rendered at rest, with each blendshape, and at rest under a few head rotations, and the same
+detector runs on every rendering (:func:`rig_landmarks`). The last set is the detector's "pose
+noise": under 10 degrees of yaw a neutral face's brow landmarks move as much as a brow raise does,
+so the solve whitens the displacements by it (a generalised least squares) instead of reading a
+head turn as a frown.
 """
 
 from __future__ import annotations
@@ -23,15 +23,16 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import lsq_linear
+from scipy.spatial.transform import Rotation
 
 from lifelike.errors import TemplateError, VideoError
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
 from lifelike.video.tracking import Tracks, track_landmarks
+from lifelike.video.weights import mirror_pairs, solve_weights
 
-__all__ = ["Performance", "RigLandmarks", "rig_landmarks", "capture_performance", "solve_weights",
+__all__ = ["Performance", "RigLandmarks", "rig_landmarks", "calibration_poses", "capture_performance", "solve_weights",
            "align_to_neutral", "fit_projected", "mirror_pairs"]
 
 logger = logging.getLogger(__name__)
@@ -50,11 +51,17 @@ class RigLandmarks:
     deltas : (K, 478, 3) float64
         How each blendshape moves them.
     names : tuple of str
+    pose_residuals : (n, 478, 3) float64, optional
+        What the detector reports for the rig's *rest* face under ``n`` head rotations, in the
+        rig's space, after the same robust similarity alignment as a performer's frame: zero for
+        a detector that rotated rigidly, in fact several pixels at the brows for 10 degrees of
+        yaw. :func:`solve_weights` treats them as structured noise (``nuisance``).
     """
 
     rest: np.ndarray
     deltas: np.ndarray
     names: tuple[str, ...]
+    pose_residuals: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -104,62 +111,94 @@ def _rig_arrays(rig, yup: bool | None):
     return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
 
 
-def rig_landmarks(rig, *, yup: bool | None = None, amount: float = 1.0, width: int = 640,
-                  height: int = 480) -> RigLandmarks:
+def calibration_poses(n: int, extent=(20.0, 12.0, 6.0)) -> np.ndarray:
+    """``(n, 3)`` head rotations (yaw, pitch, roll in degrees, Y-up ``"yxz"`` Euler angles) spread
+    evenly over ``+-extent`` (a Halton sequence, unscrambled: the same poses on every run)."""
+    from scipy.stats import qmc  # noqa: PLC0415
+
+    if n <= 0:
+        return np.zeros((0, 3))
+    return (qmc.Halton(3, scramble=False).random(n + 1)[1:] * 2.0 - 1.0) * np.asarray(extent, np.float64)
+
+
+def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
+                  pose_samples: int = 24, pose_extent=(20.0, 12.0, 6.0)) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
-    The rig's rest mesh and each blendshape at weight ``amount`` are rendered frontally (fixed
-    framing), the same detector that tracks the performer finds the 478 landmarks, and the
-    displacement (after a robust similarity alignment to the rest) divided by ``amount`` is the
-    blendshape's landmark basis. Measured, this *detector-space* basis is what makes the solve work:
-    lifting the rest landmarks onto the surface and moving them with the blendshape geometry
-    predicts what the detector reports badly (cosine 0.2 for a brow, -0.1 for a blink, 0.6 and half
-    the amplitude for jawOpen on the default head), because the detector under-reacts to eyelids,
-    brows and lips in a consistent way on the performer and on the rig alike.
+    The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
+    framing), the same detector that tracks the performer (:func:`track_landmarks`, one kept
+    graph: ~10 ms a rendering, not the 0.46 s of the photo detector) finds the 478 landmarks, and
+    the displacement after a robust similarity alignment to the rest, as a least-squares slope
+    over the amounts, is the blendshape's landmark basis. Measured, this *detector-space* basis is
+    what makes the solve work: lifting the rest landmarks onto the surface and moving them with the
+    blendshape geometry predicts what the detector reports badly (cosine 0.2 for a brow, -0.1 for a
+    blink, 0.6 and half the amplitude for jawOpen on the default head), because the detector
+    under-reacts to eyelids, brows and lips in a consistent way on the performer and on the rig.
 
     Parameters
     ----------
     rig : Rig or Template (anything with ``rest``, ``names``, ``deltas``)
     yup : bool, optional
         Whether the rig is Y up / facing +Z (default: True for a ``Template``, else image space).
-    amount : float
-        Blendshape weight rendered for each basis vector (the detector is not linear in it: on a
-        9-shape rig, 1.0 beat 0.7 and a 0.4 + 1.0 slope fit, e.g. pucker correlation 0.49 -> 0.95).
+    amount : float or sequence of float
+        Blendshape weights rendered for each basis vector; the basis is the slope through 0 of the
+        detector's response (it is not linear: on the 52-shape default head, 0.5 and 1.0 beat 1.0
+        alone, e.g. smile correlation 0.83 -> 0.90 on the hardest benchmark seed).
+    pose_samples : int
+        The rest face is also rendered under this many head rotations
+        (:func:`calibration_poses` over ``pose_extent`` degrees of yaw, pitch, roll): what the
+        detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
+        (0: none; the brow channels then follow head turns instead of the brows).
 
     Raises
     ------
     TemplateError
         No face is found on the rig's frontal rendering.
     """
-    from lifelike.errors import NoFaceError  # noqa: PLC0415
-    from lifelike.face.landmarks import detect_landmarks  # noqa: PLC0415
-    from lifelike.types import Photo  # noqa: PLC0415
     from lifelike.video.render import face_colours, framing, render_frontal  # noqa: PLC0415
 
     rest, names, deltas, yup = _rig_arrays(rig, yup)
+    amounts = np.atleast_1d(np.asarray(amount, np.float64))
+    if amounts.size == 0 or np.any(amounts == 0):
+        raise ValueError("amount must hold non-zero blendshape weights")
     flip = np.ones(3) if yup else _YUP
     v0 = rest.vertices * flip
     lm_box = getattr(rig, "landmarks", None)
-    frame = framing(v0 if lm_box is None else np.asarray(lm_box) * flip, width, height, fill=0.8)
     # A rig on a photo (image space) has only the face: frame the whole mesh then.
-    frame = frame if lm_box is not None else framing(v0, width, height, fill=0.9)
-
+    frame = framing(v0, width, height, fill=0.9) if lm_box is None else framing(np.asarray(lm_box) * flip, width, height, fill=0.8)
     colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
-
-    def detect(vertices):
-        image = render_frontal(vertices, rest.triangles, frame, colours).astype(np.float32) / 255.0
-        return detect_landmarks(Photo(pixels=image, path="rig rendering")).points
-
+    centre = v0.mean(axis=0)  # head rotations about the centroid
+    rotations = Rotation.from_euler("yxz", calibration_poses(pose_samples, pose_extent), degrees=True).as_matrix()
+    shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts] + [(v0 - centre) @ r.T + centre for r in rotations]
+    pixels = np.stack([render_frontal(v, rest.triangles, frame, colours) for v in shapes])
+    n = len(shapes)
     try:
-        p0 = detect(v0)
-        moved = np.stack([detect(v0 + amount * d * flip) for d in deltas]) if len(names) else np.zeros((0, 478, 3))
-    except NoFaceError as exc:
+        tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
+                                             indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"))
+    except VideoError as exc:
         raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven") from exc
-    aligned, _ = align_to_neutral(moved, p0) if len(names) else (moved, None)
+    if not tracks.tracked[0]:
+        raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven")
+    p0 = tracks.points[0]
+    seen = tracks.tracked[1:]
     to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * _YUP)
-    at_rest = to_rig(p0 - frame.offset)
-    basis = np.stack([to_rig(a - p0) / amount for a in aligned]) if len(names) else moved
-    return RigLandmarks(rest=at_rest, deltas=basis, names=names)
+    response = np.zeros((n - 1,) + p0.shape)
+    if seen.any():
+        aligned, _ = align_to_neutral(tracks.points[1:][seen], p0)
+        response[seen] = to_rig(aligned - p0)
+    k, na = len(names), amounts.size
+    resp = response[: k * na].reshape((k, na) + p0.shape)
+    ok = seen[: k * na].reshape(k, na)
+    a = amounts[None, :] * ok
+    basis = np.einsum("ka,kami->kmi", a, resp) / np.maximum((a * a).sum(axis=1), 1e-12)[:, None, None]
+    if not ok.all():
+        logger.warning("rig landmarks: no face on %d blendshape rendering(s) (%s); fitted from the others",
+                       int((~ok).sum()), ", ".join(sorted({names[i] for i in np.flatnonzero(~ok.all(axis=1))})))
+    turned = seen[k * na:]
+    residuals = response[k * na:][turned] if turned.any() else None
+    if turned.size and not turned.all():
+        logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
+    return RigLandmarks(rest=to_rig(p0 - frame.offset), deltas=basis, names=names, pose_residuals=residuals)
 
 
 def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int = 3, huber: float = 2.0):
@@ -189,160 +228,8 @@ def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int
     return aligned, rot
 
 
-def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float = 0.02, ridge: float = 1e-3,
-                  coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
-                  sparsity: float = 0.0, init: np.ndarray | None = None, solver: str = "fista",
-                  iterations: int = 3000, pairs=(), symmetry: float = 0.0) -> np.ndarray:
-    """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
-
-    Parameters
-    ----------
-    basis : (K, m, c) or (f, K, m, c) float
-        Landmark displacement of each blendshape at weight 1 (the same for every frame, or one per
-        frame, e.g. projected by that frame's head pose).
-    targets : (f, m, c) float
-        Observed displacement per frame.
-    smoothness, ridge : float
-        ``lambda`` relative to the mean ``trace(A^T A) / K``; ``mu`` per channel relative to that
-        channel's ``(A^T A)_kk``.
-    sparsity : float
-        ``beta`` of an extra ``sum_k beta (A^T A)_kk w_k`` term: few channels explain a frame, and
-        each is shrunk by about ``beta / 2`` in weight.
-    coordinate_weights : (c,) float, optional
-        Weight of each coordinate's residual (MediaPipe's z is the least reliable).
-    sweeps : int
-        Block Gauss-Seidel sweeps over the frames (alternately forward and backward): each frame's
-        bounded least squares (:func:`scipy.optimize.lsq_linear`, BVLS) with its neighbours fixed.
-    init : (f, K) float, optional
-        Starting weights (default: each frame solved alone).
-    solver : {"fista", "bvls"}
-        ``"fista"``: accelerated projected gradient on all frames at once (vectorised);
-        ``"bvls"``: block Gauss-Seidel of exact per-frame BVLS solves (slow, the reference).
-    iterations : int
-        FISTA iterations at most.
-    pairs : sequence of (int, int)
-        Left/right channel pairs (:func:`mirror_pairs`).
-    symmetry : float
-        ``gamma`` of ``gamma (A^T A)_kk (w_left - w_right)^2`` per pair.
-
-    Returns
-    -------
-    (f, K) float64 in [0, 1]
-    """
-    f, m, dim = targets.shape
-    per_frame = basis.ndim == 4
-    b = basis if per_frame else basis[None]
-    k = b.shape[1]
-    cw = np.ones(dim) if coordinate_weights is None else np.sqrt(np.asarray(coordinate_weights, np.float64))
-    a = np.transpose((b * cw).reshape(b.shape[0], k, -1), (0, 2, 1))  # (f or 1, c m, K)
-    d = (targets * cw).reshape(f, -1)
-    g = np.einsum("fik,fil->fkl", a, a)
-    scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
-    # Ridge and L1 per channel in proportion to the channel's own strength diag(G): a weak shape
-    # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
-    diag = np.einsum("fkk->fk", g) + 1e-12 * scale
-    h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
-    for left, right in (pairs if symmetry > 0 else ()):
-        # + gamma (w_L - w_R)^2: the detector moves both eyes (brows) together, so a lone left or
-        # right basis vector cannot tell a blink from a wink; a mild symmetry prior splits it.
-        gam = symmetry * 0.5 * (diag[:, left] + diag[:, right])
-        h[:, left, left] += gam
-        h[:, right, right] += gam
-        h[:, left, right] -= gam
-        h[:, right, left] -= gam
-    chol = np.linalg.cholesky(h)
-    atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
-    rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
-    lam = smoothness * scale if f > 1 else 0.0
-    if solver == "bvls":
-        w = _block_gauss_seidel(chol, rhs, lam, sweeps, init)
-    elif solver == "fista":
-        w = _fista(h, rhs, lam, init, iterations)
-    else:
-        raise ValueError(f"unknown solver {solver!r}; use 'fista' or 'bvls'")
-    return np.clip(w, 0.0, 1.0)
-
-
-def _block_gauss_seidel(chol, rhs, lam, sweeps, init):
-    """Exact per-frame BVLS (:func:`scipy.optimize.lsq_linear`) with the neighbours fixed, swept."""
-    f, k = rhs.shape
-    per_frame = chol.shape[0] > 1
-    c = np.stack([np.linalg.solve(chol[t if per_frame else 0], rhs[t]) for t in range(f)])
-    lts = np.transpose(chol, (0, 2, 1))  # |A w - d|^2 + mu|w|^2 + beta sum w = |L^T w - c|^2 + const
-    root, eye = np.sqrt(lam), np.eye(k)
-    w = np.zeros((f, k)) if init is None else np.clip(np.asarray(init, np.float64), 0, 1).copy()
-    if init is None:
-        for t in range(f):
-            w[t] = lsq_linear(lts[t if per_frame else 0], c[t], bounds=(0.0, 1.0), method="bvls").x
-    for sweep in range(sweeps if lam > 0 else 0):
-        order = range(f) if sweep % 2 == 0 else range(f - 1, -1, -1)
-        change = 0.0
-        for t in order:
-            nb = [w[u] for u in (t - 1, t + 1) if 0 <= u < f]
-            a_t = np.concatenate([lts[t if per_frame else 0]] + [root * eye] * len(nb))
-            b_t = np.concatenate([c[t]] + [root * v for v in nb])
-            new = lsq_linear(a_t, b_t, bounds=(0.0, 1.0), method="bvls").x
-            change = max(change, float(np.abs(new - w[t]).max()))
-            w[t] = new
-        if change < 1e-4:
-            break
-    return w
-
-
-def _fista(h, rhs, lam, init, iterations):
-    """Accelerated projected gradient on all frames at once (vectorised; monotone restarts).
-
-    Minimises ``sum_t 1/2 w_t^T H_t w_t - rhs_t . w_t + lam/2 sum_t |w_t - w_{t-1}|^2`` over
-    ``[0, 1]``; ``h`` is ``(1 or f, K, K)``.
-    """
-    f, k = rhs.shape
-    step = 1.0 / (float(np.linalg.eigvalsh(h).max()) + 4.0 * lam)
-
-    def grad(w):
-        g = np.einsum("fkl,fl->fk", np.broadcast_to(h, (f, k, k)), w) - rhs
-        if lam > 0 and f > 1:
-            lap = 2 * w
-            lap[0] -= w[0]
-            lap[-1] -= w[-1]
-            lap[1:] -= w[:-1]
-            lap[:-1] -= w[1:]
-            g = g + lam * lap
-        return g
-
-    def energy(w):
-        e = 0.5 * np.einsum("fk,fkl,fl->", w, np.broadcast_to(h, (f, k, k)), w) - (rhs * w).sum()
-        return e + 0.5 * lam * float((np.diff(w, axis=0) ** 2).sum())
-
-    w = np.zeros((f, k)) if init is None else np.clip(np.asarray(init, np.float64), 0, 1)
-    y, t, e_prev = w.copy(), 1.0, energy(w)
-    for _ in range(iterations):
-        w_new = np.clip(y - step * grad(y), 0.0, 1.0)
-        e_new = energy(w_new)
-        if e_new > e_prev:  # restart the momentum (keeps the descent monotone)
-            y, t = w.copy(), 1.0
-            continue
-        t_new = 0.5 * (1 + np.sqrt(1 + 4 * t * t))
-        y = w_new + ((t - 1) / t_new) * (w_new - w)
-        if np.abs(w_new - w).max() < 1e-6:
-            w = w_new
-            break
-        w, t, e_prev = w_new, t_new, e_new
-    return w
-
-
-def mirror_pairs(names) -> list[tuple[int, int]]:
-    """Index pairs of left/right channels: ``...Left``/``...Right`` (ARKit) or ``..._L``/``..._R``."""
-    index = {n: i for i, n in enumerate(names)}
-    out = []
-    for n, i in index.items():
-        for a, b in (("Left", "Right"), ("_L", "_R")):
-            if n.endswith(a) and n[: -len(a)] + b in index:
-                out.append((i, index[n[: -len(a)] + b]))
-    return out
-
-
 def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, *, iterations: int = 4,
-                  **solve_options):
+                  nuisance: np.ndarray | None = None, **solve_options):
     """Fit head pose and blendshape weights to 2D landmarks: ``x ~ s R[:2] (N + sum_k w_k B_k) + t``.
 
     Only the detector's x, y are used (its z is a guess that does not rotate rigidly with the
@@ -357,6 +244,9 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
     neutral : (m, 3) float
     basis : (K, m, 3) float
     iterations : int
+    nuisance : (n, m, 3) float, optional
+        Structured 3D landmark noise (:attr:`RigLandmarks.pose_residuals`), projected by each
+        frame's pose and passed to :func:`solve_weights`.
     **solve_options
         Passed to :func:`solve_weights`.
 
@@ -375,17 +265,19 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
         rot, s, t, _ = weak_perspective_fit(shapes, points2d)
         proj = s[:, None, None, None] * np.einsum("fij,kmj->fkmi", rot[:, :2], basis)
         base = s[:, None, None] * np.einsum("fij,mj->fmi", rot[:, :2], neutral) + t[:, None]
-        w = solve_weights(proj, points2d - base, init=w if it else None, **solve_options)
+        noise = None if nuisance is None else s[:, None, None, None] * np.einsum("fij,nmj->fnmi", rot[:, :2], nuisance)
+        w = solve_weights(proj, points2d - base, init=w if it else None, nuisance=noise, **solve_options)
     shapes = neutral[None] + np.einsum("fk,kmi->fmi", w, basis)
     rot, s, t, rms = weak_perspective_fit(shapes, points2d)
     return w, rot, rms / s
 
 
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
-                        smoothness: float = 0.2, ridge: float = 1e-3, sparsity: float = 0.05,
+                        smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05,
                         segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned",
-                        reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0) -> Performance:
+                        reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0,
+                        pose_noise: float | None = 1.0) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -415,6 +307,11 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         the performer's own neutral (robust mean of the most neutral frames; right when the
         performer starts neutral and differs much from the rig). Same result when the rig is the
         performer's own face (synthetic benchmark: MAE 0.041 both ways on a 5-shape rig).
+    pose_noise : float or None
+        Whiten the landmark displacements by the detector's response to head rotation
+        (:attr:`RigLandmarks.pose_residuals`) with this white floor (``nuisance_floor`` of
+        :func:`solve_weights`); ``None``: plain least squares. On the synthetic benchmark (3 seeds)
+        brow correlations rose from 0.36-0.95 to >= 0.95.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -454,15 +351,19 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
     options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity, pairs=mirror_pairs(rl.names),
                    symmetry=symmetry)
+    noise = rl.pose_residuals if pose_noise else None
+    if noise is not None:
+        options["nuisance_floor"] = pose_noise
 
     def solve(rows):
         if method == "projected":
-            w, rot, rms = fit_projected(pts[rows, :, :2], model, rl.deltas, **options)
+            w, rot, rms = fit_projected(pts[rows, :, :2], model, rl.deltas, nuisance=noise, **options)
             return w, rot @ np.transpose(rot[int(np.argmin(np.abs(rows - order[0])))]), rms / size
         if method == "aligned":
             aligned, rot = align_to_neutral(pts[rows], neutral)
             d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
-            w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), **options)
+            w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=noise,
+                              **options)
             fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
             return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
         raise ValueError(f"unknown method {method!r}; use 'projected' or 'aligned'")
