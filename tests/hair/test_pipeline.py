@@ -82,12 +82,13 @@ def test_same_seed_same_strands(face071, grown):
 def test_bald_synthetic_face_has_no_hair(face071):
     photo, lm, masks, surface, mesh = face071
     scene = face_hair_scene(lm, masks, surface.normals, np.random.default_rng(2), bald=True)
-    res = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0),
-                    options=HairOptions(lash_rows=False))
+    # Default options: the template lash rows need lashes in the photo, and a bare face shows none.
+    res = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0))
     assert res.strands.n_strands == 0
-    # With the template lash rows (on by default) the only strands are those rows: nothing detected.
-    rows = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0))
-    assert rows.strands.n_strands > 0
+    # Forced (no evidence needed), the rows are the only strands: nothing was detected.
+    rows = grow_hair(Photo(scene.image), lm, masks, surface, rng=np.random.default_rng(0),
+                     options=HairOptions(lash_min_evidence=0.0))
+    assert rows.strands.n_strands == 2 * (120 + 60)
     assert np.all(rows.strand_set.region == EYELASH) and rows.strand_set.added.all()
 
 

@@ -75,6 +75,10 @@ class HairOptions:
     lash_rows : bool
         Grow a full lash row on every lid from the lash template (:func:`lifelike.hair.lashes.lash_rows`),
         oriented and sized from the detected lashes where there are any.
+    lash_min_evidence : float
+        The rows grow only where the photo shows lashes: at least this share of the lash ring's
+        pixels must read as hair (real photos at 0.5-1 MP: 0.08-0.25, even where no single lash
+        can be traced; a bare synthetic face: 0.001), so a hairless face stays hairless.
     lash_count, lash_length, lash_curl : (2,) float
         (upper, lower) lid: lashes per lid, template length in eye widths, curl ``g`` (negative:
         toward the top of the photo).
@@ -109,6 +113,7 @@ class HairOptions:
     lash_max_turn_deg: float = 45.0
     lash_slide: float = 0.2
     lash_rows: bool = True
+    lash_min_evidence: float = 0.02
     lash_count: tuple = (120, 60)
     lash_length: tuple = (0.30, 0.12)
     lash_curl: tuple = (-0.6, 0.3)
@@ -401,7 +406,7 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
 
         thick = max(1, int(round(width / maps.scale)))
         grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
-    if options.lash_rows:
+    if options.lash_rows and _lash_evidence(hair, labels, maps) >= options.lash_min_evidence:
         rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
                          length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
                          fitted_lid=lid[lashes], fitted_t=lash_t, consistent_deg=options.lash_max_turn_deg)
@@ -415,6 +420,15 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
              counts["low_added"], sum(seconds.values()))
     return HairResult(strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
+
+
+def _lash_evidence(hair: np.ndarray, labels: np.ndarray, maps) -> float:
+    """Share of the lash ring's pixels that the hair map ``H`` marks as hair (work-space pixels)."""
+    rows, cols = np.nonzero(np.ones(hair.shape, bool))
+    xy = np.round(maps.to_photo(np.stack([cols, rows], axis=1).astype(float))).astype(int)
+    xy = np.clip(xy, 0, [labels.shape[1] - 1, labels.shape[0] - 1])
+    ring = (labels[xy[:, 1], xy[:, 0]] == EYELASH).reshape(hair.shape)
+    return float((hair & ring).sum() / max(int(ring.sum()), 1))
 
 
 def _strand_set(params: StrandParameters, region: np.ndarray, width: float) -> StrandSet:
