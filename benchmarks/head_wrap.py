@@ -21,7 +21,12 @@ Reported per face (medians over the faces in the summary):
   stretched (1 = unchanged, the target is within 2x); ``stretch all`` on the whole skin;
 * ``seconds``: the wrap alone (``recon s``: the reconstruction before it).
 
-Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--json PATH]``.
+A second table runs the whole head (:func:`lifelike.head.output.build_head`: wrap, bake, rig) on
+the shared photos (../shared/data/photos and scikit-image's astronaut), which have no ground
+truth: landmark fit, flips, worst face stretch, the wrap's, the bake's and the whole head's
+seconds, the texels the bake measured and the mouth pose fitted to an open mouth.
+
+Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--map-size S] [--no-photos] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -107,30 +112,55 @@ def evaluate(character, render, vertices, model, template, result) -> dict:
     face_v = vertices[: model.face_vertices]
     xy = np.rint(face_v[:, :2]).astype(np.int64).clip(0, size - 1)
     seen = both[xy[:, 1], xy[:, 0]] & (np.abs(face_v[:, 2] - render.depth[xy[:, 1], xy[:, 0]]) < 0.01 * size)
-    skin = template.skin_triangles
-    surface_d = distance_to_mesh(face_v[seen], wrapped, skin)
+    surface_d = distance_to_mesh(face_v[seen], wrapped, template.skin_triangles)
     recon_d = np.linalg.norm(s * ours @ rot.T + t - truth, axis=1)
     fitted = s * result.landmarks @ rot.T + t
     lm_err = np.linalg.norm(fitted[:, :2] - vertices[model.landmarks68][:, :2], axis=1)
+    return {
+        "surface %": 100 * float(surface_d.mean()) / face_size,
+        "surface p95 %": 100 * float(np.percentile(surface_d, 95)) / face_size,
+        "recon %": 100 * float(recon_d.mean()) / face_size,
+        "landmarks %": 100 * float(lm_err.mean()) / face_size,
+    } | wrap_quality(character, template, result)
+
+
+def wrap_quality(character, template, result) -> dict:
+    """The figures that need no ground truth: landmark fit, flips, worst face stretch, seconds."""
+    surface = character.surface
+    h, w = surface.shape
+    skin = template.skin_triangles
     stretch = wrap_stretch(result.aligned, result.mesh.vertices, skin)
-    # the face: skin triangles the camera sees inside the reconstructed face
-    frags = rasterize(result.mesh.vertices, skin, size, size, cull_backfaces=True)
+    # the face: skin triangles the camera sees (in the photo's pose) inside the reconstructed face
+    seen_by = result.posed if result.posed is not None else result.mesh.vertices
+    frags = rasterize(seen_by, skin, w, h, cull_backfaces=True)
     seen_tris = np.unique(frags.triangle[surface.mask & (frags.triangle >= 0)])
     on_face = np.zeros(len(skin), bool)
     on_face[seen_tris] = True
     detected = character.landmarks.points[IBUG68]
     lm_fit = np.linalg.norm(result.landmarks[:, :2] - detected[:, :2], axis=1)[list(WrapOptions().landmarks)]
     return {
-        "surface %": 100 * float(surface_d.mean()) / face_size,
-        "surface p95 %": 100 * float(np.percentile(surface_d, 95)) / face_size,
-        "recon %": 100 * float(recon_d.mean()) / face_size,
-        "landmarks %": 100 * float(lm_err.mean()) / face_size,
-        "fit lm %": 100 * float(lm_fit.mean()) / face_size,
+        "fit lm %": 100 * float(lm_fit.mean()) / character.landmarks.face_size,
         "flips": triangle_flips(result.aligned, result.mesh.vertices, template.mesh.triangles),
         "stretch": float(stretch[on_face].max()),
         "stretch all": float(stretch.max()),
         "seconds": result.seconds,
     }
+
+
+def one_photo(name: str, pixels: np.ndarray, template, map_size: int) -> dict:
+    """A shared photo: reconstruct, build the whole head (wrap, bake, rig) and time it."""
+    from lifelike.head.output import build_head
+    from lifelike.io.images import photo_from_array
+    from lifelike.pipeline import ReconstructOptions, reconstruct
+
+    character = reconstruct(photo_from_array(pixels), ReconstructOptions(hair=False, expressions=None))
+    t0 = time.perf_counter()
+    head = build_head(character, template=template, map_size=map_size)
+    total = time.perf_counter() - t0
+    posed = ", ".join(f"{u} {w:.1f}" for u, w in head.wrap.pose.items() if w >= 0.1) or "-"
+    return {"photo": name} | wrap_quality(character, template, head.wrap) | {
+        "bake s": head.seconds["bake"], "head s": total, f"seen texels {map_size}": int(head.maps.seen.sum()),
+        "mouth pose": posed}
 
 
 def main(argv=None) -> int:
@@ -139,6 +169,8 @@ def main(argv=None) -> int:
     parser.add_argument("--size", type=int, default=512, help="render size in pixels (default 512)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path, help="write the results here")
+    parser.add_argument("--no-photos", action="store_true", help="skip the shared photos' table")
+    parser.add_argument("--map-size", type=int, default=1024, help="texels per side of the photos' bake (default 1024)")
     args = parser.parse_args(argv)
     if not ICT_NPZ.is_file():
         print(f"ICT-FaceKit model not found at {ICT_NPZ}; see ../shared/data/SOURCES.md", file=sys.stderr)
@@ -155,12 +187,23 @@ def main(argv=None) -> int:
     summary = {c: median([r[c] for r in rows]) for c in columns}
     summary["flips max"] = max(r["flips"] for r in rows)
     print_table("Medians", list(summary), [list(summary.values())])
-    targets = {"surface % <= 2": summary["surface %"] <= 2, "0 flips": summary["flips max"] == 0,
-               "stretch <= 2": max(r["stretch"] for r in rows) <= 2, "< 10 s": max(r["seconds"] for r in rows) < 10}
-    print("\ntargets: " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()))
+    photos = []
+    if not args.no_photos:
+        from _common import shared_photos
+
+        photos = [one_photo(name, pixels, template, args.map_size) for name, pixels in shared_photos().items()]
+        columns_p = list(photos[0])
+        print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
+                    [[r[c] for c in columns_p] for r in photos])
+    every = rows + photos
+    targets = {"surface % <= 2": summary["surface %"] <= 2, "0 flips": max(r["flips"] for r in every) == 0,
+               "stretch <= 2": max(r["stretch"] for r in every) <= 2,
+               "< 10 s": max([r["seconds"] for r in rows] + [r["head s"] for r in photos]) < 10}
+    print("\ntargets (ICT faces and photos): " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()))
     if args.json:
-        args.json.write_text(json.dumps({"faces": rows, "median": summary, "targets": targets,
-                                         "size": args.size, "seed": args.seed}, indent=2))
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"faces": rows, "median": summary, "photos": photos, "targets": targets,
+                                         "size": args.size, "seed": args.seed, "map_size": args.map_size}, indent=2))
     return 0
 
 

@@ -138,7 +138,7 @@ def test_an_open_mouth_is_posed_and_the_neutral_head_recovered(template):
         assert result.pose[unit] == pytest.approx(weight, abs=0.1), result.pose
     neutral_error = np.linalg.norm(result.mesh.vertices - placed, axis=1)[skin].max() / size
     posed_error = np.linalg.norm(result.posed - posed, axis=1)[skin].max() / size
-    assert neutral_error < 0.012 and posed_error < 0.012, (neutral_error, posed_error)  # measured 0.63 %, 0.49 %
+    assert neutral_error < 0.012 and posed_error < 0.012, (neutral_error, posed_error)  # measured 0.63 %, 0.54 %
     # without the pose the closed template is dragged open: lips over the teeth, 6 % off
     unposed = wrap_head(template, surface, landmarks, replace(WrapOptions(), mouth_units=()))
     assert np.linalg.norm(unposed.posed - posed, axis=1)[skin].max() / size > 3 * posed_error

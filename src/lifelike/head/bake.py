@@ -385,7 +385,7 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         fill = np.median(colour[seen_colour], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
         if not seen_colour.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
-        maps.append(_fill(colour, have, fill, size))
+        maps.append(_fill(colour, have, fill, size, covered))
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
                 100 * ok.mean() if ok.size else 0, 100 * ok_m.mean() if ok_m.size else 0)
     gutter = max(size // 128, 1) if gutter is None else gutter
@@ -412,8 +412,14 @@ def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:
     return ok
 
 
-def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int) -> np.ndarray:
-    """Unknown texels: a wide normalised-convolution average of the known ones, fading into ``fill``."""
+def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int, covered: np.ndarray | None = None,
+          feather: float = 1 / 64) -> np.ndarray:
+    """Unknown texels: a wide normalised-convolution average of the known ones, fading into ``fill``.
+
+    Known texels within ``feather * size`` texels of an unknown texel of the layout blend into
+    that average linearly with the distance, so the photo's edge (the hairline, the jaw) shows
+    no step of colour or shading.
+    """
     # a wide blur: done on a grid 8x coarser (the same result within the blur's smoothness, 50x faster)
     small = max(size // 8, 8)
     sigma = small / 40
@@ -425,7 +431,13 @@ def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int) -> 
     spread = cv2.resize(spread, (size, size), interpolation=cv2.INTER_LINEAR)
     alpha = np.clip(weight / 0.2, 0, 1)[..., None]
     out = alpha * spread + (1 - alpha) * np.asarray(fill, np.float32)
-    return np.where(have[..., None] > 0, colour, out).astype(np.float32)
+    keep = (have > 0).astype(np.float32)
+    if covered is not None and feather > 0:
+        unknown = covered & (have == 0)
+        if unknown.any():
+            distance = cv2.distanceTransform(np.where(unknown, 0, 1).astype(np.uint8), cv2.DIST_L2, 5)
+            keep *= np.clip(distance / max(feather * size, 1.0), 0, 1)
+    return (keep[..., None] * colour + (1 - keep[..., None]) * out).astype(np.float32)
 
 
 def apply_displacement(mesh: Mesh, displacement: np.ndarray) -> np.ndarray:

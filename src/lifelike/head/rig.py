@@ -19,7 +19,7 @@ from dataclasses import replace
 import numpy as np
 
 from lifelike.head.template import HeadTemplate
-from lifelike.head.wrap import WrapResult, welded
+from lifelike.head.wrap import WrapResult, deformation_gradients, welded
 from lifelike.rig.hair import attach_roots, strand_morph_targets
 from lifelike.types import Mesh, Strands
 
@@ -37,20 +37,8 @@ def wrap_jacobians(template: HeadTemplate, wrap: WrapResult, regularise: float =
     """
     rest = welded(template, wrap.aligned)
     moved = welded(template, wrap.mesh.vertices)
-    tri = template.weld[template.mesh.triangles]
-    edges = np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
-    both = np.concatenate([edges, edges[:, ::-1]])
-    e = rest[both[:, 1]] - rest[both[:, 0]]
-    f = moved[both[:, 1]] - moved[both[:, 0]]
-    n = template.n_welded
-    ee = np.zeros((n, 3, 3))
-    fe = np.zeros((n, 3, 3))
-    np.add.at(ee, both[:, 0], e[:, :, None] * e[:, None, :])
-    np.add.at(fe, both[:, 0], f[:, :, None] * e[:, None, :])
-    mu = regularise * np.trace(ee, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 1e-12 * np.eye(3)
-    jac = (fe + mu) @ np.linalg.inv(ee + mu)
-    part = np.zeros(n, np.int64)
+    jac = deformation_gradients(rest, moved, template.weld[template.mesh.triangles], regularise)
+    part = np.zeros(template.n_welded, np.int64)
     part[template.weld] = template.part
     jac[part != 0] = np.eye(3)
     return jac[template.weld]

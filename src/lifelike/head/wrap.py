@@ -16,7 +16,11 @@
    template's aligned shape; the bending energy extrapolates the face's change smoothly over the
    back of the head, the ears and under the chin. ``lambda`` decreases over the ICP rounds
    (stiff first, then detailed). Each round is three sparse Cholesky-like solves (``splu``).
-3. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
+3. **Open mouth**: when the photo's inner lips part, the template's own mouth shapes are posed
+   to the photo's mouth landmarks first (:func:`fit_mouth`) and the posed template is wrapped;
+   the neutral head is the wrap's deformation moved onto the neutral template (:func:`_unpose`,
+   deformation transfer).
+4. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
    landmark (x, y) at the depth change of the surrounding eyelids; teeth and tongue move rigidly
    with the mean displacement of the lips and mouth cavity around them.
 """
@@ -43,7 +47,7 @@ from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
 from lifelike.rig.smoothing import unfold
 from lifelike.types import Landmarks, Mesh, PixelSurface
 
-__all__ = ["WrapOptions", "WrapResult", "fit_mouth", "wrap_head", "welded"]
+__all__ = ["WrapOptions", "WrapResult", "deformation_gradients", "fit_mouth", "wrap_head", "welded"]
 
 logger = logging.getLogger(__name__)
 
@@ -66,13 +70,15 @@ class WrapOptions:
         points stretch the lips 2-2.7x; so they do not pull.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
-        (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids.
+        (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
+        brows' and temples' UV stretch under 2x (1.90 worst on ICT faces, 2.10 at 0.02).
     anchor : float
         ``eps``, the pull of every vertex toward the aligned template.
     erode : int
         Pixels of the face mask's rim that do not pull (the depth there is least reliable).
     min_facing : float
-        A vertex pulls only if its normal faces the camera by at least this cosine.
+        A vertex pulls only if its normal faces the camera by at least this cosine. Pulled along
+        the view ray, a steep vertex slides along the surface: 0.3 stretched the temples 2.4x.
     unfold_rounds : int
         Rounds of :func:`lifelike.rig.smoothing.unfold` on the result (local Laplacian relaxation
         of any fold the fit made).
@@ -87,21 +93,25 @@ class WrapOptions:
         Gap between the inner lips (landmarks 62, 66), as a fraction of the face size, above which
         the mouth counts as open and is posed; a closed mouth is wrapped neutral (posing it would
         read a wide or full mouth as an expression).
+    pose_radius : float
+        Radius (fraction of the face size) over which the wrap's deformation gradient is averaged
+        before it is moved from the posed template onto the neutral one (:func:`_unpose`).
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
     landmark_weight: float = 2.0
     anchor: float = 1e-3
     erode: int = 3
-    min_facing: float = 0.3
+    min_facing: float = 0.5
     unfold_rounds: int = 60
     feature_margin: float = 0.03
     landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
-    spatial_radius: float = 0.02
+    spatial_radius: float = 0.03
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
     open_mouth: float = 0.015
+    pose_radius: float = 0.015
 
 
 @dataclass(frozen=True)
@@ -208,6 +218,27 @@ def _visible(vertices: np.ndarray, triangles: np.ndarray, shape: tuple[int, int]
     front[inside] = frags.depth[xy[inside, 1], xy[inside, 0]]
     span = np.ptp(vertices[:, 2])
     return inside & (vertices[:, 2] <= front + 0.01 * span)
+
+
+def deformation_gradients(rest: np.ndarray, moved: np.ndarray, triangles: np.ndarray, regularise: float = 0.05) -> np.ndarray:
+    """(n, 3, 3) deformation gradient of ``rest -> moved`` at each vertex.
+
+    ``J = argmin sum_e |J e - e'|^2 + mu |J - I|^2`` over the vertex's one-ring edges ``e`` (rest)
+    and ``e'`` (moved); ``mu`` is ``regularise`` times the vertex's summed squared edge length,
+    which fixes the direction along the normal that the edges leave free.
+    """
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    both = np.concatenate([edges, edges[:, ::-1]])
+    e = rest[both[:, 1]] - rest[both[:, 0]]
+    f = moved[both[:, 1]] - moved[both[:, 0]]
+    n = len(rest)
+    ee = np.zeros((n, 3, 3))
+    fe = np.zeros((n, 3, 3))
+    np.add.at(ee, both[:, 0], e[:, :, None] * e[:, None, :])
+    np.add.at(fe, both[:, 0], f[:, :, None] * e[:, None, :])
+    mu = regularise * np.trace(ee, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 1e-12 * np.eye(3)
+    return (fe + mu) @ np.linalg.inv(ee + mu)
 
 
 def fit_mouth(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rounds: int = 3,
@@ -324,14 +355,15 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
         pulled = skin_w & on_face & (-normals[:, 2] >= options.min_facing) & _visible(current, skin_tris, (h, w))
         target_z = np.zeros(len(current))
         target_z[pulled] = _sample(depth, xy[pulled]) - rest[pulled, 2]
-        data = sp.diags(pulled * area)
+        weight = pulled * area
+        data = sp.diags(weight)
         new = np.empty_like(disp)
         for axis in range(3):
             a = stiffness * bend + lm[axis] + eye + freeze
             rhs = lm_rhs[axis].copy()
             if axis == 2:
                 a = a + data
-                rhs = rhs + area * target_z
+                rhs = rhs + weight * target_z
             new[:, axis] = splu(a.tocsc()).solve(rhs)
         disp = new
     disp[~skin_w] = 0.0
@@ -341,13 +373,48 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     if folds:
         logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
     disp = _helpers(template, rest, disp, skin_w, landmarks)
-    posed = (rest + disp)[template.weld]
-    mesh = Mesh(posed - pose_image, template.mesh.triangles, uv=template.mesh.uv)
+    posed_w = rest + disp
+    posed = posed_w[template.weld]
+    if pose:
+        neutral = _unpose(rest, posed_w, welded(template, aligned), skin_w, tri_w[skin_w[tri_w[:, 0]]],
+                          options.pose_radius * landmarks.face_size)[template.weld]
+    else:
+        neutral = posed
+    mesh = Mesh(neutral, template.mesh.triangles, uv=template.mesh.uv)
     fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
     seconds = time.perf_counter() - start
     logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
     return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
                       pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
+
+
+def _unpose(rest: np.ndarray, posed: np.ndarray, neutral_rest: np.ndarray, skin: np.ndarray, triangles: np.ndarray,
+            radius: float, anchor: float = 1e-3) -> np.ndarray:
+    """(n, 3) the neutral head: the wrap's deformation of the posed template moved onto the
+    neutral one (deformation transfer).
+
+    ``J`` is the deformation gradient of ``rest -> posed`` (posed template to posed wrap,
+    :func:`deformation_gradients`, averaged over ``radius``); the neutral ``X`` minimises
+    ``sum_edges |X_j - X_i - J_ij (N_j - N_i)|^2 + anchor |X - (posed - rest + N)|^2`` with ``N`` the
+    neutral template and ``J_ij`` the mean of the edge's two gradients. Subtracting the pose
+    instead would leave the wrap's squeeze of the open lips on the closed ones (UV stretch 5x
+    under the nose of an open smile; the transfer keeps the posed wrap's 1.9x). Helpers move
+    rigidly: their raw un-posed place.
+    """
+    jac = deformation_gradients(rest, posed, triangles)
+    if radius > 0:
+        jac = _spatial_smooth(rest, jac.reshape(-1, 9), skin, radius).reshape(-1, 3, 3)
+    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    i, j = edges[:, 0], edges[:, 1]
+    n = len(rest)
+    rows = np.arange(len(i))
+    grad = sp.csr_matrix((np.r_[-np.ones(len(i)), np.ones(len(i))], (np.r_[rows, rows], np.r_[i, j])), shape=(len(i), n))
+    target = np.einsum("eab,eb->ea", 0.5 * (jac[i] + jac[j]), neutral_rest[j] - neutral_rest[i])
+    raw = posed - rest + neutral_rest
+    weight = np.where(skin, anchor, 1e6)  # helpers stay where the raw un-posing puts them
+    solve = splu((grad.T @ grad + sp.diags(weight)).tocsc()).solve
+    return np.stack([solve(grad.T @ target[:, k] + weight * raw[:, k]) for k in range(3)], axis=1)
 
 
 def _cornea(eye: np.ndarray) -> np.ndarray:
