@@ -74,27 +74,58 @@ def ict_template(model) -> tuple[Template, np.ndarray]:
     return tpl, faces
 
 
+def cut_lips(mesh: Mesh, landmarks68: np.ndarray, tri, bary, width: float = 0.006):
+    """The grid without the triangles over the inner-lip line, as the face stage cuts photo meshes
+    (``face/regions.py``: a closed mouth's grid would bridge the lips with a curtain).
+
+    Triangles whose centroid lies inside the inner-lip polygon (landmarks 60-67) or within
+    ``width`` face sizes of it, in the face's frontal plane, are dropped; unused vertices too.
+    """
+    from matplotlib.path import Path as Polygon
+
+    from lifelike.rig.regions import face_frame
+
+    frame = face_frame(landmarks68)
+    p = (mesh.vertices - frame.origin) @ frame.axes[:2].T
+    ring = ((landmarks68 - frame.origin) @ frame.axes[:2].T)[[60, 61, 62, 63, 64, 65, 66, 67, 60]]
+    size = float(np.linalg.norm(landmarks68.max(0) - landmarks68.min(0)))
+    c = p[mesh.triangles].mean(axis=1)
+    a, ab = ring[:-1], ring[1:] - ring[:-1]
+    s = np.clip(np.einsum("nkc,kc->nk", c[:, None] - a, ab) / (ab**2).sum(1), 0, 1)
+    dist = np.linalg.norm(c[:, None] - (a + s[..., None] * ab), axis=2).min(axis=1)
+    keep = (dist > width * size) & ~Polygon(ring).contains_points(c)
+    used = np.unique(mesh.triangles[keep])
+    index = np.full(mesh.n_vertices, -1, np.int64)
+    index[used] = np.arange(used.size)
+    return Mesh(mesh.vertices[used], index[mesh.triangles[keep]]), tri[used], bary[used]
+
+
 def make_targets(model, faces, rng, sizes, photos):
     """(kind, Mesh, exact-correspondence (tri, bary) or None, vertices-with-truth mask, extra)."""
     nf = model.face_vertices
     out = []
+    def grid(ident, n, **options):
+        mesh, tri, bary = resample_surface(ident, faces, n, **options)
+        lm = template_landmarks(mesh)
+        return cut_lips(mesh, lm, tri, bary) + (lm,)
+
     for n in sizes:
         ident = sample_identity(model, rng)[:nf]
-        mesh, tri, bary = resample_surface(ident, faces, n)
-        out.append((f"ict-{n // 1000}k", mesh, tri, bary, tri >= 0))
+        mesh, tri, bary, lm = grid(ident, n)
+        out.append((f"ict-{n // 1000}k", mesh, tri, bary, tri >= 0, lm))
     ident = sample_identity(model, rng)[:nf]
-    mesh, tri, bary = resample_surface(ident, faces, sizes[1] if len(sizes) > 1 else sizes[0])
-    lm = ident[model.landmarks68]
-    size = float(np.linalg.norm(lm.max(0) - lm.min(0)))
+    mesh, tri, bary, lm = grid(ident, sizes[1] if len(sizes) > 1 else sizes[0])
+    lm_true = ident[model.landmarks68]
+    size = float(np.linalg.norm(lm_true.max(0) - lm_true.min(0)))
     noisy = Mesh(mesh.vertices + rng.normal(0, 0.005 * size, mesh.vertices.shape), mesh.triangles)
     # The detector does not see a face in a rendering of the noise, so the landmarks are the clean
     # surface's (as a scanner's landmarking would be done before or despite the noise).
-    out.append(("noisy", noisy, tri, bary, tri >= 0, template_landmarks(mesh)))
+    out.append(("noisy", noisy, tri, bary, tri >= 0, lm))
     eye = ident[model.landmarks68[42:48]]
     radius = 0.9 * float(np.linalg.norm(eye[3] - eye[0]))
-    mesh, tri, bary = resample_surface(ident, faces, sizes[1] if len(sizes) > 1 else sizes[0],
-                                       remove_centre=eye.mean(0), remove_radius=radius)
-    out.append(("cyclops", mesh, tri, bary, tri >= 0))
+    mesh, tri, bary, lm = grid(ident, sizes[1] if len(sizes) > 1 else sizes[0], remove_centre=eye.mean(0),
+                               remove_radius=radius)
+    out.append(("cyclops", mesh, tri, bary, tri >= 0, lm))
     for path in photos:
         mesh = photo_mesh(path)
         if mesh is not None:
@@ -124,15 +155,17 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
     t0 = time.perf_counter()
     fwd = ExpressionTransfer(tpl, mesh, target_lm)
     row["build_s"] = time.perf_counter() - t0
-    times, linear = [], []
+    times, cpu, linear = [], [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         d_t = fwd.transfer(tpl.deltas)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         t0 = time.perf_counter()
-        fwd.mapping.apply(tpl.deltas)  # the sparse product alone (Eqs. (4.5)-(4.6))
+        fwd.apply_linear(tpl.deltas)  # the sparse product alone (Eqs. (4.5)-(4.6))
         linear.append(time.perf_counter() - t0)
     row["apply_s"] = float(np.median(times))
+    row["apply_cpu_s"] = float(np.median(cpu))
     row["apply_linear_s"] = float(np.median(linear))
     row["n_shapes"] = len(tpl.names)
     if timing_only:
@@ -149,7 +182,10 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
         row["oneway_pct_max"] = 100 * float(err.max() / size)
     # (a) round trip back to the source
     back_tpl = template_from_arrays(mesh.vertices, mesh.triangles, tpl.names, d_t, fwd.landmarks, source=kind)
-    bwd = ExpressionTransfer(back_tpl, tpl.rest, tpl.landmarks)
+    # Back onto ICT's own mesh without unfolding: its own shapes turn 1122 of its triangles over
+    # (eyelids closing over the eyeballs, mouthClose pushing the lips through each other), and
+    # relaxing those would remove real motion from the comparison.
+    bwd = ExpressionTransfer(back_tpl, tpl.rest, tpl.landmarks, unfold=False)
     d_s = bwd.transfer(d_t)
     # Source vertices the target represents: within 1 % of the face size of its surface (a frontal
     # grid has no inside of the lips, no back of the ears); the cyclops's removed eye is left out.
@@ -241,7 +277,7 @@ def main(argv=None) -> int:
         row = run_kind(tpl, kind, mesh, tri, bary, truth, lm, mask, sheets, repeat=args.repeat)
         rows.append(row)
         print(f"  {kind}: done", file=sys.stderr)
-    head = ("kind", "verts", "build s", "apply s", "linear s", "rt e3d %", "nothing %", "recov %", "min %",
+    head = ("kind", "verts", "build s", "apply s", "apply cpu s", "linear s", "rt e3d %", "nothing %", "recov %", "min %",
             "recov on-surf %", "min %", "on-surf share %", "1way mm", "1way %", "1way max %", "new folds",
             "flips", "src flips", "relief %")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
@@ -249,7 +285,8 @@ def main(argv=None) -> int:
     print(" | ".join(head))
     for r in rows:
         print(" | ".join([
-            r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['apply_linear_s']:.2f}",
+            r["kind"], str(r["vertices"]), f"{r['build_s']:.2f}", f"{r['apply_s']:.2f}", f"{r['apply_cpu_s']:.2f}",
+            f"{r['apply_linear_s']:.2f}",
             f"{r['rt_e3d_mean']:.3f}",
             f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
             f"{r['rt_recovered_on_target']:.1f}", f"{r['rt_recovered_on_target_min']:.1f}",

@@ -23,10 +23,17 @@ def test_moved_and_scaled_target_gets_moved_and_scaled_expressions(ict_face):
     tpl = template_from_arrays(v, t, [f"e{k}" for k in range(8)], d[:8], v[lm])
     a = np.radians(35.0)
     rot = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]]) @ np.diag([1, -1, -1])
-    target = Mesh(1.7 * v @ rot.T + np.array([100.0, 50.0, -20.0]), t)
-    rig = transfer_expressions(tpl, target, 1.7 * v[lm] @ rot.T + np.array([100.0, 50.0, -20.0]))
+    move = lambda x: 1.7 * x @ rot.T + np.array([100.0, 50.0, -20.0])  # noqa: E731
+    target = Mesh(move(v), t)
+    rig = transfer_expressions(tpl, target, move(v[lm]), smooth=False, unfold=False)
     expected = 1.7 * d[:8] @ rot.T
     assert np.abs(rig.deltas - expected).max() < 1e-5 * np.abs(expected).max()
+    # With the smoothing and the unfolding (which relaxes the eyelid folds of ICT's own blinks):
+    # the same result, moved and scaled.
+    here = transfer_expressions(tpl, Mesh(v, t), v[lm]).deltas.astype(np.float64)
+    moved = transfer_expressions(tpl, target, move(v[lm])).deltas
+    assert not np.allclose(here, d[:8], atol=1e-6 * np.abs(d).max())  # the unfolding did something
+    assert np.abs(moved - 1.7 * here @ rot.T).max() < 1e-4 * np.abs(expected).max()
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +55,9 @@ def test_ict_ground_truth_on_a_remeshed_identity(ict, ict_face, remeshed_identit
     v, t, d, lm_idx = ict_face
     ident, mesh, truth = remeshed_identity
     tpl = template_from_arrays(v, t, list(ict.expression_names), d, template_landmarks(Mesh(v, t)))
-    xfer = ExpressionTransfer(tpl, mesh, template_landmarks(mesh))  # automatic landmarks on both
+    # Automatic landmarks on both. The exact answer folds where ICT's own shapes fold (mouthClose
+    # pushes the lips through each other): keep those folds here, the default relaxes them.
+    xfer = ExpressionTransfer(tpl, mesh, template_landmarks(mesh), keep_source_folds=True)
     out = xfer.transfer(d)
     size = xfer.mapping.face_size
     err = np.linalg.norm(out - truth, axis=2).mean(axis=1)  # per expression
@@ -69,7 +78,8 @@ def test_round_trip_recovers_the_motion(ict, ict_face, remeshed_identity):
     tpl = template_from_arrays(v, t, names, d[idx], v[lm_idx])
     fwd = ExpressionTransfer(tpl, mesh, ident[lm_idx])
     back_tpl = template_from_arrays(mesh.vertices, mesh.triangles, names, fwd.transfer(d[idx]), ident[lm_idx])
-    bwd = ExpressionTransfer(back_tpl, Mesh(v, t), v[lm_idx])
+    # Back onto ICT's own mesh without unfolding: ICT's jawOpen turns 32 of its own triangles over.
+    bwd = ExpressionTransfer(back_tpl, Mesh(v, t), v[lm_idx], unfold=False)
     back = bwd.transfer(back_tpl.deltas)
     on_target = bwd.mapping.distance < 0.01 * bwd.mapping.face_size
     for k in range(len(names)):
