@@ -18,15 +18,52 @@ gradients into drifting relief, which a free per-pixel solve over a wide band do
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy import ndimage as ndi
 
 from lifelike.detail._shading import masked_gradient, shade_gradients, shade_jacobian
 
-__all__ = ["fit_profiles", "segment_ridges"]
+__all__ = ["ProfileFit", "fit_profiles", "segment_ridges"]
 
 
-def segment_ridges(ridges: np.ndarray, segment: float):
+@dataclass(frozen=True)
+class ProfileFit:
+    """The fitted valley profiles of :func:`fit_profiles` (K wrinkles, working-grid pixels).
+
+    Attributes
+    ----------
+    dz : (h, w) float64
+        The relief of the kept wrinkles (0 elsewhere).
+    owner : (h, w) int64
+        Wrinkle of each pixel of the profiles' support, -1 elsewhere.
+    centre : (h, w) int64
+        Wrinkle of each pixel of the fitted (possibly shifted) centre lines, -1 elsewhere.
+    depths, widths, gains, energies : (K,) float64
+        Largest ``d_k`` (pixels), ``s_k`` (pixels), the energy gain of each wrinkle and the
+        energy of its support at ``dz = 0`` (``gains / energies`` is its relative gain).
+    shifts : (K,) float64
+        How far each centre line was moved across itself (pixels).
+    shade : (h, w) float64
+        The albedo factor ``1 + a`` the depths were solved with (1 off the kept profiles).
+    kept : (K,) bool
+        Wrinkles whose relief is in ``dz``.
+    """
+
+    dz: np.ndarray
+    owner: np.ndarray
+    centre: np.ndarray
+    depths: np.ndarray
+    widths: np.ndarray
+    gains: np.ndarray
+    energies: np.ndarray
+    shifts: np.ndarray
+    shade: np.ndarray
+    kept: np.ndarray
+
+
+def segment_ridges(ridges: np.ndarray, segment: float = np.inf):
     """Cut every centre line into segments of about ``segment`` pixels along its main axis.
 
     Parameters
@@ -39,18 +76,21 @@ def segment_ridges(ridges: np.ndarray, segment: float):
     Returns
     -------
     segments : (h, w) int64
-        Segment index per centre-line pixel (0..S-1), -1 elsewhere.
+        Segment index per centre-line pixel (0..S-1, in the order of the wrinkles), -1 elsewhere.
     owner : (S,) int64
-        The wrinkle of each segment.
+        The wrinkle of each segment (non-decreasing).
     position : (h, w) float64
         Position of each centre-line pixel along its line's main axis (pixels from its start).
     centres : (S,) float64
         Position of each segment's middle.
+    normals : (K, 2) float64
+        Unit ``(x, y)`` direction across each line (its main axis turned by 90 degrees).
     """
     segments = np.full(ridges.shape, -1, np.int64)
     position = np.zeros(ridges.shape)
     owner, centres = [], []
     k_count = int(ridges.max()) + 1 if ridges.size and ridges.max() >= 0 else 0
+    normals = np.tile([0.0, 1.0], (k_count, 1))
     for k, sl in enumerate(ndi.find_objects(ridges + 1, max_label=k_count)):
         if sl is None:
             continue
@@ -58,6 +98,7 @@ def segment_ridges(ridges: np.ndarray, segment: float):
         pts = np.column_stack([cc, rr]).astype(float)
         centred = pts - pts.mean(axis=0)
         axis = np.linalg.svd(centred, full_matrices=False)[2][0] if len(pts) > 1 else np.array([1.0, 0.0])
+        normals[k] = (-axis[1], axis[0])
         t = centred @ axis
         t -= t.min()
         length = float(t.max()) + 1.0
@@ -67,14 +108,31 @@ def segment_ridges(ridges: np.ndarray, segment: float):
         position[sl][rr, cc] = t
         owner.extend([k] * n)
         centres.extend((np.arange(n) + 0.5) * length / n)
-    return segments, np.asarray(owner, np.int64), position, np.asarray(centres, float)
+    return segments, np.asarray(owner, np.int64), position, np.asarray(centres, float), normals
+
+
+def _shift_lines(segments: np.ndarray, position: np.ndarray, owner: np.ndarray, normals: np.ndarray,
+                 shift: np.ndarray):
+    """The centre lines moved across themselves: wrinkle ``k`` by ``shift[k]`` pixels along its normal."""
+    rr, cc = np.nonzero(segments >= 0)
+    seg = segments[rr, cc]
+    k = owner[seg]
+    h, w = segments.shape
+    nr = np.clip(np.rint(rr + shift[k] * normals[k, 1]).astype(int), 0, h - 1)
+    nc = np.clip(np.rint(cc + shift[k] * normals[k, 0]).astype(int), 0, w - 1)
+    out = np.full(segments.shape, -1, np.int64)
+    pos = np.zeros(position.shape)
+    out[nr, nc] = seg
+    pos[nr, nc] = position[rr, cc]
+    return out, pos
 
 
 def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.ndarray, coefficients: np.ndarray,
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
                  iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0,
-                 segment: float | None = None, min_gain: float = 0.0):
-    """Depth along and width of every wrinkle's valley profile.
+                 segment: float | None = None, min_gain: float = 0.0,
+                 shifts: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0)) -> ProfileFit:
+    """Depth along, width and position of every wrinkle's valley profile.
 
     Parameters
     ----------
@@ -89,7 +147,9 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     widths : tuple of float
         Candidate profile widths ``s`` (pixels).
     reach : float
-        The profile extends to ``reach * max(widths)`` from the centre line.
+        The profile extends to ``reach * s`` from the centre line.
+    max_depth : float, optional
+        Largest depth (pixels).
     aspect : float
         Largest depth / width of a profile (skin folds, not cuts: steeper fits are clamped).
     segment : float, optional
@@ -97,70 +157,79 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         wrinkle when not given.
     min_gain : float
         A wrinkle whose depth lowers its pixels' energy by less than this fraction is dropped.
+    shifts : tuple of float
+        Once the width is chosen, the centre line is also tried moved across itself by these
+        multiples of it (a detected line can sit on a wide furrow's flank); the best one is kept.
 
     Returns
     -------
-    dz : (h, w) float64
-        The fitted relief (0 where no wrinkle, or where its best depth does not lower the energy).
-    owner : (h, w) int64
-        Wrinkle of each pixel of the profiles' support, -1 elsewhere.
-    depths, widths_k, gains, energies : (K,) float64
-        Largest ``d_k`` (pixels), ``s_k`` (pixels), the energy gain of each wrinkle and the
-        energy of its support at ``dz = 0`` (``gains / energies`` is its relative gain).
-    shade : (h, w) float64
-        The albedo factor ``1 + a`` the depths were solved with (1 off the kept profiles).
-    kept : (K,) bool
-        Wrinkles whose relief is in ``dz``.
+    ProfileFit
     """
     k_count = int(ridges.max()) + 1 if ridges.size and ridges.max() >= 0 else 0
-    dz = np.zeros(region.shape)
     if k_count == 0:
-        empty = np.zeros(0)
-        return dz, np.full(region.shape, -1, np.int64), empty, empty, empty, empty, np.ones(region.shape), empty > 0
-    if segment is None:
-        segs, seg_owner = ridges.astype(np.int64), np.arange(k_count)
-        position, centres = np.zeros(ridges.shape), np.zeros(k_count)
-    else:
-        segs, seg_owner, position, centres = segment_ridges(ridges, segment)
+        empty, none = np.zeros(0), np.full(region.shape, -1, np.int64)
+        return ProfileFit(np.zeros(region.shape), none, none, empty, empty, empty, empty, empty,
+                          np.ones(region.shape), empty > 0)
+    segs, seg_owner, position, centres, normals = segment_ridges(ridges, np.inf if segment is None else segment)
     n_seg = seg_owner.size
-    dist, (ri, ci) = ndi.distance_transform_edt(ridges < 0, return_indices=True)
-    owner = np.where((dist <= reach * max(widths)) & region, ridges[ri, ci], -1)
-    near_seg = segs[ri, ci]
+    limit = lambda s_k: np.minimum(np.inf if max_depth is None else max_depth, aspect * s_k)
+
+    def fit(lines: np.ndarray, width_k: np.ndarray):
+        dist, (ri, ci) = ndi.distance_transform_edt(lines < 0, return_indices=True)
+        near = lines[ri, ci]
+        s_px = width_k[seg_owner][near]
+        support = np.where((dist <= reach * s_px) & region, near, -1)
+        d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support,
+                                            np.exp(-0.5 * (dist / s_px) ** 2), region, n_seg,
+                                            iterations=iterations, max_depth=limit(width_k)[seg_owner])
+        return d, off, np.bincount(seg_owner, gain, minlength=k_count), np.bincount(seg_owner, e0, minlength=k_count)
+
     best_gain = np.full(k_count, -np.inf)
     best_energy = np.zeros(k_count)
     best_width = np.zeros(k_count)
+    best_shift = np.zeros(k_count)
     seg_depth = np.zeros(n_seg)
     seg_offset = np.zeros(n_seg)
+
+    def take(better, d, off, g_k, e_k):
+        best_gain[better], best_energy[better] = g_k[better], e_k[better]
+        seg_depth[:] = np.where(better[seg_owner], d, seg_depth)
+        seg_offset[:] = np.where(better[seg_owner], off, seg_offset)
+
     for s in widths:
-        basis = np.exp(-0.5 * (dist / s) ** 2)
-        support = np.where((dist <= reach * s) & region, near_seg, -1)
-        d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support, basis, region, n_seg,
-                                       iterations=iterations,
-                                       max_depth=aspect * s if max_depth is None else min(max_depth, aspect * s))
-        g_k = np.bincount(seg_owner, gain, minlength=k_count)
+        d, off, g_k, e_k = fit(segs, np.full(k_count, s))
         better = g_k > best_gain
-        best_gain[better], best_width[better] = g_k[better], s
-        best_energy[better] = np.bincount(seg_owner, e0, minlength=k_count)[better]
-        seg_depth = np.where(better[seg_owner], d, seg_depth)
-        seg_offset = np.where(better[seg_owner], off, seg_offset)
+        best_width[better] = s
+        take(better, d, off, g_k, e_k)
+    for f in shifts:
+        moved, _ = _shift_lines(segs, position, seg_owner, normals, f * best_width)
+        d, off, g_k, e_k = fit(moved, best_width)
+        better = g_k > best_gain
+        best_shift[better] = f * best_width[better]
+        take(better, d, off, g_k, e_k)
+    segs, position = _shift_lines(segs, position, seg_owner, normals, best_shift)
     ok = (best_gain > 0) & (best_gain >= min_gain * best_energy)
     first = np.searchsorted(seg_owner, np.arange(k_count + 1))
     if segment is not None:
         seg_depth = _smooth_along(seg_depth, first)
     best_depth = np.zeros(k_count)
     np.maximum.at(best_depth, seg_owner, seg_depth)
+    centre = np.where(segs >= 0, np.append(seg_owner, -1)[segs], -1)
+    dist, (ri, ci) = ndi.distance_transform_edt(segs < 0, return_indices=True)
+    near_seg = segs[ri, ci]
+    owner = np.where((dist <= reach * max(widths)) & region, centre[ri, ci], -1)
     # compose the kept profiles by their maximum, each from its own distance map, so two
     # neighbouring wrinkles never leave a seam (a jump of the relief where their supports meet)
+    dz = np.zeros(region.shape)
     h, w = region.shape
     for k in np.flatnonzero(ok & (best_depth > 0)):
-        rows, cols = np.nonzero(ridges == k)
+        rows, cols = np.nonzero(centre == k)
         m = int(np.ceil(reach * best_width[k])) + 1
         r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, h)
         c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, w)
-        d_k, (ai, aj) = ndi.distance_transform_edt(ridges[r0:r1, c0:c1] != k, return_indices=True)
+        d_k, (ai, aj) = ndi.distance_transform_edt(centre[r0:r1, c0:c1] != k, return_indices=True)
         sk = slice(first[k], first[k + 1])
-        along = np.interp(position[r0:r1, c0:c1], centres[sk], seg_depth[sk]) if segment is not None \
-            else np.full((r1 - r0, c1 - c0), seg_depth[sk][0])
+        along = np.interp(position[r0:r1, c0:c1], centres[sk], seg_depth[sk])
         prof = along[ai, aj] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
         prof[d_k > reach * best_width[k]] = 0.0
         np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
@@ -168,7 +237,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     own_ok = np.append(ok & (best_depth > 0), False)[owner]
     inside = own_ok & (dist <= reach * np.append(best_width, 0.0)[owner])
     shade = np.where(inside, 1.0 + np.append(seg_offset, 0.0)[near_seg], 1.0)
-    return dz, owner, best_depth, best_width, best_gain, best_energy, shade, ok
+    return ProfileFit(dz=dz, owner=owner, centre=centre, depths=best_depth, widths=best_width, gains=best_gain,
+                      energies=best_energy, shifts=best_shift, shade=shade, kept=ok)
 
 
 def _smooth_along(values: np.ndarray, first: np.ndarray) -> np.ndarray:

@@ -286,6 +286,36 @@ def _shifted(w: Wrinkle, dx: int, dy: int) -> Wrinkle:
                    b=w.b - 2 * w.a * du, c=w.a * du * du - w.b * du + w.c + dv)
 
 
+def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options):
+    """:func:`profile.fit_profiles`, then again with the rejected centre lines removed.
+
+    A line on a wide furrow's flank is rejected (its depth explains nothing), but in the first
+    pass it held half of the furrow's pixels (each pixel belongs to its nearest line), so the true
+    centre line got a profile too narrow and too shallow. Returns the second fit, indexed like
+    ``seeds``, and which wrinkles it kept.
+    """
+    kw = dict(widths=widths, iterations=options.profile_iterations, max_depth=options.max_depth_mm * mm,
+              segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain)
+    first = profile.fit_profiles(img, rho, p0, q0, coef, seeds, allowed, **kw)
+    if first.kept.all() or not first.kept.any():
+        return first, first.kept
+    kept = np.flatnonzero(first.kept)
+    renumber = np.full(first.kept.size + 1, -1, np.int64)
+    renumber[kept] = np.arange(kept.size)
+    second = profile.fit_profiles(img, rho, p0, q0, coef, renumber[seeds], allowed, **kw)
+    back = np.append(kept, -1)
+
+    def spread(values, fill=0.0):
+        out = np.full(first.kept.size, fill, values.dtype)
+        out[kept] = values
+        return out
+
+    fit = replace(second, owner=back[second.owner], centre=back[second.centre], depths=spread(second.depths),
+                  widths=spread(second.widths), gains=spread(second.gains), energies=spread(second.energies),
+                  shifts=spread(second.shifts), kept=spread(second.kept, False))
+    return fit, fit.kept
+
+
 def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
              hair_mask: np.ndarray | None, method: str, options: DetailOptions) -> DetailResult:
     """:func:`recover_detail` on arrays already cropped to the face."""
@@ -352,23 +382,21 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         widths = tuple(w * mm for w in options.widths_mm)
         near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
         rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
-        dz, owner, depths, wk, gain, e_k, shade, keep = profile.fit_profiles(
-            img, rho1, p0, q0, coef, seeds, allowed, widths=widths, iterations=options.profile_iterations,
-            max_depth=options.max_depth_mm * mm,
-            segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain)
+        fit, keep = _fit_twice(img, rho1, p0, q0, coef, seeds, allowed, widths, mm, options)
+        dz = fit.dz
         n_rejected = int(np.sum(~keep))
         wrinkles = []
         for k, cl in enumerate(found):
             if keep[k]:
                 span = np.ptp(cl, axis=0)
-                wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0], depth=float(depths[k]) * f,
-                                        energy_gain=float(gain[k])))
-        dist = ndi.distance_transform_edt(seeds < 0) if found else np.full(mask.shape, np.inf)
-        wri = (owner >= 0) & np.append(keep, False)[owner] & (dist <= 2.5 * np.append(wk, 0.0)[owner])
+                wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0], depth=float(fit.depths[k]) * f,
+                                        energy_gain=float(fit.gains[k])))
+        dist = ndi.distance_transform_edt(fit.centre < 0) if found else np.full(mask.shape, np.inf)
+        wri = (fit.owner >= 0) & np.append(keep, False)[fit.owner] & (dist <= 2.5 * np.append(fit.widths, 0.0)[fit.owner])
         peak = float(np.max(np.abs(dz))) if dz.size else 0.0
         detail = -dz / peak if peak > 0 else np.zeros_like(dz)
         # the albedo the depths were solved with: the per-segment offsets, softened by 1 mm
-        rho_e = rho1 * cv2.GaussianBlur(shade.astype(np.float32), (0, 0), max(mm, 0.5))[..., None]
+        rho_e = rho1 * cv2.GaussianBlur(fit.shade.astype(np.float32), (0, 0), max(mm, 0.5))[..., None]
 
     dz_full = np.where(mask_full, _up(dz, f, shape) * f, 0.0)
     wri_full = (_up(wri.astype(float), f, shape) > 0.5) & mask_full
