@@ -235,6 +235,10 @@ def _hit(points, normals, depth, blocked, visible_depth, max_offset, iterations:
     xy = points[:, :2].copy()
     ok = -normals[:, 2] >= min_facing
     ok[ok] = _inside(points[ok, :2], depth.shape)
+    # only texels within reach of the face can hit it (most of the head is not)
+    r = int(np.ceil(max_offset)) + 1
+    reach = cv2.dilate((~blocked).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    ok[ok] = _sample(reach.astype(np.float32), points[ok, :2], order=0) > 0.5
     if ok.any():
         t[ok], xy[ok], ok[ok] = _hit_facing(points[ok], normals[ok], depth, blocked, visible_depth, max_offset, iterations)
     return t, xy, ok
