@@ -193,10 +193,10 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     # mouth corners, where bumps along the normals fold the test's surface over itself).
     samples = texel_samples(skin, size)
     seen = maps.seen[samples.rows, samples.cols]
-    p = samples.interpolate(skin.triangles, skin.vertices)[seen]
-    n = samples.interpolate(skin.triangles, seam_normals(skin.vertices, skin.triangles))[seen]
+    p = samples.interpolate(skin.vertices)[seen]
+    n = samples.interpolate(seam_normals(skin.vertices, skin.triangles))[seen]
     n /= np.linalg.norm(n, axis=1, keepdims=True)
-    q = samples.interpolate(truth.triangles, truth.vertices)[seen]
+    q = samples.interpolate(truth.vertices)[seen]
     e1, e2 = (truth.vertices[truth.triangles[samples.triangle[seen], k]] - truth.vertices[truth.triangles[samples.triangle[seen], 0]] for k in (1, 2))
     qn = np.cross(e1, e2)
     qn /= np.linalg.norm(qn, axis=1, keepdims=True)

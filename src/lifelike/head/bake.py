@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+import scipy.sparse as sp
 from scipy.ndimage import binary_fill_holes, map_coordinates
 from scipy.spatial import cKDTree
 
@@ -97,6 +98,8 @@ class TexelSamples:
         Triangle of the mesh under the texel centre.
     barycentric : (k, 3) float64
     covered : (S, S) bool
+    weights : (k, n) scipy.sparse.csr_matrix
+        The barycentric weights of each sample on the mesh's vertices.
     """
 
     rows: np.ndarray
@@ -104,12 +107,11 @@ class TexelSamples:
     triangle: np.ndarray
     barycentric: np.ndarray
     covered: np.ndarray
+    weights: sp.csr_matrix
 
-    def interpolate(self, triangles: np.ndarray, values: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
-        """(k, c): per-vertex ``values (n, c)`` at every sample (``triangles`` of the same mesh),
-        or at the samples ``where`` selects."""
-        tri, bary = (self.triangle, self.barycentric) if where is None else (self.triangle[where], self.barycentric[where])
-        return np.einsum("kj,kjc->kc", bary, values[triangles[tri]])
+    def interpolate(self, values: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
+        """(k, c): per-vertex ``values (n, c)`` at every sample, or at the samples ``where`` selects."""
+        return (self.weights if where is None else self.weights[where]) @ values
 
 
 def texel_samples(mesh: Mesh, size: int) -> TexelSamples:
@@ -120,7 +122,12 @@ def texel_samples(mesh: Mesh, size: int) -> TexelSamples:
     frags = rasterize(screen, mesh.triangles, size, size)
     covered = frags.triangle >= 0
     rows, cols = np.nonzero(covered)
-    return TexelSamples(rows, cols, frags.triangle[rows, cols], frags.barycentric[rows, cols].astype(np.float64), covered)
+    triangle = frags.triangle[rows, cols]
+    bary = frags.barycentric[rows, cols].astype(np.float64)
+    k = len(rows)
+    weights = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(k), 3), mesh.triangles[triangle].ravel())),
+                            shape=(k, mesh.n_vertices))
+    return TexelSamples(rows, cols, triangle, bary, covered, weights)
 
 
 def depth_steps(depth: np.ndarray, mask: np.ndarray, normals: np.ndarray, jump: float = 1.0) -> np.ndarray:
@@ -332,8 +339,8 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     normals = seam_normals(v, tri)
     samples = texel_samples(mesh, size)
     tex2 = (samples.rows, samples.cols)
-    p = samples.interpolate(tri, v)
-    n = samples.interpolate(tri, normals)
+    p = samples.interpolate(v)
+    n = samples.interpolate(normals)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     h, w = surface.shape
     zbuf = rasterize(v, tri, w, h, cull_backfaces=True).depth
@@ -349,9 +356,9 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     ne = transform.apply_vectors(normals)
     ne /= np.maximum(np.linalg.norm(ne, axis=1, keepdims=True), 1e-12)
     tangents = vertex_tangents(pe, ne, mesh.uv, tri)
-    tt = samples.interpolate(tri, tangents[:, :3], ok)
-    sign = np.sign(samples.interpolate(tri, tangents[:, 3:4], ok)[:, 0])
-    nn = samples.interpolate(tri, ne, ok)
+    tt = samples.interpolate(tangents[:, :3], ok)
+    sign = np.sign(samples.interpolate(tangents[:, 3:4], ok)[:, 0])
+    nn = samples.interpolate(ne, ok)
     nn /= np.maximum(np.linalg.norm(nn, axis=1, keepdims=True), 1e-12)
     tt -= nn * np.einsum("ij,ij->i", tt, nn)[:, None]
     tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
@@ -366,8 +373,8 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     normal[tex2[0][ok], tex2[1][ok]] = (local + 1) / 2
 
     # colours: seen texels, then their mirror points, then a local average into the skin colour
-    pm = samples.interpolate(tri, v[mirror])
-    nm = samples.interpolate(tri, normals[mirror])
+    pm = samples.interpolate(v[mirror])
+    nm = samples.interpolate(normals[mirror])
     nm /= np.maximum(np.linalg.norm(nm, axis=1, keepdims=True), 1e-12)
     region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
     ok_c = _seen(p, n, zbuf, region)
