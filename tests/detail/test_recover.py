@@ -24,10 +24,10 @@ def test_residual_detects_every_planted_furrow(furrow_scene, residual):
     for k, f in enumerate(furrow_scene["furrows"]):
         hit = [np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] == k) for w in residual.wrinkles]
         assert max(hit, default=0) > 0.5, f"{f.name} not detected"
-    # detections lie on furrows: the target is precision 0.8; on this small, blotchy sphere
-    # it measures 0.45 (on the ICT benchmark 0.85-0.9), so this guards against regressions only
+    # detections lie on furrows (measured: the three kept wrinkles are the three furrows; the
+    # 5 % energy-gain rule drops the texture lines, which were 55 % of the detections without it)
     on = [np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] >= 0) > 0.5 for w in residual.wrinkles]
-    assert np.mean(on) >= 0.4
+    assert np.mean(on) >= 0.8
 
 
 def test_residual_depth_sign_and_magnitude(furrow_scene, residual):
@@ -35,13 +35,24 @@ def test_residual_depth_sign_and_magnitude(furrow_scene, residual):
         truth = _centre_depth(f, furrow_scene["dz"])
         got = _centre_depth(f, residual.displacement)
         assert got > 0, f"{f.name} came out as a ridge"
-        # measured: 43 %, 28 %, 55 % off (a constant-depth profile on a tapering furrow)
-        assert abs(got - truth) / truth < 0.6, f"{f.name}: {got:.2f} px vs {truth:.2f} px"
+        # measured: 10 %, 3 %, 10 % off (one constant depth per wrinkle: 43 %, 28 %, 55 %)
+        assert abs(got - truth) / truth < 0.3, f"{f.name}: {got:.2f} px vs {truth:.2f} px"
     wri = furrow_scene["labels"] >= 0
     err0 = np.mean(np.abs(furrow_scene["dz"][wri]))
     err = np.mean(np.abs(furrow_scene["dz"] - residual.displacement)[wri])
-    assert err < 0.95 * err0  # measured 0.88 here; the ICT benchmark reaches 0.6
-    assert residual.energy_wrinkle < 0.8 * residual.energy_wrinkle_coarse
+    assert err < 0.4 * err0  # measured 0.14 here; the ICT benchmark 0.4-0.5
+    assert residual.energy_wrinkle < 0.5 * residual.energy_wrinkle_coarse  # measured 0.16
+
+
+def test_residual_depth_fades_toward_the_ends_like_the_furrow(furrow_scene, residual):
+    # the planted furrows taper as sqrt(sin(pi t)); the depth is solved per 6 mm segment of line
+    for f in furrow_scene["furrows"]:
+        pts = np.round(f.points).astype(int)
+        n = len(pts)
+        part = lambda a, b: pts[int(a * n):int(b * n)]
+        depth = lambda q: float(np.median(residual.displacement[q[:, 1], q[:, 0]]))
+        middle, ends = depth(part(0.4, 0.6)), 0.5 * (depth(part(0.05, 0.15)) + depth(part(0.85, 0.95)))
+        assert ends < 0.8 * middle, f"{f.name}: ends {ends:.2f} px, middle {middle:.2f} px"  # measured 0.48-0.70
 
 
 def test_detailed_normals_follow_the_displacement(furrow_scene, residual):
@@ -70,6 +81,13 @@ def test_thesis_finds_the_furrows_and_sinks_them(furrow_scene):
     on = [w for w in r.wrinkles if np.mean(s["labels"][w.pixels[:, 1], w.pixels[:, 0]] >= 0) > 0.8 and w.n_pixels > 30]
     assert on and np.median([w.depth for w in on]) > 0
     assert r.energy_wrinkle <= r.energy_wrinkle_coarse
+
+
+def test_an_unreachable_energy_gain_keeps_no_wrinkle_and_no_relief(furrow_scene):
+    s = furrow_scene
+    r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], options=DetailOptions(min_gain=1.0))
+    assert r.n_wrinkles == 0 and r.n_rejected > 0
+    assert np.max(np.abs(r.displacement)) == 0.0
 
 
 def test_hair_mask_excludes_wrinkles(furrow_scene):
