@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lifelike.rig.geometry import similarity_procrustes, triangle_flips, vertex_adjacency
+from lifelike.rig.geometry import face_normals, similarity_procrustes, triangle_flips, vertex_adjacency
 from lifelike.rig.landmarks import template_landmarks
 from lifelike.rig.remesh import resample_surface
 from lifelike.rig.sheet import contact_sheet
@@ -60,6 +60,15 @@ def relief_survival(rest: np.ndarray, moved: np.ndarray, adjacency, iterations: 
 
     r0, r1 = relief(rest), relief(moved)
     return float(1 - np.linalg.norm(r1 - r0) / max(np.linalg.norm(r0), 1e-300))
+
+
+def vertex_normals(mesh: Mesh) -> np.ndarray:
+    """Unit area-weighted vertex normals ``(n, 3)``."""
+    fn = face_normals(mesh.vertices, mesh.triangles, unit=False)
+    n = np.zeros_like(mesh.vertices)
+    for c in range(3):
+        np.add.at(n, mesh.triangles[:, c], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
 
 
 def ict_template(model) -> tuple[Template, np.ndarray]:
@@ -191,8 +200,16 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
     # grid has no inside of the lips, no back of the ears); the cyclops's removed eye is left out.
     on_target = source_mask & (bwd.mapping.distance < 0.01 * bwd.mapping.face_size)
     row["on_target_share"] = 100 * float(on_target.mean())
+    # ... and facing the same way as the target surface there: a frontal grid has no inside of
+    # the lips, whose vertices touch its lip edges (within 1 %) but look into the mouth.
+    _, rot, _ = similarity_procrustes(fwd.landmarks, tpl.landmarks)
+    n_grid = face_normals(mesh.vertices, mesh.triangles) @ rot.T
+    cos = np.einsum("ij,ij->i", vertex_normals(tpl.rest), n_grid[bwd.mapping.source_triangle])
+    cos *= np.sign(np.median(cos[on_target])) if on_target.any() else 1.0  # either winding
+    facing = on_target & (cos > 0.5)
+    row["facing_share"] = 100 * float(facing.mean())
     rest = tpl.rest.vertices
-    e3d, base, rec, rec_on, per = [], [], [], [], {}
+    e3d, base, rec, rec_on, rec_face, per = [], [], [], [], [], {}
     for k, name in enumerate(tpl.names):
         truth = rest + tpl.deltas[k]
         back = rest + d_s[k]
@@ -204,12 +221,15 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
         if moved.max() > 1e-3 * size / max(fwd.mapping.scale, 1e-12):  # the pupil shapes move nothing
             rec.append(1 - err[source_mask].mean() / moved[source_mask].mean())
             rec_on.append(1 - err[on_target].mean() / moved[on_target].mean())
+            rec_face.append(1 - err[facing].mean() / moved[facing].mean())
         if name in THESIS7:
             per[name] = e3d[-1]
     row.update(rt_e3d_mean=float(np.mean(e3d)), rt_nothing_mean=float(np.mean(base)),
                rt_recovered_mean=100 * float(np.mean(rec)), rt_recovered_min=100 * float(np.min(rec)),
                rt_recovered_on_target=100 * float(np.mean(rec_on)),
-               rt_recovered_on_target_min=100 * float(np.min(rec_on)), rt_thesis7=per)
+               rt_recovered_on_target_min=100 * float(np.min(rec_on)),
+               rt_recovered_facing=100 * float(np.mean(rec_face)), rt_recovered_facing_min=100 * float(np.min(rec_face)),
+               rt_thesis7=per)
     adj = vertex_adjacency(mesh.triangles, mesh.n_vertices)
     flips, new_folds, relief = 0, 0, []
     src_flips = 0
@@ -219,7 +239,13 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
         src_flips += triangle_flips(tpl.rest.vertices, tpl.rest.vertices + tpl.deltas[k], tpl.rest.triangles)
         if tpl.names[k] in THESIS7:
             relief.append(relief_survival(mesh.vertices, mesh.vertices + d_t[k], adj))
-    row.update(flips=flips, new_folds=new_folds, source_flips=src_flips,
+    # mouthClose is a corrective shape: alone it pushes the lips through each other (it folds 416
+    # of ICT's own triangles); it is used over jawOpen, and so it is counted a second time.
+    close, jaw = tpl.names.index("mouthClose"), tpl.names.index("jawOpen")
+    used = fwd.transfer(tpl.deltas[jaw] + tpl.deltas[close])
+    close_alone = triangle_flips(mesh.vertices, mesh.vertices + d_t[close], mesh.triangles)
+    flips_used = flips - close_alone + triangle_flips(mesh.vertices, mesh.vertices + used, mesh.triangles)
+    row.update(flips=flips, flips_as_used=flips_used, new_folds=new_folds, source_flips=src_flips,
                relief_survival_pct=100 * float(np.mean(relief)))
     if sheets is not None:
         idx = [tpl.names.index(n) for n in THESIS7]
@@ -278,8 +304,8 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"  {kind}: done", file=sys.stderr)
     head = ("kind", "verts", "build s", "apply s", "apply cpu s", "linear s", "rt e3d %", "nothing %", "recov %", "min %",
-            "recov on-surf %", "min %", "on-surf share %", "1way mm", "1way %", "1way max %", "new folds",
-            "flips", "src flips", "relief %")
+            "recov on-surf %", "min %", "on-surf share %", "recov facing %", "min %", "facing share %", "1way mm", "1way %", "1way max %", "new folds",
+            "flips", "flips as used", "src flips", "relief %")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{len(tpl.names)} blendshapes; timings on {os.cpu_count()} CPUs (load average {load:.1f} at the end)")
     print(" | ".join(head))
@@ -290,9 +316,10 @@ def main(argv=None) -> int:
             f"{r['rt_e3d_mean']:.3f}",
             f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
             f"{r['rt_recovered_on_target']:.1f}", f"{r['rt_recovered_on_target_min']:.1f}",
-            f"{r['on_target_share']:.0f}",
+            f"{r['on_target_share']:.0f}", f"{r['rt_recovered_facing']:.1f}", f"{r['rt_recovered_facing_min']:.1f}",
+            f"{r['facing_share']:.0f}",
             f"{r.get('oneway_mm_mean', float('nan')):.3f}", f"{r.get('oneway_pct_mean', float('nan')):.3f}",
-            f"{r.get('oneway_pct_max', float('nan')):.3f}", str(r["new_folds"]), str(r["flips"]),
+            f"{r.get('oneway_pct_max', float('nan')):.3f}", str(r["new_folds"]), str(r["flips"]), str(r["flips_as_used"]),
             str(r["source_flips"]), f"{r['relief_survival_pct']:.1f}",
         ]))
     print("\nround trip Eq. (4.9) per thesis expression (%):")

@@ -86,3 +86,26 @@ def test_round_trip_recovers_the_motion(ict, ict_face, remeshed_identity):
         err = np.linalg.norm(back[k] - d[idx][k], axis=1)[on_target].mean()
         motion = np.linalg.norm(d[idx][k], axis=1)[on_target].mean()
         assert 1 - err / motion > 0.85, names[k]
+
+
+def test_symmetric_mapping_is_inverse_consistent(ict, ict_face, remeshed_identity):
+    """Source -> target -> source lands where it started: both faces meet half-way, so the two
+    directions use the same correspondence (the one-sided spline warp does not)."""
+    from lifelike.rig.transfer import build_symmetric_mapping
+
+    v, t, _, lm_idx = ict_face
+    ident, mesh, _ = remeshed_identity
+    ls, lt = v[lm_idx], ident[lm_idx]
+
+    def round_trip(build):
+        fwd = build(v, t, ls, mesh.vertices, mesh.triangles, lt)
+        bwd = build(mesh.vertices, mesh.triangles, lt, v, t, ls)
+        landed = np.einsum("kj,kjc->kc", fwd.barycentric, v[t[fwd.source_triangle]])  # per grid vertex
+        back = np.einsum("kj,kjc->kc", bwd.barycentric, landed[mesh.triangles[bwd.source_triangle]])
+        on = bwd.distance < 0.01 * bwd.face_size
+        return np.linalg.norm(back - v, axis=1)[on]
+
+    sym, one_sided = round_trip(build_symmetric_mapping), round_trip(build_mapping)
+    size = float(np.linalg.norm(ls.max(0) - ls.min(0)))
+    assert np.median(sym) < 0.6 * np.median(one_sided)
+    assert np.percentile(sym, 90) < 0.01 * size  # 9 in 10 within 2 mm on a 20 cm face

@@ -32,7 +32,7 @@ logger = logging.getLogger(__name__)
 
 _FOLD_SAFETY = 0.1  # fold screen at a tenth of its bound: a target edge may span several source elements
 _UNFOLD_ROUNDS = 30  # Laplacian relaxation rounds per shape (most folds go in 1-3)
-_UNFOLD_RINGS = (2, 4, 8)
+_UNFOLD_RINGS = (2, 4, 8, 16, 32)
 
 
 @dataclass(frozen=True)
@@ -461,7 +461,7 @@ class _SeamPatch:
             allowed = None if source_folds is None else source_folds[self.source_triangle[t[watch]]].any(axis=1)
             out, left = unfold(v, out, t, self.adjacency, allowed=allowed, rounds=_UNFOLD_ROUNDS, rings=rings,
                                rest_normals=self.rest_normals, incidence=self.incidence, watch=watch)
-            if not left or left >= bad.size:  # done, or a wider relaxation does not help here
+            if not left or left > 0.5 * bad.size:  # done, or a wider relaxation does not help enough
                 break
             p = v[t[watch]] + out[t[watch]]
             flipped = np.einsum("ij,ij->i", self.rest_normals[watch], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
