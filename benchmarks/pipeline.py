@@ -6,8 +6,8 @@ the table, the fitted exponent of time against pixel count (target: <= 1, linear
 with ``--json``. Targets on 2 cores: < 15 s for 1000x1000, < 60 s at 16 MP, < 4 GB peak at 16 MP.
 
 Wall seconds on a shared machine measure the other users too, so each run also reports its CPU
-seconds (user + system of the process; OpenCV's threads count twice) and the 1-minute load
-average before it started: compare wall times only between runs at a similar load.
+seconds (user + system of the process, in total and per stage; OpenCV's threads count twice)
+and the 1-minute load average before it started: compare wall times only between runs at a similar load.
 ``--repeat N`` runs each size N times and reports medians; ``--fresh-cache`` gives every run an
 empty template cache (as on CI: the first rig then builds the anny templates).
 
@@ -36,15 +36,19 @@ import json, os, resource, shutil, sys, tempfile, time
 from lifelike.pipeline import preset_options, reconstruct
 from lifelike.outputs import write_outputs
 photo, preset = sys.argv[1], sys.argv[2]
+marks = []  # (stage, CPU seconds when it started): reconstruct calls progress at each stage's start
 start = time.perf_counter()
-character = reconstruct(photo, preset_options(preset))
+character = reconstruct(photo, preset_options(preset), progress=lambda name: marks.append((name, time.process_time())))
+marks.append(("export", time.process_time()))
 out = tempfile.mkdtemp() + "/out"
 write_outputs(character, out)
+marks.append(("end", time.process_time()))
 total = time.perf_counter() - start
+cpu_seconds = {name: round(marks[k + 1][1] - t, 3) for k, (name, t) in enumerate(marks[:-1])}
 shutil.rmtree(out, ignore_errors=True)
 usage = resource.getrusage(resource.RUSAGE_SELF)
 print("RESULT " + json.dumps({
-    "seconds": character.seconds, "total": total, "cpu": usage.ru_utime + usage.ru_stime,
+    "seconds": character.seconds, "cpu_seconds": cpu_seconds, "total": total, "cpu": usage.ru_utime + usage.ru_stime,
     "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     "vertices": character.mesh.n_vertices,
     "wrinkles": 0 if character.detail is None else character.detail.n_wrinkles,
@@ -97,10 +101,11 @@ def main(argv=None) -> int:
                             **run, "repeats": len(runs)})
             rows.append([name, f"{image.shape[1]}x{image.shape[0]}", run["total"], run["cpu"], run["load"],
                          run["peak_mb"], run["vertices"], run["wrinkles"], run["hairs"], run["blendshapes"],
-                         " ".join(f"{k}={v:.1f}" for k, v in run["seconds"].items())])
+                         " ".join(f"{k}={v:.1f}" for k, v in run["seconds"].items()),
+                         " ".join(f"{k}={v:.1f}" for k, v in run["cpu_seconds"].items())])
     print_table(f"Whole pipeline, preset {args.preset} (seconds, MB)",
                 ["photo", "size", "total s", "cpu s", "load", "peak MB", "vertices", "wrinkles", "hairs", "shapes",
-                 "stages (s)"], rows)
+                 "stages (wall s)", "stages (CPU s)"], rows)
     exponent = cpu_exponent = None
     if len({r["pixels"] for r in records}) > 1:
         x = np.log([r["pixels"] for r in records])
@@ -117,7 +122,8 @@ def _median_run(runs: list[dict]) -> dict:
     first = dict(runs[0])
     for key in ("total", "cpu", "load", "peak_mb"):
         first[key] = float(statistics.median(r[key] for r in runs))
-    first["seconds"] = {k: float(statistics.median(r["seconds"].get(k, 0.0) for r in runs)) for k in first["seconds"]}
+    for key in ("seconds", "cpu_seconds"):
+        first[key] = {k: float(statistics.median(r[key].get(k, 0.0) for r in runs)) for k in first[key]}
     return first
 
 
