@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 from scipy.ndimage import binary_fill_holes, map_coordinates
+from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from lifelike.head.wrap import _sample
@@ -303,7 +304,8 @@ def _pad(images: list[np.ndarray], covered: np.ndarray, gutter: int) -> list[np.
 
 def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.ndarray, albedo: np.ndarray,
               transform: ExportTransform, skin_colour: np.ndarray | None = None, size: int = 1024,
-              max_offset_fraction: float = 0.03, colour_margin: float = 0.04, gutter: int | None = None) -> HeadMaps:
+              max_offset_fraction: float = 0.03, colour_margin: float = 0.04, gutter: int | None = None,
+              feather: float = 1 / 64) -> HeadMaps:
     """Bake displacement, normal, colour and albedo maps of the wrapped skin.
 
     Parameters
@@ -330,6 +332,9 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         facing it) inside the face mask, its holes filled and grown by this fraction of the
         head's diagonal (cheeks, nose sides, the lids over the eyes), not only where the depth
         map is hit.
+    feather : float
+        Seen colours within this fraction of ``size`` texels of an unseen one blend into the fill
+        (:class:`_MeshFill`).
     gutter : int, optional
         Texels outside the UV islands that take the nearest island texel's displacement and normal
         (:func:`_pad`; default ``size // 128``), so bilinear lookups at the islands' borders and
@@ -378,27 +383,24 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     nm /= np.maximum(np.linalg.norm(nm, axis=1, keepdims=True), 1e-12)
     region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
     ok_c = _seen(p, n, zbuf, region)
-    ok_m = _seen(pm, nm, zbuf, region) & ~ok_c
     xy, xy_m = p[:, :2], pm[:, :2]
     covered = samples.covered
     seen = np.zeros((size, size), bool)
     seen[tex2[0][ok], tex2[1][ok]] = True
     seen_colour = np.zeros((size, size), bool)
     seen_colour[tex2[0][ok_c], tex2[1][ok_c]] = True
+    fill_graph = _MeshFill(v, tri, samples)
+    ok_mirror = _seen(pm, nm, zbuf, region)
     maps = []
     for image in (photo, albedo):
-        colour = np.zeros((size, size, 3), np.float32)
-        have = np.zeros((size, size), np.float32)
-        for where, at in ((ok_c, xy), (ok_m, xy_m)):
-            c = np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1)
-            colour[tex2[0][where], tex2[1][where]] = c
-            have[tex2[0][where], tex2[1][where]] = 1.0
-        fill = np.median(colour[seen_colour], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
-        if not seen_colour.any():
+        layers = [(np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1), where)
+                  for where, at in ((ok_c, xy), (ok_mirror, xy_m))]
+        fill = np.median(layers[0][0], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
+        if not ok_c.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
-        maps.append(_fill(colour, have, fill, size, covered))
+        maps.append(fill_graph.fill(layers, fill, feather * size))
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
-                100 * ok.mean() if ok.size else 0, 100 * ok_m.mean() if ok_m.size else 0)
+                100 * ok.mean() if ok.size else 0, 100 * (ok_mirror & ~ok_c).mean() if ok.size else 0)
     gutter = max(size // 128, 1) if gutter is None else gutter
     displacement, normal = _pad([displacement, normal], covered, gutter)
     return HeadMaps(displacement=displacement, normal=normal, color=maps[0], albedo=maps[1], seen=seen, covered=covered)
@@ -423,32 +425,72 @@ def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:
     return ok
 
 
-def _fill(colour: np.ndarray, have: np.ndarray, fill: np.ndarray, size: int, covered: np.ndarray | None = None,
-          feather: float = 1 / 64) -> np.ndarray:
-    """Unknown texels: a wide normalised-convolution average of the known ones, fading into ``fill``.
+class _MeshFill:
+    """Colours of the texels the camera did not see, filled *on the surface* (seamless across UV
+    seams, unlike a blur of the atlas, whose neighbouring texels can lie on different parts of the
+    head): per-vertex colours from the known texels, a harmonic extension over the seam-welded
+    skin ``min sum_edges |c_i - c_j|^2 + sum_known a_i |c_i - k_i|^2 + eps |c - fill|^2``, and
+    its interpolation back to the texels. Known texels within ``feather`` texels of an unknown one
+    blend into the fill linearly with the distance, so the photo's edge (the hairline, the jaw,
+    the side of the face) shows no step of colour or shading."""
 
-    Known texels within ``feather * size`` texels of an unknown texel of the layout blend into
-    that average linearly with the distance, so the photo's edge (the hairline, the jaw) shows
-    no step of colour or shading.
-    """
-    # a wide blur: done on a grid 8x coarser (the same result within the blur's smoothness, 50x faster)
-    small = max(size // 8, 8)
-    sigma = small / 40
-    low_have = cv2.resize(have, (small, small), interpolation=cv2.INTER_AREA)
-    low_colour = cv2.resize(colour * have[..., None], (small, small), interpolation=cv2.INTER_AREA)
-    weight = cv2.GaussianBlur(low_have, (0, 0), sigma)
-    spread = cv2.GaussianBlur(low_colour, (0, 0), sigma) / np.maximum(weight, 1e-6)[..., None]
-    weight = cv2.resize(weight, (size, size), interpolation=cv2.INTER_LINEAR)
-    spread = cv2.resize(spread, (size, size), interpolation=cv2.INTER_LINEAR)
-    alpha = np.clip(weight / 0.2, 0, 1)[..., None]
-    out = alpha * spread + (1 - alpha) * np.asarray(fill, np.float32)
-    keep = (have > 0).astype(np.float32)
-    if covered is not None and feather > 0:
-        unknown = covered & (have == 0)
-        if unknown.any():
-            distance = cv2.distanceTransform(np.where(unknown, 0, 1).astype(np.uint8), cv2.DIST_L2, 5)
-            keep *= np.clip(distance / max(feather * size, 1.0), 0, 1)
-    return (keep[..., None] * colour + (1 - keep[..., None]) * out).astype(np.float32)
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, samples: TexelSamples, eps: float = 1e-3):
+        _, weld = np.unique(np.round(vertices, 9), axis=0, return_inverse=True)
+        self.weld = weld.ravel()
+        n = int(self.weld.max()) + 1
+        to_welded = sp.csr_matrix((np.ones(len(self.weld)), (np.arange(len(self.weld)), self.weld)), shape=(len(self.weld), n))
+        self.weights = (samples.weights @ to_welded).tocsr()  # (k, n_welded)
+        t = self.weld[triangles]
+        rows = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
+        cols = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
+        adjacency = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
+        adjacency = ((adjacency + adjacency.T) > 0).astype(np.float64)
+        self.laplacian = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
+        self.support = np.asarray(self.weights.sum(axis=0)).ravel()
+        self.eps = eps
+        self.samples = samples
+
+    def fill(self, layers: list[tuple[np.ndarray, np.ndarray]], fill: np.ndarray, feather: float) -> np.ndarray:
+        """(S, S, 3) float32 map from ``layers``: ``(values (m, 3), where (k,) bool)`` in priority
+        order (the photo, then the mirror), each feathered into the ones below it, over the
+        surface fill of everything they leave unknown."""
+        k = len(self.samples.rows)
+        known = np.zeros((k, 3))
+        have = np.zeros(k, bool)
+        for values, where in layers:
+            new = where & ~have
+            known[new] = values[new[where]]
+            have |= new
+        w = self.weights.T
+        seen = np.asarray(w @ have.astype(np.float64)).ravel()
+        fraction = seen / np.maximum(self.support, 1e-12)
+        mean = (w @ (known * have[:, None])) / np.maximum(seen, 1e-12)[:, None]
+        anchor = np.where(fraction > 0.3, 100.0 * fraction, 0.0)
+        fill = np.asarray(fill, np.float64)
+        system = splu((self.laplacian + sp.diags(anchor + self.eps)).tocsc())
+        vertex = np.stack([system.solve(anchor * mean[:, c] + self.eps * fill[c]) for c in range(3)], axis=1)
+        colour = self.weights @ vertex
+        for values, where in reversed(layers):
+            full = np.zeros((k, 3))
+            full[where] = values
+            keep = where * self._inside(where, feather)
+            colour = keep[:, None] * full + (1 - keep[:, None]) * colour
+        size = self.samples.covered.shape[0]
+        out = np.empty((size, size, 3), np.float32)
+        out[...] = fill
+        out[self.samples.rows, self.samples.cols] = colour
+        return _pad([out], self.samples.covered, max(size // 128, 1))[0]
+
+    def _inside(self, where: np.ndarray, feather: float) -> np.ndarray:
+        """(k,) in [0, 1]: how far each sample is inside ``where``, ramping up over ``feather``
+        texels from the nearest covered texel outside it."""
+        if feather <= 0 or where.all():
+            return np.ones(len(where))
+        size = self.samples.covered.shape[0]
+        outside = np.ones((size, size), np.uint8)
+        outside[self.samples.rows[~where], self.samples.cols[~where]] = 0
+        distance = cv2.distanceTransform(outside, cv2.DIST_L2, 5)
+        return np.clip(distance[self.samples.rows, self.samples.cols] / max(feather, 1.0), 0, 1)
 
 
 def apply_displacement(mesh: Mesh, displacement: np.ndarray) -> np.ndarray:
