@@ -429,12 +429,14 @@ class _MeshFill:
     """Colours of the texels the camera did not see, filled *on the surface* (seamless across UV
     seams, unlike a blur of the atlas, whose neighbouring texels can lie on different parts of the
     head): per-vertex colours from the known texels, a harmonic extension over the seam-welded
-    skin ``min sum_edges |c_i - c_j|^2 + sum_known a_i |c_i - k_i|^2 + eps |c - fill|^2``, and
+    skin ``min sum_edges |c_i - c_j|^2 + sum_known a_i |c_i - k_i|^2 + eps |c - fill|^2`` (``eps`` = 0.2:
+    the known colours reach about 1 / sqrt(eps) = 2 edges, 1-2 cm, then fade into the
+    skin colour, so a background or hair colour at the photo's edge does not cover the head), and
     its interpolation back to the texels. Known texels within ``feather`` texels of an unknown one
     blend into the fill linearly with the distance, so the photo's edge (the hairline, the jaw,
     the side of the face) shows no step of colour or shading."""
 
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, samples: TexelSamples, eps: float = 1e-3):
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, samples: TexelSamples, eps: float = 0.2):
         _, weld = np.unique(np.round(vertices, 9), axis=0, return_inverse=True)
         self.weld = weld.ravel()
         n = int(self.weld.max()) + 1
