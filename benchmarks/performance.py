@@ -5,10 +5,12 @@
    rendered with the project's rasteriser at 640x480, tracked by the landmark model like a video,
    solved on the same rig: weight MAE and per-channel correlation on the channels that move.
    Targets: MAE <= 0.1, correlation >= 0.9 on the moving channels.
+   Columns: ``aligned`` (the default), ``no pose`` (the same without the detector's pose
+   residuals: head turns then read as brow motion), ``projected`` (2D fit of pose and weights).
 2. The shared clip (../shared/data/video): frames tracked per second at 640x480 and the fraction of
    frames with a tracked face (target >= 10 frames/s), plus the weight solve's time.
 
-    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video]
+    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video] [--plot PNG]
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from lifelike.video.synthetic import performance_weights, render_performance
 from lifelike.video.tracking import track_landmarks
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+METHODS = {"aligned": {}, "no pose": {"pose_noise": None}, "projected": {"method": "projected"}}
 
 
 def synthetic_case(template, rl, seed: int, frames: int) -> dict:
@@ -40,17 +43,45 @@ def synthetic_case(template, rl, seed: int, frames: int) -> dict:
     tracks = track_landmarks(video)
     t1 = time.perf_counter()
     out = {"seed": seed, "frames": frames, "tracked": int(tracks.tracked.sum()), "track_fps": frames / (t1 - t0)}
-    for method in ("aligned", "projected"):
+    for label, options in METHODS.items():
         t1 = time.perf_counter()
-        perf = capture_performance(tracks, template, rig_lm=rl, method=method)
+        perf = capture_performance(tracks, template, rig_lm=rl, **options)
         t2 = time.perf_counter()
         est, tru = perf.weights, truth[perf.indices]
         moving = np.flatnonzero(tru.std(axis=0) > 0.05)
         corr = {template.names[j]: float(np.corrcoef(est[:, j], tru[:, j])[0, 1]) if est[:, j].std() > 0 else 0.0
                 for j in moving}
-        out[method] = {"mae": float(np.abs(est - tru).mean()), "mae_moving": float(np.abs(est - tru)[:, moving].mean()),
-                       "correlation": corr, "solve_s": t2 - t1}
+        out[label] = {"mae": float(np.abs(est - tru).mean()), "mae_moving": float(np.abs(est - tru)[:, moving].mean()),
+                      "correlation": corr, "solve_s": t2 - t1}
+        if label == "aligned":
+            out["curves"] = {"truth": tru[:, moving].tolist(), "recovered": est[:, moving].tolist(),
+                             "names": [template.names[j] for j in moving]}
     return out
+
+
+def plot_curves(cases, path: Path) -> None:
+    """Truth vs recovered weight of every moving channel (default method), one column per seed."""
+    import matplotlib  # noqa: PLC0415
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    rows = max(len(c["curves"]["names"]) for c in cases)
+    fig, axes = plt.subplots(rows, len(cases), figsize=(5 * len(cases), 1.3 * rows), squeeze=False, sharex=True)
+    for col, c in enumerate(cases):
+        cur = c["curves"]
+        for row, name in enumerate(cur["names"]):
+            ax = axes[row, col]
+            ax.plot(np.asarray(cur["truth"])[:, row], "k", lw=1, label="truth")
+            ax.plot(np.asarray(cur["recovered"])[:, row], "r", lw=1, label="recovered")
+            ax.set_title(f"seed {c['seed']} {name}: r = {c['aligned']['correlation'][name]:.2f}", fontsize=7)
+            ax.set_ylim(-0.05, 1.0)
+            ax.tick_params(labelsize=6)
+    axes[0, 0].legend(fontsize=6)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
 
 
 def video_case(step: int) -> dict | None:
@@ -74,6 +105,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--step", type=int, default=1, help="frame step on the shared clip")
     parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--plot", type=Path, help="PNG of truth vs recovered weights per moving channel")
     args = parser.parse_args()
     template = default_template("arkit")
     t0 = time.perf_counter()
@@ -83,13 +115,20 @@ def main() -> None:
     print(f"synthetic performance on the default template ({args.frames} frames, 640x480; rig basis {basis_s:.1f} s)")
     for c in cases:
         print(f"seed {c['seed']}: tracked {c['tracked']}/{c['frames']} frames, tracking {c['track_fps']:.1f} frames/s")
-        a, p = c["aligned"], c["projected"]
-        print(f"  {'':<18} {'aligned':>9} {'projected':>9}")
-        print(f"  {'MAE (<= 0.1)':<18} {a['mae']:>9.3f} {p['mae']:>9.3f}")
-        print(f"  {'MAE moving':<18} {a['mae_moving']:>9.3f} {p['mae_moving']:>9.3f}")
-        print(f"  {'solve s':<18} {a['solve_s']:>9.2f} {p['solve_s']:>9.2f}")
-        for name in a["correlation"]:
-            print(f"  corr {name:<13} {a['correlation'][name]:>9.2f} {p['correlation'][name]:>9.2f}  (>= 0.9)")
+        res = [c[m] for m in METHODS]
+        print(f"  {'':<22}" + "".join(f"{m:>10}" for m in METHODS))
+        print(f"  {'MAE (<= 0.1)':<22}" + "".join(f"{r['mae']:>10.3f}" for r in res))
+        print(f"  {'MAE moving':<22}" + "".join(f"{r['mae_moving']:>10.3f}" for r in res))
+        print(f"  {'solve s':<22}" + "".join(f"{r['solve_s']:>10.2f}" for r in res))
+        for name in res[0]["correlation"]:
+            print(f"  corr {name:<17}" + "".join(f"{r['correlation'][name]:>10.2f}" for r in res) + "  (>= 0.9)")
+    if len(cases) > 1:
+        print(f"over {len(cases)} seeds, correlation min / mean per channel (default method):")
+        for name in sorted({n for c in cases for n in c["aligned"]["correlation"]}):
+            vals = [c["aligned"]["correlation"][name] for c in cases if name in c["aligned"]["correlation"]]
+            print(f"  {name:<22} {min(vals):>6.2f} {np.mean(vals):>6.2f}  ({len(vals)} seeds)")
+    if args.plot:
+        plot_curves(cases, args.plot)
     video = None if args.no_video else video_case(args.step)
     if video:
         print(f"\nshared clip: {video['frames']} frames {video['size'][1]}x{video['size'][0]}, tracking "
