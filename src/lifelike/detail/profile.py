@@ -131,7 +131,7 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
                  iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0,
                  segment: float | None = None, min_gain: float = 0.0,
-                 shifts: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0)) -> ProfileFit:
+                 shifts: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0), max_offset: float = 0.3) -> ProfileFit:
     """Depth along, width and position of every wrinkle's valley profile.
 
     Parameters
@@ -160,6 +160,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     shifts : tuple of float
         Once the width is chosen, the centre line is also tried moved across itself by these
         multiples of it (a detected line can sit on a wide furrow's flank); the best one is kept.
+    max_offset : float
+        Largest relative albedo offset ``|a|`` solved with each segment's depth (0: none).
 
     Returns
     -------
@@ -181,7 +183,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         support = np.where((dist <= reach * s_px) & region, near, -1)
         d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support,
                                             np.exp(-0.5 * (dist / s_px) ** 2), region, n_seg,
-                                            iterations=iterations, max_depth=limit(width_k)[seg_owner])
+                                            iterations=iterations, max_depth=limit(width_k)[seg_owner],
+                                            max_offset=max_offset)
         return d, off, np.bincount(seg_owner, gain, minlength=k_count), np.bincount(seg_owner, e0, minlength=k_count)
 
     best_gain = np.full(k_count, -np.inf)

@@ -79,6 +79,9 @@ class DetailOptions:
     min_gain : float
         Residual method: a wrinkle is kept only if its depth lowers the photometric energy of its
         pixels by at least this fraction (``n_rejected`` counts the others).
+    albedo_offset : float
+        Residual method: largest relative albedo offset solved with each segment's depth (it takes
+        the smooth part of the residual that the albedo estimate missed); 0 disables it.
     """
 
     threshold: float = 0.25
@@ -93,8 +96,9 @@ class DetailOptions:
     thesis_iterations: int = 8
     profile_iterations: int = 3
     working_px_per_mm: float = 5.0
-    segment_mm: float | None = 6.0
+    segment_mm: float | None = 4.0
     min_gain: float = 0.05
+    albedo_offset: float = 0.3
 
 
 @dataclass(frozen=True)
@@ -295,7 +299,8 @@ def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options):
     ``seeds``, and which wrinkles it kept.
     """
     kw = dict(widths=widths, iterations=options.profile_iterations, max_depth=options.max_depth_mm * mm,
-              segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain)
+              segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain,
+              max_offset=options.albedo_offset)
     first = profile.fit_profiles(img, rho, p0, q0, coef, seeds, allowed, **kw)
     if first.kept.all() or not first.kept.any():
         return first, first.kept
