@@ -1,16 +1,19 @@
 """Bake the person's detail and colour into the template's UV space (issue 10, part 2).
 
-Every texel of the skin's UV layout is rasterised (:func:`lifelike.render.raster.rasterize` in UV
-space gives its triangle and barycentrics), which gives its point ``P`` and unit normal ``N`` on
-the wrapped head. The detailed surface of chapter 2 is a depth map ``D(x, y)`` in an
+Every texel of the skin's UV layout is rasterised (:func:`texel_samples`: triangle and
+barycentrics per texel), which gives its point ``P`` and unit normal ``N`` on the wrapped head (in
+the photo's mouth pose). The detailed surface of chapter 2 is a depth map ``D(x, y)`` in an
 orthographic view, so the displacement ``t`` with ``P + t N`` on it solves
-``P_z + t N_z = D(P_xy + t N_xy)`` (a fixed-point iteration, exact in 4-6 steps where the
-surface faces the camera). The tangent-space normal map is the detailed normal (Eq. (2.8)'s
-surface) at that point in the texel's (T, B, N) frame, built as the glTF writer builds it
-(:func:`lifelike.io.gltf.vertex_tangents` in export space). Colour (the photo) and albedo (the
-de-lit ``rho`` of Eq. (2.1)) are read where the camera sees the texel inside the face; unseen
-texels take the colour of their mirror point (the template is left-right symmetric) when that is
-seen, and otherwise a local average blending into the skin colour.
+``P_z + t N_z = D(P_xy + t N_xy)``: a fixed-point iteration, then the root nearest the texel where
+that failed (:func:`_nearest_root`); a hit counts if the texel is the front-most layer at its
+pixel and the ray crosses no step of the depth map (:func:`depth_steps`: an upper lip over the
+lower, a slit into the mouth) and stays in the face. The tangent-space normal map is the detailed
+normal (Eq. (2.8)'s surface) at that point in the texel's (T, B, N) frame, built as the glTF
+writer builds it (:func:`lifelike.io.gltf.vertex_tangents` in export space); both maps get a
+gutter round the UV islands. Colour (the photo) and albedo (the de-lit ``rho`` of Eq. (2.1)) are
+read where the camera sees the texel inside the face, then at the texel's mirror point (the
+template is left-right symmetric), and the rest is filled on the surface (:class:`_MeshFill`),
+each layer feathered into the next.
 """
 
 from __future__ import annotations
@@ -387,8 +390,6 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     covered = samples.covered
     seen = np.zeros((size, size), bool)
     seen[tex2[0][ok], tex2[1][ok]] = True
-    seen_colour = np.zeros((size, size), bool)
-    seen_colour[tex2[0][ok_c], tex2[1][ok_c]] = True
     fill_graph = _MeshFill(v, tri, samples)
     ok_mirror = _seen(pm, nm, zbuf, region)
     maps = []
