@@ -28,11 +28,9 @@ def test_moved_and_scaled_target_gets_moved_and_scaled_expressions(ict_face):
     rig = transfer_expressions(tpl, target, move(v[lm]), smooth=False, unfold=False)
     expected = 1.7 * d[:8] @ rot.T
     assert np.abs(rig.deltas - expected).max() < 1e-5 * np.abs(expected).max()
-    # With the smoothing and the unfolding (which relaxes the eyelid folds of ICT's own blinks):
-    # the same result, moved and scaled.
+    # With the smoothing and the unfolding: the same result, moved and scaled.
     here = transfer_expressions(tpl, Mesh(v, t), v[lm]).deltas.astype(np.float64)
     moved = transfer_expressions(tpl, target, move(v[lm])).deltas
-    assert not np.allclose(here, d[:8], atol=1e-6 * np.abs(d).max())  # the unfolding did something
     assert np.abs(moved - 1.7 * here @ rot.T).max() < 1e-4 * np.abs(expected).max()
 
 
@@ -55,9 +53,10 @@ def test_ict_ground_truth_on_a_remeshed_identity(ict, ict_face, remeshed_identit
     v, t, d, lm_idx = ict_face
     ident, mesh, truth = remeshed_identity
     tpl = template_from_arrays(v, t, list(ict.expression_names), d, template_landmarks(Mesh(v, t)))
-    # Automatic landmarks on both. The exact answer folds where ICT's own shapes fold (mouthClose
-    # pushes the lips through each other): keep those folds here, the default relaxes them.
-    xfer = ExpressionTransfer(tpl, mesh, template_landmarks(mesh), keep_source_folds=True)
+    # Automatic landmarks on both. This grid bridges the closed lips (no lip cut), and the exact
+    # answer folds the bridge (mouthClose, mouthRoll); the unfolding would fill it, so it is off
+    # here (the benchmark measures the default on grids cut along the lips, as photo meshes are).
+    xfer = ExpressionTransfer(tpl, mesh, template_landmarks(mesh), unfold=False)
     out = xfer.transfer(d)
     size = xfer.mapping.face_size
     err = np.linalg.norm(out - truth, axis=2).mean(axis=1)  # per expression

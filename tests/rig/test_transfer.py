@@ -68,17 +68,14 @@ def test_expressions_read_as_named(photo_rig):
 
 def test_no_folds_and_objs(photo_rig, tmp_path):
     xfer, rig, _ = photo_rig
-    src = xfer.template.deltas
-    flips = {n: xfer.new_folds(src[k], rig.deltas[k]) for k, n in enumerate(rig.names)}
-    # The photo mesh joins the lips (its mouth is closed), so opening the jaw must stretch and may
-    # fold the triangles across the lip line; no other shape folds what the template does not.
-    bridged = {"jawOpen", "mouthClose", "surprise", "sing"}  # the last two open the jaw too
-    worst = {n: v for n, v in flips.items() if n not in bridged and v}
-    assert all(v <= 0.001 * rig.rest.n_triangles for v in worst.values()), worst
-    assert sum(v == 0 for n, v in flips.items() if n not in bridged) >= 0.9 * (len(flips) - len(bridged))
-    assert all(flips[n] < 0.05 * rig.rest.n_triangles for n in bridged)
-    total = sum(triangle_flips(rig.rest.vertices, rig.shape(n), rig.rest.triangles) for n in rig.names)
-    assert total < 0.01 * rig.rest.n_triangles * len(rig.names)
+    # The photo mesh is cut along the lip line and the unfolding fills every fold the mapping or
+    # the template's own shapes make (its eyelids turn 80 of its triangles over): none is left.
+    flips = {n: triangle_flips(rig.rest.vertices, rig.shape(n), rig.rest.triangles) for n in rig.names}
+    assert not any(flips.values()), {n: v for n, v in flips.items() if v}
+    # Without the unfolding the same shapes do fold: the test can fail.
+    raw = xfer.apply_linear(xfer.template.deltas)
+    assert sum(triangle_flips(rig.rest.vertices, rig.rest.vertices + raw[k], rig.rest.triangles)
+               for k in range(len(rig.names))) > 0
     paths = write_expression_objs(rig, tmp_path, names=["smile", "kiss"])
     assert [p.name for p in paths] == ["neutral.obj", "smile.obj", "kiss.obj"]
     from lifelike.io.meshfile import read_obj

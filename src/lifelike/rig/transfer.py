@@ -17,12 +17,13 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import RBFInterpolator
+from scipy.sparse.linalg import spsolve
 
 from lifelike.errors import TemplateError
 from lifelike.face.landmarks import IBUG68
 from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
 from lifelike.rig.mapping import ExpressionMapping, build_mapping
-from lifelike.rig.smoothing import TVSmoother, _incidence, unfold
+from lifelike.rig.smoothing import TVSmoother, _incidence
 from lifelike.rig.templates import Template
 from lifelike.types import Landmarks, Mesh
 
@@ -31,8 +32,9 @@ __all__ = ["Rig", "ExpressionTransfer", "build_symmetric_mapping", "mapping_seam
 logger = logging.getLogger(__name__)
 
 _FOLD_SAFETY = 0.1  # fold screen at a tenth of its bound: a target edge may span several source elements
-_UNFOLD_ROUNDS = 30  # Laplacian relaxation rounds per shape (most folds go in 1-3)
-_UNFOLD_RINGS = (2, 4, 8, 16, 32)
+_UNFOLD_RINGS = (2, 4, 8, 16, 32)  # rims of the harmonic fill around the folds, tried in turn
+_SLIVER_RINGS = 2  # widest rim for folds of slivers
+_SLIVER_COS = 0.8  # a sliver's normal is over 37 degrees from its neighbourhood's
 
 
 @dataclass(frozen=True)
@@ -214,7 +216,7 @@ class ExpressionTransfer:
     smoothing_levels, data_weight, iterations :
         See :class:`lifelike.rig.smoothing.TVSmoother`.
     unfold : bool
-        Relax the displacements around any triangle they fold (:func:`lifelike.rig.smoothing.unfold`).
+        Relax the displacements around any triangle they fold: a harmonic fill over widening rims.
     keep_source_folds : bool
         Leave folded the triangles that lie over a part of the source that the shape folds itself
         (a lip rolling in, an eyelid closing over the eyeball). Default False: a height-field face
@@ -367,19 +369,24 @@ class _SeamPatch:
     (:func:`mapping_seams`); everywhere else they are the source's own smooth field. So the TV
     smoothing runs on a compact copy of the seams and ``levels`` rings around them (a few % of the
     target). Folds are looked for, per shape, among the triangles the shape moves, and relaxed
-    with :func:`lifelike.rig.smoothing.unfold` on ``watch_rings`` rings around them.
+    by a harmonic fill of the displacement over widening rims around them (:func:`_harmonic_fill`).
     """
 
     def __init__(self, mapping: ExpressionMapping, source: Mesh, target: Mesh, *, smooth: bool, seams_only: bool,
-                 levels: int, data_weight: float, iterations: int, watch_rings: int = 4):
+                 levels: int, data_weight: float, iterations: int):
         t = target.triangles
         self.target = target
         self.adjacency = vertex_adjacency(t, target.n_vertices)
         self.incidence = _incidence(t, target.n_vertices)
         self.rest_normals = np.cross(target.vertices[t[:, 1]] - target.vertices[t[:, 0]],
                                      target.vertices[t[:, 2]] - target.vertices[t[:, 0]])
-        self.watch_rings = watch_rings
         self.source_triangle = mapping.source_triangle
+        # Slivers: triangles turned over 60 degrees away from the mean normal around them (noise).
+        unit = self.rest_normals / np.maximum(np.linalg.norm(self.rest_normals, axis=1, keepdims=True), 1e-300)
+        around = self.incidence @ self.rest_normals  # (n, 3): area-weighted, per vertex
+        around = around[t].sum(axis=1)
+        around /= np.maximum(np.linalg.norm(around, axis=1, keepdims=True), 1e-300)
+        self.sliver = np.einsum("ij,ij->i", unit, around) < _SLIVER_COS
         self._screen_folds(mapping, source, target)
         self.smoother = None
         self.vertices = np.zeros(0, np.int64)
@@ -437,37 +444,70 @@ class _SeamPatch:
                 delta[self.vertices] = d
         if not unfold_folds:
             return 0
-        v, t = self.target.vertices, self.target.triangles
+        t = self.target.triangles
         hot = np.flatnonzero(source_gradient * self.source_reach >= _FOLD_SAFETY)
         if hot.size == 0:
             return 0
         mark = np.zeros(len(t), bool)
         mark[self.source_to_target[hot].indices] = True
         moving = np.flatnonzero(mark)
-        p = v[t[moving]] + delta[t[moving]]
-        n1 = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        bad = moving[np.einsum("ij,ij->i", self.rest_normals[moving], n1) < 0]
+        bad = moving[self._flipped(delta, moving)]
         if source_folds is not None and bad.size:
             # Folds the source has itself (a lip rolling in) may be the expression: keep them.
             bad = bad[~source_folds[self.source_triangle[t[bad]]].any(axis=1)]
         if bad.size == 0:
             return 0
-        out, left = delta, bad.size
-        for rings in _UNFOLD_RINGS:  # wider relaxation where the narrow one does not undo a fold
-            idx = np.unique(t[bad].ravel())
-            for _ in range(self.watch_rings + rings):
-                idx = np.union1d(idx, self.adjacency[idx].indices)
-            watch = np.unique(self.incidence[idx].indices)
-            allowed = None if source_folds is None else source_folds[self.source_triangle[t[watch]]].any(axis=1)
-            out, left = unfold(v, out, t, self.adjacency, allowed=allowed, rounds=_UNFOLD_ROUNDS, rings=rings,
-                               rest_normals=self.rest_normals, incidence=self.incidence, watch=watch)
-            if not left or left > 0.5 * bad.size:  # done, or a wider relaxation does not help enough
+        # Relax around the folds: the displacement there is replaced by the harmonic fill of its
+        # values on the rim (one sparse solve, the smoothest ramp between what moves and what
+        # does not), over wider and wider rims until nothing folds; the best result is kept.
+        # Folds of slivers that stand out of their neighbourhood (a noisy scan: the noise folds
+        # wherever the skin moves) get the narrow rims only: widening would flatten the expression.
+        checked = moving
+        best, best_count = delta.copy(), bad.size
+        current = best.copy()
+        for rings in _UNFOLD_RINGS:
+            if rings > _SLIVER_RINGS:
+                bad = bad[~self.sliver[bad]]
+                if bad.size == 0:
+                    break
+            region = np.unique(t[bad].ravel())
+            for _ in range(rings):
+                region = np.union1d(region, self.adjacency[region].indices)
+            _harmonic_fill(self.adjacency, current, region)
+            checked = np.union1d(checked, self.incidence[region].indices)
+            flipped = self._flipped(current, checked)
+            if source_folds is not None:
+                flipped &= ~source_folds[self.source_triangle[t[checked]]].any(axis=1)
+            bad = checked[flipped]
+            if bad.size < best_count:
+                best, best_count = current.copy(), bad.size
+            if bad.size == 0:
                 break
-            p = v[t[watch]] + out[t[watch]]
-            flipped = np.einsum("ij,ij->i", self.rest_normals[watch], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
-            bad = watch[flipped & ~allowed] if allowed is not None else watch[flipped]
-        delta[:] = out
-        return left
+        delta[:] = best
+        return best_count
+
+    def _flipped(self, delta: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+        """``(len(triangles),) bool``: which of these triangles ``rest + delta`` turns over."""
+        t = self.target.triangles[triangles]
+        p = self.target.vertices[t] + delta[t]
+        return np.einsum("ij,ij->i", self.rest_normals[triangles], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
+
+
+def _harmonic_fill(adjacency: sp.csr_matrix, delta: np.ndarray, region: np.ndarray) -> None:
+    """Replace ``delta[region]`` in place by the harmonic (graph-Laplacian) interpolation of the
+    values around it: ``L_RR x = A_RB delta_B``, a rigid move of the rim reproduced exactly."""
+    rows = adjacency[region].tocoo()
+    local = np.full(adjacency.shape[0], -1, np.int64)
+    local[region] = np.arange(region.size)
+    inside = local[rows.col] >= 0
+    deg = np.bincount(rows.row, minlength=region.size).astype(np.float64)
+    eps = 1e-9 * np.maximum(deg, 1.0)  # a region with no rim keeps its values
+    lap = sp.csc_matrix((-np.ones(int(inside.sum())), (rows.row[inside], local[rows.col[inside]])),
+                        shape=(region.size, region.size)) + sp.diags(deg + eps)
+    rim = sp.csr_matrix((np.ones(int((~inside).sum())), (rows.row[~inside], rows.col[~inside])),
+                        shape=(region.size, adjacency.shape[0]))
+    rhs = rim @ delta + eps[:, None] * delta[region]
+    delta[region] = spsolve(lap.tocsc(), rhs).reshape(region.size, 3)
 
 
 def _dilate(adjacency, mask: np.ndarray, rings: int) -> np.ndarray:
