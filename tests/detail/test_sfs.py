@@ -29,3 +29,16 @@ def test_solve_recovers_furrows_given_the_true_albedo(make_sphere_scene):
     err0 = np.mean(np.abs(s["dz"][wri]))
     assert np.mean(np.abs(s["dz"] - dz)[wri]) < 0.4 * err0
     assert np.all(dz[~band] == 0)
+
+
+def test_analytic_shading_jacobian_matches_central_differences():
+    from lifelike.detail._shading import shade_gradients, shade_jacobian
+
+    rng = np.random.default_rng(0)
+    coef = rng.normal(size=(3, 9))
+    p, q = rng.normal(size=(2, 200)) * 0.7
+    s, s_p, s_q = shade_jacobian(p, q, coef)
+    e = 1e-5
+    assert np.allclose(s, shade_gradients(p, q, coef), atol=1e-12)
+    assert np.allclose(s_p, (shade_gradients(p + e, q, coef) - shade_gradients(p - e, q, coef)) / (2 * e), atol=1e-8)
+    assert np.allclose(s_q, (shade_gradients(p, q + e, coef) - shade_gradients(p, q - e, coef)) / (2 * e), atol=1e-8)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lifelike.render.sh import sh_basis
+from lifelike.render.sh import SH_CONSTANTS, sh_basis
 
 __all__ = [
     "gradients_from_normals",
@@ -23,9 +23,6 @@ __all__ = [
     "photometric_energy",
 ]
 
-#: Step of the central differences of the SH shading in gradient space (exact for quadratics in n
-#: up to the normalisation, and far below any slope we meet).
-_FD_STEP = 1e-4
 #: Normals flatter than this toward the camera are clamped (silhouette pixels).
 _MIN_NZ = 0.05
 
@@ -60,19 +57,41 @@ def shade_gradients(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray) -> n
     return sh_basis(normals_from_gradients(p, q)) @ np.asarray(coefficients, float).T
 
 
+def _quadratic_form(coefficients: np.ndarray):
+    """Eq. (2.1)'s shading as ``s_c(n) = k_c + b_c . n + n^T A_c n`` per channel (second-order SH
+    is a quadratic in the normal), in :func:`lifelike.render.sh.sh_basis`'s convention."""
+    l = np.broadcast_to(np.asarray(coefficients, float), (3, 9)) * SH_CONSTANTS
+    b = l[:, [3, 1, 2]]
+    a = np.zeros((3, 3, 3))
+    a[:, 0, 0], a[:, 1, 1], a[:, 2, 2] = l[:, 8], -l[:, 8], 3.0 * l[:, 6]
+    a[:, 0, 1] = a[:, 1, 0] = 0.5 * l[:, 4]
+    a[:, 1, 2] = a[:, 2, 1] = 0.5 * l[:, 5]
+    a[:, 0, 2] = a[:, 2, 0] = 0.5 * l[:, 7]
+    return l[:, 0] - l[:, 6], b, a
+
+
 def shade_jacobian(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray):
     """Shading and its derivatives with respect to the depth gradients.
+
+    Analytic: with ``v = (p, q, -1)``, ``n = v / |v|`` and ``s = k + b.n + n^T A n``,
+    ``ds/dp = (g_x - (g . n) n_x) / |v|`` with ``g = b + 2 A n`` (and likewise for ``q``).
 
     Returns
     -------
     s, s_p, s_q : (..., 3) float64
-        ``l . Y(n)``, ``d/dp`` and ``d/dq`` of it (central differences in gradient space, so any
-        SH basis convention of :func:`lifelike.render.sh.sh_basis` works).
+        ``l . Y(n)``, ``d/dp`` and ``d/dq`` of it.
     """
-    s = shade_gradients(p, q, coefficients)
-    e = _FD_STEP
-    s_p = (shade_gradients(p + e, q, coefficients) - shade_gradients(p - e, q, coefficients)) / (2 * e)
-    s_q = (shade_gradients(p, q + e, coefficients) - shade_gradients(p, q - e, coefficients)) / (2 * e)
+    k, b, a = _quadratic_form(coefficients)
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    length = np.sqrt(1.0 + p * p + q * q)
+    n = np.stack([p, q, -np.ones_like(p)], axis=-1) / length[..., None]
+    s, s_p, s_q = (np.empty(p.shape + (3,)) for _ in range(3))
+    for c in range(3):
+        g = b[c] + 2.0 * (n @ a[c])  # gradient of s_c in n
+        gn = np.sum(g * n, axis=-1)
+        s[..., c] = k[c] + 0.5 * (n @ b[c] + gn)  # n.b + n^T A n = (n.b + n.g) / 2
+        s_p[..., c] = (g[..., 0] - gn * n[..., 0]) / length
+        s_q[..., c] = (g[..., 1] - gn * n[..., 1]) / length
     return s, s_p, s_q
 
 

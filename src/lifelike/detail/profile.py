@@ -131,7 +131,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
                  ridges: np.ndarray, region: np.ndarray, *, widths: tuple[float, ...], reach: float = 3.0,
                  iterations: int = 4, max_depth: float | None = None, aspect: float = 1.0,
                  segment: float | None = None, min_gain: float = 0.0,
-                 shifts: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0), max_offset: float = 0.3) -> ProfileFit:
+                 shifts: tuple[float, ...] = (-1.0, -0.5, 0.5, 1.0), max_offset: float = 0.3,
+                 relief_region: np.ndarray | None = None) -> ProfileFit:
     """Depth along, width and position of every wrinkle's valley profile.
 
     Parameters
@@ -162,6 +163,9 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         multiples of it (a detected line can sit on a wide furrow's flank); the best one is kept.
     max_offset : float
         Largest relative albedo offset ``|a|`` solved with each segment's depth (0: none).
+    relief_region : (h, w) bool, optional
+        Where the fitted relief is drawn (default ``region``): e.g. ``region`` with thin gaps
+        closed, so hair strands across a fold do not punch holes in it.
 
     Returns
     -------
@@ -236,7 +240,7 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         prof = along[ai, aj] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
         prof[d_k > reach * best_width[k]] = 0.0
         np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
-    dz[~region] = 0.0
+    dz[~(region if relief_region is None else relief_region)] = 0.0
     own_ok = np.append(ok & (best_depth > 0), False)[owner]
     inside = own_ok & (dist <= reach * np.append(best_width, 0.0)[owner])
     shade = np.where(inside, 1.0 + np.append(seg_offset, 0.0)[near_seg], 1.0)

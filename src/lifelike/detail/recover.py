@@ -82,6 +82,8 @@ class DetailOptions:
     albedo_offset : float
         Residual method: largest relative albedo offset solved with each segment's depth (it takes
         the smooth part of the residual that the albedo estimate missed); 0 disables it.
+    max_aspect : float
+        Residual method: largest depth / width of a furrow profile (skin folds, not cuts).
     """
 
     threshold: float = 0.25
@@ -99,6 +101,7 @@ class DetailOptions:
     segment_mm: float | None = 4.0
     min_gain: float = 0.05
     albedo_offset: float = 0.3
+    max_aspect: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -290,17 +293,19 @@ def _shifted(w: Wrinkle, dx: int, dy: int) -> Wrinkle:
                    b=w.b - 2 * w.a * du, c=w.a * du * du - w.b * du + w.c + dv)
 
 
-def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options):
+def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options, allowed_mask):
     """:func:`profile.fit_profiles`, then again with the rejected centre lines removed.
 
     A line on a wide furrow's flank is rejected (its depth explains nothing), but in the first
     pass it held half of the furrow's pixels (each pixel belongs to its nearest line), so the true
     centre line got a profile too narrow and too shallow. Returns the second fit, indexed like
-    ``seeds``, and which wrinkles it kept.
+    ``seeds``, and which wrinkles it kept. The relief is drawn on ``allowed`` with gaps up to 2 mm
+    closed (hair strands across a fold), within ``allowed_mask``.
     """
     kw = dict(widths=widths, iterations=options.profile_iterations, max_depth=options.max_depth_mm * mm,
               segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain,
-              max_offset=options.albedo_offset)
+              max_offset=options.albedo_offset, aspect=options.max_aspect,
+              relief_region=ndi.binary_closing(allowed, iterations=max(1, int(round(mm)))) & allowed_mask)
     first = profile.fit_profiles(img, rho, p0, q0, coef, seeds, allowed, **kw)
     if first.kept.all() or not first.kept.any():
         return first, first.kept
@@ -387,7 +392,9 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         widths = tuple(w * mm for w in options.widths_mm)
         near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
         rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
-        fit, keep = _fit_twice(img, rho1, p0, q0, coef, seeds, allowed, widths, mm, options)
+        no_hair = allowed if hair_mask is None else (
+            _down((detect.allowed_region(masks, glasses=glasses) & surface.mask).astype(float), f) > 0.999) & mask
+        fit, keep = _fit_twice(img, rho1, p0, q0, coef, seeds, allowed, widths, mm, options, no_hair)
         dz = fit.dz
         n_rejected = int(np.sum(~keep))
         wrinkles = []
