@@ -116,3 +116,24 @@ def test_report_embeds_the_reduced_copy_it_is_given(tmp_path):
     embedded = np.asarray(Image.open(io.BytesIO(base64.b64decode(data))).convert("RGB"))
     assert embedded.shape == reduced.shape and embedded[..., 0].mean() > 240 and embedded[..., 2].mean() < 15
     assert "href='big.png'" in html
+
+
+def test_a_full_disk_while_the_pngs_are_written_leaves_nothing(character, tmp_path, monkeypatch):
+    """The PNGs are written on worker threads: their OSError still becomes the one OutputError."""
+    import errno
+    from pathlib import Path
+
+    from lifelike.errors import OutputError
+    from lifelike.outputs import write_outputs
+
+    real = Path.write_bytes
+
+    def full(self, data):
+        if self.name == "normal.png":
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(self, data)
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    with pytest.raises(OutputError, match="disk is full"):
+        write_outputs(character, tmp_path / "out")
+    assert list(tmp_path.iterdir()) == []  # neither OUTDIR nor the hidden staging folder

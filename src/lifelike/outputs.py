@@ -266,58 +266,40 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
     Returns ``{role: relative path}``, ``{relative path: reduced copy}`` of the pictures larger than
     the report embeds (so the report need not decode them again), and the maps' window.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from lifelike.face.coarse import grid_mesh
     from lifelike.io.gltf import GltfTexture, write_glb
     from lifelike.io.ply import write_ply
     from lifelike.io.usd import write_usd
     from lifelike.viewer.report import MAX_EMBED_SIDE
 
-    maps = folder / "maps"
-    maps.mkdir()
+    (folder / "maps").mkdir()
     transform = export_transform(character.landmarks)
     window = map_window(character)
     files: dict[str, str] = {}
     reduced: dict[str, np.ndarray] = {}
+    # PNG encoding (zlib, outside the GIL) runs on two threads while the pictures are drawn.
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="lifelike-png") as encoder:
+        pending = []
 
-    def save(role: str, relative: str, image: np.ndarray, bits: int = 8) -> bytes:
-        data = encode_png(image, bits=bits)
-        (folder / relative).write_bytes(data)
-        files[role] = relative
-        if (role in _CAPTIONS or role == "texture") and max(image.shape[:2]) > MAX_EMBED_SIDE:
-            reduced[relative] = fit_side(np.asarray(image), MAX_EMBED_SIDE)
-        return data
+        def save(role: str, relative: str, image: np.ndarray, bits: int = 8):
+            def write() -> bytes:
+                data = encode_png(image, bits=bits)
+                (folder / relative).write_bytes(data)
+                return data
 
-    photo_u8 = to_uint8(window.fit(character.photo.pixels))
-    save("texture", "maps/photo.png", photo_u8)
-    save("albedo", "maps/albedo.png", to_uint8(window.fit(character.lighting.albedo)))
-    save("landmarks_picture", "landmarks.png",
-         landmarks_picture(character.photo.pixels, character.landmarks, character.coarse))
-    save("lighting_picture", "lighting.png",
-         lighting_picture(character.photo.pixels, character.coarse_surface or character.surface, character.lighting))
+            pending.append(encoder.submit(write))
+            files[role] = relative
+            if (role in _CAPTIONS or role == "texture") and max(image.shape[:2]) > MAX_EMBED_SIDE:
+                reduced[relative] = fit_side(np.asarray(image), MAX_EMBED_SIDE)
+            return pending[-1]
 
-    normal_png = displacement = None
-    displacement_scale = 0.0
-    detail = character.detail
-    if detail is not None:
-        from lifelike.detail.maps import displacement_map, side_by_side, wrinkle_picture
-
-        detail_box, coarse_box = _crop_detail(detail, character.coarse_surface, window.slices)
-        normal_png = save("normal_map", "maps/normal.png", _fit_to(window, _banded_normal_map(detail_box, coarse_box)))
-        displacement, displacement_scale = displacement_map(detail_box, coarse_box)
-        save("displacement_map", "maps/displacement.png", _fit_to(window, displacement), bits=16)
-        detail_png = detail_box.detail_map.astype(np.float32)  # DT in [-1, 1] -> [0, 1] (encode_png clips)
-        detail_png *= 0.5
-        detail_png += 0.5
-        save("detail_map", "maps/detail.png", _fit_to(window, detail_png))
-        save("wrinkles_map", "maps/wrinkles.png", window.fit(detail.wrinkle_mask))
-        save("wrinkles_picture", "wrinkles.png", fit_side(wrinkle_picture(character.photo.pixels, detail)))
-        save("detail_picture", "detail.png",
-             fit_side(side_by_side(*_shrunk(detail_box, coarse_box, panels=2), character.lighting.coefficients)))
-
-    hair = character.hair
-    if hair is not None:
-        for name, image in _hair_pictures(character, window).items():
-            save(f"hair_{name}", f"maps/hair_{name}.png", image)
+        photo_u8, normal, displacement_scale = _write_images(character, window, save)
+        for future in pending:  # the USD packs the maps; a full disk surfaces here
+            future.result()
+    normal_png = None if normal is None else normal.result()
+    detail, hair = character.detail, character.hair
 
     rig = character.rig
     morph_targets = strand_targets = None
@@ -325,7 +307,6 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
         morph_targets = {name: rig.deltas[k] for k, name in enumerate(rig.names)}
         if character.strand_deltas is not None:
             strand_targets = {name: character.strand_deltas[k] for k, name in enumerate(rig.names)}
-        save("expressions_picture", "expressions.png", _contact_sheet(character))
 
     mesh = replace(character.mesh, uv=window.uv(character.mesh.uv))
     strands = None if hair is None or hair.strands.n_strands == 0 else hair.strands
@@ -345,7 +326,7 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
     # and a quarter of its size (the USD tools and Blender open it directly).
     write_usd(folder / "character.usdz", mesh, transform=transform, texture_path=folder / "maps/photo.png",
               normal_map_path=None if normal_png is None else folder / "maps/normal.png",
-              displacement_map_path=None if displacement is None else folder / "maps/displacement.png",
+              displacement_map_path=None if detail is None else folder / "maps/displacement.png",
               # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
               displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
               displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
@@ -363,6 +344,48 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
 
         files.update(write_head(character, folder, head=character.head))
     return files, reduced, window
+
+
+def _write_images(character, window: MapWindow, save):
+    """The maps (in the window) and the pictures, each through ``save(role, relative, image, bits)``.
+
+    Returns the photo texture (uint8), the normal map's pending PNG bytes (or None) and the
+    displacement map's scale (pixel units per count).
+    """
+    photo_u8 = to_uint8(window.fit(character.photo.pixels))
+    save("texture", "maps/photo.png", photo_u8)
+    save("albedo", "maps/albedo.png", to_uint8(window.fit(character.lighting.albedo)))
+    save("landmarks_picture", "landmarks.png",
+         landmarks_picture(character.photo.pixels, character.landmarks, character.coarse))
+    save("lighting_picture", "lighting.png",
+         lighting_picture(character.photo.pixels, character.coarse_surface or character.surface, character.lighting))
+
+    normal = None
+    displacement_scale = 0.0
+    detail = character.detail
+    if detail is not None:
+        from lifelike.detail.maps import displacement_map, side_by_side, wrinkle_picture
+
+        detail_box, coarse_box = _crop_detail(detail, character.coarse_surface, window.slices)
+        normal = save("normal_map", "maps/normal.png", _fit_to(window, _banded_normal_map(detail_box, coarse_box)))
+        displacement, displacement_scale = displacement_map(detail_box, coarse_box)
+        save("displacement_map", "maps/displacement.png", _fit_to(window, displacement), bits=16)
+        detail_png = detail_box.detail_map.astype(np.float32)  # DT in [-1, 1] -> [0, 1] (encode_png clips)
+        detail_png *= 0.5
+        detail_png += 0.5
+        save("detail_map", "maps/detail.png", _fit_to(window, detail_png))
+        save("wrinkles_map", "maps/wrinkles.png", window.fit(detail.wrinkle_mask))
+        save("wrinkles_picture", "wrinkles.png", fit_side(wrinkle_picture(character.photo.pixels, detail)))
+        save("detail_picture", "detail.png",
+             fit_side(side_by_side(*_shrunk(detail_box, coarse_box, panels=2), character.lighting.coefficients)))
+
+    hair = character.hair
+    if hair is not None:
+        for name, image in _hair_pictures(character, window).items():
+            save(f"hair_{name}", f"maps/hair_{name}.png", image)
+    if character.rig is not None:
+        save("expressions_picture", "expressions.png", _contact_sheet(character))
+    return photo_u8, normal, displacement_scale
 
 
 def _fit_to(window: MapWindow, image: np.ndarray) -> np.ndarray:
