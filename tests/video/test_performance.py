@@ -125,7 +125,7 @@ def test_synthetic_performance_recovers_known_weights():
     tracks = track_landmarks(render_performance(rig, truth, Rotation.from_euler("yx", angles, degrees=True).as_matrix()))
     assert tracks.tracked.all()
     rl = rig_landmarks(rig)
-    assert rl.pose_residuals is not None and rl.pose_residuals.shape == (24, 478, 3)
+    assert rl.pose_residuals is not None and rl.pose_residuals.shape == (48, 478, 3)
     perf = capture_performance(tracks, rig, rig_lm=rl)
     est = perf.weights
     moving = [j for j in range(len(names)) if truth[:, j].std() > 0.1]
@@ -133,7 +133,7 @@ def test_synthetic_performance_recovers_known_weights():
     for j in moving:
         assert np.corrcoef(est[:, j], truth[:, j])[0, 1] > 0.9, names[j]
     # Without the detector's pose residuals, head turns read as expressions (measured: MAE 0.064 vs
-    # 0.032, browDownRight correlation 0.91 vs 0.97).
+    # 0.032, browDownRight correlation 0.91 vs 0.99).
     plain = capture_performance(tracks, rig, rig_lm=rl, pose_noise=None).weights
     assert np.abs(est - truth).mean() < 0.05 < np.abs(plain - truth).mean()
     # Head rotation relative to the neutral frame follows the rendered yaw (export-space yaw).

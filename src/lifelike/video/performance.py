@@ -111,7 +111,7 @@ def _rig_arrays(rig, yup: bool | None):
     return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
 
 
-def calibration_poses(n: int, extent=(20.0, 12.0, 6.0)) -> np.ndarray:
+def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
     """``(n, 3)`` head rotations (yaw, pitch, roll in degrees, Y-up ``"yxz"`` Euler angles) spread
     evenly over ``+-extent`` (a Halton sequence, unscrambled: the same poses on every run)."""
     from scipy.stats import qmc  # noqa: PLC0415
@@ -122,7 +122,7 @@ def calibration_poses(n: int, extent=(20.0, 12.0, 6.0)) -> np.ndarray:
 
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
-                  pose_samples: int = 24, pose_extent=(20.0, 12.0, 6.0)) -> RigLandmarks:
+                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0)) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -148,7 +148,8 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         The rest face is also rendered under this many head rotations
         (:func:`calibration_poses` over ``pose_extent`` degrees of yaw, pitch, roll): what the
         detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
-        (0: none; the brow channels then follow head turns instead of the brows).
+        (0: none; the brow channels then follow head turns instead of the brows). 48 over
+        +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
 
     Raises
     ------
