@@ -381,6 +381,8 @@ class _SeamPatch:
         self.rest_normals = np.cross(target.vertices[t[:, 1]] - target.vertices[t[:, 0]],
                                      target.vertices[t[:, 2]] - target.vertices[t[:, 0]])
         self.source_triangle = mapping.source_triangle
+        self.rest32 = target.vertices.astype(np.float32)  # the fold test runs on float32 deltas
+        self.rest_normals32 = self.rest_normals.astype(np.float32)
         # Slivers: triangles turned over 60 degrees away from the mean normal around them (noise).
         unit = self.rest_normals / np.maximum(np.linalg.norm(self.rest_normals, axis=1, keepdims=True), 1e-300)
         around = self.incidence @ self.rest_normals  # (n, 3): area-weighted, per vertex
@@ -451,10 +453,12 @@ class _SeamPatch:
         mark = np.zeros(len(t), bool)
         mark[self.source_to_target[hot].indices] = True
         moving = np.flatnonzero(mark)
-        bad = moving[self._flipped(delta, moving)]
-        if source_folds is not None and bad.size:
+        folded = np.zeros(len(t), bool)
+        folded[moving] = self._flipped(delta, moving)
+        if source_folds is not None:
             # Folds the source has itself (a lip rolling in) may be the expression: keep them.
-            bad = bad[~source_folds[self.source_triangle[t[bad]]].any(axis=1)]
+            folded &= ~source_folds[self.source_triangle[t]].any(axis=1)
+        bad = np.flatnonzero(folded)
         if bad.size == 0:
             return 0
         # Relax around the folds: the displacement there is replaced by the harmonic fill of its
@@ -462,23 +466,26 @@ class _SeamPatch:
         # does not), over wider and wider rims until nothing folds; the best result is kept.
         # Folds of slivers that stand out of their neighbourhood (a noisy scan: the noise folds
         # wherever the skin moves) get the narrow rims only: widening would flatten the expression.
-        checked = moving
         best, best_count = delta.copy(), bad.size
         current = best.copy()
+        keep = None if source_folds is None else ~source_folds[self.source_triangle[t]].any(axis=1)
         for rings in _UNFOLD_RINGS:
             if rings > _SLIVER_RINGS:
                 bad = bad[~self.sliver[bad]]
                 if bad.size == 0:
                     break
-            region = np.unique(t[bad].ravel())
+            inside = np.zeros(len(delta), bool)
+            inside[t[bad].ravel()] = True
+            front = np.flatnonzero(inside)
             for _ in range(rings):
-                region = np.union1d(region, self.adjacency[region].indices)
+                front = self.adjacency[front].indices
+                front = np.unique(front[~inside[front]])
+                inside[front] = True
+            region = np.flatnonzero(inside)
             _harmonic_fill(self.adjacency, current, region)
-            checked = np.union1d(checked, self.incidence[region].indices)
-            flipped = self._flipped(current, checked)
-            if source_folds is not None:
-                flipped &= ~source_folds[self.source_triangle[t[checked]]].any(axis=1)
-            bad = checked[flipped]
+            near = np.unique(self.incidence[region].indices)
+            folded[near] = self._flipped(current, near) if keep is None else self._flipped(current, near) & keep[near]
+            bad = np.flatnonzero(folded)
             if bad.size < best_count:
                 best, best_count = current.copy(), bad.size
             if bad.size == 0:
@@ -489,8 +496,8 @@ class _SeamPatch:
     def _flipped(self, delta: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         """``(len(triangles),) bool``: which of these triangles ``rest + delta`` turns over."""
         t = self.target.triangles[triangles]
-        p = self.target.vertices[t] + delta[t]
-        return np.einsum("ij,ij->i", self.rest_normals[triangles], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
+        p = self.rest32[t] + delta[t]
+        return np.einsum("ij,ij->i", self.rest_normals32[triangles], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
 
 
 def _harmonic_fill(adjacency: sp.csr_matrix, delta: np.ndarray, region: np.ndarray) -> None:
