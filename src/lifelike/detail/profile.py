@@ -180,9 +180,12 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     n_seg = seg_owner.size
     limit = lambda s_k: np.minimum(np.inf if max_depth is None else max_depth, aspect * s_k)
 
-    def fit(lines: np.ndarray, width_k: np.ndarray):
+    def nearest(lines: np.ndarray):
         dist, (ri, ci) = ndi.distance_transform_edt(lines < 0, return_indices=True)
-        near = lines[ri, ci]
+        return dist, lines[ri, ci]
+
+    def fit(lines, width_k: np.ndarray):
+        dist, near = lines
         s_px = width_k[seg_owner][near]
         support = np.where((dist <= reach * s_px) & region, near, -1)
         d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support,
@@ -203,14 +206,15 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         seg_depth[:] = np.where(better[seg_owner], d, seg_depth)
         seg_offset[:] = np.where(better[seg_owner], off, seg_offset)
 
+    at_segs = nearest(segs)
     for s in widths:
-        d, off, g_k, e_k = fit(segs, np.full(k_count, s))
+        d, off, g_k, e_k = fit(at_segs, np.full(k_count, s))
         better = g_k > best_gain
         best_width[better] = s
         take(better, d, off, g_k, e_k)
     for f in shifts:
         moved, _ = _shift_lines(segs, position, seg_owner, normals, f * best_width)
-        d, off, g_k, e_k = fit(moved, best_width)
+        d, off, g_k, e_k = fit(nearest(moved), best_width)
         better = g_k > best_gain
         best_shift[better] = f * best_width[better]
         take(better, d, off, g_k, e_k)
@@ -260,7 +264,7 @@ def _smooth_along(values: np.ndarray, first: np.ndarray) -> np.ndarray:
 
 
 def _depth_and_shade(pixels, albedo, p0, q0, coefficients, labels, basis, region, count, *, iterations, max_depth,
-                     rim: float = 1.5, max_offset: float = 0.3):
+                     rim: bool = True, max_offset: float = 0.3):
     """Per label ``k``: depth ``d_k`` of ``dz = d_k basis`` and a brightness offset ``a_k`` of the
     albedo (``rho (1 + a_k)``), by a vectorised 2x2 Gauss-Newton on Eq. (2.10).
 
@@ -273,8 +277,9 @@ def _depth_and_shade(pixels, albedo, p0, q0, coefficients, labels, basis, region
     depths, gains, energies, offsets : (count,) float64
         ``d_k``, energy at ``(0, a_k^0)`` minus at ``(d_k, a_k)``, the energy at ``(0, 0)`` and ``a_k``.
     """
-    dist, (ri, ci) = ndi.distance_transform_edt(labels < 0, return_indices=True)
-    owner = np.where((dist <= rim) & region, labels[ri, ci], -1)
+    # each label's pixels and (rim) their 8 neighbours, whose normals it changes (where two labels touch, the larger)
+    owner = np.where(labels >= 0, labels, ndi.grey_dilation(labels, size=(3, 3)) if rim else -1)
+    owner = np.where(region, owner, -1)
     sel = owner >= 0
     own = owner[sel]
     bx, by = masked_gradient(np.where(labels >= 0, basis, 0.0), region)
