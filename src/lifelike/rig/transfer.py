@@ -35,6 +35,7 @@ _FOLD_SAFETY = 0.1  # fold screen at a tenth of its bound: a target edge may spa
 _UNFOLD_RINGS = (2, 4, 8, 16, 32)  # rims of the harmonic fill around the folds, tried in turn
 _SLIVER_RINGS = 2  # widest rim for folds of slivers
 _SLIVER_COS = 0.8  # a sliver's normal is over 37 degrees from its neighbourhood's
+_SLIVER_SHARE = 0.3  # share of slivers around a triangle that makes its neighbourhood noisy
 
 
 @dataclass(frozen=True)
@@ -388,7 +389,10 @@ class _SeamPatch:
         around = self.incidence @ self.rest_normals  # (n, 3): area-weighted, per vertex
         around = around[t].sum(axis=1)
         around /= np.maximum(np.linalg.norm(around, axis=1, keepdims=True), 1e-300)
-        self.sliver = np.einsum("ij,ij->i", unit, around) < _SLIVER_COS
+        sliver = np.einsum("ij,ij->i", unit, around) < _SLIVER_COS
+        # ... and any triangle in a neighbourhood of them (a noisy scan), where a fold is the noise.
+        share = (self.incidence @ sliver.astype(np.float32)) / np.maximum(np.diff(self.incidence.indptr), 1)
+        self.sliver = sliver | (share[t].mean(axis=1) > _SLIVER_SHARE)
         self._screen_folds(mapping, source, target)
         self.smoother = None
         self.vertices = np.zeros(0, np.int64)
