@@ -156,7 +156,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     TemplateError
         No face is found on the rig's frontal rendering.
     """
-    from lifelike.video.render import face_colours, framing, render_frontal  # noqa: PLC0415
+    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
 
     rest, names, deltas, yup = _rig_arrays(rig, yup)
     amounts = np.atleast_1d(np.asarray(amount, np.float64))
@@ -166,26 +166,23 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     v0 = rest.vertices * flip
     lm_box = getattr(rig, "landmarks", None)
     # A rig on a photo (image space) has only the face: frame the whole mesh then.
-    frame = framing(v0, width, height, fill=0.9) if lm_box is None else framing(np.asarray(lm_box) * flip, width, height, fill=0.8)
+    box = v0 if lm_box is None else np.asarray(lm_box) * flip
+    frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
     colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
     centre = v0.mean(axis=0)  # head rotations about the centroid
     rotations = Rotation.from_euler("yxz", calibration_poses(pose_samples, pose_extent), degrees=True).as_matrix()
-    shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts] + [(v0 - centre) @ r.T + centre for r in rotations]
-    pixels = np.stack([render_frontal(v, rest.triangles, frame, colours) for v in shapes])
-    n = len(shapes)
-    try:
-        tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
-                                             indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"))
-    except VideoError as exc:
-        raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven") from exc
-    if not tracks.tracked[0]:
+    shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts]
+    shapes += [(v0 - centre) @ r.T + centre for r in rotations]
+    points = _detect_renderings(shapes, rest.triangles, frame, colours)
+    if not np.isfinite(points[0]).all():
         raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven")
-    p0 = tracks.points[0]
-    seen = tracks.tracked[1:]
+    n = len(shapes)
+    p0 = points[0]
+    seen = np.isfinite(points[1:]).all(axis=(1, 2))
     to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * _YUP)
     response = np.zeros((n - 1,) + p0.shape)
     if seen.any():
-        aligned, _ = align_to_neutral(tracks.points[1:][seen], p0)
+        aligned, _ = align_to_neutral(points[1:][seen], p0)
         response[seen] = to_rig(aligned - p0)
     k, na = len(names), amounts.size
     resp = response[: k * na].reshape((k, na) + p0.shape)
@@ -200,6 +197,24 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     if turned.size and not turned.all():
         logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
     return RigLandmarks(rest=to_rig(p0 - frame.offset), deltas=basis, names=names, pose_residuals=residuals)
+
+
+def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:
+    """``(len(shapes), 478, 3)`` landmarks of each shape's frontal rendering (NaN: no face), through
+    one kept tracker graph per chunk of renderings (bounded memory: 32 frames are 28 MB)."""
+    from lifelike.video.render import render_frontal  # noqa: PLC0415
+
+    out = np.full((len(shapes), 478, 3), np.nan)
+    for a in range(0, len(shapes), chunk):
+        pixels = np.stack([render_frontal(v, triangles, frame, colours) for v in shapes[a : a + chunk]])
+        n = pixels.shape[0]
+        try:
+            tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
+                                                 indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"))
+        except VideoError:
+            continue  # no face on any of them
+        out[a : a + n] = tracks.points
+    return out
 
 
 def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int = 3, huber: float = 2.0):
