@@ -90,7 +90,7 @@ def main(argv=None) -> int:
                                       text=True, env=env)
                 line = next((l for l in done.stdout.splitlines() if l.startswith("RESULT ")), None)
                 if line is None:
-                    print(f"{name} {mp}: failed: {done.stderr.strip()[-500:]}", file=sys.stderr)
+                    print(f"{name} {mp}: failed (exit {done.returncode}): {done.stderr.strip()[-500:]}", file=sys.stderr)
                     continue
                 runs.append({**json.loads(line[7:]), "load": load})
             if not runs:
