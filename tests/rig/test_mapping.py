@@ -108,3 +108,18 @@ def test_symmetric_mapping_is_inverse_consistent(ict, ict_face, remeshed_identit
     size = float(np.linalg.norm(ls.max(0) - ls.min(0)))
     assert np.median(sym) < 0.6 * np.median(one_sided)
     assert np.percentile(sym, 90) < 0.01 * size  # 9 in 10 within 2 mm on a 20 cm face
+
+
+def test_one_shape_equals_the_batch_and_the_one_sided_path_runs(ict_face, remeshed_identity):
+    v, t, d, lm_idx = ict_face
+    ident, mesh, _ = remeshed_identity
+    tpl = template_from_arrays(v, t, ["a", "b", "c"], d[[0, 20, 24]], v[lm_idx])
+    xfer = ExpressionTransfer(tpl, mesh, ident[lm_idx])
+    batch = xfer.transfer(tpl.deltas)
+    assert batch.shape == (3, mesh.n_vertices, 3) and batch.dtype == np.float32
+    assert np.array_equal(xfer.transfer(tpl.deltas[1]), batch[1])  # shapes are independent
+    # The one-sided mapping with the local frame correction of Eq. (4.6) goes through mapping.apply.
+    local = ExpressionTransfer(tpl, mesh, ident[lm_idx], symmetric=False, frame_correction=0.5)
+    assert local._linear is None
+    moved = np.linalg.norm(batch, axis=2).max(axis=1)
+    assert np.all(np.abs(local.transfer(tpl.deltas) - batch).max(axis=(1, 2)) < 0.5 * moved)
