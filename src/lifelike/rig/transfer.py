@@ -274,15 +274,21 @@ class ExpressionTransfer:
         if self._linear is None:
             out = self.mapping.apply(d).astype(np.float32)
         else:
-            if d.shape[1:] != (self.mapping.n_source, 3):
-                raise TemplateError(f"deltas of shape {d.shape[1:]} do not fit a source of {self.mapping.n_source} vertices")
-            weights, block = self._linear
-            # One product per shape writes (N_t, 3) rows in place: faster than one product with
-            # 3K columns followed by the (K, N_t, 3) transpose.
-            out = np.empty((d.shape[0], self.target.n_vertices, 3), np.float32)
+            out = self._empty(d)
             for k in range(d.shape[0]):
-                out[k] = weights @ (np.asarray(d[k], np.float32) @ block.T)
+                out[k] = self._product(d[k])
         return out[0] if single else out
+
+    def _empty(self, deltas: np.ndarray) -> np.ndarray:
+        if deltas.shape[1:] != (self.mapping.n_source, 3):
+            raise TemplateError(f"deltas of shape {deltas.shape[1:]} do not fit a source of {self.mapping.n_source} vertices")
+        return np.empty((deltas.shape[0], self.target.n_vertices, 3), np.float32)
+
+    def _product(self, delta: np.ndarray) -> np.ndarray:
+        """One shape ``(N_s, 3)`` -> ``(N_t, 3) float32``. One product per shape, written in place,
+        is faster than one product with 3K columns followed by the (K, N_t, 3) transpose."""
+        weights, block = self._linear
+        return weights @ (np.asarray(delta, np.float32) @ block.T)
 
     def transfer(self, deltas: np.ndarray) -> np.ndarray:
         """Target displacements ``(K, N_t, 3) float32`` for source displacements ``(K, N_s, 3)``.
@@ -293,20 +299,14 @@ class ExpressionTransfer:
         src = np.asarray(deltas)
         single = src.ndim == 2
         src = src[None] if single else src
-        if self._linear is None:
-            d = self.apply_linear(src)
-        else:
-            if src.shape[1:] != (self.mapping.n_source, 3):
-                raise TemplateError(f"deltas of shape {src.shape[1:]} do not fit a source of {self.mapping.n_source} vertices")
-            d = np.empty((src.shape[0], self.target.n_vertices, 3), np.float32)
+        d = self.apply_linear(src) if self._linear is None else self._empty(src)
         patch = self._local
         folds = self._source_folds(src) if patch is not None and self.unfold and self.keep_source_folds else None
         grad = self._source_gradients(src) if patch is not None and self.unfold else None
 
         def post(k: int) -> None:
             if self._linear is not None:
-                weights, block = self._linear
-                d[k] = weights @ (np.asarray(src[k], np.float32) @ block.T)
+                d[k] = self._product(src[k])
             if patch is not None:
                 left = patch.process(d[k], folds[k] if folds is not None else None, self.unfold,
                                      grad[k] if grad is not None else None)
