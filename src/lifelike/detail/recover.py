@@ -29,7 +29,7 @@ from scipy import ndimage as ndi
 
 from lifelike.detail import detect, profile
 from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
-                                      photometric_energy, shade_gradients)
+                                      photometric_energy, shade_gradients, shade_jacobian)
 from lifelike.detail.model import Wrinkle, detail_map_values, wrinkle_geometry
 from lifelike.detail.thesis import wrinkle_depths
 from lifelike.errors import UsageError
@@ -59,7 +59,8 @@ class DetailOptions:
         (so it can follow blotches closely without absorbing the furrows).
     line_threshold : float
         Residual detector: centre lines whose line energy exceeds this many times its median over
-        the face (hysteresis down to half of it).
+        the face (hysteresis down to half of it). With ``valley_sign`` (whose energy has a lower
+        median) 6.5 gives about the precision of 5 without it.
     min_line_contrast : float
         Residual detector: the threshold never falls below the energy of a line of this relative
         shading contrast (a clean, evenly lit face has no wrinkles, however low its median).
@@ -84,6 +85,13 @@ class DetailOptions:
         the smooth part of the residual that the albedo estimate missed); 0 disables it.
     max_aspect : float
         Residual method: largest depth / width of a furrow profile (skin folds, not cuts).
+    valley_sign : bool
+        Residual detector: count only the part of each oriented answer a *valley* gives under the
+        fitted light (odd answer of the sign ``-g.n`` predicts, ``g`` the light's image-plane
+        gradient of ``log l.Y``; even answer of a dark line), so ridges and half of the texture's
+        lines no longer reach the threshold (:func:`detect.line_energy`). Off by default: with
+        ``line_threshold=6.5`` it finds 3x the wrinkles on the old man's photo, but its median depth
+        error on the ICT scenes is 30 % (25 % is the issue's target; docs/DESIGN.md).
     """
 
     threshold: float = 0.25
@@ -102,6 +110,7 @@ class DetailOptions:
     min_gain: float = 0.05
     albedo_offset: float = 0.3
     max_aspect: float = 1.0
+    valley_sign: bool = False
 
 
 @dataclass(frozen=True)
@@ -378,7 +387,11 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
     else:
         residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
         spots = detect.spot_mask(residual, mask, mm)
-        energy, angle, centre, _, _ = detect.line_energy(np.where(spots, 0.0, residual), mm)
+        lg = None
+        if options.valley_sign:
+            s_, s_p, s_q = shade_jacobian(p0, q0, coef)
+            lg = ((s_p / np.maximum(s_, 1e-3)).mean(axis=2), (s_q / np.maximum(s_, 1e-3)).mean(axis=2))
+        energy, angle, centre, _, _ = detect.line_energy(np.where(spots, 0.0, residual), mm, light_gradient=lg)
         inner = ndi.binary_erosion(allowed, iterations=max(int(2 * mm), 1))
         level = float(np.median(energy[inner])) if inner.any() else 0.0
         # floor: a line of residual contrast `min_line_contrast` across the smallest filter's area
