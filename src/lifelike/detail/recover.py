@@ -8,9 +8,10 @@ Two methods, selected by ``method``:
 ``"residual"`` (default)
     Issue 3 step 6, measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
     elongated line patterns of the *shading residual* (compact spots in it are albedo), their
-    centre lines by non-maximum suppression, and each gets a valley profile (depth and width,
-    :mod:`lifelike.detail.profile`) fitted to Eq. (2.10) with an albedo estimated outside the
-    furrows; a wrinkle whose depth does not lower the photometric energy is dropped.
+    centre lines by non-maximum suppression, and each gets a valley profile (a depth per 4 mm of
+    line, one width, a small lateral shift, :mod:`lifelike.detail.profile`) fitted to Eq. (2.10)
+    with an albedo estimated outside the furrows; a wrinkle whose depth lowers its pixels' energy
+    by less than 5 % is dropped, and the others are fitted again without the dropped lines.
 
 Both run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
 downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
