@@ -68,7 +68,7 @@ def test_fuzz_for_a_bounded_number_of_inputs(tmp_path):
 
 def _explain(crashes: list[Path], stderr: str) -> str:
     """The crash inputs (hex, to add to the corpus) and the Python traceback of replaying the first."""
-    lines = [f"{path.name}: {path.read_bytes()[:400].hex()}" for path in crashes]
+    lines = [f"{path.name}: {path.read_bytes()[:4096].hex()}" for path in crashes]
     if crashes:
         import traceback
 

@@ -377,12 +377,18 @@ def _read_ply(path: Path) -> tuple[Mesh, dict[str, np.ndarray]]:
         raise MeshInputError(f"{path}: malformed PLY header ({exc}); re-export the file") from exc
     if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
         raise MeshInputError(f"{path}: unsupported PLY format {fmt!r}")
+    for name, count, _ in elements:
+        # Every element takes at least one byte, so a count beyond the file's size is a lie (and one
+        # beyond 2**63 would overflow numpy's reader): refuse it before reading anything.
+        if not 0 <= count <= len(data):
+            raise MeshInputError(f"{path}: the PLY header declares {count} {name} elements in a "
+                                 f"{len(data)}-byte file; the file is malformed, re-export it")
     reader = _PlyAscii(data[body_start:]) if fmt == "ascii" else _PlyBinary(data, body_start, "<" if "little" in fmt else ">")
     tables: dict[str, dict[str, np.ndarray]] = {}
     try:
         for name, count, props in elements:
             tables[name] = reader.element(count, props)
-    except (ValueError, IndexError, TypeError, StopIteration) as exc:
+    except (ValueError, IndexError, TypeError, StopIteration, OverflowError) as exc:
         raise MeshInputError(f"{path}: the PLY data is truncated or malformed ({exc}); re-export the file") from exc
     vertex = tables.get("vertex", {})
     if not all(c in vertex for c in "xyz"):
