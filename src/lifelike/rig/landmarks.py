@@ -47,10 +47,15 @@ def render_grey(vertices_yup: np.ndarray, triangles: np.ndarray, size: int = 102
     return image.astype(np.float32), screen, frags
 
 
-def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments) -> np.ndarray:
+def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments, *, rim_reach: float = 0.02) -> np.ndarray:
     """3D surface points under image points: the visible triangle's barycentric interpolation.
 
-    Points over an empty pixel (an eye hole, just off the silhouette) use the nearest covered pixel.
+    Points over an empty pixel (just off the silhouette) use the nearest covered pixel. Points over
+    a hole that shows the far side of the head (an eye socket's back wall through the lids, the
+    mouth's inside) move to the nearest pixel of the near surface within ``rim_reach`` of the image
+    size: the lid rim a viewer takes the landmark to be on. (MakeHuman's lid landmarks were lifted
+    30 mm deep into the socket, and the mapping then matched the lids of every photo to the socket
+    lining, whose blink moves up: the lids crumpled instead of closing.)
 
     Parameters
     ----------
@@ -67,14 +72,34 @@ def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments) -> np.nda
     ys, xs = np.nonzero(mask)
     out = np.empty((len(points2d), 3))
     v = np.asarray(vertices, np.float64)
+    reach = max(2, int(round(rim_reach * max(h, w))))
     for k, (x, y) in enumerate(np.asarray(points2d, np.float64)):
         c, r = int(round(np.clip(x, 0, w - 1))), int(round(np.clip(y, 0, h - 1)))
         if not mask[r, c]:
             j = int(np.argmin((xs - x) ** 2 + (ys - y) ** 2))
             r, c = ys[j], xs[j]
+        r, c = _near_rim(fragments.depth, r, c, reach)
         tri = fragments.triangles[fragments.triangle[r, c]]
         out[k] = fragments.barycentric[r, c] @ v[tri]
     return out
+
+
+def _near_rim(depth: np.ndarray, r: int, c: int, reach: int) -> tuple[int, int]:
+    """``(r, c)``, or the nearest pixel within ``reach`` at the surrounding surface's depth when
+    ``(r, c)`` lies more than ``reach`` pixels behind it: behind most of its neighbourhood (the
+    median), which a hole is and the side of a nose is not."""
+    h, w = depth.shape
+    r0, r1, c0, c1 = max(0, r - reach), min(h, r + reach + 1), max(0, c - reach), min(w, c + reach + 1)
+    window = depth[r0:r1, c0:c1]  # smaller = nearer the camera; +inf where empty
+    covered = np.isfinite(window)
+    if not covered.any():
+        return r, c
+    around = float(np.median(window[covered]))
+    if depth[r, c] - around <= reach:
+        return r, c
+    rows, cols = np.nonzero(window <= around + reach)
+    j = int(np.argmin((rows + r0 - r) ** 2 + (cols + c0 - c) ** 2))
+    return int(rows[j] + r0), int(cols[j] + c0)
 
 
 def template_landmarks(mesh_yup: Mesh, *, size: int = 768, fills=(0.7, 0.85, 1.0)) -> np.ndarray:
