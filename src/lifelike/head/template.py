@@ -200,7 +200,13 @@ def _assemble(data: dict, cache_dir) -> HeadTemplate:
         mixes.append(sum(np.float32(w) * deltas[index[u]] for u, w in weights.items()))
         names.append(name)
     deltas = np.concatenate([deltas, np.stack(mixes)]) if mixes else deltas
-    landmarks = default_template("arkit", cache_dir=cache_dir).landmarks
+    # The wrap was tuned and measured (UV stretch < 2x) with the lid landmarks where the detector's
+    # points first hit MakeHuman's head, the socket's back wall (each then attaches to its nearest
+    # skin triangle); the rig's rim-depth landmarks pull the lid rims and stretch the face's UVs to
+    # 2.3x on ICT faces, so the head keeps those (see DESIGN, rig: template landmarks over holes).
+    from lifelike.rig.landmarks import template_landmarks
+
+    landmarks = template_landmarks(default_template("arkit", cache_dir=cache_dir).rest, rim_reach=None)
     skin = mesh.triangles[part[mesh.triangles[:, 0]] == 0]
     tri, bary = attach_roots(Mesh(mesh.vertices, skin), landmarks)
     if "jawOpen" in index:

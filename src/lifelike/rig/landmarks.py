@@ -47,15 +47,18 @@ def render_grey(vertices_yup: np.ndarray, triangles: np.ndarray, size: int = 102
     return image.astype(np.float32), screen, frags
 
 
-def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments, *, rim_reach: float = 0.02) -> np.ndarray:
+def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments, *,
+                rim_reach: float | None = 0.02) -> np.ndarray:
     """3D surface points under image points: the visible triangle's barycentric interpolation.
 
     Points over an empty pixel (just off the silhouette) use the nearest covered pixel. Points over
     a hole that shows the far side of the head (an eye socket's back wall through the lids, the
-    mouth's inside) move to the nearest pixel of the near surface within ``rim_reach`` of the image
-    size: the lid rim a viewer takes the landmark to be on. (MakeHuman's lid landmarks were lifted
-    30 mm deep into the socket, and the mapping then matched the lids of every photo to the socket
-    lining, whose blink moves up: the lids crumpled instead of closing.)
+    mouth's inside) keep their place across the face but take the depth of the nearest pixel of the
+    near surface within ``rim_reach`` of the image size: the lid rim a viewer takes the landmark to
+    be on (``vertices`` are frontal: depth is their third coordinate, as :func:`render_grey` draws).
+    ``rim_reach=None`` lifts every point onto whatever the pixel shows. (MakeHuman's lid landmarks
+    were lifted 30 mm deep into the socket, and the mapping then matched the lids of every photo to
+    the socket lining, whose blink moves up: the lids crumpled instead of closing.)
 
     Parameters
     ----------
@@ -72,16 +75,23 @@ def lift_points(points2d: np.ndarray, vertices: np.ndarray, fragments, *, rim_re
     ys, xs = np.nonzero(mask)
     out = np.empty((len(points2d), 3))
     v = np.asarray(vertices, np.float64)
-    reach = max(2, int(round(rim_reach * max(h, w))))
+    reach = None if rim_reach is None else max(2, int(round(rim_reach * max(h, w))))
     for k, (x, y) in enumerate(np.asarray(points2d, np.float64)):
         c, r = int(round(np.clip(x, 0, w - 1))), int(round(np.clip(y, 0, h - 1)))
         if not mask[r, c]:
             j = int(np.argmin((xs - x) ** 2 + (ys - y) ** 2))
             r, c = ys[j], xs[j]
-        r, c = _near_rim(fragments.depth, r, c, reach)
-        tri = fragments.triangles[fragments.triangle[r, c]]
-        out[k] = fragments.barycentric[r, c] @ v[tri]
+        out[k] = _lift(fragments, v, r, c)
+        rim = (r, c) if reach is None else _near_rim(fragments.depth, r, c, reach)
+        if rim != (r, c):
+            # Keep where the detector put it across the face; take the depth of the rim.
+            out[k, 2] = _lift(fragments, v, *rim)[2]
     return out
+
+
+def _lift(fragments, vertices: np.ndarray, r: int, c: int) -> np.ndarray:
+    tri = fragments.triangles[fragments.triangle[r, c]]
+    return fragments.barycentric[r, c] @ vertices[tri]
 
 
 def _near_rim(depth: np.ndarray, r: int, c: int, reach: int) -> tuple[int, int]:
@@ -102,7 +112,8 @@ def _near_rim(depth: np.ndarray, r: int, c: int, reach: int) -> tuple[int, int]:
     return int(rows[j] + r0), int(cols[j] + c0)
 
 
-def template_landmarks(mesh_yup: Mesh, *, size: int = 768, fills=(0.7, 0.85, 1.0)) -> np.ndarray:
+def template_landmarks(mesh_yup: Mesh, *, size: int = 768, fills=(0.7, 0.85, 1.0),
+                       rim_reach: float | None = 0.02) -> np.ndarray:
     """iBUG-68 landmarks ``(68, 3)`` on a Y-up, +Z-facing mesh, in the mesh's own coordinates.
 
     The detector runs on renderings at several zooms (``fills``); the lifted 3D points are
@@ -120,7 +131,7 @@ def template_landmarks(mesh_yup: Mesh, *, size: int = 768, fills=(0.7, 0.85, 1.0
             lm = detect_landmarks(Photo(pixels=image, path="template rendering"))
         except NoFaceError:
             continue
-        found.append(lift_points(lm.points[IBUG68, :2], mesh_yup.vertices, frags))
+        found.append(lift_points(lm.points[IBUG68, :2], mesh_yup.vertices, frags, rim_reach=rim_reach))
     if not found:
         raise TemplateError(
             "no face found on a frontal rendering of the mesh; give a mesh that faces +Z with Y up "

@@ -47,7 +47,7 @@ logger = logging.getLogger(__name__)
 #: What ``--expressions`` may ask for.
 EXPRESSION_SETS = ("thesis7", "arkit", "all")
 THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
-_BUILD_VERSION = "anny-head-5"  # bump when the head cut or the landmark procedure changes (5: lid landmarks on the rim, not the socket)
+_BUILD_VERSION = "anny-head-6"  # bump when the head cut or the landmark procedure changes (6: lid landmarks at the rim's depth, not the socket's)
 _ANNY = "anny==0.6.2"
 _HEAD_MIN_Y = 5.5  # MakeHuman decimetres: below the chin, above the shoulders
 _DM_TO_M = 0.1
