@@ -288,8 +288,7 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
     if wrinkle_mask is not None:
         hb, wb = hair.shape
         uv = np.stack(np.meshgrid(np.arange(wb), np.arange(hb)), axis=-1).reshape(-1, 2)
-        xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
-        wr = np.asarray(wrinkle_mask, bool)[xy[:, 1], xy[:, 0]].reshape(hb, wb)
+        wr = _labels_at(np.asarray(wrinkle_mask, bool), maps, uv).reshape(hb, wb)
         hair = remove_wrinkle_blobs(hair, wr)
         lap("wrinkle_removal")
     work_paths = trace_hairs(hair, maps.orientation, max_turn_deg=options.max_turn_deg,
@@ -399,8 +398,7 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
             return sampler(maps.to_photo(uv))
 
         def region_at(uv):
-            xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [shape[1] - 1, shape[0] - 1])
-            lab = labels[xy[:, 1], xy[:, 0]].astype(np.int64)
+            lab = _labels_at(labels, maps, uv).astype(np.int64)
             # Lid edges fill the lash ring's H: lashes are never densified.
             return np.where(lab == EYELASH, -1, lab)
 
@@ -422,12 +420,16 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
 
 
+def _labels_at(labels: np.ndarray, maps, uv: np.ndarray) -> np.ndarray:
+    """The photo-space zone labels under work-space points ``uv`` ``(n, 2)`` (nearest pixel)."""
+    xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [labels.shape[1] - 1, labels.shape[0] - 1])
+    return labels[xy[:, 1], xy[:, 0]]
+
+
 def _lash_evidence(hair: np.ndarray, labels: np.ndarray, maps) -> float:
     """Share of the lash ring's pixels that the hair map ``H`` marks as hair (work-space pixels)."""
-    rows, cols = np.nonzero(np.ones(hair.shape, bool))
-    xy = np.round(maps.to_photo(np.stack([cols, rows], axis=1).astype(float))).astype(int)
-    xy = np.clip(xy, 0, [labels.shape[1] - 1, labels.shape[0] - 1])
-    ring = (labels[xy[:, 1], xy[:, 0]] == EYELASH).reshape(hair.shape)
+    rows, cols = np.indices(hair.shape).reshape(2, -1)
+    ring = (_labels_at(labels, maps, np.stack([cols, rows], axis=1).astype(float)) == EYELASH).reshape(hair.shape)
     return float((hair & ring).sum() / max(int(ring.sum()), 1))
 
 
