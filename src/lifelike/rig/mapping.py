@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 
 from lifelike.errors import TemplateError
 from lifelike.rig.geometry import closest_point_on_triangles, similarity_procrustes, validate_mesh_arrays, vertex_adjacency
-from lifelike.rig.regions import classify_vertices, face_frame
+from lifelike.rig.regions import classify_vertices, face_frame, lip_sides
 
 __all__ = ["ExpressionMapping", "build_mapping"]
 
@@ -110,7 +110,8 @@ def _warp_jacobians(rbf: RBFInterpolator, points: np.ndarray, step: float) -> np
 def build_mapping(source_vertices, source_triangles, source_landmarks, target_vertices, target_triangles,
                   target_landmarks, *, frame_correction: float = 0.0, warp_smoothing: float = 1e-3,
                   restrict_to_regions: bool = True, falloff: tuple[float, float] = (0.08, 0.2),
-                  knn: int = 2, projection: str = "view", view_offset: float = 0.01) -> ExpressionMapping:
+                  knn: int = 2, projection: str = "view", view_offset: float = 0.01,
+                  split_lips: bool = True) -> ExpressionMapping:
     """Build the mapping of Eqs. (4.3)-(4.6) from a source rig's rest shape to a target mesh.
 
     Parameters
@@ -146,6 +147,10 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
         With ``"view"``: a target vertex whose in-line element is farther than ``1.5 x`` its
         closest distance plus this (face sizes) is hidden from the front (the inside of a lip)
         and keeps its closest point.
+    split_lips : bool
+        A target vertex of one lip is matched only to source elements with no vertex of the other
+        lip (:func:`lifelike.rig.regions.lip_sides`, on both faces): the inner-lip landmarks
+        do not separate the lips of a closed mouth exactly.
 
     Returns
     -------
@@ -175,14 +180,29 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
     for a in range(0, len(vt), 100_000):
         warped[a:a + 100_000] = vt[a:a + 100_000] + rbf(vt[a:a + 100_000])
 
-    tri, bary, dist = _project(warped, reg_t, vs_a, fs, tri_regions, restrict_to_regions)
-    if projection == "view":
-        axes = face_frame(ls_a).axes
-        tri, bary, dist = _project_view(warped, reg_t, vs_a, fs, tri_regions, restrict_to_regions, axes,
-                                        (tri, bary, dist), falloff[1] * size,
-                                        view_offset * size)
-    elif projection != "closest":
+    if projection not in ("view", "closest"):
         raise ValueError(f"projection must be 'view' or 'closest', not {projection!r}")
+    # (target vertices, source elements they may use): by lip side, or all with all.
+    groups = [(np.ones(len(vt), bool), np.ones(len(fs), bool))]
+    if split_lips:
+        side_t = lip_sides(warped, ft, ls_a)
+        side_s = lip_sides(vs_a, fs, ls_a)[fs]
+        groups = [(side_t == 0, np.ones(len(fs), bool)), (side_t == 1, ~(side_s == -1).any(axis=1)),
+                  (side_t == -1, ~(side_s == 1).any(axis=1))]
+    tri = np.empty(len(vt), np.int64)
+    bary = np.empty((len(vt), 3))
+    dist = np.empty(len(vt))
+    axes = face_frame(ls_a).axes
+    winding = _winding(warped, vs_a, fs, axes)
+    for points, elements in groups:
+        if not points.any():
+            continue
+        ids = np.flatnonzero(elements)
+        args = (warped[points], reg_t[points], vs_a, fs[ids], tri_regions[ids], restrict_to_regions)
+        found = _project(*args)
+        if projection == "view":
+            found = _project_view(*args, axes, found, falloff[1] * size, view_offset * size, winding)
+        tri[points], bary[points], dist[points] = ids[found[0]], found[1], found[2]
 
     a0, a1 = falloff
     fade = np.clip((a1 * size - dist) / max((a1 - a0) * size, 1e-300), 0.0, 1.0)
@@ -232,17 +252,27 @@ def _project(points, point_regions, vs, fs, tri_regions, restrict):
     return best_tri, best_bary, np.sqrt(best_d2)
 
 
-def _project_view(points, point_regions, vs, fs, tri_regions, restrict, axes, fallback, max_gap, hidden_tol):
+def _winding(points, vs, fs, axes) -> float:
+    """+1 or -1: the sign of the frontal normal of the source elements in front of the points."""
+    p2 = points @ axes[:2].T
+    q = vs @ axes.T
+    t2 = q[fs][:, :, :2]
+    normal_z = np.cross(q[fs[:, 1]] - q[fs[:, 0]], q[fs[:, 2]] - q[fs[:, 0]])[:, 2]
+    near_face = (np.abs(t2.mean(axis=1) - p2.mean(axis=0)) < 0.3 * np.ptp(p2, axis=0)).all(axis=1)
+    return float(np.sign(normal_z[near_face].sum() or 1.0))
+
+
+def _project_view(points, point_regions, vs, fs, tri_regions, restrict, axes, fallback, max_gap, hidden_tol,
+                  winding):
     """Along the frontal axis: the front-most source element in line with each point (a z-buffer)."""
     p2, pz = points @ axes[:2].T, points @ axes[2]
     q = vs @ axes.T  # (n_s, 3): frontal x, y, depth
     t2 = q[fs][:, :, :2]
     area = (t2[:, 1, 0] - t2[:, 0, 0]) * (t2[:, 2, 1] - t2[:, 0, 1]) - (t2[:, 2, 0] - t2[:, 0, 0]) * (t2[:, 1, 1] - t2[:, 0, 1])
     # Only elements facing the viewer (the back of the head and the mouth's inside are not what a
-    # frontal view of the source shows); the winding's sign is taken from the face itself.
+    # frontal view of the source shows); the winding's sign is taken from the face (_winding).
     normal_z = np.cross(q[fs[:, 1]] - q[fs[:, 0]], q[fs[:, 2]] - q[fs[:, 0]])[:, 2]
-    near_face = (np.abs(t2.mean(axis=1) - p2.mean(axis=0)) < 0.3 * np.ptp(p2, axis=0)).all(axis=1)
-    facing = normal_z * np.sign(normal_z[near_face].sum() or 1.0) > 0
+    facing = normal_z * winding > 0
     usable = facing & (np.abs(area) > 1e-12 * max(float(np.ptp(q[:, 0])) ** 2, 1e-300))
     ids = np.flatnonzero(usable)
     tree = cKDTree(t2[ids].mean(axis=1))

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from lifelike.errors import TemplateError
@@ -28,6 +29,7 @@ __all__ = [
     "classify_vertices",
     "knn_repair",
     "N_REGION_POINTS",
+    "lip_sides",
 ]
 
 _RIGHT_EYE = np.arange(36, 42)
@@ -248,3 +250,59 @@ def _label_image_lookup(points2d: np.ndarray, corners2d: np.ndarray, triangles: 
     out = np.full(len(pix), -1, np.int64)
     out[ok] = frags.triangle[pix[ok, 1], pix[ok, 0]]
     return out
+
+
+def lip_sides(vertices: np.ndarray, triangles: np.ndarray, landmarks68: np.ndarray, *, band: float = 0.02,
+              reach: float = 0.12) -> np.ndarray:
+    """Which lip each vertex near the mouth belongs to: ``+1`` upper, ``-1`` lower, ``0`` neither.
+
+    The super-triangles meet at the inner-lip landmarks, whose straight segments only approximate
+    the curved contact line of a closed mouth, so vertices within a millimetre or two of it were
+    matched to the *other* lip (ICT's inner upper lip onto the target's lower lip): a lip-rolling
+    shape then moved the wrong lip there. Here the side is topological: vertices over the mouth's
+    width farther than ``band`` face sizes above (below) the mouth line (the mean of the upper and
+    lower inner-lip landmarks, frontal plane) seed the upper (lower) lip, and the vertices within
+    the band take the side of the geodesically nearer seeds (Dijkstra over the mesh edges within
+    ``reach``; a lip-cut mesh joins the lips only at the corners, so this follows the cut).
+
+    Parameters
+    ----------
+    vertices : (n, 3) float
+    triangles : (m, 3) int
+    landmarks68 : (68, 3) float
+        In the space of ``vertices``.
+    band, reach : float
+        Half-widths (face sizes) of the ambiguous band and of the labelled zone around the mouth line.
+
+    Returns
+    -------
+    (n,) int8
+    """
+    v = np.asarray(vertices, np.float64)
+    lm = np.asarray(landmarks68, np.float64)
+    frame = face_frame(lm)
+    p, q = frame.project(v), frame.project(lm)
+    size = float(np.linalg.norm(lm.max(axis=0) - lm.min(axis=0)))
+    line = np.stack([q[60], 0.5 * (q[61] + q[67]), 0.5 * (q[62] + q[66]), 0.5 * (q[63] + q[65]), q[64]])
+    line = line[np.argsort(line[:, 0])]
+    dy = p[:, 1] - np.interp(p[:, 0], line[:, 0], line[:, 1])  # frontal "up" is +y
+    near = (p[:, 0] > line[0, 0]) & (p[:, 0] < line[-1, 0]) & (np.abs(dy) < reach * size)
+    side = np.zeros(len(v), np.int8)
+    side[near & (dy > band * size)] = 1
+    side[near & (dy < -band * size)] = -1
+    ambiguous = np.flatnonzero(near & (side == 0))
+    if ambiguous.size == 0 or not (side == 1).any() or not (side == -1).any():
+        return side
+    sub = np.flatnonzero(near)
+    local = np.full(len(v), -1, np.int64)
+    local[sub] = np.arange(sub.size)
+    t = np.asarray(triangles, np.int64)
+    e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    e = e[(local[e[:, 0]] >= 0) & (local[e[:, 1]] >= 0)]
+    w = np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1) + 1e-12 * size
+    graph = sp.csr_matrix((w, (local[e[:, 0]], local[e[:, 1]])), shape=(sub.size, sub.size))
+    up = dijkstra(graph, directed=False, indices=local[side == 1], min_only=True)[local[ambiguous]]
+    down = dijkstra(graph, directed=False, indices=local[side == -1], min_only=True)[local[ambiguous]]
+    reached = np.isfinite(up) | np.isfinite(down)
+    side[ambiguous[reached]] = np.where(up[reached] < down[reached], 1, -1)
+    return side
