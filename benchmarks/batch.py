@@ -5,7 +5,7 @@ photos: 4 portraits x 2 mirrors x 3 sizes of 240/300/360 px, meshed at ``--strid
 photo takes seconds, not a minute: the rig's cost follows the vertex count), written to a
 temporary folder. ``--sizes 500,750,1000 --stride 0`` runs full-size photos at the default stride.
 Each configuration runs the whole set through :func:`lifelike.batch.run_batch` into a fresh
-OUTDIR; ``--repeats`` > 1 reports medians.
+OUTDIR; ``--repeats`` > 1 goes round the configurations that many times and reports medians.
 
 Per configuration:
 
@@ -108,16 +108,25 @@ def main(argv=None) -> int:
         photos = make_photos(folder, args.photos, [int(v) for v in args.sizes.split(",")])
         options = ReconstructOptions(stride=args.stride or None)
         load_before = os.getloadavg()
+        for backend in [b for b, _ in configs if b in MODULES and importlib.util.find_spec(MODULES[b]) is None]:
+            print(f"skipping {backend}: pip install 'lifelike[{backend}]'", file=sys.stderr)
+        configs = [(b, w) for b, w in configs if b not in MODULES or importlib.util.find_spec(MODULES[b]) is not None]
+        # round-robin over the configurations, so that a change in the shared machine's load
+        # between repeats falls on every configuration alike
+        samples = {config: [] for config in configs}
+        loads = {config: [] for config in configs}
+        for repeat in range(args.repeats):
+            for backend, workers in configs:
+                sample = run_once(photos, backend, workers, Path(scratch), options)
+                samples[backend, workers].append(sample)
+                loads[backend, workers].append(os.getloadavg()[0])
+                print(f"[{repeat + 1}/{args.repeats}] {backend} x{workers}: {sample['photos_per_min']:.1f} photos/min",
+                      file=sys.stderr, flush=True)
         runs = []
-        for backend, workers in configs:
-            if backend in MODULES and importlib.util.find_spec(MODULES[backend]) is None:
-                print(f"skipping {backend}: pip install 'lifelike[{backend}]'", file=sys.stderr)
-                continue
-            samples = [run_once(photos, backend, workers, Path(scratch), options) for _ in range(args.repeats)]
-            run = {key: median([s[key] for s in samples]) for key in samples[0]}
-            run.update(backend=backend, workers=workers, load_avg_1min=round(os.getloadavg()[0], 2))
+        for (backend, workers), taken in samples.items():
+            run = {key: median([s[key] for s in taken]) for key in taken[0]}
+            run.update(backend=backend, workers=workers, load_avg_1min=round(median(loads[backend, workers]), 2))
             runs.append(run)
-            print(f"{backend} x{workers}: {run['photos_per_min']:.1f} photos/min", file=sys.stderr, flush=True)
 
     base = next(r for r in runs if r["backend"] == "local" and r["workers"] == 1)["photos_per_min"]
     local_n = next((r for r in runs if r["backend"] == "local" and r["workers"] == args.workers), None)

@@ -172,3 +172,45 @@ def test_an_earlier_batch_needs_resume_or_force(tmp_path):
     _touch(out / "something")
     with pytest.raises(UsageError, match="not empty"):
         run_batch([photo], out)
+
+
+_FAULTS_SCRIPT = """
+import resource, sys, threading
+import numpy as np
+from lifelike.batch.job import _heap_reused
+
+def faults(reuse):
+    result = []
+    def work():
+        def allocate():
+            for _ in range(100):
+                np.ones(2 << 20, dtype=np.uint8)  # 2 MiB: over the default 128 KiB mmap threshold
+        before = resource.getrusage(resource.RUSAGE_THREAD).ru_minflt
+        if reuse:
+            with _heap_reused():
+                allocate()
+        else:
+            allocate()
+        result.append(resource.getrusage(resource.RUSAGE_THREAD).ru_minflt - before)
+    thread = threading.Thread(target=work)  # Dask runs its tasks in a worker thread
+    thread.start(); thread.join()
+    return result[0]
+
+print(faults(False), faults(True))
+"""
+
+
+def test_a_job_reuses_freed_memory_under_dasks_malloc_settings():
+    """Dask's nanny sets MALLOC_TRIM_THRESHOLD_, which makes glibc mmap (and zero-fault) every
+    large array anew; the job's allocator settings must bring the faults back to a warm heap's."""
+    import platform
+    import subprocess
+    import sys
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        pytest.skip("the malloc tunables are glibc's")
+    env = dict(os.environ, MALLOC_TRIM_THRESHOLD_="65536")
+    out = subprocess.run([sys.executable, "-c", _FAULTS_SCRIPT], env=env, capture_output=True, text=True, check=True)
+    plain, reused = map(int, out.stdout.split())
+    assert plain > 100 * 400  # every 2 MiB array faulted its ~512 pages in again
+    assert reused < plain / 20

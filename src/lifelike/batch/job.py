@@ -22,6 +22,49 @@ __all__ = ["Driver", "process_photo"]
 logger = logging.getLogger(__name__)
 
 
+# glibc's mallopt parameters (malloc.h) and its own ceiling for the dynamic mmap threshold
+# (HEAP_MAX_SIZE / 2 on 64-bit): arrays up to this size are served from the reused heap.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_HEAP_REUSE_BYTES = 32 * 1024 * 1024
+
+
+@contextmanager
+def _heap_reused() -> Iterator[None]:
+    """Let glibc reuse freed memory during a photo, and hand it back to the system afterwards.
+
+    Dask's nanny starts its workers with ``MALLOC_TRIM_THRESHOLD_=65536`` (so that idle workers
+    return memory), and setting any malloc tunable switches off glibc's dynamic mmap threshold:
+    every array over 128 KiB is then mmap'ed and unmapped again, its pages zero-filled on each
+    first touch. Measured on 8 photos on 2 Dask workers: 3.1 M minor page faults against 0.21 M
+    under loky, 8.3 s against 1.4 s of system time, 1.6x the CPU per photo. The job therefore
+    raises the mmap threshold to glibc's own dynamic ceiling for its duration and trims the heap
+    when it ends, which keeps Dask's intent (idle workers hold no freed memory). A no-op where the
+    C library is not glibc.
+    """
+    libc = _glibc()
+    if libc is not None:
+        libc.mallopt(_M_MMAP_THRESHOLD, _HEAP_REUSE_BYTES)
+        libc.mallopt(_M_TRIM_THRESHOLD, 2 * _HEAP_REUSE_BYTES)
+    try:
+        yield
+    finally:
+        if libc is not None:
+            libc.malloc_trim(0)
+
+
+def _glibc():
+    import ctypes
+    import platform
+
+    if platform.system() != "Linux" or platform.libc_ver()[0] != "glibc":
+        return None
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        return libc if hasattr(libc, "mallopt") and hasattr(libc, "malloc_trim") else None
+    except OSError:
+        return None
+
+
 @contextmanager
 def _one_thread() -> Iterator[None]:
     """One thread per photo: the pool already uses every core.
@@ -135,7 +178,7 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
     except OSError:
         marker = None
     try:
-        with _one_thread():
+        with _one_thread(), _heap_reused():
             try:
                 digest = file_sha256(source)
             except OSError as exc:
