@@ -111,7 +111,7 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
                   target_landmarks, *, frame_correction: float = 0.0, warp_smoothing: float = 1e-3,
                   restrict_to_regions: bool = True, falloff: tuple[float, float] = (0.08, 0.2),
                   knn: int = 2, projection: str = "view", view_offset: float = 0.01,
-                  split_lips: bool = True) -> ExpressionMapping:
+                  split_lips: bool = True, lip_labels: tuple[np.ndarray, np.ndarray] | None = None) -> ExpressionMapping:
     """Build the mapping of Eqs. (4.3)-(4.6) from a source rig's rest shape to a target mesh.
 
     Parameters
@@ -151,6 +151,9 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
         A target vertex of one lip is matched only to source elements with no vertex of the other
         lip (:func:`lifelike.rig.regions.lip_sides`, on both faces): the inner-lip landmarks
         do not separate the lips of a closed mouth exactly.
+    lip_labels : ((n_s,), (n_t,)) int8, optional
+        The two meshes' lip sides, if already known (:func:`lifelike.rig.regions.lip_sides` of each
+        mesh in its own frame; default: computed here from the given vertices and landmarks).
 
     Returns
     -------
@@ -185,8 +188,9 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
     # (target vertices, source elements they may use): by lip side, or all with all.
     groups = [(np.ones(len(vt), bool), np.ones(len(fs), bool))]
     if split_lips:
-        side_t = lip_sides(warped, ft, ls_a)
-        side_s = lip_sides(vs_a, fs, ls_a)[fs]
+        # Each mesh's own topology and landmarks decide (not the warp): the same labels both ways.
+        side_s, side_t = lip_labels if lip_labels is not None else (lip_sides(vs, fs, ls), lip_sides(vt, ft, lt))
+        side_s = np.asarray(side_s)[fs]
         groups = [(side_t == 0, np.ones(len(fs), bool)), (side_t == 1, ~(side_s == -1).any(axis=1)),
                   (side_t == -1, ~(side_s == 1).any(axis=1))]
     tri = np.empty(len(vt), np.int64)

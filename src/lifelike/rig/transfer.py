@@ -17,25 +17,20 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import RBFInterpolator
-from scipy.sparse.linalg import spsolve
 
 from lifelike.errors import TemplateError
 from lifelike.face.landmarks import IBUG68
+from lifelike.rig.folds import FoldRepair, folded_triangles, source_folds, source_gradients
 from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
 from lifelike.rig.mapping import ExpressionMapping, build_mapping
-from lifelike.rig.smoothing import TVSmoother, _incidence
+from lifelike.rig.regions import lip_sides
+from lifelike.rig.smoothing import TVSmoother
 from lifelike.rig.templates import Template
 from lifelike.types import Landmarks, Mesh
 
 __all__ = ["Rig", "ExpressionTransfer", "build_symmetric_mapping", "mapping_seams", "transfer_expressions", "target_landmarks68", "write_expression_objs"]
 
 logger = logging.getLogger(__name__)
-
-_FOLD_SAFETY = 0.1  # fold screen at a tenth of its bound: a target edge may span several source elements
-_UNFOLD_RINGS = (2, 4, 8, 16, 32)  # rims of the harmonic fill around the folds, tried in turn
-_SLIVER_RINGS = 2  # widest rim for folds of slivers
-_SLIVER_COS = 0.8  # a sliver's normal is over 37 degrees from its neighbourhood's
-_SLIVER_SHARE = 0.3  # share of slivers around a triangle that makes its neighbourhood noisy
 
 
 @dataclass(frozen=True)
@@ -87,19 +82,6 @@ def target_landmarks68(landmarks, target: Mesh | None = None) -> np.ndarray:
     return np.asarray(pts, np.float64)
 
 
-def _folded(rest: np.ndarray, moved: np.ndarray, triangles: np.ndarray, grow: bool = True) -> np.ndarray:
-    """(m,) bool: triangles that the move turns over (with ``grow``: or that touch one that does)."""
-    t = triangles
-    n0 = np.cross(rest[t[:, 1]] - rest[t[:, 0]], rest[t[:, 2]] - rest[t[:, 0]])
-    n1 = np.cross(moved[t[:, 1]] - moved[t[:, 0]], moved[t[:, 2]] - moved[t[:, 0]])
-    bad = np.einsum("ij,ij->i", n0, n1) < 0
-    if not grow:
-        return bad
-    near = np.zeros(len(rest), bool)
-    near[t[bad].ravel()] = True
-    return near[t].any(axis=1)
-
-
 def mapping_seams(mapping: ExpressionMapping, source: Mesh, target: Mesh, stretch: float = 3.0,
                   floor: float = 0.005) -> np.ndarray:
     """Target vertices ``(n_t,) bool`` on an edge whose two ends land far apart on the source.
@@ -110,8 +92,7 @@ def mapping_seams(mapping: ExpressionMapping, source: Mesh, target: Mesh, stretc
     can the transferred field tear. The floor makes it a jump of the map, whatever the target's
     resolution (without it a 200k grid's fine edges flag the merely steep parts of the map too).
     """
-    tri = source.triangles[mapping.source_triangle]
-    p = np.einsum("kj,kjc->kc", mapping.barycentric, source.vertices[tri]) * mapping.scale
+    p = _mapped_points(mapping, source)
     t = target.triangles
     e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
     lt = np.linalg.norm(target.vertices[e[:, 0]] - target.vertices[e[:, 1]], axis=1)
@@ -120,6 +101,12 @@ def mapping_seams(mapping: ExpressionMapping, source: Mesh, target: Mesh, stretc
     out = np.zeros(target.n_vertices, bool)
     out[e[seam].ravel()] = True
     return out
+
+
+def _mapped_points(mapping: ExpressionMapping, source: Mesh) -> np.ndarray:
+    """``(n_t, 3)``: the source point each target vertex is matched to, scaled to target units."""
+    tri = source.triangles[mapping.source_triangle]
+    return np.einsum("kj,kjc->kc", mapping.barycentric, source.vertices[tri]) * mapping.scale
 
 
 def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks, target_vertices, target_triangles,
@@ -141,8 +128,9 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
     warp_smoothing : float
         Thin-plate-spline regularisation, relative to the squared face size.
     **options :
-        ``restrict_to_regions``, ``falloff``, ``knn``, ``projection``, ``view_offset`` of
-        :func:`lifelike.rig.mapping.build_mapping` (not ``frame_correction``).
+        ``restrict_to_regions``, ``falloff``, ``knn``, ``projection``, ``view_offset``,
+        ``split_lips``, ``lip_labels`` of :func:`lifelike.rig.mapping.build_mapping` (not
+        ``frame_correction``); the lip sides are each face's own, before the warps.
 
     Returns
     -------
@@ -163,6 +151,8 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
     smoothing = warp_smoothing * size**2 / 68
     warped_s = _tps_warp(ls_a, mid, smoothing, s * vs @ rot.T + shift)
     warped_t = _tps_warp(lt, mid, smoothing, vt)
+    if options.get("split_lips", True) and options.get("lip_labels") is None:
+        options["lip_labels"] = (lip_sides(vs, source_triangles, ls), lip_sides(vt, target_triangles, lt))
     inner = build_mapping(warped_s, source_triangles, mid, warped_t, target_triangles, mid,
                           warp_smoothing=warp_smoothing, **options)
     # inner's blocks are its own (identity) Procrustes; swap in source -> target's rotation and scale.
@@ -195,10 +185,10 @@ class ExpressionTransfer:
     """Precompute-once transfer of a template's blendshapes to one target mesh.
 
     The build does everything that does not depend on a blendshape: the mapping (one ``(n_t, n_s)``
-    weight matrix and one 3x3 similarity), the mapping's seams, and a compact sub-mesh around them
-    (a few % of the target) with its ring neighbourhoods for the TV smoothing and its incidence for
-    the unfolding. Applying it to ``K`` shapes is then one sparse product for all of them and, per
-    shape, work on the sub-mesh only.
+    weight matrix and one 3x3 similarity), the mapping's seams and a compact sub-mesh around them
+    (a few % of the target) with its ring neighbourhoods for the TV smoothing, and the fold screen
+    and repair (:class:`lifelike.rig.folds.FoldRepair`). Applying it to ``K`` shapes is then one
+    sparse product per shape and, per shape, work on the sub-mesh and the screened triangles only.
 
     Parameters
     ----------
@@ -217,7 +207,8 @@ class ExpressionTransfer:
     smoothing_levels, data_weight, iterations :
         See :class:`lifelike.rig.smoothing.TVSmoother`.
     unfold : bool
-        Relax the displacements around any triangle they fold: a harmonic fill over widening rims.
+        Turn back any triangle the displacements fold, by least corner moves
+        (:meth:`lifelike.rig.folds.FoldRepair.repair`).
     keep_source_folds : bool
         Leave folded the triangles that lie over a part of the source that the shape folds itself
         (a lip rolling in, an eyelid closing over the eyeball). Default False: a height-field face
@@ -257,9 +248,13 @@ class ExpressionTransfer:
         self.keep_source_folds = keep_source_folds
         self.workers = int(workers) if workers else min(8, os.cpu_count() or 1)
         self._local = None
-        if smooth or unfold:
-            self._local = _SeamPatch(self.mapping, template.rest, target, smooth=smooth, seams_only=seams_only,
-                                     levels=smoothing_levels, data_weight=data_weight, iterations=iterations)
+        if smooth:
+            self._local = _SeamSmoother(self.mapping, template.rest, target, seams_only=seams_only,
+                                        levels=smoothing_levels, data_weight=data_weight, iterations=iterations)
+        self._repair = None
+        if unfold:
+            self._repair = FoldRepair(self.mapping.source_triangle, _mapped_points(self.mapping, template.rest),
+                                      template.rest, target)
 
     @property
     def smoother(self) -> TVSmoother | None:
@@ -293,25 +288,24 @@ class ExpressionTransfer:
     def transfer(self, deltas: np.ndarray) -> np.ndarray:
         """Target displacements ``(K, N_t, 3) float32`` for source displacements ``(K, N_s, 3)``.
 
-        One sparse product (Eqs. (4.5)-(4.6)) for all shapes, then per shape the TV smoothing of
-        Eq. (4.8) and the unfolding on the seam patch, on ``workers`` threads (numpy releases the GIL).
+        One sparse product (Eqs. (4.5)-(4.6)) per shape, then the TV smoothing of Eq. (4.8) on the
+        seam patch and the fold repair, on ``workers`` threads (numpy releases the GIL).
         """
         src = np.asarray(deltas)
         single = src.ndim == 2
         src = src[None] if single else src
         d = self.apply_linear(src) if self._linear is None else self._empty(src)
-        patch = self._local
-        folds = self._source_folds(src) if patch is not None and self.unfold and self.keep_source_folds else None
-        grad = self._source_gradients(src) if patch is not None and self.unfold else None
+        repair = self._repair
+        folds = source_folds(self.template.rest, src) if repair is not None and self.keep_source_folds else None
+        grad = source_gradients(self.template.rest, src) if repair is not None else None
 
         def post(k: int) -> None:
             if self._linear is not None:
                 d[k] = self._product(src[k])
-            if patch is not None:
-                left = patch.process(d[k], folds[k] if folds is not None else None, self.unfold,
-                                     grad[k] if grad is not None else None)
-                if left:
-                    logger.debug("blendshape %d: %d folded triangles left after unfolding", k, left)
+            if self._local is not None:
+                self._local.smooth(d[k])
+            if repair is not None:
+                repair.repair(d[k], grad[k], repair.inherited(folds[k]) if folds is not None else None)
 
         if self.workers > 1 and d.shape[0] > 1:
             with ThreadPoolExecutor(max_workers=self.workers) as pool:
@@ -321,33 +315,11 @@ class ExpressionTransfer:
                 post(k)
         return d[0] if single else d
 
-    def _source_gradients(self, source_deltas: np.ndarray) -> np.ndarray:
-        """``(K, m_s) float32``: per shape, the largest relative edge change ``|d_i - d_j| / |v_i - v_j|``
-        of each source element (the gradient of its barycentric-linear displacement field)."""
-        src = self.template.rest
-        v, t = src.vertices, src.triangles
-        e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
-        length = np.maximum(np.linalg.norm(v[e[:, 0]] - v[e[:, 1]], axis=1), 1e-300).astype(np.float32)
-        d = np.ascontiguousarray(np.asarray(source_deltas, np.float32).transpose(1, 0, 2))  # (n_s, K, 3)
-        rel = np.linalg.norm(d[e[:, 0]] - d[e[:, 1]], axis=2) / length[:, None]  # (3 m_s, K)
-        return np.ascontiguousarray(rel.reshape(3, len(t), -1).max(axis=0).T)
-
-    def _source_folds(self, source_deltas: np.ndarray) -> np.ndarray:
-        """``(K, m_s) bool``: source triangles each shape folds, or that touch one it folds."""
-        src = self.template.rest
-        v, t = src.vertices, src.triangles
-        n0 = np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]])
-        p = v[None] + np.asarray(source_deltas, np.float64)
-        n1 = np.cross(p[:, t[:, 1]] - p[:, t[:, 0]], p[:, t[:, 2]] - p[:, t[:, 0]])
-        bad = np.einsum("jc,kjc->kj", n0, n1) < 0
-        near = (sp.csr_matrix(bad.astype(np.float32)) @ _incidence(t, len(v)).T).toarray() > 0
-        return near[:, t].any(axis=2)
-
     def inherited_folds(self, source_delta: np.ndarray, triangles: np.ndarray | None = None) -> np.ndarray:
         """Which target triangles (all, or the given indices) lie over a part of the source that
         this shape folds itself: ``(m_t,)`` or ``(len(triangles),)`` bool."""
         src = self.template.rest
-        folded = _folded(src.vertices, src.vertices + np.asarray(source_delta, np.float64), src.triangles)
+        folded = folded_triangles(src.vertices, src.vertices + np.asarray(source_delta, np.float64), src.triangles)
         t = self.target.triangles if triangles is None else self.target.triangles[triangles]
         return folded[self.mapping.source_triangle][t].any(axis=1)
 
@@ -355,7 +327,7 @@ class ExpressionTransfer:
         """Target triangles that ``target_delta`` folds where the source shape folds nothing."""
         t = self.target.triangles
         v = self.target.vertices
-        flipped = _folded(v, v + np.asarray(target_delta, np.float64), t, grow=False)
+        flipped = folded_triangles(v, v + np.asarray(target_delta, np.float64), t, grow=False)
         return int(np.count_nonzero(flipped & ~self.inherited_folds(source_delta)))
 
     def rig(self) -> Rig:
@@ -363,168 +335,37 @@ class ExpressionTransfer:
         return Rig(rest=self.target, names=self.template.names, deltas=self.transfer(self.template.deltas))
 
 
-class _SeamPatch:
-    """The post-processing of the transferred displacements, prepared once per target.
+class _SeamSmoother:
+    """The TV smoothing of Eq. (4.8) on the mapping's seams, prepared once per target.
 
-    Transferred displacements can only be rough (Eq. (4.8)) where the mapping tears
-    (:func:`mapping_seams`); everywhere else they are the source's own smooth field. So the TV
-    smoothing runs on a compact copy of the seams and ``levels`` rings around them (a few % of the
-    target). Folds are looked for, per shape, among the triangles the shape moves, and relaxed
-    by a harmonic fill of the displacement over widening rims around them (:func:`_harmonic_fill`).
+    Transferred displacements can only be rough where the mapping tears (:func:`mapping_seams`);
+    everywhere else they are the source's own smooth field. So the smoothing runs on a compact copy
+    of the seams and ``levels`` rings around them (a few % of the target).
     """
 
-    def __init__(self, mapping: ExpressionMapping, source: Mesh, target: Mesh, *, smooth: bool, seams_only: bool,
+    def __init__(self, mapping: ExpressionMapping, source: Mesh, target: Mesh, *, seams_only: bool,
                  levels: int, data_weight: float, iterations: int):
         t = target.triangles
-        self.target = target
-        self.adjacency = vertex_adjacency(t, target.n_vertices)
-        self.incidence = _incidence(t, target.n_vertices)
-        self.rest_normals = np.cross(target.vertices[t[:, 1]] - target.vertices[t[:, 0]],
-                                     target.vertices[t[:, 2]] - target.vertices[t[:, 0]])
-        self.source_triangle = mapping.source_triangle
-        self.rest32 = target.vertices.astype(np.float32)  # the fold test runs on float32 deltas
-        self.rest_normals32 = self.rest_normals.astype(np.float32)
-        # Slivers: triangles turned over 60 degrees away from the mean normal around them (noise).
-        unit = self.rest_normals / np.maximum(np.linalg.norm(self.rest_normals, axis=1, keepdims=True), 1e-300)
-        around = self.incidence @ self.rest_normals  # (n, 3): area-weighted, per vertex
-        around = around[t].sum(axis=1)
-        around /= np.maximum(np.linalg.norm(around, axis=1, keepdims=True), 1e-300)
-        sliver = np.einsum("ij,ij->i", unit, around) < _SLIVER_COS
-        # ... and any triangle in a neighbourhood of them (a noisy scan), where a fold is the noise.
-        share = (self.incidence @ sliver.astype(np.float32)) / np.maximum(np.diff(self.incidence.indptr), 1)
-        self.sliver = sliver | (share[t].mean(axis=1) > _SLIVER_SHARE)
-        self._screen_folds(mapping, source, target)
-        self.smoother = None
-        self.vertices = np.zeros(0, np.int64)
-        if smooth:
-            seams = mapping_seams(mapping, source, target) if seams_only else np.ones(target.n_vertices, bool)
-            inside = _dilate(self.adjacency, seams, levels + 1)
-            tri = np.flatnonzero(inside[t].all(axis=1))
-            self.vertices = np.flatnonzero(inside)
-            local = np.full(target.n_vertices, -1, np.int64)
-            local[self.vertices] = np.arange(self.vertices.size)
-            fixed = local[mapping.landmark_vertices]
-            self.smoother = TVSmoother(local[t[tri]], self.vertices.size, levels=levels, data_weight=data_weight,
-                                       iterations=iterations, fixed=fixed[fixed >= 0], region=seams[self.vertices])
+        adjacency = vertex_adjacency(t, target.n_vertices)
+        seams = mapping_seams(mapping, source, target) if seams_only else np.ones(target.n_vertices, bool)
+        inside = seams
+        for _ in range(levels + 1):
+            inside = inside | (adjacency @ inside.astype(np.float32) > 0)
+        tri = np.flatnonzero(inside[t].all(axis=1))
+        self.vertices = np.flatnonzero(inside)
+        local = np.full(target.n_vertices, -1, np.int64)
+        local[self.vertices] = np.arange(self.vertices.size)
+        fixed = local[mapping.landmark_vertices]
+        self.smoother = TVSmoother(local[t[tri]], self.vertices.size, levels=levels, data_weight=data_weight,
+                                   iterations=iterations, fixed=fixed[fixed >= 0], region=seams[self.vertices])
 
-    def _screen_folds(self, mapping: ExpressionMapping, source: Mesh, target: Mesh) -> None:
-        """What :meth:`process` needs to find, from the source shape alone, where the target may fold.
-
-        The transferred field is the source's, barycentric-linear on each source element, carried
-        by the similarity: a target edge whose ends map ``m`` apart (target units) changes by at
-        most ``r m``, ``r`` the largest relative edge change of the source elements involved. A
-        triangle turns over only if its corners move relative to each other by at least ``D_min``
-        (from ``|n0 . n1 - |n0|^2| <= |n0| (L D + D^2)``, ``L`` the two edges' length), so only
-        triangles with ``r * reach >= 1``, ``reach = max m / D_min``, can fold; the test is made
-        at half that bound.
-        """
-        t, vt = target.triangles, target.vertices
-        p = np.einsum("kj,kjc->kc", mapping.barycentric, source.vertices[source.triangles[mapping.source_triangle]])
-        p = p * mapping.scale
-        e0, e1 = vt[t[:, 1]] - vt[t[:, 0]], vt[t[:, 2]] - vt[t[:, 0]]
-        length = np.linalg.norm(e0, axis=1) + np.linalg.norm(e1, axis=1)
-        area2 = np.linalg.norm(self.rest_normals, axis=1)
-        d_min = 0.5 * (np.sqrt(length**2 + 4 * area2) - length)
-        m = np.stack([np.linalg.norm(p[t[:, a]] - p[t[:, b]], axis=1) for a, b in ((0, 1), (1, 2), (2, 0))], 1)
-        reach = m.max(axis=1) / np.maximum(d_min, 1e-300)
-        st = self.source_triangle[t]  # (m_t, 3) source element under each corner
-        n_src = len(source.triangles)
-        self.source_reach = np.zeros(n_src)
-        np.maximum.at(self.source_reach, st.ravel(), np.repeat(reach, 3))
-        rows = st.ravel()
-        cols = np.repeat(np.arange(len(t)), 3)
-        self.source_to_target = sp.csr_matrix((np.ones(rows.size, np.float32), (rows, cols)), shape=(n_src, len(t)))
-
-    def process(self, delta: np.ndarray, source_folds: np.ndarray | None, unfold_folds: bool,
-                source_gradient: np.ndarray | None = None) -> int:
-        """Smooth and unfold one shape's target displacements ``(N_t, 3)`` in place; folds left.
-
-        ``source_gradient (m_s,)``: the shape's largest relative edge change per source element
-        (:meth:`ExpressionTransfer._source_gradients`); target triangles over elements with
-        ``gradient * reach`` below the screen's bound cannot fold and are not tested.
-        """
-        if self.smoother is not None and self.vertices.size:
+    def smooth(self, delta: np.ndarray) -> None:
+        """Smooth one shape's target displacements ``(N_t, 3)`` in place."""
+        if self.vertices.size:
             d = delta[self.vertices].astype(np.float64)
             if d.any():
                 self.smoother.smooth_inplace(d)
                 delta[self.vertices] = d
-        if not unfold_folds:
-            return 0
-        t = self.target.triangles
-        hot = np.flatnonzero(source_gradient * self.source_reach >= _FOLD_SAFETY)
-        if hot.size == 0:
-            return 0
-        mark = np.zeros(len(t), bool)
-        mark[self.source_to_target[hot].indices] = True
-        moving = np.flatnonzero(mark)
-        folded = np.zeros(len(t), bool)
-        folded[moving] = self._flipped(delta, moving)
-        if source_folds is not None:
-            # Folds the source has itself (a lip rolling in) may be the expression: keep them.
-            folded &= ~source_folds[self.source_triangle[t]].any(axis=1)
-        bad = np.flatnonzero(folded)
-        if bad.size == 0:
-            return 0
-        # Relax around the folds: the displacement there is replaced by the harmonic fill of its
-        # values on the rim (one sparse solve, the smoothest ramp between what moves and what
-        # does not), over wider and wider rims until nothing folds; the best result is kept.
-        # Folds of slivers that stand out of their neighbourhood (a noisy scan: the noise folds
-        # wherever the skin moves) get the narrow rims only: widening would flatten the expression.
-        best, best_count = delta.copy(), bad.size
-        current = best.copy()
-        keep = None if source_folds is None else ~source_folds[self.source_triangle[t]].any(axis=1)
-        for rings in _UNFOLD_RINGS:
-            if rings > _SLIVER_RINGS:
-                bad = bad[~self.sliver[bad]]
-                if bad.size == 0:
-                    break
-            inside = np.zeros(len(delta), bool)
-            inside[t[bad].ravel()] = True
-            front = np.flatnonzero(inside)
-            for _ in range(rings):
-                front = self.adjacency[front].indices
-                front = np.unique(front[~inside[front]])
-                inside[front] = True
-            region = np.flatnonzero(inside)
-            _harmonic_fill(self.adjacency, current, region)
-            near = np.unique(self.incidence[region].indices)
-            folded[near] = self._flipped(current, near) if keep is None else self._flipped(current, near) & keep[near]
-            bad = np.flatnonzero(folded)
-            if bad.size < best_count:
-                best, best_count = current.copy(), bad.size
-            if bad.size == 0:
-                break
-        delta[:] = best
-        return best_count
-
-    def _flipped(self, delta: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-        """``(len(triangles),) bool``: which of these triangles ``rest + delta`` turns over."""
-        t = self.target.triangles[triangles]
-        p = self.rest32[t] + delta[t]
-        return np.einsum("ij,ij->i", self.rest_normals32[triangles], np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
-
-
-def _harmonic_fill(adjacency: sp.csr_matrix, delta: np.ndarray, region: np.ndarray) -> None:
-    """Replace ``delta[region]`` in place by the harmonic (graph-Laplacian) interpolation of the
-    values around it: ``L_RR x = A_RB delta_B``, a rigid move of the rim reproduced exactly."""
-    rows = adjacency[region].tocoo()
-    local = np.full(adjacency.shape[0], -1, np.int64)
-    local[region] = np.arange(region.size)
-    inside = local[rows.col] >= 0
-    deg = np.bincount(rows.row, minlength=region.size).astype(np.float64)
-    eps = 1e-9 * np.maximum(deg, 1.0)  # a region with no rim keeps its values
-    lap = sp.csc_matrix((-np.ones(int(inside.sum())), (rows.row[inside], local[rows.col[inside]])),
-                        shape=(region.size, region.size)) + sp.diags(deg + eps)
-    rim = sp.csr_matrix((np.ones(int((~inside).sum())), (rows.row[~inside], rows.col[~inside])),
-                        shape=(region.size, adjacency.shape[0]))
-    rhs = rim @ delta + eps[:, None] * delta[region]
-    delta[region] = spsolve(lap.tocsc(), rhs).reshape(region.size, 3)
-
-
-def _dilate(adjacency, mask: np.ndarray, rings: int) -> np.ndarray:
-    for _ in range(rings):
-        mask = mask | (adjacency @ mask.astype(np.float32) > 0)
-    return mask
 
 
 def transfer_expressions(template: Template, target: Mesh, landmarks=None, **options) -> Rig:
