@@ -12,6 +12,8 @@ Per configuration:
 * ``photos/min``: photos / (wall time after the back-end is up) x 60; ``incl. start`` counts the
   start of the pool or cluster too;
 * ``speed-up``: photos/min over the 1-worker local run;
+* ``vs local``: photos/min over local's at the same worker count, the median of the per-round
+  ratios (each round runs every configuration back to back);
 * ``overhead s/photo``: (wall after start x workers - sum of the per-photo job seconds measured
   inside the workers) / photos: what the scheduler, transfers, worker imports and the idle
   tail cost each photo;
@@ -133,7 +135,11 @@ def main(argv=None) -> int:
     for run in runs:
         run["speedup"] = run["photos_per_min"] / base
         if local_n is not None:
-            run["vs_local_same_workers"] = run["photos_per_min"] / local_n["photos_per_min"]
+            # the median of the rounds' own ratios: each round ran its configurations back to
+            # back, under (nearly) the same load from the rest of the machine
+            mine, theirs = samples[run["backend"], run["workers"]], samples["local", args.workers]
+            run["vs_local_same_workers"] = median([a["photos_per_min"] / b["photos_per_min"]
+                                                   for a, b in zip(mine, theirs)])
     targets = {}
     if local_n is not None:
         targets["local_2_workers_speedup>=1.7"] = bool(local_n["speedup"] >= 1.7)

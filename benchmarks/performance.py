@@ -109,7 +109,7 @@ def main() -> None:
     args = parser.parse_args()
     template = default_template("arkit")
     t0 = time.perf_counter()
-    rl = rig_landmarks(template)
+    rl = rig_landmarks(template, cache=False)  # timed: always measured
     basis_s = time.perf_counter() - t0
     cases = [synthetic_case(template, rl, s, args.frames) for s in range(args.seeds)]
     print(f"synthetic performance on the default template ({args.frames} frames, 640x480; rig basis {basis_s:.1f} s)")

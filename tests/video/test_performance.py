@@ -125,7 +125,7 @@ def test_synthetic_performance_recovers_known_weights():
     rotations = Rotation.from_euler("yx", angles, degrees=True).as_matrix()
     tracks = track_landmarks(render_performance(rig, truth, rotations))
     assert tracks.tracked.all()
-    rl = rig_landmarks(rig)
+    rl = rig_landmarks(rig, cache=False)  # measured here, never read from an older cache
     assert rl.pose_residuals is not None and rl.pose_residuals.shape == (48, 478, 3)
     perf = capture_performance(tracks, rig, rig_lm=rl)
     est = perf.weights
@@ -143,3 +143,32 @@ def test_synthetic_performance_recovers_known_weights():
     got = np.degrees(head_angles(perf.head_rotations)[:, 0])
     want = angles[:, 0] - angles[np.flatnonzero(perf.indices == perf.neutral_index)[0], 0]
     assert np.corrcoef(got, want)[0, 1] > 0.9
+
+
+def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
+    """The second request for the same rig reads the measured basis back (no renderings); a rig
+    whose blendshape changed is measured anew."""
+    import lifelike.video.performance as performance
+    from lifelike.rig.templates import default_template
+
+    full = default_template("arkit")
+    keep = [full.names.index(n) for n in ("jawOpen", "eyeBlinkLeft")]
+    rig = replace(full, names=("jawOpen", "eyeBlinkLeft"), deltas=full.deltas[keep])
+    first = performance.rig_landmarks(rig, pose_samples=2, cache=tmp_path)
+    assert len(list(tmp_path.glob("*.npz"))) == 1
+
+    def no_renderings(*args, **kwargs):
+        raise AssertionError("measured again")
+
+    monkeypatch.setattr(performance, "_measure_rig_landmarks", no_renderings)
+    again = performance.rig_landmarks(rig, pose_samples=2, cache=tmp_path)
+    assert again.names == first.names
+    for a, b in ((again.rest, first.rest), (again.deltas, first.deltas), (again.pose_residuals, first.pose_residuals)):
+        np.testing.assert_array_equal(a, b)
+    monkeypatch.undo()
+    changed = replace(rig, deltas=rig.deltas * np.array([0.5, 1.0])[:, None, None])
+    half = performance.rig_landmarks(changed, pose_samples=2, cache=tmp_path)
+    assert len(list(tmp_path.glob("*.npz"))) == 2
+    # half the jaw, measured: the basis is the detector's slope per unit weight, so it shrinks
+    jaw, jaw_before = np.linalg.norm(half.deltas[0]), np.linalg.norm(first.deltas[0])
+    assert 0.35 * jaw_before < jaw < 0.7 * jaw_before

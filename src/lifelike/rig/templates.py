@@ -25,6 +25,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from lifelike.cache import cache_dir as default_cache_dir, cached_arrays
 from lifelike.errors import MissingDependencyError, TemplateError
 from lifelike.io.meshfile import read_obj
 from lifelike.rig.geometry import validate_mesh_arrays
@@ -150,11 +151,6 @@ def _anny_data() -> Path:
     return root
 
 
-def _cache_dir() -> Path:
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "lifelike"
-
-
 def anny_files() -> tuple[Path, list[Path]]:
     """The anny wheel's MakeHuman base mesh and its 52 face-unit targets."""
     root = _anny_data()
@@ -173,23 +169,8 @@ def cached_build(stem: str, version: str, build, *, cache_dir: str | os.PathLike
     for f in [base, *targets]:
         digest.update(f.name.encode())
         digest.update(f.read_bytes())
-    cache = Path(cache_dir) if cache_dir is not None else _cache_dir()
-    path = cache / f"{stem}_{digest.hexdigest()[:16]}.npz"
-    if path.is_file():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                return {k: z[k] for k in z.files}
-        except (OSError, ValueError) as exc:
-            logger.warning("ignoring unreadable cache %s (%s); rebuilding", path, exc)
-    data = build()
-    try:
-        cache.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez(tmp, **data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        logger.warning("could not cache %s in %s (%s); it will be rebuilt next time", stem, cache, exc)
-    return data
+    cache = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    return cached_arrays(cache / f"{stem}_{digest.hexdigest()[:16]}.npz", build, stem)
 
 
 def default_template(expressions: str = "all", *, cache_dir: str | os.PathLike | None = None) -> Template:

@@ -19,12 +19,16 @@ head turn as a frown.
 
 from __future__ import annotations
 
+import hashlib
 import logging
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from lifelike.cache import cache_dir, cached_arrays
 from lifelike.errors import TemplateError, VideoError
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
@@ -122,7 +126,8 @@ def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
 
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
-                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0)) -> RigLandmarks:
+                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0),
+                  cache: bool | str | os.PathLike = True) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -150,21 +155,64 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
         (0: none; the brow channels then follow head turns instead of the brows). 48 over
         +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
+    cache : bool or path
+        Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
+        hash of the rig's arrays, these parameters and the detector's version: the ~150 renderings
+        take most of a minute, and a rig is usually driven by many videos. ``False``: always build.
 
     Raises
     ------
     TemplateError
         No face is found on the rig's frontal rendering.
     """
-    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
-
     rest, names, deltas, yup = _rig_arrays(rig, yup)
     amounts = np.atleast_1d(np.asarray(amount, np.float64))
     if amounts.size == 0 or np.any(amounts == 0):
         raise ValueError("amount must hold non-zero blendshape weights")
+    lm_box = getattr(rig, "landmarks", None)
+    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64))
+
+    def build() -> dict[str, np.ndarray]:
+        found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
+        arrays = dict(rest=found.rest, deltas=found.deltas, names=np.array(names, dtype=str))
+        if found.pose_residuals is not None:
+            arrays["pose_residuals"] = found.pose_residuals
+        return arrays
+
+    if cache is False:
+        arrays = build()
+    else:
+        folder = Path(cache) if cache is not True else cache_dir() / "rig-landmarks"
+        key = _rig_key(rest, names, deltas, yup, lm_box, settings)
+        arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
+    return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
+                        pose_residuals=arrays.get("pose_residuals"))
+
+
+# bump when the measurement below changes what it returns for the same rig
+_RIG_LANDMARKS_VERSION = "rig-landmarks-1"
+
+
+def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
+    """A hash of everything :func:`_measure_rig_landmarks` reads, and of the detector's version."""
+    from importlib import metadata  # noqa: PLC0415
+
+    digest = hashlib.sha256(f"{_RIG_LANDMARKS_VERSION}|{metadata.version('mediapipe')}|{yup}|{names}".encode())
+    for array in (rest.vertices, rest.triangles, deltas, lm_box, *settings):
+        if array is not None:
+            a = np.ascontiguousarray(array)
+            digest.update(f"{a.dtype}{a.shape}".encode())
+            digest.update(a.tobytes())
+    return digest.hexdigest()[:24]
+
+
+def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
+                           pose_extent) -> RigLandmarks:
+    """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
+    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
+
     flip = np.ones(3) if yup else _YUP
     v0 = rest.vertices * flip
-    lm_box = getattr(rig, "landmarks", None)
     # A rig on a photo (image space) has only the face: frame the whole mesh then.
     box = v0 if lm_box is None else np.asarray(lm_box) * flip
     frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
