@@ -113,12 +113,20 @@ class FoldRepair:
         rest area on the rest side (``n0 . n1 >= margin |n0|^2``).
     iterations : int
         Projection sweeps per attempt.
+    patch_rings : int
+        Rings around the folds that the projection may move (the outermost of them stays fixed).
     fill_rings : tuple of int
         Rims of the harmonic fill tried, in turn, where the projection leaves folds.
+    max_fill_change, max_inherited_change : float
+        The fills stop before they change the shape's displacements by more than this share of
+        its total motion (sum of lengths); the folds that are left stay. The second applies where
+        the folds lie over the source's own folds.
     """
 
     def __init__(self, source_triangle: np.ndarray, source_points: np.ndarray, source: Mesh, target: Mesh, *,
-                 margin: float = 0.3, iterations: int = 200, fill_rings: tuple[int, ...] = (1, 2, 4)):
+                 margin: float = 0.3, iterations: int = 30, patch_rings: int = 4,
+                 fill_rings: tuple[int, ...] = (1, 2, 4, 8, 16, 32), max_fill_change: float = 0.1,
+                 max_inherited_change: float = 0.02):
         t = np.asarray(target.triangles, np.int64)
         self.triangles = t
         self.adjacency = vertex_adjacency(t, target.n_vertices)
@@ -127,9 +135,19 @@ class FoldRepair:
         self.rest_normals = np.cross(target.vertices[t[:, 1]] - target.vertices[t[:, 0]],
                                      target.vertices[t[:, 2]] - target.vertices[t[:, 0]])
         self.rest_normals32 = self.rest_normals.astype(np.float32)
+        # For the flip test n0 . ((e1 + q1) x (e2 + q2)) = |n0|^2 + q2 . (n0 x e1) + q1 . (e2 x n0) + n0 . (q1 x q2),
+        # q the corners' displacements relative to corner 0: fewer gathers than moving the corners.
+        e1 = target.vertices[t[:, 1]] - target.vertices[t[:, 0]]
+        e2 = target.vertices[t[:, 2]] - target.vertices[t[:, 0]]
+        self._n0_e1 = np.cross(self.rest_normals, e1).astype(np.float32)
+        self._e2_n0 = np.cross(e2, self.rest_normals).astype(np.float32)
+        self._n0_n0 = np.einsum("ij,ij->i", self.rest_normals, self.rest_normals).astype(np.float32)
         self.margin = float(margin)
         self.iterations = int(iterations)
+        self.patch_rings = max(int(patch_rings), 1)
         self.fill_rings = tuple(fill_rings)
+        self.max_fill_change = float(max_fill_change)
+        self.max_inherited_change = float(max_inherited_change)
         self.source_triangle = np.asarray(source_triangle, np.int64)
         self._screen(np.asarray(source_points, np.float64), source, target)
 
@@ -168,10 +186,14 @@ class FoldRepair:
         """``(m_t,) bool``: target triangles over source elements the shape folds itself."""
         return source_fold[self.source_triangle[self.triangles]].any(axis=1)
 
-    def repair(self, delta: np.ndarray, source_gradient: np.ndarray, keep: np.ndarray | None = None) -> int:
+    def repair(self, delta: np.ndarray, source_gradient: np.ndarray, keep: np.ndarray | None = None,
+               inherited: np.ndarray | None = None) -> int:
         """Remove the folds of one shape's displacements ``(n_t, 3) float32`` in place.
 
-        ``keep (m_t,) bool``: triangles left as they are (the source folds there itself). Returns
+        ``keep (m_t,) bool``: triangles left as they are. ``inherited (m_t,) bool``: triangles over
+        a part of the source that the shape folds itself (:meth:`inherited`); where most of the
+        folds left to fill are such, the fills may change only ``max_inherited_change`` of the
+        motion (a corrective shape that pushes the lips through each other is that fold). Returns
         the number of folded triangles left.
         """
         tested = self.candidates(source_gradient)
@@ -183,11 +205,25 @@ class FoldRepair:
         if bad.size == 0:
             return 0
         bad = self._project(delta, bad, keep)
+        start = motion = None
         for rings in self.fill_rings:
             if bad.size == 0:
                 break
+            if start is None:
+                start = delta.copy()
+                motion = float(np.linalg.norm(start, axis=1).sum())
+            last = delta.copy()
             harmonic_fill(self.adjacency, delta, self._grow(bad, rings))
-            bad = self._project(delta, self._folds_near(delta, self._grow(bad, rings + 1), keep), keep)
+            left = self._project(delta, self._folds_near(delta, self._grow(bad, rings + 1), keep), keep)
+            cap = self.max_fill_change
+            if inherited is not None and inherited[bad].mean() > 0.5:
+                cap = self.max_inherited_change
+            if np.linalg.norm(delta - start, axis=1).sum() > cap * motion:
+                # The fill would remove the expression itself (a corrective shape that pushes the
+                # lips through each other): keep the folds instead.
+                delta[:] = last
+                break
+            bad = left
         if bad.size:
             logger.debug("%d folded triangles left after the repair", bad.size)
         return int(bad.size)
@@ -215,43 +251,56 @@ class FoldRepair:
         ``c = n0 . ((p1 - p0) x (p2 - p0)) - margin |n0|^2 >= 0`` has the gradients
         ``(p1 - p2) x n0``, ``(p2 - p0) x n0``, ``n0 x (p1 - p0)`` (all in the rest plane); each
         violated triangle asks for the Gauss-Newton step ``-c grad / |grad|^2`` and each corner
-        takes the mean of its triangles' requests. Repeated on the triangles around what moved.
+        takes the mean of its triangles' requests (over-relaxed). The sweeps run on a local copy of
+        the folds' neighbourhood (``patch_rings`` rings), whose outer ring stays fixed.
         """
+        if bad.size == 0:
+            return bad
         t = self.triangles
-        active = bad
-        moved = [np.unique(t[bad].ravel())]
+        vertices = self._grow(bad, self.patch_rings)
+        local = np.full(len(self.rest32), -1, np.int64)
+        local[vertices] = np.arange(vertices.size)
+        tris = _rows(self.incidence, vertices)
+        tris = tris[(local[t[tris]] >= 0).all(axis=1)]
+        lt = local[t[tris]]
+        movable = np.zeros(vertices.size, bool)
+        movable[local[self._grow(bad, self.patch_rings - 1)]] = True
+        base = self.rest32[vertices].astype(np.float64)
+        disp = delta[vertices].astype(np.float64)
+        moved = np.zeros(vertices.size, bool)
+        n0 = self.rest_normals[tris]
+        floor = self.margin * np.einsum("ij,ij->i", n0, n0)
+        free = np.ones(tris.size, bool) if keep is None else ~keep[tris]
         for _ in range(self.iterations):
-            tc = t[active]
-            p = self.rest32[tc] + delta[tc]  # (a, 3, 3)
-            n0 = self.rest_normals32[active]
-            area = _dot(n0, _cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]))
-            flipped = area < 0
-            if keep is not None:
-                flipped &= ~keep[active]
-            if not flipped.any():
+            p = base[lt] + disp[lt]  # (a, 3 corners, 3)
+            e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+            area = _dot(n0, _cross(e1, e2))
+            if not ((area < 0) & free).any():
                 break
-            c = area - self.margin * _dot(n0, n0)
-            viol = c < 0
-            if keep is not None:
-                viol &= ~keep[active]
-            tc, p, n0, c = tc[viol], p[viol], n0[viol], c[viol]
-            g = np.stack([_cross(p[:, 1] - p[:, 2], n0), _cross(p[:, 2] - p[:, 0], n0),
-                          _cross(n0, p[:, 1] - p[:, 0])], axis=1)  # (b, 3 corners, 3)
-            step = -c / np.maximum(np.einsum("ijk,ijk->i", g, g), 1e-30)
+            viol = np.flatnonzero((area < floor) & free)
+            nv = n0[viol]
+            g = np.stack([_cross(p[viol, 1] - p[viol, 2], nv), _cross(e2[viol], nv), _cross(nv, e1[viol])], axis=1)
+            step = (floor[viol] - area[viol]) / np.maximum(np.einsum("ijk,ijk->i", g, g), 1e-300)
             move = (step[:, None, None] * g).reshape(-1, 3)
-            vertices, inverse = np.unique(tc.ravel(), return_inverse=True)
-            count = np.bincount(inverse, minlength=vertices.size)
-            total = np.stack([np.bincount(inverse, move[:, a], vertices.size) for a in range(3)], axis=1)
-            delta[vertices] += (_RELAX * total / count[:, None]).astype(delta.dtype)
-            moved.append(vertices)
-            active = _rows(self.incidence, vertices)
-        return self._folds_near(delta, np.unique(np.concatenate(moved)), keep)
+            corners = lt[viol].ravel()
+            count = np.bincount(corners, minlength=vertices.size)
+            total = np.stack([np.bincount(corners, move[:, a], vertices.size) for a in range(3)], axis=1)
+            go = movable & (count > 0)
+            disp[go] += _RELAX * total[go] / count[go, None]
+            moved |= go
+        delta[vertices[moved]] = disp[moved].astype(delta.dtype)  # the others keep their exact values
+        left = tris[self._flipped(delta, tris)]
+        return left if keep is None else left[~keep[left]]
 
     def _flipped(self, delta: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         """``(len(triangles),) bool``: which of these triangles ``rest + delta`` turns over."""
         t = self.triangles[triangles]
-        p = self.rest32[t] + delta[t]
-        return _dot(self.rest_normals32[triangles], _cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])) < 0
+        d0 = delta[t[:, 0]]
+        q1, q2 = delta[t[:, 1]] - d0, delta[t[:, 2]] - d0
+        n = self.rest_normals32[triangles]
+        quadratic = (n[:, 0] * (q1[:, 1] * q2[:, 2] - q1[:, 2] * q2[:, 1]) + n[:, 1] * (q1[:, 2] * q2[:, 0] - q1[:, 0] * q2[:, 2])
+                     + n[:, 2] * (q1[:, 0] * q2[:, 1] - q1[:, 1] * q2[:, 0]))
+        return self._n0_n0[triangles] + _dot(q2, self._n0_e1[triangles]) + _dot(q1, self._e2_n0[triangles]) + quadratic < 0
 
 
 def _rows(matrix: sp.csr_matrix, rows: np.ndarray) -> np.ndarray:

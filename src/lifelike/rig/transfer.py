@@ -296,7 +296,7 @@ class ExpressionTransfer:
         src = src[None] if single else src
         d = self.apply_linear(src) if self._linear is None else self._empty(src)
         repair = self._repair
-        folds = source_folds(self.template.rest, src) if repair is not None and self.keep_source_folds else None
+        folds = source_folds(self.template.rest, src) if repair is not None else None
         grad = source_gradients(self.template.rest, src) if repair is not None else None
 
         def post(k: int) -> None:
@@ -305,7 +305,8 @@ class ExpressionTransfer:
             if self._local is not None:
                 self._local.smooth(d[k])
             if repair is not None:
-                repair.repair(d[k], grad[k], repair.inherited(folds[k]) if folds is not None else None)
+                inherited = repair.inherited(folds[k])
+                repair.repair(d[k], grad[k], inherited if self.keep_source_folds else None, inherited)
 
         if self.workers > 1 and d.shape[0] > 1:
             with ThreadPoolExecutor(max_workers=self.workers) as pool:
