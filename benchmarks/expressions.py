@@ -209,7 +209,7 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
     facing = on_target & (cos > 0.5)
     row["facing_share"] = 100 * float(facing.mean())
     rest = tpl.rest.vertices
-    e3d, base, rec, rec_on, rec_face, per = [], [], [], [], [], {}
+    e3d, base, rec, rec_on, rec_face, rec_own, per, per_shape = [], [], [], [], [], [], {}, {}
     for k, name in enumerate(tpl.names):
         truth = rest + tpl.deltas[k]
         back = rest + d_s[k]
@@ -217,19 +217,28 @@ def run_kind(tpl, kind, mesh, tri, bary, has_truth, target_lm, source_mask, shee
         base.append(eq49(rest[source_mask], truth[source_mask]))
         s, r, t = similarity_procrustes(back[source_mask], truth[source_mask])
         err = np.linalg.norm(s * back @ r.T + t - truth, axis=1)
+        # The same, with the similarity fitted on the vertices that are measured: fitted on all,
+        # it also aligns the 40-65 % the target cannot represent (their round trip is the falloff's
+        # extrapolation), and that tilt lands on the measured vertices as error.
+        s, r, t = similarity_procrustes(back[on_target], truth[on_target])
+        err_own = np.linalg.norm(s * back @ r.T + t - truth, axis=1)
         moved = np.linalg.norm(tpl.deltas[k], axis=1)
         if moved.max() > 1e-3 * size / max(fwd.mapping.scale, 1e-12):  # the pupil shapes move nothing
             rec.append(1 - err[source_mask].mean() / moved[source_mask].mean())
             rec_on.append(1 - err[on_target].mean() / moved[on_target].mean())
             rec_face.append(1 - err[facing].mean() / moved[facing].mean())
+            rec_own.append(1 - err_own[on_target].mean() / moved[on_target].mean())
+            per_shape[name] = (100 * rec_on[-1], 100 * rec_own[-1])
         if name in THESIS7:
             per[name] = e3d[-1]
     row.update(rt_e3d_mean=float(np.mean(e3d)), rt_nothing_mean=float(np.mean(base)),
                rt_recovered_mean=100 * float(np.mean(rec)), rt_recovered_min=100 * float(np.min(rec)),
                rt_recovered_on_target=100 * float(np.mean(rec_on)),
                rt_recovered_on_target_min=100 * float(np.min(rec_on)),
+               rt_recovered_on_target_own=100 * float(np.mean(rec_own)),
+               rt_recovered_on_target_own_min=100 * float(np.min(rec_own)),
                rt_recovered_facing=100 * float(np.mean(rec_face)), rt_recovered_facing_min=100 * float(np.min(rec_face)),
-               rt_thesis7=per)
+               rt_thesis7=per, rt_on_target_per_shape=per_shape)
     adj = vertex_adjacency(mesh.triangles, mesh.n_vertices)
     flips, new_folds, relief = 0, 0, []
     src_flips = 0
@@ -304,7 +313,8 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"  {kind}: done", file=sys.stderr)
     head = ("kind", "verts", "build s", "apply s", "apply cpu s", "linear s", "rt e3d %", "nothing %", "recov %", "min %",
-            "recov on-surf %", "min %", "on-surf share %", "recov facing %", "min %", "facing share %", "1way mm", "1way %", "1way max %", "new folds",
+            "recov on-surf %", "min %", "on-surf own-Procrustes %", "min %", "on-surf share %", "recov facing %", "min %",
+            "facing share %", "1way mm", "1way %", "1way max %", "new folds",
             "flips", "flips as used", "src flips", "relief %")
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     print(f"{len(tpl.names)} blendshapes; timings on {os.cpu_count()} CPUs (load average {load:.1f} at the end)")
@@ -316,6 +326,7 @@ def main(argv=None) -> int:
             f"{r['rt_e3d_mean']:.3f}",
             f"{r['rt_nothing_mean']:.3f}", f"{r['rt_recovered_mean']:.1f}", f"{r['rt_recovered_min']:.1f}",
             f"{r['rt_recovered_on_target']:.1f}", f"{r['rt_recovered_on_target_min']:.1f}",
+            f"{r['rt_recovered_on_target_own']:.1f}", f"{r['rt_recovered_on_target_own_min']:.1f}",
             f"{r['on_target_share']:.0f}", f"{r['rt_recovered_facing']:.1f}", f"{r['rt_recovered_facing_min']:.1f}",
             f"{r['facing_share']:.0f}",
             f"{r.get('oneway_mm_mean', float('nan')):.3f}", f"{r.get('oneway_pct_mean', float('nan')):.3f}",
@@ -326,6 +337,10 @@ def main(argv=None) -> int:
     print("kind | " + " | ".join(THESIS7))
     for r in rows:
         print(r["kind"] + " | " + " | ".join(f"{r['rt_thesis7'][n]:.3f}" for n in THESIS7))
+    print("\nworst shapes, motion recovered on the target surface (%, Procrustes on all / on the measured vertices):")
+    for r in rows:
+        worst = sorted(r["rt_on_target_per_shape"].items(), key=lambda kv: kv[1][0])[:5]
+        print(r["kind"] + ": " + ", ".join(f"{n} {a:.1f}/{b:.1f}" for n, (a, b) in worst))
     if args.json:
         args.json.write_text(json.dumps({"rows": rows, "n_shapes": len(tpl.names)}, indent=1))
     return 0

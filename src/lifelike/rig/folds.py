@@ -125,7 +125,7 @@ class FoldRepair:
 
     def __init__(self, source_triangle: np.ndarray, source_points: np.ndarray, source: Mesh, target: Mesh, *,
                  margin: float = 0.3, iterations: int = 30, patch_rings: int = 4,
-                 fill_rings: tuple[int, ...] = (1, 2, 4, 8, 16, 32), max_fill_change: float = 0.1,
+                 fill_rings: tuple[int, ...] = (1, 2, 4, 8, 16, 32), max_fill_change: float = 0.3,
                  max_inherited_change: float = 0.02):
         t = np.asarray(target.triangles, np.int64)
         self.triangles = t
