@@ -33,7 +33,7 @@ __all__ = ["FoldRepair", "folded_triangles", "source_gradients", "source_folds",
 
 logger = logging.getLogger(__name__)
 
-_FOLD_SAFETY = 0.1  # the screen at a tenth of its bound: a target edge may span several source elements
+_FOLD_SAFETY = 0.25  # the screen at a quarter of its bound: a target edge may span several source elements
 _RELAX = 1.5  # over-relaxation of the Jacobi-averaged projection
 
 
@@ -156,7 +156,9 @@ class FoldRepair:
 
         A triangle turns over only if its corners move relative to each other by at least
         ``D_min`` (from ``|n0 . n1 - |n0|^2| <= |n0| (L D + D^2)``, ``L`` the two edges' length),
-        so only triangles with ``r * reach >= 1`` can fold; they are tested at a tenth of that.
+        so only triangles with ``r * reach >= 1`` can fold; they are tested from a quarter of that
+        (a target edge may span several source elements; at a half no fold was missed on any
+        benchmark kind, at a tenth 29-40 % of the triangles were tested instead of 20-34 %).
         """
         t, vt = self.triangles, target.vertices
         e0, e1 = vt[t[:, 1]] - vt[t[:, 0]], vt[t[:, 2]] - vt[t[:, 0]]
@@ -182,19 +184,21 @@ class FoldRepair:
         mark[self.source_to_target[hot].indices] = True
         return np.flatnonzero(mark)
 
-    def inherited(self, source_fold: np.ndarray) -> np.ndarray:
-        """``(m_t,) bool``: target triangles over source elements the shape folds itself."""
-        return source_fold[self.source_triangle[self.triangles]].any(axis=1)
+    def inherited(self, source_fold: np.ndarray, triangles: np.ndarray | None = None) -> np.ndarray:
+        """``(m_t,)`` or ``(len(triangles),)`` bool: target triangles (all, or these) over source
+        elements the shape folds itself (``source_fold (m_s,) bool``)."""
+        t = self.triangles if triangles is None else self.triangles[triangles]
+        return source_fold[self.source_triangle[t]].any(axis=1)
 
     def repair(self, delta: np.ndarray, source_gradient: np.ndarray, keep: np.ndarray | None = None,
-               inherited: np.ndarray | None = None) -> int:
+               source_fold: np.ndarray | None = None) -> int:
         """Remove the folds of one shape's displacements ``(n_t, 3) float32`` in place.
 
-        ``keep (m_t,) bool``: triangles left as they are. ``inherited (m_t,) bool``: triangles over
-        a part of the source that the shape folds itself (:meth:`inherited`); where most of the
-        folds left to fill are such, the fills may change only ``max_inherited_change`` of the
-        motion (a corrective shape that pushes the lips through each other is that fold). Returns
-        the number of folded triangles left.
+        ``keep (m_t,) bool``: triangles left as they are. ``source_fold (m_s,) bool``: the source
+        triangles the shape folds itself (:func:`source_folds`); where most of the folds left to
+        fill lie over them, the fills may change only ``max_inherited_change`` of the motion (a
+        corrective shape that pushes the lips through each other is that fold). Returns the
+        number of folded triangles left.
         """
         tested = self.candidates(source_gradient)
         if tested.size == 0:
@@ -216,7 +220,7 @@ class FoldRepair:
             harmonic_fill(self.adjacency, delta, self._grow(bad, rings))
             left = self._project(delta, self._folds_near(delta, self._grow(bad, rings + 1), keep), keep)
             cap = self.max_fill_change
-            if inherited is not None and inherited[bad].mean() > 0.5:
+            if source_fold is not None and self.inherited(source_fold, bad).mean() > 0.5:
                 cap = self.max_inherited_change
             if np.linalg.norm(delta - start, axis=1).sum() > cap * motion:
                 # The fill would remove the expression itself (a corrective shape that pushes the
@@ -298,9 +302,11 @@ class FoldRepair:
         d0 = delta[t[:, 0]]
         q1, q2 = delta[t[:, 1]] - d0, delta[t[:, 2]] - d0
         n = self.rest_normals32[triangles]
-        quadratic = (n[:, 0] * (q1[:, 1] * q2[:, 2] - q1[:, 2] * q2[:, 1]) + n[:, 1] * (q1[:, 2] * q2[:, 0] - q1[:, 0] * q2[:, 2])
+        quadratic = (n[:, 0] * (q1[:, 1] * q2[:, 2] - q1[:, 2] * q2[:, 1])
+                     + n[:, 1] * (q1[:, 2] * q2[:, 0] - q1[:, 0] * q2[:, 2])
                      + n[:, 2] * (q1[:, 0] * q2[:, 1] - q1[:, 1] * q2[:, 0]))
-        return self._n0_n0[triangles] + _dot(q2, self._n0_e1[triangles]) + _dot(q1, self._e2_n0[triangles]) + quadratic < 0
+        linear = _dot(q2, self._n0_e1[triangles]) + _dot(q1, self._e2_n0[triangles])
+        return self._n0_n0[triangles] + linear + quadratic < 0
 
 
 def _rows(matrix: sp.csr_matrix, rows: np.ndarray) -> np.ndarray:

@@ -111,7 +111,8 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
                   target_landmarks, *, frame_correction: float = 0.0, warp_smoothing: float = 1e-3,
                   restrict_to_regions: bool = True, falloff: tuple[float, float] = (0.08, 0.2),
                   knn: int = 2, projection: str = "view", view_offset: float = 0.01,
-                  split_lips: bool = True, lip_labels: tuple[np.ndarray, np.ndarray] | None = None) -> ExpressionMapping:
+                  split_lips: bool = True,
+                  lip_labels: tuple[np.ndarray, np.ndarray] | None = None) -> ExpressionMapping:
     """Build the mapping of Eqs. (4.3)-(4.6) from a source rig's rest shape to a target mesh.
 
     Parameters

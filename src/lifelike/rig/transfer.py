@@ -305,8 +305,8 @@ class ExpressionTransfer:
             if self._local is not None:
                 self._local.smooth(d[k])
             if repair is not None:
-                inherited = repair.inherited(folds[k])
-                repair.repair(d[k], grad[k], inherited if self.keep_source_folds else None, inherited)
+                keep = repair.inherited(folds[k]) if self.keep_source_folds else None
+                repair.repair(d[k], grad[k], keep, folds[k])
 
         if self.workers > 1 and d.shape[0] > 1:
             with ThreadPoolExecutor(max_workers=self.workers) as pool:
