@@ -164,8 +164,12 @@ def test_cluster_backends_give_the_same_bytes_as_local(backend, local_batch, pho
     if backend == "ray":
         inputs = inputs[:1]  # a Ray cluster is slow to start: one photo shows the same bytes
         names = [n for n in names if n.startswith(GOOD[0])]
+    environment = dict(os.environ)
     report = run_batch(inputs, tmp_path / "out", OPTIONS, workers=2, backend=backend)
     assert report.ok == len(inputs) and report.failed == 0 and report.backend == backend
+    # a local Dask cluster's nannies write Dask's worker settings (MALLOC_TRIM_THRESHOLD_, ...)
+    # into this process's environment; whatever it starts next must not inherit them
+    assert dict(os.environ) == environment
     assert sorted(s.name for s in report.summaries) == names
     _assert_same_outputs(out_local, tmp_path / "out", names)
 

@@ -16,7 +16,18 @@ BACKENDS = ("local", "dask", "ray")
 
 @contextmanager
 def open_backend(backend: str, workers: int | None, address: str | None) -> Iterator[int]:
-    """Enter a joblib back-end; yield the number of parallel workers it runs."""
+    """Enter a joblib back-end; yield the number of parallel workers it runs.
+
+    This process's environment is the same afterwards: Dask's nannies and ``ray.init`` both write
+    into ``os.environ`` (see :func:`_environment_kept`).
+    """
+    with _environment_kept():
+        with _backend(backend, workers, address) as n:
+            yield n
+
+
+@contextmanager
+def _backend(backend: str, workers: int | None, address: str | None) -> Iterator[int]:
     from joblib import parallel_config
 
     if backend == "local":
@@ -38,7 +49,7 @@ def open_backend(backend: str, workers: int | None, address: str | None) -> Iter
                 import dask
 
                 # the workers' 10 ms stack sampling cost 13 % more CPU per photo (measured, 8 photos)
-                with dask.config.set({"distributed.worker.profile.enabled": False}):
+                with dask.config.set({"distributed.worker.profile.enabled": False}), _environment_kept():
                     cluster = LocalCluster(n_workers=workers or _cpu_count(), threads_per_worker=1, processes=True,
                                            dashboard_address=None, silence_logs=logging.ERROR)
                 client = Client(cluster)
@@ -74,8 +85,11 @@ def open_backend(backend: str, workers: int | None, address: str | None) -> Iter
             if address:
                 ray.init(address=address, log_to_driver=False, configure_logging=False)
             else:
+                # Ray renices its workers to 15 (to keep its own daemons responsive); on a machine
+                # that also runs other work the photos then got the leftovers: loky's and Dask's
+                # workers run at the batch's own priority, so the local instance's do too
                 ray.init(address="local", num_cpus=workers or _cpu_count(), include_dashboard=False,
-                         log_to_driver=False, configure_logging=False)
+                         log_to_driver=False, configure_logging=False, _system_config={"worker_niceness": 0})
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise LifelikeError(f"cannot reach the Ray cluster at {address}: {exc}; check the address "
                                 "(HOST:6379, or ray://HOST:10001) and that `ray start --head` is running") from None
@@ -89,6 +103,26 @@ def open_backend(backend: str, workers: int | None, address: str | None) -> Iter
             ray.shutdown()
     else:
         raise UsageError(f"unknown back-end {backend!r}; choose one of {', '.join(BACKENDS)}")
+
+
+@contextmanager
+def _environment_kept() -> Iterator[None]:
+    """Undo what a back-end writes into this process's environment.
+
+    A local Dask cluster's nannies run in this process and ``os.environ.update`` Dask's
+    ``pre-spawn-environ`` before spawning each worker, for good: ``MALLOC_TRIM_THRESHOLD_``,
+    ``OMP_NUM_THREADS=1`` and the like then reach everything this process starts later (a Ray
+    cluster started after a Dask one in the same benchmark inherited the malloc setting that
+    cost 1.6x the CPU per photo, see ``job._heap_reused``), so the environment is restored as
+    soon as the cluster is up. ``ray.init`` leaves ``PYTHONBREAKPOINT`` and a few ``RAY_*``
+    variables behind; they are undone when the back-end closes.
+    """
+    saved = dict(os.environ)
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
 
 
 def _cpu_count() -> int:
