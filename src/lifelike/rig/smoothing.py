@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from lifelike.rig.folds import incidence as _incidence
 from lifelike.rig.geometry import ring_edges, vertex_adjacency
 
 __all__ = ["TVSmoother", "unfold"]
@@ -238,10 +239,3 @@ def unfold(rest: np.ndarray, deltas: np.ndarray, triangles: np.ndarray, adjacenc
 def _tri_normals(v: np.ndarray, t: np.ndarray) -> np.ndarray:
     a = v[t[:, 0]]
     return np.cross(v[t[:, 1]] - a, v[t[:, 2]] - a)
-
-
-def _incidence(triangles: np.ndarray, n: int):
-    import scipy.sparse as sp
-
-    m = len(triangles)
-    return sp.csr_matrix((np.ones(3 * m, np.float32), (triangles.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
