@@ -51,3 +51,55 @@ def test_super_triangles_stay_unfolded_on_ict_and_label_every_vertex(ict_face):
     labels2 = classify_vertices(v * flip, vertex_adjacency(t, len(v)), lm * flip)
     assert np.mean(labels == labels2) > 0.999
     del ref
+
+
+def test_lip_sides_are_topological_and_agree_across_identities(ict, ict_face):
+    """The same ICT vertex gets the same lip on any identity (the labels follow the mesh, not the
+    landmark line), while a frontal-plane rule on the landmark line alone mislabels the band."""
+    from lifelike.rig.regions import lip_sides
+    from lifelike.synthetic import sample_identity
+
+    v, t, _, lm_idx = ict_face
+    ident = sample_identity(ict, np.random.default_rng(3))[: len(v)]
+    a, b = lip_sides(v, t, v[lm_idx]), lip_sides(ident, t, ident[lm_idx])
+    labelled = (a != 0) & (b != 0)
+    assert (a == 1).sum() > 300 and (a == -1).sum() > 300
+    frame = face_frame(v[lm_idx])
+    q = frame.project(v[lm_idx])
+    line = np.stack([q[60], 0.5 * (q[61] + q[67]), 0.5 * (q[62] + q[66]), 0.5 * (q[63] + q[65]), q[64]])
+    line = line[np.argsort(line[:, 0])]
+    p = frame.project(v)
+    # Deep in the mouth corners, where the lips join, either side is as near (2 % of the labels).
+    across = (p[:, 0] - line[0, 0]) / (line[-1, 0] - line[0, 0])
+    middle = labelled & (across > 0.1) & (across < 0.9)
+    assert np.mean(a[labelled] == b[labelled]) > 0.97
+    assert np.mean(a[middle] == b[middle]) > 0.999
+    # Inside the ambiguous band the side comes from the mesh: the naive side of the mouth line
+    # (the sign of the frontal offset) disagrees with it on part of the band.
+    dy = p[:, 1] - np.interp(p[:, 0], line[:, 0], line[:, 1])
+    size = float(np.linalg.norm(v[lm_idx].max(0) - v[lm_idx].min(0)))
+    band = (a != 0) & (np.abs(dy) < 0.02 * size)
+    assert band.sum() > 100 and np.any(np.sign(dy[band]) != a[band])
+
+
+def test_split_lips_keeps_each_lip_on_its_own_lip(ict, ict_face):
+    """ICT's vertices mapped onto a re-meshed identity (the benchmark's back leg): with the lip
+    split none lands on an element of the other lip; without it some at the contact line do."""
+    from lifelike.rig.mapping import build_mapping
+    from lifelike.rig.regions import lip_sides
+    from lifelike.rig.remesh import resample_surface
+    from lifelike.synthetic import sample_identity
+
+    v, t, _, lm_idx = ict_face
+    ident = sample_identity(ict, np.random.default_rng(11))[: len(v)]
+    grid, _, _ = resample_surface(ident, t, 12_000, turn_degrees=23.0)
+    lm_grid = ident[lm_idx]
+    side_grid, side_ict = lip_sides(grid.vertices, grid.triangles, lm_grid), lip_sides(v, t, v[lm_idx])
+
+    def crossed(split):
+        m = build_mapping(grid.vertices, grid.triangles, lm_grid, v, t, v[lm_idx], split_lips=split)
+        under = side_grid[grid.triangles[m.source_triangle]]  # (n_ict, 3) sides of the element's corners
+        return int(np.sum((side_ict != 0) & (under == -side_ict[:, None]).any(axis=1)))
+
+    assert crossed(True) == 0
+    assert crossed(False) > 10
