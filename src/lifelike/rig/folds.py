@@ -13,9 +13,10 @@ A target triangle *folds* when ``v(0) + d(alpha)`` (Eq. (4.7)) turns it over, it
   folded triangles and their neighbours until none is folded. Only the folds' corners move, by
   about a triangle's size, so the expression is kept (the harmonic fill it replaces rebuilt the
   displacement over rims of up to 32 rings and removed up to half of a blink). Where the
-  projection does not converge (a band compressed to nothing, e.g. a lid closing over a flat eye),
-  the displacement over the remaining folds and a small rim is replaced by its harmonic fill from
-  the rim and the projection runs again.
+  projection does not converge (a band compressed to nothing, e.g. a lid closing over a flat eye,
+  the chin sliding over the neck), the displacement over the remaining folds and a rim of 1, 2,
+  4 ... rings is replaced by its harmonic fill from the rim and the projection runs again, until
+  the fills would change too much of the shape's motion.
 """
 
 from __future__ import annotations
@@ -135,7 +136,8 @@ class FoldRepair:
         self.rest_normals = np.cross(target.vertices[t[:, 1]] - target.vertices[t[:, 0]],
                                      target.vertices[t[:, 2]] - target.vertices[t[:, 0]])
         self.rest_normals32 = self.rest_normals.astype(np.float32)
-        # For the flip test n0 . ((e1 + q1) x (e2 + q2)) = |n0|^2 + q2 . (n0 x e1) + q1 . (e2 x n0) + n0 . (q1 x q2),
+        # For the flip test n0 . ((e1 + q1) x (e2 + q2))
+        #   = |n0|^2 + q2 . (n0 x e1) + q1 . (e2 x n0) + n0 . (q1 x q2),
         # q the corners' displacements relative to corner 0: fewer gathers than moving the corners.
         e1 = target.vertices[t[:, 1]] - target.vertices[t[:, 0]]
         e2 = target.vertices[t[:, 2]] - target.vertices[t[:, 0]]
