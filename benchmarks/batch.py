@@ -5,7 +5,8 @@ photos: 4 portraits x 2 mirrors x 3 sizes of 240/300/360 px, meshed at ``--strid
 photo takes seconds, not a minute: the rig's cost follows the vertex count), written to a
 temporary folder. ``--sizes 500,750,1000 --stride 0`` runs full-size photos at the default stride.
 Each configuration runs the whole set through :func:`lifelike.batch.run_batch` into a fresh
-OUTDIR; ``--repeats`` > 1 goes round the configurations that many times and reports medians.
+OUTDIR, from cold workers (loky's reusable pool is shut down before each local run);
+``--repeats`` > 1 goes round the configurations that many times and reports medians.
 
 Per configuration:
 
@@ -70,6 +71,13 @@ def make_photos(folder: Path, count: int, sizes=SIZES) -> list[Path]:
 
 def run_once(photos: list[Path], backend: str, workers: int, scratch: Path, options: ReconstructOptions) -> dict:
     out = Path(tempfile.mkdtemp(prefix=f"{backend}{workers}-", dir=scratch)) / "out"
+    if backend == "local":
+        # joblib keeps loky's workers alive between batches of one process (imports done, the
+        # template loaded); a Dask or Ray cluster starts afresh each run, and so does a user's
+        # `lifelike batch`: every configuration starts cold
+        from joblib.externals.loky import get_reusable_executor
+
+        get_reusable_executor().shutdown(wait=True)
     report = run_batch(photos, out, options, workers=workers, backend=backend)
     busy = report.wall_seconds - report.startup_seconds
     jobs = sum(s.seconds for s in report.summaries)
