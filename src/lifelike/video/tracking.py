@@ -156,13 +156,15 @@ def track_landmarks(frames: VideoFrames, *, streaming: bool = False, min_confide
     points = np.full((f, _lm.N_LANDMARKS, 3), np.nan)
     segment = np.full(f, -1, np.int64)
     last_box, last_frame, n_seg = None, -10**9, 0
-    with mp.solutions.face_mesh.FaceMesh(
+    # silenced before the graph is built: its calculators open (and TFLite announces its XNNPACK
+    # delegate on stderr) on the graph's own threads, sometimes before the first frame
+    with _lm._native_stderr_silenced(), mp.solutions.face_mesh.FaceMesh(
         static_image_mode=not streaming,
         max_num_faces=max_faces,
         refine_landmarks=True,
         min_detection_confidence=min_confidence,
         min_tracking_confidence=min_confidence,
-    ) as mesh, _lm._native_stderr_silenced():
+    ) as mesh:
         for i in range(f):
             result = mesh.process(frames.pixels[i])
             faces = []
