@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import os
 import socket
@@ -52,7 +53,9 @@ def _heap_reused() -> Iterator[None]:
             libc.malloc_trim(0)
 
 
+@functools.lru_cache(maxsize=1)
 def _glibc():
+    """The C library through ctypes if it is glibc (looked up once: ``libc_ver`` reads the binary)."""
     import ctypes
     import platform
 
