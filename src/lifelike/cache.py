@@ -16,6 +16,9 @@ from typing import Callable
 
 import numpy as np
 
+from lifelike.errors import OutputError
+from lifelike.io.atomic import atomic_path
+
 __all__ = ["cache_dir", "cached_arrays"]
 
 logger = logging.getLogger(__name__)
@@ -31,8 +34,9 @@ def cached_arrays(path: Path, build: Callable[[], dict[str, np.ndarray]], what: 
     """The arrays in ``path`` (an ``.npz``), or ``build()``'s, saved there for next time.
 
     An unreadable entry is rebuilt with a warning; a folder that cannot be written only costs the
-    build next time. The entry is written under a temporary name and renamed, so two processes
-    building the same entry at once (a batch's workers) never read a half-written file.
+    build next time. The entry is written through :func:`lifelike.io.atomic.atomic_path` (a
+    temporary name, then a rename), so two processes building the same entry at once (a batch's
+    workers) never read a half-written file.
     """
     if path.is_file():
         try:
@@ -43,9 +47,8 @@ def cached_arrays(path: Path, build: Callable[[], dict[str, np.ndarray]], what: 
     data = build()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
-        np.savez(tmp, **data)
-        os.replace(tmp, path)
-    except OSError as exc:
+        with atomic_path(path) as tmp:
+            np.savez(tmp, **data)
+    except (OSError, OutputError) as exc:
         logger.warning("could not cache %s in %s (%s); it will be rebuilt next time", what, path.parent, exc)
     return data
