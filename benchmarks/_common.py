@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 from pathlib import Path
@@ -10,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = (REPO / ".." / "shared" / "data").resolve()
+SHARED_DATA = Path(os.environ.get("LIFELIKE_TEST_DATA") or REPO.parent / "shared" / "data").resolve()
 PHOTOS = SHARED_DATA / "photos"
 ICT_NPZ = SHARED_DATA / "ict-facekit" / "ict_facekit_light.npz"
 

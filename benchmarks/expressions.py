@@ -35,7 +35,7 @@ from lifelike.rig.transfer import ExpressionTransfer
 from lifelike.synthetic import load_ict, sample_identity
 from lifelike.types import Mesh
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 ICT = SHARED / "ict-facekit" / "ict_facekit_light.npz"
 THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
 

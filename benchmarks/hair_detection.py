@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -34,7 +33,7 @@ from lifelike.hair.synthetic import face_hair_scene
 from lifelike.hair.zones import BEARD, EYEBROW, MOUSTACHE
 from lifelike.io.images import load_photo
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
+from _common import PHOTOS as DATA  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def score(scene, det) -> dict:

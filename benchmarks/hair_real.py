@@ -31,7 +31,7 @@ from lifelike.hair.synthetic import scale_landmarks
 from lifelike.io.images import load_photo
 from lifelike.types import Photo
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
+from _common import PHOTOS as DATA  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def _inputs(photo):

@@ -29,7 +29,7 @@ from lifelike.video.reader import read_video
 from lifelike.video.synthetic import performance_weights, render_performance
 from lifelike.video.tracking import track_landmarks
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 METHODS = {"aligned": {}, "no pose": {"pose_noise": None}, "projected": {"method": "projected"}}
 
 

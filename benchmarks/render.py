@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-ICT = ROOT / ".." / "shared" / "data" / "ict-facekit" / "ict_facekit_light.npz"
+from _common import ICT_NPZ as ICT  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def _frame(points, size, fill=0.8):

@@ -30,7 +30,7 @@ from lifelike.video.sfm import reconstruct_rest_shape
 from lifelike.video.synthetic import synthetic_sequence
 from lifelike.video.tracking import Tracks
 
-SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
+from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def sfm_case(model, seed: int, frames: int, points: int) -> dict:

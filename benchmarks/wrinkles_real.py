@@ -31,7 +31,7 @@ from lifelike.face.regions import face_masks
 from lifelike.io.images import load_photo, photo_from_array
 from lifelike.lighting import fit_lighting
 
-PHOTOS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
+from _common import PHOTOS  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def photos(quick: bool):

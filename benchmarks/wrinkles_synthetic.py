@@ -33,7 +33,7 @@ from lifelike.detail.synthetic import ict_detail_scene, portrait_lights
 from lifelike.lighting import fit_lighting
 from lifelike.synthetic import load_ict, sample_identity
 
-DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ict-facekit" / "ict_facekit_light.npz"
+from _common import ICT_NPZ as DATA  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 
 
 def scene_list(mode: str):

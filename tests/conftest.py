@@ -1,4 +1,4 @@
-"""Shared fixtures: paths to ../shared/data (never copied into the repository)."""
+"""Shared fixtures: the shared test data (``tests/shared_data.py``, never copied into the repository)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,17 @@ from pathlib import Path
 
 import pytest
 
-from shared_data import ICT_NPZ, PHOTOS, shared  # noqa: F401  (tests/ is on pythonpath)
+from shared_data import ICT_NPZ, MISSING, PHOTOS, shared  # noqa: F401  (tests/ is on pythonpath)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item, call):
+    """Every skip for missing shared data is reported at one place, so ``-ra`` prints ONE line."""
+    report = yield
+    longrepr = report.longrepr
+    if report.skipped and isinstance(longrepr, tuple) and longrepr[2].endswith(MISSING):
+        report.longrepr = ("tests/shared_data.py", 1, longrepr[2])
+    return report
 
 
 @pytest.fixture(scope="session")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 import trimesh
@@ -12,11 +10,8 @@ from lifelike.errors import NoFaceError
 from lifelike.lighting import fit_lighting, low_frequency_albedo, relight, residual
 from lifelike.render import rasterize
 from lifelike.render.sh import directional_light, shading
-from lifelike.synthetic import load_ict, render_face, sample_identity, skin_albedo, to_image_space
+from lifelike.synthetic import render_face, sample_identity, skin_albedo, to_image_space
 from lifelike.types import Mesh
-
-ICT = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "ict-facekit" / "ict_facekit_light.npz"
-
 
 def random_light(rng):
     """Ambient plus one distant light from within 60 degrees of the camera axis."""
@@ -43,10 +38,8 @@ def sphere_scene(size, rng):
 
 
 @pytest.fixture(scope="module")
-def ict():
-    if not ICT.exists():
-        pytest.skip(f"ICT-FaceKit model not found at {ICT} (../shared/data is absent)")
-    return load_ict(ICT)
+def ict(ict_model):
+    return ict_model
 
 
 def face_scene(model, size, rng):

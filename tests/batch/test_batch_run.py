@@ -157,13 +157,13 @@ def _good_names(out: Path) -> list[str]:
 def test_cluster_backends_give_the_same_bytes_as_local(backend, local_batch, photos, tmp_path):
     module = {"dask": "distributed", "ray": "ray"}[backend]
     if importlib.util.find_spec(module) is None:
-        pytest.skip(f"{module} is not installed (pip install 'lifelike[{backend}]')")
+        message = f"{module} is not installed (pip install 'lifelike[{backend}]')"
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"{message}: CI installs the test extras, so the {backend} back-end must be tested")
+        pytest.skip(message)
     out_local, _, _ = local_batch
     names = _good_names(out_local)
     inputs = [photos / f"{name}.jpg" for name in GOOD]
-    if backend == "ray":
-        inputs = inputs[:1]  # a Ray cluster is slow to start: one photo shows the same bytes
-        names = [n for n in names if n.startswith(GOOD[0])]
     environment = dict(os.environ)
     report = run_batch(inputs, tmp_path / "out", OPTIONS, workers=2, backend=backend)
     assert report.ok == len(inputs) and report.failed == 0 and report.backend == backend

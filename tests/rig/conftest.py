@@ -1,21 +1,12 @@
-"""Shared fixtures of the rig tests: the ICT-FaceKit model from ../shared (skipped when absent)."""
-
-from pathlib import Path
+"""Shared fixtures of the rig tests: the ICT-FaceKit model from the shared data (skipped when absent)."""
 
 import numpy as np
 import pytest
 
-SHARED = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
-ICT_PATH = SHARED / "ict-facekit" / "ict_facekit_light.npz"
-
 
 @pytest.fixture(scope="session")
-def ict():
-    if not ICT_PATH.is_file():
-        pytest.skip(f"ICT-FaceKit model not found at {ICT_PATH} (the shared data folder is needed)")
-    from lifelike.synthetic import load_ict
-
-    return load_ict(ICT_PATH)
+def ict(ict_model):
+    return ict_model
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,8 @@
 
     python tests/data/bad/make_corpus.py OUTDIR [--face PHOTO]
 
-``PHOTO`` is a real face photo to derive the face cases from (default: ../shared/data/photos/071.jpg).
+``PHOTO`` is a real face photo to derive the face cases from (default: 071.jpg of the shared test data,
+``$LIFELIKE_TEST_DATA`` or ../shared/data).
 Writes the files into OUTDIR and ``OUTDIR/cases.json``: for each case its file, the command that
 reads it, and the expected outcome (``"ok"`` or the exit code of its error class).
 """
@@ -22,7 +23,10 @@ import numpy as np
 from PIL import Image
 
 REPO = Path(__file__).resolve().parents[3]
-DEFAULT_FACE = REPO / ".." / "shared" / "data" / "photos" / "071.jpg"
+sys.path.insert(0, str(REPO / "tests"))
+from shared_data import PHOTOS  # noqa: E402  (tests/shared_data.py: $LIFELIKE_TEST_DATA or ../shared/data)
+
+DEFAULT_FACE = PHOTOS / "071.jpg"
 
 # Exit codes (lifelike.errors): kept literal here so the corpus documents them.
 INPUT, DECODE, BOMB, NO_FACE, MESH, TEMPLATE, VIDEO, OUTPUT = 3, 4, 5, 6, 7, 8, 9, 11
