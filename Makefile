@@ -5,27 +5,34 @@ PY := $(VENV)/bin/python
 PIP := $(PY) -m pip
 PHOTO ?=
 OUT ?= demo-out
-ANNY := anny==0.6.2
 
-.PHONY: demo test bench venv js clean fuzz
+.PHONY: demo test bench venv js assets wheel wheelhouse clean fuzz
 
-# The virtualenv is rebuilt when pyproject.toml changes.
-$(VENV)/.installed: pyproject.toml
+# The virtualenv is rebuilt when pyproject.toml or constraints.txt changes. pyproject.toml declares
+# ranges (what the code needs); constraints.txt pins every package exactly, so outputs stay
+# byte-identical wherever `make` runs.
+PIP_INSTALL := $(PIP) install --quiet --constraint constraints.txt
+$(VENV)/.installed: pyproject.toml constraints.txt
 	@command -v $(PYTHON) >/dev/null || { echo "error: $(PYTHON) not found; install Python 3.11 (e.g. 'apt-get install python3.11 python3.11-venv')" >&2; exit 2; }
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install --quiet --upgrade pip==25.3
-	$(PIP) install --quiet -e '.[dev]'
-	# anny ships the default expression template's data (CC0); its code needs torch, which we never import.
-	$(PIP) install --quiet --no-deps $(ANNY)
+	$(PIP_INSTALL) -e '.[dev]'
 	touch $@
 
 venv: $(VENV)/.installed
 
-# What only the tests need: the fuzzer, the Dask back-end, Blender as a Python module (bpy).
+# What only the tests need: the fuzzer, the Dask and Ray back-ends, Blender as a Python module (bpy).
 $(VENV)/.test-extras: $(VENV)/.installed
-	$(PIP) install --quiet -e '.[dev,fuzz,dask,blender]'
-	$(PIP) install --quiet --no-deps $(ANNY)
+	$(PIP_INSTALL) -e '.[dev,fuzz,dask,ray,blender]'
 	touch $@
+
+# The data the wheel carries (generated, gitignored): the default template's CC0 files out of the
+# anny wheel (pip download --no-deps; anny's code is never installed) and the viewer's three.js.
+ASSETS := src/lifelike/data/anny/NOTICE src/lifelike/viewer/three/NOTICE
+$(ASSETS) &: tools/build_assets.py node_modules/.installed | $(VENV)/.installed
+	$(PY) tools/build_assets.py
+
+assets: $(ASSETS)
 
 # three.js (viewer), gltf-validator and playwright-core (tests), pinned in package.json / package-lock.json.
 node_modules/.installed: package.json package-lock.json
@@ -35,16 +42,16 @@ node_modules/.installed: package.json package-lock.json
 
 js: node_modules/.installed
 
-demo: venv js
+demo: venv assets
 	$(VENV)/bin/lifelike demo $(if $(PHOTO),--photo "$(PHOTO)") -o $(OUT) --force
 
-test: $(VENV)/.test-extras js
+test: $(VENV)/.test-extras js assets
 	$(PY) -m pytest -q
 
 # Every benchmark prints its table and writes JSON into benchmarks/results/.
 BENCHMARKS := coarse render export wrinkles_synthetic wrinkles_real hair_synthetic hair_detection hair_real \
               expressions video_sfm performance batch pipeline head_wrap
-bench: $(VENV)/.test-extras js
+bench: $(VENV)/.test-extras js assets
 	mkdir -p benchmarks/results
 	for b in $(BENCHMARKS); do \
 	  if [ -f benchmarks/$$b.py ]; then $(PY) benchmarks/$$b.py --json benchmarks/results/$$b.json || exit 1; fi; \
@@ -58,5 +65,14 @@ fuzz: $(VENV)/.test-extras
 	$(PY) fuzz/fuzz_loaders.py -max_total_time=$(FUZZ_SECONDS) -rss_limit_mb=3072 -timeout=20 \
 	  -artifact_prefix=fuzz-out/ fuzz-out/corpus
 
+# The wheel, template data and three.js inside: pip install dist/lifelike-*.whl is the whole product.
+wheel: assets
+	rm -rf build dist/lifelike-*.whl
+	$(PIP) wheel --quiet --no-deps --wheel-dir dist .
+
+# Every wheel the product needs, at constraints.txt's versions: the wheel test then installs offline.
+wheelhouse: wheel
+	$(PIP) download --quiet --dest dist/wheelhouse --constraint constraints.txt dist/lifelike-*.whl
+
 clean:
-	rm -rf $(VENV) node_modules demo-out fuzz-out .pytest_cache
+	rm -rf $(VENV) node_modules demo-out fuzz-out .pytest_cache build dist src/lifelike/data/anny src/lifelike/viewer/three

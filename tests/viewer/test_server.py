@@ -48,7 +48,7 @@ def test_serves_page_modules_and_outdir_files(served):
     assert status == 200 and kind == "text/javascript" and b"GLTFLoader" in body
     status, kind, body = _get(served, "/_three/build/three.module.js")
     assert status == 200 and kind == "text/javascript" and len(body) > 100_000
-    status, kind, _ = _get(served, "/_three/examples/jsm/lines/LineSegments2.js")
+    status, kind, _ = _get(served, "/_three/examples/jsm/controls/OrbitControls.js")  # an add-on the page loads
     assert status == 200
     status, kind, body = _get(served, "/out/character.glb")
     assert status == 200 and kind == "model/gltf-binary" and body.startswith(b"glTF")

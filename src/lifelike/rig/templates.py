@@ -49,7 +49,6 @@ logger = logging.getLogger(__name__)
 EXPRESSION_SETS = ("thesis7", "arkit", "all")
 THESIS7 = ("surprise", "kiss", "pain", "angry", "sing", "smile", "sad")
 _BUILD_VERSION = "anny-head-6"  # bump when the head cut or the landmark procedure changes (6: lid landmarks at the rim's depth, not the socket's)
-_ANNY = "anny==0.6.2"
 _HEAD_MIN_Y = 5.5  # MakeHuman decimetres: below the chin, above the shoulders
 _DM_TO_M = 0.1
 
@@ -128,27 +127,50 @@ def with_mixes(template: Template, recipes: Mapping[str, Mapping[str, float]], k
 
 
 def select_expressions(template: Template, which: str) -> Template:
-    """``"arkit"`` (the template's own units), ``"thesis7"`` (only the 7 mixes) or ``"all"``."""
+    """Which blendshapes a rig gets from ``template`` (section 4.4's seven as ARKit mixes).
+
+    ``"arkit"``: the template's own shapes (the 52 ARKit units of the default template; any
+    names of a user's template). ``"thesis7"``: only the thesis's 7 expressions, mixed from the
+    ARKit units (a :class:`TemplateError` if the template lacks one). ``"all"`` (the default):
+    the template's own shapes plus each of the 7 mixes whose ARKit units the template has and
+    whose name it does not use itself, so a user template with its own names works as it is.
+    """
     if which not in EXPRESSION_SETS:
         raise TemplateError(f"unknown expression set {which!r}; use one of {', '.join(EXPRESSION_SETS)}")
     if which == "arkit":
         return template
-    return with_mixes(template, thesis7_recipes(), keep=which == "all")
+    recipes = thesis7_recipes()
+    if which == "thesis7":
+        return with_mixes(template, recipes, keep=False)
+    own = set(template.names)
+    usable = {name: units for name, units in recipes.items() if set(units) <= own and name not in own}
+    if len(usable) < len(recipes):
+        logger.info("%s: %d of the thesis's 7 expressions added (the others need ARKit units it lacks, "
+                    "or it has shapes of those names)", template.source, len(usable))
+    return with_mixes(template, usable, keep=True)
 
 
 # --- the default template ------------------------------------------------------------------------
 
 
 def _anny_data() -> Path:
+    """The folder of anny's CC0 data: the copy packaged in the lifelike wheel, else an installed anny.
+
+    The wheel's copy is made by ``tools/build_assets.py`` (``make assets``); an editable checkout
+    without it falls back to ``pip install --no-deps anny==0.6.2``.
+    """
+    candidates = [Path(str(resources.files("lifelike"))) / "data" / "anny"]
     try:
-        root = Path(str(metadata.distribution("anny").locate_file("anny"))) / "data"
+        candidates.append(Path(str(metadata.distribution("anny").locate_file("anny"))) / "data")
     except metadata.PackageNotFoundError:
-        root = None
-    if root is None or not (root / "mpfb2/3dobjs/base.obj").is_file():
-        raise MissingDependencyError(
-            f"the default expression template needs the anny data files; run: pip install --no-deps {_ANNY}"
-        )
-    return root
+        pass
+    for root in candidates:
+        if (root / "mpfb2/3dobjs/base.obj").is_file():
+            return root
+    raise MissingDependencyError(
+        "the default expression template needs the anny data files, which the lifelike wheel carries; "
+        "in a source checkout run: make assets (or python tools/build_assets.py)"
+    )
 
 
 def anny_files() -> tuple[Path, list[Path]]:

@@ -8,6 +8,6 @@
 """
 
 from lifelike.viewer.report import write_report
-from lifelike.viewer.server import ViewerServer, find_three, view
+from lifelike.viewer.server import ViewerServer, check, find_three, view
 
-__all__ = ["ViewerServer", "view", "find_three", "write_report"]
+__all__ = ["ViewerServer", "view", "check", "find_three", "write_report"]

@@ -33,7 +33,7 @@ from urllib.parse import unquote, urlsplit
 
 from lifelike.errors import InputFileError, UsageError
 
-__all__ = ["ViewerServer", "view", "find_three", "viewer_config", "THREE_VERSION", "PRESET_NAMES", "resolve_inside"]
+__all__ = ["ViewerServer", "view", "check", "find_three", "viewer_config", "THREE_VERSION", "PRESET_NAMES", "resolve_inside"]
 
 logger = logging.getLogger(__name__)
 
@@ -50,21 +50,23 @@ _TYPES = {
     ".webp": "image/webp", ".css": "text/css", ".usda": "text/plain; charset=utf-8",
     ".obj": "text/plain; charset=utf-8", ".mtl": "text/plain; charset=utf-8", ".txt": "text/plain; charset=utf-8",
 }
-MISSING_THREE = ("three.js {version} is not installed: run `make js` (or `npm ci`) in the lifelike source "
-                 "folder, or set LIFELIKE_THREE_DIR to a folder holding node_modules/three")
+MISSING_THREE = ("three.js {version} is not installed (the lifelike wheel carries it): run `make js` (or `npm ci`) "
+                 "in the lifelike source folder, or set LIFELIKE_THREE_DIR to a folder holding node_modules/three")
 
 
 def find_three(start: Path | None = None) -> Path | None:
     """The folder of the npm package ``three`` (holding ``build/three.module.js``), or None.
 
     Looked for in ``$LIFELIKE_THREE_DIR`` (the package folder itself or a folder with
-    ``node_modules/three``), then in ``node_modules/three`` of this source checkout and its parents
-    (an editable install), then of ``start`` (default: the current folder) and its parents.
+    ``node_modules/three``), then in the copy the wheel carries (``viewer/three``, made by
+    ``tools/build_assets.py``), then in ``node_modules/three`` of this source checkout and its
+    parents (an editable install), then of ``start`` (default: the current folder) and its parents.
     """
     candidates = []
     env = os.environ.get("LIFELIKE_THREE_DIR")
     if env:
         candidates += [Path(env), Path(env) / "node_modules" / "three"]
+    candidates.append(_STATIC / "three")
     for base in (_STATIC, Path(start or Path.cwd()).resolve()):
         candidates += [p / "node_modules" / "three" for p in (base, *base.parents)]
     for path in candidates:
@@ -363,3 +365,53 @@ def view(outdir: os.PathLike | str, port: int = 8765, *, open_browser: bool = Tr
         pass
     finally:
         server.close()
+
+
+def check(outdir: os.PathLike | str) -> dict:
+    """Serve the viewer of ``outdir`` on a free port, fetch what the page loads, stop (``view --check``).
+
+    Fetched: the page, its script, ``config.json``, the character's GLB and every three.js module
+    the page imports (``three``, ``OrbitControls``, ``GLTFLoader`` and what they import). Returns
+    ``{"url", "three_dir", "three_version", "glb", "fetched"}``.
+
+    Raises
+    ------
+    InputFileError
+        ``outdir`` is no output folder (no .glb).
+    MissingDependencyError
+        three.js is not found, or a module it needs is missing.
+    """
+    import http.client
+    import posixpath
+    import re
+
+    from lifelike.errors import MissingDependencyError
+
+    with ViewerServer(outdir, port=0) as server:
+        config = viewer_config(server.outdir, server.three_dir)
+        if config["glb"] is None:
+            raise InputFileError(f"{outdir} holds no .glb file; run `lifelike reconstruct PHOTO -o {outdir}` first")
+        if server.three_dir is None:
+            raise MissingDependencyError(MISSING_THREE.format(version=THREE_VERSION))
+        todo = ["index.html", "_viewer/viewer.js", "_viewer/config.json", config["glb"], "_three/build/three.module.js",
+                "_three/examples/jsm/controls/OrbitControls.js", "_three/examples/jsm/loaders/GLTFLoader.js"]
+        fetched: dict[str, int] = {}
+        while todo:
+            path = todo.pop(0)
+            if path in fetched:
+                continue
+            connection = http.client.HTTPConnection("127.0.0.1", server.port, timeout=30)
+            connection.request("GET", "/" + path)
+            response = connection.getresponse()
+            body = response.read()
+            connection.close()
+            if response.status != HTTPStatus.OK:
+                raise MissingDependencyError(f"the viewer could not load /{path} (HTTP {response.status}); "
+                                             "reinstall lifelike, or run `make js` in a source checkout")
+            fetched[path] = len(body)
+            if path.startswith("_three/") and path.endswith(".js"):  # relative imports of three's modules
+                folder = path.rsplit("/", 1)[0]
+                for spec in re.findall(rb"""from\s*['"](\.{1,2}/[^'"]+)['"]""", body):
+                    todo.append(posixpath.normpath(posixpath.join(folder, spec.decode())))
+        return {"url": server.url, "three_dir": str(server.three_dir), "three_version": config["three"]["version"],
+                "glb": config["glb"], "fetched": fetched}
