@@ -4,6 +4,7 @@ traceback, no output folder) for each class of bad input."""
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -108,3 +109,50 @@ def test_help_lists_every_option():
     assert done.returncode == 0
     for option in ("--output", "--force", "--face", "--stride", "--quiet", "--json", "--seed"):
         assert option in done.stdout
+
+
+def test_every_command_has_the_same_shape():
+    from lifelike import cli
+    from lifelike.batch.backends import BACKENDS
+    from lifelike.pipeline import EXPRESSION_SETS, PRESETS
+
+    assert tuple(cli.Preset) == PRESETS and tuple(cli.Expressions) == EXPRESSION_SETS
+    assert tuple(cli.Backend) == BACKENDS and tuple(cli.Detail) == ("residual", "thesis")
+    for command in ("reconstruct", "batch", "refine", "transfer", "animate", "demo", "view"):
+        done = run(command, "--help")
+        assert done.returncode == 0, command
+        for option in ("--json", "--quiet", "-q", "--verbose", "-v", "Example"):
+            assert option in done.stdout, (command, option)
+    wide = {**os.environ, "COLUMNS": "300"}  # no wrapping inside a choice list
+    for command, choices in (("reconstruct", (PRESETS, EXPRESSION_SETS, cli.Detail)), ("batch", (BACKENDS,)),
+                             ("transfer", (EXPRESSION_SETS,)), ("refine", (cli.Detail,))):
+        done = subprocess.run([*LIFELIKE, command, "--help"], capture_output=True, text=True, timeout=60, env=wide)
+        for names in choices:
+            assert "|".join(names) in done.stdout, (command, names)
+    done = run("reconstruct", "photo.jpg", "-o", "out", "--preset", "quick")
+    assert done.returncode == 2 and "quick" in done.stderr  # a choice, refused before anything runs
+    assert "--install-completion" in run("--help").stdout
+
+
+def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_path):
+    from lifelike.errors import MissingDependencyError
+    from lifelike.io.gltf import write_glb
+    from lifelike.io.obj import write_obj
+    from lifelike.io.units import AXES_ONLY
+    from lifelike.rig.templates import default_template
+    from lifelike.types import Mesh
+
+    try:
+        anny = default_template("arkit")
+    except MissingDependencyError as exc:
+        pytest.skip(str(exc))
+    own = {"surprise": "browInnerUp", "blink": "eyeBlinkLeft", "grin": "mouthSmileLeft", "frown": "browDownLeft",
+           "pucker": "mouthPucker", "open": "jawOpen"}
+    targets = {name: anny.deltas[anny.names.index(unit)] for name, unit in own.items()}
+    write_glb(tmp_path / "mine.glb", anny.rest, morph_targets=targets)
+    flip = np.array([1.0, -1.0, -1.0])  # the OBJ writer takes image space (y down, z away)
+    write_obj(tmp_path / "head.obj", Mesh(anny.rest.vertices * 1.05 * flip, anny.rest.triangles), transform=AXES_ONLY)
+    done = run("transfer", "--target", tmp_path / "head.obj", "--template", tmp_path / "mine.glb",
+               "-o", tmp_path / "rig", "--json")
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["names"] == list(own)

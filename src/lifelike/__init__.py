@@ -11,7 +11,21 @@ chapter 2) -> hair (:mod:`lifelike.hair`, chapter 3) -> rig (:mod:`lifelike.rig`
 from __future__ import annotations
 
 import logging
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
+__all__ = ["reconstruct", "ReconstructOptions", "Character", "__version__"]
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
+
+if TYPE_CHECKING:
+    from lifelike.pipeline import Character, ReconstructOptions, reconstruct
+
+
+def __getattr__(name: str):
+    """``lifelike.reconstruct`` and friends, imported on first use (``import lifelike`` stays light)."""
+    if name in ("reconstruct", "ReconstructOptions", "Character"):
+        from lifelike import pipeline
+
+        return getattr(pipeline, name)
+    raise AttributeError(f"module 'lifelike' has no attribute {name!r}")

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+from enum import Enum
 from pathlib import Path
 from typing import Optional
 
@@ -20,12 +21,29 @@ from lifelike.errors import LifelikeError
 app = typer.Typer(
     name="lifelike",
     help="One photo of a face -> an animation-ready 3D character (mesh with wrinkles, hair strands, blendshapes).",
-    add_completion=False,
+    add_completion=True,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
 
-_state = {"quiet": False}
+_state: dict = {"working": None}
+
+# The choices, spelled here so that `--help` and shell completion need no heavy import;
+# tests/test_cli.py checks them against lifelike.pipeline, lifelike.rig and lifelike.batch.
+Preset = Enum("Preset", {name: name for name in ("fast", "balanced", "best")}, type=str)
+Detail = Enum("Detail", {name: name for name in ("residual", "thesis")}, type=str)
+Expressions = Enum("Expressions", {name: name for name in ("all", "arkit", "thesis7")}, type=str)
+Backend = Enum("Backend", {name: name for name in ("local", "dask", "ray")}, type=str)
+
+EXPRESSIONS_HELP = ("Blendshapes. all (default): the template's own shapes, plus the thesis's 7 expressions "
+                    "(section 4.4) mixed from ARKit units when the template has them; arkit: the template's own "
+                    "shapes only (the 52 ARKit units of the default template, any names of yours); thesis7: only "
+                    "the 7 mixes (needs the ARKit units).")
+
+
+def _value(choice):
+    """An Enum choice as its plain string (None stays None)."""
+    return None if choice is None else getattr(choice, "value", choice)
 
 
 def _setup_logging(quiet: bool, verbose: bool) -> None:
@@ -71,18 +89,64 @@ class _StageProgress:
         return False
 
 
+class _Working:
+    """A rich spinner on stderr while a job without stages runs (nothing when quiet or not a TTY)."""
+
+    def __init__(self, quiet: bool, text: str):
+        self._status = None
+        if not quiet and sys.stderr.isatty():
+            from rich.console import Console
+
+            self._status = Console(stderr=True).status(text)
+
+    def start(self) -> "_Working":
+        if self._status is not None:
+            self._status.start()
+        _state["working"] = self
+        return self
+
+    def stop(self) -> None:
+        if self._status is not None:
+            self._status.stop()
+            self._status = None
+
+
+def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> _Working:
+    """Logging for a command (errors only with -q or --json), then its spinner."""
+    _setup_logging(quiet or json_output, verbose)
+    return _Working(quiet or json_output, text).start()
+
+
+def _executable() -> str:
+    """How this command was started, as the user can type it again (the console script's real path)."""
+    import shutil
+
+    argv0 = Path(sys.argv[0])
+    if argv0.name == "__main__.py" or argv0.suffix == ".py":
+        return f"{sys.executable} -m lifelike"
+    found = shutil.which(str(argv0))  # a bare name is looked up on PATH, as the shell did
+    return str(Path(found).absolute() if found else argv0.absolute())
+
+
 def _fail(error: LifelikeError) -> None:
+    if _state["working"] is not None:
+        _state["working"].stop()
     typer.echo(f"error: {error}", err=True)
     raise typer.Exit(code=error.exit_code)
 
 
-@app.callback()
-def _main(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit."),
-) -> None:
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         typer.echo(f"lifelike {__version__}")
         raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True,
+                                 callback=_print_version),
+) -> None:
+    """One photo of a face -> an animation-ready 3D character."""
 
 
 def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
@@ -93,13 +157,13 @@ def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed,
     from lifelike.pipeline import preset_options
 
     options = preset_options(
-        preset, face=face, stride=stride, vertex_budget=vertex_budget,
-        max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=detail,
+        _value(preset), face=face, stride=stride, vertex_budget=vertex_budget,
+        max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=_value(detail),
         hair=hair, template=None if template is None else str(template), head=head,
     )
     options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None)
     if no_expressions or expressions is not None:
-        options = replace(options, expressions=None if no_expressions else expressions)
+        options = replace(options, expressions=None if no_expressions else _value(expressions))
     return options
 
 
@@ -114,11 +178,11 @@ def reconstruct(
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: str = typer.Option("balanced", "--preset", help="fast | balanced | best: time against detail."),
+    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
     wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[str] = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model)."),
+    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model)."),
     hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (52 ARKit + the thesis's 7, default), arkit or thesis7."),
+    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
@@ -133,6 +197,12 @@ def reconstruct(
     Writes character.glb (mesh, photo texture, normal map, blendshapes on skin and hair),
     character.usdz, character.obj/.ply, maps/ (albedo, normal, displacement, wrinkles, hair
     M/O/H), pictures of every stage, report.html and result.json.
+
+    Example: lifelike reconstruct photo.jpg -o out
+
+    Example (fast, no hair, only the thesis's 7 expressions): lifelike reconstruct photo.jpg -o out --preset fast --no-hair --expressions thesis7
+
+    Example (the rest shape from a video): lifelike reconstruct talk.mp4 -o out --json
     """
     from lifelike.outputs import prepare_output, write_outputs
     from lifelike.pipeline import STAGES, reconstruct as run
@@ -160,21 +230,27 @@ def demo(
     photo: Optional[Path] = typer.Option(None, "--photo", help="A photo of your own (default: matplotlib's bundled Grace Hopper portrait)."),
     output: Path = typer.Option(Path("demo-out"), "-o", "--output", help="Folder for the results."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of the output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
-    """Run the main job on a bundled photo and say where the results are."""
+    """Run the main job on a bundled photo and say where the results are.
+
+    Example: lifelike demo -o demo-out --force
+    """
     if photo is None:
         import matplotlib.cbook
 
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
-                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
-                hair=True, expressions=None, no_expressions=False, template=None, head=None, stage_timeout=900.0,
-                memory_limit=0.0, quiet=quiet, json_output=False,
-                verbose=False)
+                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset=Preset.balanced, wrinkles=True,
+                detail=None, hair=True, expressions=None, no_expressions=False, template=None, head=None,
+                stage_timeout=900.0, memory_limit=0.0, quiet=True, json_output=json_output, verbose=verbose)
+    if json_output or quiet:
+        return
     typer.echo(f"results: {output.resolve()}")
     typer.echo(f"  report:  {(output / 'report.html').resolve()}")
-    typer.echo(f"  viewer:  .venv/bin/lifelike view {output}")
+    typer.echo(f"  viewer:  {_executable()} view {output}")
     typer.echo(f"  files:   {output / 'character.glb'} (Blender, Unreal, Unity, three.js), {output / 'character.usdz'} (USD)")
 
 
@@ -184,19 +260,27 @@ def refine(
     mesh: Path = typer.Option(..., "--mesh", help="Your mesh (OBJ, PLY, GLB), e.g. from DECA, 3DDFA or a scanner, aligned with the photo."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the refined mesh, maps and result.json."),
     camera: Optional[Path] = typer.Option(None, "--camera", help="Camera sidecar JSON: {'matrix': 4x4 mesh->image pixels} or lifelike's export scale/origin. Default: MESH.camera.json if present, else the mesh is in image pixels."),
-    detail: str = typer.Option("residual", "--detail", help="residual (default) or thesis."),
+    detail: Detail = typer.Option(Detail.residual, "--detail", help="Detail method: residual (default) or thesis."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
-    """Add the photo's wrinkles to anyone's mesh, on its own vertices and topology (thesis 1.2.4, 2.3)."""
+    """Add the photo's wrinkles to anyone's mesh, on its own vertices and topology (thesis 1.2.4, 2.3).
+
+    Example: lifelike refine photo.jpg --mesh deca.obj --camera deca.camera.json -o refined
+    """
     from lifelike.jobs import refine_job
 
-    _setup_logging(quiet, False)
+    working = _begin(quiet, verbose, json_output, "recovering the photo's detail")
     try:
-        summary = refine_job(photo, mesh, output, camera=camera, method=detail, force=force)
+        summary = refine_job(photo, mesh, output, camera=camera, method=_value(detail), force=force)
     except LifelikeError as error:
         _fail(error)
-    if not quiet:
+    working.stop()
+    if json_output:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+    elif not quiet:
         typer.echo(f"wrote {output / summary['output']}: {summary['vertices_moved']} of {summary['vertices']} vertices moved")
 
 
@@ -205,19 +289,29 @@ def transfer(
     target: Path = typer.Option(..., "--target", help="The mesh to rig (OBJ, PLY, GLB, USD), Y up, facing +Z."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for rig.glb, rig.usda, expressions/*.obj, expressions.png."),
     template: Optional[Path] = typer.Option(None, "--template", help="A template with morph targets (GLB/USD); default: the MakeHuman head with 52 ARKit units."),
-    expressions: str = typer.Option("all", "--expressions", help="all, arkit or thesis7."),
+    expressions: Expressions = typer.Option(Expressions.all, "--expressions", help=EXPRESSIONS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
-    """Transfer a template's blendshapes onto any face mesh (chapter 4)."""
+    """Transfer a template's blendshapes onto any face mesh (chapter 4).
+
+    Example: lifelike transfer --target scan.obj -o rig
+
+    Example (your own template and its shape names): lifelike transfer --target scan.obj --template mine.glb -o rig
+    """
     from lifelike.jobs import transfer_job
 
-    _setup_logging(quiet, False)
+    working = _begin(quiet, verbose, json_output, "transferring the expressions")
     try:
-        summary = transfer_job(target, output, template=template, expressions=expressions, force=force)
+        summary = transfer_job(target, output, template=template, expressions=_value(expressions), force=force)
     except LifelikeError as error:
         _fail(error)
-    if not quiet:
+    working.stop()
+    if json_output:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+    elif not quiet:
         typer.echo(f"wrote {output}/rig.glb with {summary['blendshapes']} blendshapes")
 
 
@@ -231,17 +325,25 @@ def animate(
     end: Optional[float] = typer.Option(None, "--end", help="End time, seconds."),
     credit: Optional[str] = typer.Option(None, "--credit", help="A credit line for the preview (the bundled test clip's author is credited automatically)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
-    """Capture a performer's expressions from a video and put them on a rig (thesis 4.7)."""
+    """Capture a performer's expressions from a video and put them on a rig (thesis 4.7).
+
+    Example: lifelike animate talk.mp4 --rig out/character.glb -o anim --step 2
+    """
     from lifelike.jobs import animate_job
 
-    _setup_logging(quiet, False)
+    working = _begin(quiet, verbose, json_output, "capturing the performance")
     try:
         summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, force=force)
     except LifelikeError as error:
         _fail(error)
-    if not quiet:
+    working.stop()
+    if json_output:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+    elif not quiet:
         typer.echo(f"wrote {output}/animation.glb: {summary['frames']} frames, {len(summary['lost_frames'])} skipped")
 
 
@@ -253,20 +355,36 @@ def view(
     outdir: Path = typer.Argument(..., help="An output folder of `lifelike reconstruct` (holding character.glb)."),
     port: int = typer.Option(8765, "--port", help="Port on 127.0.0.1 (0 = any free port)."),
     no_browser: bool = typer.Option(False, "--no-browser", help="Only print the address; do not open a browser."),
+    check: bool = typer.Option(False, "--check", help="Serve on a free port, load everything the page loads, stop: exit 0 if the viewer works."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Errors only."),
+    json_output: bool = typer.Option(False, "--json", help="With --check: print what was loaded as JSON."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging (every request)."),
 ) -> None:
     """Show the character in a browser: blendshape sliders, expression presets, hair, a movable light.
 
-    Serves OUTDIR on 127.0.0.1 only, with three.js from node_modules (`make js`); Ctrl-C stops it.
-    """
-    from lifelike.viewer import view as serve
+    Serves OUTDIR on 127.0.0.1 only, with the three.js the package carries; Ctrl-C stops it.
 
-    _setup_logging(False, verbose)
+    Example: lifelike view out
+
+    Example (is everything there? exit 0 if so): lifelike view out --check
+    """
+    from lifelike.viewer import check as check_viewer, view as serve
+
+    _setup_logging(quiet or json_output, verbose)
     try:
-        serve(outdir, port, open_browser=not no_browser,
-              on_ready=lambda url: typer.echo(f"viewer of {outdir} at {url} (Ctrl-C to stop)"))
+        if check:
+            summary = check_viewer(outdir)
+        else:
+            serve(outdir, port, open_browser=not no_browser,
+                  on_ready=lambda url: typer.echo(f"viewer of {outdir} at {url} (Ctrl-C to stop)"))
+            return
     except LifelikeError as error:
         _fail(error)
+    if json_output:
+        typer.echo(json.dumps(summary, indent=2))
+    elif not quiet:
+        typer.echo(f"viewer of {outdir} works: {len(summary['fetched'])} files loaded, "
+                   f"three.js {summary['three_version']} from {summary['three_dir']}")
 
 
 class _BatchView:
@@ -314,7 +432,7 @@ def batch(
     inputs: list[Path] = typer.Argument(..., help="Photos, folders (searched recursively for images) and .txt lists of paths."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the results: one sub-folder per photo and manifest.jsonl."),
     workers: Optional[int] = typer.Option(None, "--workers", "-j", help="Parallel photos. Default: every core (local) or every worker of the cluster."),
-    backend: str = typer.Option("local", "--backend", help="local (process pool), dask or ray (pip install 'lifelike\\[dask]' / 'lifelike\\[ray]')."),
+    backend: Backend = typer.Option(Backend.local, "--backend", help="local (process pool), dask or ray (pip install 'lifelike\\[dask]' / 'lifelike\\[ray]')."),
     address: Optional[str] = typer.Option(None, "--address", help="Cluster to connect to: tcp://HOST:8786 (dask) or HOST:6379 (ray). Default: start a local one."),
     resume: bool = typer.Option(False, "--resume", help="Continue an earlier batch: skip photos done with unchanged input, redo the rest."),
     force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
@@ -324,11 +442,11 @@ def batch(
     max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
     bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
     seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: str = typer.Option("balanced", "--preset", help="fast | balanced | best: time against detail."),
+    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
     wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[str] = typer.Option(None, "--detail", help="Detail method: residual (default) or thesis."),
+    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default) or thesis."),
     hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (default), arkit or thesis7."),
+    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
     head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (default: on in --preset best)."),
@@ -345,6 +463,10 @@ def batch(
     A photo that fails is recorded and the batch goes on. Exit codes: 0 every photo done;
     13 some photos failed (see the manifest); 130 interrupted (rerun with --resume);
     otherwise the error's code (README) when the batch could not start.
+
+    Example: lifelike batch photos/ -o out --workers 2
+
+    Example (a Dask cluster): lifelike batch photos/ list.txt -o out --backend dask --address tcp://HOST:8786 --resume
     """
     from lifelike.batch import run_batch
 
@@ -353,7 +475,7 @@ def batch(
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
                            expressions, no_expressions, template, head, stage_timeout, memory_limit)
-        report = run_batch(inputs, output, options, workers=workers, backend=backend, address=address,
+        report = run_batch(inputs, output, options, workers=workers, backend=_value(backend), address=address,
                            resume=resume, force=force, progress=view)
     except LifelikeError as error:
         view.close()

@@ -16,11 +16,12 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
@@ -31,6 +32,12 @@ from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
 from lifelike.lighting import fit_lighting
 from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface, Strands
+
+if TYPE_CHECKING:  # the later stages are imported where they run (a --no-hair run never loads hair)
+    from lifelike.detail.recover import DetailResult
+    from lifelike.hair.pipeline import HairResult
+    from lifelike.head.output import Head
+    from lifelike.rig.transfer import Rig
 
 __all__ = ["ReconstructOptions", "Character", "reconstruct", "head_pose", "STAGES", "PRESETS", "preset_options"]
 
@@ -77,7 +84,8 @@ class ReconstructOptions:
     template : str or None
         A user template (GLB with morph targets); None = the default MakeHuman head from anny.
     stage_timeout : float or None
-        Seconds any one stage may run before it stops with ``LimitExceededError`` (None: no limit).
+        Seconds any one stage may run before it stops with ``LimitExceededError``. None (the
+        default of the Python API): no limit and no ``SIGALRM`` handler is armed; the CLI asks for 900.
     memory_limit_mb : float or None
         Resident memory the process may reach during a stage (None: no limit).
     head : bool
@@ -102,7 +110,7 @@ class ReconstructOptions:
     hair: bool = True
     expressions: str | None = "all"
     template: str | None = None
-    stage_timeout: float | None = 900.0
+    stage_timeout: float | None = None
     memory_limit_mb: float | None = None
     head: bool = False
     preset: str = "balanced"
@@ -162,16 +170,26 @@ class Character:
     seconds: dict[str, float] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     coarse_surface: PixelSurface | None = None
-    detail: object = None
-    hair: object = None
-    rig: object = None
+    detail: DetailResult | None = None
+    hair: HairResult | None = None
+    rig: Rig | None = None
     strand_deltas: np.ndarray | None = None
     options: ReconstructOptions | None = None
-    head: object = None
+    head: Head | None = None
 
     @property
     def strands(self) -> Strands | None:
         return None if self.hair is None else self.hair.strands
+
+    def save(self, folder: str | os.PathLike, *, force: bool = False) -> dict:
+        """Write every output file into ``folder`` as ``lifelike reconstruct`` does (section 5.6).
+
+        The folder is written atomically (staged, then renamed); it must be empty or absent
+        unless ``force``. Returns the content of ``result.json``.
+        """
+        from lifelike.outputs import write_outputs  # the writers load only when something is saved
+
+        return write_outputs(self, folder, force=force)
 
 
 Progress = Callable[[str], None]

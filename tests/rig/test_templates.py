@@ -85,3 +85,33 @@ def test_obj_template_with_automatic_landmarks(tmp_path, ict):
     assert tpl.names == ("jawOpen",)
     inner = np.linalg.norm(tpl.landmarks - ict.neutral[ict.landmarks68], axis=1)[17:]
     assert np.median(inner) < 0.5  # cm
+
+
+def _tetra_template(names, rng):
+    vertices = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    triangles = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    return template_from_arrays(vertices, triangles, names, rng.normal(size=(len(names), 4, 3)), source="mine.glb")
+
+
+def test_a_user_template_with_its_own_names_keeps_them_by_default():
+    rng = np.random.default_rng(5)
+    own = ["surprise", "blink", "grin", "frown", "pucker", "sneer"]
+    template = _tetra_template(own, rng)
+    chosen = select_expressions(template, "all")
+    assert chosen.names == tuple(own) and np.array_equal(chosen.deltas, template.deltas)
+    assert select_expressions(template, "arkit").names == tuple(own)
+    with pytest.raises(TemplateError, match="needs"):
+        select_expressions(template, "thesis7")  # asked for explicitly: the ARKit units must be there
+
+
+def test_a_user_template_with_the_arkit_units_gets_the_thesis_mixes_but_keeps_its_own_names():
+    rng = np.random.default_rng(6)
+    recipes = thesis7_recipes()
+    units = sorted({u for weights in recipes.values() for u in weights})
+    template = _tetra_template([*units, "surprise"], rng)  # its own 'surprise' wins over the mix
+    chosen = select_expressions(template, "all")
+    assert chosen.names == (*units, "surprise", *[n for n in recipes if n != "surprise"])
+    kiss = chosen.deltas[chosen.names.index("kiss")]
+    expected = sum(np.float32(w) * template.deltas[units.index(u)] for u, w in recipes["kiss"].items())
+    assert np.allclose(kiss, expected, atol=1e-6)
+    assert np.array_equal(chosen.deltas[len(units)], template.deltas[-1])

@@ -17,7 +17,9 @@ from __future__ import annotations
 import io
 import logging
 import os
+import threading
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -36,6 +38,7 @@ DEFAULT_BOMB_PIXELS = 250_000_000
 #: Below this many pixels on the short side no face can be measured.
 MIN_SIDE = 32
 _SUPPORTED = {"JPEG", "PNG", "TIFF", "WEBP", "BMP", "GIF", "MPO"}
+_PILLOW_LIMIT_LOCK = threading.Lock()
 
 
 def load_photo(
@@ -104,13 +107,30 @@ def photo_from_array(array: np.ndarray, *, path: str | None = None) -> Photo:
     return Photo(pixels=pixels, path=path, original_size=(pixels.shape[1], pixels.shape[0]))
 
 
+@contextmanager
+def _pillow_bomb_limit(pixels: int):
+    """Pillow's decompression-bomb guard set to ``pixels`` for this decode only, then restored.
+
+    ``Image.MAX_IMAGE_PIXELS`` is a module global of Pillow: the host application's value is
+    put back afterwards (even on errors), and decodes of this module take turns, so a host's
+    own concurrent ``Image.open`` sees at worst our limit, never none.
+    """
+    with _PILLOW_LIMIT_LOCK:
+        previous = Image.MAX_IMAGE_PIXELS
+        Image.MAX_IMAGE_PIXELS = pixels
+        try:
+            yield
+        finally:
+            Image.MAX_IMAGE_PIXELS = previous
+
+
 def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
     try:
-        with warnings.catch_warnings():
-            # Pillow's own bomb warning fires at 89 MP (our limit below is the one that counts), and
-            # it warns about corrupt EXIF on stderr: neither may break the CLI's one-line errors.
+        with warnings.catch_warnings(), _pillow_bomb_limit(bomb_pixels):
+            # Pillow warns above its limit and refuses twice above it; our header check below is
+            # the one that counts (one clear error). It also warns about corrupt EXIF on stderr:
+            # no warning may break the CLI's one-line errors.
             warnings.simplefilter("ignore")
-            Image.MAX_IMAGE_PIXELS = None
             image = Image.open(io.BytesIO(data))  # reads the header only
             width, height = image.size
             if width * height > bomb_pixels:
@@ -145,6 +165,11 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
         ) from None
     except LifelikeError:
         raise
+    except Image.DecompressionBombError as exc:  # twice above the limit: Pillow refuses before we look
+        raise DecompressionBombError(
+            f"{name}: above the {bomb_pixels / 1e6:.0f} MP safety limit ({_short(exc)}); "
+            "if the photo is genuine, downscale it first or raise --bomb-pixels"
+        ) from None
     except Exception as exc:  # untrusted data: Pillow raises OSError, ValueError, TypeError, IndexError...
         raise ImageDecodeError(
             f"{name}: the image data is corrupt or truncated ({_short(exc)}); re-export or re-download it"
