@@ -15,6 +15,7 @@ import pytest
 import skimage.data
 
 from gltf_validator import issues, validate_gltf
+from usd_check import usd_problems
 
 LIFELIKE = [sys.executable, "-m", "lifelike.cli"]
 
@@ -123,6 +124,7 @@ def test_every_command_has_the_same_shape():
         assert done.returncode == 0, command
         for option in ("--json", "--quiet", "-q", "--verbose", "-v", "Example"):
             assert option in done.stdout, (command, option)
+        assert ("--dense-morphs" in done.stdout) == (command in ("reconstruct", "batch", "transfer")), command
     wide = {**os.environ, "COLUMNS": "300"}  # no wrapping inside a choice list
     for command, choices in (("reconstruct", (PRESETS, EXPRESSION_SETS, cli.Detail)), ("batch", (BACKENDS,)),
                              ("transfer", (EXPRESSION_SETS,)), ("refine", (cli.Detail,))):
@@ -156,3 +158,4 @@ def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_pat
                "-o", tmp_path / "rig", "--json")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["names"] == list(own)
+    assert usd_problems(tmp_path / "rig" / "rig.usda") == []

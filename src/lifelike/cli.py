@@ -40,6 +40,9 @@ EXPRESSIONS_HELP = ("Blendshapes. all (default): the template's own shapes, plus
                     "shapes only (the 52 ARKit units of the default template, any names of yours); thesis7: only "
                     "the 7 mixes (needs the ARKit units).")
 
+DENSE_MORPHS_HELP = ("Write every morph target densely (glTF, and USD without pointIndices), for importers "
+                     "that do not read sparse accessors; the files get larger.")
+
 
 def _value(choice):
     """An Enum choice as its plain string (None stays None)."""
@@ -150,7 +153,7 @@ def _main(
 
 
 def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-             expressions, no_expressions, template, head, stage_timeout, memory_limit):
+             expressions, no_expressions, template, head, stage_timeout, memory_limit, dense_morphs=False):
     """The CLI's stage options (shared by reconstruct and batch) as ReconstructOptions."""
     from dataclasses import replace
 
@@ -161,7 +164,8 @@ def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed,
         max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=_value(detail),
         hair=hair, template=None if template is None else str(template), head=head,
     )
-    options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None)
+    options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None,
+                      dense_morphs=dense_morphs)
     if no_expressions or expressions is not None:
         options = replace(options, expressions=None if no_expressions else _value(expressions))
     return options
@@ -188,6 +192,7 @@ def reconstruct(
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
     head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face: head.glb, head.usda (default: on in --preset best)."),
+    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
@@ -210,7 +215,7 @@ def reconstruct(
     _setup_logging(quiet or json_output, verbose)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
+                           expressions, no_expressions, template, head, stage_timeout, memory_limit, dense_morphs)
         prepare_output(output, force=force)
         with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
@@ -222,7 +227,7 @@ def reconstruct(
         typer.echo(json.dumps(result, indent=2))
     elif not quiet:
         typer.echo(f"wrote {output}/ (character.glb, character.usdz, report.html, ...) in "
-                   f"{sum(result['seconds'].values()):.1f} s; look at it with: lifelike view {output}")
+                   f"{sum(result['seconds'].values()):.1f} s; look at it with: {_executable()} view {output}")
 
 
 @app.command()
@@ -245,7 +250,8 @@ def demo(
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
                 max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset=Preset.balanced, wrinkles=True,
                 detail=None, hair=True, expressions=None, no_expressions=False, template=None, head=None,
-                stage_timeout=900.0, memory_limit=0.0, quiet=True, json_output=json_output, verbose=verbose)
+                stage_timeout=900.0, memory_limit=0.0, dense_morphs=False, quiet=quiet, json_output=json_output,
+                verbose=verbose)
     if json_output or quiet:
         return
     typer.echo(f"results: {output.resolve()}")
@@ -290,6 +296,7 @@ def transfer(
     output: Path = typer.Option(..., "-o", "--output", help="Folder for rig.glb, rig.usda, expressions/*.obj, expressions.png."),
     template: Optional[Path] = typer.Option(None, "--template", help="A template with morph targets (GLB/USD); default: the MakeHuman head with 52 ARKit units."),
     expressions: Expressions = typer.Option(Expressions.all, "--expressions", help=EXPRESSIONS_HELP),
+    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
@@ -305,7 +312,8 @@ def transfer(
 
     working = _begin(quiet, verbose, json_output, "transferring the expressions")
     try:
-        summary = transfer_job(target, output, template=template, expressions=_value(expressions), force=force)
+        summary = transfer_job(target, output, template=template, expressions=_value(expressions), force=force,
+                               dense_morphs=dense_morphs)
     except LifelikeError as error:
         _fail(error)
     working.stop()
@@ -450,6 +458,7 @@ def batch(
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
     head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (default: on in --preset best)."),
+    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
@@ -474,7 +483,7 @@ def batch(
     view = _BatchView(json_output, quiet)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
+                           expressions, no_expressions, template, head, stage_timeout, memory_limit, dense_morphs)
         report = run_batch(inputs, output, options, workers=workers, backend=_value(backend), address=address,
                            resume=resume, force=force, progress=view)
     except LifelikeError as error:

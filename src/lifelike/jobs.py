@@ -97,8 +97,12 @@ def refine_job(photo_path, mesh_path, output, *, camera=None, method: str = "res
     return summary
 
 
-def transfer_job(target_path, output, *, template=None, expressions: str = "all", force: bool = False) -> dict:
-    """The template's blendshapes on the mesh in ``target_path``; write OUTPUT; return its summary."""
+def transfer_job(target_path, output, *, template=None, expressions: str = "all", force: bool = False,
+                 dense_morphs: bool = False) -> dict:
+    """The template's blendshapes on the mesh in ``target_path``; write OUTPUT; return its summary.
+
+    ``dense_morphs`` writes every morph target densely (importers without sparse accessors).
+    """
     from lifelike.io.gltf import write_glb
     from lifelike.io.meshfile import read_mesh
     from lifelike.io.usd import write_usd
@@ -119,8 +123,8 @@ def transfer_job(target_path, output, *, template=None, expressions: str = "all"
     rig = ExpressionTransfer(source, target).rig()
     targets = {name: rig.deltas[k] for k, name in enumerate(rig.names)}
     with staged_output(output, force=force) as folder:
-        write_glb(folder / "rig.glb", target, transform=AXES_ONLY, morph_targets=targets)
-        write_usd(folder / "rig.usda", target, transform=AXES_ONLY, blendshapes=targets)
+        write_glb(folder / "rig.glb", target, transform=AXES_ONLY, morph_targets=targets, sparse=not dense_morphs)
+        write_usd(folder / "rig.usda", target, transform=AXES_ONLY, blendshapes=targets, sparse=not dense_morphs)
         write_expression_objs(rig, folder / "expressions", transform=AXES_ONLY)
         contact_sheet(target.vertices, target.triangles, rig.deltas, list(rig.names), folder / "expressions.png")
         summary = {"schema": "lifelike.transfer/1", "target": str(target_path), "template": str(template or "default"),

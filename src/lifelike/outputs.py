@@ -315,7 +315,8 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
         coarse = grid_mesh(character.coarse_surface, stride=character.stride)
         extra_meshes = {"coarse": replace(coarse, uv=window.uv(coarse.uv))}
     hair_color = _hair_colour(character)
-    write_glb(folder / "character.glb", mesh, transform=transform, hair_color=hair_color,
+    sparse = not (character.options is not None and character.options.dense_morphs)
+    write_glb(folder / "character.glb", mesh, transform=transform, hair_color=hair_color, sparse=sparse,
               # JPEG for the photo: 10x smaller and ~50x faster to encode than PNG; it was a JPEG anyway.
               base_color=GltfTexture(image=photo_u8, name="photo", mime_type="image/jpeg"),
               normal_map=None if normal_png is None else GltfTexture(image=normal_png, name="normal"),
@@ -330,7 +331,8 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
               # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
               displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
               displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
-              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets, hair_color=hair_color)
+              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets, hair_color=hair_color,
+              sparse=sparse)
     files["usd"] = "character.usdz"
     write_obj(folder / "character.obj", mesh, texture_path=folder / "maps/photo.png", transform=transform)
     files["obj"] = "character.obj"

@@ -91,6 +91,10 @@ class ReconstructOptions:
     head : bool
         Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face
         (issue 10; on in the ``best`` preset).
+    dense_morphs : bool
+        Write every morph target densely (one delta per vertex) in character.glb/.usdz and
+        head.glb/.usda, for importers that do not read glTF sparse accessors (or USD
+        ``pointIndices``); default False: sparse wherever that is smaller.
     preset : {"fast", "balanced", "best"}
         Only recorded here; :func:`preset_options` turns a preset into options.
     detail_options, hair_options :
@@ -113,6 +117,7 @@ class ReconstructOptions:
     stage_timeout: float | None = None
     memory_limit_mb: float | None = None
     head: bool = False
+    dense_morphs: bool = False
     preset: str = "balanced"
     detail_options: object = None
     hair_options: object = None

@@ -208,18 +208,20 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     extra = {name: mesh for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices}
     extra_targets = {name: {n: head.deltas[k, head.part_index[name]] for k, n in enumerate(names)} for name in extra}
     strand_targets = None if head.strands is None else {n: head.strand_deltas[k] for k, n in enumerate(names)}
+    sparse = not (character.options is not None and character.options.dense_morphs)
     files["head_glb"] = str(write_glb(
         out / "head.glb", head.parts["skin"], transform=tf,
         base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
         normal_map=GltfTexture(maps.normal, name="head_normal"), morph_targets=morph, strands=head.strands,
         strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
+        sparse=sparse,
         extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
     ))
     files["head_usda"] = str(write_usd(
         out / "head.usda", head.parts["skin"], transform=tf, texture_path=paths["head_color"],
         normal_map_path=paths["head_normal"], displacement_map_path=paths["head_displacement"],
         displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale, blendshapes=morph,
-        strands=head.strands, strand_blendshapes=strand_targets, name="head",
+        strands=head.strands, strand_blendshapes=strand_targets, name="head", sparse=sparse,
     ))
     files["head_png"] = str(head_picture(character, head, out / "head.png", texture=color))
     return files
