@@ -67,11 +67,12 @@ def test_dense_and_sparse_glb_morphs_decode_to_the_same_deltas(character, tmp_pa
 
 
 def test_the_usd_validators_do_find_problems(tmp_path):
-    """The check above is live: a stage without its up axis and units, a blendshape bound wrongly."""
+    """The check above is live: a stage without its up axis and units, a skeleton binding outside a SkelRoot."""
     from pxr import Usd, UsdGeom, UsdSkel
 
     stage = Usd.Stage.CreateNew(str(tmp_path / "bare.usda"))
     mesh = UsdGeom.Mesh.Define(stage, "/Face")
     UsdSkel.BindingAPI.Apply(mesh.GetPrim()).CreateBlendShapesAttr(["smile"])  # no skeleton, no targets
     stage.GetRootLayer().Save()
-    assert usd_problems(tmp_path / "bare.usda")
+    names = {problem.split(":")[0] for problem in usd_problems(tmp_path / "bare.usda")}
+    assert {"MissingUpAxisMetadata", "MissingMetersPerUnitMetadata", "InvalidSkelBindingAPIApply"} <= names
