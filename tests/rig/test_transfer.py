@@ -1,7 +1,5 @@
 """The default template onto a real photo's dense mesh: the expressions must read as named."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -10,13 +8,9 @@ from lifelike.rig.geometry import triangle_flips
 from lifelike.rig.templates import default_template
 from lifelike.rig.transfer import ExpressionTransfer, write_expression_objs
 
-PHOTO = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "photos" / "028.jpg"
-
 
 @pytest.fixture(scope="module")
-def photo_rig(tmp_path_factory):
-    if not PHOTO.is_file():
-        pytest.skip(f"{PHOTO} not found (the shared data folder is needed)")
+def photo_rig(tmp_path_factory, photo_paths):
     try:
         template = default_template("all", cache_dir=tmp_path_factory.mktemp("cache"))
     except MissingDependencyError as exc:
@@ -26,7 +20,7 @@ def photo_rig(tmp_path_factory):
     from lifelike.face.regions import face_masks
     from lifelike.io.images import load_photo
 
-    photo = load_photo(PHOTO)
+    photo = load_photo(photo_paths["028"])
     lms = detect_landmarks(photo)
     surface = pixel_surface(lms, face_masks(lms, (photo.height, photo.width)), (photo.height, photo.width))
     mesh = grid_mesh(surface, stride=6)
