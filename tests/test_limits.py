@@ -35,6 +35,19 @@ def test_a_stage_past_its_memory_limit_stops():
     del blocks
 
 
+def test_the_time_limit_never_interrupts_an_import(tmp_path, monkeypatch):
+    """An alarm inside a module's import waits for the import to finish, then stops the stage."""
+    (tmp_path / "slow_module_for_limits.py").write_text("import time\ntime.sleep(0.4)\nDONE = True\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(LimitExceededError, match="rig stage ran longer than its 0.1 s limit"):
+        with guarded("rig", seconds=0.1):
+            import slow_module_for_limits  # noqa: F401
+            while True:
+                time.sleep(0.01)
+    assert sys.modules["slow_module_for_limits"].DONE
+    del sys.modules["slow_module_for_limits"]
+
+
 def test_within_the_limits_nothing_happens():
     with guarded("detail", seconds=10, memory_mb=10 ** 6):
         value = sum(range(1000))

@@ -29,7 +29,7 @@ app = typer.Typer(
 _state: dict = {"working": None}
 
 # The choices, spelled here so that `--help` and shell completion need no heavy import;
-# tests/test_cli.py checks them against lifelike.pipeline, lifelike.rig and lifelike.batch.
+# tests/test_cli.py checks them against lifelike.pipeline and lifelike.batch.
 Preset = Enum("Preset", {name: name for name in ("fast", "balanced", "best")}, type=str)
 Detail = Enum("Detail", {name: name for name in ("residual", "thesis")}, type=str)
 Expressions = Enum("Expressions", {name: name for name in ("all", "arkit", "thesis7")}, type=str)

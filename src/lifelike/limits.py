@@ -25,6 +25,17 @@ from lifelike.errors import LimitExceededError
 __all__ = ["guarded"]
 
 _POLL_SECONDS = 0.1
+#: When the alarm falls inside an import, it is tried again this much later.
+_RETRY_SECONDS = 0.02
+
+
+def _importing(frame) -> bool:
+    """Whether ``frame`` runs inside Python's import machinery (a module being executed)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
 
 
 @contextlib.contextmanager
@@ -35,6 +46,12 @@ def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None
     previous_handler = None
     if seconds and in_main:
         def on_alarm(signum, frame):
+            # An exception raised while a module executes can be printed and swallowed by the C
+            # code that imported it (protobuf's upb, imported by mediapipe, does): the stage would
+            # run on and stderr get a traceback. The limit is enforced just after the import.
+            if _importing(frame):
+                signal.setitimer(signal.ITIMER_REAL, _RETRY_SECONDS)
+                return
             raise LimitExceededError(
                 f"the {stage} stage ran longer than its {seconds:g} s limit; "
                 "raise --stage-timeout, or use a smaller photo (--max-pixels) or --preset fast")

@@ -567,9 +567,11 @@ def _swap_into_place(staging: Path, output: Path) -> None:
 
 
 def _options_document(options) -> dict | None:
+    """The options that shaped the character; the run's guards (time, memory) only decide whether it finishes."""
     if options is None:
         return None
-    return {k: v for k, v in vars(options).items() if isinstance(v, (int, float, str, bool, type(None)))}
+    return {k: v for k, v in vars(options).items()
+            if isinstance(v, (int, float, str, bool, type(None))) and k not in ("stage_timeout", "memory_limit_mb")}
 
 
 def _jsonable(value):
