@@ -73,3 +73,25 @@ def test_rotation_flag_is_honoured(shared_video):
     cap.release()
     assert ok and bgr.shape == (480, 640, 3)
     assert np.abs(bgr[:, :, ::-1].astype(int) - v.pixels[0]).mean() < 1.0
+
+
+@pytest.mark.parametrize("content", [b"", b"this is a text file, not a video\n" * 20], ids=["empty", "text"])
+def test_a_bad_video_prints_only_the_one_line_error(tmp_path, content):
+    """Neither OpenCV's ``[ WARN:0@0.4] global cap.cpp ... open VIDEOIO(FFMPEG)`` nor FFmpeg's
+    ``moov atom not found`` reaches the user; OpenCV's log level is restored after the open."""
+    import subprocess
+    import sys
+
+    import cv2
+
+    bad = tmp_path / "clip.mp4"
+    bad.write_bytes(content)
+    done = subprocess.run([sys.executable, "-m", "lifelike.cli", "animate", str(bad), "--rig", str(tmp_path / "rig.glb"),
+                           "-o", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode not in (0, 1) and len(lines) == 1 and lines[0].startswith("error: "), done.stderr
+    assert "clip.mp4" in lines[0] and not (tmp_path / "out").exists()
+    level = cv2.getLogLevel()
+    with pytest.raises(VideoError):
+        read_video(bad)
+    assert cv2.getLogLevel() == level

@@ -77,6 +77,22 @@ def _rotate(frame: np.ndarray, rotation: int) -> np.ndarray:
     return cv2.rotate(frame, codes[rotation]) if rotation in codes else frame
 
 
+def _open_quietly(cv2, path: Path):
+    """``cv2.VideoCapture`` of ``path`` without the lines OpenCV and FFmpeg print on a file they
+    cannot open (``[ WARN:0@0.4] global cap.cpp:215 open VIDEOIO(FFMPEG) ...``, ``moov atom not
+    found``): OpenCV's log level is lowered and native stderr is pointed at /dev/null around the
+    open only, both restored after; the caller reports the failure in one line."""
+    from lifelike.face.landmarks import _native_stderr_silenced  # noqa: PLC0415
+
+    level = cv2.getLogLevel()
+    cv2.setLogLevel(0)  # LOG_LEVEL_SILENT
+    try:
+        with _native_stderr_silenced():
+            return cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    finally:
+        cv2.setLogLevel(level)
+
+
 def read_video(
     path,
     *,
@@ -124,7 +140,7 @@ def read_video(
         raise InputFileError(f"{path}: no such file; check the path of the video")
     if path.is_dir():
         raise InputFileError(f"{path}: is a folder; give a video file")
-    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    cap = _open_quietly(cv2, path)
     try:
         if not cap.isOpened():
             raise VideoError(f"{path}: cannot be decoded as a video; use an mp4/mov/avi/webm file")
