@@ -230,6 +230,7 @@ def animate(
     start: Optional[float] = typer.Option(None, "--start", help="Start time, seconds."),
     end: Optional[float] = typer.Option(None, "--end", help="End time, seconds."),
     credit: Optional[str] = typer.Option(None, "--credit", help="A credit line for the preview (the bundled test clip's author is credited automatically)."),
+    face: int = typer.Option(0, "--face", help="Which face to follow, chosen where faces first appear, by decreasing size (0 = the largest)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
@@ -238,7 +239,8 @@ def animate(
 
     _setup_logging(quiet, False)
     try:
-        summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, force=force)
+        summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, face=face,
+                              force=force)
     except LifelikeError as error:
         _fail(error)
     if not quiet:

@@ -176,7 +176,7 @@ def _plain(value):
 
 
 def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | None = None, end: float | None = None,
-                credit: str | None = None, force: bool = False) -> dict:
+                credit: str | None = None, face: int = 0, force: bool = False) -> dict:
     """A performer's video drives a rig (thesis 4.7): animation GLB, Live Link CSV, preview sheet."""
     from lifelike.outputs import prepare_output, staged_output, write_json
     from lifelike.rig.templates import template_from_file
@@ -185,7 +185,7 @@ def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | N
 
     prepare_output(output, force=force)
     frames = read_video(video_path, step=step, start=start, end=end)
-    tracks = track_landmarks(frames)  # a video without a face fails here, before the rig is read
+    tracks = track_landmarks(frames, face=face)  # a video without a face fails here, before the rig is read
     rig = template_from_file(rig_path)
     performance = capture_performance(tracks, rig)
     if credit is None and Path(video_path).name == "openmpf_new_face_video-90.mp4":
@@ -196,6 +196,7 @@ def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | N
         performance_sheet(folder / "preview.png", frames, performance, rig, credit=credit)
         summary = {"schema": "lifelike.animate/1", "video": str(video_path), "rig": str(rig_path),
                    "frames": int(len(performance.weights)), "lost_frames": [int(i) for i in performance.lost],
+                   "face": int(face), "found_fraction": float(tracks.tracked.mean()),
                    "neutral_frame": int(performance.neutral_index), "blendshapes": list(performance.names),
                    "credit": credit}
         write_json(folder / "result.json", summary)

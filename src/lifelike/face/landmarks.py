@@ -22,6 +22,7 @@ from lifelike.types import Landmarks, Photo
 
 __all__ = [
     "detect_landmarks",
+    "FaceFinder",
     "IBUG68",
     "NOSE_TIP",
     "NOSE_TOP",
@@ -116,6 +117,143 @@ def _quiet_mediapipe():
     return mp
 
 
+class FaceFinder:
+    """The project's one face detector, for photos and video frames: MediaPipe graphs kept open.
+
+    :func:`detect_landmarks` (a photo) and :func:`lifelike.video.tracking.track_landmarks` (every
+    frame of a clip) both find faces through this class, so a face one of them finds the other
+    finds too. Three graphs, each built on first use: the face mesh for up to ``max_faces``
+    faces on the whole image, the face mesh for one face on a crop, and the full-range detector.
+    Building a graph costs ~0.2-0.4 s, one frame 5-15 ms: keep one finder for a whole clip.
+
+    Use as a context manager: native stderr (fd 2) is silenced from entry to exit, because
+    MediaPipe's C++ side and TFLite write INFO lines there from the graphs' own threads, also
+    between calls; so nothing may be logged to stderr inside the ``with`` block.
+    """
+
+    def __init__(self, max_faces: int = 8, min_confidence: float = 0.5):
+        self.max_faces, self.min_confidence = int(max_faces), float(min_confidence)
+        self._stack = contextlib.ExitStack()
+        self._graphs: dict[str, object] = {}
+
+    def __enter__(self) -> "FaceFinder":
+        self._stack.enter_context(_native_stderr_silenced())  # closed last: after every graph
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+        self._graphs.clear()
+
+    def _graph(self, kind: str):
+        if kind not in self._graphs:
+            mp = _quiet_mediapipe()
+            if kind == "detector":
+                graph = mp.solutions.face_detection.FaceDetection(model_selection=1, min_detection_confidence=0.3)
+            else:
+                graph = mp.solutions.face_mesh.FaceMesh(
+                    static_image_mode=True, max_num_faces=self.max_faces if kind == "mesh" else 1,
+                    refine_landmarks=True, min_detection_confidence=self.min_confidence)
+            self._graphs[kind] = self._stack.enter_context(graph)
+        return self._graphs[kind]
+
+    def _process(self, kind: str, image: np.ndarray):
+        return self._graph(kind).process(image)
+
+    def mesh(self, image: np.ndarray, *, one: bool = False, offset=(0.0, 0.0)) -> list[np.ndarray]:
+        """``(478, 3)`` landmarks of each face the mesh solution finds in ``image`` (uint8 RGB), in
+        image space shifted by ``offset`` (x, y of the crop's corner in the full image)."""
+        height, width = image.shape[:2]
+        result = self._process("one" if one else "mesh", image)
+        faces = []
+        for face in result.multi_face_landmarks or []:
+            normalised = np.array([(p.x, p.y, p.z) for p in face.landmark], dtype=np.float64)
+            # MediaPipe's normalised coordinates put 0 at the image edge; ours put 0 at the first
+            # pixel centre. Its z is scaled like x (by the image width).
+            points = np.empty_like(normalised)
+            points[:, 0] = normalised[:, 0] * width - 0.5 + offset[0]
+            points[:, 1] = normalised[:, 1] * height - 0.5 + offset[1]
+            points[:, 2] = normalised[:, 2] * width
+            faces.append(points)
+        return faces
+
+    def detections(self, image: np.ndarray) -> list[tuple[float, np.ndarray]]:
+        """Full-range detector: (score, box x0 y0 x1 y1 in pixels) per face."""
+        height, width = image.shape[:2]
+        result = self._process("detector", image)
+        found = []
+        for detection in result.detections or []:
+            box = detection.location_data.relative_bounding_box
+            x0, y0 = box.xmin * width, box.ymin * height
+            found.append((float(detection.score[0]),
+                          np.array([x0, y0, x0 + box.width * width, y0 + box.height * height])))
+        return found
+
+    def in_region(self, image: np.ndarray, box: np.ndarray, *, margin: float = 2.0) -> list[np.ndarray]:
+        """The face inside a square crop of ``margin`` times the larger side of ``box`` (x0 y0 x1 y1),
+        centred on it: a small face then fills the mesh solution's input (an upscaling), and the
+        crop holds no other face. Empty list when the crop is degenerate or holds no face."""
+        height, width = image.shape[:2]
+        size = max(box[2] - box[0], box[3] - box[1]) * margin
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
+        x1, y1 = int(min(width, cx + size / 2)), int(min(height, cy + size / 2))
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return []
+        return self.mesh(np.ascontiguousarray(image[y0:y1, x0:x1]), one=True, offset=(x0, y0))
+
+    def find(self, image: np.ndarray, tiles=(1, 2, 3, 4), *, every: bool = False) -> list[np.ndarray]:
+        """The faces in ``image``: the mesh solution on the whole image, else (faces small in a
+        large image) :meth:`on_detections` over ``tiles``. ``every``: both, merged (a group shot
+        where the mesh's own detector sees only the nearest face; the choice among all of them
+        needs them all)."""
+        faces = self.mesh(image)
+        if faces and not every:
+            return faces
+        for extra in self.on_detections(image, tiles):
+            if not any(_iou(_points_box(extra), _points_box(p)) > 0.3 for p in faces):
+                faces.append(extra)
+        return faces[: self.max_faces]
+
+    def on_detections(self, image: np.ndarray, tiles=(1, 2, 3, 4)) -> list[np.ndarray]:
+        """Faces small in a large image: find them with the full-range detector on ever finer
+        overlapping tiles (1x1 .. 4x4: it sees 192 px, so a face must fill a good part of its
+        input), crop each detection with a margin and run the mesh there (:meth:`in_region`)."""
+        height, width = image.shape[:2]
+        boxes: list[np.ndarray] = []
+        for n in tiles:
+            size_y, size_x = height / n * 1.5, width / n * 1.5  # tiles overlap by half
+            for ty in range(n):
+                for tx in range(n):
+                    cy, cx = (ty + 0.5) * height / n, (tx + 0.5) * width / n
+                    y0, y1 = int(max(0, cy - size_y / 2)), int(min(height, cy + size_y / 2))
+                    x0, x1 = int(max(0, cx - size_x / 2)), int(min(width, cx + size_x / 2))
+                    for _, box in self.detections(np.ascontiguousarray(image[y0:y1, x0:x1])):
+                        box = box + np.array([x0, y0, x0, y0])
+                        if not any(_iou(box, b) > 0.3 for b in boxes):
+                            boxes.append(box)
+            if boxes:
+                break
+        faces = []
+        for box in boxes:
+            faces += self.in_region(image, box)
+        return faces[: self.max_faces]
+
+    def confidence(self, image: np.ndarray, box: np.ndarray) -> float:
+        """Detector score of the detection that overlaps the landmark box most (0 if none)."""
+        best = 0.0
+        for score, det in self.detections(image):
+            if _iou(box, det) > 0.2:
+                best = max(best, score)
+        if best == 0.0:  # a face the full-frame detector misses (small): score it on its own crop
+            size = max(box[2] - box[0], box[3] - box[1]) * 2.0
+            cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+            x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
+            crop = np.ascontiguousarray(image[y0:int(cy + size / 2), x0:int(cx + size / 2)])
+            shifted = box - np.array([x0, y0, x0, y0])
+            best = max([score for score, det in self.detections(crop) if _iou(shifted, det) > 0.2], default=0.0)
+        return float(best)
+
+
 def detect_landmarks(photo: Photo, *, face: int = 0, max_faces: int = 8) -> Landmarks:
     """Detect the 478 MediaPipe landmarks of one face, in image space.
 
@@ -143,96 +281,39 @@ def detect_landmarks(photo: Photo, *, face: int = 0, max_faces: int = 8) -> Land
         ``face`` is not smaller than the number of faces found.
     """
     image = np.ascontiguousarray((np.clip(photo.pixels, 0, 1) * 255 + 0.5).astype(np.uint8))
-    faces = _face_mesh(image, max_faces)
-    if not faces:
-        faces = _face_mesh_on_detections(image, max_faces)
     name = photo.path or "the photo"
+    with FaceFinder(max_faces) as finder:  # nothing is logged inside: stderr is silenced there
+        faces = finder.find(image)
+        faces.sort(key=_box_area, reverse=True)
+        points = faces[face] if 0 <= face < len(faces) else None
+        unusable = None
+        if points is not None:
+            try:
+                _check_usable(points, image.shape, name)
+            except NoFaceError as error:
+                unusable = error
+            box = _points_box(points)
+            confidence = 0.0 if unusable else finder.confidence(image, box)
     if not faces:
         raise NoFaceError(f"{name}: no face found; use a photo where one face is clearly visible")
-    faces.sort(key=_box_area, reverse=True)
     if len(faces) > 1:
         logger.warning("%s: %d faces found; using face %d (largest = 0; pick another with --face)",
                        name, len(faces), face)
-    if not 0 <= face < len(faces):
+    if points is None:
         raise UsageError(f"{name}: --face {face} asked for, but only {len(faces)} face(s) found (0..{len(faces) - 1})")
-    points = faces[face]
-    _check_usable(points, image.shape, name)
-    box = np.concatenate([points[:, :2].min(axis=0), points[:, :2].max(axis=0)])
-    confidence = _confidence(image, box)
+    if unusable is not None:
+        raise unusable
     return Landmarks(points=points, box=box, confidence=confidence, face_index=face, n_faces=len(faces))
-
-
-def _face_mesh(image: np.ndarray, max_faces: int, offset=(0.0, 0.0), full_shape=None) -> list[np.ndarray]:
-    mp = _quiet_mediapipe()
-    height, width = image.shape[:2]
-    with _native_stderr_silenced(), mp.solutions.face_mesh.FaceMesh(
-        static_image_mode=True, max_num_faces=max_faces, refine_landmarks=True, min_detection_confidence=0.5
-    ) as mesh:
-        result = mesh.process(image)
-    faces = []
-    for face in result.multi_face_landmarks or []:
-        normalised = np.array([(p.x, p.y, p.z) for p in face.landmark], dtype=np.float64)
-        # MediaPipe's normalised coordinates put 0 at the image edge; ours put 0 at the first
-        # pixel centre. Its z is scaled like x (by the image width).
-        points = np.empty_like(normalised)
-        points[:, 0] = normalised[:, 0] * width - 0.5 + offset[0]
-        points[:, 1] = normalised[:, 1] * height - 0.5 + offset[1]
-        points[:, 2] = normalised[:, 2] * width
-        faces.append(points)
-    return faces
-
-
-def _detections(image: np.ndarray) -> list[tuple[float, np.ndarray]]:
-    """Full-range detector: (score, box x0 y0 x1 y1 in pixels) per face."""
-    mp = _quiet_mediapipe()
-    height, width = image.shape[:2]
-    with _native_stderr_silenced(), mp.solutions.face_detection.FaceDetection(
-        model_selection=1, min_detection_confidence=0.3
-    ) as detector:
-        result = detector.process(image)
-    found = []
-    for detection in result.detections or []:
-        box = detection.location_data.relative_bounding_box
-        x0, y0 = box.xmin * width, box.ymin * height
-        found.append((float(detection.score[0]), np.array([x0, y0, x0 + box.width * width, y0 + box.height * height])))
-    return found
-
-
-def _face_mesh_on_detections(image: np.ndarray, max_faces: int) -> list[np.ndarray]:
-    """Faces small in a large photo: find them with the full-range detector on ever finer
-    overlapping tiles (1x1 .. 4x4: it sees 192 px, so a face must fill a good part of its input),
-    crop each detection with a margin and run the mesh there."""
-    height, width = image.shape[:2]
-    boxes: list[np.ndarray] = []
-    for tiles in (1, 2, 3, 4):
-        size_y, size_x = height / tiles * 1.5, width / tiles * 1.5  # tiles overlap by half
-        for ty in range(tiles):
-            for tx in range(tiles):
-                cy, cx = (ty + 0.5) * height / tiles, (tx + 0.5) * width / tiles
-                y0, y1 = int(max(0, cy - size_y / 2)), int(min(height, cy + size_y / 2))
-                x0, x1 = int(max(0, cx - size_x / 2)), int(min(width, cx + size_x / 2))
-                for _, box in _detections(np.ascontiguousarray(image[y0:y1, x0:x1])):
-                    box = box + np.array([x0, y0, x0, y0])
-                    if not any(_iou(box, b) > 0.3 for b in boxes):
-                        boxes.append(box)
-        if boxes:
-            break
-    faces = []
-    for box in boxes:
-        size = max(box[2] - box[0], box[3] - box[1]) * 2.0
-        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-        x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
-        x1, y1 = int(min(width, cx + size / 2)), int(min(height, cy + size / 2))
-        if x1 - x0 < 16 or y1 - y0 < 16:
-            continue
-        faces += _face_mesh(np.ascontiguousarray(image[y0:y1, x0:x1]), 1, offset=(x0, y0))
-    return faces[:max_faces]
 
 
 def _iou(a: np.ndarray, b: np.ndarray) -> float:
     inter = np.clip(np.minimum(a[2:], b[2:]) - np.maximum(a[:2], b[:2]), 0, None).prod()
     union = np.prod(a[2:] - a[:2]) + np.prod(b[2:] - b[:2]) - inter
     return float(inter / union) if union > 0 else 0.0
+
+
+def _points_box(points: np.ndarray) -> np.ndarray:
+    return np.concatenate([points[:, :2].min(axis=0), points[:, :2].max(axis=0)])
 
 
 def _box_area(points: np.ndarray) -> float:
@@ -254,19 +335,3 @@ def _check_usable(points: np.ndarray, shape: tuple[int, ...], name: str) -> None
             f"{name}: the face is only {face_width:.0f} px wide (at least {MIN_FACE_PIXELS} needed, "
             "ideally 300+); use a closer or larger photo"
         )
-
-
-def _confidence(image: np.ndarray, box: np.ndarray) -> float:
-    """Detector score of the detection that overlaps the landmark box most (0 if none)."""
-    best = 0.0
-    for score, det in _detections(image):
-        if _iou(box, det) > 0.2:
-            best = max(best, score)
-    if best == 0.0:  # a face the full-frame detector misses (small): score it on its own crop
-        size = max(box[2] - box[0], box[3] - box[1]) * 2.0
-        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
-        x0, y0 = int(max(0, cx - size / 2)), int(max(0, cy - size / 2))
-        crop = np.ascontiguousarray(image[y0:int(cy + size / 2), x0:int(cx + size / 2)])
-        shifted = box - np.array([x0, y0, x0, y0])
-        best = max([score for score, det in _detections(crop) if _iou(shifted, det) > 0.2], default=0.0)
-    return float(best)

@@ -190,7 +190,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
 
 
 # bump when the measurement below changes what it returns for the same rig
-_RIG_LANDMARKS_VERSION = "rig-landmarks-1"
+_RIG_LANDMARKS_VERSION = "rig-landmarks-2"
 
 
 def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
@@ -258,7 +258,8 @@ def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np
         n = pixels.shape[0]
         try:
             tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
-                                                 indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"))
+                                                 indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"),
+                                     follow=False)
         except VideoError:
             continue  # no face on any of them
         out[a : a + n] = tracks.points

@@ -16,7 +16,7 @@ from scipy.spatial.transform import Rotation
 from lifelike.synthetic import IctModel, sample_identity
 
 __all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT", "performance_weights", "render_performance",
-           "PERFORMANCE_TRACKS"]
+           "PERFORMANCE_TRACKS", "group_clip"]
 
 #: ICT (y up, face toward +z) -> image-space orientation (y down, z away from the camera).
 IMAGE_FROM_ICT = np.diag([1.0, -1.0, -1.0])
@@ -205,3 +205,60 @@ def render_performance(template, weights: np.ndarray, rotations: np.ndarray | No
     f = len(frames)
     return VideoFrames(pixels=np.stack(frames), times=np.arange(f) / fps, indices=np.arange(f, dtype=np.int64),
                        fps=fps, path="synthetic performance")
+
+
+def group_clip(portraits, rng: np.random.Generator, *, frames: int = 60, width: int = 640, height: int = 480,
+               face_px: float = 50.0, fps: float = 30.0, pan_px: float = 25.0):
+    """A hand-held group shot made from portraits: small faces (a test clip for the tracker).
+
+    Each portrait ``(image (h, w, 3) uint8, box (4,) x0 y0 x1 y1 of its face)`` is scaled so its
+    face box is ``face_px`` wide (times 0.9-1.2 at random), a square of 2.6 face widths around it
+    is pasted side by side on a grey wall (a row, the largest face in the middle), and the camera
+    pans (sinusoid of ``pan_px``), zooms (+-4%) and jitters (0.7 px) frame by frame.
+
+    Returns
+    -------
+    VideoFrames
+        ``path`` is ``"group clip"``; the faces' boxes per frame are not returned (the tracker's
+        job is to find them).
+    """
+    import cv2  # noqa: PLC0415
+
+    from lifelike.video.reader import VideoFrames  # noqa: PLC0415
+
+    tiles = []
+    for image, box in portraits:
+        box = np.asarray(box, np.float64)
+        scale = face_px * rng.uniform(0.9, 1.2) / max(box[2] - box[0], 1.0)
+        side = 2.6 * face_px / scale
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        # crop a square (reflect-padded at the photo's border) and scale it down with area averaging
+        pad = int(side)
+        padded = cv2.copyMakeBorder(np.ascontiguousarray(image), pad, pad, pad, pad, cv2.BORDER_REFLECT)
+        x0, y0 = int(round(cx - side / 2)) + pad, int(round(cy - side / 2)) + pad
+        crop = padded[y0 : y0 + int(side), x0 : x0 + int(side)]
+        n = max(8, int(round(side * scale)))
+        tiles.append(cv2.resize(crop, (n, n), interpolation=cv2.INTER_AREA))
+    gap = 6
+    row = sum(t.shape[1] for t in tiles) + gap * (len(tiles) - 1)
+    canvas = np.full((int(1.6 * height), max(int(1.6 * width), row + 2 * width // 3), 3), 118, np.uint8)
+    canvas[:] = np.linspace(96, 140, canvas.shape[1])[None, :, None].astype(np.uint8)
+    x = (canvas.shape[1] - row) // 2
+    for t in tiles:
+        y = (canvas.shape[0] - t.shape[0]) // 2 + int(rng.integers(-10, 11))
+        canvas[y : y + t.shape[0], x : x + t.shape[1]] = t
+        x += t.shape[1] + gap
+    centre = np.array([canvas.shape[1] / 2, canvas.shape[0] / 2])
+    phase = rng.uniform(0, 2 * np.pi, 3)
+    out = np.empty((frames, height, width, 3), np.uint8)
+    for i in range(frames):
+        u = 2 * np.pi * i / max(frames, 1)
+        zoom = 1.0 + 0.04 * np.sin(u + phase[2])
+        shift = pan_px * np.array([np.sin(u + phase[0]), 0.5 * np.sin(2 * u + phase[1])]) + rng.normal(0, 0.7, 2)
+        # the output pixel (u, v) shows canvas point centre + shift + ((u, v) - image centre) / zoom
+        m = np.array([[1 / zoom, 0, 0], [0, 1 / zoom, 0]], np.float64)
+        m[:, 2] = centre + shift - np.array([(width - 1) / 2, (height - 1) / 2]) / zoom
+        out[i] = cv2.warpAffine(canvas, m, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                borderMode=cv2.BORDER_REPLICATE)
+    return VideoFrames(pixels=out, times=np.arange(frames) / fps, indices=np.arange(frames, dtype=np.int64), fps=fps,
+                       path="group clip")

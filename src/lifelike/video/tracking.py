@@ -1,13 +1,23 @@
 """Per-frame face landmarks of a video (Algorithm 3, first step: "Obtain facial landmarks").
 
-:func:`lifelike.face.landmarks.detect_landmarks` builds a fresh MediaPipe graph and runs a second
-detector for its confidence on every call, which is right for one photo and about ten times too
-slow for video. Here one MediaPipe face-mesh graph is kept open for the whole clip in its streaming
-mode, where each frame's landmarks seed the next frame's crop; measured on the shared 640x480 clip
-(150 frames, one core): 209 frames/s streaming vs 151 frames/s per-image, and the
-per-image function call about 15 frames/s. The coordinates are converted exactly as
-``detect_landmarks`` does (pixel centres at integers, z scaled by the width), and frames whose
-face is cut by the border or too small are refused by the same limits.
+Photos and videos share one detector, :class:`lifelike.face.landmarks.FaceFinder` (its graphs
+kept open for the whole clip: ~10 ms a frame instead of the ~0.5 s of building them per call).
+The face to follow is chosen once, in the first frame where faces are found (``face``: by
+decreasing size, 0 = the largest, as ``lifelike reconstruct --face``), and then *followed*:
+
+1. **region**: the previous frame's landmark box, enlarged, is cropped and the one-face mesh runs
+   there (a small face fills the crop: the photo path's upscaling of small faces, and no other
+   face can be taken for it);
+2. **optical flow** when the detector misses it there (motion blur, a hand, a turn): pyramidal
+   Lucas-Kanade moves the previous landmarks (forward-backward checked), a similarity fitted to
+   the points that agree moves the whole set, and the region step is tried once more around it;
+   the flowed landmarks themselves are used for at most ``max_gap`` frames in a row;
+3. **search**: when the face is lost, the whole frame is searched (the mesh on the full frame, then
+   the full-range detector on tiles, as for a photo) and the face most like the last one in
+   position and size is taken back, as a new *segment* when more than ``max_gap`` frames passed.
+
+Coordinates are those of ``detect_landmarks`` (pixel centres at integers, z scaled by the
+width), and faces cut by the border or too small are refused by the same limits.
 """
 
 from __future__ import annotations
@@ -17,11 +27,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lifelike.errors import VideoError
+from lifelike.errors import UsageError, VideoError
 from lifelike.face import landmarks as _lm
+from lifelike.face.landmarks import _points_box as _box
 from lifelike.video.reader import VideoFrames
 
-__all__ = ["Tracks", "track_landmarks"]
+__all__ = ["Tracks", "track_landmarks", "LOST", "DETECTED", "REGION", "FLOW"]
+
+#: :attr:`Tracks.source` codes: how each frame's landmarks were found.
+LOST, DETECTED, REGION, FLOW = 0, 1, 2, 3
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +60,10 @@ class Tracks:
     segment : (f,) int64 or None
         Continuous-track label of each frame (-1 where lost): frames with one label show the same
         face. ``None`` = one segment.
+    source : (f,) int8 or None
+        How each frame's landmarks were found: :data:`LOST`, :data:`DETECTED` (search of the whole
+        frame), :data:`REGION` (the mesh around the previous landmarks) or :data:`FLOW` (previous
+        landmarks moved by optical flow). ``None``: not recorded (synthetic tracks).
     """
 
     points: np.ndarray
@@ -54,6 +72,7 @@ class Tracks:
     indices: np.ndarray
     shape: tuple[int, int] = (0, 0)
     segment: np.ndarray | None = None
+    source: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -77,8 +96,9 @@ class Tracks:
         """The same tracks with frames outside ``keep (f,) bool`` marked lost."""
         points = np.where(keep[:, None, None], self.points, np.nan)
         seg = None if self.segment is None else np.where(keep, self.segment, -1)
+        source = None if self.source is None else np.where(keep, self.source, LOST).astype(np.int8)
         return Tracks(points=points, tracked=self.tracked & keep, times=self.times, indices=self.indices,
-                      shape=self.shape, segment=seg)
+                      shape=self.shape, segment=seg, source=source)
 
     @classmethod
     def from_points(cls, points: np.ndarray, times: np.ndarray | None = None, shape=(0, 0)) -> "Tracks":
@@ -100,10 +120,6 @@ def _usable(points: np.ndarray, shape: tuple[int, int]) -> bool:
     return outside.mean() <= _lm.MAX_OUTSIDE_FRACTION and float(np.ptp(points[:468, 0])) >= _lm.MIN_FACE_PIXELS
 
 
-def _box(points: np.ndarray) -> np.ndarray:
-    return np.concatenate([points[:, :2].min(axis=0), points[:, :2].max(axis=0)])
-
-
 def _continues(a: np.ndarray, b: np.ndarray, min_overlap: float) -> float:
     """How well box ``a`` continues box ``b``: their IoU, or ``min_overlap`` when the centres are
     closer than a third of the box diagonal at a similar size (fast motion between sampled frames)."""
@@ -116,87 +132,159 @@ def _continues(a: np.ndarray, b: np.ndarray, min_overlap: float) -> float:
     return max(iou, min_overlap if near and similar else 0.0)
 
 
-def track_landmarks(frames: VideoFrames, *, streaming: bool = False, min_confidence: float = 0.5,
-                    max_faces: int = 3, max_gap: int = 5, min_overlap: float = 0.3) -> Tracks:
-    """Track the 478 MediaPipe landmarks of one face through the frames.
+def _likeness(a: np.ndarray, b: np.ndarray) -> float:
+    """How unlike box ``a`` is box ``b`` in position and size (0 = the same): centre distance in
+    units of ``b``'s diagonal plus the absolute log ratio of the diagonals."""
+    da, db = np.linalg.norm(a[2:] - a[:2]), max(float(np.linalg.norm(b[2:] - b[:2])), 1e-9)
+    return float(np.linalg.norm((a[:2] + a[2:] - b[:2] - b[2:]) / 2) / db + abs(np.log(max(da, 1e-9) / db)))
 
-    A clip may show several people (the shared one pans between three). Each frame's faces are
-    detected; the face that overlaps the previous frame's face (box IoU >= ``min_overlap``, or a
-    close centre at a similar size; at most ``max_gap`` frames back) continues the track, otherwise the largest face starts a new
-    *segment*. Later stages work on one segment (:meth:`Tracks.segment_mask`), i.e. one person.
+
+def _flow(previous: np.ndarray, current: np.ndarray, points: np.ndarray, min_agree: float = 0.5):
+    """The landmarks ``points (m, 3)`` of grey frame ``previous`` moved to grey frame ``current``:
+    pyramidal Lucas-Kanade per point, forward-backward error < 1 px, a RANSAC similarity fitted
+    to the points that pass and applied to all (z scaled with it). ``None`` when fewer than
+    ``min_agree`` of them pass or the similarity fails."""
+    import cv2  # noqa: PLC0415
+
+    p0 = points[:, :2].astype(np.float32).reshape(-1, 1, 2)
+    size = float(np.ptp(points[:, 0]))
+    win = int(np.clip(size / 8, 9, 31)) | 1
+    options = dict(winSize=(win, win), maxLevel=3, criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03))
+    p1, st1, _ = cv2.calcOpticalFlowPyrLK(previous, current, p0, None, **options)
+    if p1 is None:
+        return None
+    back, st2, _ = cv2.calcOpticalFlowPyrLK(current, previous, p1, None, **options)
+    good = (st1[:, 0] == 1) & (st2[:, 0] == 1) & (np.linalg.norm((back - p0)[:, 0], axis=1) < 1.0)
+    if good.mean() < min_agree:
+        return None
+    matrix, inliers = cv2.estimateAffinePartial2D(p0[good], p1[good], method=cv2.RANSAC,
+                                                  ransacReprojThreshold=max(1.0, size / 100))
+    if matrix is None or inliers is None or inliers.sum() < min_agree * good.sum():
+        return None
+    moved = points.copy()
+    moved[:, :2] = points[:, :2] @ matrix[:, :2].T + matrix[:, 2]
+    moved[:, 2] = points[:, 2] * np.sqrt(abs(np.linalg.det(matrix[:, :2])))
+    return moved
+
+
+def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float = 0.5, max_faces: int = 8,
+                    max_gap: int = 5, min_overlap: float = 0.3, flow: bool = True, follow: bool = True,
+                    search_every: int = 5) -> Tracks:
+    """Track the 478 MediaPipe landmarks of one face through the frames (see the module docstring).
 
     Parameters
     ----------
     frames : VideoFrames
         Decoded frames (:func:`lifelike.video.read_video`).
-    streaming : bool, optional
-        MediaPipe's streaming mode (previous landmarks seed the next crop). Off by default: on the
-        shared clip it lost more frames (98 vs 109 of 171 at step 3).
+    face : int, optional
+        Which face to follow, chosen in the first frame with a face, by decreasing size (0 = the
+        largest); kept afterwards by position and size, not by rank.
     min_confidence : float, optional
-        Detection (and tracking) confidence below which a frame counts as lost.
+        Detection confidence below which the detector reports no face.
     max_faces : int
-        Faces looked for per frame.
-    max_gap, min_overlap :
-        Continuity rule of a segment (see above).
+        Faces looked for when the whole frame is searched.
+    max_gap : int
+        Frames the face may be missed (or only flowed) before it counts as lost; a face taken back
+        after a longer loss starts a new segment.
+    min_overlap : float
+        A face continues the followed one when their boxes overlap by this IoU (or are close at a
+        similar size, for fast motion).
+    flow : bool
+        Optical flow as the fallback (off: frames the detector misses are lost).
+    follow : bool
+        Region tracking (off: every frame is searched on its own, as for independent images;
+        the rig's renderings are measured this way).
+    search_every : int
+        While the face is not followed, every ``search_every``-th frame is searched with the
+        full-range detector on tiles (small faces); the others by the mesh and one detector run
+        on the whole frame.
 
     Returns
     -------
     Tracks
-        ``points`` NaN and ``tracked`` False in frames where no usable face was found; those frames
-        are reported in the log and skipped by every later stage.
+        ``points`` NaN and ``tracked`` False in frames without the face; ``source`` says how each
+        frame's landmarks were found. Later stages skip lost frames.
 
     Raises
     ------
     VideoError
         No frame has a usable face.
+    UsageError
+        ``face`` is negative, or larger than the number of faces in the first frame with faces.
     """
-    mp = _lm._quiet_mediapipe()
+    import cv2  # noqa: PLC0415
+
+    if face < 0:
+        raise UsageError(f"--face must be 0 or more (got {face})")
     f = frames.n_frames
     height, width = frames.shape
     points = np.full((f, _lm.N_LANDMARKS, 3), np.nan)
     segment = np.full(f, -1, np.int64)
-    last_box, last_frame, n_seg = None, -10**9, 0
-    # silenced before the graph is built: its calculators open (and TFLite announces its XNNPACK
-    # delegate on stderr) on the graph's own threads, sometimes before the first frame
-    with _lm._native_stderr_silenced(), mp.solutions.face_mesh.FaceMesh(
-        static_image_mode=not streaming,
-        max_num_faces=max_faces,
-        refine_landmarks=True,
-        min_detection_confidence=min_confidence,
-        min_tracking_confidence=min_confidence,
-    ) as mesh:
-        for i in range(f):
-            result = mesh.process(frames.pixels[i])
-            faces = []
-            for face in result.multi_face_landmarks or []:
-                p = np.array([(q.x, q.y, q.z) for q in face.landmark], dtype=np.float64)
-                p[:, 0] = p[:, 0] * width - 0.5
-                p[:, 1] = p[:, 1] * height - 0.5
-                p[:, 2] = p[:, 2] * width
-                if _usable(p, (height, width)):
-                    faces.append(p)
-            if not faces:
-                continue
-            boxes = [_box(p) for p in faces]
-            best, overlap = 0, 0.0
-            if last_box is not None and i - last_frame <= max_gap:
-                ious = [_continues(b, last_box, min_overlap) for b in boxes]
-                best, overlap = int(np.argmax(ious)), max(ious)
-            if overlap < min_overlap:
-                best = int(np.argmax([np.prod(b[2:] - b[:2]) for b in boxes]))
-                n_seg += 1
-            points[i] = faces[best]
-            segment[i] = n_seg - 1
-            last_box, last_frame = boxes[best], i
-    tracked = segment >= 0
+    source = np.zeros(f, np.int8)
+    last, last_frame, n_seg, flowed, searches = None, -10**9, 0, 0, 0
+    grey_prev = None
     name = frames.path or "the video"
+
+    def usable(candidates):
+        return [p for p in candidates if _usable(p, (height, width))]
+
+    def continuing(candidates, box):
+        scores = [_continues(_box(p), box, min_overlap) for p in candidates]
+        k = int(np.argmax(scores)) if scores else -1
+        return candidates[k] if k >= 0 and scores[k] >= min_overlap else None
+
+    with _lm.FaceFinder(max_faces=max_faces, min_confidence=min_confidence) as finder:
+        for i in range(f):
+            image = frames.pixels[i]
+            grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if flow and follow else None
+            found, how = None, LOST
+            recent = last is not None and i - last_frame <= max_gap
+            if follow and recent:
+                found = continuing(usable(finder.in_region(image, _box(last))), _box(last))
+                how = REGION
+                if found is None and flow and grey_prev is not None and last_frame == i - 1:
+                    moved = _flow(grey_prev, grey, last)
+                    if moved is not None:
+                        found = continuing(usable(finder.in_region(image, _box(moved))), _box(moved))
+                        if found is None and flowed < max_gap and _usable(moved, (height, width)):
+                            found, how = moved, FLOW
+            if found is None:
+                # the tiled search costs ~30 detector runs on a frame without a face: every
+                # ``search_every``-th search only, the others look at the whole frame
+                tiles = (1, 2, 3, 4) if searches % search_every == 0 else (1,)
+                searches += 1
+                candidates = usable(finder.find(image, tiles, every=last is None))
+                how = DETECTED
+                if candidates and last is None:
+                    candidates.sort(key=_lm._box_area, reverse=True)
+                    if face >= len(candidates):
+                        raise UsageError(f"{name}: --face {face} asked for, but the first frame with faces "
+                                         f"(file frame {int(frames.indices[i])}) shows {len(candidates)} (0..{len(candidates) - 1})")
+                    found = candidates[face]
+                elif candidates and recent:
+                    found = continuing(candidates, _box(last))
+                elif candidates:  # taken back after a long loss: the face most like the last one
+                    found = min(candidates, key=lambda p: _likeness(_box(p), _box(last)))
+            if found is not None:
+                if not recent:
+                    n_seg += 1
+                points[i], segment[i], source[i] = found, n_seg - 1, how
+                flowed = flowed + 1 if how == FLOW else 0
+                last, last_frame = found, i
+            grey_prev = grey
+    tracked = segment >= 0
     if not tracked.any():
         raise VideoError(f"{name}: no face found in any of its {f} frames; use a video where the face is clearly visible")
+    counts = {label: int((source == code).sum()) for label, code in
+              (("detected", DETECTED), ("region", REGION), ("flow", FLOW))}
+    logger.info("%s: face found in %d of %d frames (%s)", name, int(tracked.sum()), f,
+                ", ".join(f"{v} {k}" for k, v in counts.items()))
     if not tracked.all():
         lost = frames.indices[~tracked]
         logger.warning("%s: face lost in %d of %d frames (file frames %s); they are skipped",
                        name, lost.size, f, ", ".join(map(str, lost[:20])) + (" ..." if lost.size > 20 else ""))
     if n_seg > 1:
-        logger.info("%s: %d face segments (a new one after each cut, pan to another face or long loss)", name, n_seg)
+        logger.info("%s: %d face segments (the face was taken back after a loss of more than %d frames)",
+                    name, n_seg, max_gap)
     return Tracks(points=points, tracked=tracked, times=frames.times.copy(), indices=frames.indices.copy(),
-                  shape=(height, width), segment=segment)
+                  shape=(height, width), segment=segment, source=source)

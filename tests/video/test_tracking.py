@@ -1,0 +1,77 @@
+"""Tracking through a clip: small faces found by the photo path's detector, followed frame to frame
+(region, optical flow), the face chosen once and kept by position and size."""
+
+import numpy as np
+import pytest
+from shared_data import PHOTOS, shared
+
+from lifelike.errors import UsageError
+
+
+@pytest.fixture(scope="module")
+def group():
+    """A 24-frame hand-held group shot of four shared portraits with faces ~50 px wide."""
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.io.images import load_photo
+    from lifelike.video.synthetic import group_clip
+
+    portraits = []
+    for name in ("001.jpg", "016.jpg", "029.jpg", "044.jpg"):
+        photo = load_photo(shared(PHOTOS / name))
+        portraits.append(((photo.pixels * 255 + 0.5).astype(np.uint8), detect_landmarks(photo).box))
+    return group_clip(portraits, np.random.default_rng(1), frames=24)
+
+
+def _centres(tracks):
+    return np.nanmean(tracks.points[:, :468, :2], axis=1)
+
+
+def test_small_faces_are_found_and_followed(group):
+    from lifelike.video.tracking import REGION, track_landmarks
+
+    tracks = track_landmarks(group)
+    widths = np.ptp(tracks.points[:, :468, 0], axis=1)
+    assert tracks.tracked.mean() >= 0.9 and 40 <= np.nanmedian(widths) <= 75
+    assert (tracks.source == REGION).sum() >= 20  # followed, not searched anew in every frame
+    assert tracks.segment.max() == 0
+    # the camera pans <= ~4 px a frame: the followed face never jumps to a neighbour (>= 60 px away)
+    assert np.nanmax(np.linalg.norm(np.diff(_centres(tracks), axis=0), axis=1)) < 12
+
+
+def test_the_face_is_chosen_once_by_size(group):
+    from lifelike.face.landmarks import FaceFinder
+    from lifelike.video.tracking import track_landmarks
+
+    with FaceFinder() as finder:
+        faces = sorted(finder.find(group.pixels[0], every=True), key=lambda p: -np.ptp(p[:, 0]) * np.ptp(p[:, 1]))
+    assert len(faces) == 4
+    chosen = [track_landmarks(group, face=k) for k in (0, 3)]
+    for k, tracks in zip((0, 3), chosen):
+        assert tracks.tracked.mean() >= 0.9
+        np.testing.assert_allclose(_centres(tracks)[0], faces[k][:468, :2].mean(axis=0), atol=2.0)
+        assert np.nanmax(np.linalg.norm(np.diff(_centres(tracks), axis=0), axis=1)) < 12
+    with pytest.raises(UsageError):
+        track_landmarks(group, face=4)
+
+
+def test_optical_flow_carries_the_face_where_the_detector_misses(group, monkeypatch):
+    """Frames 10-12 hidden from the detector: flow moves the landmarks there, within a few pixels
+    of what the detector reports when it can see them."""
+    from lifelike.face.landmarks import FaceFinder
+    from lifelike.video.tracking import FLOW, track_landmarks
+
+    seen = track_landmarks(group)
+    hidden = group.pixels[10:13]
+
+    def blind(method):
+        def wrapped(self, image, *args, **kwargs):
+            return [] if np.shares_memory(image, hidden) else method(self, image, *args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(FaceFinder, "in_region", blind(FaceFinder.in_region))
+    monkeypatch.setattr(FaceFinder, "find", blind(FaceFinder.find))
+    tracks = track_landmarks(group)
+    assert list(tracks.source[10:13]) == [FLOW] * 3 and tracks.tracked[10:13].all()
+    error = np.linalg.norm(tracks.points[10:13, :468, :2] - seen.points[10:13, :468, :2], axis=2)
+    assert np.median(error) < 2.0  # face ~55 px wide
+    assert tracks.source[13] != FLOW  # the detector takes over again
