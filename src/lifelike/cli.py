@@ -225,12 +225,13 @@ def transfer(
 def animate(
     video: Path = typer.Argument(..., help="The performer's video (MP4, MOV, AVI...)."),
     rig: Path = typer.Option(..., "--rig", help="The rig to drive: a GLB/USD with named morph targets, e.g. OUT/character.glb."),
-    output: Path = typer.Option(..., "-o", "--output", help="Folder for animation.glb, animation.csv (Live Link Face layout), preview.png."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for animation.glb, animation.usda, animation.csv (Live Link Face layout), preview.png."),
     step: int = typer.Option(1, "--step", help="Use every STEP-th frame."),
     start: Optional[float] = typer.Option(None, "--start", help="Start time, seconds."),
     end: Optional[float] = typer.Option(None, "--end", help="End time, seconds."),
     credit: Optional[str] = typer.Option(None, "--credit", help="A credit line for the preview (the bundled test clip's author is credited automatically)."),
     face: int = typer.Option(0, "--face", help="Which face to follow, chosen where faces first appear, by decreasing size (0 = the largest)."),
+    no_smooth: bool = typer.Option(False, "--no-smooth", help="Raw per-frame weights and head pose (no one-euro filter)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
@@ -240,7 +241,7 @@ def animate(
     _setup_logging(quiet, False)
     try:
         summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, face=face,
-                              force=force)
+                              smooth=not no_smooth, force=force)
     except LifelikeError as error:
         _fail(error)
     if not quiet:

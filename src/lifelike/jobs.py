@@ -176,27 +176,29 @@ def _plain(value):
 
 
 def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | None = None, end: float | None = None,
-                credit: str | None = None, face: int = 0, force: bool = False) -> dict:
-    """A performer's video drives a rig (thesis 4.7): animation GLB, Live Link CSV, preview sheet."""
+                credit: str | None = None, face: int = 0, smooth: bool = True, force: bool = False) -> dict:
+    """A performer's video drives a rig (thesis 4.7): animation GLB and USD (weights and head
+    motion), Live Link CSV, preview sheet; ``smooth=False`` keeps the per-frame solve's raw values."""
     from lifelike.outputs import prepare_output, staged_output, write_json
     from lifelike.rig.templates import template_from_file
     from lifelike.video import (SHARED_CLIP_CREDIT, capture_performance, performance_sheet, read_video,
-                                track_landmarks, write_animation_glb, write_live_link_csv)
+                                track_landmarks, write_animation_glb, write_animation_usd, write_live_link_csv)
 
     prepare_output(output, force=force)
     frames = read_video(video_path, step=step, start=start, end=end)
     tracks = track_landmarks(frames, face=face)  # a video without a face fails here, before the rig is read
     rig = template_from_file(rig_path)
-    performance = capture_performance(tracks, rig)
+    performance = capture_performance(tracks, rig, smooth=smooth)
     if credit is None and Path(video_path).name == "openmpf_new_face_video-90.mp4":
         credit = SHARED_CLIP_CREDIT  # CC BY 2.0: its author is credited wherever its frames are shown
     with staged_output(output, force=force) as folder:
         write_animation_glb(folder / "animation.glb", rig, performance)
+        write_animation_usd(folder / "animation.usda", rig, performance)
         write_live_link_csv(folder / "animation.csv", performance)
         performance_sheet(folder / "preview.png", frames, performance, rig, credit=credit)
         summary = {"schema": "lifelike.animate/1", "video": str(video_path), "rig": str(rig_path),
                    "frames": int(len(performance.weights)), "lost_frames": [int(i) for i in performance.lost],
-                   "face": int(face), "found_fraction": float(tracks.tracked.mean()),
+                   "face": int(face), "found_fraction": float(tracks.tracked.mean()), "smoothed": bool(smooth),
                    "neutral_frame": int(performance.neutral_index), "blendshapes": list(performance.names),
                    "credit": credit}
         write_json(folder / "result.json", summary)

@@ -95,12 +95,19 @@ class MorphAnimation:
         The ``K`` target names (targets of the mesh not named here stay at 0).
     name : str
         Animation name.
+    rotations : (f, 4) float64, optional
+        Rotation of the root node at each key, unit quaternions ``(x, y, z, w)`` in export space
+        (glTF's order): the head's motion beside the expression.
+    translations : (f, 3) float64, optional
+        Translation of the root node at each key, export units (metres).
     """
 
     times: np.ndarray
     weights: np.ndarray
     names: tuple[str, ...]
     name: str = "expressions"
+    rotations: np.ndarray | None = None
+    translations: np.ndarray | None = None
 
     def __post_init__(self):
         t, w = np.asarray(self.times, np.float64), np.asarray(self.weights, np.float64)
@@ -108,6 +115,13 @@ class MorphAnimation:
             raise ValueError("animation times must be a non-empty, strictly increasing (f,) array")
         if w.shape != (len(t), len(self.names)) or not np.all(np.isfinite(w)):
             raise ValueError(f"animation weights must be finite ({len(t)}, {len(self.names)}), got {w.shape}")
+        for label, value, width in (("rotations", self.rotations, 4), ("translations", self.translations, 3)):
+            if value is not None:
+                v = np.asarray(value, np.float64)
+                if v.shape != (len(t), width) or not np.all(np.isfinite(v)):
+                    raise ValueError(f"animation {label} must be finite ({len(t)}, {width}), got {v.shape}")
+        if self.rotations is not None and np.any(np.abs(np.linalg.norm(self.rotations, axis=1) - 1) > 1e-3):
+            raise ValueError("animation rotations must be unit quaternions (x, y, z, w)")
 
 
 @dataclass(frozen=True)
@@ -398,6 +412,7 @@ def glb_bytes(
     gltf.scene = 0
     if animation is not None:
         _add_animation(gltf, b, animation, animated)
+        _add_root_motion(gltf, b, animation, len(gltf.nodes) - 1)
 
     gltf.buffers.append(g.Buffer(byteLength=b.size))
     gltf.bufferViews = b.views
@@ -602,6 +617,25 @@ def _add_animation(gltf, b: _Builder, animation: MorphAnimation, nodes: list[tup
         anim.samplers.append(g.AnimationSampler(input=time_accessor, output=b.accessor(w.reshape(-1), _FLOAT), interpolation="LINEAR"))
         anim.channels.append(g.AnimationChannel(sampler=len(anim.samplers) - 1, target=g.AnimationChannelTarget(node=node, path="weights")))
     gltf.animations.append(anim)
+
+
+def _add_root_motion(gltf, b: _Builder, animation: MorphAnimation, root: int) -> None:
+    """The root node's rotation and translation keys as channels of the same (last) animation,
+    sharing its time accessor (LINEAR: glTF interpolates rotations by slerp)."""
+    anim = gltf.animations[-1]
+    if not anim.samplers:
+        return
+    time_accessor = anim.samplers[0].input
+    for path, keys in (("rotation", animation.rotations), ("translation", animation.translations)):
+        if keys is None:
+            continue
+        values = np.asarray(keys, np.float64)
+        if path == "rotation":
+            values = values / np.linalg.norm(values, axis=1, keepdims=True)
+        output = b.accessor(values.astype(np.float32), _FLOAT)  # VEC4 rotations, VEC3 translations
+        anim.samplers.append(g.AnimationSampler(input=time_accessor, output=output, interpolation="LINEAR"))
+        anim.channels.append(g.AnimationChannel(sampler=len(anim.samplers) - 1,
+                                                target=g.AnimationChannelTarget(node=root, path=path)))
 
 
 def read_glb(path: os.PathLike | str, *, require_targets: bool = False) -> GltfScene:

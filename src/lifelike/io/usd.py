@@ -197,8 +197,25 @@ def _skeleton(stage, root: str, names: list[str], animation: MorphAnimation | No
         for time, row in zip(animation.times, np.asarray(animation.weights, np.float64)):
             values = [float(row[column[k]]) if k in column else 0.0 for k in names]
             weights.Set(Vt.FloatArray(values), float(time) * TIME_CODES_PER_SECOND)
+        _root_motion(anim, animation)
     UsdSkel.BindingAPI.Apply(skeleton.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
     return skeleton
+
+
+def _root_motion(anim, animation: MorphAnimation) -> None:
+    """The root joint's rotation and translation over time (the head's motion; every point is
+    bound to the root with weight 1, so the whole character moves with it)."""
+    from pxr import Gf, Vt
+
+    codes = np.asarray(animation.times, np.float64) * TIME_CODES_PER_SECOND
+    if animation.rotations is not None:
+        attr = anim.GetRotationsAttr()
+        for code, (x, y, z, w) in zip(codes, np.asarray(animation.rotations, np.float64)):
+            attr.Set(Vt.QuatfArray([Gf.Quatf(float(w), Gf.Vec3f(float(x), float(y), float(z)))]), float(code))
+    if animation.translations is not None:
+        attr = anim.GetTranslationsAttr()
+        for code, shift in zip(codes, np.asarray(animation.translations, np.float64)):
+            attr.Set(Vt.Vec3fArray([Gf.Vec3f(*map(float, shift))]), float(code))
 
 
 def _face(stage, prim_path: str, mesh: Mesh, tf):

@@ -6,7 +6,7 @@ Data flow: :func:`read_video` -> :func:`track_landmarks` -> :func:`select_neutra
 :func:`performance_sheet`.
 """
 
-from lifelike.video.animation import write_animation_glb
+from lifelike.video.animation import write_animation_glb, write_animation_usd
 from lifelike.video.factorization import Factorization, factorize, measurement_matrix
 from lifelike.video.livelink import LIVE_LINK_HEADER, write_live_link_csv
 from lifelike.video.neutral import NeutralSelection, select_neutral
@@ -36,6 +36,7 @@ __all__ = [
     "write_live_link_csv",
     "LIVE_LINK_HEADER",
     "write_animation_glb",
+    "write_animation_usd",
     "performance_sheet",
     "SHARED_CLIP_CREDIT",
 ]

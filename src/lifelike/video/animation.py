@@ -1,7 +1,6 @@
-"""The captured performance as a GLB: the rig's morph targets plus a morph-weight animation.
-
-glTF cannot hold a per-frame head rotation on morph targets alone, so the head rotation goes to the
-Live Link CSV; the GLB animates the expression (three.js and Blender play node ``weights``).
+"""The captured performance as a GLB: the rig's morph targets, their weights over time, and the
+head's rotation as the root node's rotation (with the translation that keeps the head's centre in
+place, so it turns about itself, not about the file's origin). Three.js and Blender play both.
 """
 
 from __future__ import annotations
@@ -11,10 +10,44 @@ from pathlib import Path
 
 import numpy as np
 
+from scipy.spatial.transform import Rotation
+
 from lifelike.io.gltf import MorphAnimation, write_glb
 from lifelike.types import Mesh
 
-__all__ = ["write_animation_glb"]
+__all__ = ["write_animation_glb", "write_animation_usd", "root_motion"]
+
+#: Image space (y down, z away) <-> export space (Y up, +Z toward the viewer): ``C R C``.
+_EXPORT = np.diag([1.0, -1.0, -1.0])
+
+
+def root_motion(head_rotations: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Root-node keys for image-space head rotations ``(f, 3, 3)`` (a performance's, relative to
+    its neutral frame) about ``centre (3,)`` in export space: quaternions ``(f, 4)`` x, y, z, w and
+    translations ``(f, 3)`` with ``x' = R x + (c - R c)``."""
+    export = _EXPORT @ np.asarray(head_rotations, np.float64) @ _EXPORT
+    c = np.asarray(centre, np.float64)
+    return Rotation.from_matrix(export).as_quat(), c - export @ c
+
+
+def _performance_animation(rig, performance, yup: bool | None, transform):
+    """The rig's rest mesh, its blendshapes by name and the performance as a :class:`MorphAnimation`
+    (weights, root rotation and translation), shared by the GLB and USD writers."""
+    yup = type(rig).__name__ == "Template" if yup is None else yup
+    names = tuple(str(n) for n in rig.names)
+    if tuple(performance.names) != names:
+        raise ValueError("the performance was solved for another rig (blendshape names differ)")
+    mesh = Mesh(vertices=np.asarray(rig.rest.vertices, np.float64), triangles=rig.rest.triangles,
+                uv=getattr(rig.rest, "uv", None))
+    targets = {n: np.asarray(d, np.float64) for n, d in zip(names, rig.deltas)}
+    times = np.asarray(performance.times, np.float64)
+    times = times - times[0]
+    tf = None if yup else transform
+    centre = mesh.vertices.mean(axis=0)
+    quaternions, shifts = root_motion(performance.head_rotations, centre if tf is None else tf.apply(centre))
+    animation = MorphAnimation(times=times, weights=np.asarray(performance.weights, np.float64), names=names,
+                               name="performance", rotations=quaternions, translations=shifts)
+    return mesh, targets, animation, tf
 
 
 def write_animation_glb(path: str | os.PathLike, rig, performance, *, yup: bool | None = None, transform=None) -> Path:
@@ -31,16 +64,20 @@ def write_animation_glb(path: str | os.PathLike, rig, performance, *, yup: bool 
         Otherwise (an image-space rig) give ``transform``
         (:func:`lifelike.io.units.export_transform`).
     transform : ExportTransform, optional
+
+    The head's rotation per frame (``performance.head_rotations``) animates the root node about
+    the rest mesh's centroid (:func:`root_motion`).
     """
-    yup = type(rig).__name__ == "Template" if yup is None else yup
-    names = tuple(str(n) for n in rig.names)
-    if tuple(performance.names) != names:
-        raise ValueError("the performance was solved for another rig (blendshape names differ)")
-    mesh = Mesh(vertices=np.asarray(rig.rest.vertices, np.float64), triangles=rig.rest.triangles,
-                uv=getattr(rig.rest, "uv", None))
-    targets = {n: np.asarray(d, np.float64) for n, d in zip(names, rig.deltas)}
-    times = np.asarray(performance.times, np.float64)
-    times = times - times[0]
-    animation = MorphAnimation(times=times, weights=np.asarray(performance.weights, np.float64), names=names,
-                               name="performance")
-    return write_glb(path, mesh, transform=None if yup else transform, morph_targets=targets, animation=animation)
+    mesh, targets, animation, tf = _performance_animation(rig, performance, yup, transform)
+    return write_glb(path, mesh, transform=tf, morph_targets=targets, animation=animation)
+
+
+def write_animation_usd(path: str | os.PathLike, rig, performance, *, yup: bool | None = None,
+                        transform=None) -> Path:
+    """The same as :func:`write_animation_glb` as OpenUSD (``animation.usda``): UsdSkel
+    blendshapes with their weights over time, and the head's motion as the root joint's rotation
+    and translation samples (:func:`lifelike.io.usd.write_usd`)."""
+    from lifelike.io.usd import write_usd  # noqa: PLC0415
+
+    mesh, targets, animation, tf = _performance_animation(rig, performance, yup, transform)
+    return write_usd(path, mesh, transform=tf, blendshapes=targets, animation=animation, name="performance")

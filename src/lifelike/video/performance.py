@@ -33,6 +33,7 @@ from lifelike.errors import TemplateError, VideoError
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
+from lifelike.video.smoothing import POSE_FILTER, WEIGHTS_FILTER, one_euro, smooth_rotations
 from lifelike.video.tracking import Tracks, track_landmarks
 from lifelike.video.weights import mirror_pairs, solve_weights
 
@@ -92,6 +93,9 @@ class Performance:
         expression of the rig explains, e.g. covered by a hand).
     residual : (f,) float64
         RMS landmark residual of the fit per frame, as a fraction of the rig's face size.
+    smoothed : bool
+        Whether ``weights`` and ``head_rotations`` went through the one-euro filter
+        (:mod:`lifelike.video.smoothing`); False: the per-frame solve's raw values.
     """
 
     weights: np.ndarray
@@ -102,6 +106,7 @@ class Performance:
     neutral_index: int
     lost: np.ndarray
     residual: np.ndarray
+    smoothed: bool = False
 
 
 def _rig_arrays(rig, yup: bool | None):
@@ -342,7 +347,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
                         segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned",
                         reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0,
-                        pose_noise: float | None = 1.0) -> Performance:
+                        pose_noise: float | None = 1.0, smooth: bool = True) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -381,6 +386,9 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
         the weights on the 3D displacement (x, y, z weighted 1, 1, 0.5).
+    smooth : bool
+        One-euro filter on the weights and head rotations (:data:`~lifelike.video.smoothing.WEIGHTS_FILTER`,
+        :data:`~lifelike.video.smoothing.POSE_FILTER`); False: the solve's raw values.
 
     Raises
     ------
@@ -452,6 +460,10 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
                 tracks.indices[ok[order[0]]], 100 * float(np.median(residual)))
     used = ok[rows]
     dropped = np.setdiff1d(np.arange(tracks.n_frames), used)
-    return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=tracks.times[used],
+    times = tracks.times[used]
+    if smooth:
+        weights = np.clip(one_euro(weights, times, WEIGHTS_FILTER), 0.0, 1.0)
+        rotations = smooth_rotations(rotations, times, POSE_FILTER)
+    return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=times,
                        indices=tracks.indices[used], neutral_index=int(tracks.indices[ok[order[0]]]),
-                       lost=tracks.indices[dropped], residual=residual)
+                       lost=tracks.indices[dropped], residual=residual, smoothed=bool(smooth))

@@ -1,4 +1,5 @@
-"""Preview of a performance capture: performer frame | animated rig, as a contact sheet (PNG).
+"""Preview of a performance capture: performer frame | animated rig (expression and head turn),
+as a contact sheet (PNG).
 
 Frames of the shared clip must carry its author's credit (CC BY 2.0): :data:`SHARED_CLIP_CREDIT`
 is printed under the sheet whenever ``credit`` is given (the CLI passes it for that clip; a user's
@@ -13,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from lifelike.io.atomic import atomic_path
+from lifelike.video.livelink import head_angles
 from lifelike.video.render import framing, render_frontal
 
 __all__ = ["performance_sheet", "SHARED_CLIP_CREDIT"]
@@ -23,7 +25,7 @@ _YUP = np.array([1.0, -1.0, -1.0])
 
 
 def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup: bool | None = None, count: int = 6,
-                      credit: str | None = None, rows: np.ndarray | None = None) -> Path:
+                      credit: str | None = None, rows: np.ndarray | None = None, head: bool = True) -> Path:
     """Save a sheet of ``count`` moments: the performer's frame above the rig posed by the weights.
 
     Parameters
@@ -42,6 +44,8 @@ def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup:
         A line printed under the sheet (e.g. :data:`SHARED_CLIP_CREDIT`).
     rows : (count,) int, optional
         Which rows of the performance to show instead.
+    head : bool
+        Turn the rig's head by the performance's head rotation (False: always frontal).
     """
     import matplotlib  # noqa: PLC0415
 
@@ -55,6 +59,7 @@ def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup:
     lm = getattr(rig, "landmarks", None)
     frame = framing(rest if lm is None else np.asarray(lm) * flip, 320, 320, fill=0.8 if lm is not None else 0.9)
     w = performance.weights
+    centre = rest.mean(axis=0)
     if rows is None:
         activity = w.sum(axis=1)
         bins = np.array_split(np.arange(w.shape[0]), count)
@@ -66,8 +71,12 @@ def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup:
         axes[0, col].imshow(frames.pixels[k] if k is not None else np.zeros((2, 2, 3), np.uint8))
         top = np.argsort(-w[r])[:2]
         label = ", ".join(f"{performance.names[j]} {w[r, j]:.2f}" for j in top if w[r, j] > 0.05)
-        axes[0, col].set_title(f"t={performance.times[r]:.2f}s", fontsize=7)
+        yaw, pitch = np.degrees(head_angles(performance.head_rotations[r : r + 1])[0, :2])
+        axes[0, col].set_title(f"t={performance.times[r]:.2f}s yaw {yaw:.0f} pitch {pitch:.0f}", fontsize=6)
         pose = rest + np.tensordot(w[r], deltas, axes=1)
+        if head:  # the head turns as the performer's does (image-space rotation in the Y-up frame)
+            turn = _YUP[:, None] * performance.head_rotations[r] * _YUP[None, :]
+            pose = (pose - centre) @ turn.T + centre
         axes[1, col].imshow(render_frontal(pose, rig.rest.triangles, frame))
         axes[1, col].set_title(label or "neutral", fontsize=6)
         for a in axes[:, col]:
