@@ -7,10 +7,15 @@
    Targets: MAE <= 0.1, correlation >= 0.9 on the moving channels.
    Columns: ``aligned`` (the default), ``no pose`` (the same without the detector's pose
    residuals: head turns then read as brow motion), ``projected`` (2D fit of pose and weights).
-2. The shared clip (../shared/data/video): frames tracked per second at 640x480 and the fraction of
-   frames with a tracked face (target >= 10 frames/s), plus the weight solve's time.
+2. The rig turning its head through +-60 degrees of yaw and +-30 of pitch (a sweep and a faster
+   nod, 90 frames), once neutral (target: every weight <= 0.1 at every frame) and once speaking
+   (the same known weights as 1: correlation >= 0.9), for the default pose model (``wide``) and
+   the near-frontal one (``near``), raw weights (``smooth=False``) and smoothed.
+3. The shared clip (../shared/data/video): frames tracked per second at 640x480 and the fraction of
+   frames with a tracked face, plus the weight solve's time (real-footage figures:
+   ``benchmarks/performance_real.py``).
 
-    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video] [--plot PNG]
+    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video] [--no-turning] [--plot PNG]
 """
 
 from __future__ import annotations
@@ -56,6 +61,34 @@ def synthetic_case(template, rl, seed: int, frames: int) -> dict:
         if label == "aligned":
             out["curves"] = {"truth": tru[:, moving].tolist(), "recovered": est[:, moving].tolist(),
                              "names": [template.names[j] for j in moving]}
+    return out
+
+
+def turning_case(template, rl, frames: int, seed: int = 0) -> dict:
+    """The rig turning +-60 yaw / +-30 pitch, neutral and speaking (see the module docstring)."""
+    u = np.linspace(0, 1, frames)
+    angles = np.stack([60 * np.sin(2 * np.pi * u), 30 * np.sin(4 * np.pi * u + 0.5)], 1)
+    rotations = Rotation.from_euler("yx", angles, degrees=True).as_matrix()
+    truth = performance_weights(template.names, frames, np.random.default_rng(seed))
+    out = {"frames": frames, "seed": seed}
+    for label, weights in (("neutral", np.zeros_like(truth)), ("speaking", truth)):
+        tracks = track_landmarks(render_performance(template, weights, rotations))
+        out[label] = {"tracked": int(tracks.tracked.sum())}
+        for model in ("wide", "near"):
+            for smooth in (False, True):
+                perf = capture_performance(tracks, template, rig_lm=rl, pose_model=model, smooth=smooth)
+                est, tru = perf.weights, weights[perf.indices]
+                key = f"{model}{' smoothed' if smooth else ''}"
+                if label == "neutral":
+                    top = np.argsort(-est.max(axis=0))[:3]
+                    out[label][key] = {"max": float(est.max()), "frames_over_0.1": float((est.max(axis=1) > 0.1).mean()),
+                                       "top": {template.names[j]: float(est[:, j].max()) for j in top}}
+                else:
+                    moving = np.flatnonzero(tru.std(axis=0) > 0.05)
+                    corr = {template.names[j]: float(np.corrcoef(est[:, j], tru[:, j])[0, 1]) if est[:, j].std() > 0
+                            else 0.0 for j in moving}
+                    out[label][key] = {"correlation": corr, "min": min(corr.values()),
+                                       "mae": float(np.abs(est - tru).mean())}
     return out
 
 
@@ -105,6 +138,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--step", type=int, default=1, help="frame step on the shared clip")
     parser.add_argument("--no-video", action="store_true")
+    parser.add_argument("--no-turning", action="store_true", help="skip the +-60 degree head-turn scenes")
     parser.add_argument("--plot", type=Path, help="PNG of truth vs recovered weights per moving channel")
     args = parser.parse_args()
     template = default_template("arkit")
@@ -129,6 +163,18 @@ def main() -> None:
             print(f"  {name:<22} {min(vals):>6.2f} {np.mean(vals):>6.2f}  ({len(vals)} seeds)")
     if args.plot:
         plot_curves(cases, args.plot)
+    turning = None if args.no_turning else turning_case(template, rl, args.frames)
+    if turning:
+        print(f"\nrig turning +-60 yaw / +-30 pitch ({turning['frames']} frames; tracked "
+              f"{turning['neutral']['tracked']} neutral, {turning['speaking']['tracked']} speaking)")
+        keys = [k for k in turning["neutral"] if k != "tracked"]
+        print(f"  {'':<28}" + "".join(f"{k:>15}" for k in keys))
+        print(f"  {'neutral: max weight (<= 0.1)':<28}" + "".join(f"{turning['neutral'][k]['max']:>15.2f}" for k in keys))
+        print(f"  {'neutral: frames > 0.1':<28}" + "".join(f"{turning['neutral'][k]['frames_over_0.1']:>15.2f}" for k in keys))
+        print(f"  {'speaking: MAE':<28}" + "".join(f"{turning['speaking'][k]['mae']:>15.3f}" for k in keys))
+        for name in turning["speaking"][keys[0]]["correlation"]:
+            print(f"  {'corr ' + name:<28}" + "".join(f"{turning['speaking'][k]['correlation'][name]:>15.2f}" for k in keys)
+                  + "  (>= 0.9)")
     video = None if args.no_video else video_case(args.step)
     if video:
         print(f"\nshared clip: {video['frames']} frames {video['size'][1]}x{video['size'][0]}, tracking "
@@ -137,7 +183,8 @@ def main() -> None:
               f"(longest {video['longest_segment']} frames)")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"basis_s": basis_s, "synthetic": cases, "video": video}, indent=2))
+        args.json.write_text(json.dumps({"basis_s": basis_s, "synthetic": cases, "turning": turning, "video": video},
+                                        indent=2))
 
 
 if __name__ == "__main__":

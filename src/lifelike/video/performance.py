@@ -61,12 +61,22 @@ class RigLandmarks:
         rig's space, after the same robust similarity alignment as a performer's frame: zero for
         a detector that rotated rigidly, in fact several pixels at the brows for 10 degrees of
         yaw. :func:`solve_weights` treats them as structured noise (``nuisance``).
+    wide_residuals : (n, 478, 3) float64, optional
+        The same for the rest face under ``n`` head rotations over the whole range a performer
+        turns (+-60 yaw, +-30 pitch, +-8 roll by default), where the detector's non-rigid response
+        is larger and depends on the pose.
+    wide_rotations : (n, 3, 3) float64, optional
+        The head rotation the alignment found in each of those renderings, as the rotation from
+        :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
+        them (:func:`pose_offsets`, :func:`pose_noise_samples`).
     """
 
     rest: np.ndarray
     deltas: np.ndarray
     names: tuple[str, ...]
     pose_residuals: np.ndarray | None = None
+    wide_residuals: np.ndarray | None = None
+    wide_rotations: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -131,8 +141,8 @@ def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
 
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
-                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0),
-                  cache: bool | str | os.PathLike = True) -> RigLandmarks:
+                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_samples: int = 96,
+                  wide_extent=(60.0, 30.0, 8.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -160,6 +170,10 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
         (0: none; the brow channels then follow head turns instead of the brows). 48 over
         +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
+    wide_samples, wide_extent :
+        More rest renderings over the whole range of head turns (default 96 over +-60 yaw, +-30
+        pitch, +-8 roll): :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, used per
+        frame at that frame's pose (:func:`capture_performance` ``pose_model="wide"``).
     cache : bool or path
         Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
         hash of the rig's arrays, these parameters and the detector's version: the ~150 renderings
@@ -175,13 +189,15 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     if amounts.size == 0 or np.any(amounts == 0):
         raise ValueError("amount must hold non-zero blendshape weights")
     lm_box = getattr(rig, "landmarks", None)
-    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64))
+    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), wide_samples,
+                np.asarray(wide_extent, np.float64))
 
     def build() -> dict[str, np.ndarray]:
         found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
         arrays = dict(rest=found.rest, deltas=found.deltas, names=np.array(names, dtype=str))
-        if found.pose_residuals is not None:
-            arrays["pose_residuals"] = found.pose_residuals
+        for key in ("pose_residuals", "wide_residuals", "wide_rotations"):
+            if getattr(found, key) is not None:
+                arrays[key] = getattr(found, key)
         return arrays
 
     if cache is False:
@@ -191,11 +207,12 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         key = _rig_key(rest, names, deltas, yup, lm_box, settings)
         arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
     return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
-                        pose_residuals=arrays.get("pose_residuals"))
+                        pose_residuals=arrays.get("pose_residuals"), wide_residuals=arrays.get("wide_residuals"),
+                        wide_rotations=arrays.get("wide_rotations"))
 
 
 # bump when the measurement below changes what it returns for the same rig
-_RIG_LANDMARKS_VERSION = "rig-landmarks-2"
+_RIG_LANDMARKS_VERSION = "rig-landmarks-3"
 
 
 def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
@@ -212,7 +229,7 @@ def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
 
 
 def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
-                           pose_extent) -> RigLandmarks:
+                           pose_extent, wide_samples=0, wide_extent=(60.0, 30.0, 8.0)) -> RigLandmarks:
     """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
     from lifelike.video.render import face_colours, framing  # noqa: PLC0415
 
@@ -223,7 +240,8 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
     frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
     colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
     centre = v0.mean(axis=0)  # head rotations about the centroid
-    rotations = Rotation.from_euler("yxz", calibration_poses(pose_samples, pose_extent), degrees=True).as_matrix()
+    poses = np.concatenate([calibration_poses(pose_samples, pose_extent), calibration_poses(wide_samples, wide_extent)])
+    rotations = Rotation.from_euler("yxz", poses, degrees=True).as_matrix()
     shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts]
     shapes += [(v0 - centre) @ r.T + centre for r in rotations]
     points = _detect_renderings(shapes, rest.triangles, frame, colours)
@@ -245,11 +263,17 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
     if not ok.all():
         logger.warning("rig landmarks: no face on %d blendshape rendering(s) (%s); fitted from the others",
                        int((~ok).sum()), ", ".join(sorted({names[i] for i in np.flatnonzero(~ok.all(axis=1))})))
-    turned = seen[k * na:]
-    residuals = response[k * na:][turned] if turned.any() else None
-    if turned.size and not turned.all():
-        logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
-    return RigLandmarks(rest=to_rig(p0 - frame.offset), deltas=basis, names=names, pose_residuals=residuals)
+    rest_rig = to_rig(p0 - frame.offset)
+    sets = []
+    for first, count in ((k * na, pose_samples), (k * na + pose_samples, wide_samples)):
+        turned = seen[first : first + count]
+        if turned.size and not turned.all():
+            logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
+        picked = np.flatnonzero(turned) + first
+        rotations = align_to_neutral(points[1:][picked], rest_rig)[1] if picked.size else None
+        sets.append((response[picked] if picked.size else None, rotations))
+    return RigLandmarks(rest=rest_rig, deltas=basis, names=names, pose_residuals=sets[0][0],
+                        wide_residuals=sets[1][0], wide_rotations=sets[1][1])
 
 
 def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:
@@ -342,12 +366,55 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
     return w, rot, rms / s
 
 
+def _angles(rotations: np.ndarray, calib: np.ndarray) -> np.ndarray:
+    """``(f, n)`` geodesic angle in degrees between each frame's rotation and each calibration one."""
+    cos = (np.einsum("fij,nij->fn", rotations, calib) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def pose_offsets(rotations: np.ndarray, rig_lm: RigLandmarks, frontal: np.ndarray, sigma: float = 10.0) -> np.ndarray:
+    """``(f, 478, 3)`` what the detector reports, beyond a rigid motion, for the rig's *neutral*
+    face at each frame's head rotation: a Gaussian-kernel (Nadaraya-Watson) average of
+    :attr:`RigLandmarks.wide_residuals` over the geodesic angle between the frame's rotation and
+    theirs (``sigma`` degrees), the frontal rendering (rotation ``frontal``, residual 0 by
+    definition) included.
+
+    Parameters
+    ----------
+    rotations : (f, 3, 3) float
+        Rotation from the rig's rest landmarks (rig space) to each frame's landmarks.
+    rig_lm : RigLandmarks
+        With ``wide_residuals`` and ``wide_rotations``.
+    frontal : (3, 3) float
+        The same rotation for the frontal rendering (rig space -> screen).
+    """
+    calib = np.concatenate([np.asarray(frontal, np.float64)[None], rig_lm.wide_rotations])
+    residuals = np.concatenate([np.zeros((1,) + rig_lm.wide_residuals.shape[1:]), rig_lm.wide_residuals])
+    kernel = np.exp(-0.5 * (_angles(rotations, calib) / sigma) ** 2) + 1e-300
+    kernel /= kernel.sum(axis=1, keepdims=True)
+    return np.einsum("fn,nmi->fmi", kernel, residuals)
+
+
+def pose_noise_samples(rotations: np.ndarray, rig_lm: RigLandmarks, sigma: float = 15.0, count: int = 16) -> np.ndarray:
+    """``(f, n + count, 478, 3)`` per-frame samples of the detector's pose noise for the whitening:
+    the near-frontal :attr:`RigLandmarks.pose_residuals` for every frame, plus the ``count``
+    :attr:`RigLandmarks.wide_residuals` nearest the frame's rotation, scaled by
+    ``exp(-(angle / sigma)^2 / 4)`` (the square root of a Gaussian weight): a frame near the
+    front is whitened as before, a turned one also against what the detector does at its pose."""
+    angle = _angles(rotations, rig_lm.wide_rotations)
+    near = np.argsort(angle, axis=1)[:, :count]
+    weight = np.exp(-0.25 * (np.take_along_axis(angle, near, axis=1) / sigma) ** 2)
+    base = np.broadcast_to(rig_lm.pose_residuals, (rotations.shape[0],) + rig_lm.pose_residuals.shape)
+    return np.concatenate([base, weight[:, :, None, None] * rig_lm.wide_residuals[near]], axis=1)
+
+
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
                         smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05,
                         segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned",
                         reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0,
-                        pose_noise: float | None = 1.0, smooth: bool = True) -> Performance:
+                        pose_noise: float | None = 1.0, pose_model: str = "wide", pose_kernel: float = 10.0,
+                        smooth: bool = True) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -382,6 +449,15 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         (:attr:`RigLandmarks.pose_residuals`) with this white floor (``nuisance_floor`` of
         :func:`solve_weights`); ``None``: plain least squares. On the synthetic benchmark (3 seeds)
         brow correlations rose from 0.36-0.95 to >= 0.95.
+    pose_model : {"wide", "near"}
+        ``"wide"`` (default, ``method="aligned"``): each frame's displacement is first corrected by
+        what the detector reports for the rig's neutral face at that frame's head rotation
+        (:func:`pose_offsets`, kernel ``pose_kernel`` degrees over the wide calibration), and
+        whitened against the near-frontal pose residuals plus the wide ones nearest its pose
+        (:func:`pose_noise_samples`): head turns up to +-60 degrees. ``"near"``: the near-frontal
+        whitening only, the same for every frame (the previous model).
+    pose_kernel : float
+        Width in degrees of that kernel.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -403,6 +479,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     lost_all = ~tracks.tracked
     tracks = tracks.restricted(tracks.segment_mask(segment))
     rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
+    yup_rig = _rig_arrays(rig, yup)[3]
     # Neutral = closest to the rig's rest landmarks (the thesis's S_S(0)); the performer's own
     # median shape would be a mid-expression shape in a lively clip.
     sel = select_neutral(tracks, rl.rest, refine=0)
@@ -435,9 +512,18 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         if method == "aligned":
             aligned, rot = align_to_neutral(pts[rows], neutral)
             d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
-            w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=noise,
+            frame_noise = noise
+            if pose_model == "wide" and rl.wide_rotations is not None and noise is not None:
+                # the head pose of each frame among the wide calibration renderings (rig -> image)
+                turn = rot @ r[0].T
+                d_rig = d_rig - pose_offsets(turn, rl, np.diag(_YUP) if yup_rig else np.eye(3), pose_kernel)
+                frame_noise = pose_noise_samples(turn, rl, 1.5 * pose_kernel)
+            elif pose_model not in ("wide", "near"):
+                raise ValueError(f"unknown pose_model {pose_model!r}; use 'wide' or 'near'")
+            basis = rl.deltas
+            w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
                               **options)
-            fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
+            fit = np.einsum("fk,kmi->fmi", w, basis)
             return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
         raise ValueError(f"unknown method {method!r}; use 'projected' or 'aligned'")
 

@@ -33,7 +33,7 @@ class OneEuro:
 
 
 #: Blendshape weights (unit: weight, 0..1).
-WEIGHTS_FILTER = OneEuro(min_cutoff=1.5, beta=1.0)
+WEIGHTS_FILTER = OneEuro(min_cutoff=3.0, beta=5.0)
 #: Head pose (unit: radian of rotation vector).
 POSE_FILTER = OneEuro(min_cutoff=1.0, beta=2.0)
 
