@@ -124,4 +124,5 @@ def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
     header = (out / "animation.csv").read_text().splitlines()[0].split(",")
     assert header[:2] == ["Timecode", "BlendShapeCount"] and "JawOpen" in header and "EyeBlinkLeft" in header
     assert issues(validate_gltf(out / "animation.glb"), 0) == []
-    assert (out / "preview.png").is_file()
+    assert (out / "preview.png").is_file() and (out / "animation.usda").is_file()
+    assert summary["smoothed"] is True and 0.3 < summary["found_fraction"] <= 1.0

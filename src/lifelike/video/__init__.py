@@ -2,7 +2,8 @@
 
 Data flow: :func:`read_video` -> :func:`track_landmarks` -> :func:`select_neutral` ->
 :func:`rest_shape_from_video` (dense flow, rigid factorisation, Delaunay mesh); and
-:func:`capture_performance` -> :func:`write_live_link_csv`, :func:`write_animation_glb`,
+:func:`capture_performance` (one-euro smoothed, :mod:`lifelike.video.smoothing`) -> :func:`write_live_link_csv`,
+:func:`write_animation_glb`, :func:`write_animation_usd`,
 :func:`performance_sheet`.
 """
 
