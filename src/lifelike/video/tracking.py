@@ -195,9 +195,10 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
         Region tracking (off: every frame is searched on its own, as for independent images;
         the rig's renderings are measured this way).
     search_every : int
-        While the face is not followed, every ``search_every``-th frame is searched with the
-        full-range detector on tiles (small faces); the others by the mesh and one detector run
-        on the whole frame.
+        While the face is not followed, every ``search_every``-th frame (every third of that after
+        30 frames without it) is searched with the full-range detector on tiles, if the followed
+        face was small (narrower than a quarter of the frame) or none was found yet; the others by
+        the mesh and one detector run on the whole frame.
 
     Returns
     -------
@@ -249,9 +250,12 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
                         if found is None and flowed < max_gap and _usable(moved, (height, width)):
                             found, how = moved, FLOW
             if found is None:
-                # the tiled search costs ~30 detector runs on a frame without a face: every
-                # ``search_every``-th search only, the others look at the whole frame
-                tiles = (1, 2, 3, 4) if searches % search_every == 0 else (1,)
+                # the tiled search (small faces) costs ~30 detector runs on a frame without a face:
+                # only while no face or a small one was followed, every ``search_every``-th search
+                # (3x as seldom after 30 frames without the face); the others look at the whole frame
+                small = last is None or float(np.ptp(last[:468, 0])) < min(height, width) / 4
+                every = search_every * (3 if i - last_frame > 30 else 1)
+                tiles = (1, 2, 3, 4) if small and searches % every == 0 else (1,)
                 searches += 1
                 candidates = usable(finder.find(image, tiles, every=last is None))
                 how = DETECTED
