@@ -262,8 +262,9 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
                 if candidates and last is None:
                     candidates.sort(key=_lm._box_area, reverse=True)
                     if face >= len(candidates):
-                        raise UsageError(f"{name}: --face {face} asked for, but the first frame with faces "
-                                         f"(file frame {int(frames.indices[i])}) shows {len(candidates)} (0..{len(candidates) - 1})")
+                        raise UsageError(f"{name}: --face {face} asked for, but the first frame with faces (file "
+                                         f"frame {int(frames.indices[i])}) shows {len(candidates)} "
+                                         f"(0..{len(candidates) - 1})")
                     found = candidates[face]
                 elif candidates and recent:
                     found = continuing(candidates, _box(last))
