@@ -117,6 +117,8 @@ def result_document(character, files: dict[str, str], *, window: "MapWindow | No
         },
         "detail": None if character.detail is None else _jsonable(character.detail.summary()),
         "hair": None if character.hair is None else _jsonable(character.hair.summary()),
+        "glasses": (None if character.hair is None or character.hair.glasses is None
+                    else character.hair.glasses.summary()),
         "rig": None if character.rig is None else {
             "blendshapes": len(character.rig.names),
             "names": list(character.rig.names),
@@ -356,7 +358,8 @@ def _write_images(character, window: MapWindow, save):
     save("texture", "maps/photo.png", photo_u8)
     save("albedo", "maps/albedo.png", to_uint8(window.fit(character.lighting.albedo)))
     save("landmarks_picture", "landmarks.png",
-         landmarks_picture(character.photo.pixels, character.landmarks, character.coarse))
+         landmarks_picture(character.photo.pixels, character.landmarks, character.coarse,
+                           glasses=None if character.hair is None else character.hair.glasses))
     save("lighting_picture", "lighting.png",
          lighting_picture(character.photo.pixels, character.coarse_surface or character.surface, character.lighting))
 

@@ -55,8 +55,10 @@ def label(image: np.ndarray, text: str) -> np.ndarray:
     return image
 
 
-def landmarks_picture(photo_pixels: np.ndarray, landmarks: Landmarks, coarse: Mesh) -> np.ndarray:
-    """The photo with the coarse mesh's edges and the 478 landmarks drawn (iris in cyan).
+def landmarks_picture(photo_pixels: np.ndarray, landmarks: Landmarks, coarse: Mesh, glasses=None) -> np.ndarray:
+    """The photo with the coarse mesh's edges and the 478 landmarks drawn (iris in cyan), and the
+    glasses (``glasses``, a :class:`lifelike.face.glasses.Glasses`) outlined in magenta and named
+    in the label.
 
     Cropped to the face (the landmarks' box plus a quarter of its size each side) and at most
     :data:`PICTURE_MAX_SIDE` pixels, so a 24 MP photo gives a picture one can look at.
@@ -76,7 +78,16 @@ def landmarks_picture(photo_pixels: np.ndarray, landmarks: Landmarks, coarse: Me
     for k, p in enumerate(points):
         colour = (0, 220, 255) if k >= 468 else (255, 60, 60)
         cv2.circle(image, (int(p[0]), int(p[1])), radius, colour, -1, cv2.LINE_AA, shift=_SHIFT)
-    return fit_side(label(image, f"{len(points)} landmarks, {len(coarse.triangles)} triangles"))
+    text = f"{len(points)} landmarks, {len(coarse.triangles)} triangles"
+    if glasses is not None:
+        # --- glasses (lifelike.face.glasses) ---
+        if glasses.present:
+            outline, _ = cv2.findContours(glasses.mask[rows, cols].astype(np.uint8), cv2.RETR_LIST,
+                                          cv2.CHAIN_APPROX_SIMPLE)
+            cv2.drawContours(image, outline, -1, (255, 0, 255), max(1, size // 500), cv2.LINE_AA)
+        kind = ("tinted" if glasses.tinted else "clear") if glasses.present else "none"
+        text += f"; glasses {kind} ({glasses.confidence:.2f})"
+    return fit_side(label(image, text))
 
 
 def lighting_picture(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting) -> np.ndarray:

@@ -270,7 +270,8 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         coarse_surface, detail = surface, None
         if options.wrinkles:
             with timer.stage("detail"):
-                detail = _detail(photo, surface, lighting, masks, hair_mask, options)
+                glasses = None if detection is None else detection.zones.glasses
+                detail = _detail(photo, surface, lighting, masks, hair_mask, glasses, options)
                 surface = PixelSurface(depth=detail.depth, normals=detail.normals, mask=surface.mask)
         with timer.stage("mesh"):
             stride = choose_stride(int(surface.mask.sum()), options)
@@ -322,10 +323,10 @@ def _hair_detection(photo, landmarks, masks, options):
     return detect_hairs(photo.pixels, landmarks, masks, options=options.hair_options or HairOptions())
 
 
-def _detail(photo, surface, lighting, masks, hair_mask, options):
+def _detail(photo, surface, lighting, masks, hair_mask, glasses, options):
     from lifelike.detail import DetailOptions, recover_detail
 
-    return recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair_mask,
+    return recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair_mask, glasses_mask=glasses,
                           method=options.detail_method, options=options.detail_options or DetailOptions())
 
 

@@ -1,7 +1,6 @@
 """Where wrinkles may be and where they are: section 2.4.1 and the residual-valley detector.
 
 * :func:`allowed_region`: the face mask minus eyes, mouth, lips, brows, glasses frames and hair.
-* :func:`glasses_mask`: frames are long straight or elliptic edges around the eyes.
 * :func:`derivative_candidates`: the thesis's detector, ``|dI/dx|`` and ``|dI/dy|`` above a
   threshold, keeping the dominant direction per pixel (the axis swap of section 2.4.2).
 * :func:`spot_mask` and :func:`line_energy`: the default detector works on the *shading residual*
@@ -19,7 +18,7 @@ from skimage.feature import hessian_matrix, hessian_matrix_eigvals
 
 from lifelike.types import FaceMasks
 
-__all__ = ["allowed_region", "glasses_mask", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
+__all__ = ["allowed_region", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
            "px_per_mm"]
 
 _EIGHT = np.ones((3, 3), bool)
@@ -29,49 +28,6 @@ def px_per_mm(masks: FaceMasks) -> float:
     """Image scale from the face region's width (a face is about 140 mm across its oval)."""
     cols = np.flatnonzero(masks.face.any(axis=0))
     return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
-
-
-def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 1.0) -> np.ndarray:
-    """Frames of glasses: long, smooth Canny edges in a ring around each eye and across the bridge.
-
-    Parameters
-    ----------
-    gray : (h, w) float in [0, 1]
-    masks : FaceMasks
-    min_length : float
-        Shortest frame edge, as a fraction of the eye's width.
-
-    Returns
-    -------
-    (h, w) bool, dilated frame pixels (empty when no frame is found).
-    """
-    out = np.zeros(gray.shape, bool)
-    lab, n = ndi.label(masks.eyes)
-    if n == 0:
-        return out
-    mm = px_per_mm(masks)
-    img = cv2.GaussianBlur((np.clip(gray, 0, 1) * 255).astype(np.uint8), (0, 0), max(0.6 * mm, 1.0))
-    edges = cv2.Canny(img, 20, 50) > 0
-    ring = np.zeros_like(out)
-    for k, sl in enumerate(ndi.find_objects(lab), start=1):
-        rows, cols = sl
-        eye_w = cols.stop - cols.start
-        r0, r1 = max(rows.start - eye_w, 0), min(rows.stop + eye_w, gray.shape[0])
-        c0, c1 = max(cols.start - int(0.6 * eye_w), 0), min(cols.stop + int(0.6 * eye_w), gray.shape[1])
-        ring[r0:r1, c0:c1] = True
-    ring &= ~ndi.binary_dilation(masks.eyes, iterations=max(int(2 * mm), 1))
-    ring &= ~masks.brows
-    cand = edges & ring
-    clab, m = ndi.label(cand, _EIGHT)
-    if m == 0:
-        return out
-    eye_widths = [sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]
-    need = min_length * float(np.median(eye_widths))
-    for k, sl in enumerate(ndi.find_objects(clab), start=1):
-        extent = np.hypot(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start)
-        if extent >= need:
-            out[sl] |= clab[sl] == k
-    return ndi.binary_dilation(out, iterations=max(int(1.5 * mm), 2)) if out.any() else out
 
 
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,

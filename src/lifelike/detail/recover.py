@@ -235,7 +235,7 @@ def _wrinkle(cluster: np.ndarray, swapped: bool, f: int) -> tuple[Wrinkle, dict]
 
 def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks, *,
                    hair_mask: np.ndarray | None = None, method: str = "residual",
-                   options: DetailOptions = DetailOptions()) -> DetailResult:
+                   options: DetailOptions = DetailOptions(), glasses_mask: np.ndarray | None = None) -> DetailResult:
     """Recover wrinkles and skin detail of one photo on its pixel-aligned coarse surface.
 
     Parameters
@@ -250,6 +250,8 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
         Regions: wrinkles are never sought in eyes, mouth, lips or brows.
     hair_mask : (h, w) bool, optional
         Hair (the hair stage's H): no wrinkles there.
+    glasses_mask : (h, w) bool, optional
+        Glasses frames (:func:`lifelike.face.glasses.detect_glasses`): no wrinkles there.
     method : {"residual", "thesis"}
     options : DetailOptions
 
@@ -274,7 +276,8 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
     box = (slice(r0, r1), slice(c0, c1))
     crop = _recover(pixels[box], PixelSurface(depth=surface.depth[box], normals=surface.normals[box], mask=surface.mask[box]),
                     lighting, FaceMasks(*(getattr(masks, k)[box] for k in ("face", "eyes", "mouth", "brows", "lips"))),
-                    None if hair_mask is None else np.asarray(hair_mask, bool)[box], method, options)
+                    None if hair_mask is None else np.asarray(hair_mask, bool)[box], method, options,
+                    None if glasses_mask is None else np.asarray(glasses_mask, bool)[box])
 
     def paste(small, fill, dtype=None):
         out = np.full(shape + small.shape[2:], fill, dtype or small.dtype)
@@ -337,7 +340,8 @@ def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options, allo
 
 
 def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
-             hair_mask: np.ndarray | None, method: str, options: DetailOptions) -> DetailResult:
+             hair_mask: np.ndarray | None, method: str, options: DetailOptions,
+             glasses: np.ndarray | None = None) -> DetailResult:
     """:func:`recover_detail` on arrays already cropped to the face."""
     t0 = time.perf_counter()
     img_full = np.asarray(photo_pixels, np.float64)
@@ -346,8 +350,6 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
     mm_full = detect.px_per_mm(masks)
     f = max(1, int(mm_full // options.working_px_per_mm))
     mm = mm_full / f
-    gray_full = img_full.mean(axis=2)
-    glasses = detect.glasses_mask(gray_full, masks)
     allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
     p0f, q0f = gradients_from_normals(surface.normals)
     mask_full = surface.mask & (surface.normals[..., 2] < -0.05)

@@ -167,6 +167,11 @@ class HairResult:
                 "counts": dict(self.counts), "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
                 "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale)}
 
+    @property
+    def glasses(self):
+        """:class:`lifelike.face.glasses.Glasses` found on the face (None when not looked for)."""
+        return self.zones.found_glasses
+
 
 def _groups(region: np.ndarray, obs: np.ndarray, landmarks: Landmarks, options: HairOptions,
             face: float, rng: np.random.Generator) -> np.ndarray:

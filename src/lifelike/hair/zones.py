@@ -4,27 +4,23 @@ The thesis analyses the whole image and skips the eyes' interior and the mouth b
 say more: the beard zone is the jaw contour pushed outward (a beard hangs below the jaw) below the
 cheekbones, minus the nose; the moustache is its part between the nose and the upper lip; the
 eyebrow zone is the brow band; the eyelash zone a thin ring around each eye. Eyes, mouth, lips and
-glasses frames are never analysed. A frame is found as long, smooth edges in the band around the
-eyes that no facial feature explains (section 3.8's "subject with eyeglasses").
+glasses frames are never analysed (the frame from :func:`lifelike.face.glasses.detect_glasses`,
+section 3.8's "subject with eyeglasses").
 """
 
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from skimage.measure import label, regionprops
 
-from lifelike.face.landmarks import (IBUG68, LEFT_EYE_CENTER, LEFT_LOWER_EYELID, LEFT_UPPER_EYELID, NOSE_TIP,
-                                     NOSE_TOP, RIGHT_EYE_CENTER, RIGHT_LOWER_EYELID, RIGHT_UPPER_EYELID)
+from lifelike.face.glasses import Glasses, detect_glasses as find_glasses
+from lifelike.face.landmarks import IBUG68, LEFT_EYE_CENTER, NOSE_TIP, NOSE_TOP, RIGHT_EYE_CENTER
 from lifelike.types import FaceMasks, Landmarks
 
 __all__ = ["REGIONS", "BEARD", "MOUSTACHE", "EYEBROW", "EYELASH", "UPPER_REGIONS", "HairZones", "hair_zones",
-           "glasses_mask", "region_anchor", "face_axes"]
-
-log = logging.getLogger(__name__)
+           "region_anchor", "face_axes"]
 
 #: Region names, indexed by ``Strands.region``.
 REGIONS = ("beard", "moustache", "eyebrow", "eyelash")
@@ -44,11 +40,14 @@ class HairZones:
     glasses : (h, w) bool
         Detected glasses frames (excluded).
     has_glasses : bool
+    found_glasses : Glasses or None
+        The detector's whole answer (:func:`lifelike.face.glasses.detect_glasses`; None when not run).
     """
 
     label: np.ndarray
     glasses: np.ndarray
     has_glasses: bool
+    found_glasses: Glasses | None = None
 
     @property
     def region(self) -> np.ndarray:
@@ -90,75 +89,9 @@ def face_axes(pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return eyes_mid, down
 
 
-def glasses_mask(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
-                 min_length: float = 0.9, min_support: float = 1.2) -> tuple[np.ndarray, bool]:
-    """Find glasses frames: long smooth edges around the eyes that no facial feature explains.
-
-    In a band around each eye (from the brows to a little more than an eye width below the eye)
-    Canny edges of the value channel are split into connected curves; curves longer than
-    ``min_length`` eye widths that are not on the eyebrow band nor the eyelids count. Glasses are
-    present when such curves run below both eyes (the lower rims: nothing else there is long and
-    smooth) and their length sums to ``min_support`` eye widths per eye.
-
-    Returns
-    -------
-    mask : (h, w) bool
-        The frame curves dilated by a frame's width (empty without glasses).
-    present : bool
-    """
-    pts = landmarks.points[:, :2]
-    h, w = masks.face.shape
-    out = np.zeros((h, w), bool)
-    widths, found = [], []
-    face = landmarks.face_size
-    for upper, lower, centre in ((RIGHT_UPPER_EYELID, RIGHT_LOWER_EYELID, RIGHT_EYE_CENTER),
-                                 (LEFT_UPPER_EYELID, LEFT_LOWER_EYELID, LEFT_EYE_CENTER)):
-        eye_w = float(np.linalg.norm(pts[upper[0]] - pts[upper[-1]]))
-        c = pts[centre]
-        x0, x1 = int(max(0, c[0] - 1.3 * eye_w)), int(min(w, c[0] + 1.3 * eye_w))
-        y0, y1 = int(max(0, c[1] - 1.0 * eye_w)), int(min(h, c[1] + 1.2 * eye_w))
-        if x1 - x0 < 8 or y1 - y0 < 8:
-            found.append(False)
-            continue
-        v = cv2.cvtColor(np.ascontiguousarray(pixels[y0:y1, x0:x1], np.float32), cv2.COLOR_RGB2HSV)[..., 2]
-        crop = np.clip(v * 255, 0, 255).astype(np.uint8)
-        crop = cv2.GaussianBlur(crop, (0, 0), max(1.0, eye_w / 40))
-        edges = cv2.Canny(crop, 30, 80) > 0
-        lids = np.zeros(crop.shape, np.uint8)
-        for contour in (upper, lower):
-            cv2.polylines(lids, [np.round(pts[contour] - [x0, y0]).astype(np.int32)], False, 1,
-                          thickness=max(1, int(eye_w * 0.12)))
-        explained = masks.eyes[y0:y1, x0:x1] | (lids > 0) | masks.brows[y0:y1, x0:x1]
-        edges &= ~explained
-        lab = label(edges, connectivity=2)
-        below = 0.0
-        keep = np.zeros_like(edges)
-        for prop in regionprops(lab):
-            rr0, cc0, rr1, cc1 = prop.bbox
-            extent = max(rr1 - rr0, cc1 - cc0)
-            if extent < min_length * eye_w * 0.5 or prop.area < min_length * eye_w * 0.5:
-                continue
-            keep |= lab == prop.label
-            cy = prop.centroid[0] + y0
-            if cy > c[1] + 0.25 * eye_w:
-                below += prop.area
-        found.append(below >= 0.5 * eye_w and keep.sum() >= min_support * eye_w)
-        out[y0:y1, x0:x1] |= keep
-        widths.append(eye_w)
-    present = len(found) == 2 and all(found)
-    if not present:
-        return np.zeros((h, w), bool), False
-    ys, xs = np.nonzero(out)
-    pad = int(0.02 * face) + 2
-    by0, bx0 = max(ys.min() - pad, 0), max(xs.min() - pad, 0)
-    by1, bx1 = min(ys.max() + pad + 1, h), min(xs.max() + pad + 1, w)
-    out[by0:by1, bx0:bx1] = _grow(out[by0:by1, bx0:bx1], 0.012 * face)
-    log.info("glasses frames detected (%d px masked)", int(out.sum()))
-    return out, True
-
-
 def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | None = None,
-               beard_spread: float = 1.18, lash_ring: float = 0.02, detect_glasses: bool = True) -> HairZones:
+               beard_spread: float = 1.18, lash_ring: float = 0.02, detect_glasses: bool = True,
+               glasses: Glasses | None = None) -> HairZones:
     """Label the pixels where each kind of facial hair is analysed.
 
     Parameters
@@ -172,6 +105,8 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     lash_ring : float
         Width of the eyelash ring around each eye, fraction of the face size.
     detect_glasses : bool
+    glasses : Glasses, optional
+        Glasses found earlier on this face (else detected here when ``detect_glasses``).
 
     Returns
     -------
@@ -225,17 +160,19 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     moustache = _fill(quad, local) & beard
     eyes = masks.eyes[box]
     lash = _grow(eyes, lash_ring * face) & ~eyes
-    glasses, has_glasses = (glasses_mask(pixels, landmarks, masks) if (detect_glasses and pixels is not None)
-                            else (np.zeros(shape, bool), False))
+    if glasses is None and detect_glasses and pixels is not None:
+        glasses = find_glasses(pixels, landmarks)
+    frame = glasses.mask if glasses is not None else np.zeros(shape, bool)
     lab = np.full(local, -1, np.int8)
     lab[beard] = BEARD
     lab[moustache] = MOUSTACHE
     lab[lash] = EYELASH
     lab[masks.brows[box] & ~eyes] = EYEBROW
-    lab[eyes | masks.mouth[box] | masks.lips[box] | glasses[box]] = -1
+    lab[eyes | masks.mouth[box] | masks.lips[box] | frame[box]] = -1
     full = np.full(shape, -1, np.int8)
     full[box] = lab
-    return HairZones(label=full, glasses=glasses, has_glasses=has_glasses)
+    return HairZones(label=full, glasses=frame, has_glasses=bool(glasses is not None and glasses.present),
+                     found_glasses=glasses)
 
 
 def region_anchor(landmarks: Landmarks, region: np.ndarray, xy: np.ndarray) -> np.ndarray:

@@ -1,0 +1,255 @@
+"""Glasses on a face: present or not, tinted or clear, and where the frame lies.
+
+One detector for every stage (the hair zones skip the frame, the detail stage keeps wrinkles off
+it, ``result.json`` and ``landmarks.png`` report it). It looks where the landmarks say a frame must
+be (thesis section 3.8's "subject with eyeglasses"), in a face-aligned frame so that the pose and
+the photo's resolution do not matter:
+
+* the *rims*: around each eye, beyond the lids and the eye bag, a lens's rim is one continuous
+  curve of strong luminance step; dynamic programming finds the most continuous such curve over
+  three quarters of the way round (the top, where the brows are, is not used) and its median step
+  is the cue: on bare skin a curve that continuous must cross weak skin, so the median is low;
+* the *tint*: a tinted lens darkens the skin it covers: the ratio of the luminance just below
+  the eye (under the lens) to the cheek's below the rim.
+
+The rim cue is an absolute luminance step along a whole curve (a frame of any colour is a step
+against skin on one of its sides); measured: bare skin 0.04-0.12 on the two eyes' mean,
+frames 0.2-0.4, so the threshold 0.16 sits between them with a margin both ways.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from lifelike.types import Landmarks
+
+__all__ = ["Glasses", "detect_glasses", "glasses_cues", "NO_GLASSES"]
+
+log = logging.getLogger(__name__)
+
+#: Pixels per unit of the canonical frame (unit = half the distance between the iris centres).
+_UNIT = 40.0
+#: Extent of the canonical frame in units: x in [-_X, _X], y in [_Y0, _Y1] (y down, eyes at y = 0).
+_X, _Y0, _Y1 = 2.4, -1.4, 2.0
+
+
+@dataclass(frozen=True)
+class Glasses:
+    """Glasses found on a face.
+
+    Attributes
+    ----------
+    present : bool
+    tinted : bool
+        Sunglasses (the lenses darken the skin behind them); False without glasses.
+    confidence : float
+        In [0, 1]: how far the evidence lies from the decision boundary (0.5 = on it).
+    mask : (h, w) bool
+        The frame and lens rims (dilated), empty without glasses; sunglasses cover the lenses.
+    cues : dict
+        The measured cues (bridge, rim, tint), for reports and tests.
+    """
+
+    present: bool
+    tinted: bool
+    confidence: float
+    mask: np.ndarray
+    cues: dict
+
+    def summary(self) -> dict:
+        """JSON-ready ``{present, tinted, confidence}``."""
+        return {"present": bool(self.present), "tinted": bool(self.tinted), "confidence": round(float(self.confidence), 3)}
+
+
+def NO_GLASSES(shape: tuple[int, int]) -> Glasses:  # noqa: N802 - a constant-like factory
+    """The answer without a detector run: no glasses."""
+    return Glasses(present=False, tinted=False, confidence=1.0, mask=np.zeros(shape, bool), cues={})
+
+
+def _canonical(landmarks: Landmarks) -> np.ndarray:
+    """``(2, 3)`` affine from photo pixels to the face-aligned frame (eyes at ``(-1, 0)``, ``(1, 0)`` units)."""
+    from lifelike.face.landmarks import LEFT_EYE_CENTER, RIGHT_EYE_CENTER
+
+    pts = landmarks.points[:, :2]
+    right, left = pts[RIGHT_EYE_CENTER], pts[LEFT_EYE_CENTER]
+    axis = left - right
+    dist = max(float(np.linalg.norm(axis)), 1e-6)
+    c, s = axis / dist
+    k = 2.0 * _UNIT / dist
+    rot = k * np.array([[c, s], [-s, c]])
+    mid = 0.5 * (left + right)
+    shift = np.array([_X * _UNIT, -_Y0 * _UNIT]) - rot @ mid
+    return np.hstack([rot, shift[:, None]])
+
+
+def _px(x: float, y: float) -> tuple[int, int]:
+    """Canonical units -> canonical pixel (column, row)."""
+    return int(round((x + _X) * _UNIT)), int(round((y - _Y0) * _UNIT))
+
+
+def _ring(lum: np.ndarray, centre: np.ndarray, half: float, *, angles: int = 36, r0: float = 1.2,
+          r1: float = 2.4, squash: float = 0.8, max_jump: float = 0.1) -> tuple[float, np.ndarray]:
+    """The strength of the most continuous rim around one eye.
+
+    Rays leave the eye's centre (``centre``, canonical px; ``half`` = half the eye's corner-to-corner
+    width in px) at ``angles`` directions; along each, between ``r0`` and ``r1`` half-widths (the
+    vertical axis squashed by ``squash``: lenses are wider than tall), the radial luminance step is
+    measured. A rim is one continuous curve around the eye: dynamic programming finds the path
+    through the directions (all but the top quarter, where the brows are) whose radius changes by at
+    most ``max_jump`` half-widths from one direction to the next and whose steps sum highest. Pores,
+    creases, a lid's corner and stray hairs are strong in a few directions only, so the path's
+    *median* step is low on bare skin and the frame's contrast with glasses.
+
+    Returns
+    -------
+    strength : float
+        Median absolute luminance step along the path.
+    curve : (n, 2) float
+        The path in canonical px, one point per looked-at direction.
+    """
+    theta = np.linspace(0, 2 * np.pi, angles, endpoint=False)
+    # y grows downward: the top quarter is around theta = 3 pi / 2. Order the rest as one arc.
+    start = int(np.ceil(angles * 7 / 8))
+    order = (start + np.arange(int(round(angles * 3 / 4)) + 1)) % angles
+    theta = theta[order]
+    radii = np.linspace(r0, r1, 40)
+    d = np.stack([np.cos(theta), squash * np.sin(theta)], axis=1)
+    unit = d / np.linalg.norm(d, axis=1, keepdims=True)
+    pts = centre + half * radii[None, :, None] * d[:, None, :]
+    delta = 2.0
+    ahead = (pts + delta * unit[:, None, :]).astype(np.float32)
+    behind = (pts - delta * unit[:, None, :]).astype(np.float32)
+    a = cv2.remap(lum, ahead[..., 0], ahead[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    b = cv2.remap(lum, behind[..., 0], behind[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    step = np.abs(a - b)
+    jump = max(1, int(round(max_jump / (radii[1] - radii[0]))))
+    n, m = step.shape
+    score = step[0].copy()
+    back = np.zeros((n, m), np.int64)
+    for i in range(1, n):
+        best = np.full(m, -np.inf)
+        arg = np.zeros(m, np.int64)
+        for k in range(-jump, jump + 1):
+            shifted = np.full(m, -np.inf)
+            if k >= 0:
+                shifted[k:] = score[:m - k]
+            else:
+                shifted[:k] = score[-k:]
+            better = shifted > best
+            best[better] = shifted[better]
+            arg[better] = (np.arange(m) - k)[better]
+        score = best + step[i]
+        back[i] = arg
+    j = int(np.argmax(score))
+    path = np.zeros(n, np.int64)
+    for i in range(n - 1, -1, -1):
+        path[i] = j
+        j = back[i, j]
+    along = step[np.arange(n), path]
+    return float(np.median(along)), pts[np.arange(n), path]
+
+
+def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> dict:
+    """The detector's measurements on one face.
+
+    Returns
+    -------
+    dict
+        ``ring``: the two eyes' mean rim strength (:func:`_ring`), ``rings``: each;
+        ``tint``: the darker side's luminance just below the eye (under a lens) over the cheek's
+        below where a rim can be; ``affine``: the ``(2, 3)`` photo -> face-frame map; ``lum``: the
+        face-frame luminance; ``curves``: each eye's rim path in the frame (px).
+    """
+    from lifelike.face.landmarks import LEFT_UPPER_EYELID, RIGHT_UPPER_EYELID
+
+    affine = full_affine = _canonical(landmarks)
+    size = (int(round(2 * _X * _UNIT)), int(round((_Y1 - _Y0) * _UNIT)))
+    px = np.ascontiguousarray(pixels, np.float32)
+    # Sample the photo at about the frame's resolution first (a 16 MP face would alias).
+    scale = float(np.hypot(*affine[:, 0]))
+    if scale < 0.5:
+        f = 0.5 / scale
+        small = cv2.resize(px, (max(1, int(px.shape[1] / f)), max(1, int(px.shape[0] / f))),
+                           interpolation=cv2.INTER_AREA)
+        affine = affine.copy()
+        affine[:, :2] *= f
+        px = small
+    warped = cv2.warpAffine(px, affine, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    lum = cv2.GaussianBlur(warped @ np.array([0.299, 0.587, 0.114], np.float32), (0, 0), 1.0)
+    pts = landmarks.points[:, :2] @ full_affine[:, :2].T + full_affine[:, 2]
+    rings, tints, curves = [], [], []
+    for lid in (RIGHT_UPPER_EYELID, LEFT_UPPER_EYELID):
+        a, b = pts[lid[0]], pts[lid[-1]]
+        centre, half = 0.5 * (a + b), max(0.5 * float(np.linalg.norm(b - a)), 2.0)
+        strength, curve = _ring(lum, centre, half)
+        rings.append(strength)
+        curves.append(curve)
+        # Under the lens: just below the lower lid; the cheek: below where the rim can be.
+        under = _median_box(lum, centre + [0, 0.55 * half], 0.7 * half, 0.25 * half)
+        cheek = _median_box(lum, centre + [0, 3.0 * half], 0.7 * half, 0.35 * half)
+        tints.append(under / max(cheek, 1e-3))
+    return {"ring": float(np.mean(rings)), "rings": rings, "tint": float(min(tints)), "tints": tints,
+            "affine": full_affine, "lum": lum, "curves": curves}
+
+
+def _median_box(img: np.ndarray, centre: np.ndarray, half_w: float, half_h: float) -> float:
+    h, w = img.shape
+    x0, x1 = int(np.clip(centre[0] - half_w, 0, w - 1)), int(np.clip(centre[0] + half_w, 1, w))
+    y0, y1 = int(np.clip(centre[1] - half_h, 0, h - 1)), int(np.clip(centre[1] + half_h, 1, h))
+    return float(np.median(img[y0:max(y1, y0 + 1), x0:max(x1, x0 + 1)]))
+
+
+def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_rim: float = 0.16,
+                   tint_ratio: float = 0.45) -> Glasses:
+    """Glasses on the face of ``landmarks`` (see the module docstring for the cues).
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) float in [0, 1]
+    landmarks : Landmarks
+    min_rim : float
+        Glasses are present when a continuous rim around the eyes makes at least this luminance
+        step (absolute, the two eyes' mean of the median along the rim; bare skin: 0.04-0.12, thin
+        metal frames seen from the side fall below it too).
+    tint_ratio : float
+        Lenses that leave the skin under them darker than this fraction of the cheek are tinted.
+
+    Returns
+    -------
+    Glasses
+    """
+    shape = pixels.shape[:2]
+    cues = glasses_cues(pixels, landmarks)
+    evidence = cues["ring"] / min_rim
+    present = bool(evidence >= 1.0)
+    confidence = float(1.0 / (1.0 + np.exp(-6.0 * np.log(max(evidence, 1e-3)))))
+    confidence = confidence if present else 1.0 - confidence
+    tinted = bool(present and cues["tint"] < tint_ratio)
+    mask = _frame_mask(cues, shape, tinted) if present else np.zeros(shape, bool)
+    public = {k: (float(v) if np.isscalar(v) else [float(x) for x in v]) for k, v in cues.items()
+              if k in ("ring", "rings", "tint", "tints")}
+    if present:
+        log.info("glasses found (%s; rim %.3f, tint %.2f)", "tinted" if tinted else "clear", cues["ring"], cues["tint"])
+    return Glasses(present=present, tinted=tinted, confidence=confidence, mask=mask, cues=public)
+
+
+def _frame_mask(cues: dict, shape: tuple[int, int], tinted: bool) -> np.ndarray:
+    """The frame in the photo: both rim paths and the bridge between them, a frame's width wide
+    (tinted lenses: the whole lenses)."""
+    frame = np.zeros(cues["lum"].shape, np.uint8)
+    width = max(2, int(round(0.2 * _UNIT)))
+    curves = [np.round(c).astype(np.int32) for c in cues["curves"]]
+    for c in curves:
+        cv2.polylines(frame, [c], False, 1, width)
+        if tinted:
+            cv2.fillPoly(frame, [c], 1)
+    # The bridge: from the right lens's innermost point to the left's.
+    inner = [c[np.argmax(c[:, 0])] if i == 0 else c[np.argmin(c[:, 0])] for i, c in enumerate(curves)]
+    cv2.line(frame, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), 1, width)
+    full = cv2.warpAffine(frame, cues["affine"], (shape[1], shape[0]), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    return full.astype(bool)
