@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -13,6 +13,7 @@ from lifelike.face.landmarks import NOSE_TOP
 from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
 
 from .attach import SurfaceSampler, mesh_attachment
+from .facial import FACIAL_REGIONS, FacialHair, facial_hair_regions, skin_reference
 from .fitting import StrandParameters, cluster_hairs, fit_groups
 from .lashes import agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
@@ -88,6 +89,9 @@ class HairOptions:
         Traces longer than this fraction of the face size are edges, not hairs.
     isolation_radius, min_neighbours : float, int
         A trace needs ``min_neighbours`` other traces within ``isolation_radius`` face sizes.
+    facial_regions : bool
+        Decide per lower-face region whether it has hair before tracing
+        (:func:`lifelike.hair.facial.facial_hair_regions`); off, every beard-zone hair is traced.
     """
 
     threshold: float = 0.015
@@ -121,6 +125,7 @@ class HairOptions:
     max_trace_fraction: float = 0.12
     isolation_radius: float = 0.04
     min_neighbours: int = 2
+    facial_regions: bool = True
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,8 @@ class HairResult:
         ``{"up": n, "up_added": n, "low": n, "low_added": n, "<region>": n, "<region>_added": n}``.
     seconds : dict
         Wall time per step.
+    facial_hair : FacialHair or None
+        Hair per lower-face region, with the strands rooted in each.
     """
 
     strands: Strands
@@ -155,6 +162,7 @@ class HairResult:
     trace_group: np.ndarray
     counts: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    facial_hair: FacialHair | None = None
 
     def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """``H`` at the photo's resolution, ``(h, w) bool``."""
@@ -165,7 +173,8 @@ class HairResult:
         return {"hairs_up": f"{self.counts['up']}({self.counts['up_added']})",
                 "hairs_low": f"{self.counts['low']}({self.counts['low_added']})",
                 "counts": dict(self.counts), "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
-                "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale)}
+                "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale),
+                "facial_hair": None if self.facial_hair is None else self.facial_hair.summary()}
 
     @property
     def glasses(self):
@@ -241,6 +250,9 @@ class Detection:
         Zone of each trace (majority of its pixels; -1: none).
     traced_pixels : int
         Skeleton pixels in the traces (working resolution).
+    facial_hair : FacialHair or None
+        Which lower-face regions have hair (:func:`lifelike.hair.facial.facial_hair_regions`);
+        ``zones`` already leaves the others out.
     """
 
     zones: HairZones
@@ -249,6 +261,7 @@ class Detection:
     traces: tuple
     region: np.ndarray
     traced_pixels: int
+    facial_hair: FacialHair | None = None
 
     def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """``H`` at the photo's resolution, ``(h, w) bool`` (e.g. the detail stage's ``hair_mask``)."""
@@ -279,7 +292,7 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
     shape = pixels.shape[:2]
     face = landmarks.face_size
     if reuse is not None:
-        zones, maps = reuse.zones, reuse.maps
+        zones, maps, facial = reuse.zones, reuse.maps, reuse.facial_hair
     else:
         zones = hair_zones(landmarks, masks, pixels=pixels, detect_glasses=options.detect_glasses)
         lap("zones")
@@ -289,6 +302,15 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
                                 wavelengths=options.wavelengths, orientations=options.orientations,
                                 reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
         lap("orientation")
+        facial = None
+        if options.facial_regions:
+            facial = facial_hair_regions(pixels, landmarks, masks, zones.label, maps.full_resolution(maps.hair, shape),
+                                         skin_reference(landmarks, masks, ~zones.region & ~zones.glasses))
+            # No strand grows in a lower-face region without hair.
+            label = zones.label.copy()
+            label[np.isin(label, (BEARD, MOUSTACHE)) & ~facial.allowed] = -1
+            zones = replace(zones, label=label)
+            lap("facial_regions")
     hair = maps.hair
     if wrinkle_mask is not None:
         hb, wb = hair.shape
@@ -315,7 +337,8 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
         region[near < options.min_neighbours] = -1
     paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
     lap("tracing")
-    return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px)
+    return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px,
+                     facial_hair=facial)
 
 
 def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: PixelSurface, mesh: Mesh | None = None,
@@ -419,9 +442,12 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     strands = strands_from_set(grown, mesh, lash_segments=options.lash_segments)
     lap("output")
     counts = _counts(grown)
+    facial = det.facial_hair
+    if facial is not None:
+        facial = replace(facial, strands=_facial_strands(facial, grown, counts))
     log.info("hair: %d up (%d added), %d low (%d added) in %.2f s", counts["up"], counts["up_added"], counts["low"],
              counts["low_added"], sum(seconds.values()))
-    return HairResult(strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
+    return HairResult(facial_hair=facial, strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
 
 
@@ -455,6 +481,17 @@ def _stack_paths(paths: list[np.ndarray], size: int = 64) -> np.ndarray:
         if p.shape[0] <= size:
             idx = np.minimum(np.arange(size), p.shape[0] - 1)
         out[i] = p[idx]
+    return out
+
+
+def _facial_strands(facial: FacialHair, strands: StrandSet, counts: dict) -> dict:
+    """Strands rooted in each lower-face region, and the brows' and lashes'."""
+    h, w = facial.where.shape
+    xy = np.clip(np.round(strands.roots[:, :2]).astype(int), 0, [w - 1, h - 1])
+    at = facial.where[xy[:, 1], xy[:, 0]]
+    low = np.isin(strands.region, (BEARD, MOUSTACHE))
+    out = {name: int(np.sum(low & (at == k))) for k, name in enumerate(FACIAL_REGIONS)}
+    out["brows"], out["lashes"] = counts["eyebrow"], counts["eyelash"]
     return out
 
 

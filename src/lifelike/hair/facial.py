@@ -1,0 +1,175 @@
+"""Facial hair by region: is there hair on the moustache, the chin, each cheek and jaw, and how much.
+
+Before any strand is traced, each lower-face region is compared with the person's own skin (the
+upper cheeks beside the nose, which no beard covers), as the thesis's zones (section 3.3) read with
+what a photo of skin shows:
+
+* *colour*: the share of the region's pixels whose smoothed CIELAB colour lies farther from the
+  skin's median than the skin's own spread allows (dark, grey, white or red hair alike);
+* *texture*: the share of the region's pixels on hair centre lines in ``H`` (Eq. 3.4), whose
+  threshold already adapts to the person's skin (2.5 x the median response on bare skin): a
+  shadow under the lip or the nose has colour contrast but no ridges, hair has ridges.
+
+The texture decides (the colour share is reported as the region's coverage). A beard is continuous with the chin or the upper lip: cheek
+and jaw hair without hair on the chin or the moustache is scalp hair falling over the face border,
+a hand or a collar, not a beard, and so is cheek hair on one side only without the chin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from lifelike.face.landmarks import IBUG68
+from lifelike.types import FaceMasks, Landmarks
+
+from .zones import BEARD, MOUSTACHE, face_axes
+
+__all__ = ["FACIAL_REGIONS", "FacialHair", "facial_hair_regions", "skin_reference"]
+
+#: The lower-face regions decided one by one.
+FACIAL_REGIONS = ("moustache", "chin", "right_cheek", "left_cheek")
+
+
+@dataclass(frozen=True)
+class FacialHair:
+    """Facial hair found per region.
+
+    Attributes
+    ----------
+    present : bool
+        Any lower-face region has hair.
+    kind : str
+        ``none``, ``moustache``, ``goatee`` (chin, with or without a moustache), ``beard``
+        (cheeks and chin).
+    regions : dict
+        Per region of :data:`FACIAL_REGIONS`: ``{"hair": bool, "coverage": colour share,
+        "texture": ridge share over the skin's}``.
+    allowed : (h, w) bool
+        Beard and moustache zone pixels in regions with hair (strands grow only there).
+    where : (h, w) int8
+        Index into :data:`FACIAL_REGIONS` of every beard-zone pixel, -1 elsewhere.
+    strands : dict
+        Strands per region, filled by the hair stage.
+    """
+
+    present: bool
+    kind: str
+    regions: dict
+    allowed: np.ndarray
+    where: np.ndarray
+    strands: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """JSON-ready ``{present, kind, coverage, strands}``."""
+        return {"present": bool(self.present), "kind": self.kind,
+                "coverage": {k: round(float(v["coverage"]), 3) if v["hair"] else 0.0 for k, v in self.regions.items()},
+                "strands": dict(self.strands)}
+
+
+def skin_reference(landmarks: Landmarks, masks: FaceMasks, free: np.ndarray) -> np.ndarray:
+    """``(h, w) bool``: the upper cheeks beside the nose, between the eyes' and the nose's base
+    levels, on ``free`` pixels (no hair zone, no glasses): skin that no beard covers."""
+    pts = landmarks.points[:, :2]
+    face = landmarks.face_size
+    eyes_mid, down = face_axes(pts)
+    side = np.array([-down[1], down[0]])
+    yy, xx = np.indices(masks.face.shape)
+    rel = np.stack([xx - eyes_mid[0], yy - eyes_mid[1]], axis=-1)
+    along, across = rel @ down, np.abs(rel @ side)
+    nose_len = float((pts[IBUG68[33]] - eyes_mid) @ down)
+    cheek = (masks.face & free & (along > 0.25 * nose_len) & (along < 0.6 * nose_len) & (across > 0.12 * face)
+             & (across < 0.25 * face))
+    return cheek if cheek.sum() >= 50 else masks.face & free
+
+
+def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, label: np.ndarray,
+                        hair: np.ndarray, skin: np.ndarray, *, min_ridges: float = 0.06,
+                        cheek_ridges: float = 0.035, colour_floor: float = 10.0,
+                        colour_spread: float = 3.0) -> FacialHair:
+    """Decide per region whether there is facial hair (see the module docstring).
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) float
+    landmarks, masks
+    label : (h, w) int8
+        :attr:`lifelike.hair.zones.HairZones.label`.
+    hair : (h, w) bool
+        ``H`` at the photo's resolution.
+    skin : (h, w) bool
+        The skin reference (:func:`skin_reference`).
+    min_ridges : float
+        The moustache or the chin has hair when at least this share of its pixels lies on hair
+        centre lines of ``H`` (bare skin: 0-6 %, pores, creases and the lip edge; a beard
+        chin 7-22 %, measured on the labelled portraits).
+    cheek_ridges : float
+        A cheek and jaw has hair at this share, half the above, when the chin or the moustache
+        has hair (a beard thins out toward the cheeks; a cheek alone is never a beard).
+    colour_floor, colour_spread : float
+        A pixel differs from the skin when its CIELAB distance from the skin's median exceeds
+        ``max(colour_floor, colour_spread x`` the skin's median distance``)``: 10 is a colour
+        difference anyone sees; the spread covers the skin's own mottling and shading. The share
+        of such pixels is the region's reported ``coverage`` (it does not decide: shading under
+        the lip and the nose makes colour contrast too).
+
+    Returns
+    -------
+    FacialHair
+    """
+    zone = np.isin(label, (BEARD, MOUSTACHE))
+    rows, cols = np.nonzero(zone | skin)
+    if rows.size == 0:
+        return FacialHair(False, "none", {k: {"hair": False, "coverage": 0.0, "texture": 0.0} for k in FACIAL_REGIONS},
+                          np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8))
+    r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
+    box = (slice(r0, r1), slice(c0, c1))
+    lab = cv2.cvtColor(np.ascontiguousarray(pixels[box], np.float32), cv2.COLOR_RGB2LAB)
+    lab = cv2.medianBlur(lab, 5)
+    ref = lab[skin[box]]
+    med = np.median(ref, axis=0)
+    spread = float(np.median(np.linalg.norm(ref - med, axis=1)))
+    differs = np.linalg.norm(lab - med, axis=-1) > max(colour_floor, colour_spread * spread)
+    parts = _parts(landmarks, label[box], (r0, c0))
+    regions = {}
+    for name, part in parts.items():
+        n = int(part.sum())
+        cov = float(differs[part].mean()) if n else 0.0
+        tex = float(hair[box][part].mean()) if n else 0.0
+        regions[name] = {"hair": bool(n and tex >= min_ridges), "coverage": cov, "texture": tex}
+    centre = regions["chin"]["hair"] or regions["moustache"]["hair"]
+    for name in ("right_cheek", "left_cheek"):
+        # Cheek hair belongs to a beard only with hair on the chin or the upper lip.
+        regions[name]["hair"] = bool(centre and regions[name]["texture"] >= cheek_ridges)
+    allowed = np.zeros(label.shape, bool)
+    where = np.full(label.shape, -1, np.int8)
+    for k, (name, part) in enumerate(parts.items()):
+        where[box][part] = k
+        if regions[name]["hair"]:
+            allowed[box] |= part
+    cheeks = regions["right_cheek"]["hair"] or regions["left_cheek"]["hair"]
+    kind = ("beard" if cheeks else "goatee" if regions["chin"]["hair"] else
+            "moustache" if regions["moustache"]["hair"] else "none")
+    return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where)
+
+
+def _parts(landmarks: Landmarks, label: np.ndarray, origin: tuple[int, int]) -> dict:
+    """The beard zone split into moustache, chin (below the lower lip, within the mouth's width)
+    and the two cheeks and jaws (the rest, by side)."""
+    pts = landmarks.points[:, :2] - np.array([origin[1], origin[0]], float)
+    eyes_mid, down = face_axes(pts)
+    side = np.array([-down[1], down[0]])
+    yy, xx = np.indices(label.shape)
+    rel = np.stack([xx - eyes_mid[0], yy - eyes_mid[1]], axis=-1)
+    along, across = rel @ down, rel @ side
+    lip = float((pts[IBUG68[57]] - eyes_mid) @ down)
+    mouth = pts[IBUG68[[48, 54]]]
+    centre = float((mouth.mean(axis=0) - eyes_mid) @ side)
+    half = 0.6 * float(np.linalg.norm(mouth[1] - mouth[0]))
+    beard = label == BEARD
+    chin = beard & (along > lip) & (np.abs(across - centre) < half)
+    rest = beard & ~chin
+    right = rest & (across < centre)
+    return {"moustache": label == MOUSTACHE, "chin": chin, "right_cheek": right, "left_cheek": rest & ~right}
