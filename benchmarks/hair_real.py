@@ -47,6 +47,7 @@ from lifelike.face.coarse import pixel_surface
 from lifelike.face.landmarks import IBUG68, detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.hair import grow_hair
+from lifelike.hair.facial import skin_reference
 from lifelike.hair.synthetic import scale_landmarks
 from lifelike.hair.zones import BEARD, MOUSTACHE, face_axes, hair_zones
 from lifelike.io.images import load_photo
@@ -107,19 +108,7 @@ def _photo_hair(photo: Photo, lm: Landmarks, masks) -> np.ndarray:
     beard = np.isin(zones.label, (BEARD, MOUSTACHE))
     lab = cv2.cvtColor(np.ascontiguousarray(photo.pixels, np.float32), cv2.COLOR_RGB2LAB)
     lab = cv2.medianBlur(lab, 5)
-    pts = lm.points[:, :2]
-    face = lm.face_size
-    # Upper cheeks beside the nose: between the eyes' level and the beard zone's top, off the nose.
-    eyes_mid, down = face_axes(pts)
-    side = np.array([-down[1], down[0]])
-    yy, xx = np.indices(masks.face.shape)
-    rel = np.stack([xx - eyes_mid[0], yy - eyes_mid[1]], axis=-1)
-    along, across = rel @ down, np.abs(rel @ side)
-    nose_len = float((pts[IBUG68[33]] - eyes_mid) @ down)
-    cheek = (masks.face & (along > 0.25 * nose_len) & (along < 0.6 * nose_len) & (across > 0.12 * face)
-             & (across < 0.25 * face) & (zones.label < 0))
-    if cheek.sum() < 50:
-        cheek = masks.face & (zones.label < 0)
+    cheek = skin_reference(lm, masks, zones.label < 0)
     ref = lab[cheek]
     med = np.median(ref, axis=0)
     spread = np.median(np.linalg.norm(ref - med, axis=1))

@@ -163,6 +163,8 @@ class Strands:
         Mesh triangle each root sits on (-1 if not attached).
     root_barycentric : (S, 3) float64
         Barycentric coordinates of each root on its triangle (Eq. (5.1) carries them).
+    colors : (S, 3) float64
+        Linear RGB colour of each strand, sampled from the photo (empty: not known).
     """
 
     points: np.ndarray
@@ -171,6 +173,7 @@ class Strands:
     region: np.ndarray
     root_triangle: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     root_barycentric: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    colors: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     @property
     def n_strands(self) -> int:

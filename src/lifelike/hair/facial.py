@@ -51,6 +51,9 @@ class FacialHair:
         Beard and moustache zone pixels in regions with hair (strands grow only there).
     where : (h, w) int8
         Index into :data:`FACIAL_REGIONS` of every beard-zone pixel, -1 elsewhere.
+    differs : (h, w) bool
+        Pixels of ``allowed`` whose colour differs from the skin's: the hair's area where single
+        hairs do not separate (section 3.6's densification fills it).
     strands : dict
         Strands per region, filled by the hair stage.
     """
@@ -60,6 +63,7 @@ class FacialHair:
     regions: dict
     allowed: np.ndarray
     where: np.ndarray
+    differs: np.ndarray
     strands: dict = field(default_factory=dict)
 
     def summary(self) -> dict:
@@ -123,7 +127,7 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     rows, cols = np.nonzero(zone | skin)
     if rows.size == 0:
         return FacialHair(False, "none", {k: {"hair": False, "coverage": 0.0, "texture": 0.0} for k in FACIAL_REGIONS},
-                          np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8))
+                          np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8), np.zeros(label.shape, bool))
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     box = (slice(r0, r1), slice(c0, c1))
     lab = cv2.cvtColor(np.ascontiguousarray(pixels[box], np.float32), cv2.COLOR_RGB2LAB)
@@ -152,7 +156,10 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     cheeks = regions["right_cheek"]["hair"] or regions["left_cheek"]["hair"]
     kind = ("beard" if cheeks else "goatee" if regions["chin"]["hair"] else
             "moustache" if regions["moustache"]["hair"] else "none")
-    return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where)
+    full = np.zeros(label.shape, bool)
+    full[box] = differs
+    return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where,
+                      differs=full & allowed)
 
 
 def _parts(landmarks: Landmarks, label: np.ndarray, origin: tuple[int, int]) -> dict:

@@ -6,6 +6,7 @@ import logging
 import time
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -13,6 +14,7 @@ from lifelike.face.landmarks import NOSE_TOP
 from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
 
 from .attach import SurfaceSampler, mesh_attachment
+from .colour import strand_colours
 from .facial import FACIAL_REGIONS, FacialHair, facial_hair_regions, skin_reference
 from .fitting import StrandParameters, cluster_hairs, fit_groups
 from .lashes import agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
@@ -92,6 +94,9 @@ class HairOptions:
     facial_regions : bool
         Decide per lower-face region whether it has hair before tracing
         (:func:`lifelike.hair.facial.facial_hair_regions`); off, every beard-zone hair is traced.
+    beard_added_fraction : float
+        With facial hair found, densification may add up to this many strands per fitted one
+        (a dense beard whose hairs do not separate gives few traces and a large area).
     """
 
     threshold: float = 0.015
@@ -126,6 +131,7 @@ class HairOptions:
     isolation_radius: float = 0.04
     min_neighbours: int = 2
     facial_regions: bool = True
+    beard_added_fraction: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -431,7 +437,13 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
             return np.where(lab == EYELASH, -1, lab)
 
         thick = max(1, int(round(width / maps.scale)))
-        grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
+        target, budget = hair, 1.0
+        if det.facial_hair is not None and det.facial_hair.present:
+            # Section 3.6: where a beard's hairs do not separate, its area (the region's pixels
+            # that differ from the skin, and the ridges' neighbourhood) asks for strands too.
+            target, budget = _beard_area(hair, det.facial_hair, maps), options.beard_added_fraction
+        grown = densify(fitted, target, maps.to_work, attach, region_at, rng, thickness=thick,
+                        max_added_fraction=budget)
     if options.lash_rows and _lash_evidence(hair, labels, maps) >= options.lash_min_evidence:
         rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
                          length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
@@ -440,6 +452,7 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     grown = vary(grown, rng, length_jitter=options.length_jitter, rotation_jitter_deg=options.rotation_jitter_deg)
     lap("realism")
     strands = strands_from_set(grown, mesh, lash_segments=options.lash_segments)
+    strands = replace(strands, colors=strand_colours(photo.pixels, strands, maps.full_resolution(hair, shape)))
     lap("output")
     counts = _counts(grown)
     facial = det.facial_hair
@@ -455,6 +468,17 @@ def _labels_at(labels: np.ndarray, maps, uv: np.ndarray) -> np.ndarray:
     """The photo-space zone labels under work-space points ``uv`` ``(n, 2)`` (nearest pixel)."""
     xy = np.clip(np.round(maps.to_photo(uv)).astype(int), 0, [labels.shape[1] - 1, labels.shape[0] - 1])
     return labels[xy[:, 1], xy[:, 0]]
+
+
+def _beard_area(hair: np.ndarray, facial: FacialHair, maps) -> np.ndarray:
+    """``H`` plus, in the lower-face regions with hair, the pixels whose colour differs from the
+    skin and those within one pixel of a ridge (work-space pixels)."""
+    rows, cols = np.indices(hair.shape).reshape(2, -1)
+    uv = np.stack([cols, rows], axis=1).astype(float)
+    allowed = _labels_at(facial.allowed, maps, uv).reshape(hair.shape)
+    differs = _labels_at(facial.differs, maps, uv).reshape(hair.shape)
+    near = cv2.dilate(hair.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    return hair | (allowed & (differs | near))
 
 
 def _lash_evidence(hair: np.ndarray, labels: np.ndarray, maps) -> float:

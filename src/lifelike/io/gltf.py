@@ -334,7 +334,8 @@ def glb_bytes(
     strands : Strands, optional
         Hair as a second mesh ``hair``: one ``LINES`` primitive (a segment between consecutive
         points of each strand), with ``_WIDTH`` (metres, per point) and ``_REGION`` (float label,
-        per point) attributes.
+        per point) attributes, and ``COLOR_0`` (linear RGB, each strand's colour at its points)
+        when ``strands.colors`` is given.
     strand_morph_targets : dict of str -> (P, 3) float, optional
         Strand point deltas per target (Eq. (5.1)): morph targets of the hair primitive, with
         names from ``morph_targets`` so that viewers drive both with one weight.
@@ -571,6 +572,13 @@ def _add_hair(gltf, b: _Builder, strands: Strands, deltas: dict, face_names: lis
     attributes = g.Attributes(POSITION=b.accessor(positions.astype(np.float32), _FLOAT, target=_ARRAY, bounds=True))
     setattr(attributes, "_WIDTH", b.accessor(widths.astype(np.float32), _FLOAT, target=_ARRAY))
     setattr(attributes, "_REGION", b.accessor(region, _FLOAT, target=_ARRAY))
+    colors = np.asarray(strands.colors, np.float64)
+    if colors.shape == (len(counts), 3):
+        # Per-strand colour from the photo (linear RGB); the material then stays white so that
+        # base colour x COLOR_0 is the strand's own colour.
+        attributes.COLOR_0 = b.accessor(np.clip(np.repeat(colors, counts, axis=0), 0, 1).astype(np.float32), _FLOAT,
+                                        target=_ARRAY)
+        color = (1.0, 1.0, 1.0)
     material = _plain_material(gltf, "hair", color)
     primitive = g.Primitive(attributes=attributes, indices=b.indices(lines, len(points)), mode=g.LINES, material=material)
     # the face's order first, so that index k means the same expression on both meshes

@@ -246,6 +246,11 @@ def _hair(stage, prim_path: str, strands: Strands, tf):
     curves.CreateExtentAttr(_vec3f(np.stack([points.min(axis=0), points.max(axis=0)])))
     region = UsdGeom.PrimvarsAPI(curves).CreatePrimvar("region", Sdf.ValueTypeNames.IntArray, UsdGeom.Tokens.uniform)
     region.Set(Vt.IntArray.FromNumpy(np.asarray(strands.region).astype(np.int32)))
+    colors = np.asarray(strands.colors, np.float64)
+    if colors.shape == (len(counts), 3):
+        # Per-curve colour sampled from the photo (linear RGB).
+        display = curves.CreateDisplayColorPrimvar(UsdGeom.Tokens.uniform)
+        display.Set(_vec3f(colors))
     return curves
 
 

@@ -2,7 +2,8 @@
 // one slider per blendshape (mesh.extras.targetNames), the thesis-7 expression presets, toggles for
 // hair / wireframe / coarse mesh, and a movable light that rakes across the wrinkles.
 //
-// Hair arrives as a LINES primitive with _WIDTH, _REGION and its own morph targets (Eq. 5.1). Lines
+// Hair arrives as a LINES primitive with _WIDTH, _REGION, COLOR_0 (each strand's colour sampled
+// from the photo) and its own morph targets (Eq. 5.1). Lines
 // are one pixel wide in WebGL, so the strands are drawn as camera-facing ribbons (one quad per
 // segment, width from _WIDTH with a minimum in pixels), and the morph deltas are applied to the
 // ribbon's points here on the CPU whenever a weight changes, so the beard follows the skin.
@@ -16,11 +17,14 @@ const RIBBON_VERTEX = /* glsl */ `
 attribute vec3 other;   // the segment's other end
 attribute float side;   // +-1, negated on the segment's second end (its "other" points backwards)
 attribute float width;  // strand width at this point (model units, from _WIDTH)
+attribute vec3 strandColor;  // the strand's colour sampled from the photo (COLOR_0), linear
 uniform vec2 resolution;
 uniform float minPixels;
 varying vec3 vTangent;
 varying vec3 vView;
+varying vec3 vColor;
 void main() {
+  vColor = strandColor;
   vec4 a = modelViewMatrix * vec4(position, 1.0);
   vec4 b = modelViewMatrix * vec4(other, 1.0);
   vTangent = normalize(b.xyz - a.xyz + vec3(1e-9));
@@ -42,11 +46,13 @@ void main() {
 
 const RIBBON_FRAGMENT = /* glsl */ `
 uniform vec3 color;
+uniform float useStrandColor;  // 1 when the GLB carries COLOR_0 on the hair
 uniform vec3 lightDir;  // view space, toward the light
 uniform float lightIntensity;
 uniform float ambient;  // the hemisphere light's intensity
 varying vec3 vTangent;
 varying vec3 vView;
+varying vec3 vColor;
 void main() {
   // Kajiya-Kay: diffuse by the sine of the light-tangent angle, a highlight by the sine of the
   // half-vector-tangent angle; scaled like three's Lambert (albedo / pi) so the beard and the
@@ -56,7 +62,8 @@ void main() {
   float th = dot(t, normalize(lightDir + normalize(vView)));
   float diffuse = sqrt(max(0.0, 1.0 - tl * tl));
   float highlight = pow(sqrt(max(0.0, 1.0 - th * th)), 60.0);
-  vec3 lit = color * (ambient + lightIntensity * diffuse) / 3.14159265 + 0.025 * lightIntensity * highlight;
+  vec3 base = mix(color, vColor, useStrandColor);
+  vec3 lit = base * (ambient + lightIntensity * diffuse) / 3.14159265 + 0.025 * lightIntensity * highlight;
   gl_FragColor = vec4(lit, 1.0);
   #include <colorspace_fragment>
 }`;
@@ -78,6 +85,8 @@ class HairRibbons {
     this.other = new Uint32Array(nSeg * 4);
     const side = new Float32Array(nSeg * 4);
     const width = new Float32Array(nSeg * 4);
+    const colorAttr = geometry.getAttribute('color');  // glTF COLOR_0: one colour per strand, per point
+    const strandColor = new Float32Array(nSeg * 12);
     const tris = new Uint32Array(nSeg * 6);
     for (let s = 0; s < nSeg; s++) {
       const a = index[2 * s], b = index[2 * s + 1], v = 4 * s;
@@ -85,6 +94,11 @@ class HairRibbons {
       this.other.set([b, b, a, a], v);
       side.set([-1, 1, -1, 1], v);  // on the end vertices the direction is reversed, so is the side
       width.set([widths[a], widths[a], widths[b], widths[b]], v);
+      if (colorAttr) {
+        for (const [k, p] of [a, a, b, b].entries()) {
+          strandColor.set([colorAttr.getX(p), colorAttr.getY(p), colorAttr.getZ(p)], 3 * (v + k));
+        }
+      }
       tris.set([v, v + 1, v + 2, v, v + 2, v + 3], 6 * s);
     }
     this.geometry = new THREE.BufferGeometry();
@@ -96,6 +110,7 @@ class HairRibbons {
     this.geometry.setAttribute('other', this.otherAttr);
     this.geometry.setAttribute('side', new THREE.BufferAttribute(side, 1));
     this.geometry.setAttribute('width', new THREE.BufferAttribute(width, 1));
+    this.geometry.setAttribute('strandColor', new THREE.BufferAttribute(strandColor, 3));
     this.geometry.setIndex(new THREE.BufferAttribute(tris, 1));
     const srcColor = lines.material && lines.material.color ? lines.material.color : new THREE.Color(0.08, 0.06, 0.05);
     this.material = new THREE.ShaderMaterial({
@@ -106,6 +121,7 @@ class HairRibbons {
         resolution: { value: new THREE.Vector2(1, 1) },
         minPixels: { value: 1.25 },
         color: { value: srcColor.clone() },
+        useStrandColor: { value: colorAttr ? 1 : 0 },
         lightDir: { value: new THREE.Vector3(0, 0, 1) },
         lightIntensity: { value: 1 },
         ambient: { value: 0.6 },
