@@ -83,3 +83,12 @@ def test_glb_and_usd_carry_the_colours(tmp_path):
     colours = np.array(curves[0].GetDisplayColorPrimvar().Get())
     assert curves[0].GetDisplayColorPrimvar().GetInterpolation() == UsdGeom.Tokens.uniform
     assert np.allclose(colours, s.colors, atol=1e-6)
+
+
+def test_many_points_are_sampled():
+    # More points than an OpenCV map may have rows (32767).
+    img = _photo()
+    n = 5000
+    pts = np.column_stack([np.tile(np.linspace(10, 22, 10), n), np.full(10 * n, 8.0), np.zeros(10 * n)])
+    s = Strands(pts, np.full(n, 10), np.full(10 * n, 0.5), np.zeros(n, np.int64))
+    assert np.allclose(strand_colours(img, s), srgb_to_linear(RED), atol=1e-3)

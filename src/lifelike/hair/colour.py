@@ -38,8 +38,14 @@ def strand_colours(pixels: np.ndarray, strands: Strands, hair: np.ndarray | None
         return np.zeros((0, 3))
     xy = np.asarray(strands.points[:, :2], np.float32)
     img = np.ascontiguousarray(pixels, np.float32)
-    col = cv2.remap(img, xy[:, :1].copy(), xy[:, 1:].copy(), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    col = col.reshape(-1, 3).astype(np.float64)
+    # remap's maps are images (< 32767 a side): lay the points out in rows of 1024.
+    n = len(xy)
+    rows = -(-n // 1024)
+    grid = np.zeros((rows * 1024, 2), np.float32)
+    grid[:n] = xy
+    grid = grid.reshape(rows, 1024, 2)
+    col = cv2.remap(img, grid[..., 0].copy(), grid[..., 1].copy(), cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    col = col.reshape(-1, 3)[:n].astype(np.float64)
     weight = np.ones(len(xy))
     if hair is not None:
         h, w = hair.shape
