@@ -12,6 +12,11 @@ and the same scene is rendered at 1, 4 and 16 MP (hairs as wide as the magnifica
 
 Targets: F1 >= 0.8, median orientation error <= 10 deg, traced count within 20%.
 
+Part 2, the grown strands (``grow_hair``, at 1 MP; the scenes carry no eyelashes): the strands'
+projection scored like H (pixel precision against the planted hairs, recall of the planted centre
+lines), target F1 >= 0.85; and two more faces on the same geometry: *beard-free* (eyebrows only:
+no beard or moustache strand, no lash may grow) and *bare* (nothing planted: no strand at all).
+
     python benchmarks/hair_detection.py [--json PATH] [--photos 071 028] [--scales 1 2 4] [--quick]
 """
 
@@ -29,19 +34,19 @@ from lifelike.face.coarse import pixel_surface
 from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.hair.orientation import orientation_difference
-from lifelike.hair.pipeline import HairOptions, detect_hairs
+from lifelike.hair.pipeline import HairOptions, detect_hairs, grow_hair
 from lifelike.hair.synthetic import face_hair_scene
-from lifelike.hair.zones import BEARD, EYEBROW, MOUSTACHE
+from lifelike.hair.zones import BEARD, EYEBROW, EYELASH, MOUSTACHE
 from lifelike.io.images import load_photo
+from lifelike.types import Photo
 
 DATA = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
 
 
-def score(scene, det) -> dict:
+def _pixel_scores(scene, pred: np.ndarray, r: int) -> tuple[float, float, float]:
+    """Precision (``pred`` pixels within ``r`` of a planted hair), recall (planted centre-line
+    pixels within ``r`` of ``pred``) and F1."""
     h, w = scene.coverage.shape
-    maps = det.maps
-    r = max(1, int(np.ceil(maps.scale)))
-    pred = maps.full_resolution(det.hair, (h, w))
     truth = scene.coverage > 0.5
     centre = np.zeros((h, w), np.uint8)
     for p in scene.strands_2d:
@@ -52,7 +57,15 @@ def score(scene, det) -> dict:
     near_pred = cv2.dilate(pred.astype(np.uint8), ker).astype(bool)
     precision = float((pred & near_truth).sum() / max(pred.sum(), 1))
     recall = float((centre & near_pred).sum() / max(centre.sum(), 1))
-    f1 = 2 * precision * recall / max(precision + recall, 1e-12)
+    return precision, recall, 2 * precision * recall / max(precision + recall, 1e-12)
+
+
+def score(scene, det) -> dict:
+    h, w = scene.coverage.shape
+    maps = det.maps
+    r = max(1, int(np.ceil(maps.scale)))
+    pred = maps.full_resolution(det.hair, (h, w))
+    precision, recall, f1 = _pixel_scores(scene, pred, r)
     # Orientation: H pixels on a planted hair, against that hair's direction.
     on = det.hair.copy()
     ys, xs = np.nonzero(on)
@@ -65,6 +78,36 @@ def score(scene, det) -> dict:
     return {"precision": precision, "recall": recall, "f1": f1,
             "median_orientation_error_deg": float(np.median(err)) if err.size else float("nan"),
             "planted": planted, "traced": traced, "count_ratio": traced / max(planted, 1)}
+
+
+def strand_score(scene, res) -> dict:
+    """The grown strands' projection against the planted hairs (every region, lashes included)."""
+    h, w = scene.coverage.shape
+    r = max(1, int(np.ceil(res.maps.scale)))
+    drawn = np.zeros((h, w), np.uint8)
+    s = res.strands
+    for p in (np.split(s.points[:, :2], np.cumsum(s.counts)[:-1]) if s.n_strands else []):
+        cv2.polylines(drawn, [np.round(p * 16).astype(np.int32)], False, 1, 1, cv2.LINE_8, 4)
+    precision, recall, f1 = _pixel_scores(scene, drawn.astype(bool), r)
+    return {"strand_precision": precision, "strand_recall": recall, "strand_f1": f1,
+            "lash_strands": int(np.sum(s.region == EYELASH)),
+            "beard_strands": int(np.sum(np.isin(s.region, (BEARD, MOUSTACHE)))), "strands": s.n_strands}
+
+
+def grown_part(name, lm, masks, surface, seed, n_beard, n_brow) -> list[dict]:
+    """Part 2: strands grown on the planted scene, a beard-free and a bare one (1 MP)."""
+    out = []
+    for kind, nb, nw in (("planted", n_beard, n_brow), ("beard-free", 0, n_brow), ("bare", 0, 0)):
+        scene = face_hair_scene(lm, masks, surface.normals, np.random.default_rng(seed), n_beard=nb, n_brow=nw,
+                                bald=nb == 0 and nw == 0)
+        res = grow_hair(Photo(scene.image), scene.landmarks, scene.masks, surface, rng=np.random.default_rng(seed),
+                        options=HairOptions(detect_glasses=False))
+        row = {"photo": name, "scene": kind, **strand_score(scene, res)}
+        out.append(row)
+        print(f"{name} {kind:10s} strands {row['strands']:5d} (beard {row['beard_strands']:4d}, lashes "
+              f"{row['lash_strands']:3d})  P {row['strand_precision']:.3f}  R {row['strand_recall']:.3f}  "
+              f"F1 {row['strand_f1']:.3f}", flush=True)
+    return out
 
 
 def main(argv=None) -> int:
@@ -82,13 +125,14 @@ def main(argv=None) -> int:
     if not DATA.is_dir():
         print(f"skipped: {DATA} is absent (the shared test data)")
         return 0
-    rows = []
+    rows, grown = [], []
     options = HairOptions(detect_glasses=False)
     for name in args.photos:
         photo = load_photo(DATA / f"{name}.jpg")
         lm = detect_landmarks(photo)
         masks = face_masks(lm, (photo.height, photo.width))
         surface = pixel_surface(lm, masks, (photo.height, photo.width))
+        grown += grown_part(name, lm, masks, surface, args.seed, args.beard, args.brow)
         for s in args.scales:
             rng = np.random.default_rng(args.seed)
             scene = face_hair_scene(lm, masks, surface.normals, rng, n_beard=args.beard, n_brow=args.brow, scale=s)
@@ -109,9 +153,18 @@ def main(argv=None) -> int:
     print(f"mean F1 {f1:.3f} (target >= 0.8): {'met' if f1 >= 0.8 else 'NOT met'}")
     print(f"median orientation error {ori:.2f} deg (target <= 10): {'met' if ori <= 10 else 'NOT met'}")
     print(f"traced count within 20% in every scene: {'met' if ratio_ok else 'NOT met'}")
+    planted = [r for r in grown if r["scene"] == "planted"]
+    sf1 = float(np.mean([r["strand_f1"] for r in planted]))
+    clean = all(r["beard_strands"] == 0 and r["lash_strands"] == 0 for r in grown if r["scene"] != "planted")
+    bare = all(r["strands"] == 0 for r in grown if r["scene"] == "bare")
+    lashless = all(r["lash_strands"] == 0 for r in grown)
+    print(f"grown strands, mean F1 {sf1:.3f} with no lashes in the scenes (target >= 0.85): "
+          f"{'met' if sf1 >= 0.85 else 'NOT met'}; lashes grown on lash-free scenes: {'none' if lashless else 'SOME'}")
+    print(f"beard-free faces without beard or lash strands: {'met' if clean else 'NOT met'}; "
+          f"bare faces without strands: {'met' if bare else 'NOT met'}")
     if args.json:
         with open(args.json, "w") as f:
-            json.dump({"rows": rows, "mean_f1": f1, "median_orientation_error_deg": ori, "count_within_20pct": ratio_ok,
+            json.dump({"rows": rows, "grown": grown, "strand_f1": sf1, "mean_f1": f1, "median_orientation_error_deg": ori, "count_within_20pct": ratio_ok,
                        "targets": {"f1": 0.8, "orientation_deg": 10, "count_ratio": 0.2}}, f, indent=2)
     return 0
 

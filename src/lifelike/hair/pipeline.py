@@ -19,7 +19,7 @@ from .facial import FACIAL_REGIONS, FacialHair, facial_hair_regions, skin_refere
 from .fitting import StrandParameters, cluster_hairs, fit_groups
 from .lashes import agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
-from .realism import StrandSet, densify, remove_wrinkle_blobs, vary
+from .realism import StrandSet, densify, projection_mask, remove_wrinkle_blobs, vary
 from .solver import resample_arclength
 from .strand_model import SEGMENTS, growth_direction, taper_widths
 from .tracing import orient_from_landmark, trace_hairs
@@ -79,9 +79,10 @@ class HairOptions:
         Grow a full lash row on every lid from the lash template (:func:`lifelike.hair.lashes.lash_rows`),
         oriented and sized from the detected lashes where there are any.
     lash_min_evidence : float
-        The rows grow only where the photo shows lashes: at least this share of the lash ring's
-        pixels must read as hair (real photos at 0.5-1 MP: 0.08-0.25, even where no single lash
-        can be traced; a bare synthetic face: 0.001), so a hairless face stays hairless.
+        The rows grow only on the lids that show lashes: at least this share of the lid's part of
+        the lash ring (its pixels nearest to that lid) must read as hair (real photos at 0.5-1 MP:
+        0.08-0.25 over the whole ring, even where no single lash can be traced; a bare synthetic
+        face: 0.001), so a hairless face stays hairless.
     lash_count, lash_length, lash_curl : (2,) float
         (upper, lower) lid: lashes per lid, template length in eye widths, curl ``g`` (negative:
         toward the top of the photo).
@@ -95,8 +96,8 @@ class HairOptions:
         Decide per lower-face region whether it has hair before tracing
         (:func:`lifelike.hair.facial.facial_hair_regions`); off, every beard-zone hair is traced.
     beard_added_fraction : float
-        With facial hair found, densification may add up to this many strands per fitted one
-        (a dense beard whose hairs do not separate gives few traces and a large area).
+        Where a beard's hairs could not be traced over much of its area, densification fills that
+        area and may add up to this many strands per fitted one (few traces, a large area).
     """
 
     threshold: float = 0.015
@@ -441,11 +442,14 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
         if det.facial_hair is not None and det.facial_hair.present:
             # Section 3.6: where a beard's hairs do not separate, its area (the region's pixels
             # that differ from the skin, and the ridges' neighbourhood) asks for strands too.
-            target, budget = _beard_area(hair, det.facial_hair, maps), options.beard_added_fraction
+            area = _beard_area(hair, det.facial_hair, maps, fitted, face)
+            if area is not None:
+                target, budget = area, options.beard_added_fraction
         grown = densify(fitted, target, maps.to_work, attach, region_at, rng, thickness=thick,
                         max_added_fraction=budget)
-    if options.lash_rows and _lash_evidence(hair, labels, maps) >= options.lash_min_evidence:
-        rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
+    shown = _lids_showing_lashes(hair, labels, maps, lids, options.lash_min_evidence) if options.lash_rows else None
+    if shown is not None and shown.any():
+        rows = lash_rows(replace(lids, valid=lids.valid & shown), rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
                          length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
                          fitted_lid=lid[lashes], fitted_t=lash_t, consistent_deg=options.lash_max_turn_deg)
         grown = StrandSet.concatenate([grown, rows])
@@ -470,22 +474,50 @@ def _labels_at(labels: np.ndarray, maps, uv: np.ndarray) -> np.ndarray:
     return labels[xy[:, 1], xy[:, 0]]
 
 
-def _beard_area(hair: np.ndarray, facial: FacialHair, maps) -> np.ndarray:
-    """``H`` plus, in the lower-face regions with hair, the pixels whose colour differs from the
-    skin and those within one pixel of a ridge (work-space pixels)."""
+def _beard_area(hair: np.ndarray, facial: FacialHair, maps, fitted: StrandSet, face: float,
+                min_untraced: float = 0.3) -> np.ndarray | None:
+    """``H`` plus the beard's area where no hair could be traced (work-space pixels), or None
+    when the traces already cover the beard.
+
+    In the lower-face regions with hair, pixels whose colour differs from the skin, farther than
+    0.01 face sizes from every fitted strand (there the traces already say where the hairs are)
+    and within 0.03 face sizes of a ridge of ``H`` (farther, a colour difference is background or
+    clothing). A dense beard whose hairs merge into one texture leaves such gaps over much of its
+    area (measured: 37-65 % of the colour area on four such photos); a beard of separate hairs
+    leaves 10-14 % (two photos and the synthetic planted beard), which the usual densification
+    of ``H`` fills. The area is used when at least ``min_untraced`` of it is such a gap.
+    """
     rows, cols = np.indices(hair.shape).reshape(2, -1)
     uv = np.stack([cols, rows], axis=1).astype(float)
     allowed = _labels_at(facial.allowed, maps, uv).reshape(hair.shape)
     differs = _labels_at(facial.differs, maps, uv).reshape(hair.shape)
-    near = cv2.dilate(hair.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    return hair | (allowed & (differs | near))
+    work_face = face / maps.scale
+    traced = projection_mask(maps.to_work(fitted.points()[..., :2].reshape(-1, 2)).reshape(fitted.n_strands, -1, 2),
+                             hair.shape) if fitted.n_strands else np.zeros(hair.shape, bool)
+    far = cv2.distanceTransform((~traced).astype(np.uint8), cv2.DIST_L2, 3) > 0.01 * work_face
+    near_ridge = cv2.distanceTransform((~hair).astype(np.uint8), cv2.DIST_L2, 3) <= 0.03 * work_face
+    gaps = allowed & differs & far & near_ridge
+    if gaps.sum() < min_untraced * max(int((allowed & differs).sum()), 1):
+        return None
+    return hair | gaps
 
 
-def _lash_evidence(hair: np.ndarray, labels: np.ndarray, maps) -> float:
-    """Share of the lash ring's pixels that the hair map ``H`` marks as hair (work-space pixels)."""
+def _lids_showing_lashes(hair: np.ndarray, labels: np.ndarray, maps, lids, min_share: float) -> np.ndarray:
+    """``(L,) bool``: the lids whose part of the lash ring (its pixels nearest to that lid) has at
+    least ``min_share`` of its pixels on hair ridges of ``H`` (work-space pixels): lash rows grow
+    only where the lids show lashes."""
     rows, cols = np.indices(hair.shape).reshape(2, -1)
-    ring = (_labels_at(labels, maps, np.stack([cols, rows], axis=1).astype(float)) == EYELASH).reshape(hair.shape)
-    return float((hair & ring).sum() / max(int(ring.sum()), 1))
+    uv = np.stack([cols, rows], axis=1).astype(float)
+    ring = _labels_at(labels, maps, uv) == EYELASH
+    out = np.zeros(len(lids.valid), bool)
+    if not ring.any():
+        return out
+    lid, _, _ = lids.closest(maps.to_photo(uv[ring]))
+    on = hair.reshape(-1)[ring]
+    for k in np.nonzero(lids.valid)[0]:
+        mine = lid == k
+        out[k] = bool(mine.any() and on[mine].mean() >= min_share)
+    return out
 
 
 def _strand_set(params: StrandParameters, region: np.ndarray, width: float) -> StrandSet:

@@ -141,7 +141,13 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     beard = _fill(beard_poly, local)
     # Keep the side of the cheek line toward the chin.
     yy, xx = np.mgrid[0:local[0], 0:local[1]]
-    beard &= ((xx - cut[0]) * down[0] + (yy - cut[1]) * down[1]) > 0
+    along = (xx - eyes_mid[0]) * down[0] + (yy - eyes_mid[1]) * down[1]
+    beard &= along > np.dot(cut - eyes_mid, down)
+    # A beard hangs below the jaw, not beside the cheeks: beyond the jaw line only below the
+    # mouth's corners (above them, outside the face is scalp hair or background).
+    inside = _grow(_fill(jaw - off, local), 0.01 * face)
+    mouth_level = np.dot(0.5 * (pts[IBUG68[48]] + pts[IBUG68[54]]) - eyes_mid, down)
+    beard &= inside | (along > mouth_level)
     nose = cv2.convexHull(np.round(pts[IBUG68[27:36]] * 16).astype(np.int32))
     nose_mask = np.zeros(local, np.uint8)
     cv2.fillConvexPoly(nose_mask, nose, 1, shift=4)
