@@ -77,3 +77,15 @@ def test_a_drawn_frame_is_found_at_any_roll(found, roll):
     drawn = np.abs(framed - turned.pixels).max(axis=2) > 0.05
     # Most of the drawn frame is under the mask.
     assert (g.mask & drawn).sum() > 0.6 * drawn.sum()
+
+
+def test_landmarks_picture_outlines_the_frame(found):
+    from lifelike.face.coarse import coarse_mesh
+    from lifelike.pictures import landmarks_picture
+
+    for name, expect in (("050", True), ("028", False)):
+        photo, g = found[name]
+        lm = detect_landmarks(photo)
+        img = landmarks_picture(photo.pixels, lm, coarse_mesh(lm), glasses=g)
+        magenta = (img[..., 0] > 200) & (img[..., 1] < 60) & (img[..., 2] > 200)
+        assert (magenta.sum() > 200) == expect, name

@@ -244,7 +244,7 @@ def _frame_mask(cues: dict, shape: tuple[int, int], tinted: bool) -> np.ndarray:
     width = max(2, int(round(0.2 * _UNIT)))
     curves = [np.round(c).astype(np.int32) for c in cues["curves"]]
     for c in curves:
-        cv2.polylines(frame, [c], False, 1, width)
+        cv2.polylines(frame, [c], True, 1, width)  # closed: the top rim runs between the path's ends
         if tinted:
             cv2.fillPoly(frame, [c], 1)
     # The bridge: from the right lens's innermost point to the left's.
