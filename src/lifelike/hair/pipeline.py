@@ -310,14 +310,6 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
                                 reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
         lap("orientation")
         facial = None
-        if options.facial_regions:
-            facial = facial_hair_regions(pixels, landmarks, masks, zones.label, maps.full_resolution(maps.hair, shape),
-                                         skin_reference(landmarks, masks, ~zones.region & ~zones.glasses))
-            # No strand grows in a lower-face region without hair.
-            label = zones.label.copy()
-            label[np.isin(label, (BEARD, MOUSTACHE)) & ~facial.allowed] = -1
-            zones = replace(zones, label=label)
-            lap("facial_regions")
     hair = maps.hair
     if wrinkle_mask is not None:
         hb, wb = hair.shape
@@ -342,6 +334,22 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
         tree = cKDTree(mids)
         near = np.array([len(n) - 1 for n in tree.query_ball_point(mids, options.isolation_radius * face)])
         region[near < options.min_neighbours] = -1
+    if reuse is None and options.facial_regions:
+        # Which lower-face regions have hair, from H's ridges less those of traces longer than
+        # any facial hair (scalp strands over the face, a straw, a scarf's or a collar's edge);
+        # no strand grows in the others.
+        edges = np.zeros(shape, np.uint8)
+        for p in (p for p, a in zip(paths, arc) if a > options.max_trace_fraction * face):
+            cv2.polylines(edges, [np.round(p).astype(np.int32)], False, 1, max(1, int(round(2 * maps.scale))))
+        traced = maps.full_resolution(hair, shape) & ~edges.astype(bool)
+        facial = facial_hair_regions(pixels, landmarks, masks, zones.label, traced.astype(bool),
+                                     skin_reference(landmarks, masks, ~zones.region & ~zones.glasses))
+        label = zones.label.copy()
+        label[np.isin(label, (BEARD, MOUSTACHE)) & ~facial.allowed] = -1
+        zones = replace(zones, label=label)
+        if len(paths):
+            at = np.clip(np.round(mids).astype(int), 0, [shape[1] - 1, shape[0] - 1])
+            region[np.isin(region, (BEARD, MOUSTACHE)) & ~facial.allowed[at[:, 1], at[:, 0]]] = -1
     paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
     lap("tracing")
     return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px,
