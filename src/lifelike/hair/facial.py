@@ -1,14 +1,15 @@
 """Facial hair by region: is there hair on the moustache, the chin, each cheek and jaw, and how much.
 
-Before any strand is traced, each lower-face region is compared with the person's own skin (the
-upper cheeks beside the nose, which no beard covers), as the thesis's zones (section 3.3) read with
-what a photo of skin shows:
+Once the hairs are traced, and before any strand is fitted, each lower-face region is compared
+with the person's own skin (the upper cheeks beside the nose, which no beard covers), as the
+thesis's zones (section 3.3) read with what a photo of skin shows:
 
 * *colour*: the share of the region's pixels whose smoothed CIELAB colour lies farther from the
   skin's median than the skin's own spread allows (dark, grey, white or red hair alike);
 * *texture*: the share of the region's pixels on hair centre lines in ``H`` (Eq. 3.4), whose
-  threshold already adapts to the person's skin (2.5 x the median response on bare skin): a
-  shadow under the lip or the nose has colour contrast but no ridges, hair has ridges.
+  threshold already adapts to the person's skin (2.5 x the median response on bare skin), less
+  the ridges of traces longer than any facial hair: a shadow under the lip or the nose has colour
+  contrast but no ridges, hair has ridges, and scalp strands over the face or a straw are long.
 
 The texture decides (the colour share is reported as the region's coverage). A beard is continuous with the chin or the upper lip: cheek
 and jaw hair without hair on the chin or the moustache is scalp hair falling over the face border,
@@ -102,7 +103,7 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     label : (h, w) int8
         :attr:`lifelike.hair.zones.HairZones.label`.
     hair : (h, w) bool
-        ``H`` at the photo's resolution.
+        ``H`` at the photo's resolution, less the ridges of over-long traces.
     skin : (h, w) bool
         The skin reference (:func:`skin_reference`).
     min_ridges : float
