@@ -13,8 +13,9 @@ the photo's resolution do not matter:
   the eye (under the lens) to the cheek's below the rim.
 
 The rim cue is an absolute luminance step along a whole curve (a frame of any colour is a step
-against skin on one of its sides); measured: bare skin 0.04-0.12 on the two eyes' mean,
-frames 0.2-0.4, so the threshold 0.16 sits between them with a margin both ways.
+against skin on one of its sides); measured on the two eyes' mean over the labelled portraits:
+bare skin 0.04-0.12 (a hand at the eye 0.21, hair over one eye 0.18), frontal frames 0.21-0.38,
+thin or three-quarter frames and light mirrored lenses 0.06-0.14 (missed); threshold 0.16.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import numpy as np
 
 from lifelike.types import Landmarks
 
-__all__ = ["Glasses", "detect_glasses", "glasses_cues", "NO_GLASSES"]
+__all__ = ["Glasses", "detect_glasses", "glasses_cues"]
 
 log = logging.getLogger(__name__)
 
@@ -63,11 +64,6 @@ class Glasses:
     def summary(self) -> dict:
         """JSON-ready ``{present, tinted, confidence}``."""
         return {"present": bool(self.present), "tinted": bool(self.tinted), "confidence": round(float(self.confidence), 3)}
-
-
-def NO_GLASSES(shape: tuple[int, int]) -> Glasses:  # noqa: N802 - a constant-like factory
-    """The answer without a detector run: no glasses."""
-    return Glasses(present=False, tinted=False, confidence=1.0, mask=np.zeros(shape, bool), cues={})
 
 
 def _canonical(landmarks: Landmarks) -> np.ndarray:
