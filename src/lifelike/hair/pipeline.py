@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import logging
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -13,10 +14,12 @@ from lifelike.face.landmarks import NOSE_TOP
 from lifelike.types import FaceMasks, Landmarks, Mesh, Photo, PixelSurface, Strands
 
 from .attach import SurfaceSampler, mesh_attachment
+from .colour import strand_colours
+from .facial import FACIAL_REGIONS, FacialHair, facial_hair_regions, skin_reference
 from .fitting import StrandParameters, cluster_hairs, fit_groups
 from .lashes import agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .orientation import WAVELENGTHS, OrientationMaps, orientation_maps
-from .realism import StrandSet, densify, remove_wrinkle_blobs, vary
+from .realism import StrandSet, densify, projection_mask, remove_wrinkle_blobs, vary
 from .solver import resample_arclength
 from .strand_model import SEGMENTS, growth_direction, taper_widths
 from .tracing import orient_from_landmark, trace_hairs
@@ -76,9 +79,10 @@ class HairOptions:
         Grow a full lash row on every lid from the lash template (:func:`lifelike.hair.lashes.lash_rows`),
         oriented and sized from the detected lashes where there are any.
     lash_min_evidence : float
-        The rows grow only where the photo shows lashes: at least this share of the lash ring's
-        pixels must read as hair (real photos at 0.5-1 MP: 0.08-0.25, even where no single lash
-        can be traced; a bare synthetic face: 0.001), so a hairless face stays hairless.
+        The rows grow only on the lids that show lashes: at least this share of the lid's part of
+        the lash ring (its pixels nearest to that lid) must read as hair (real photos at 0.5-1 MP:
+        0.08-0.25 over the whole ring, even where no single lash can be traced; a bare synthetic
+        face: 0.001), so a hairless face stays hairless.
     lash_count, lash_length, lash_curl : (2,) float
         (upper, lower) lid: lashes per lid, template length in eye widths, curl ``g`` (negative:
         toward the top of the photo).
@@ -88,6 +92,12 @@ class HairOptions:
         Traces longer than this fraction of the face size are edges, not hairs.
     isolation_radius, min_neighbours : float, int
         A trace needs ``min_neighbours`` other traces within ``isolation_radius`` face sizes.
+    facial_regions : bool
+        Decide per lower-face region whether it has hair before tracing
+        (:func:`lifelike.hair.facial.facial_hair_regions`); off, every beard-zone hair is traced.
+    beard_added_fraction : float
+        Where a beard's hairs could not be traced over much of its area, densification fills that
+        area and may add up to this many strands per fitted one (few traces, a large area).
     """
 
     threshold: float = 0.015
@@ -121,6 +131,8 @@ class HairOptions:
     max_trace_fraction: float = 0.12
     isolation_radius: float = 0.04
     min_neighbours: int = 2
+    facial_regions: bool = True
+    beard_added_fraction: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -144,6 +156,8 @@ class HairResult:
         ``{"up": n, "up_added": n, "low": n, "low_added": n, "<region>": n, "<region>_added": n}``.
     seconds : dict
         Wall time per step.
+    facial_hair : FacialHair or None
+        Hair per lower-face region, with the strands rooted in each.
     """
 
     strands: Strands
@@ -155,6 +169,7 @@ class HairResult:
     trace_group: np.ndarray
     counts: dict = field(default_factory=dict)
     seconds: dict = field(default_factory=dict)
+    facial_hair: FacialHair | None = None
 
     def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """``H`` at the photo's resolution, ``(h, w) bool``."""
@@ -165,7 +180,13 @@ class HairResult:
         return {"hairs_up": f"{self.counts['up']}({self.counts['up_added']})",
                 "hairs_low": f"{self.counts['low']}({self.counts['low_added']})",
                 "counts": dict(self.counts), "seconds": {k: round(v, 4) for k, v in self.seconds.items()},
-                "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale)}
+                "glasses": bool(self.zones.has_glasses), "working_scale": float(self.maps.scale),
+                "facial_hair": None if self.facial_hair is None else self.facial_hair.summary()}
+
+    @property
+    def glasses(self):
+        """:class:`lifelike.face.glasses.Glasses` found on the face (None when not looked for)."""
+        return self.zones.found_glasses
 
 
 def _groups(region: np.ndarray, obs: np.ndarray, landmarks: Landmarks, options: HairOptions,
@@ -236,6 +257,9 @@ class Detection:
         Zone of each trace (majority of its pixels; -1: none).
     traced_pixels : int
         Skeleton pixels in the traces (working resolution).
+    facial_hair : FacialHair or None
+        Which lower-face regions have hair (:func:`lifelike.hair.facial.facial_hair_regions`);
+        ``zones`` already leaves the others out.
     """
 
     zones: HairZones
@@ -244,6 +268,7 @@ class Detection:
     traces: tuple
     region: np.ndarray
     traced_pixels: int
+    facial_hair: FacialHair | None = None
 
     def hair_mask(self, shape: tuple[int, int]) -> np.ndarray:
         """``H`` at the photo's resolution, ``(h, w) bool`` (e.g. the detail stage's ``hair_mask``)."""
@@ -274,7 +299,7 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
     shape = pixels.shape[:2]
     face = landmarks.face_size
     if reuse is not None:
-        zones, maps = reuse.zones, reuse.maps
+        zones, maps, facial = reuse.zones, reuse.maps, reuse.facial_hair
     else:
         zones = hair_zones(landmarks, masks, pixels=pixels, detect_glasses=options.detect_glasses)
         lap("zones")
@@ -284,6 +309,7 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
                                 wavelengths=options.wavelengths, orientations=options.orientations,
                                 reference_face_px=options.reference_face_px, ridge_ratio=options.ridge_ratio)
         lap("orientation")
+        facial = None
     hair = maps.hair
     if wrinkle_mask is not None:
         hb, wb = hair.shape
@@ -308,9 +334,26 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
         tree = cKDTree(mids)
         near = np.array([len(n) - 1 for n in tree.query_ball_point(mids, options.isolation_radius * face)])
         region[near < options.min_neighbours] = -1
+    if reuse is None and options.facial_regions:
+        # Which lower-face regions have hair, from H's ridges less those of traces longer than
+        # any facial hair (scalp strands over the face, a straw, a scarf's or a collar's edge);
+        # no strand grows in the others.
+        edges = np.zeros(shape, np.uint8)
+        for p in (p for p, a in zip(paths, arc) if a > options.max_trace_fraction * face):
+            cv2.polylines(edges, [np.round(p).astype(np.int32)], False, 1, max(1, int(round(2 * maps.scale))))
+        traced = maps.full_resolution(hair, shape) & ~edges.astype(bool)
+        facial = facial_hair_regions(pixels, landmarks, masks, zones.label, traced.astype(bool),
+                                     skin_reference(landmarks, masks, ~zones.region & ~zones.glasses))
+        label = zones.label.copy()
+        label[np.isin(label, (BEARD, MOUSTACHE)) & ~facial.allowed] = -1
+        zones = replace(zones, label=label)
+        if len(paths):
+            at = np.clip(np.round(mids).astype(int), 0, [shape[1] - 1, shape[0] - 1])
+            region[np.isin(region, (BEARD, MOUSTACHE)) & ~facial.allowed[at[:, 1], at[:, 0]]] = -1
     paths = orient_from_landmark(paths, region_anchor(landmarks, region, mids))
     lap("tracing")
-    return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px)
+    return Detection(zones=zones, maps=maps, hair=hair, traces=tuple(paths), region=region, traced_pixels=traced_px,
+                     facial_hair=facial)
 
 
 def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: PixelSurface, mesh: Mesh | None = None,
@@ -403,20 +446,33 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
             return np.where(lab == EYELASH, -1, lab)
 
         thick = max(1, int(round(width / maps.scale)))
-        grown = densify(fitted, hair, maps.to_work, attach, region_at, rng, thickness=thick)
-    if options.lash_rows and _lash_evidence(hair, labels, maps) >= options.lash_min_evidence:
-        rows = lash_rows(lids, rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
+        target, budget = hair, 1.0
+        if det.facial_hair is not None and det.facial_hair.present:
+            # Section 3.6: where a beard's hairs do not separate, its area (the region's pixels
+            # that differ from the skin, and the ridges' neighbourhood) asks for strands too.
+            area = _beard_area(hair, det.facial_hair, maps, fitted, face)
+            if area is not None:
+                target, budget = area, options.beard_added_fraction
+        grown = densify(fitted, target, maps.to_work, attach, region_at, rng, thickness=thick,
+                        max_added_fraction=budget)
+    shown = _lids_showing_lashes(hair, labels, maps, lids, options.lash_min_evidence) if options.lash_rows else None
+    if shown is not None and shown.any():
+        rows = lash_rows(replace(lids, valid=lids.valid & shown), rng, elevation=float(elev[EYELASH]), width=width, counts=options.lash_count,
                          length=options.lash_length, curl=options.lash_curl, fitted=lash_params,
                          fitted_lid=lid[lashes], fitted_t=lash_t, consistent_deg=options.lash_max_turn_deg)
         grown = StrandSet.concatenate([grown, rows])
     grown = vary(grown, rng, length_jitter=options.length_jitter, rotation_jitter_deg=options.rotation_jitter_deg)
     lap("realism")
     strands = strands_from_set(grown, mesh, lash_segments=options.lash_segments)
+    strands = replace(strands, colors=strand_colours(photo.pixels, strands, maps.full_resolution(hair, shape)))
     lap("output")
     counts = _counts(grown)
+    facial = det.facial_hair
+    if facial is not None:
+        facial = replace(facial, strands=_facial_strands(facial, grown, counts))
     log.info("hair: %d up (%d added), %d low (%d added) in %.2f s", counts["up"], counts["up_added"], counts["low"],
              counts["low_added"], sum(seconds.values()))
-    return HairResult(strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
+    return HairResult(facial_hair=facial, strands=strands, strand_set=grown, maps=maps, zones=zones, traces=tuple(paths),
                       trace_region=np.where(keep, region, -1), trace_group=group, counts=counts, seconds=seconds)
 
 
@@ -426,11 +482,50 @@ def _labels_at(labels: np.ndarray, maps, uv: np.ndarray) -> np.ndarray:
     return labels[xy[:, 1], xy[:, 0]]
 
 
-def _lash_evidence(hair: np.ndarray, labels: np.ndarray, maps) -> float:
-    """Share of the lash ring's pixels that the hair map ``H`` marks as hair (work-space pixels)."""
+def _beard_area(hair: np.ndarray, facial: FacialHair, maps, fitted: StrandSet, face: float,
+                min_untraced: float = 0.3) -> np.ndarray | None:
+    """``H`` plus the beard's area where no hair could be traced (work-space pixels), or None
+    when the traces already cover the beard.
+
+    In the lower-face regions with hair, pixels whose colour differs from the skin, farther than
+    0.01 face sizes from every fitted strand (there the traces already say where the hairs are)
+    and within 0.03 face sizes of a ridge of ``H`` (farther, a colour difference is background or
+    clothing). A dense beard whose hairs merge into one texture leaves such gaps over much of its
+    area (measured: 37-65 % of the colour area on four such photos); a beard of separate hairs
+    leaves 10-14 % (two photos and the synthetic planted beard), which the usual densification
+    of ``H`` fills. The area is used when at least ``min_untraced`` of it is such a gap.
+    """
     rows, cols = np.indices(hair.shape).reshape(2, -1)
-    ring = (_labels_at(labels, maps, np.stack([cols, rows], axis=1).astype(float)) == EYELASH).reshape(hair.shape)
-    return float((hair & ring).sum() / max(int(ring.sum()), 1))
+    uv = np.stack([cols, rows], axis=1).astype(float)
+    allowed = _labels_at(facial.allowed, maps, uv).reshape(hair.shape)
+    differs = _labels_at(facial.differs, maps, uv).reshape(hair.shape)
+    work_face = face / maps.scale
+    traced = projection_mask(maps.to_work(fitted.points()[..., :2].reshape(-1, 2)).reshape(fitted.n_strands, -1, 2),
+                             hair.shape) if fitted.n_strands else np.zeros(hair.shape, bool)
+    far = cv2.distanceTransform((~traced).astype(np.uint8), cv2.DIST_L2, 3) > 0.01 * work_face
+    near_ridge = cv2.distanceTransform((~hair).astype(np.uint8), cv2.DIST_L2, 3) <= 0.03 * work_face
+    gaps = allowed & differs & far & near_ridge
+    if gaps.sum() < min_untraced * max(int((allowed & differs).sum()), 1):
+        return None
+    return hair | gaps
+
+
+def _lids_showing_lashes(hair: np.ndarray, labels: np.ndarray, maps, lids, min_share: float) -> np.ndarray:
+    """``(L,) bool``: the lids whose part of the lash ring (its pixels nearest to that lid) has at
+    least ``min_share`` of its pixels on hair ridges of ``H`` (work-space pixels): lash rows grow
+    only where the lids show lashes."""
+    rows, cols = np.indices(hair.shape).reshape(2, -1)
+    uv = np.stack([cols, rows], axis=1).astype(float)
+    ring = _labels_at(labels, maps, uv) == EYELASH
+    out = np.zeros(len(lids.valid), bool)
+    if not ring.any():
+        return out
+    lid, _, _ = lids.closest(maps.to_photo(uv[ring]))
+    on = hair.reshape(-1)[ring]
+    for k in np.nonzero(lids.valid)[0]:
+        mine = lid == k
+        out[k] = bool(mine.any() and on[mine].mean() >= min_share)
+    return out
 
 
 def _strand_set(params: StrandParameters, region: np.ndarray, width: float) -> StrandSet:
@@ -450,6 +545,17 @@ def _stack_paths(paths: list[np.ndarray], size: int = 64) -> np.ndarray:
         if p.shape[0] <= size:
             idx = np.minimum(np.arange(size), p.shape[0] - 1)
         out[i] = p[idx]
+    return out
+
+
+def _facial_strands(facial: FacialHair, strands: StrandSet, counts: dict) -> dict:
+    """Strands rooted in each lower-face region, and the brows' and lashes'."""
+    h, w = facial.where.shape
+    xy = np.clip(np.round(strands.roots[:, :2]).astype(int), 0, [w - 1, h - 1])
+    at = facial.where[xy[:, 1], xy[:, 0]]
+    low = np.isin(strands.region, (BEARD, MOUSTACHE))
+    out = {name: int(np.sum(low & (at == k))) for k, name in enumerate(FACIAL_REGIONS)}
+    out["brows"], out["lashes"] = counts["eyebrow"], counts["eyelash"]
     return out
 
 
