@@ -26,3 +26,30 @@ def test_frames_found_only_where_there_are_glasses(glasses_fraction):
     without = max(glasses_fraction["028"], glasses_fraction["071"])
     assert with_glasses > 0.03
     assert with_glasses > 3 * without
+
+
+@pytest.mark.parametrize("name", ["050", "038"])  # clear frames with a beard; sunglasses (tinted)
+def test_frames_never_become_relief(name):
+    """The detail stage asks :func:`occluders` for the frames and leaves the coarse surface there."""
+    import numpy as np
+    from scipy import ndimage as ndi
+
+    from lifelike.detail import recover_detail
+    from lifelike.detail.detect import occluders, px_per_mm
+    from lifelike.face.coarse import pixel_surface
+    from lifelike.lighting import fit_lighting
+    from shared_data import PHOTOS, shared
+
+    photo = load_photo(shared(PHOTOS / f"{name}.jpg"))
+    shape = (photo.height, photo.width)
+    masks = face_masks(detect_landmarks(photo), shape)
+    surface = pixel_surface(detect_landmarks(photo), masks, shape)
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+    frames = occluders(photo.pixels, masks)
+    assert frames.sum() > 0.02 * masks.face.sum()
+    for method in ("residual", "intrinsic"):
+        r = recover_detail(photo.pixels, surface, lighting, masks, method=method)
+        assert np.all(r.displacement[frames] == 0.0)
+        near = ndi.binary_dilation(frames, iterations=max(int(px_per_mm(masks)), 1))
+        for w in r.wrinkles:  # no valley runs along a frame's edge
+            assert near[w.pixels[:, 1], w.pixels[:, 0]].mean() < 0.5

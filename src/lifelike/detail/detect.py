@@ -74,6 +74,22 @@ def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 1.0)
     return ndi.binary_dilation(out, iterations=max(int(1.5 * mm), 2)) if out.any() else out
 
 
+def occluders(pixels: np.ndarray, masks: FaceMasks) -> np.ndarray:
+    """Glasses frames (clear and tinted) the detail solve must not read as relief: the one place the
+    detail stage asks for them, so a better detector replaces :func:`glasses_mask` here alone.
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) float in [0, 1]
+    masks : FaceMasks
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    return glasses_mask(np.asarray(pixels, np.float64).mean(axis=2), masks)
+
+
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,
                    margin_mm: float = 1.5) -> np.ndarray:
     """Face pixels where wrinkles may be detected: not eyes, mouth, lips, brows, glasses or hair.

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 from scipy import ndimage as ndi
 
-from lifelike.detail import detect, profile
+from lifelike.detail import detect, intrinsic, profile
 from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
                                       photometric_energy, shade_gradients, shade_jacobian)
 from lifelike.detail.model import Wrinkle, detail_map_values, wrinkle_geometry
@@ -40,7 +40,7 @@ __all__ = ["DetailOptions", "DetailResult", "recover_detail", "METHODS"]
 
 logger = logging.getLogger(__name__)
 
-METHODS = ("residual", "thesis")
+METHODS = ("residual", "thesis", "intrinsic")
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,8 @@ class DetailOptions:
     albedo_offset: float = 0.3
     max_aspect: float = 1.0
     valley_sign: bool = False
+    grey_residual: bool = False
+    reliability_radius_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -346,8 +348,7 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
     mm_full = detect.px_per_mm(masks)
     f = max(1, int(mm_full // options.working_px_per_mm))
     mm = mm_full / f
-    gray_full = img_full.mean(axis=2)
-    glasses = detect.glasses_mask(gray_full, masks)
+    glasses = detect.occluders(img_full, masks)
     allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
     p0f, q0f = gradients_from_normals(surface.normals)
     mask_full = surface.mask & (surface.normals[..., 2] < -0.05)
@@ -385,8 +386,30 @@ def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting
         wri = ndi.binary_dilation(labels >= 0, iterations=1) & mask
         detail = dt
         rho_e = rho0
+    elif method == "intrinsic":
+        dz, info = intrinsic.dense_relief(img, p0, q0, coef, allowed, mask, mm)
+        valley = dz > 0.05 * mm  # deeper than 0.05 mm
+        found, n_small, n_dropped = detect.clusters(valley, min_area=min_area)
+        wrinkles = []
+        for cl in found:
+            span = np.ptp(cl, axis=0)
+            wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0],
+                                    depth=float(dz[cl[:, 1], cl[:, 0]].max()) * f))
+        wri = ndi.binary_dilation(valley, iterations=1) & allowed
+        peak = float(np.max(np.abs(dz))) if dz.size else 0.0
+        detail = -dz / peak if peak > 0 else np.zeros_like(dz)
+        rho_e = rho0
     else:
-        residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
+        if options.grey_residual:
+            # shading is grey, pigment is not: the part of the grey residual that the chromaticity
+            # predicts is albedo (intrinsic.chroma_split), and so is what the coarse surface's bends explain
+            e = np.where(mask[..., None], np.log(np.maximum(ratio, 1e-3) / np.maximum(rho0, 1e-3)), 0.0)
+            residual, _ = intrinsic.chroma_split(e, allowed)
+            residual = np.where(mask, residual, 0.0)
+        else:
+            residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
+        if options.reliability_radius_mm:
+            residual = residual * intrinsic.reliability(p0, q0, mm, options.reliability_radius_mm)
         spots = detect.spot_mask(residual, mask, mm)
         lg = None
         if options.valley_sign:
