@@ -1,15 +1,20 @@
-"""Wrinkle recovery on real photos (issue 3, the thesis's Table 2.2 columns).
+"""Wrinkle recovery on real photos (the thesis's Table 2.2 columns) and what a person sees of it.
 
-The shared photos (028 old man, 071, 050 and 016 bearded, 050/016 with glasses) and the astronaut
-(scikit-image), at native size and 2x (``--quick``: native only), with the hair stage's mask H as in the pipeline (``--no-hair``: without).
-Per photo and method: nW, E(d)_tot
-and E(d)_wri of the coarse surface and the detailed one (Eq. (2.10) as a mean, each method's own
-albedo for both), the stage's seconds, and how long the face and hair-map stages took to give it its inputs.
-Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): wrinkle picture (Fig. 2.2),
-coarse-vs-detailed side-by-side, and for 028 front and side renders of the coarse and detailed
-*geometry*.
+Every shared photo whose labels (``photos/labels.jsonl``) say ``frontal`` or ``three-quarter``, and
+the astronaut (scikit-image), at native size (``--scale 2`` adds 2x bicubic copies), with the hair
+stage's mask H as in the pipeline (``--no-hair``: without). Per photo and method: nW, E(d)_tot and
+E(d)_wri of the coarse surface and the detailed one (Eq. (2.10) as a mean, each method's own albedo
+for both), the stage's seconds (wall and this process's CPU), and a glasses check: on photos labelled
+with glasses, the recovered valleys that lie along a frame (most of their pixels in the ring around
+an eye where frames run, 2-14 mm from the eye, and longer than 0.8 eye widths) are counted as
+``frame_ridges``, and ``ring_relief_mm`` is the largest relief in that ring.
 
-Run: ``python benchmarks/wrinkles_real.py [--quick] [--json PATH] [--out DIR]``.
+Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): ``contact_sheet.png`` (per photo:
+the photo, the coarse and the detailed surface shaded grey under the same fitted light, default
+method), the wrinkle picture (Fig. 2.2) of 028 and 050, and 028's front and side renders of the
+coarse and detailed *geometry*.
+
+Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--json PATH] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -22,92 +27,198 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from scipy import ndimage as ndi
 
-from lifelike.detail import METHODS, recover_detail
-from lifelike.detail.maps import render_views, side_by_side, wrinkle_picture
-from lifelike.face.coarse import pixel_surface
-from lifelike.face.landmarks import detect_landmarks
-from lifelike.face.regions import face_masks
-from lifelike.io.images import load_photo, photo_from_array
-from lifelike.lighting import fit_lighting
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import PHOTOS, median, print_table, write_json  # noqa: E402
 
-PHOTOS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "photos"
+from lifelike.detail import METHODS, detect, recover_detail  # noqa: E402
+from lifelike.detail._shading import gradients_from_normals, shade_gradients  # noqa: E402
+from lifelike.detail.maps import render_views, wrinkle_picture  # noqa: E402
+from lifelike.face.coarse import pixel_surface  # noqa: E402
+from lifelike.face.landmarks import detect_landmarks  # noqa: E402
+from lifelike.face.regions import face_masks  # noqa: E402
+from lifelike.io.images import load_photo, photo_from_array  # noqa: E402
+from lifelike.lighting import fit_lighting  # noqa: E402
+
+POSES = ("frontal", "three-quarter")
 
 
-def photos(quick: bool):
-    import skimage.data
+def labelled_photos(names: list[str] | None) -> list[tuple[str, dict]]:
+    """(name, labels) of the shared photos whose pose is frontal or three-quarter, in file order."""
+    path = PHOTOS / "labels.jsonl"
+    out = []
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                lab = json.loads(line)
+                name = Path(lab["photo"]).stem
+                if lab.get("pose") in POSES and (PHOTOS / lab["photo"]).exists() and (not names or name in names):
+                    out.append((name, lab))
+    if not names or "astronaut" in names:
+        out.append(("astronaut", {"glasses": "none", "facial_hair": "none", "pose": "frontal"}))
+    return out
 
-    items = [(name, load_photo(PHOTOS / f"{name}.jpg")) for name in ("028", "071", "050", "016") if (PHOTOS / f"{name}.jpg").exists()]
-    items.append(("astronaut", photo_from_array(skimage.data.astronaut())))
-    for name, photo in items:
-        yield name, 1, photo
-        if not quick:
-            big = cv2.resize(photo.pixels, (photo.width * 2, photo.height * 2), interpolation=cv2.INTER_CUBIC)
-            yield name, 2, photo_from_array(np.clip(big, 0, 1))
+
+def load(name: str):
+    if name == "astronaut":
+        import skimage.data
+
+        return photo_from_array(skimage.data.astronaut())
+    return load_photo(PHOTOS / f"{name}.jpg")
+
+
+def frame_ring(masks) -> np.ndarray:
+    """Where frames of glasses run: 2-14 mm around each eye, not the brows."""
+    mm = detect.px_per_mm(masks)
+    inner = ndi.binary_dilation(masks.eyes, iterations=max(int(2 * mm), 1))
+    outer = ndi.binary_dilation(masks.eyes, iterations=max(int(14 * mm), 2))
+    return outer & ~inner & ~masks.brows & masks.face
+
+
+def frame_ridges(result, masks) -> tuple[int, float]:
+    """Valleys along the frame ring (count) and the largest relief there (mm)."""
+    ring = frame_ring(masks)
+    lab, n = ndi.label(masks.eyes)
+    eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]) if n else 1.0
+    count = 0
+    for w in result.wrinkles:
+        px = w.pixels
+        inside = ring[px[:, 1], px[:, 0]].mean()
+        if inside >= 0.6 and np.hypot(*np.ptp(px, axis=0)) >= 0.8 * eye_w:
+            count += 1
+    mm = detect.px_per_mm(masks)
+    relief = float(np.abs(result.displacement[ring]).max() / mm) if ring.any() else 0.0
+    return count, relief
+
+
+def grey_shading(normals, coef, mask) -> np.ndarray:
+    p, q = gradients_from_normals(normals)
+    s = shade_gradients(p, q, coef).mean(axis=2)
+    s = s / max(float(np.percentile(s[mask], 99)), 1e-6)
+    return np.where(mask, np.clip(s, 0, 1), 1.0)
 
 
 def save(path: Path, rgb: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    cv2.imwrite(str(path), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+    cv2.imwrite(str(path), cv2.cvtColor((np.clip(rgb, 0, 1) * 255).astype(np.uint8) if rgb.dtype != np.uint8 else rgb,
+                                        cv2.COLOR_RGB2BGR))
+
+
+def contact_sheet(tiles: list, path: Path, tile: int = 200, per_row: int = 3) -> None:
+    """Rows of (photo | coarse | detailed) triples with their names."""
+    cells = []
+    for name, (photo, coarse, detailed) in tiles:
+        trip = []
+        for x in (photo, np.repeat(coarse[..., None], 3, 2), np.repeat(detailed[..., None], 3, 2)):
+            trip.append(cv2.resize(np.ascontiguousarray(x, dtype=np.float32), (tile, tile), interpolation=cv2.INTER_AREA))
+        cell = np.concatenate(trip, axis=1)
+        head = np.ones((18, cell.shape[1], 3), np.float32)
+        cv2.putText(head, f"{name}: photo | coarse | detailed", (3, 13), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1,
+                    cv2.LINE_AA)
+        cells.append(np.pad(np.concatenate([head, cell], axis=0), ((0, 4), (0, 6), (0, 0)), constant_values=1.0))
+    while len(cells) % per_row:
+        cells.append(np.ones_like(cells[0]))
+    rows = [np.concatenate(cells[i:i + per_row], axis=1) for i in range(0, len(cells), per_row)]
+    save(path, np.concatenate(rows, axis=0))
+
+
+def square_crop(mask: np.ndarray, mm: float):
+    rows, cols = np.nonzero(mask)
+    cy, cx = (rows.min() + rows.max()) // 2, (cols.min() + cols.max()) // 2
+    half = int(max(np.ptp(rows), np.ptp(cols)) / 2 + 4 * mm)
+    return slice(max(cy - half, 0), cy + half), slice(max(cx - half, 0), cx + half)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="native sizes only")
+    ap.add_argument("--photos", help="comma-separated names (default: every frontal or three-quarter photo)")
+    ap.add_argument("--scale", type=int, choices=(1, 2), default=1, help="2: also 2x bicubic copies")
+    ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--json", type=Path)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "wrinkles")
     ap.add_argument("--no-hair", action="store_true",
                     help="do not give the stage the hair stage's mask H (the pipeline always does)")
     args = ap.parse_args(argv)
+    methods = args.methods.split(",")
     if not PHOTOS.exists():
         print(f"note: {PHOTOS} is absent; only the astronaut runs", file=sys.stderr)
-    rows = []
-    for name, factor, photo in photos(args.quick):
-        t0 = time.perf_counter()
-        landmarks = detect_landmarks(photo)
-        shape = (photo.height, photo.width)
-        masks = face_masks(landmarks, shape)
-        surface = pixel_surface(landmarks, masks, shape)
-        lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
-        hair = None
-        if not args.no_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
-            from lifelike.hair.pipeline import HairOptions, detect_hairs
+    rows, sheet = [], []
+    for name, lab in labelled_photos(args.photos.split(",") if args.photos else None):
+        base = load(name)
+        for factor in (1, 2)[: args.scale]:
+            photo = base if factor == 1 else photo_from_array(np.clip(cv2.resize(
+                base.pixels, (base.width * 2, base.height * 2), interpolation=cv2.INTER_CUBIC), 0, 1))
+            t0 = time.perf_counter()
+            try:
+                landmarks = detect_landmarks(photo)
+            except Exception as exc:  # a labelled photo the landmarker cannot read is reported, not fatal
+                print(f"  {name}: no face ({type(exc).__name__}: {exc})", file=sys.stderr)
+                break
+            shape = (photo.height, photo.width)
+            masks = face_masks(landmarks, shape)
+            surface = pixel_surface(landmarks, masks, shape)
+            lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+            hair = None
+            if not args.no_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
+                from lifelike.hair.pipeline import HairOptions, detect_hairs
 
-            hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
-        face_s = time.perf_counter() - t0
-        for method in METHODS:
-            r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method)
-            row = {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
-                   "hair_mask": hair is not None,
-                   "nW": r.n_wrinkles, "dropped_under_3px": r.n_dropped, "E_tot_coarse": r.energy_total_coarse,
-                   "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
-                   "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
-                   "seconds": r.seconds, "face_stage_s": face_s}
-            rows.append(row)
-            print(f"  {name} x{factor} {method:8s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->{r.energy_wrinkle:.3e} "
-                  f"({row['E_wri_reduction']:.1%}) {r.seconds:.2f}s", file=sys.stderr, flush=True)
-            if factor == 1:
-                save(args.out / f"{name}_{method}_wrinkles.png", wrinkle_picture(photo.pixels, r))
-                save(args.out / f"{name}_{method}_coarse_vs_detailed.png", side_by_side(r, surface, lighting.coefficients))
-                if name == "028" and method == "residual":
+                hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
+            face_s = time.perf_counter() - t0
+            for method in methods:
+                c0 = time.process_time()
+                r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method)
+                cpu = time.process_time() - c0
+                ridges, ring_relief = frame_ridges(r, masks)
+                row = {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
+                       "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
+                       "pose": lab.get("pose"), "hair_mask": hair is not None,
+                       "nW": r.n_wrinkles, "dropped_under_3px": r.n_dropped, "E_tot_coarse": r.energy_total_coarse,
+                       "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
+                       "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
+                       "frame_ridges": ridges, "ring_relief_mm": ring_relief,
+                       "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s}
+                rows.append(row)
+                print(f"  {name} x{factor} {method:9s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->"
+                      f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {ridges} {r.seconds:.2f}s",
+                      file=sys.stderr, flush=True)
+                if factor != 1:
+                    continue
+                if method == methods[0]:
+                    crop = square_crop(surface.mask, detect.px_per_mm(masks))
+                    coef = lighting.coefficients
+                    sheet.append((name, (photo.pixels[crop], grey_shading(surface.normals, coef, surface.mask)[crop],
+                                         grey_shading(r.normals, coef, surface.mask)[crop])))
+                if name in ("028", "050"):
+                    save(args.out / f"{name}_{method}_wrinkles.png", wrinkle_picture(photo.pixels, r))
+                if name == "028" and method == methods[0]:
                     coarse = render_views(surface.depth, surface)
                     detailed = render_views(r.depth, surface)
                     save(args.out / "028_geometry_front_side.png",
                          np.concatenate([np.concatenate(coarse, axis=1), np.concatenate(detailed, axis=1)], axis=0))
-    cols = ["photo", "scale", "size", "method", "nW", "E_tot_coarse", "E_tot", "E_wri_coarse", "E_wri",
-            "E_wri_reduction", "seconds", "face_stage_s"]
-    fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
-    print("| " + " | ".join(cols) + " |")
-    print("|" + "---|" * len(cols))
-    for r in rows:
-        print("| " + " | ".join(fmt(r[c]) for c in cols) + " |")
-    for method in METHODS:
+    cols = ["photo", "scale", "method", "glasses", "nW", "E_wri_coarse", "E_wri", "E_wri_reduction",
+            "frame_ridges", "ring_relief_mm", "seconds", "cpu_s"]
+    print_table("wrinkles on real photos", cols, [[r[c] for c in cols] for r in rows])
+    summary = {}
+    for method in methods:
         sel = [r for r in rows if r["method"] == method]
-        print(f"{method}: min E_wri reduction {min(r['E_wri_reduction'] for r in sel):.1%}, "
-              f"median seconds {np.median([r['seconds'] for r in sel]):.2f}")
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rows": rows}, indent=1))
+        if not sel:
+            continue
+        glasses = [r for r in sel if r["glasses"] != "none"]
+        summary[method] = {
+            "min_E_wri_reduction": min(r["E_wri_reduction"] for r in sel),
+            "median_E_wri_reduction": median([r["E_wri_reduction"] for r in sel]),
+            "photos_under_10pc": [r["photo"] for r in sel if r["E_wri_reduction"] < 0.10],
+            "frame_ridges_on_glasses": int(sum(r["frame_ridges"] for r in glasses)),
+            "median_seconds": median([r["seconds"] for r in sel]), "median_cpu_s": median([r["cpu_s"] for r in sel])}
+        s = summary[method]
+        print(f"{method}: E_wri reduction min {s['min_E_wri_reduction']:.1%} median {s['median_E_wri_reduction']:.1%}; "
+              f"{len(s['photos_under_10pc'])} photos under 10 %; {s['frame_ridges_on_glasses']} frame ridges on "
+              f"{len(glasses)} photos with glasses; median {s['median_seconds']:.2f} s wall, {s['median_cpu_s']:.2f} s CPU")
+    if sheet:
+        contact_sheet(sheet, args.out / "contact_sheet.png")
+        print(f"contact sheet: {args.out / 'contact_sheet.png'}")
+    write_json(str(args.json) if args.json else None, {"rows": rows, "summary": summary})
     return 0
 
 

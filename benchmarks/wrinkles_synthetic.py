@@ -13,7 +13,9 @@ wrinkle pixels; a detected wrinkle is correct when more than half of its pixels 
 furrow's zone grown by that tolerance), median relative depth error over all true furrows (an
 unfound furrow counts with its full error), RMS relief invented on furrow-free skin (mm), seconds.
 
-Run: ``python benchmarks/wrinkles_synthetic.py [--quick | --full] [--json PATH]``.
+``free_to_furrow_rms`` is that relief over the RMS of the true furrows' depth on their pixels.
+
+Run: ``python benchmarks/wrinkles_synthetic.py [--quick | --full] [--methods residual,intrinsic] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -86,6 +88,8 @@ def evaluate(scene, result, mm: float) -> dict:
         "precision": float(np.mean(correct)) if correct else 0.0,
         "median_depth_err": float(np.median(depth_err)) if depth_err else float("nan"),
         "relief_free_rms_mm": float(np.sqrt(np.mean(est[free] ** 2))) / mm,
+        # relief invented on furrow-free skin as a fraction of the true furrows' RMS (target <= 0.15)
+        "free_to_furrow_rms": float(np.sqrt(np.mean(est[free] ** 2)) / max(np.sqrt(np.mean(dz[wri] ** 2)), 1e-12)),
         "seconds": result.seconds,
     }
 
@@ -96,7 +100,9 @@ def main(argv=None) -> int:
     g.add_argument("--quick", action="store_true", help="two 1 MP scenes")
     g.add_argument("--full", action="store_true", help="3 faces x 3 sizes x 3 lights")
     ap.add_argument("--json", type=Path, help="write the rows and medians here")
+    ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated detail methods")
     args = ap.parse_args(argv)
+    methods = args.methods.split(",")
     if not DATA.exists():
         print(f"skipped: {DATA} is absent (the shared ICT-FaceKit data)", file=sys.stderr)
         return 0
@@ -113,7 +119,7 @@ def main(argv=None) -> int:
         scene = scene.__class__(**{**scene.__dict__})  # frozen; keep the fitted light beside it
         object.__setattr__(scene, "lighting", lighting)
         build = time.perf_counter() - t0
-        for method in METHODS:
+        for method in methods:
             result = recover_detail(scene.image, scene.surface, lighting, scene.masks, method=method)
             row = {"face": face, "MP": round(size * size / 1e6, 1), "light": light, "method": method,
                    **evaluate(scene, result, scene.px_per_mm)}
@@ -131,7 +137,7 @@ def main(argv=None) -> int:
 
 def medians(rows) -> dict:
     out = {}
-    for method in METHODS:
+    for method in dict.fromkeys(r["method"] for r in rows):
         sel = [r for r in rows if r["method"] == method]
         keys = [k for k, v in sel[0].items() if isinstance(v, (int, float)) and k != "MP"] if sel else []
         med = {k: float(np.median([r[k] for r in sel])) for k in keys}
@@ -144,7 +150,7 @@ def medians(rows) -> dict:
 def print_table(rows) -> None:
     cols = ["face", "MP", "light", "method", "eps3D_tot_coarse", "eps3D_tot", "eps3D_wri_coarse", "eps3D_wri",
             "E_tot_coarse", "E_tot", "E_wri_coarse", "E_wri", "nW", "n_true", "recall", "precision",
-            "median_depth_err", "relief_free_rms_mm", "seconds"]
+            "median_depth_err", "relief_free_rms_mm", "free_to_furrow_rms", "seconds"]
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
@@ -154,7 +160,8 @@ def print_table(rows) -> None:
     for method, med in medians(rows).items():
         print(f"median {method}: eps3D_wri -{med['eps3D_wri_reduction']:.1%}, E_wri -{med['E_wri_reduction']:.1%}, "
               f"recall {med['recall']:.2f}, precision {med['precision']:.2f}, depth err {med['median_depth_err']:.1%}, "
-              f"free relief {med['relief_free_rms_mm']:.4f} mm, {med['seconds']:.2f} s")
+              f"free relief {med['relief_free_rms_mm']:.4f} mm ({med['free_to_furrow_rms']:.1%} of the furrows' RMS), "
+              f"{med['seconds']:.2f} s")
 
 
 if __name__ == "__main__":
