@@ -1,6 +1,6 @@
 """The detail stage: wrinkles into the pixel-aligned surface (thesis chapter 2, Algorithm 1).
 
-Two methods, selected by ``method``:
+Three methods, selected by ``method``:
 
 ``"thesis"``
     Section 2.4-2.5 as written: derivative detection (2.4.1), a parabola per cluster (2.4.2), the
@@ -12,6 +12,11 @@ Two methods, selected by ``method``:
     line, one width, a small lateral shift, :mod:`lifelike.detail.profile`) fitted to Eq. (2.10)
     with an albedo estimated outside the furrows; a wrinkle whose depth lowers its pixels' energy
     by less than 5 % is dropped, and the others are fitted again without the dropped lines.
+``"intrinsic"``
+    Dense relief of the whole wrinkle band (:mod:`lifelike.detail.intrinsic`): the grey part of the
+    shading residual that its chromaticity does not predict, turned into a gradient field by the
+    linearised Eq. (2.1) and integrated (Poisson). Measured better on a real head scan, worse on the
+    synthetic furrows' depth (docs/DESIGN.md, "Real skin").
 
 Both run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
 downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
@@ -93,6 +98,13 @@ class DetailOptions:
         lines no longer reach the threshold (:func:`detect.line_energy`). Off by default: with
         ``line_threshold=6.5`` it finds 3x the wrinkles on the old man's photo, but its median depth
         error on the ICT scenes is 30 % (25 % is the issue's target; docs/DESIGN.md).
+    grey_residual : bool
+        Residual detector: detect lines in the grey shading residual left after the chromaticity
+        regression of :func:`lifelike.detail.intrinsic.chroma_split` (pigment is not grey). Off: on
+        the scan benchmark it found as many false valleys (docs/DESIGN.md, "Real skin").
+    reliability_radius_mm : float or None
+        Residual detector: weight the residual by :func:`lifelike.detail.intrinsic.reliability`
+        (low where the coarse surface bends faster than this radius). Off by default (same record).
     """
 
     threshold: float = 0.25
