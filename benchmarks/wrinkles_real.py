@@ -5,9 +5,11 @@ the astronaut (scikit-image), at native size (``--scale 2`` adds 2x bicubic copi
 stage's mask H as in the pipeline (``--no-hair``: without). Per photo and method: nW, E(d)_tot and
 E(d)_wri of the coarse surface and the detailed one (Eq. (2.10) as a mean, each method's own albedo
 for both), the stage's seconds (wall and this process's CPU), and a glasses check: on photos labelled
-with glasses, the recovered valleys that lie along a frame (most of their pixels in the ring around
-an eye where frames run, 2-14 mm from the eye, and longer than 0.8 eye widths) are counted as
-``frame_ridges``, and ``ring_relief_mm`` is the largest relief in that ring.
+with glasses, the recovered valleys that lie along a frame (most of their pixels where frames run,
+:func:`lifelike.detail.detect.frame_ring`, and longer than 0.8 eye widths) are counted as
+``frame_ridges``, and ``ring_relief_mm`` is the largest relief there. When the stage's own detector
+finds frames it occludes that whole ring, so the count then only catches what it misses; look at
+the contact sheet too.
 
 Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): ``contact_sheet.png`` (per photo:
 the photo, the coarse and the detailed surface shaded grey under the same fitted light, default
@@ -68,17 +70,9 @@ def load(name: str):
     return load_photo(PHOTOS / f"{name}.jpg")
 
 
-def frame_ring(masks) -> np.ndarray:
-    """Where frames of glasses run: 2-14 mm around each eye, not the brows."""
-    mm = detect.px_per_mm(masks)
-    inner = ndi.binary_dilation(masks.eyes, iterations=max(int(2 * mm), 1))
-    outer = ndi.binary_dilation(masks.eyes, iterations=max(int(14 * mm), 2))
-    return outer & ~inner & ~masks.brows & masks.face
-
-
 def frame_ridges(result, masks) -> tuple[int, float]:
     """Valleys along the frame ring (count) and the largest relief there (mm)."""
-    ring = frame_ring(masks)
+    ring = detect.frame_ring(masks)
     lab, n = ndi.label(masks.eyes)
     eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]) if n else 1.0
     count = 0

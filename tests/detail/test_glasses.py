@@ -53,3 +53,14 @@ def test_frames_never_become_relief(name):
         near = ndi.binary_dilation(frames, iterations=max(int(px_per_mm(masks)), 1))
         for w in r.wrinkles:  # no valley runs along a frame's edge
             assert near[w.pixels[:, 1], w.pixels[:, 0]].mean() < 0.5
+
+
+def test_the_frame_ring_is_occluded_only_when_frames_are_found(photo_paths):
+    from lifelike.detail.detect import frame_ring, occluders
+
+    for name, glasses in (("050", True), ("028", False)):
+        photo = load_photo(photo_paths[name])
+        masks = face_masks(detect_landmarks(photo), (photo.height, photo.width))
+        ring = frame_ring(masks)
+        covered = (occluders(photo.pixels, masks) & ring).sum() / ring.sum()
+        assert (covered == 1.0) if glasses else (covered < 0.1), (name, covered)

@@ -74,20 +74,44 @@ def glasses_mask(gray: np.ndarray, masks: FaceMasks, *, min_length: float = 1.0)
     return ndi.binary_dilation(out, iterations=max(int(1.5 * mm), 2)) if out.any() else out
 
 
-def occluders(pixels: np.ndarray, masks: FaceMasks) -> np.ndarray:
+def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0) -> np.ndarray:
+    """Where the frames of glasses run: ``inner_mm`` to ``outer_mm`` around each eye (rims, bridge,
+    the top bar of aviators) and, for the temple arms, the rows within ``arm_mm`` of the eyes out to
+    the face's edge; not the eyes or brows."""
+    mm = px_per_mm(masks)
+    inner = ndi.binary_dilation(masks.eyes, iterations=max(int(inner_mm * mm), 1))
+    outer = ndi.binary_dilation(masks.eyes, iterations=max(int(outer_mm * mm), 2))
+    rows = np.flatnonzero(masks.eyes.any(axis=1))
+    arms = np.zeros_like(outer)
+    if rows.size:
+        pad = int(arm_mm * mm)
+        arms[max(rows[0] - pad, 0):rows[-1] + pad + 1] = True
+    return (outer | arms) & ~inner & ~masks.brows & masks.face
+
+
+def occluders(pixels: np.ndarray, masks: FaceMasks, *, min_fraction: float = 0.03) -> np.ndarray:
     """Glasses frames (clear and tinted) the detail solve must not read as relief: the one place the
     detail stage asks for them, so a better detector replaces :func:`glasses_mask` here alone.
+
+    The edge detector finds most of a frame but misses pieces (the lower rims of clear glasses over
+    the cheek), and those pieces became valleys. So when it finds frames on more than
+    ``min_fraction`` of the face (no glasses: 0.5-1.3 %, eyelid creases; glasses: 4-8 %), the whole
+    :func:`frame_ring` around both eyes is occluded.
 
     Parameters
     ----------
     pixels : (h, w, 3) float in [0, 1]
     masks : FaceMasks
+    min_fraction : float
 
     Returns
     -------
     (h, w) bool
     """
-    return glasses_mask(np.asarray(pixels, np.float64).mean(axis=2), masks)
+    frames = glasses_mask(np.asarray(pixels, np.float64).mean(axis=2), masks)
+    if frames.sum() > min_fraction * max(int(masks.face.sum()), 1):
+        frames = frames | frame_ring(masks)
+    return frames
 
 
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,

@@ -235,6 +235,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     h, w = region.shape
     for k in np.flatnonzero(ok & (best_depth > 0)):
         rows, cols = np.nonzero(centre == k)
+        if rows.size == 0:  # its centre pixels were all taken by a neighbour's segments
+            continue
         m = int(np.ceil(reach * best_width[k])) + 1
         r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, h)
         c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, w)
