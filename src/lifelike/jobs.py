@@ -75,8 +75,8 @@ def refine_job(photo_path, mesh_path, output, *, camera=None, method: str = "res
     matrix = load_camera(sidecar) if (camera or sidecar.is_file()) else np.eye(4)
     image_mesh = Mesh(_apply(matrix, mesh.vertices), mesh.triangles, uv=mesh.uv)
     _check_overlap(image_mesh, photo, mesh_path)
-    masks = _face_masks_or_none(photo)
-    refined, detail = refine_mesh(photo.pixels, image_mesh, masks=masks, method=method)
+    masks, glasses = _face_masks_or_none(photo)
+    refined, detail = refine_mesh(photo.pixels, image_mesh, masks=masks, method=method, glasses_mask=glasses)
     surface = surface_from_mesh(image_mesh, (photo.height, photo.width))
     back = Mesh(_apply(np.linalg.inv(matrix), refined.vertices), mesh.triangles, uv=mesh.uv)
     suffix = Path(mesh_path).suffix.lower()
@@ -148,16 +148,19 @@ def _check_overlap(mesh: Mesh, photo, path) -> None:
 
 
 def _face_masks_or_none(photo):
-    """Landmark masks when the photo has a face (eyes, mouth and brows stay out of the detail)."""
+    """Landmark masks and the glasses frames when the photo has a face (eyes, mouth, brows and
+    frames stay out of the detail); (None, None) without one."""
     from lifelike.errors import NoFaceError
+    from lifelike.face.glasses import detect_glasses
     from lifelike.face.landmarks import detect_landmarks
     from lifelike.face.regions import face_masks
 
     try:
-        return face_masks(detect_landmarks(photo), (photo.height, photo.width))
+        landmarks = detect_landmarks(photo)
     except NoFaceError:
         logger.warning("no face found in the photo: the detail is sought over the whole mesh")
-        return None
+        return None, None
+    return face_masks(landmarks, (photo.height, photo.width)), detect_glasses(photo.pixels, landmarks).mask
 
 
 def _write_mesh(path: Path, mesh: Mesh) -> None:

@@ -30,6 +30,44 @@ def px_per_mm(masks: FaceMasks) -> float:
     return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
 
 
+def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0) -> np.ndarray:
+    """Where the frames of glasses run: ``inner_mm`` to ``outer_mm`` around each eye (rims, bridge,
+    the top bar of aviators) and, for the temple arms, the rows within ``arm_mm`` of the eyes out to
+    the face's edge; not the eyes or brows."""
+    mm = px_per_mm(masks)
+    inner = ndi.binary_dilation(masks.eyes, iterations=max(int(inner_mm * mm), 1))
+    outer = ndi.binary_dilation(masks.eyes, iterations=max(int(outer_mm * mm), 2))
+    rows = np.flatnonzero(masks.eyes.any(axis=1))
+    arms = np.zeros_like(outer)
+    if rows.size:
+        pad = int(arm_mm * mm)
+        arms[max(rows[0] - pad, 0):rows[-1] + pad + 1] = True
+    return (outer | arms) & ~inner & ~masks.brows & masks.face
+
+
+def occluders(frames: np.ndarray | None, masks: FaceMasks) -> np.ndarray:
+    """Glasses frames (clear and tinted) the detail solve must not read as relief: the one place the
+    detail stage asks for them.
+
+    ``frames`` is the frame mask of :func:`lifelike.face.glasses.detect_glasses`, empty or None when
+    the face wears no glasses. A frame mask misses pieces (the lower rims of clear glasses over the
+    cheek), and those pieces became valleys; so where there are glasses the whole :func:`frame_ring`
+    around both eyes is occluded too.
+
+    Parameters
+    ----------
+    frames : (h, w) bool or None
+    masks : FaceMasks
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    if frames is None or not np.any(frames):
+        return np.zeros(masks.face.shape, bool)
+    return np.asarray(frames, bool) | frame_ring(masks)
+
+
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,
                    margin_mm: float = 1.5) -> np.ndarray:
     """Face pixels where wrinkles may be detected: not eyes, mouth, lips, brows, glasses or hair.

@@ -44,7 +44,8 @@ def vertex_displacement(mesh: Mesh, result: DetailResult, surface_depth: np.ndar
 
 def refine_mesh(photo_pixels: np.ndarray, mesh: Mesh, *, lighting: Lighting | None = None,
                 masks: FaceMasks | None = None, hair_mask: np.ndarray | None = None, method: str = "residual",
-                options: DetailOptions = DetailOptions()) -> tuple[Mesh, DetailResult]:
+                options: DetailOptions = DetailOptions(),
+                glasses_mask: np.ndarray | None = None) -> tuple[Mesh, DetailResult]:
     """Add the photo's wrinkles to a user's image-space mesh.
 
     Parameters
@@ -59,7 +60,7 @@ def refine_mesh(photo_pixels: np.ndarray, mesh: Mesh, *, lighting: Lighting | No
     masks : FaceMasks, optional
         Default: the whole rasterised mesh is "face" (no eyes/mouth/brows known): pass the
         landmark masks (``face_masks(detect_landmarks(photo), shape)``) for a face photo.
-    hair_mask, method, options
+    hair_mask, method, options, glasses_mask
         As :func:`lifelike.detail.recover_detail`.
 
     Returns
@@ -81,7 +82,8 @@ def refine_mesh(photo_pixels: np.ndarray, mesh: Mesh, *, lighting: Lighting | No
         masks = FaceMasks(face=surface.mask, eyes=empty, mouth=empty, brows=empty, lips=empty)
     if lighting is None:
         lighting = fit_lighting(photo_pixels, surface.normals, surface.mask)
-    result = recover_detail(photo_pixels, surface, lighting, masks, hair_mask=hair_mask, method=method, options=options)
+    result = recover_detail(photo_pixels, surface, lighting, masks, hair_mask=hair_mask, method=method, options=options,
+                            glasses_mask=glasses_mask)
     dz = vertex_displacement(mesh, result, surface.depth)
     moved = v.copy()
     moved[:, 2] += dz

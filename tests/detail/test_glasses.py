@@ -1,0 +1,48 @@
+"""Glasses never become relief: the detail stage leaves the coarse surface under the frames that
+:func:`lifelike.face.glasses.detect_glasses` finds, and under the ring where frames run."""
+
+import numpy as np
+import pytest
+from scipy import ndimage as ndi
+
+from lifelike.detail import recover_detail
+from lifelike.detail.detect import frame_ring, occluders, px_per_mm
+from lifelike.face.coarse import pixel_surface
+from lifelike.face.glasses import detect_glasses
+from lifelike.face.landmarks import detect_landmarks
+from lifelike.face.regions import face_masks
+from lifelike.io.images import load_photo
+from lifelike.lighting import fit_lighting
+from shared_data import PHOTOS, shared
+
+
+def _scene(path):
+    photo = load_photo(path)
+    shape = (photo.height, photo.width)
+    landmarks = detect_landmarks(photo)
+    masks = face_masks(landmarks, shape)
+    return photo, landmarks, masks, pixel_surface(landmarks, masks, shape)
+
+
+@pytest.mark.parametrize("name", ["050", "038"])  # clear frames with a beard; sunglasses (tinted)
+def test_frames_never_become_relief(name):
+    photo, landmarks, masks, surface = _scene(shared(PHOTOS / f"{name}.jpg"))
+    glasses = detect_glasses(photo.pixels, landmarks)
+    assert glasses.present
+    frames = occluders(glasses.mask, masks)
+    assert frames.sum() > 0.02 * masks.face.sum()
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+    for method in ("residual", "intrinsic"):
+        r = recover_detail(photo.pixels, surface, lighting, masks, method=method, glasses_mask=glasses.mask)
+        assert np.all(r.displacement[frames] == 0.0)
+        near = ndi.binary_dilation(frames, iterations=max(int(px_per_mm(masks)), 1))
+        for w in r.wrinkles:  # no valley runs along a frame's edge
+            assert near[w.pixels[:, 1], w.pixels[:, 0]].mean() < 0.5
+
+
+def test_the_frame_ring_is_occluded_only_where_glasses_are_found(photo_paths):
+    for name, worn in (("050", True), ("028", False)):
+        photo, landmarks, masks, _ = _scene(photo_paths[name])
+        ring = frame_ring(masks)
+        covered = (occluders(detect_glasses(photo.pixels, landmarks).mask, masks) & ring).sum() / ring.sum()
+        assert (covered == 1.0) if worn else (covered == 0.0), (name, covered)
