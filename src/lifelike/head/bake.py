@@ -266,8 +266,7 @@ def _hit(points, normals, depth, blocked, visible_depth, max_offset, iterations:
     ok = -normals[:, 2] >= min_facing
     ok[ok] = _inside(points[ok, :2], depth.shape)
     # only texels within reach of the face can hit it (most of the head is not)
-    r = int(np.ceil(max_offset)) + 1
-    reach = cv2.dilate((~blocked).astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
+    reach = _within(~blocked, int(np.ceil(max_offset)) + 1)
     ok[ok] = _sample(reach.astype(np.float32), points[ok, :2], order=0) > 0.5
     if ok.any():
         t[ok], xy[ok], ok[ok] = _hit_facing(points[ok], normals[ok], depth, blocked, visible_depth, max_offset, iterations)
@@ -428,11 +427,16 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
 
 def _colour_region(mask: np.ndarray, margin: float) -> np.ndarray:
     """(h, w) bool: the face mask with its holes (eyes, mouth) filled, grown by ``margin`` px."""
-    region = binary_fill_holes(mask).astype(np.uint8)
-    r = max(int(round(margin)), 0)
-    if r:
-        region = cv2.dilate(region, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
-    return region.astype(bool)
+    return _within(binary_fill_holes(mask), max(int(round(margin)), 0))
+
+
+def _within(mask: np.ndarray, radius: int) -> np.ndarray:
+    """(h, w) bool: pixels within ``radius`` px of ``mask`` (a dilation by a disc, through the
+    Euclidean distance transform: linear in the pixels whatever the radius)."""
+    if radius <= 0 or not mask.any():
+        return mask.astype(bool)
+    distance = cv2.distanceTransform(np.where(mask, 0, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return distance <= radius
 
 
 def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:
@@ -471,6 +475,7 @@ class _MeshFill:
         self.support = np.asarray(self.weights.sum(axis=0)).ravel()
         self.eps = eps
         self.samples = samples
+        self._system = None
 
     def fill(self, layers: list[tuple[np.ndarray, np.ndarray]], fill: np.ndarray, feather: float) -> np.ndarray:
         """(S, S, 3) float32 map from ``layers``: ``(values (m, 3), where (k,) bool)`` in priority
@@ -489,7 +494,10 @@ class _MeshFill:
         mean = (w @ (known * have[:, None])) / np.maximum(seen, 1e-12)[:, None]
         anchor = np.where(fraction > 0.3, 100.0 * fraction, 0.0)
         fill = np.asarray(fill, np.float64)
-        system = splu((self.laplacian + sp.diags(anchor + self.eps)).tocsc())
+        key = hashlib.sha1(anchor.tobytes()).hexdigest()
+        if self._system is None or self._system[0] != key:  # the photo and the albedo share it
+            self._system = (key, splu((self.laplacian + sp.diags(anchor + self.eps)).tocsc()))
+        system = self._system[1]
         vertex = np.stack([system.solve(anchor * mean[:, c] + self.eps * fill[c]) for c in range(3)], axis=1)
         colour = self.weights @ vertex
         for values, where in reversed(layers):

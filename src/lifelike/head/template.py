@@ -26,15 +26,15 @@ from lifelike.rig.templates import (
 )
 from lifelike.types import Mesh
 
-__all__ = ["HeadTemplate", "head_template", "PARTS"]
+__all__ = ["HeadTemplate", "head_template", "PARTS", "boundary_loops", "smooth_boundaries", "neck_loop"]
 
 logger = logging.getLogger(__name__)
 
 #: Part labels (index = value of :attr:`HeadTemplate.part`) and their MakeHuman groups.
 PARTS = ("skin", "eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue")
 _GROUPS = ("body", "helper-l-eye", "helper-r-eye", "helper-upper-teeth", "helper-lower-teeth", "helper-tongue")
-_VERSION = "head-3"
-_NECK_MIN_Y = 5.85  # MakeHuman decimetres: the neck's base, above the collarbones
+_VERSION = "head-6"
+_NECK_FRONT_Y = 5.80  # MakeHuman decimetres: the neck's edge loop that starts here at the front ends the head
 
 
 @dataclass(frozen=True)
@@ -111,19 +111,150 @@ def _quads_to_triangles(q: np.ndarray) -> np.ndarray:
     return tris[(tris[:, 0] != tris[:, 1]) & (tris[:, 1] != tris[:, 2]) & (tris[:, 0] != tris[:, 2])]
 
 
+def _edge_quads(quads: np.ndarray) -> dict:
+    """``{(a, b): [quad, ...]}`` for every edge ``a < b`` of ``quads (f, 4)`` (degenerate sides skipped)."""
+    out: dict = {}
+    for f, q in enumerate(quads.tolist()):
+        for k in range(4):
+            a, b = q[k], q[(k + 1) % 4]
+            if a != b:
+                out.setdefault((min(a, b), max(a, b)), []).append(f)
+    return out
+
+
+def neck_loop(v: np.ndarray, quads: np.ndarray, front_y: float = _NECK_FRONT_Y) -> list[int]:
+    """The closed edge loop round the neck that passes the front of the neck nearest ``front_y``.
+
+    An edge loop of a quad mesh continues, at every vertex of valence 4, through the edge that
+    shares no quad with the one it came by. It starts at the front-most vertex of the body's
+    midline near ``front_y`` and its sideways edge. MakeHuman's neck loops run across the neck
+    (they rise toward the nape), so the head cut along one ends on a smooth loop, not on the
+    staircase a horizontal plane cuts through the quads.
+    """
+    edges = _edge_quads(quads)
+    nbr: dict = {}
+    for a, b in edges:
+        nbr.setdefault(a, set()).add(b)
+        nbr.setdefault(b, set()).add(a)
+    cand = [c for c in np.flatnonzero((np.abs(v[:, 0]) < 0.05) & (np.abs(v[:, 1] - front_y) < 0.1) & (v[:, 2] > 0))
+            if c in nbr]
+    if not cand:
+        raise ValueError("no neck vertex on the template's midline")
+    start = max(cand, key=lambda c: v[c, 2])
+    loop = [start, max(nbr[start], key=lambda x: abs(v[x, 0] - v[start, 0]) - abs(v[x, 1] - v[start, 1]))]
+    while True:
+        prev, cur = loop[-2], loop[-1]
+        came = set(edges[(min(prev, cur), max(prev, cur))])
+        nxt = [x for x in nbr[cur] if x != prev and not set(edges[(min(x, cur), max(x, cur))]) & came]
+        if len(nbr[cur]) != 4 or len(nxt) != 1 or len(loop) > 1000:
+            raise ValueError("the neck edge loop does not close")
+        if nxt[0] == loop[0]:
+            return loop
+        loop.append(nxt[0])
+
+
+def above_neck_loop(v: np.ndarray, quads: np.ndarray) -> np.ndarray:
+    """(f,) bool: the quads on the head's side of :func:`neck_loop` (a flood fill from the crown
+    that does not cross the loop's edges)."""
+    loop = neck_loop(v, quads)
+    cut = {(min(a, b), max(a, b)) for a, b in zip(loop, loop[1:] + loop[:1])}
+    edges = _edge_quads(quads)
+    keep = np.zeros(len(quads), bool)
+    crown = int(np.argmax(v[quads].mean(axis=1)[:, 1]))
+    stack = [crown]
+    keep[crown] = True
+    while stack:
+        q = quads[stack.pop()]
+        for k in range(4):
+            a, b = int(q[k]), int(q[(k + 1) % 4])
+            e = (min(a, b), max(a, b))
+            if a == b or e in cut:
+                continue
+            for f in edges[e]:
+                if not keep[f]:
+                    keep[f] = True
+                    stack.append(f)
+    return keep
+
+
+def boundary_loops(triangles: np.ndarray) -> list[list[int]]:
+    """The closed boundary loops of a triangle mesh (edges used by one triangle), vertex lists in order."""
+    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    edges, count = np.unique(e, axis=0, return_counts=True)
+    nbr: dict = {}
+    for a, b in edges[count == 1].tolist():
+        nbr.setdefault(a, []).append(b)
+        nbr.setdefault(b, []).append(a)
+    seen, loops = set(), []
+    for start in nbr:
+        if start in seen:
+            continue
+        loop, prev = [start], None
+        seen.add(start)
+        while True:
+            nxt = [x for x in nbr[loop[-1]] if x != prev and x not in seen]
+            if not nxt:
+                break
+            prev = loop[-1]
+            loop.append(nxt[0])
+            seen.add(nxt[0])
+        loops.append(loop)
+    return loops
+
+
+def smooth_boundaries(vertices: np.ndarray, triangles: np.ndarray, iterations: int = 30) -> np.ndarray:
+    """(n, 3) ``vertices`` with every boundary loop of ``triangles`` smoothed along itself.
+
+    Taubin's lambda/mu smoothing (0.5 / -0.53) of each loop's vertices over their two loop
+    neighbours (a low-pass that does not shrink the loop), then each interior vertex next to the
+    loop moves by half the mean move of its loop neighbours, so the first row of triangles keeps
+    its shape. MakeHuman's neck loop and the teeth's gum edges zigzag by up to 40-130 degrees a
+    vertex; an exported mesh should end on a smooth edge loop.
+    """
+    out = np.asarray(vertices, np.float64).copy()
+    loops = [loop for loop in boundary_loops(triangles) if len(loop) >= 5]
+    if not loops:
+        return out
+    moved = np.zeros(len(out), bool)
+    start = out.copy()
+    for loop in loops:
+        idx = np.asarray(loop)
+        p = out[idx]
+        for _ in range(iterations):
+            for factor in (0.5, -0.53):
+                p = p + factor * (0.5 * (np.roll(p, 1, 0) + np.roll(p, -1, 0)) - p)
+        out[idx] = p
+        moved[idx] = True
+    shift = out - start
+    ring = triangles[moved[triangles].any(axis=1) & ~moved[triangles].all(axis=1)]
+    total = np.zeros_like(out)
+    count = np.zeros(len(out))
+    for a in range(3):
+        for b in range(3):
+            src, dst = ring[:, a], ring[:, b]
+            use = moved[src] & ~moved[dst]
+            np.add.at(total, dst[use], shift[src[use]])
+            np.add.at(count, dst[use], 1)
+    inner = count > 0
+    out[inner] += 0.5 * total[inner] / count[inner, None]
+    return out
+
+
 def _build(base_obj: Path, targets: list[Path]) -> dict[str, np.ndarray]:
     v, vt, groups = _parse_obj(base_obj)
     corners_v, corners_t, parts = [], [], []
     for label, name in enumerate(_GROUPS):
         qv, qt = groups[name]
         if label == 0:
-            keep = (v[qv][..., 1] > _NECK_MIN_Y).all(axis=1)
+            keep = above_neck_loop(v, qv)
             qv, qt = qv[keep], qt[keep]
         else:
             qt = np.full_like(qt, -1)  # helpers: plain materials, no share of the skin texture
         corners_v.append(qv)
         corners_t.append(qt)
         parts.append(np.full(len(qv), label))
+    for group in corners_v:  # the neck and the teeth's gum edges end on smooth loops
+        v = smooth_boundaries(v, _quads_to_triangles(group))
     qv, qt, qpart = np.concatenate(corners_v), np.concatenate(corners_t), np.concatenate(parts)
     pairs, inverse = np.unique(np.stack([qv.ravel(), qt.ravel()], axis=1), axis=0, return_inverse=True)
     quads = inverse.reshape(qv.shape)
@@ -162,9 +293,34 @@ def head_template(*, cache_dir: str | os.PathLike | None = None) -> HeadTemplate
     cache_dir : path, optional
         Where to keep the built head (default ``$XDG_CACHE_HOME/lifelike``, as the default template).
     """
-    data = cached_build("anny_whole_head", _BUILD_VERSION + _VERSION, lambda: _build(*anny_files()),
-                        cache_dir=cache_dir)
-    return _assemble(data, cache_dir)
+    key = None if cache_dir is None else str(cache_dir)
+    if key not in _ASSEMBLED:
+        def build() -> dict[str, np.ndarray]:
+            data = _build(*anny_files())
+            data["landmarks"] = _template_landmarks(cache_dir)
+            return data
+
+        _ASSEMBLED.clear()  # one template a process: the batch's workers keep theirs
+        _ASSEMBLED[key] = _assemble(cached_build("anny_whole_head", _BUILD_VERSION + _VERSION, build,
+                                                 cache_dir=cache_dir))
+    return _ASSEMBLED[key]
+
+
+_ASSEMBLED: dict = {}
+
+
+def _template_landmarks(cache_dir) -> np.ndarray:
+    """(68, 3) landmarks of the default template (metres), kept in the head's cache: finding them
+    renders the template and runs the face detector (1.5 s of CPU a run).
+
+    The wrap was tuned and measured (UV stretch < 2x) with the lid landmarks where the detector's
+    points first hit MakeHuman's head, the socket's back wall (each then attaches to its nearest
+    skin triangle); the rig's rim-depth landmarks pull the lid rims and stretch the face's UVs to
+    2.3x on ICT faces, so the head keeps those (see DESIGN, rig: template landmarks over holes).
+    """
+    from lifelike.rig.landmarks import template_landmarks
+
+    return np.asarray(template_landmarks(default_template("arkit", cache_dir=cache_dir).rest, rim_reach=None), np.float64)
 
 
 def _split_inner_lips(vertices, skin, jaw_open, landmarks, tri, bary, radius: float = 0.004):
@@ -188,7 +344,7 @@ def _split_inner_lips(vertices, skin, jaw_open, landmarks, tri, bary, radius: fl
     return tri, bary
 
 
-def _assemble(data: dict, cache_dir) -> HeadTemplate:
+def _assemble(data: dict) -> HeadTemplate:
     mesh = Mesh(np.asarray(data["vertices"], np.float64), np.asarray(data["triangles"], np.int64),
                 uv=np.asarray(data["uv"], np.float64))
     part = np.asarray(data["part"], np.int64)
@@ -200,13 +356,7 @@ def _assemble(data: dict, cache_dir) -> HeadTemplate:
         mixes.append(sum(np.float32(w) * deltas[index[u]] for u, w in weights.items()))
         names.append(name)
     deltas = np.concatenate([deltas, np.stack(mixes)]) if mixes else deltas
-    # The wrap was tuned and measured (UV stretch < 2x) with the lid landmarks where the detector's
-    # points first hit MakeHuman's head, the socket's back wall (each then attaches to its nearest
-    # skin triangle); the rig's rim-depth landmarks pull the lid rims and stretch the face's UVs to
-    # 2.3x on ICT faces, so the head keeps those (see DESIGN, rig: template landmarks over holes).
-    from lifelike.rig.landmarks import template_landmarks
-
-    landmarks = template_landmarks(default_template("arkit", cache_dir=cache_dir).rest, rim_reach=None)
+    landmarks = np.asarray(data["landmarks"], np.float64)
     skin = mesh.triangles[part[mesh.triangles[:, 0]] == 0]
     tri, bary = attach_roots(Mesh(mesh.vertices, skin), landmarks)
     if "jawOpen" in index:
