@@ -45,7 +45,7 @@ def main(argv=None) -> int:
                 load = time.perf_counter() - start
                 # The foundation stages only; stride 1 at native size (the target's setting), the
                 # vertex budget above that.
-                options = ReconstructOptions(stride=1 if scale == 1 else None, wrinkles=False, hair=False,
+                options = ReconstructOptions(stride=1 if scale == 1 else None, wrinkles=False, hair=False, head=False,
                                              expressions=None)
                 character = reconstruct(photo, options)
                 seconds = dict(character.seconds)

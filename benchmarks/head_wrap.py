@@ -91,7 +91,7 @@ def one_face(model, rng, size: int, options: WrapOptions, template) -> dict:
     render = render_face(Mesh(vertices, model.triangles), size, size,
                          directional_light(rng.normal([0, 0, -1], 0.3), ambient=0.35), skin_albedo(size, size, rng))
     t0 = time.perf_counter()
-    character = reconstruct(photo_from_array(render.image), ReconstructOptions(hair=False, expressions=None))
+    character = reconstruct(photo_from_array(render.image), ReconstructOptions(hair=False, expressions=None, head=False))
     recon_s = time.perf_counter() - t0
     result = wrap_head(template, character.surface, character.landmarks, options)
     return evaluate(character, render, vertices, model, template, result) | {"recon s": recon_s}
@@ -153,7 +153,7 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int) -> dict:
     from lifelike.io.images import photo_from_array
     from lifelike.pipeline import ReconstructOptions, reconstruct
 
-    character = reconstruct(photo_from_array(pixels), ReconstructOptions(hair=False, expressions=None))
+    character = reconstruct(photo_from_array(pixels), ReconstructOptions(hair=False, expressions=None, head=False))
     t0 = time.perf_counter()
     head = build_head(character, template=template, map_size=map_size)
     total = time.perf_counter() - t0

@@ -1,4 +1,5 @@
-"""Run inside Python with bpy (Blender as a module): import a lifelike GLB and USD, report as JSON.
+"""Run inside Python with bpy (Blender as a module): import a lifelike output folder's
+character.glb and character.usdz, report their objects (vertices, shape keys) as JSON.
 
     python tests/blender_check.py OUTDIR
 """
@@ -47,6 +48,7 @@ def main(outdir: str) -> None:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.wm.usd_import(filepath=str(Path(outdir) / "character.usdz"))
     out["usd"] = [{"name": o.name, "type": o.type,
+                   "vertices": len(o.data.vertices) if o.type == "MESH" else 0,
                    "shape_keys": [k.name for k in o.data.shape_keys.key_blocks] if getattr(o.data, "shape_keys", None) else []}
                   for o in bpy.data.objects]
     print("BLENDER-REPORT " + json.dumps(out))

@@ -1,5 +1,6 @@
-"""Blender (PyPI's bpy) opens the character: shape keys by name, the jaw opens the mouth, hair as
-edges (glTF) or curves (USD). Skipped unless the ``blender`` extra is installed; CI installs it."""
+"""Blender (PyPI's bpy) opens the character (the whole head): shape keys by name on the skin, the
+eyes, the teeth and the hair, the jaw opens the mouth, hair as edges (glTF) or curves (USD).
+Skipped unless the ``blender`` extra is installed; CI installs it."""
 
 from __future__ import annotations
 
@@ -39,6 +40,12 @@ def test_glb_shape_keys_and_the_mouth(blender_report, character_dir):
     assert skin["jaw_open_moved_centroid_z"] < low + 0.5 * (high - low)
     hair = [m for m in meshes if m["faces"] == 0 and m["edges"] > 0]
     assert hair and set(names) <= set(hair[0]["shape_keys"])
+    # the head's eyes, teeth and tongue arrive as objects of their own, driven by the same names
+    head = json.loads((character_dir / "result.json").read_text())["head"]
+    assert skin["vertices"] == head["skin_vertices"]
+    for part in ("eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue"):
+        found = [m for m in meshes if m["name"].startswith(part)]
+        assert found and found[0]["vertices"] == head["parts"][part] and set(names) <= set(found[0]["shape_keys"]), part
 
 
 def test_usd_shape_keys_and_curves(blender_report, character):
@@ -46,8 +53,10 @@ def test_usd_shape_keys_and_curves(blender_report, character):
     # a tongue); every shape that moves something must arrive.
     import numpy as np
 
-    rig = character.rig
-    names = [n for k, n in enumerate(rig.names) if np.abs(rig.deltas[k]).max() > 0]
+    head = character.head
+    names = [n for k, n in enumerate(head.template.names) if np.abs(head.deltas[k]).max() > 0]
     objects = blender_report["usd"]
-    assert any(o["type"] == "MESH" and set(names) <= set(o["shape_keys"]) for o in objects)
+    # one mesh: skin, eyes, teeth and tongue in the template's vertex order, every shape on it
+    whole = [o for o in objects if o["type"] == "MESH" and o["vertices"] == len(head.wrap.mesh.vertices)]
+    assert whole and set(names) <= set(whole[0]["shape_keys"])
     assert any(o["type"] == "CURVES" or o["type"] == "CURVE" for o in objects)

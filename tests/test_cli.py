@@ -14,6 +14,7 @@ import pytest
 import skimage.data
 
 from gltf_validator import issues, validate_gltf
+from lifelike.io.gltf import read_glb
 
 LIFELIKE = [sys.executable, "-m", "lifelike.cli"]
 
@@ -38,8 +39,8 @@ def reconstructed(tmp_path_factory, small_photo) -> tuple[Path, subprocess.Compl
 def test_reconstruct_writes_every_output(reconstructed):
     out, done = reconstructed
     assert done.returncode == 0, done.stderr
-    for name in ("character.glb", "character.obj", "character.mtl", "landmarks.png", "lighting.png",
-                 "result.json", "maps/albedo.png"):
+    for name in ("character.glb", "character.usdz", "face.glb", "face.obj", "face.mtl", "head.png", "landmarks.png",
+                 "lighting.png", "result.json", "maps/albedo.png", "maps/head_color.png", "maps/head_normal.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     assert not [p for p in out.parent.iterdir() if p.name.startswith(".")]  # no staging left
     result = json.loads((out / "result.json").read_text())
@@ -59,16 +60,27 @@ def test_glb_is_valid_and_reloads_with_the_same_vertices(reconstructed):
     import pygltflib
 
     out, _ = reconstructed
-    report = validate_gltf(out / "character.glb")
-    assert issues(report, 0) == [], issues(report, 0)[:3]
-    gltf = pygltflib.GLTF2().load(str(out / "character.glb"))
-    count = gltf.accessors[gltf.meshes[0].primitives[0].attributes.POSITION].count
-    assert count == json.loads((out / "result.json").read_text())["mesh"]["vertices"]
+    result = json.loads((out / "result.json").read_text())
+    for name, vertices in (("character.glb", result["head"]["skin_vertices"]), ("face.glb", result["mesh"]["vertices"])):
+        report = validate_gltf(out / name)
+        assert issues(report, 0) == [], (name, issues(report, 0)[:3])
+        gltf = pygltflib.GLTF2().load(str(out / name))
+        assert gltf.accessors[gltf.meshes[0].primitives[0].attributes.POSITION].count == vertices, name
+
+
+def test_output_face_only_writes_the_pixel_aligned_face_as_the_character(tmp_path, small_photo):
+    out = tmp_path / "face-only"
+    done = run("reconstruct", small_photo, "-o", out, "--quiet", "--output-face-only", "--no-hair", "--no-wrinkles",
+               "--no-expressions")
+    assert done.returncode == 0, done.stderr
+    result = json.loads((out / "result.json").read_text())
+    assert result["head"] is None and not (out / "face.glb").exists() and not (out / "head.png").exists()
+    assert read_glb(out / "character.glb").mesh.n_vertices == result["mesh"]["vertices"]
 
 
 def test_obj_has_the_same_vertex_count(reconstructed):
     out, _ = reconstructed
-    text = (out / "character.obj").read_text()
+    text = (out / "face.obj").read_text()
     vertices = sum(1 for line in text.splitlines() if line.startswith("v "))
     assert vertices == json.loads((out / "result.json").read_text())["mesh"]["vertices"]
 

@@ -93,7 +93,7 @@ def test_exif_rotations_give_the_upright_mesh(corpus):
     from lifelike.pipeline import ReconstructOptions, reconstruct
 
     folder, cases = corpus
-    options = ReconstructOptions(wrinkles=False, hair=False, expressions=None, stride=4)
+    options = ReconstructOptions(wrinkles=False, hair=False, expressions=None, stride=4, head=False)
     upright = reconstruct(folder / "upright.png", options)
     worst = 0.0
     for case in cases:

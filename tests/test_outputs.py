@@ -41,7 +41,7 @@ def test_maps_cover_the_face_box_and_the_uvs_address_them(character, character_d
     displacement = np.asarray(Image.open(character_dir / "maps/displacement.png"))
     assert texture.shape[:2] == normal.shape[:2] == displacement.shape == (y1 - y0, x1 - x0)
 
-    scene = read_glb(character_dir / "character.glb")
+    scene = read_glb(character_dir / "face.glb")  # the pixel-aligned face (character.glb is the head)
     assert scene.mesh.n_vertices == character.mesh.n_vertices
     row, col = _texels(scene.mesh.uv, (x1 - x0, y1 - y0))
     # Each vertex's UV lands on the texel of its own pixel, and that texel holds the full-photo value.

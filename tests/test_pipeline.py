@@ -73,22 +73,26 @@ def test_outputs_of_the_whole_pipeline(character_dir):
     import pygltflib
 
     result = json.loads((character_dir / "result.json").read_text())
-    for role in ("glb", "usd", "obj", "ply", "normal_map", "displacement_map", "wrinkles_picture",
-                 "hair_strands", "expressions_picture", "report"):
+    for role in ("glb", "usd", "face_glb", "obj", "ply", "head_png", "head_color", "normal_map", "displacement_map",
+                 "wrinkles_picture", "hair_strands", "expressions_picture", "report"):
         assert (character_dir / result["files"][role]).is_file(), role
+    assert result["files"]["glb"] == "character.glb" and result["files"]["face_glb"] == "face.glb"
     assert result["detail"]["nW"] >= 0 and "hairs_up" in result["hair"] and result["rig"]["blendshapes"] >= 59
-    report = validate_gltf(character_dir / "character.glb")
-    assert issues(report, 0) == [], issues(report, 0)[:3]
-    gltf = pygltflib.GLTF2().load(str(character_dir / "character.glb"))
-    by_name = {m.name: m for m in gltf.meshes}
-    skin = next(m for m in gltf.meshes if m.primitives[0].mode in (None, 4) and m.extras.get("targetNames"))
-    names = skin.extras["targetNames"]
-    assert len(names) == result["rig"]["blendshapes"] and "smile" in names
-    hair = [m for m in gltf.meshes if m.primitives[0].mode == 1]
-    assert hair and hair[0].extras["targetNames"] == names  # the same sliders move the hair
-    assert "coarse" in by_name
-    material = gltf.materials[gltf.meshes[0].primitives[0].material]
-    assert material.normalTexture is not None and material.pbrMetallicRoughness.baseColorTexture is not None
+    for name, extra in (("character.glb", {"eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue"}),
+                        ("face.glb", {"coarse"})):
+        report = validate_gltf(character_dir / name)
+        assert issues(report, 0) == [], (name, issues(report, 0)[:3])
+        gltf = pygltflib.GLTF2().load(str(character_dir / name))
+        by_name = {m.name: m for m in gltf.meshes}
+        skin = next(m for m in gltf.meshes if m.primitives[0].mode in (None, 4) and m.extras.get("targetNames"))
+        names = skin.extras["targetNames"]
+        assert len(names) == result["rig"]["blendshapes"] and "smile" in names, name
+        hair = [m for m in gltf.meshes if m.primitives[0].mode == 1]
+        assert hair and hair[0].extras["targetNames"] == names, name  # the same sliders move the hair
+        assert extra <= set(by_name), (name, set(by_name))
+        material = gltf.materials[gltf.meshes[0].primitives[0].material]
+        assert material.normalTexture is not None and material.pbrMetallicRoughness.baseColorTexture is not None
+    assert min(result["head"]["parts"].values()) > 0 and result["head"]["hair_follows"]
 
 
 def test_usd_has_blendshapes_on_skin_and_hair(character_dir):

@@ -70,7 +70,8 @@ def test_same_photo_and_seed_give_the_same_bytes(tmp_path, bearded_photo, charac
     done = subprocess.run([*CLI, "reconstruct", str(bearded_photo), "-o", str(out), "-q", "--seed", "0"],
                           capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr[-2000:]
-    for name in ("character.glb", "character.usdz", "character.ply", "maps/normal.png", "maps/displacement.png"):
+    for name in ("character.glb", "character.usdz", "face.glb", "face.ply", "maps/normal.png", "maps/displacement.png",
+                 "maps/head_color.png"):
         assert (out / name).read_bytes() == (character_dir / name).read_bytes(), name
     first = _strip_timings(json.loads((character_dir / "result.json").read_text()))
     second = _strip_timings(json.loads((out / "result.json").read_text()))

@@ -123,16 +123,18 @@ def reconstruct(
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face: head.glb, head.usda (default: on in --preset best)."),
+    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) as character.glb/.usdz, the pixel-aligned face as face.glb (default: on; off in --preset fast)."),
+    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh, as character.glb/.usdz/.obj/.ply (no head): what `lifelike refine` and face-sheet users need."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
 ) -> None:
     """Reconstruct a 3D character from one photo into OUTPUT.
 
-    Writes character.glb (mesh, photo texture, normal map, blendshapes on skin and hair),
-    character.usdz, character.obj/.ply, maps/ (albedo, normal, displacement, wrinkles, hair
-    M/O/H), pictures of every stage, report.html and result.json.
+    Writes character.glb and character.usdz (the whole head on a standard topology: baked colour,
+    normal and displacement maps, eyes, teeth, tongue, blendshapes on all of them and on the
+    hair), face.glb/.obj/.ply (the pixel-aligned face), maps/, pictures of every stage,
+    report.html and result.json.
     """
     from lifelike.outputs import prepare_output, write_outputs
     from lifelike.pipeline import STAGES, reconstruct as run
@@ -140,7 +142,8 @@ def reconstruct(
     _setup_logging(quiet or json_output, verbose)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
+                           expressions, no_expressions, template, False if face_only else head, stage_timeout,
+                           memory_limit)
         prepare_output(output, force=force)
         with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
@@ -169,8 +172,8 @@ def demo(
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
     reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
                 max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset="balanced", wrinkles=True, detail=None,
-                hair=True, expressions=None, no_expressions=False, template=None, head=None, stage_timeout=900.0,
-                memory_limit=0.0, quiet=quiet, json_output=False,
+                hair=True, expressions=None, no_expressions=False, template=None, head=None, face_only=False,
+                stage_timeout=900.0, memory_limit=0.0, quiet=quiet, json_output=False,
                 verbose=False)
     typer.echo(f"results: {output.resolve()}")
     typer.echo(f"  report:  {(output / 'report.html').resolve()}")
@@ -331,7 +334,8 @@ def batch(
     expressions: Optional[str] = typer.Option(None, "--expressions", help="Blendshapes: all (default), arkit or thesis7."),
     no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
     template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="Also wrap the whole MakeHuman head (default: on in --preset best)."),
+    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head as character.glb, the face as face.glb (default: on; off in --preset fast)."),
+    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh (no head)."),
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
@@ -352,7 +356,8 @@ def batch(
     view = _BatchView(json_output, quiet)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, head, stage_timeout, memory_limit)
+                           expressions, no_expressions, template, False if face_only else head, stage_timeout,
+                           memory_limit)
         report = run_batch(inputs, output, options, workers=workers, backend=backend, address=address,
                            resume=resume, force=force, progress=view)
     except LifelikeError as error:

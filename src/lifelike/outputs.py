@@ -123,6 +123,7 @@ def result_document(character, files: dict[str, str], *, window: "MapWindow | No
             "template": character.options.template or "anny default (MakeHuman + Face Units, CC0)",
             "hair_follows": character.strand_deltas is not None,
         },
+        "head": None if character.head is None else _head_document(character.head),
         "maps": (window or map_window(character)).document(),
         "options": _options_document(character.options),
         "files": files,
@@ -315,34 +316,40 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
         coarse = grid_mesh(character.coarse_surface, stride=character.stride)
         extra_meshes = {"coarse": replace(coarse, uv=window.uv(coarse.uv))}
     hair_color = _hair_colour(character)
-    write_glb(folder / "character.glb", mesh, transform=transform, hair_color=hair_color,
+    # With the head, character.glb / .usdz are the whole head (standard topology) and the
+    # pixel-aligned face is face.glb / .obj / .ply; without it (fast, --output-face-only) the face
+    # is the character.
+    stem = "character" if character.head is None else "face"
+    write_glb(folder / f"{stem}.glb", mesh, transform=transform, hair_color=hair_color,
               # JPEG for the photo: 10x smaller and ~50x faster to encode than PNG; it was a JPEG anyway.
               base_color=GltfTexture(image=photo_u8, name="photo", mime_type="image/jpeg"),
               normal_map=None if normal_png is None else GltfTexture(image=normal_png, name="normal"),
               morph_targets=morph_targets, strands=strands, strand_morph_targets=strand_targets,
               extra_meshes=extra_meshes, extras={"lifelike": __version__})
-    files["glb"] = "character.glb"
-    # .usdz: the binary crate and its textures in one file; 5x faster to write than .usda text
-    # and a quarter of its size (the USD tools and Blender open it directly).
-    write_usd(folder / "character.usdz", mesh, transform=transform, texture_path=folder / "maps/photo.png",
-              normal_map_path=None if normal_png is None else folder / "maps/normal.png",
-              displacement_map_path=None if detail is None else folder / "maps/displacement.png",
-              # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
-              displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
-              displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
-              blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets, hair_color=hair_color)
-    files["usd"] = "character.usdz"
-    write_obj(folder / "character.obj", mesh, texture_path=folder / "maps/photo.png", transform=transform)
-    files["obj"] = "character.obj"
+    files["glb" if character.head is None else "face_glb"] = f"{stem}.glb"
+    if character.head is None:
+        # .usdz: the binary crate and its textures in one file; 5x faster to write than .usda text
+        # and a quarter of its size (the USD tools and Blender open it directly). With the head,
+        # character.usdz is the head and the face is not written again as USD (face.glb has it).
+        write_usd(folder / "character.usdz", mesh, transform=transform, texture_path=folder / "maps/photo.png",
+                  normal_map_path=None if normal_png is None else folder / "maps/normal.png",
+                  displacement_map_path=None if detail is None else folder / "maps/displacement.png",
+                  # UsdPreviewSurface reads a 16-bit texel as count / 65535 in [0, 1].
+                  displacement_scale=65535 * _displacement_metres(displacement_scale, transform),
+                  displacement_bias=-32768 * _displacement_metres(displacement_scale, transform),
+                  blendshapes=morph_targets, strands=strands, strand_blendshapes=strand_targets, hair_color=hair_color)
+        files["usd"] = "character.usdz"
+    write_obj(folder / f"{stem}.obj", mesh, texture_path=folder / "maps/photo.png", transform=transform)
+    files["obj"] = f"{stem}.obj"
     attributes = {}
     if detail is not None and mesh.pixel is not None:
         attributes["displacement"] = detail.displacement[mesh.pixel[:, 1], mesh.pixel[:, 0]]
-    write_ply(folder / "character.ply", mesh, transform=transform, vertex_attributes=attributes)
-    files["ply"] = "character.ply"
+    write_ply(folder / f"{stem}.ply", mesh, transform=transform, vertex_attributes=attributes)
+    files["ply"] = f"{stem}.ply"
     if character.head is not None:
         from lifelike.head.output import write_head
 
-        files.update(write_head(character, folder, head=character.head))
+        files.update(write_head(character, folder, head=character.head, hair_color=hair_color))
     return files, reduced, window
 
 
@@ -562,6 +569,17 @@ def _swap_into_place(staging: Path, output: Path) -> None:
         os.replace(staging, output)
     # mkdtemp makes the folder 0700; results are ordinary files the user shares.
     os.chmod(output, 0o755)
+
+
+def _head_document(head) -> dict:
+    """result.json's ``head``: the standard-topology character (``character.glb`` / ``.usdz``)."""
+    skin = head.parts["skin"]
+    return {"template": "MakeHuman base mesh (CC0, anny)", "vertices": int(len(head.wrap.mesh.vertices)),
+            "triangles": int(len(head.template.mesh.triangles)), "skin_vertices": skin.n_vertices,
+            "parts": {name: mesh.n_vertices for name, mesh in head.parts.items()},
+            "blendshapes": len(head.template.names), "map_px": int(head.maps.color.shape[0]),
+            "texels_measured": int(head.maps.seen.sum()), "mouth_pose": _jsonable(dict(head.wrap.pose or {})),
+            "hair_follows": head.strands is not None, "texture": head.texture}
 
 
 def _options_document(options) -> dict | None:

@@ -81,8 +81,10 @@ class ReconstructOptions:
     memory_limit_mb : float or None
         Resident memory the process may reach during a stage (None: no limit).
     head : bool
-        Also wrap the whole MakeHuman head (standard topology, UVs, eyes, teeth) onto the face
-        (issue 10; on in the ``best`` preset).
+        Wrap the whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) onto the
+        face: the character's files are then the head, the pixel-aligned face goes to
+        ``face.glb`` (on by default and in ``best``; off in ``fast`` and with
+        ``--output-face-only``).
     preset : {"fast", "balanced", "best"}
         Only recorded here; :func:`preset_options` turns a preset into options.
     detail_options, hair_options :
@@ -104,7 +106,7 @@ class ReconstructOptions:
     template: str | None = None
     stage_timeout: float | None = 900.0
     memory_limit_mb: float | None = None
-    head: bool = False
+    head: bool = True
     preset: str = "balanced"
     detail_options: object = None
     hair_options: object = None
@@ -351,7 +353,8 @@ def _rig(mesh, landmarks, options):
 
 def preset_options(preset: str = "balanced", **overrides) -> ReconstructOptions:
     """Options for ``--preset``: ``fast`` (seconds: thesis detail, no hair densification, the 7
-    expressions, a smaller mesh), ``balanced`` (the defaults) or ``best`` (a larger mesh).
+    expressions, a smaller mesh, the face without the head), ``balanced`` (the defaults: the
+    whole head) or ``best`` (a larger mesh, the head's maps at 2048).
     Explicit ``overrides`` win over the preset."""
     if preset not in PRESETS:
         raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {preset!r}")
@@ -360,9 +363,9 @@ def preset_options(preset: str = "balanced", **overrides) -> ReconstructOptions:
         from lifelike.hair import HairOptions
 
         base.update(vertex_budget=60_000, detail_method="thesis", expressions="thesis7",
-                    hair_options=HairOptions(densify=False))
+                    hair_options=HairOptions(densify=False), head=False)
     elif preset == "best":
-        base.update(vertex_budget=500_000, head=True)
+        base.update(vertex_budget=500_000)
     base.update({k: v for k, v in overrides.items() if v is not None})
     return ReconstructOptions(**base)
 

@@ -6,10 +6,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from lifelike.errors import MissingDependencyError  # noqa: E402
 from lifelike.face.landmarks import IBUG68  # noqa: E402
 from lifelike.head.bake import apply_displacement, bake_maps, mirror_vertices  # noqa: E402
-from lifelike.head.template import PARTS, head_template  # noqa: E402
+from lifelike.head.template import PARTS  # noqa: E402
 from lifelike.head.wrap import wrap_head  # noqa: E402
 from lifelike.io.units import export_transform  # noqa: E402
 from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
@@ -17,14 +16,6 @@ from lifelike.types import Landmarks, PixelSurface  # noqa: E402
 
 SIZE = 400
 _YUP_TO_IMAGE = np.diag([1.0, -1.0, -1.0])
-
-
-@pytest.fixture(scope="module")
-def template():
-    try:
-        return head_template()
-    except MissingDependencyError as exc:
-        pytest.skip(f"the head template needs the anny wheel's data files: {exc}")
 
 
 def _place(template, scale=1500.0, rotation=np.eye(3)):
@@ -235,15 +226,24 @@ def test_write_head_files_and_rig(template, tmp_path):
                           mesh=None, stride=1, head_rotation=np.eye(3),
                           lighting=Lighting(np.zeros((3, 9)), pixels, np.array([0.8, 0.6, 0.5])))
     files = write_head(character, tmp_path, map_size=512)
-    for key in ("head_glb", "head_usda", "head_png", "head_color", "head_normal", "head_displacement"):
+    assert files["glb"] == "character.glb" and files["usd"] == "character.usdz"
+    for key in ("glb", "usd", "head_png", "head_color", "head_normal", "head_displacement"):
         assert (tmp_path / files[key]).is_file(), key
-    scene = read_glb(files["head_glb"])
+    scene = read_glb(tmp_path / files["glb"])
     assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
-    assert Image.open(files["head_png"]).size == (4 * 384, 384)
+    # the skin in the template's vertex order: the same for every person
+    assert scene.mesh.n_vertices == (template.part == 0).sum()
+    assert Image.open(tmp_path / files["head_png"]).size == (4 * 384, 384)
     from gltf_validator import validate_gltf
 
-    assert validate_gltf(files["head_glb"])["issues"]["numErrors"] == 0
-    colour = np.asarray(Image.open(files["head_color"]), np.float64) / 255
+    assert validate_gltf(tmp_path / files["glb"])["issues"]["numErrors"] == 0
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    stage = Usd.Stage.Open(str(tmp_path / files["usd"]))
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == 1 and len(meshes[0].GetPointsAttr().Get()) == len(template.mesh.vertices)  # eyes, teeth too
+    assert len([p for p in stage.Traverse() if p.IsA(UsdSkel.BlendShape)]) == 59
+    colour = np.asarray(Image.open(tmp_path / files["head_color"]), np.float64) / 255
     assert np.abs(colour.reshape(-1, 3).mean(axis=0) - (0.8, 0.6, 0.5)).max() < 0.05  # seen, mirrored, filled
 
 
@@ -262,3 +262,37 @@ def test_smile_lifts_the_mouth_corners_of_the_wrapped_head(template):
     # the same topology: on an unchanged wrap the correction is the similarity alone
     plain = head_deltas(template, wrap, correct=False)
     assert np.abs(deltas - plain).max() < 0.05 * np.abs(plain).max()
+
+
+def _turning_degrees(points: np.ndarray) -> np.ndarray:
+    """(n,) angle between the incoming and outgoing edge at each vertex of a closed polyline."""
+    out_edge = np.roll(points, -1, axis=0) - points
+    in_edge = points - np.roll(points, 1, axis=0)
+    cos = np.einsum("ij,ij->i", out_edge, in_edge) / (np.linalg.norm(out_edge, axis=1) * np.linalg.norm(in_edge, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+
+def test_every_boundary_is_a_smooth_loop_and_the_neck_ends_on_one(template):
+    """The skin is closed but for one loop round the neck, which turns by at most 25 degrees a
+    vertex (a plane cut through MakeHuman's quads left a staircase turning by up to 94); the
+    teeth's gum edges by at most 70 (120-130 before; their U-turn behind the molars is real).
+    The wrapped head keeps the neck loop smooth (its displacement is smooth there)."""
+    from lifelike.head.template import boundary_loops
+
+    welded = np.zeros((template.n_welded, 3))
+    welded[template.weld] = template.mesh.vertices
+    placed, _, _ = _place(template, rotation=Rotation.from_euler("y", 15, degrees=True).as_matrix())
+    surface, landmarks = _scene(template, placed)
+    wrapped = np.zeros((template.n_welded, 3))
+    wrapped[template.weld] = wrap_head(template, surface, landmarks).mesh.vertices
+    for label, name in enumerate(PARTS):
+        triangles = template.weld[template.mesh.triangles[template.part[template.mesh.triangles[:, 0]] == label]]
+        loops = boundary_loops(triangles)
+        if name == "skin":
+            assert len(loops) == 1 and len(loops[0]) > 30
+            neck = np.asarray(loops[0])
+            assert welded[neck, 1].max() < template.landmarks[8, 1]  # below the chin
+            assert _turning_degrees(welded[neck]).max() < 25
+            assert _turning_degrees(wrapped[neck]).max() < 25
+        for loop in loops:
+            assert _turning_degrees(welded[np.asarray(loop)]).max() < 70, name

@@ -163,7 +163,7 @@ def test_real_reconstruction_with_its_rig(tmp_path):
     _need_browser()
     out = tmp_path / "out"
     # the stages the viewer shows (rig, hair on it); no wrinkles, which only cost time here
-    character = reconstruct(photo, ReconstructOptions(stride=4, wrinkles=False, expressions="thesis7"))
+    character = reconstruct(photo, ReconstructOptions(stride=4, wrinkles=False, expressions="thesis7", head=False))
     write_outputs(character, out)
     scene = read_glb(out / "character.glb")
     if not scene.morph_targets:

@@ -326,7 +326,8 @@ def _pad(images: list[np.ndarray], covered: np.ndarray, gutter: int) -> list[np.
 def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.ndarray, albedo: np.ndarray,
               transform: ExportTransform, skin_colour: np.ndarray | None = None, size: int = 1024,
               max_offset_fraction: float = 0.03, colour_margin: float = 0.04, gutter: int | None = None,
-              feather: float = 1 / 64) -> HeadMaps:
+              feather: float = 1 / 64, exclude: np.ndarray | None = None,
+              scalp: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> HeadMaps:
     """Bake displacement, normal, colour and albedo maps of the wrapped skin.
 
     Parameters
@@ -360,6 +361,12 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         Texels outside the UV islands that take the nearest island texel's displacement and normal
         (:func:`_pad`; default ``size // 128``), so bilinear lookups at the islands' borders and
         seams read the island.
+    exclude : (h, w) bool, optional
+        Photo pixels not to read colours from (not skin: background, stray hair;
+        :func:`lifelike.head.texture.clean_texture`): their texels are filled on the surface.
+    scalp : ((n,) weights, (3,) colour, (3,) albedo), optional
+        A hair cap: the surface fill tends to ``colour`` (``albedo`` in the albedo map) instead of
+        the skin colour in proportion to each vertex's weight (:func:`lifelike.head.texture.scalp_weights`).
     """
     v, tri = mesh.vertices, mesh.triangles
     normals = seam_normals(v, tri)
@@ -410,14 +417,19 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     seen[tex2[0][ok], tex2[1][ok]] = True
     fill_graph = _MeshFill(v, tri, samples)
     ok_mirror = _seen(pm, nm, zbuf, region)
+    if exclude is not None and exclude.any():
+        skin_px = (~exclude).astype(np.float32)
+        ok_c[ok_c] = _sample(skin_px, xy[ok_c], order=0) > 0.5
+        ok_mirror[ok_mirror] = _sample(skin_px, xy_m[ok_mirror], order=0) > 0.5
     maps = []
-    for image in (photo, albedo):
+    for k_image, image in enumerate((photo, albedo)):
         layers = [(np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1), where)
                   for where, at in ((ok_c, xy), (ok_mirror, xy_m))]
-        fill = np.median(layers[0][0], axis=0) if skin_colour is None or image is photo else np.asarray(skin_colour)
+        fill = np.median(layers[0][0], axis=0) if skin_colour is None or k_image == 0 else np.asarray(skin_colour)
         if not ok_c.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
-        maps.append(fill_graph.fill(layers, fill, feather * size))
+        cap = None if scalp is None else (scalp[0], np.asarray(scalp[1 + k_image], np.float64))
+        maps.append(fill_graph.fill(layers, fill, feather * size, cap=cap))
     logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
                 100 * ok.mean() if ok.size else 0, 100 * (ok_mirror & ~ok_c).mean() if ok.size else 0)
     gutter = max(size // 128, 1) if gutter is None else gutter
@@ -477,10 +489,13 @@ class _MeshFill:
         self.samples = samples
         self._system = None
 
-    def fill(self, layers: list[tuple[np.ndarray, np.ndarray]], fill: np.ndarray, feather: float) -> np.ndarray:
+    def fill(self, layers: list[tuple[np.ndarray, np.ndarray]], fill: np.ndarray, feather: float,
+             cap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         """(S, S, 3) float32 map from ``layers``: ``(values (m, 3), where (k,) bool)`` in priority
         order (the photo, then the mirror), each feathered into the ones below it, over the
-        surface fill of everything they leave unknown."""
+        surface fill of everything they leave unknown, which tends to ``fill`` (3,). ``cap``
+        (``(n,)`` weights per vertex of the mesh, ``(3,)`` colour): a hair cap painted over the
+        fill in proportion to the weights (under the layers: the photo's skin stays where seen)."""
         k = len(self.samples.rows)
         known = np.zeros((k, 3))
         have = np.zeros(k, bool)
@@ -500,6 +515,9 @@ class _MeshFill:
         system = self._system[1]
         vertex = np.stack([system.solve(anchor * mean[:, c] + self.eps * fill[c]) for c in range(3)], axis=1)
         colour = self.weights @ vertex
+        if cap is not None:
+            weight = self.samples.interpolate(np.asarray(cap[0], np.float64)[:, None])
+            colour = (1 - weight) * colour + weight * cap[1]
         for values, where in reversed(layers):
             full = np.zeros((k, 3))
             full[where] = values

@@ -1,7 +1,8 @@
-"""The whole head as files: ``head.glb``, ``head.usda``, its maps and ``head.png`` (issue 10, part 4).
+"""The whole head as the character's files: ``character.glb``, ``character.usdz``, its maps and
+``head.png`` (thesis section 5.5: the pipeline's animation-ready character).
 
 :func:`build_head` runs wrap, bake and rig on a reconstructed character; :func:`write_head`
-writes the result beside ``character.glb``.
+writes the result (the pixel-aligned face goes to ``face.glb`` beside it, :mod:`lifelike.outputs`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from PIL import Image
 from lifelike.head.bake import HeadMaps, bake_maps, mirror_vertices
 from lifelike.head.rig import head_deltas, reroot_strands
 from lifelike.head.template import PARTS, HeadTemplate, head_template
+from lifelike.head.texture import clean_texture, scalp_weights
 from lifelike.head.wrap import WrapOptions, WrapResult, wrap_head
 from lifelike.io.units import export_transform
 from lifelike.types import Mesh, Strands
@@ -46,6 +48,9 @@ class Head:
         Hair rooted on the skin; ``strand_deltas (K, P, 3)`` follow the shapes (Eq. (5.1)).
     strand_deltas : (K, P, 3) float64 or None
     seconds : dict of str -> float
+    texture : dict, optional
+        What the texture cleaning did (:func:`lifelike.head.texture.clean_texture`): glasses
+        pixels inpainted, pixels left out as not skin, the hair cap's colour (None: bald).
     """
 
     template: HeadTemplate
@@ -57,6 +62,19 @@ class Head:
     strands: Strands | None
     strand_deltas: np.ndarray | None
     seconds: dict
+    texture: dict | None = None
+
+    @property
+    def uv(self) -> np.ndarray:
+        """(N, 2) texture coordinates of every vertex of ``wrap.mesh`` (helpers: their patches)."""
+        uv = np.zeros((len(self.wrap.mesh.vertices), 2))
+        for name, index in self.part_index.items():
+            uv[index] = self.parts[name].uv
+        return uv
+
+    def whole_mesh(self) -> Mesh:
+        """Skin, eyes, teeth and tongue as one mesh in the vertex order of ``wrap.mesh`` (one atlas)."""
+        return Mesh(self.wrap.mesh.vertices, self.template.mesh.triangles, uv=self.uv)
 
 
 def _split(template: HeadTemplate, vertices: np.ndarray) -> tuple[dict, dict]:
@@ -136,13 +154,17 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
     parts, index = _split(template, wrap.mesh.vertices)
     skin = parts["skin"]
     t0 = time.perf_counter()
-    albedo = character.lighting.albedo
-    photo = character.photo.pixels
-    mirror = mirror_vertices(template.mesh.vertices[index["skin"]])
+    clean = clean_texture(character)
+    skin_yup = template.mesh.vertices[index["skin"]]
+    scalp = None if clean.hair is None else (scalp_weights(template, skin_yup), clean.hair, clean.hair_albedo)
+    seconds["texture"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    mirror = mirror_vertices(skin_yup)
     # baked in the photo's pose (an open mouth's lips where the photo has them), worn neutral
     seen_skin = Mesh(wrap.posed[index["skin"]], skin.triangles, uv=skin.uv) if wrap.posed is not None else skin
-    maps = bake_maps(seen_skin, mirror, character.surface, photo, albedo, export_transform(character.landmarks),
-                     skin_colour=character.lighting.skin_albedo, size=map_size)
+    maps = bake_maps(seen_skin, mirror, character.surface, clean.photo, clean.albedo,
+                     export_transform(character.landmarks), skin_colour=character.lighting.skin_albedo, size=map_size,
+                     exclude=clean.exclude, scalp=scalp)
     seconds["bake"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     deltas = head_deltas(template, wrap)
@@ -151,8 +173,12 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
         strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]],
                                                 posed=None if not wrap.pose else seen_skin.vertices)
     seconds["rig"] = time.perf_counter() - t0
-    logger.info("head: wrap %.2f s, bake %.2f s, rig %.2f s", seconds["wrap"], seconds["bake"], seconds["rig"])
-    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds)
+    logger.info("head: wrap %.2f s, texture %.2f s, bake %.2f s, rig %.2f s", seconds["wrap"], seconds["texture"],
+                seconds["bake"], seconds["rig"])
+    summary = {"glasses_px_inpainted": 0 if clean.glasses is None else int(clean.glasses.sum()),
+               "not_skin_px_left_out": int(clean.exclude.sum()),
+               "hair_cap": None if clean.hair is None else [round(float(c), 4) for c in clean.hair]}
+    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds, summary)
 
 
 def _png(path: Path, image: np.ndarray, bits: int = 8) -> None:
@@ -163,23 +189,33 @@ def _png(path: Path, image: np.ndarray, bits: int = 8) -> None:
         Image.fromarray(np.clip(a * 255 + 0.5, 0, 255).astype(np.uint8)).save(path)
 
 
-def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024) -> dict[str, str]:
-    """Write ``head.glb``, ``head.usda``, ``maps/head_*.png`` and ``head.png`` into ``outdir``.
+def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024,
+               hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05)) -> dict[str, str]:
+    """Write the head as the character: ``character.glb``, ``character.usdz``, ``maps/head_*.png``
+    and ``head.png`` into ``outdir``.
+
+    ``character.glb`` holds the skin (the template's topology and UVs, the baked colour and
+    tangent-space normal maps, the 52 + 7 shapes), the eyes, teeth and tongue as meshes of their
+    own with the same shapes, and the hair strands rooted on the skin with their Eq. (5.1)
+    offsets. ``character.usdz`` holds the same head as one mesh (skin and helpers share the
+    atlas: the helpers' painted patches) with the displacement map, the shapes and the strands.
 
     Parameters
     ----------
     character : lifelike.pipeline.Character
     outdir : path
-        Existing or new folder (the files go beside ``character.glb``).
+        Existing or new folder.
     head : Head, optional
         A head already built by :func:`build_head` (default: built here).
     map_size : int
         Texels per side of the baked maps.
+    hair_color : (3,) float
+        The strands' colour (the photo's hair colour).
 
     Returns
     -------
     dict of str -> str
-        File kind -> path written.
+        File role -> path relative to ``outdir``.
     """
     from lifelike.io.gltf import GltfTexture, write_glb
     from lifelike.io.usd import write_usd
@@ -189,39 +225,42 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     (out / "maps").mkdir(parents=True, exist_ok=True)
     tf = export_transform(character.landmarks)
     maps = head.maps
-    files = {}
     d = maps.displacement
     lo, hi = float(d.min()), float(d.max())
     span = max(hi - lo, 1e-9)
-    paths = {"head_color": out / "maps/head_color.png", "head_albedo": out / "maps/head_albedo.png",
-             "head_normal": out / "maps/head_normal.png", "head_displacement": out / "maps/head_displacement.png"}
+    files = {"head_color": "maps/head_color.png", "head_albedo": "maps/head_albedo.png",
+             "head_normal": "maps/head_normal.png", "head_displacement": "maps/head_displacement.png"}
     iris_colour, iris_fraction = _iris(character, head)
     color = _paint_helpers(maps.color, iris_colour, iris_fraction, head.template.patches)
-    _png(paths["head_color"], color)
-    _png(paths["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction, head.template.patches))
-    _png(paths["head_normal"], maps.normal)
-    _png(paths["head_displacement"], (d - lo) / span, bits=16)
-    files.update({k: str(v) for k, v in paths.items()})
+    _png(out / files["head_color"], color)
+    _png(out / files["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction, head.template.patches))
+    _png(out / files["head_normal"], maps.normal)
+    _png(out / files["head_displacement"], (d - lo) / span, bits=16)
     names = head.template.names
     skin_idx = head.part_index["skin"]
     morph = {n: head.deltas[k, skin_idx] for k, n in enumerate(names)}
     extra = {name: mesh for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices}
     extra_targets = {name: {n: head.deltas[k, head.part_index[name]] for k, n in enumerate(names)} for name in extra}
     strand_targets = None if head.strands is None else {n: head.strand_deltas[k] for k, n in enumerate(names)}
-    files["head_glb"] = str(write_glb(
-        out / "head.glb", head.parts["skin"], transform=tf,
+    write_glb(
+        out / "character.glb", head.parts["skin"], transform=tf, hair_color=hair_color,
         base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
         normal_map=GltfTexture(maps.normal, name="head_normal"), morph_targets=morph, strands=head.strands,
         strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
         extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
-    ))
-    files["head_usda"] = str(write_usd(
-        out / "head.usda", head.parts["skin"], transform=tf, texture_path=paths["head_color"],
-        normal_map_path=paths["head_normal"], displacement_map_path=paths["head_displacement"],
-        displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale, blendshapes=morph,
-        strands=head.strands, strand_blendshapes=strand_targets, name="head",
-    ))
-    files["head_png"] = str(head_picture(character, head, out / "head.png", texture=color))
+    )
+    files["glb"] = "character.glb"
+    whole = head.whole_mesh()
+    write_usd(
+        out / "character.usdz", whole, transform=tf, texture_path=out / files["head_color"],
+        normal_map_path=out / files["head_normal"], displacement_map_path=out / files["head_displacement"],
+        displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale,
+        blendshapes={n: head.deltas[k] for k, n in enumerate(names)}, strands=head.strands,
+        strand_blendshapes=strand_targets, name="head", hair_color=hair_color,
+    )
+    files["usd"] = "character.usdz"
+    head_picture(character, head, out / "head.png", texture=color)
+    files["head_png"] = "head.png"
     return files
 
 
@@ -272,10 +311,7 @@ def _textured(shape: np.ndarray, frame: np.ndarray, tri: np.ndarray, head: Head,
     scale = (size - 1) / (hi - lo).max()
     screen = np.column_stack([(shape[:, :2] - (lo + hi) / 2) * scale + (size - 1) / 2, shape[:, 2] * scale])
     frags = rasterize(screen, tri, size, size)
-    all_uv = np.zeros((len(shape), 2))
-    for name, index in head.part_index.items():
-        all_uv[index] = head.parts[name].uv
-    uv = interpolate(frags, all_uv)
+    uv = interpolate(frags, head.uv)
     n = texture.shape[0]
     skin = frags.mask
     col = np.clip(np.rint(uv[..., 0] * n - 0.5), 0, n - 1).astype(np.int64)

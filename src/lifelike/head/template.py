@@ -33,7 +33,7 @@ logger = logging.getLogger(__name__)
 #: Part labels (index = value of :attr:`HeadTemplate.part`) and their MakeHuman groups.
 PARTS = ("skin", "eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue")
 _GROUPS = ("body", "helper-l-eye", "helper-r-eye", "helper-upper-teeth", "helper-lower-teeth", "helper-tongue")
-_VERSION = "head-6"
+_VERSION = "head-7"
 _NECK_FRONT_Y = 5.80  # MakeHuman decimetres: the neck's edge loop that starts here at the front ends the head
 
 
@@ -202,7 +202,7 @@ def boundary_loops(triangles: np.ndarray) -> list[list[int]]:
     return loops
 
 
-def smooth_boundaries(vertices: np.ndarray, triangles: np.ndarray, iterations: int = 30) -> np.ndarray:
+def smooth_boundaries(vertices: np.ndarray, triangles: np.ndarray, iterations: int = 100) -> np.ndarray:
     """(n, 3) ``vertices`` with every boundary loop of ``triangles`` smoothed along itself.
 
     Taubin's lambda/mu smoothing (0.5 / -0.53) of each loop's vertices over their two loop

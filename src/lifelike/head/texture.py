@@ -1,0 +1,271 @@
+"""A clean skin texture for the head: glasses, stray hair and background out, a hair cap on the scalp.
+
+The head's colour map is read from the photo (thesis section 5.5: the character's texture), but a
+photo also shows what is not skin: glasses frames and dark lenses, hair falling over the forehead
+and, beyond the face's landmark oval, the background. :func:`clean_texture` prepares the images
+the bake reads (:func:`lifelike.head.bake.bake_maps`):
+
+* **glasses** (:func:`glasses_mask`, the one place the head asks for them): the frames and, for
+  dark lenses, the lens area are inpainted in the photo and in the de-lit albedo
+  (:func:`cv2.inpaint`, Telea's fast marching method: filled from the surrounding skin);
+* **not skin** (:class:`SkinModel`: a robust Gaussian of the face's skin colour in CIELAB,
+  lightness down-weighted so that shading is not taken for a colour change): pixels beyond the
+  face oval, and above the nose in the upper face away from the eyes, brows and lips, that are
+  far from it are left out of the bake's photo layers (``exclude``); the bake then fills them on
+  the surface from the skin around them;
+* **scalp** (:func:`hair_colour`, :func:`scalp_weights`): where the photo shows hair just above
+  the forehead its median colour paints a cap over the template's scalp (from the hairline back
+  to the nape, above the ears); where it shows skin (a bald head) the scalp stays skin.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from scipy.ndimage import binary_fill_holes
+
+from lifelike.head.bake import _within
+
+__all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "scalp_weights"]
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class CleanTexture:
+    """What the bake reads instead of the raw photo.
+
+    Attributes
+    ----------
+    photo, albedo : (h, w, 3) float32
+        The photo and the de-lit albedo with the glasses inpainted.
+    exclude : (h, w) bool
+        Pixels whose colour is not the skin's (background, stray hair): not read by the bake.
+    glasses : (h, w) bool or None
+        The glasses pixels that were inpainted (None: no glasses found).
+    hair : (3,) float32 or None
+        The photo's hair colour above the forehead (None: the scalp shows skin, a bald head).
+    hair_albedo : (3,) float32 or None
+        The same pixels' de-lit albedo.
+    """
+
+    photo: np.ndarray
+    albedo: np.ndarray
+    exclude: np.ndarray
+    glasses: np.ndarray | None
+    hair: np.ndarray | None
+    hair_albedo: np.ndarray | None
+
+
+@dataclass(frozen=True)
+class SkinModel:
+    """A Gaussian of skin colour in CIELAB (``L`` scaled by ``lightness_weight``)."""
+
+    mean: np.ndarray
+    inverse: np.ndarray
+    lightness_weight: float = 0.35
+
+    @classmethod
+    def fit(cls, photo: np.ndarray, where: np.ndarray, lightness_weight: float = 0.35) -> "SkinModel | None":
+        """Fit on the pixels ``where`` selects; the 80 % nearest the first fit's mean are refitted
+        (hair, shadows and highlights inside the skin mask do not widen it). None with < 50 pixels."""
+        if where.sum() < 50:
+            return None
+        lab = _lab(photo[where], lightness_weight)
+        model = cls._from(lab, lightness_weight)
+        d = model.distance_lab(lab)
+        return cls._from(lab[d <= np.percentile(d, 80)], lightness_weight)
+
+    @classmethod
+    def _from(cls, lab: np.ndarray, lightness_weight: float) -> "SkinModel":
+        mean = np.median(lab, axis=0)
+        cov = np.cov((lab - mean).T) + np.diag([1.0, 1.0, 1.0])  # a floor: flat synthetic skin
+        return cls(mean, np.linalg.inv(cov), lightness_weight)
+
+    def distance_lab(self, lab: np.ndarray) -> np.ndarray:
+        d = lab - self.mean
+        return np.sqrt(np.einsum("...i,ij,...j->...", d, self.inverse, d))
+
+    def distance(self, pixels: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance of RGB ``pixels (..., 3)`` in [0, 1] to the skin colour."""
+        return self.distance_lab(_lab(pixels, self.lightness_weight))
+
+
+def _lab(rgb: np.ndarray, lightness_weight: float) -> np.ndarray:
+    shape = rgb.shape
+    lab = cv2.cvtColor(np.clip(rgb.reshape(-1, 1, 3), 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB).reshape(shape)
+    lab[..., 0] *= lightness_weight
+    return lab
+
+
+def glasses_mask(character) -> np.ndarray | None:
+    """(h, w) bool glasses pixels of the character's photo (frames and dark lenses), or None.
+
+    The frames come from the hair stage's detector (:func:`lifelike.hair.zones.glasses_mask`,
+    section 3.8: long smooth edges around the eyes that no facial feature explains), reused when
+    the hair stage ran. Dark lenses (sunglasses): the dark pixels connected to the eyes
+    (:func:`_dark_lenses`).
+    """
+    from lifelike.hair.zones import glasses_mask as frame_mask
+
+    hair = getattr(character, "hair", None)
+    zones = getattr(hair, "zones", None)
+    if zones is not None:
+        frames, present = zones.glasses, zones.has_glasses
+    else:
+        frames, present = frame_mask(character.photo.pixels, character.landmarks, character.masks)
+    if not present or not frames.any():
+        return None
+    return frames | _dark_lenses(character.photo.pixels, frames, character.masks, character.landmarks)
+
+
+def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks) -> np.ndarray:
+    """(h, w) bool: sunglasses lenses: where the eyes are mostly darker than half the skin's
+    median value, the dark pixels connected to them within an eye width of the eyes (with the
+    frames, holes filled); nothing for clear lenses, which show the eye's own colours."""
+    out = np.zeros(frames.shape, bool)
+    value = photo.max(axis=2)
+    skin = masks.face & ~frames
+    if not skin.any() or not masks.eyes.any():
+        return out
+    dark = value < 0.5 * float(np.median(value[skin]))
+    if dark[masks.eyes].mean() < 0.6:
+        return out
+    p = landmarks.points[:, :2]
+    eye_width = 0.5 * (np.linalg.norm(p[33] - p[133]) + np.linalg.norm(p[263] - p[362]))
+    near = _within(masks.eyes, int(round(eye_width)))
+    count, labels = cv2.connectedComponents((dark & near).astype(np.uint8))
+    touching = np.unique(labels[masks.eyes & dark])
+    lens = np.isin(labels, touching[touching > 0])
+    return binary_fill_holes(lens | (frames & near)) | masks.eyes
+
+
+def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
+    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box."""
+    ys, xs = np.nonzero(mask)
+    pad = 3 * radius + 2
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
+    out = np.array(image, np.float32, copy=True)
+    m = mask[y0:y1, x0:x1]
+    # OpenCV inpaints 8-bit colour images; the 16-bit scale keeps the albedo's precision per channel
+    crop = out[y0:y1, x0:x1]
+    for c in range(3):
+        channel = np.clip(crop[..., c] * 65535.0 / 4.0 + 0.5, 0, 65535).astype(np.uint16)
+        filled = cv2.inpaint(channel, m.astype(np.uint8), radius, cv2.INPAINT_TELEA).astype(np.float32) * 4.0 / 65535.0
+        crop[..., c] = np.where(m, filled, crop[..., c])
+    return out
+
+
+def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
+    """The photo and albedo the head's bake reads (module docstring).
+
+    Parameters
+    ----------
+    character : lifelike.pipeline.Character
+    threshold : float
+        Mahalanobis distance to the skin colour beyond which a pixel is not skin.
+    """
+    photo, albedo = character.photo.pixels, character.lighting.albedo
+    masks, landmarks = character.masks, character.landmarks
+    h, w = photo.shape[:2]
+    if masks is None:  # a bare character (no face masks): nothing to clean
+        return CleanTexture(photo, albedo, np.zeros((h, w), bool), None, None, None)
+    face = landmarks.face_size
+    features = _within(masks.eyes | masks.brows | masks.lips | masks.mouth, int(round(0.03 * face)))
+    hair_map = None
+    if getattr(character, "hair", None) is not None:
+        hair_map = character.hair.hair_mask((h, w))
+    glasses = glasses_mask(character)
+    not_skin_source = features | (glasses if glasses is not None else False)
+    if hair_map is not None:
+        not_skin_source = not_skin_source | hair_map
+    model = SkinModel.fit(photo, masks.face & ~not_skin_source)
+    if glasses is not None:
+        grown = _within(glasses, int(round(0.008 * face)) + 1)
+        radius = max(int(round(0.01 * face)), 3)
+        photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
+        glasses = grown
+    exclude = np.zeros((h, w), bool)
+    hair = hair_albedo = None
+    if model is not None:
+        oval = binary_fill_holes(masks.face)
+        # beyond the face oval (hair, background) and in the upper face away from the features
+        # (hair over the forehead); the lower face keeps its colours (stubble, a beard's shadow)
+        lower = _below_nose(landmarks, (h, w))
+        candidates = ~oval | (oval & ~features & ~lower)
+        ys, xs = np.nonzero(_within(oval, int(round(0.08 * face))) & candidates)
+        far = model.distance(photo[ys, xs]) > threshold
+        exclude[ys[far], xs[far]] = True
+        hair, hair_albedo = hair_colour(photo, albedo, landmarks, model, threshold)
+    logger.info("head texture: %s glasses px inpainted, %d px not skin left out, scalp %s",
+                0 if glasses is None else int(glasses.sum()), int(exclude.sum()),
+                "bald" if hair is None else "hair " + ", ".join(f"{c:.2f}" for c in hair))
+    return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo)
+
+
+def _below_nose(landmarks, shape) -> np.ndarray:
+    """(h, w) bool: the image side of the line through the nose tip (across the face) that holds the chin."""
+    p = landmarks.points[:, :2]
+    tip, chin, top = p[1], p[152], p[10]
+    down = chin - top
+    down /= max(np.linalg.norm(down), 1e-9)
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
+    return (xx - tip[0]) * down[0] + (yy - tip[1]) * down[1] > 0
+
+
+def hair_colour(photo: np.ndarray, albedo: np.ndarray, landmarks, model: SkinModel, threshold: float = 4.0,
+                min_fraction: float = 0.35) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The photo's and the albedo's median colour of the hair just above the forehead, or None, None.
+
+    Samples a band from 5 % to 25 % of the face size above the top of the face oval (landmark 10),
+    a third of the face size wide, along the face's up direction. Hair when at least
+    ``min_fraction`` of the band's pixels inside the photo are not skin; a bald head (or a
+    forehead that runs on) is skin there.
+    """
+    p = landmarks.points[:, :2]
+    top, chin = p[10], p[152]
+    up = top - chin
+    up /= max(np.linalg.norm(up), 1e-9)
+    across = np.array([-up[1], up[0]])
+    face = landmarks.face_size
+    t, s = np.meshgrid(np.linspace(0.05, 0.25, 17) * face, np.linspace(-0.17, 0.17, 25) * face)
+    xy = top + t.reshape(-1, 1) * up + s.reshape(-1, 1) * across
+    h, w = photo.shape[:2]
+    inside = (xy[:, 0] >= 0) & (xy[:, 0] <= w - 1) & (xy[:, 1] >= 0) & (xy[:, 1] <= h - 1)
+    if inside.sum() < 0.3 * len(xy):
+        return None, None
+    ij = np.rint(xy[inside]).astype(np.int64)
+    colours = photo[ij[:, 1], ij[:, 0]]
+    far = model.distance(colours) > threshold
+    if far.mean() < min_fraction:
+        return None, None
+    hair = np.median(colours[far], axis=0).astype(np.float32)
+    hair_albedo = np.median(albedo[ij[far, 1], ij[far, 0]], axis=0).astype(np.float32)
+    return hair, hair_albedo
+
+
+def scalp_weights(template, vertices_yup: np.ndarray, feather: float = 0.012) -> np.ndarray:
+    """(n,) in [0, 1]: how much of a hair cap each template vertex (Y up, metres) lies under.
+
+    The hairline follows the usual proportions of a head: at the front one brow-to-nose-base
+    height above the brows (the facial thirds), falling toward the nape with the angle ``a`` round
+    the head's vertical axis as ``((1 - cos a) / 2) ** 3`` (at the sides it stays above the ears),
+    down to a third of the way from the nose base to the chin at the back. ``feather`` metres of
+    smooth ramp across it.
+    """
+    lm = template.landmarks
+    brow = lm[17:27, 1].mean()
+    nose = lm[33, 1]
+    chin = lm[8, 1]
+    front = brow + (brow - nose)
+    nape = nose - (nose - chin) / 3
+    skin = template.mesh.vertices[template.part == 0]
+    centre = 0.5 * (skin.min(axis=0) + skin.max(axis=0))[[0, 2]]  # the box's: the face's many vertices pull a mean forward
+    angle = np.arctan2(vertices_yup[:, 0] - centre[0], vertices_yup[:, 2] - centre[1])
+    line = front - (front - nape) * ((1 - np.cos(angle)) / 2) ** 3
+    x = np.clip((vertices_yup[:, 1] - line) / feather + 0.5, 0, 1)
+    return x * x * (3 - 2 * x)

@@ -1,0 +1,16 @@
+"""The whole-head template, built once for the head tests."""
+
+from __future__ import annotations
+
+import pytest
+
+from lifelike.errors import MissingDependencyError
+from lifelike.head.template import head_template
+
+
+@pytest.fixture(scope="session")
+def template():
+    try:
+        return head_template()
+    except MissingDependencyError as exc:
+        pytest.skip(f"the head template needs the anny wheel's data files: {exc}")

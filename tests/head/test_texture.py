@@ -1,0 +1,110 @@
+"""The head's clean texture: what is not skin is left out or inpainted, and a hair cap on the scalp."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lifelike.head.bake import bake_maps, mirror_vertices
+from lifelike.head.texture import SkinModel, hair_colour, scalp_weights
+from lifelike.io.units import export_transform
+from lifelike.types import Mesh
+from shared_data import PHOTOS, shared
+
+from tests.head.test_head import SIZE, _place, _scene
+
+
+def test_scalp_weights_cap_the_crown_not_the_face_ears_or_neck(template):
+    v = template.mesh.vertices[template.part == 0]
+    w = scalp_weights(template, v)
+    lm = template.landmarks
+    crown = np.argmax(v[:, 1])
+    back = np.argmin(v[:, 2] - 0.1 * v[:, 1])  # the back of the skull
+    assert w[crown] == 1 and w[back] > 0.9
+    for k in (8, 30, 36, 45, 48, 19):  # chin, nose tip, eye corners, mouth corner, brow
+        nearest = np.argmin(np.linalg.norm(v - lm[k], axis=1))
+        assert w[nearest] == 0, k
+    # the ears: what sticks out farthest between the nose base and the brows
+    band = (v[:, 1] > lm[33, 1]) & (v[:, 1] < lm[19, 1])
+    ears = band & (np.abs(v[:, 0]) > 0.95 * np.abs(v[band, 0]).max())
+    assert ears.sum() > 10 and w[ears].max() < 0.05
+    neck = v[:, 1] < lm[8, 1] - 0.02  # well below the chin, front and back
+    assert w[neck].max() == 0
+
+
+def test_bake_reads_no_excluded_pixel_and_fills_the_scalp_with_the_cap(template):
+    """A magenta blotch on the photo, marked not-skin, leaves no magenta texel; the unseen crown
+    takes the cap's colour and the seen face keeps the photo's."""
+    placed, _, _ = _place(template)
+    surface, landmarks = _scene(template, placed)
+    keep = np.flatnonzero(template.part == 0)
+    remap = np.full(len(placed), -1)
+    remap[keep] = np.arange(keep.size)
+    skin = Mesh(placed[keep], remap[template.skin_triangles], uv=template.mesh.uv[keep])
+    photo = np.full((SIZE, SIZE, 3), 0.5, np.float32)
+    photo[surface.mask] = (0.8, 0.6, 0.5)
+    ys, xs = np.nonzero(surface.mask)
+    blotch = np.zeros(surface.mask.shape, bool)
+    cy, cx = int(np.percentile(ys, 30)), int(np.median(xs))
+    blotch[cy - 12:cy + 12, cx - 30:cx + 30] = True  # across the forehead
+    photo[blotch] = (1.0, 0.0, 1.0)
+    cap = np.array([0.2, 0.1, 0.05], np.float32)
+    weights = scalp_weights(template, template.mesh.vertices[keep])
+    maps = bake_maps(skin, mirror_vertices(template.mesh.vertices[keep]), surface, photo, photo,
+                     export_transform(landmarks), size=256, exclude=blotch, scalp=(weights, cap, cap))
+    colour = maps.color[maps.covered]
+    magenta = (colour[:, 0] > 0.7) & (colour[:, 1] < 0.4) & (colour[:, 2] > 0.7)
+    assert magenta.sum() == 0
+    # the back of the skull: the cap's colour; the seen face: the photo's skin
+    from lifelike.head.bake import texel_samples
+
+    samples = texel_samples(skin, 256)
+    w_texel = samples.interpolate(weights[:, None])[:, 0]
+    texels = maps.color[samples.rows, samples.cols]
+    behind = samples.interpolate(skin.vertices)[:, 2] > skin.vertices[:, 2].mean()  # the back half: unseen
+    assert np.abs(np.median(texels[(w_texel > 0.99) & behind], axis=0) - cap).max() < 0.05
+    face = maps.seen[samples.rows, samples.cols] & (w_texel == 0)
+    assert np.abs(np.median(texels[face], axis=0) - (0.8, 0.6, 0.5)).max() < 0.05
+
+
+def test_skin_model_separates_skin_from_hair_and_background():
+    rng = np.random.default_rng(0)
+    skin = np.clip(rng.normal((0.8, 0.6, 0.5), 0.03, (400, 3)), 0, 1)
+    shade = rng.uniform(0.6, 1.0, (400, 1))  # shading changes lightness, not the colour
+    model = SkinModel.fit((skin * shade).reshape(20, 20, 3).astype(np.float32), np.ones((20, 20), bool))
+    assert np.percentile(model.distance(skin * shade), 99) < 4  # the threshold clean_texture uses
+    hair = np.array([[0.12, 0.09, 0.07], [0.9, 0.9, 0.88], [0.2, 0.5, 0.2], [0.3, 0.4, 0.8]])
+    assert (model.distance(hair) > 4).all()
+    # a bald forehead reads as skin above the face, dark hair as hair
+    from lifelike.types import Landmarks
+
+    points = np.zeros((478, 3))
+    points[10] = (50, 40, 0)
+    points[152] = (50, 90, 0)
+    points[:, :2] += rng.uniform(-1, 1, (478, 2))
+    points[10, :2], points[152, :2] = (50, 40), (50, 90)
+    landmarks = Landmarks(points=points, box=np.array([20.0, 30, 80, 95]), confidence=1.0)
+    bald = np.full((100, 100, 3), (0.8, 0.6, 0.5), np.float32)
+    assert hair_colour(bald, bald, landmarks, model) == (None, None)
+    haired = bald.copy()
+    haired[:36] = (0.12, 0.09, 0.07)
+    colour, _ = hair_colour(haired, haired, landmarks, model)
+    assert colour is not None and np.abs(colour - (0.12, 0.09, 0.07)).max() < 0.01
+
+
+def test_sunglasses_and_frames_are_inpainted_from_the_skin():
+    """038 wears dark sunglasses: after cleaning, the lenses are the skin's brightness."""
+    import cv2
+
+    from lifelike.head.texture import clean_texture
+    from lifelike.io.images import photo_from_array
+    from lifelike.pipeline import ReconstructOptions, reconstruct
+
+    image = cv2.imread(str(shared(PHOTOS / "038.jpg")))[:, :, ::-1]
+    image = cv2.resize(image, (500, 500), interpolation=cv2.INTER_AREA).astype(np.float32) / 255
+    character = reconstruct(photo_from_array(image), ReconstructOptions(wrinkles=False, expressions=None, head=False))
+    clean = clean_texture(character)
+    assert clean.glasses is not None and (clean.glasses & character.masks.eyes).sum() > 0.9 * character.masks.eyes.sum()
+    value = lambda img: img.max(axis=2)  # noqa: E731
+    skin = np.median(value(image)[character.masks.face & ~clean.glasses])
+    assert np.median(value(image)[character.masks.eyes]) < 0.3 * skin  # the lenses were dark
+    assert np.median(value(clean.photo)[clean.glasses]) > 0.6 * skin
