@@ -21,12 +21,17 @@ Reported per face (medians over the faces in the summary):
   stretched (1 = unchanged, the target is within 2x); ``stretch all`` on the whole skin;
 * ``seconds``: the wrap alone (``recon s``: the reconstruction before it).
 
-A second table runs the whole head (:func:`lifelike.head.output.build_head`: wrap, bake, rig) on
-the shared photos (../shared/data/photos and scikit-image's astronaut), which have no ground
-truth: landmark fit, flips, worst face stretch, the wrap's, the bake's and the whole head's
-seconds, the texels the bake measured and the mouth pose fitted to an open mouth.
+A second table runs the whole head (:func:`lifelike.head.output.build_head`: wrap, texture
+cleaning, bake, rig) on shared photos (../shared/data/photos; by default the labelled ones with
+glasses, 028 and 071), which have no ground truth: landmark reprojection (% of the interocular
+distance), flips, worst face stretch, the glasses and not-skin share around the eyes before and
+after cleaning (:func:`one_photo`), the hair cap, the stages' seconds (wall, and the head's CPU
+seconds), the texels the bake measured and the mouth pose fitted to an open mouth.
 
-Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--map-size S] [--no-photos] [--json PATH]``.
+A contact sheet (``--sheet``) shows every photo's head: photo | front | side | smile, textured.
+
+Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--map-size S] [--photos glasses 028 ...]
+[--no-photos] [--sheet PNG] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -147,20 +152,86 @@ def wrap_quality(character, template, result) -> dict:
     }
 
 
-def one_photo(name: str, pixels: np.ndarray, template, map_size: int) -> dict:
-    """A shared photo: reconstruct, build the whole head (wrap, bake, rig) and time it."""
+def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_label: str | None = None) -> dict:
+    """A shared photo: reconstruct, build the whole head (wrap, bake, rig), time it and measure it.
+
+    ``lm % IOD``: mean 2D distance of the head's 68 landmarks in the photo's pose to the detected
+    ones, % of the interocular distance (iris centres). ``not skin %``: of the photo pixels the
+    bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
+    the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
+    raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
+    """
+    from lifelike.head.bake import _within
     from lifelike.head.output import build_head
+    from lifelike.head.texture import SkinModel, clean_texture
     from lifelike.io.images import photo_from_array
     from lifelike.pipeline import ReconstructOptions, reconstruct
 
-    character = reconstruct(photo_from_array(pixels), ReconstructOptions(hair=False, expressions=None, head=False))
-    t0 = time.perf_counter()
+    character = reconstruct(photo_from_array(pixels), ReconstructOptions(expressions=None, head=False))
+    t0, c0 = time.perf_counter(), time.process_time()
     head = build_head(character, template=template, map_size=map_size)
-    total = time.perf_counter() - t0
+    total, cpu = time.perf_counter() - t0, time.process_time() - c0
     posed = ", ".join(f"{u} {w:.1f}" for u, w in head.wrap.pose.items() if w >= 0.1) or "-"
-    return {"photo": name} | wrap_quality(character, template, head.wrap) | {
-        "bake s": head.seconds["bake"], "head s": total, f"seen texels {map_size}": int(head.maps.seen.sum()),
-        "mouth pose": posed}
+    points = character.landmarks.points
+    iod = float(np.linalg.norm(points[468, :2] - points[473, :2]))
+    fitted = head.wrap.landmarks[:, :2]
+    lm_iod = 100 * float(np.linalg.norm(fitted - points[IBUG68][:, :2], axis=1).mean()) / iod
+    # the texture around the eyes: raw photo against what the bake reads
+    masks, face = character.masks, character.landmarks.face_size
+    eye_width = 0.5 * (np.linalg.norm(points[33, :2] - points[133, :2]) + np.linalg.norm(points[263, :2] - points[362, :2]))
+    around = _within(masks.eyes, int(round(eye_width))) & ~_within(masks.eyes | masks.brows, int(round(0.02 * face)))
+    clean = clean_texture(character)
+    model = SkinModel.fit(character.photo.pixels, masks.face & ~around & ~_within(masks.eyes | masks.brows | masks.lips
+                                                                                  | masks.mouth, int(round(0.03 * face))))
+    raw = model.distance(character.photo.pixels[around]) > 4
+    read = around & ~clean.exclude
+    after = model.distance(clean.photo[read]) > 4
+    return {"photo": name, "glasses": glasses_label or "-", "found": clean.glasses is not None,
+            "lm % IOD": lm_iod} | wrap_quality(character, template, head.wrap) | {
+        "not skin % raw": 100 * float(raw.mean()), "not skin % read": 100 * float(after.sum()) / max(around.sum(), 1),
+        "cap": "bald" if clean.hair is None else "hair",
+        "texture s": head.seconds["texture"], "bake s": head.seconds["bake"], "head s": total, "head cpu s": cpu,
+        f"seen texels {map_size}": int(head.maps.seen.sum()), "mouth pose": posed}, (character, head)
+
+
+def _sheet_row(character, head, name: str, size: int = 256) -> np.ndarray:
+    """One contact-sheet row: photo | head front | side | smile, the photo's name on it."""
+    import tempfile
+
+    import cv2
+
+    from lifelike.head.output import _iris, _paint_helpers, head_picture
+
+    colour, fraction = _iris(character, head)
+    texture = _paint_helpers(head.maps.color, colour, fraction, head.template.patches)
+    with tempfile.TemporaryDirectory() as folder:
+        path = head_picture(character, head, Path(folder) / "row.png", size=size, texture=texture)
+        row = cv2.imread(str(path))[:, :, ::-1].copy()
+    cv2.putText(row, name, (6, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
+    return row
+
+
+def _photo_set(choice: list[str]) -> dict:
+    """The shared photos by name; ``glasses``: the labelled photos with glasses; ``all``: every one."""
+    from _common import PHOTOS, shared_photos
+
+    labels = {}
+    labels_path = PHOTOS / "labels.jsonl"
+    if labels_path.is_file():
+        for line in labels_path.read_text().splitlines():
+            if line.strip():
+                row = json.loads(line)
+                labels[Path(row["photo"]).stem] = row.get("glasses", "none")
+    photos = shared_photos()
+    wanted = set()
+    for c in choice:
+        if c == "all":
+            wanted |= set(photos)
+        elif c == "glasses":
+            wanted |= {k for k, v in labels.items() if v != "none"}
+        else:
+            wanted.add(c)
+    return {k: (v, labels.get(k)) for k, v in photos.items() if k in wanted}
 
 
 def main(argv=None) -> int:
@@ -171,6 +242,10 @@ def main(argv=None) -> int:
     parser.add_argument("--json", type=Path, help="write the results here")
     parser.add_argument("--no-photos", action="store_true", help="skip the shared photos' table")
     parser.add_argument("--map-size", type=int, default=1024, help="texels per side of the photos' bake (default 1024)")
+    parser.add_argument("--photos", nargs="+", default=["glasses", "028", "071"],
+                        help="photo names, 'glasses' (the labelled ones with glasses) or 'all' (default: glasses 028 071)")
+    parser.add_argument("--sheet", type=Path, default=Path("head_wrap_sheet.png"),
+                        help="contact sheet of every head, front and side (default head_wrap_sheet.png)")
     args = parser.parse_args(argv)
     if not ICT_NPZ.is_file():
         print(f"ICT-FaceKit model not found at {ICT_NPZ}; see ../shared/data/SOURCES.md", file=sys.stderr)
@@ -189,16 +264,26 @@ def main(argv=None) -> int:
     print_table("Medians", list(summary), [list(summary.values())])
     photos = []
     if not args.no_photos:
-        from _common import shared_photos
+        import cv2
 
-        photos = [one_photo(name, pixels, template, args.map_size) for name, pixels in shared_photos().items()]
+        sheet = []
+        for name, (pixels, label) in _photo_set(args.photos).items():
+            row, (character, head) = one_photo(name, pixels, template, args.map_size, label)
+            photos.append(row)
+            sheet.append(_sheet_row(character, head, f"{name} glasses: {label or '-'}"))
+            print(f"{name}: lm {row['lm % IOD']:.2f} % IOD, head {row['head s']:.2f} s", file=sys.stderr, flush=True)
         columns_p = list(photos[0])
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
                     [[r[c] for c in columns_p] for r in photos])
+        args.sheet.parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
+        print(f"contact sheet: {args.sheet}")
     every = rows + photos
-    targets = {"surface % <= 2": summary["surface %"] <= 2, "0 flips": max(r["flips"] for r in every) == 0,
+    targets = {"surface % <= 1": summary["surface %"] <= 1, "0 flips": max(r["flips"] for r in every) == 0,
                "stretch <= 2": max(r["stretch"] for r in every) <= 2,
-               "< 10 s": max([r["seconds"] for r in rows] + [r["head s"] for r in photos]) < 10}
+               "head <= 4 s": max([r["head s"] for r in photos], default=0) <= 4}
+    if photos:
+        targets["lm <= 1.5 % IOD"] = max(r["lm % IOD"] for r in photos) <= 1.5
     print("\ntargets (ICT faces and photos): " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)

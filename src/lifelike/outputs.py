@@ -540,6 +540,7 @@ def _write_report(folder: Path, result: dict, files: dict[str, str], reduced: di
 
 #: Report captions of the pictures, in the order the report shows them.
 _CAPTIONS = {
+    "head_png": "the character (character.glb): photo | head front | side | smile",
     "landmarks_picture": "landmarks and coarse mesh",
     "lighting_picture": "lighting fit (Eq. 2.1)",
     "wrinkles_picture": "detected wrinkles (Fig. 2.2)",
@@ -550,7 +551,6 @@ _CAPTIONS = {
     "hair_traces": "hair: traces by group",
     "hair_strands": "hair: strands over the photo",
     "hair_side": "hair: strands from the side",
-    "head_png": "the whole head on the standard topology",
     "expressions_picture": "expressions",
 }
 

@@ -149,6 +149,8 @@ def viewer_config(outdir: Path, three_dir: Path | None) -> dict:
         logger.warning("three.js %s found, the viewer is written for %s (run `npm ci`)", version, THREE_VERSION)
     return {
         "glb": f"out/{glb}" if glb else None,
+        # the pixel-aligned face beside the head (the page's "face only" toggle)
+        "face_glb": "out/face.glb" if glb == "character.glb" and (outdir / "face.glb").is_file() else None,
         "three": {"found": three_dir is not None, "version": version, "expected": THREE_VERSION},
         "presets": _preset_mixes(result),
         "preset_names": list(PRESET_NAMES),

@@ -1,6 +1,7 @@
 // The lifelike character viewer (issue 7, step 4): the GLB of an output folder with orbit controls,
 // one slider per blendshape (mesh.extras.targetNames), the thesis-7 expression presets, toggles for
-// hair / wireframe / coarse mesh, and a movable light that rakes across the wrinkles.
+// hair / wireframe / coarse mesh / the pixel-aligned face instead of the head, and a movable light
+// that rakes across the wrinkles.
 //
 // Hair arrives as a LINES primitive with _WIDTH, _REGION and its own morph targets (Eq. 5.1). Lines
 // are one pixel wide in WebGL, so the strands are drawn as camera-facing ribbons (one quad per
@@ -234,9 +235,12 @@ export async function start(config) {
 
   // fetch + parse rather than loader.loadAsync: three's progress stream re-wraps the body, and
   // chromium then now and then logs the fully read GLB request as net::ERR_ABORTED
-  const response = await fetch(config.glb, { cache: 'no-store' });
-  if (!response.ok) throw new Error(`${config.glb}: HTTP ${response.status}`);
-  const gltf = await new GLTFLoader().parseAsync(await response.arrayBuffer(), config.glb.replace(/[^/]*$/, ''));
+  // the head by default; ?face=1 shows the pixel-aligned face (face.glb) instead
+  const showFace = !!config.face_glb && new URLSearchParams(location.search).get('face') === '1';
+  const glbUrl = showFace ? config.face_glb : config.glb;
+  const response = await fetch(glbUrl, { cache: 'no-store' });
+  if (!response.ok) throw new Error(`${glbUrl}: HTTP ${response.status}`);
+  const gltf = await new GLTFLoader().parseAsync(await response.arrayBuffer(), glbUrl.replace(/[^/]*$/, ''));
   scene.add(gltf.scene);
   gltf.scene.updateMatrixWorld(true);
   const parser = gltf.parser;
@@ -251,7 +255,7 @@ export async function start(config) {
     }
     if (object.isMesh && object.morphTargetDictionary) morphing.push(object);
   });
-  if (!face) throw new Error(`${config.glb} holds no triangle mesh`);
+  if (!face) throw new Error(`${glbUrl} holds no triangle mesh`);
   hair = lines ? new HairRibbons(lines) : null;
   const surfaces = [face, coarse].filter(Boolean);
   for (const s of surfaces) {
@@ -327,6 +331,13 @@ export async function start(config) {
   // toggles
   $('row-hair').hidden = !hair;
   $('row-hair-px').hidden = !hair;
+  $('row-face').hidden = !config.face_glb;
+  $('toggle-face').checked = showFace;
+  $('toggle-face').addEventListener('change', () => {
+    const query = new URLSearchParams(location.search);
+    if ($('toggle-face').checked) query.set('face', '1'); else query.delete('face');
+    location.search = query.toString();
+  });
   $('row-coarse').hidden = !coarse;
   if (coarse) {
     coarse.visible = false;
