@@ -156,7 +156,11 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     """A shared photo: reconstruct, build the whole head (wrap, bake, rig), time it and measure it.
 
     ``lm % IOD``: mean 2D distance of the head's 68 landmarks in the photo's pose to the detected
-    ones, % of the interocular distance (iris centres). ``not skin %``: of the photo pixels the
+    ones, % of the interocular distance (iris centres). The head's landmarks for this are the
+    rig's (:func:`lifelike.rig.landmarks.template_landmarks`: the lid points at the lid rims),
+    attached to the head's skin, not the wrap's own (whose lid points sit on the sockets' back
+    wall, where the detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
+    over the 44 it pulls (jaw, brows, nose, eye and mouth corners, lip midpoints). ``not skin %``: of the photo pixels the
     bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
     raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
@@ -174,8 +178,12 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     posed = ", ".join(f"{u} {w:.1f}" for u, w in head.wrap.pose.items() if w >= 0.1) or "-"
     points = character.landmarks.points
     iod = float(np.linalg.norm(points[468, :2] - points[473, :2]))
-    fitted = head.wrap.landmarks[:, :2]
-    lm_iod = 100 * float(np.linalg.norm(fitted - points[IBUG68][:, :2], axis=1).mean()) / iod
+    triangle, barycentric = _rim_landmarks(template)
+    posed_head = head.wrap.posed if head.wrap.posed is not None else head.wrap.mesh.vertices
+    on_head = np.einsum("kj,kjd->kd", barycentric, posed_head[template.mesh.triangles[triangle]])[:, :2]
+    lm_iod = 100 * float(np.linalg.norm(on_head - points[IBUG68][:, :2], axis=1).mean()) / iod
+    fitted = np.linalg.norm(head.wrap.landmarks[:, :2] - points[IBUG68][:, :2], axis=1)[list(WrapOptions().landmarks)]
+    lm_fitted = 100 * float(fitted.mean()) / iod
     # the texture around the eyes: raw photo against what the bake reads
     masks, face = character.masks, character.landmarks.face_size
     eye_width = 0.5 * (np.linalg.norm(points[33, :2] - points[133, :2]) + np.linalg.norm(points[263, :2] - points[362, :2]))
@@ -187,11 +195,30 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     read = around & ~clean.exclude
     after = model.distance(clean.photo[read]) > 4
     return {"photo": name, "glasses": glasses_label or "-", "found": clean.glasses is not None,
-            "lm % IOD": lm_iod} | wrap_quality(character, template, head.wrap) | {
+            "lm % IOD": lm_iod, "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
         "not skin % raw": 100 * float(raw.mean()), "not skin % read": 100 * float(after.sum()) / max(around.sum(), 1),
         "cap": "bald" if clean.hair is None else "hair",
         "texture s": head.seconds["texture"], "bake s": head.seconds["bake"], "head s": total, "head cpu s": cpu,
         f"seen texels {map_size}": int(head.maps.seen.sum()), "mouth pose": posed}, (character, head)
+
+
+_RIM: dict = {}
+
+
+def _rim_landmarks(template) -> tuple[np.ndarray, np.ndarray]:
+    """Triangles (of ``template.mesh``) and barycentrics of the rig's 68 template landmarks on the
+    head's skin (found once: it renders the template and runs the detector)."""
+    if not _RIM:
+        from lifelike.rig.hair import attach_roots
+        from lifelike.rig.landmarks import template_landmarks
+        from lifelike.rig.templates import default_template
+        from lifelike.types import Mesh
+
+        skin = np.flatnonzero(template.part[template.mesh.triangles[:, 0]] == 0)
+        points = template_landmarks(default_template("arkit").rest)
+        triangle, barycentric = attach_roots(Mesh(template.mesh.vertices, template.mesh.triangles[skin]), points)
+        _RIM["value"] = (skin[triangle], barycentric)
+    return _RIM["value"]
 
 
 def _sheet_row(character, head, name: str, size: int = 256) -> np.ndarray:
@@ -267,8 +294,16 @@ def main(argv=None) -> int:
         import cv2
 
         sheet = []
+        from lifelike.errors import LifelikeError
+
+        skipped = []
         for name, (pixels, label) in _photo_set(args.photos).items():
-            row, (character, head) = one_photo(name, pixels, template, args.map_size, label)
+            try:
+                row, (character, head) = one_photo(name, pixels, template, args.map_size, label)
+            except LifelikeError as error:  # the detector finds no face on some of the labelled photos
+                skipped.append(f"{name}: {error}")
+                print(f"{name}: skipped ({error})", file=sys.stderr, flush=True)
+                continue
             photos.append(row)
             sheet.append(_sheet_row(character, head, f"{name} glasses: {label or '-'}"))
             print(f"{name}: lm {row['lm % IOD']:.2f} % IOD, head {row['head s']:.2f} s", file=sys.stderr, flush=True)
@@ -278,6 +313,8 @@ def main(argv=None) -> int:
         args.sheet.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
         print(f"contact sheet: {args.sheet}")
+        if skipped:
+            print("skipped: " + "; ".join(skipped))
     every = rows + photos
     targets = {"surface % <= 1": summary["surface %"] <= 1, "0 flips": max(r["flips"] for r in every) == 0,
                "stretch <= 2": max(r["stretch"] for r in every) <= 2,

@@ -114,3 +114,11 @@ def test_report_pictures_exist(character_dir, name):
     assert len(sources) >= 8
     for src in sources:
         assert src.startswith("data:") or (character_dir / src).is_file(), src
+
+
+def test_presets_write_the_head_but_fast():
+    from lifelike.pipeline import ReconstructOptions, preset_options
+
+    assert ReconstructOptions().head and preset_options().head and preset_options("best").head
+    assert not preset_options("fast").head
+    assert not preset_options("balanced", head=False).head  # --no-head / --output-face-only win

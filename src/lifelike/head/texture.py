@@ -151,12 +151,13 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
     x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
     out = np.array(image, np.float32, copy=True)
     m = mask[y0:y1, x0:x1]
-    # OpenCV inpaints 8-bit colour images; the 16-bit scale keeps the albedo's precision per channel
     crop = out[y0:y1, x0:x1]
-    for c in range(3):
-        channel = np.clip(crop[..., c] * 65535.0 / 4.0 + 0.5, 0, 65535).astype(np.uint16)
-        filled = cv2.inpaint(channel, m.astype(np.uint8), radius, cv2.INPAINT_TELEA).astype(np.float32) * 4.0 / 65535.0
-        crop[..., c] = np.where(m, filled, crop[..., c])
+    # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
+    # (which may exceed 1) within the 256 levels the texture is saved with anyway
+    top = max(float(crop.max()), 1e-6)
+    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
+                         cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
+    crop[m] = filled[m]
     return out
 
 
@@ -186,7 +187,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
     model = SkinModel.fit(photo, masks.face & ~not_skin_source)
     if glasses is not None:
         grown = _within(glasses, int(round(0.008 * face)) + 1)
-        radius = max(int(round(0.01 * face)), 3)
+        radius = max(int(round(0.005 * face)), 3)
         photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
         glasses = grown
     exclude = np.zeros((h, w), bool)
