@@ -137,3 +137,23 @@ def test_a_full_disk_while_the_pngs_are_written_leaves_nothing(character, tmp_pa
     with pytest.raises(OutputError, match="disk is full"):
         write_outputs(character, tmp_path / "out")
     assert list(tmp_path.iterdir()) == []  # neither OUTDIR nor the hidden staging folder
+
+
+def test_the_exported_face_ends_on_smooth_loops_not_the_grid_staircase(character_dir, character):
+    """The grid's border turns by 90 degrees at every cell; face.glb's border loops are smoothed
+    (p90 of the turning angle under 25 degrees; before: 60-160)."""
+    from lifelike.head.template import boundary_loops
+    from lifelike.io.gltf import read_glb
+
+    def turning(points):
+        out, into = np.roll(points, -1, axis=0) - points, points - np.roll(points, 1, axis=0)
+        cos = np.einsum("ij,ij->i", out, into) / (np.linalg.norm(out, axis=1) * np.linalg.norm(into, axis=1))
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    scene = read_glb(character_dir / "face.glb")
+    raw = character.mesh
+    loops = [np.asarray(loop) for loop in boundary_loops(raw.triangles) if len(loop) >= 20]
+    assert loops and np.array_equal(scene.mesh.triangles, raw.triangles)
+    for loop in loops:
+        assert np.percentile(turning(raw.vertices[loop]), 90) > 60  # the staircase the test would catch
+        assert np.percentile(turning(scene.mesh.vertices[loop]), 90) < 25

@@ -309,12 +309,18 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
         if character.strand_deltas is not None:
             strand_targets = {name: character.strand_deltas[k] for k, name in enumerate(rig.names)}
 
-    mesh = replace(character.mesh, uv=window.uv(character.mesh.uv))
+    from lifelike.head.template import smooth_boundaries
+
+    # the grid's border is a staircase of cells: the exported face ends on smoothed loops instead
+    # (the border vertices slide along it, their UVs stay on their pixels)
+    mesh = replace(character.mesh, uv=window.uv(character.mesh.uv),
+                   vertices=smooth_boundaries(character.mesh.vertices, character.mesh.triangles))
     strands = None if hair is None or hair.strands.n_strands == 0 else hair.strands
     extra_meshes = None
     if detail is not None:  # the viewer's coarse-vs-detailed toggle
         coarse = grid_mesh(character.coarse_surface, stride=character.stride)
-        extra_meshes = {"coarse": replace(coarse, uv=window.uv(coarse.uv))}
+        extra_meshes = {"coarse": replace(coarse, uv=window.uv(coarse.uv),
+                                          vertices=smooth_boundaries(coarse.vertices, coarse.triangles))}
     hair_color = _hair_colour(character)
     # With the head, character.glb / .usdz are the whole head (standard topology) and the
     # pixel-aligned face is face.glb / .obj / .ply; without it (fast, --output-face-only) the face

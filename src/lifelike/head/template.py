@@ -209,10 +209,17 @@ def smooth_boundaries(vertices: np.ndarray, triangles: np.ndarray, iterations: i
     neighbours (a low-pass that does not shrink the loop), then each interior vertex next to the
     loop moves by half the mean move of its loop neighbours, so the first row of triangles keeps
     its shape. MakeHuman's neck loop and the teeth's gum edges zigzag by up to 40-130 degrees a
-    vertex; an exported mesh should end on a smooth edge loop.
+    vertex, the pixel grid's border is a staircase of cells (90 degrees at every step): an
+    exported mesh should end on a smooth edge loop. Open chains (where two loops touch at a
+    vertex) are left as they are.
     """
     out = np.asarray(vertices, np.float64).copy()
-    loops = [loop for loop in boundary_loops(triangles) if len(loop) >= 5]
+    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
+    edges, count = np.unique(e, axis=0, return_counts=True)
+    boundary = {(int(a), int(b)) for a, b in edges[count == 1]}
+    # closed loops only (a vertex where two loops touch can leave a chain open: its ends must not be joined)
+    loops = [loop for loop in boundary_loops(triangles)
+             if len(loop) >= 5 and (min(loop[0], loop[-1]), max(loop[0], loop[-1])) in boundary]
     if not loops:
         return out
     moved = np.zeros(len(out), bool)
