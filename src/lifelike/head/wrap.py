@@ -15,7 +15,7 @@
    view, so the closest point along the ray is exact and cheap). ``eps`` keeps the far side at the
    template's aligned shape; the bending energy extrapolates the face's change smoothly over the
    back of the head, the ears and under the chin. ``lambda`` decreases over the ICP rounds
-   (stiff first, then detailed). Each round is three sparse Cholesky-like solves (``splu``).
+   (stiff first, then detailed). Each round is two sparse LU factorisations (``splu``: x and y share one).
 3. **Open mouth**: when the photo's inner lips part, the template's own mouth shapes are posed
    to the photo's mouth landmarks first (:func:`fit_mouth`) and the posed template is wrapped;
    the neutral head is the wrap's deformation moved onto the neutral template (:func:`_unpose`,
@@ -358,13 +358,10 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
         weight = pulled * area
         data = sp.diags(weight)
         new = np.empty_like(disp)
-        for axis in range(3):
-            a = stiffness * bend + lm[axis] + eye + freeze
-            rhs = lm_rhs[axis].copy()
-            if axis == 2:
-                a = a + data
-                rhs = rhs + weight * target_z
-            new[:, axis] = splu(a.tocsc()).solve(rhs)
+        # x and y share their matrix (the same landmark rows): one factorisation for both
+        solve_xy = splu((stiffness * bend + lm[0] + eye + freeze).tocsc()).solve
+        new[:, 0], new[:, 1] = solve_xy(lm_rhs[0]), solve_xy(lm_rhs[1])
+        new[:, 2] = splu((stiffness * bend + lm[2] + eye + freeze + data).tocsc()).solve(lm_rhs[2] + weight * target_z)
         disp = new
     disp[~skin_w] = 0.0
     if options.spatial_radius > 0:
