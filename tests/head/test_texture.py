@@ -87,8 +87,13 @@ def test_skin_model_separates_skin_from_hair_and_background():
     assert hair_colour(bald, bald, landmarks, model) == (None, None)
     haired = bald.copy()
     haired[:36] = (0.12, 0.09, 0.07)
+    haired[:10] = (0.95, 0.95, 0.95)  # a white wall above the hair
     colour, _ = hair_colour(haired, haired, landmarks, model)
     assert colour is not None and np.abs(colour - (0.12, 0.09, 0.07)).max() < 0.01
+    # hair cut so short that the band above the forehead sees the wall: not white hair
+    walled = bald.copy()
+    walled[:36] = (0.95, 0.95, 0.95)
+    assert hair_colour(walled, walled, landmarks, model) == (None, None)
 
 
 def test_sunglasses_and_frames_are_inpainted_from_the_skin():

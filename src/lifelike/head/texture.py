@@ -224,8 +224,9 @@ def hair_colour(photo: np.ndarray, albedo: np.ndarray, landmarks, model: SkinMod
 
     Samples a band from 5 % to 25 % of the face size above the top of the face oval (landmark 10),
     a third of the face size wide, along the face's up direction. Hair when at least
-    ``min_fraction`` of the band's pixels inside the photo are not skin; a bald head (or a
-    forehead that runs on) is skin there.
+    ``min_fraction`` of the band's pixels inside the photo are neither skin nor like the photo's
+    background (:func:`_like_background`); a bald head (or a forehead that runs on, or hair cut
+    so short that the band sees the wall behind) is skin there.
     """
     p = landmarks.points[:, :2]
     top, chin = p[10], p[152]
@@ -241,12 +242,25 @@ def hair_colour(photo: np.ndarray, albedo: np.ndarray, landmarks, model: SkinMod
         return None, None
     ij = np.rint(xy[inside]).astype(np.int64)
     colours = photo[ij[:, 1], ij[:, 0]]
-    far = model.distance(colours) > threshold
+    # not skin and not the background (the photo's border above the face: a short crop of hair
+    # in front of a white wall is not white hair)
+    far = (model.distance(colours) > threshold) & ~_like_background(photo, colours)
     if far.mean() < min_fraction:
         return None, None
     hair = np.median(colours[far], axis=0).astype(np.float32)
     hair_albedo = np.median(albedo[ij[far, 1], ij[far, 0]], axis=0).astype(np.float32)
     return hair, hair_albedo
+
+
+def _like_background(photo: np.ndarray, colours: np.ndarray, delta_e: float = 12.0) -> np.ndarray:
+    """(k,) bool: ``colours`` within ``delta_e`` (CIELAB) of the median colour of the photo's top
+    border (its top 3 % of rows, and the side 3 % of columns down to a quarter of the height)."""
+    h, w = photo.shape[:2]
+    r, c = max(h // 33, 1), max(w // 33, 1)
+    border = np.concatenate([photo[:r].reshape(-1, 3), photo[:h // 4, :c].reshape(-1, 3),
+                             photo[:h // 4, -c:].reshape(-1, 3)])
+    background = _lab(np.median(border, axis=0)[None].astype(np.float32), 1.0)[0]
+    return np.linalg.norm(_lab(colours.astype(np.float32), 1.0) - background, axis=-1) < delta_e
 
 
 def scalp_weights(template, vertices_yup: np.ndarray, feather: float = 0.012) -> np.ndarray:
