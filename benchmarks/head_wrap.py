@@ -283,12 +283,14 @@ def main(argv=None) -> int:
     template = head_template()
     rng = np.random.default_rng(args.seed)
     rows = [one_face(model, rng, args.size, WrapOptions(), template) for _ in range(args.faces)]
-    columns = list(rows[0])
-    print_table(f"Head wrap on {args.faces} random ICT faces ({args.size} px)", ["face"] + columns,
-                [[i] + [r[c] for c in columns] for i, r in enumerate(rows)])
-    summary = {c: median([r[c] for r in rows]) for c in columns}
-    summary["flips max"] = max(r["flips"] for r in rows)
-    print_table("Medians", list(summary), [list(summary.values())])
+    summary = {}
+    if rows:  # --faces 0: the photos only
+        columns = list(rows[0])
+        print_table(f"Head wrap on {args.faces} random ICT faces ({args.size} px)", ["face"] + columns,
+                    [[i] + [r[c] for c in columns] for i, r in enumerate(rows)])
+        summary = {c: median([r[c] for r in rows]) for c in columns}
+        summary["flips max"] = max(r["flips"] for r in rows)
+        print_table("Medians", list(summary), [list(summary.values())])
     photos = []
     if not args.no_photos:
         import cv2
@@ -316,9 +318,10 @@ def main(argv=None) -> int:
         if skipped:
             print("skipped: " + "; ".join(skipped))
     every = rows + photos
-    targets = {"surface % <= 1": summary["surface %"] <= 1, "0 flips": max(r["flips"] for r in every) == 0,
-               "stretch <= 2": max(r["stretch"] for r in every) <= 2,
-               "head <= 4 s": max([r["head s"] for r in photos], default=0) <= 4}
+    targets = {"0 flips": max(r["flips"] for r in every) == 0, "stretch <= 2": max(r["stretch"] for r in every) <= 2,
+               "head <= 4 CPU s": max([r["head cpu s"] for r in photos], default=0) <= 4}
+    if summary:
+        targets["surface % <= 1"] = summary["surface %"] <= 1
     if photos:
         targets["lm <= 1.5 % IOD"] = max(r["lm % IOD"] for r in photos) <= 1.5
     print("\ntargets (ICT faces and photos): " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()))

@@ -81,8 +81,12 @@ class SkinModel:
 
     @classmethod
     def _from(cls, lab: np.ndarray, lightness_weight: float) -> "SkinModel":
+        lab = lab.astype(np.float64)
         mean = np.median(lab, axis=0)
-        cov = np.cov((lab - mean).T) + np.diag([1.0, 1.0, 1.0])  # a floor: flat synthetic skin
+        d = lab - lab.mean(axis=0)
+        # einsum, not np.cov: a BLAS product's sum order follows its thread count, and a pixel near
+        # the threshold must fall on the same side in every worker (same photo, same bytes)
+        cov = np.einsum("ni,nj->ij", d, d) / max(len(d) - 1, 1) + np.eye(3)  # the floor: flat synthetic skin
         return cls(mean, np.linalg.inv(cov), lightness_weight)
 
     def distance_lab(self, lab: np.ndarray) -> np.ndarray:
@@ -107,7 +111,8 @@ def glasses_mask(character) -> np.ndarray | None:
     The frames come from the hair stage's detector (:func:`lifelike.hair.zones.glasses_mask`,
     section 3.8: long smooth edges around the eyes that no facial feature explains), reused when
     the hair stage ran. Dark lenses (sunglasses): the dark pixels connected to the eyes
-    (:func:`_dark_lenses`).
+    (:func:`_dark_lenses`); mirrored or tinted ones: the not-skin pixels connected to them when
+    the skin round the eyes does not show through (:func:`_opaque_lenses`).
     """
     from lifelike.hair.zones import glasses_mask as frame_mask
 
@@ -119,7 +124,8 @@ def glasses_mask(character) -> np.ndarray | None:
         frames, present = frame_mask(character.photo.pixels, character.landmarks, character.masks)
     if not present or not frames.any():
         return None
-    return frames | _dark_lenses(character.photo.pixels, frames, character.masks, character.landmarks)
+    photo, masks, landmarks = character.photo.pixels, character.masks, character.landmarks
+    return frames | _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
 
 
 def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks) -> np.ndarray:
@@ -134,11 +140,37 @@ def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks) -> np.
     dark = value < 0.5 * float(np.median(value[skin]))
     if dark[masks.eyes].mean() < 0.6:
         return out
-    p = landmarks.points[:, :2]
-    eye_width = 0.5 * (np.linalg.norm(p[33] - p[133]) + np.linalg.norm(p[263] - p[362]))
-    near = _within(masks.eyes, int(round(eye_width)))
+    near = _within(masks.eyes, int(round(_eye_width(landmarks))))
     count, labels = cv2.connectedComponents((dark & near).astype(np.uint8))
     touching = np.unique(labels[masks.eyes & dark])
+    lens = np.isin(labels, touching[touching > 0])
+    return binary_fill_holes(lens | (frames & near)) | masks.eyes
+
+
+def _eye_width(landmarks) -> float:
+    p = landmarks.points[:, :2]
+    return 0.5 * float(np.linalg.norm(p[33] - p[133]) + np.linalg.norm(p[263] - p[362]))
+
+
+def _opaque_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, threshold: float = 4.0) -> np.ndarray:
+    """(h, w) bool: lenses one cannot see the skin through (mirrored, tinted): when most of the
+    ring round the eyes (half an eye width: lids and the skin under the eyes, through a clear lens)
+    is not skin (:class:`SkinModel` of the face away from the eyes), the not-skin pixels connected
+    to the eyes within an eye width (with the frames, holes filled) and the eyes."""
+    out = np.zeros(frames.shape, bool)
+    width = _eye_width(landmarks)
+    near = _within(masks.eyes, int(round(width)))
+    model = SkinModel.fit(photo, masks.face & ~near & ~masks.brows & ~frames & ~masks.lips & ~masks.mouth)
+    if model is None or not masks.eyes.any():
+        return out
+    ring = _within(masks.eyes, int(round(0.5 * width))) & ~masks.eyes & ~masks.brows & ~frames
+    ys, xs = np.nonzero(near)
+    not_skin = np.zeros(frames.shape, bool)
+    not_skin[ys, xs] = model.distance(photo[ys, xs]) > threshold
+    if not ring.any() or not_skin[ring].mean() < 0.5:
+        return out
+    count, labels = cv2.connectedComponents((not_skin & near).astype(np.uint8))
+    touching = np.unique(labels[masks.eyes & not_skin])
     lens = np.isin(labels, touching[touching > 0])
     return binary_fill_holes(lens | (frames & near)) | masks.eyes
 
