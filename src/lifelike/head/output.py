@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from lifelike.head.rig import head_deltas, reroot_strands
 from lifelike.head.template import PARTS, HeadTemplate, head_template
 from lifelike.head.texture import clean_texture, scalp_weights
 from lifelike.head.wrap import WrapOptions, WrapResult, wrap_head
+from lifelike.io.images import encode_png
 from lifelike.io.units import export_transform
 from lifelike.types import Mesh, Strands
 
@@ -181,14 +183,6 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
     return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds, summary)
 
 
-def _png(path: Path, image: np.ndarray, bits: int = 8) -> None:
-    a = np.asarray(image, np.float64)
-    if bits == 16:
-        Image.fromarray(np.clip(a * 65535 + 0.5, 0, 65535).astype(np.uint16)).save(path)
-    else:
-        Image.fromarray(np.clip(a * 255 + 0.5, 0, 255).astype(np.uint8)).save(path)
-
-
 def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024,
                hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05)) -> dict[str, str]:
     """Write the head as the character: ``character.glb``, ``character.usdz``, ``maps/head_*.png``
@@ -232,10 +226,14 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
              "head_normal": "maps/head_normal.png", "head_displacement": "maps/head_displacement.png"}
     iris_colour, iris_fraction = _iris(character, head)
     color = _paint_helpers(maps.color, iris_colour, iris_fraction, head.template.patches)
-    _png(out / files["head_color"], color)
-    _png(out / files["head_albedo"], _paint_helpers(maps.albedo, iris_colour, iris_fraction, head.template.patches))
-    _png(out / files["head_normal"], maps.normal)
-    _png(out / files["head_displacement"], (d - lo) / span, bits=16)
+    images = {"head_color": (color, 8), "head_normal": (maps.normal, 8), "head_displacement": ((d - lo) / span, 16),
+              "head_albedo": (_paint_helpers(maps.albedo, iris_colour, iris_fraction, head.template.patches), 8)}
+    # PNG encoding (zlib, outside the GIL) on two threads; the normal map's PNG also goes into the GLB
+    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="lifelike-head-png") as pool:
+        pending = {k: pool.submit(encode_png, image, bits=bits) for k, (image, bits) in images.items()}
+        encoded = {k: future.result() for k, future in pending.items()}
+    for key, data in encoded.items():
+        (out / files[key]).write_bytes(data)
     names = head.template.names
     skin_idx = head.part_index["skin"]
     morph = {n: head.deltas[k, skin_idx] for k, n in enumerate(names)}
@@ -245,7 +243,7 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
     write_glb(
         out / "character.glb", head.parts["skin"], transform=tf, hair_color=hair_color,
         base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
-        normal_map=GltfTexture(maps.normal, name="head_normal"), morph_targets=morph, strands=head.strands,
+        normal_map=GltfTexture(encoded["head_normal"], name="head_normal"), morph_targets=morph, strands=head.strands,
         strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
         extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
     )
@@ -286,7 +284,7 @@ def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384
     for shape, frame, shade in zip(shapes, frames, grey):
         panels.append(_textured(shape, frame, tri, head, shade, size, head.maps.color if texture is None else texture))
     path = Path(path)
-    Image.fromarray(np.concatenate(panels, axis=1)).save(path)
+    path.write_bytes(encode_png(np.concatenate(panels, axis=1)))
     return path
 
 
