@@ -87,11 +87,11 @@ class SkinModel:
         # einsum, not np.cov: a BLAS product's sum order follows its thread count, and a pixel near
         # the threshold must fall on the same side in every worker (same photo, same bytes)
         cov = np.einsum("ni,nj->ij", d, d) / max(len(d) - 1, 1) + np.eye(3)  # the floor: flat synthetic skin
-        return cls(mean, np.linalg.inv(cov), lightness_weight)
+        return cls(np.round(mean, 6), np.round(np.linalg.inv(cov), 9), lightness_weight)
 
     def distance_lab(self, lab: np.ndarray) -> np.ndarray:
         d = lab - self.mean
-        return np.sqrt(np.einsum("...i,ij,...j->...", d, self.inverse, d))
+        return np.round(np.sqrt(np.einsum("...i,ij,...j->...", d, self.inverse, d)), 6)
 
     def distance(self, pixels: np.ndarray) -> np.ndarray:
         """Mahalanobis distance of RGB ``pixels (..., 3)`` in [0, 1] to the skin colour."""
@@ -99,8 +99,11 @@ class SkinModel:
 
 
 def _lab(rgb: np.ndarray, lightness_weight: float) -> np.ndarray:
+    """CIELAB of RGB in [0, 1], float64, rounded to 1e-3 (a last-bit difference between machines
+    or workers must not move a pixel across the not-skin threshold)."""
     shape = rgb.shape
     lab = cv2.cvtColor(np.clip(rgb.reshape(-1, 1, 3), 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB).reshape(shape)
+    lab = np.round(lab.astype(np.float64), 3)
     lab[..., 0] *= lightness_weight
     return lab
 
