@@ -41,7 +41,7 @@ def test_maps_cover_the_face_box_and_the_uvs_address_them(character, character_d
     displacement = np.asarray(Image.open(character_dir / "maps/displacement.png"))
     assert texture.shape[:2] == normal.shape[:2] == displacement.shape == (y1 - y0, x1 - x0)
 
-    scene = read_glb(character_dir / "character.glb")
+    scene = read_glb(character_dir / "face.glb")  # the pixel-aligned face (character.glb is the head)
     assert scene.mesh.n_vertices == character.mesh.n_vertices
     row, col = _texels(scene.mesh.uv, (x1 - x0, y1 - y0))
     # Each vertex's UV lands on the texel of its own pixel, and that texel holds the full-photo value.
@@ -137,3 +137,23 @@ def test_a_full_disk_while_the_pngs_are_written_leaves_nothing(character, tmp_pa
     with pytest.raises(OutputError, match="disk is full"):
         write_outputs(character, tmp_path / "out")
     assert list(tmp_path.iterdir()) == []  # neither OUTDIR nor the hidden staging folder
+
+
+def test_the_exported_face_ends_on_smooth_loops_not_the_grid_staircase(character_dir, character):
+    """The grid's border turns by 90 degrees at every cell; face.glb's border loops are smoothed
+    (p90 of the turning angle under 25 degrees; before: 60-160)."""
+    from lifelike.head.template import boundary_loops
+    from lifelike.io.gltf import read_glb
+
+    def turning(points):
+        out, into = np.roll(points, -1, axis=0) - points, points - np.roll(points, 1, axis=0)
+        cos = np.einsum("ij,ij->i", out, into) / (np.linalg.norm(out, axis=1) * np.linalg.norm(into, axis=1))
+        return np.degrees(np.arccos(np.clip(cos, -1, 1)))
+
+    scene = read_glb(character_dir / "face.glb")
+    raw = character.mesh
+    loops = [np.asarray(loop) for loop in boundary_loops(raw.triangles) if len(loop) >= 20]
+    assert loops and np.array_equal(scene.mesh.triangles, raw.triangles)
+    for loop in loops:
+        assert np.percentile(turning(raw.vertices[loop]), 90) > 60  # the staircase the test would catch
+        assert np.percentile(turning(scene.mesh.vertices[loop]), 90) < 25
