@@ -11,11 +11,12 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
+from scipy import ndimage as ndi
 
 from lifelike.face.landmarks import LEFT_BROW, RIGHT_BROW
 from lifelike.types import FaceMasks, Landmarks
 
-__all__ = ["face_masks", "contour_loops", "FACE_OVAL", "LEFT_EYE", "RIGHT_EYE", "OUTER_LIPS", "INNER_LIPS"]
+__all__ = ["face_masks", "grow_mask", "contour_loops", "FACE_OVAL", "LEFT_EYE", "RIGHT_EYE", "OUTER_LIPS", "INNER_LIPS"]
 
 _SHIFT = 4  # sub-pixel bits for cv2.fillPoly
 
@@ -125,3 +126,33 @@ def face_masks(landmarks: Landmarks, shape: tuple[int, int], *, brow_margin: flo
         brows=brows,
         lips=outer_lips & ~mouth,
     )
+
+
+def grow_mask(mask: np.ndarray, radius: float) -> np.ndarray:
+    """``mask`` dilated by a disc: the pixels within ``radius`` px (Euclidean) of it.
+
+    Exact distances (:func:`scipy.ndimage.distance_transform_edt` over the mask's box plus the
+    radius), so the answer is the same bytes in every process: OpenCV's precise distance
+    transform rounds in float32 with a result that follows its thread count, and the pixels at
+    exactly ``radius`` fell on either side of it (a batch worker and the driver disagreed).
+
+    Parameters
+    ----------
+    mask : (h, w) bool
+    radius : float
+        Pixels; <= 0 returns a copy of ``mask``.
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    mask = np.asarray(mask, bool)
+    if radius <= 0 or not mask.any():
+        return mask.copy()
+    ys, xs = np.nonzero(mask)
+    r = int(np.ceil(radius)) + 1
+    h, w = mask.shape
+    box = (slice(max(ys.min() - r, 0), min(ys.max() + r + 1, h)), slice(max(xs.min() - r, 0), min(xs.max() + r + 1, w)))
+    out = np.zeros_like(mask)
+    out[box] = ndi.distance_transform_edt(~mask[box]) <= radius
+    return out

@@ -17,6 +17,7 @@ import numpy as np
 
 from lifelike.face.glasses import Glasses, detect_glasses as find_glasses
 from lifelike.face.landmarks import IBUG68, LEFT_EYE_CENTER, NOSE_TIP, NOSE_TOP, RIGHT_EYE_CENTER
+from lifelike.face.regions import grow_mask as _grow
 from lifelike.types import FaceMasks, Landmarks
 
 __all__ = ["REGIONS", "BEARD", "MOUSTACHE", "EYEBROW", "EYELASH", "UPPER_REGIONS", "HairZones", "hair_zones",
@@ -59,20 +60,6 @@ def _fill(poly: np.ndarray, shape) -> np.ndarray:
     mask = np.zeros(shape, np.uint8)
     cv2.fillPoly(mask, [np.round(poly * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
     return mask.astype(bool)
-
-
-def _grow(mask: np.ndarray, radius: float) -> np.ndarray:
-    """``mask`` dilated by a disk of ``radius`` px, in time independent of the radius."""
-    if not mask.any():
-        return mask.copy()
-    ys, xs = np.nonzero(mask)
-    r = int(np.ceil(radius)) + 1
-    h, w = mask.shape
-    y0, y1, x0, x1 = max(ys.min() - r, 0), min(ys.max() + r + 1, h), max(xs.min() - r, 0), min(xs.max() + r + 1, w)
-    out = np.zeros_like(mask)
-    dist = cv2.distanceTransform((~mask[y0:y1, x0:x1]).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    out[y0:y1, x0:x1] = dist <= radius
-    return out
 
 
 def _disk(radius: float) -> np.ndarray:

@@ -29,6 +29,7 @@ from scipy.ndimage import binary_fill_holes, map_coordinates
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
+from lifelike.face.regions import grow_mask as _within
 from lifelike.head.wrap import _sample
 from lifelike.io.gltf import vertex_tangents
 from lifelike.io.units import ExportTransform
@@ -440,15 +441,6 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
 def _colour_region(mask: np.ndarray, margin: float) -> np.ndarray:
     """(h, w) bool: the face mask with its holes (eyes, mouth) filled, grown by ``margin`` px."""
     return _within(binary_fill_holes(mask), max(int(round(margin)), 0))
-
-
-def _within(mask: np.ndarray, radius: int) -> np.ndarray:
-    """(h, w) bool: pixels within ``radius`` px of ``mask`` (a dilation by a disc, through the
-    Euclidean distance transform: linear in the pixels whatever the radius)."""
-    if radius <= 0 or not mask.any():
-        return mask.astype(bool)
-    distance = cv2.distanceTransform(np.where(mask, 0, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
-    return distance <= radius
 
 
 def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:

@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import binary_fill_holes
 
-from lifelike.head.bake import _within
+from lifelike.face.regions import grow_mask as _within
 
 __all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "scalp_weights"]
 
