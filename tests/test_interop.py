@@ -42,7 +42,7 @@ def test_dense_morphs_for_importers_without_sparse_accessors(character, tmp_path
     assert all(a.sparse is None and a.bufferView is not None for a in dense)
     assert dense_result["options"]["dense_morphs"] is True and sparse_result["options"]["dense_morphs"] is False
 
-    from pxr import Usd, UsdSkel
+    from pxr import Usd, UsdGeom, UsdSkel
 
     for name in ("sparse", "dense"):
         path = tmp_path / name / "character.usdz"
@@ -50,7 +50,10 @@ def test_dense_morphs_for_importers_without_sparse_accessors(character, tmp_path
     stage = Usd.Stage.Open(str(tmp_path / "dense" / "character.usdz"))
     shapes = [UsdSkel.BlendShape(p) for p in stage.Traverse() if p.IsA(UsdSkel.BlendShape)]
     assert len(shapes) == 7
-    n = len(character.mesh.vertices)
+    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
+    assert len(meshes) == 1  # the head as one mesh, skin and helpers together
+    n = len(meshes[0].GetPointsAttr().Get())
+    assert n == len(character.head.wrap.mesh.vertices)
     assert all(not s.GetPointIndicesAttr().HasAuthoredValue() and len(s.GetOffsetsAttr().Get()) == n for s in shapes)
 
 

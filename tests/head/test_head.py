@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -209,6 +211,16 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     assert vertex_error.max() < 0.5, np.sort(vertex_error)[-5:]  # measured: 0.39 mm max, 0.19 mm p99
 
 
+def test_the_head_carries_the_rigs_shapes():
+    from lifelike.head.output import head_shape_indices
+
+    names = ("jawOpen", "eyeBlinkLeft", "smile", "sad")
+    assert head_shape_indices(names, None) == []  # no expressions asked: a head without shapes
+    assert head_shape_indices(names, SimpleNamespace(names=("sad", "smile"))) == [3, 2]  # the rig's order
+    assert head_shape_indices(names, SimpleNamespace(names=("sad", "wink"))) == [3]
+    assert head_shape_indices(names, SimpleNamespace(names=("wink",))) == [0, 1, 2, 3]  # a user template's own
+
+
 def test_write_head_files_and_rig(template, tmp_path):
     from PIL import Image
 
@@ -224,7 +236,8 @@ def test_write_head_files_and_rig(template, tmp_path):
     pixels[surface.mask] = (0.8, 0.6, 0.5)
     character = Character(photo=Photo(pixels), landmarks=landmarks, masks=None, coarse=None, surface=surface,
                           mesh=None, stride=1, head_rotation=np.eye(3),
-                          lighting=Lighting(np.zeros((3, 9)), pixels, np.array([0.8, 0.6, 0.5])))
+                          lighting=Lighting(np.zeros((3, 9)), pixels, np.array([0.8, 0.6, 0.5])),
+                          rig=SimpleNamespace(names=template.names))  # the default rig's 52 + 7 names
     files = write_head(character, tmp_path, map_size=512)
     assert files["glb"] == "character.glb" and files["usd"] == "character.usdz"
     for key in ("glb", "usd", "head_png", "head_color", "head_normal", "head_displacement"):

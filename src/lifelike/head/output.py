@@ -44,7 +44,8 @@ class Head:
     part_index : dict of str -> (n_i,) int64
         Vertices of ``wrap.mesh`` each part keeps.
     deltas : (K, N, 3) float32
-        Blendshapes of the whole wrapped head (:func:`lifelike.head.rig.head_deltas`).
+        Blendshapes of the whole wrapped head (:func:`lifelike.head.rig.head_deltas`), the
+        template's shapes that the character's rig has (:func:`head_shape_indices`).
     maps : HeadMaps
     strands : Strands or None
         Hair rooted on the skin; ``strand_deltas (K, P, 3)`` follow the shapes (Eq. (5.1)).
@@ -53,6 +54,8 @@ class Head:
     texture : dict, optional
         What the texture cleaning did (:func:`lifelike.head.texture.clean_texture`): glasses
         pixels inpainted, pixels left out as not skin, the hair cap's colour (None: bald).
+    names : tuple of str
+        The ``K`` shapes' names.
     """
 
     template: HeadTemplate
@@ -65,6 +68,7 @@ class Head:
     strand_deltas: np.ndarray | None
     seconds: dict
     texture: dict | None = None
+    names: tuple[str, ...] = ()
 
     @property
     def uv(self) -> np.ndarray:
@@ -145,6 +149,21 @@ def _iris(character, head: "Head") -> tuple[np.ndarray, float]:
     return colour.astype(np.float32), float(np.clip(np.mean(fractions), 0.3, 0.8))
 
 
+def head_shape_indices(template_names, rig) -> list[int]:
+    """Which of the head template's shapes the head carries: those of the character's rig, in the
+    rig's order (``--expressions thesis7`` gives a head with the 7 mixes, ``--no-expressions`` one
+    with none); all of the template's when the rig is a user template that shares none of its
+    names (the head cannot carry another template's shapes; face.glb has them)."""
+    if rig is None:
+        return []
+    index = {n: k for k, n in enumerate(template_names)}
+    keep = [index[n] for n in rig.names if n in index]
+    if not keep:
+        logger.warning("the head carries its own template's shapes: the rig's template shares none of their names")
+        return list(range(len(template_names)))
+    return keep
+
+
 def build_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
                map_size: int = 1024) -> Head:
     """Wrap the template head onto ``character`` (a :class:`lifelike.pipeline.Character`), bake, rig."""
@@ -169,7 +188,8 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
                      exclude=clean.exclude, scalp=scalp)
     seconds["bake"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    deltas = head_deltas(template, wrap)
+    keep = head_shape_indices(template.names, getattr(character, "rig", None))
+    deltas = head_deltas(template, wrap)[keep]
     strands = strand_deltas = None
     if character.strands is not None and character.strands.n_strands:
         strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]],
@@ -180,7 +200,8 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
     summary = {"glasses_px_inpainted": 0 if clean.glasses is None else int(clean.glasses.sum()),
                "not_skin_px_left_out": int(clean.exclude.sum()),
                "hair_cap": None if clean.hair is None else [round(float(c), 4) for c in clean.hair]}
-    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds, summary)
+    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds, summary,
+                tuple(template.names[k] for k in keep))
 
 
 def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024,
@@ -234,7 +255,7 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
         encoded = {k: future.result() for k, future in pending.items()}
     for key, data in encoded.items():
         (out / files[key]).write_bytes(data)
-    names = head.template.names
+    names = head.names
     skin_idx = head.part_index["skin"]
     morph = {n: head.deltas[k, skin_idx] for k, n in enumerate(names)}
     extra = {name: mesh for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices}
@@ -276,8 +297,8 @@ def head_picture(character, head: Head, path: str | os.PathLike, size: int = 384
     centre = v[head.template.part == 0].mean(axis=0)
     side = v - centre
     side = np.column_stack([-side[:, 2], side[:, 1], side[:, 0]]) + centre  # 90 degrees about the y axis
-    k = head.template.names.index("smile") if "smile" in head.template.names else 0
-    smile = v + head.deltas[k]
+    k = head.names.index("smile") if "smile" in head.names else 0
+    smile = v + head.deltas[k] if len(head.names) else v
     shapes = [v, side, smile]
     grey = render_shapes([v, smile], tri, size)
     grey = [grey[0], render_shapes([side], tri, size)[0], grey[1]]
