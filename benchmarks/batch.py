@@ -1,4 +1,4 @@
-"""Batch benchmark (issue 8): photos per minute on 1 and 2 local workers, Dask and Ray clusters.
+"""Batch benchmark: photos per minute on 1 and 2 local workers, Dask and Ray clusters.
 
 The photo set is the shared CC0 portraits and their mirror images at several sizes (default 24
 photos: 4 portraits x 2 mirrors x 3 sizes of 240/300/360 px, meshed at ``--stride 2`` so that a

@@ -1,4 +1,4 @@
-"""Benchmark of the foundation stages (issue 2): load, landmarks, dense mesh, lighting, export.
+"""Benchmark of the foundation stages: load, landmarks, dense mesh, lighting, export.
 
 For every shared photo and the astronaut, at native size and upscaled 2x and 4x: median seconds
 per stage over ``--repeats`` runs, the vertex count, and the depth error of the reconstruction on

@@ -1,4 +1,4 @@
-"""Expression-transfer benchmark (issue 5, thesis Table 4.2 and Fig. 4.5).
+"""Expression-transfer benchmark (thesis Table 4.2 and Fig. 4.5).
 
 Source: the ICT-FaceKit generic face (face area) as a user template, its 57 shapes + the thesis's 7
 mixes (64). Target kinds: ICT identities sampled over all 100 modes (N(0,1), clipped at 3 sigma)

@@ -1,4 +1,4 @@
-"""Hair detection against planted truth (issue 4): mask precision/recall, orientation, trace count.
+"""Hair detection against planted truth: mask precision/recall, orientation, trace count.
 
 Model strands (known roots, lengths, colours) are planted on skin-coloured renders of real photos'
 face geometry (../shared/data/photos: landmarks -> pixel surface normals -> shaded textured skin),

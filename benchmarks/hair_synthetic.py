@@ -5,7 +5,7 @@ normals of a unit half-sphere; their points are projected orthographically; ``fi
 recovers ``(l, r, theta, g)`` from the 2D points with the known root and normal; the error is the
 mean 3D distance between true and recovered points (unit-sphere units).
 
-Targets (issue 4): mean 3D error <= 0.005 (thesis 0.011), the whole set under 2 s (thesis ~52 s
+Targets: mean 3D error <= 0.005 (thesis 0.011), the whole set under 2 s (thesis ~52 s
 per case).
 
 Part 2, eyelash roots (section 3.6.5): ``lifelike.hair.synthetic.eyelash_scene``, lashes on four

@@ -1,4 +1,4 @@
-"""Head wrap on random ICT faces (issue 10): how close the wrapped template head lands.
+"""Head wrap on random ICT faces: how close the wrapped template head lands.
 
 Each face: a random ICT-FaceKit identity (all 100 modes, N(0,1) clipped at 3 sigma) rendered from
 the front (:mod:`lifelike.synthetic`), reconstructed by :func:`lifelike.pipeline.reconstruct`

@@ -1,4 +1,4 @@
-"""Benchmark: performance capture with known weights, and speed on the shared talking video (issue 6).
+"""Benchmark: performance capture with known weights, and speed on the shared talking video.
 
 1. The default template (anny head, 52 ARKit units) animated with known ARKit weights over time
    (smooth bumps on jawOpen, smiles, blinks, brows, pucker, funnel) and small head rotations,

@@ -1,4 +1,4 @@
-"""Benchmark of the whole pipeline (issue 7): seconds per stage, total, peak memory and counts.
+"""Benchmark of the whole pipeline: seconds per stage, total, peak memory and counts.
 
 Every shared photo and the astronaut at native size and upscaled to 4 MP and 16 MP, each run in a
 fresh process (so peak memory is that run's own), at the ``balanced`` preset by default. Prints

@@ -1,4 +1,4 @@
-"""Rasteriser speed/memory and lighting-fit accuracy (issue 2, steps 5 and 6).
+"""Rasteriser speed/memory and lighting-fit accuracy.
 
 Usage::
 

@@ -1,4 +1,4 @@
-"""Benchmark: rest shape by structure from motion on synthetic tracks with known answers (issue 6).
+"""Benchmark: rest shape by structure from motion on synthetic tracks with known answers.
 
 A known ICT-FaceKit identity (all 100 modes ~ N(0, 1)) sampled at N points, f frames of random head
 rotations (yaw +-30, pitch +-20, roll +-10 degrees) and translations, 1 px noise, 20% of frames with

@@ -1,4 +1,4 @@
-"""Wrinkle recovery on synthetic ICT-FaceKit faces with known furrows (issue 3, Table 2.1 columns).
+"""Wrinkle recovery on synthetic ICT-FaceKit faces with known furrows (thesis Table 2.1 columns).
 
 Each scene: an ICT face (neutral or a random identity, N(0, 1) over all 100 modes) placed in a
 square photo (1, 2 or 4 MP), ten furrows planted (forehead lines, crow's feet, nasolabial folds, a

@@ -1,4 +1,4 @@
-"""Safety and determinism (issue 9): no network at run time, no pickles, and the same photo and
+"""Safety and determinism: no network at run time, no pickles, and the same photo and
 seed give the same bytes."""
 
 from __future__ import annotations

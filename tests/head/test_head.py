@@ -1,4 +1,4 @@
-"""Head wrap (issue 10): the template onto itself, onto a similarity of itself, and the bake."""
+"""Head wrap: the template onto itself, onto a similarity of itself, and the bake."""
 
 from __future__ import annotations
 

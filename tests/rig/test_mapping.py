@@ -1,4 +1,4 @@
-"""Transfers with exact answers (issue 5, "Done means")."""
+"""Transfers with exact answers (identity, rigid + scale, ICT ground truth)."""
 
 import numpy as np
 import pytest

@@ -6,7 +6,7 @@ Three methods, selected by ``method``:
     Section 2.4-2.5 as written: derivative detection (2.4.1), a parabola per cluster (2.4.2), the
     detail map DT (Eq. (2.8)) and one depth scale per wrinkle (Eqs. (2.9)-(2.10)).
 ``"residual"`` (default)
-    Issue 3 step 6, measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
+    Measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
     elongated line patterns of the *shading residual* (compact spots in it are albedo), their
     centre lines by non-maximum suppression, and each gets a valley profile (a depth per 4 mm of
     line, one width, a small lateral shift, :mod:`lifelike.detail.profile`) fitted to Eq. (2.10)

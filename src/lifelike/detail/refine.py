@@ -1,4 +1,4 @@
-"""Refine anyone's coarse mesh with the photo's wrinkles (thesis 1.2.4 and 2.3, issue 3 step 5).
+"""Refine anyone's coarse mesh with the photo's wrinkles (thesis 1.2.4 and 2.3).
 
 "Any method that preserves a direct vertex-pixel relation is usable": the user's mesh, already
 aligned with the photo (vertices in image space: x = column, y = row, z = depth in pixels, see

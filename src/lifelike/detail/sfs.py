@@ -1,6 +1,6 @@
 """Per-pixel relief by regularised, linearised shape-from-shading (the default method's solver).
 
-Beyond the thesis (issue 3, step 6): instead of one depth scale per wrinkle (Eq. (2.9)), every pixel
+Beyond the thesis: instead of one depth scale per wrinkle (Eq. (2.9)), every pixel
 of a region gets its own displacement ``dz`` along the camera axis. The energy is Eq. (2.10) with
 the displaced normals, plus a bending term and a small pull toward zero::
 

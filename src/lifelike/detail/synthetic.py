@@ -1,6 +1,6 @@
 """Synthetic scenes with known wrinkles: the ground truth of the detail benchmarks and tests.
 
-Issue 3's protocol: a smooth, furrow-free face surface (the coarse input), known furrows added to it
+The thesis's Table 2.1 protocol: a smooth, furrow-free face surface (the coarse input), known furrows added to it
 (forehead lines, crow's feet, nasolabial folds, a scar: curves with known width and depth), rendered
 with Eq. (2.1) under second-order SH light and a *textured* skin albedo (pores, freckles, moles:
 texture that must not turn into geometry). The furrows are rendered supersampled, from their

@@ -1,1 +1,1 @@
-"""head stage: the template head wrapped onto the reconstruction (issue 10)."""
+"""head stage: the template head wrapped onto the reconstruction."""

@@ -1,4 +1,4 @@
-"""Bake the person's detail and colour into the template's UV space (issue 10, part 2).
+"""Bake the person's detail and colour into the template's UV space.
 
 Every texel of the skin's UV layout is rasterised (:func:`texel_samples`: triangle and
 barycentrics per texel), which gives its point ``P`` and unit normal ``N`` on the wrapped head (in

@@ -1,4 +1,4 @@
-"""The head's texture atlas: MakeHuman's skin islands repacked to fill the square (issue 10).
+"""The head's texture atlas: MakeHuman's skin islands repacked to fill the square.
 
 MakeHuman's body layout, cut to the head, leaves most of the square empty (the skin's islands
 cover 22 % of it: the head island is twice as tall as wide and the rest are small). Every island

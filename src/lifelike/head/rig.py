@@ -1,4 +1,4 @@
-"""The wrapped head's blendshapes and hair (issue 10, part 3).
+"""The wrapped head's blendshapes and hair.
 
 The wrapped head has the template's topology, so every template blendshape is carried vertex by
 vertex. Its new shape is corrected as chapter 4's mapping corrects a transferred displacement

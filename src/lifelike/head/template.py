@@ -2,7 +2,7 @@
 
 :func:`lifelike.rig.templates.default_template` keeps only the head *region* of the body group
 (welded, no UVs), which is right for expression transfer onto a face sheet. A wrap needs the whole
-head (issue 10): the body group above the shoulders (head, neck, ears), the MakeHuman helpers
+head: the body group above the shoulders (head, neck, ears), the MakeHuman helpers
 ``helper-l-eye``/``helper-r-eye``, ``helper-upper-teeth``/``helper-lower-teeth`` and
 ``helper-tongue``, and the skin's texture coordinates. The skin is split at UV seams (one vertex
 per distinct ``(v, vt)`` pair, as a glTF file needs); :attr:`HeadTemplate.weld` maps the split

@@ -1,4 +1,4 @@
-"""Wrap the template head onto the reconstructed face (issue 10, after Algorithm 3's alignment).
+"""Wrap the template head onto the reconstructed face (after Algorithm 3's alignment).
 
 1. **Similarity**: Umeyama Procrustes of the template's 68 landmarks onto the photo's
    (:func:`lifelike.rig.geometry.similarity_procrustes`, Algorithm 3 "mesh aligning").

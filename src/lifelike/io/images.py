@@ -312,7 +312,7 @@ def save_png(path: str | os.PathLike, image: np.ndarray, *, bits: int = 8) -> No
 
 
 #: zlib level 1 with the run-length strategy: on photos, normal maps and masks it is 2-3x faster
-#: than level 3 and the files are as small or smaller (measured in docs/DESIGN.md, issue 7).
+#: than level 3 and the files are as small or smaller (measured in docs/DESIGN.md).
 _PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 
 

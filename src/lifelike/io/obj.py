@@ -1,4 +1,4 @@
-"""Wavefront OBJ + MTL writer, with the photo as the texture (issue 2, step 7).
+"""Wavefront OBJ + MTL writer, with the photo as the texture.
 
 The vertex order is never changed: vertex ``i`` of the :class:`~lifelike.types.Mesh` is ``v``
 line ``i`` of the file, and so are its ``vt`` and ``vn`` lines (faces use ``a/a/a``). Text is

@@ -1,4 +1,4 @@
-"""Binary little-endian PLY writer with per-vertex extra attributes (issue 2, step 7).
+"""Binary little-endian PLY writer with per-vertex extra attributes.
 
 PLY is the format that carries what OBJ and glTF cannot name: any per-vertex scalar or vector
 (wrinkle displacement, wrinkle id, hair mask ...) as extra ``vertex`` properties, readable by

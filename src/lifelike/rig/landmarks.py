@@ -1,4 +1,4 @@
-"""Automatic landmarks on a template or target mesh (issue 5: "any rig works without markers").
+"""Automatic landmarks on a template or target mesh (any rig works without markers).
 
 The mesh is rendered frontally (Y up, face toward +Z) with the project's rasteriser and shaded grey
 with a soft key light, the same MediaPipe detector as for photos finds the face, and each iBUG-68

@@ -1,4 +1,4 @@
-"""The browser viewer of an output folder and its self-contained report page (issue 7, steps 3-4).
+"""The browser viewer of an output folder and its self-contained report page.
 
 * :func:`view` / :class:`ViewerServer`: ``lifelike view OUTDIR`` serves a three.js page on
   127.0.0.1 (three from the pinned npm package, no CDN) with orbit controls, one slider per

@@ -1,4 +1,4 @@
-"""``report.html``: one page that shows what the pipeline did to one photo (issue 7, step 3).
+"""``report.html``: one page that shows what the pipeline did to one photo.
 
 The page is self-contained: every picture is embedded as a ``data:`` URI (pictures larger than
 :data:`MAX_EMBED_SIDE` pixels are embedded as a reduced copy that links to the full file when that

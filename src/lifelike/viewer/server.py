@@ -1,4 +1,4 @@
-"""A local web server for the three.js viewer of an output folder (issue 7, step 4).
+"""A local web server for the three.js viewer of an output folder.
 
 The server binds to ``127.0.0.1`` only and serves exactly three trees, nothing else:
 

@@ -1,4 +1,4 @@
-// The lifelike character viewer (issue 7, step 4): the GLB of an output folder with orbit controls,
+// The lifelike character viewer: the GLB of an output folder with orbit controls,
 // one slider per blendshape (mesh.extras.targetNames), the thesis-7 expression presets, toggles for
 // hair / wireframe / coarse mesh / the pixel-aligned face instead of the head, and a movable light
 // that rakes across the wrinkles.

@@ -1,4 +1,4 @@
-"""Generate the bad-input corpus (issue 9): every case is made by code, none is a hand-made binary.
+"""Generate the bad-input corpus: every case is made by code, none is a hand-made binary.
 
     python tests/data/bad/make_corpus.py OUTDIR [--face PHOTO]
 
