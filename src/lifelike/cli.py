@@ -131,10 +131,19 @@ def _executable() -> str:
     return str(Path(found).absolute() if found else argv0.absolute())
 
 
+#: Library parameters whose flag is not ``--`` and the name with hyphens for underscores.
+_FLAG_OF: dict[str, str] = {"detail_method": "--detail"}
+
+
+def _flag(parameter: str) -> str:
+    return _FLAG_OF.get(parameter, "--" + parameter.replace("_", "-"))
+
+
 def _fail(error: LifelikeError) -> None:
     if _state["working"] is not None:
         _state["working"].stop()
-    typer.echo(f"error: {error}", err=True)
+    message = error.message_for({name: _flag(name) for name in error.parameters})
+    typer.echo(f"error: {message}", err=True)
     raise typer.Exit(code=error.exit_code)
 
 

@@ -8,6 +8,9 @@ bug and keeps its traceback.
 
 from __future__ import annotations
 
+import re
+from collections.abc import Mapping
+
 __all__ = [
     "LifelikeError",
     "UsageError",
@@ -26,9 +29,26 @@ __all__ = [
 
 
 class LifelikeError(Exception):
-    """Base class: a failure with a message a person can act on."""
+    """Base class: a failure with a message a person can act on.
+
+    A message that names a parameter of the library (``max_pixels``, ``face``) lists it in
+    ``parameters``; :meth:`message_for` then writes each such name as the caller spells it (the CLI
+    passes its table of flags, so a library user reads ``max_pixels`` and a CLI user ``--max-pixels``).
+    """
 
     exit_code = 1
+
+    def __init__(self, message: str = "", *, parameters: tuple[str, ...] = ()):
+        super().__init__(message)
+        self.parameters = tuple(parameters)
+
+    def message_for(self, spelling: Mapping[str, str]) -> str:
+        """The message with every named parameter found in ``spelling`` replaced by its spelling there."""
+        message = str(self)
+        for name in self.parameters:
+            if name in spelling:
+                message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", spelling[name], message)
+        return message
 
 
 class UsageError(LifelikeError):

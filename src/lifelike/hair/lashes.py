@@ -32,6 +32,7 @@ from scipy.interpolate import make_interp_spline
 
 from lifelike.face.landmarks import LEFT_LOWER_EYELID, LEFT_UPPER_EYELID, RIGHT_LOWER_EYELID, RIGHT_UPPER_EYELID
 from lifelike.types import Landmarks
+from lifelike.vectors import unit_rows
 
 from .fitting import StrandParameters, initial_azimuth, project_strands
 from .realism import StrandSet
@@ -51,10 +52,6 @@ UPPER_SPAN = (0.12, 0.98)
 LOWER_SPAN = (0.22, 0.95)
 
 Sampler = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
-
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
 @dataclass(frozen=True)
@@ -104,15 +101,15 @@ class EyelidSplines:
 
     def at(self, lid, t) -> tuple[np.ndarray, np.ndarray]:
         """Root ``c_lid(t)`` on the surface ``(n, 3)`` and its unit normal ``(n, 3)``."""
-        return self._lerp(self.points, lid, t), _unit(self._lerp(self.normals, lid, t))
+        return self._lerp(self.points, lid, t), unit_rows(self._lerp(self.normals, lid, t))
 
     def outward_at(self, lid, t) -> np.ndarray:
         """``(n, 2)`` unit lid normal pointing away from the eye."""
-        return _unit(self._lerp(self.outward, lid, t))
+        return unit_rows(self._lerp(self.outward, lid, t))
 
     def tangent_at(self, lid, t) -> np.ndarray:
         """``(n, 2)`` unit lid direction toward the outer corner."""
-        return _unit(self._lerp(np.gradient(self.xy, axis=1), lid, t))
+        return unit_rows(self._lerp(np.gradient(self.xy, axis=1), lid, t))
 
     def closest(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Nearest point of the valid lids to each of ``xy (n, 2)``: lid ``(n,)``, ``t (n,)``, distance ``(n,)``."""
@@ -151,7 +148,7 @@ def eyelid_splines_from_curves(curves: Sequence[np.ndarray], upper: Sequence[boo
     samples : int
         ``Q``, samples per lid.
     """
-    down = _unit(np.asarray(down, float))
+    down = unit_rows(np.asarray(down, float))
     out = {k: [] for k in ("xy", "points", "normals", "outward", "valid")}
     for curve, up in zip(curves, upper):
         c = np.asarray(curve, float)
@@ -164,8 +161,8 @@ def eyelid_splines_from_curves(curves: Sequence[np.ndarray], upper: Sequence[boo
             xy = np.repeat(c[:1], samples, axis=0)
         pts, nrm, ok = sampler(xy)
         if forward is not None:
-            nrm = np.tile(_unit(np.asarray(forward, float)), (samples, 1))
-        tangent = _unit(np.gradient(xy, axis=0))
+            nrm = np.tile(unit_rows(np.asarray(forward, float)), (samples, 1))
+        tangent = unit_rows(np.gradient(xy, axis=0))
         normal = np.stack([-tangent[:, 1], tangent[:, 0]], axis=1)
         sign = np.where((normal @ down < 0) == bool(up), 1.0, -1.0)
         out["xy"].append(xy)
@@ -210,7 +207,7 @@ def assign_lids(lids: EyelidSplines, traces: Sequence[np.ndarray], *, min_angle_
         return np.zeros(0, np.int64), np.zeros(0), np.zeros(0, bool)
     roots = np.array([p[0] for p in traces])
     lid, t0, dist = lids.closest(roots)
-    chord = _unit(np.array([p[-1] - p[0] for p in traces]))
+    chord = unit_rows(np.array([p[-1] - p[0] for p in traces]))
     along = np.abs(np.sum(chord * lids.tangent_at(lid, t0), axis=1))
     away = np.sum(chord * lids.outward_at(lid, t0), axis=1) > 0
     keep = np.isfinite(dist) & (along < np.cos(np.deg2rad(min_angle_deg))) & away
@@ -356,7 +353,7 @@ def agrees_with_template(lids: EyelidSplines, params: StrandParameters, lid, t, 
     if params.roots.shape[0] == 0:
         return np.zeros(0, bool)
     d_t, _ = lash_template(lids, np.asarray(lid), np.asarray(t), fan_deg=fan_deg)
-    seen = _unit(growth_direction(params.normals, params.azimuth, params.elevation)[:, :2])
+    seen = unit_rows(growth_direction(params.normals, params.azimuth, params.elevation)[:, :2])
     return np.sum(seen * d_t, axis=1) > np.cos(np.deg2rad(max_deg))
 
 

@@ -28,6 +28,7 @@ All functions are vectorised over strands: parameters are ``(S,)`` arrays.
 from __future__ import annotations
 
 import numpy as np
+from lifelike.vectors import unit_rows
 
 __all__ = ["SEGMENTS", "GRAVITY_ALPHA_DEG", "helix_frame", "strand_points", "growth_direction",
            "tangent_basis", "taper_widths"]
@@ -36,11 +37,6 @@ __all__ = ["SEGMENTS", "GRAVITY_ALPHA_DEG", "helix_frame", "strand_points", "gro
 SEGMENTS = 25
 #: The thesis's ``alpha`` of Eq. (3.9), degrees.
 GRAVITY_ALPHA_DEG = 10.0
-
-
-def _normalize(v: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(n, 1e-12)
 
 
 def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -56,13 +52,13 @@ def tangent_basis(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t1, t2 : (S, 3) float
         ``t1`` is image +x projected on the tangent plane; ``t2 = N x t1``.
     """
-    normals = _normalize(np.asarray(normals, float))
+    normals = unit_rows(np.asarray(normals, float))
     ref = np.zeros_like(normals)
     ref[:, 0] = 1.0
     # Degenerate when the normal is along x: fall back to image +y.
     bad = np.abs(normals[:, 0]) > 0.99
     ref[bad] = (0.0, 1.0, 0.0)
-    t1 = _normalize(ref - np.sum(ref * normals, axis=1, keepdims=True) * normals)
+    t1 = unit_rows(ref - np.sum(ref * normals, axis=1, keepdims=True) * normals)
     t2 = np.cross(normals, t1)
     return t1, t2
 
@@ -85,11 +81,11 @@ def growth_direction(normals: np.ndarray, azimuth: np.ndarray, elevation: np.nda
     (S, 3) float
         Unit growth directions.
     """
-    normals = _normalize(np.asarray(normals, float))
+    normals = unit_rows(np.asarray(normals, float))
     t1, t2 = tangent_basis(normals)
     a = np.asarray(azimuth, float)[:, None]
     b = np.asarray(elevation, float)[:, None]
-    return _normalize(np.cos(b) * (np.cos(a) * t1 + np.sin(a) * t2) + np.sin(b) * normals)
+    return unit_rows(np.cos(b) * (np.cos(a) * t1 + np.sin(a) * t2) + np.sin(b) * normals)
 
 
 def helix_frame(direction: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -107,14 +103,14 @@ def helix_frame(direction: np.ndarray, normals: np.ndarray) -> np.ndarray:
     (S, 3, 3) float
         ``R[:, :, k]`` is the k-th local axis in image space.
     """
-    e1 = _normalize(np.asarray(direction, float))
+    e1 = unit_rows(np.asarray(direction, float))
     e2 = np.cross(np.asarray(normals, float), e1)
     weak = np.linalg.norm(e2, axis=1) < 1e-6
     if np.any(weak):
         e2[weak] = np.cross(np.array([0.0, 1.0, 0.0]), e1[weak])
         still = np.linalg.norm(e2, axis=1) < 1e-6
         e2[still] = np.cross(np.array([1.0, 0.0, 0.0]), e1[still])
-    e2 = _normalize(e2)
+    e2 = unit_rows(e2)
     e3 = np.cross(e1, e2)
     return np.stack([e1, e2, e3], axis=2)
 

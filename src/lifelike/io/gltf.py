@@ -26,6 +26,7 @@ from lifelike.io.obj import texture_pixels
 from lifelike.io.units import ExportTransform
 from lifelike.render import vertex_normals
 from lifelike.types import Mesh, Strands
+from lifelike.vectors import unit_rows
 
 __all__ = ["GltfTexture", "MorphAnimation", "GltfScene", "write_glb", "glb_bytes", "vertex_tangents", "read_glb"]
 
@@ -193,7 +194,7 @@ def vertex_tangents(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, t
     if bad.any():  # any perpendicular: cross with the axis least aligned with the normal
         axis = np.eye(3)[np.argmin(np.abs(n[bad]), axis=1)]
         ortho[bad] = np.cross(n[bad], axis)
-    ortho = _unit(ortho)
+    ortho = unit_rows(ortho)
     w = np.where(np.sum(np.cross(n, ortho) * acc_b, axis=1) < 0, -1.0, 1.0)
     return np.column_stack([ortho, w])
 
@@ -202,11 +203,6 @@ def _corner_sum(triangles: np.ndarray, values: np.ndarray, n: int) -> np.ndarray
     """``(n, 3)``: each vertex's sum of ``values (m, 3)`` over the triangles it is a corner of."""
     flat = triangles.reshape(-1)
     return np.stack([np.bincount(flat, np.repeat(values[:, k], 3), minlength=n) for k in range(3)], axis=1)
-
-
-def _unit(a: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(a, axis=-1, keepdims=True)
-    return a / np.where(length > 0, length, 1.0)
 
 
 class _Builder:
@@ -524,7 +520,7 @@ class _NormalDeltas:
         self.p, self.t = positions, triangles
         self.cross = np.cross(positions[triangles[:, 1]] - positions[triangles[:, 0]], positions[triangles[:, 2]] - positions[triangles[:, 0]])
         self.acc = _corner_sum(triangles, self.cross, len(positions))
-        self.rest = _unit(self.acc)
+        self.rest = unit_rows(self.acc)
 
     def __call__(self, delta: np.ndarray, tolerance: float) -> np.ndarray:
         moving = np.einsum("ij,ij->i", delta, delta) > tolerance**2
@@ -537,7 +533,7 @@ class _NormalDeltas:
         change = np.cross(q[t[:, 1]] - q[t[:, 0]], q[t[:, 2]] - q[t[:, 0]]) - self.cross[touched]
         acc = _corner_sum(t, change, len(self.p))
         corners = np.unique(t)
-        out[corners] = _unit(self.acc[corners] + acc[corners]) - self.rest[corners]
+        out[corners] = unit_rows(self.acc[corners] + acc[corners]) - self.rest[corners]
         return out
 
 

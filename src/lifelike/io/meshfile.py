@@ -20,6 +20,7 @@ import numpy as np
 from lifelike.errors import InputFileError, MeshInputError
 from lifelike.io.units import ExportTransform
 from lifelike.types import Mesh
+from lifelike.vectors import unit_rows
 
 __all__ = ["read_mesh", "read_obj", "read_ply", "read_ply_attributes", "read_glb", "validate_mesh", "MESH_SUFFIXES"]
 
@@ -711,7 +712,7 @@ def _merged_primitives(mesh_def: dict, prims: list[dict], read, world, path):
             raise MeshInputError(f"{path}: a triangle primitive has {len(t)} indices, not a multiple of 3")
         vertices.append(moved(v) + world[:3, 3])
         triangles.append(t.reshape(-1, 3) + offset)
-        normals.append(_unit_rows(read(attributes["NORMAL"]) @ normal_matrix.T) if "NORMAL" in attributes else None)
+        normals.append(unit_rows(read(attributes["NORMAL"]) @ normal_matrix.T) if "NORMAL" in attributes else None)
         uvs.append(read(attributes["TEXCOORD_0"]) * [1.0, -1.0] + [0.0, 1.0] if "TEXCOORD_0" in attributes else None)
         for k, target in enumerate(p.get("targets", [])):
             deltas[k].append(moved(read(target["POSITION"]).astype(np.float64)) if "POSITION" in target else np.zeros_like(v))
@@ -719,11 +720,6 @@ def _merged_primitives(mesh_def: dict, prims: list[dict], read, world, path):
     join = lambda parts: None if any(x is None for x in parts) else parts[0] if len(parts) == 1 else np.concatenate(parts)  # noqa: E731
     mesh = Mesh(np.concatenate(vertices), np.concatenate(triangles), join(normals), join(uvs))
     return mesh, {name: join(d) for name, d in zip(names, deltas)}
-
-
-def _unit_rows(a: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(a, axis=1, keepdims=True)
-    return a / np.where(length > 0, length, 1.0)
 
 
 def _strands(gltf: dict, placed, read):

@@ -18,6 +18,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from lifelike.vectors import unit_rows
 
 __all__ = [
     "Fragments",
@@ -410,7 +411,7 @@ def _interpolate(fragments, vertex_values, chunk_pixels, normalise):
         v = b[:, 0, None] * values[corner[:, 0]]
         v += b[:, 1, None] * values[corner[:, 1]]
         v += b[:, 2, None] * values[corner[:, 2]]
-        out[pid] = _normalise(v) if normalise else v
+        out[pid] = unit_rows(v) if normalise else v
     out = out.reshape(h, w, -1)
     return out[..., 0] if squeeze else out
 
@@ -422,7 +423,7 @@ def face_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """
     vertices, triangles = _check_mesh(vertices, triangles)
     n = _cross(vertices, triangles)
-    return _normalise(n)
+    return unit_rows(n)
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -433,7 +434,7 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
         [np.bincount(triangles.reshape(-1), np.repeat(n[:, k], 3), minlength=len(vertices)) for k in range(3)],
         axis=1,
     )
-    return _normalise(acc)
+    return unit_rows(acc)
 
 
 def render_normals(
@@ -472,9 +473,3 @@ def render_normals(
 def _cross(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     v0, v1, v2 = (vertices[triangles[:, k]] for k in range(3))
     return np.cross(v1 - v0, v2 - v0)
-
-
-def _normalise(v: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(norm > 0, v / norm, 0.0)

@@ -13,6 +13,7 @@ UV convention: ``u`` right and ``v`` *down* from the image's top-left corner (as
 from __future__ import annotations
 
 import numpy as np
+from lifelike.vectors import unit_rows
 
 __all__ = ["sample", "tangent_frames", "decode_normal_map", "perturb_normals"]
 
@@ -58,7 +59,7 @@ def tangent_frames(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
     v = np.asarray(vertices, np.float64)
     t = np.asarray(triangles, np.int64)
     uv = np.asarray(uv, np.float64)
-    n = _unit(np.asarray(normals, np.float64))
+    n = unit_rows(np.asarray(normals, np.float64))
     e1, e2 = v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]
     d1, d2 = uv[t[:, 1]] - uv[t[:, 0]], uv[t[:, 2]] - uv[t[:, 0]]
     det = d1[:, 0] * d2[:, 1] - d2[:, 0] * d1[:, 1]
@@ -66,14 +67,14 @@ def tangent_frames(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
     r = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
     area = 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)[:, None]
     # normalised per-triangle directions, weighted by area, so a stretched UV triangle does not dominate
-    tu = _unit((e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r) * area
-    tv = _unit((e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r) * area
+    tu = unit_rows((e1 * d2[:, 1:2] - e2 * d1[:, 1:2]) * r) * area
+    tv = unit_rows((e2 * d1[:, 0:1] - e1 * d2[:, 0:1]) * r) * area
     acc_u = np.zeros_like(v)
     acc_v = np.zeros_like(v)
     for k in range(3):
         np.add.at(acc_u, t[:, k], tu)
         np.add.at(acc_v, t[:, k], tv)
-    tangent = _unit(acc_u - n * np.sum(acc_u * n, axis=1, keepdims=True))
+    tangent = unit_rows(acc_u - n * np.sum(acc_u * n, axis=1, keepdims=True))
     sign = np.where(np.sum(np.cross(n, tangent) * acc_v, axis=1) < 0.0, -1.0, 1.0)
     return tangent, sign
 
@@ -90,7 +91,7 @@ def decode_normal_map(rgb: np.ndarray, *, green_up: bool = True) -> np.ndarray:
     n = 2.0 * c[..., :3] - 1.0
     if not green_up:
         n[..., 1] = -n[..., 1]
-    return _unit(n)
+    return unit_rows(n)
 
 
 def perturb_normals(normal: np.ndarray, tangent: np.ndarray, sign: np.ndarray, mapped: np.ndarray) -> np.ndarray:
@@ -99,13 +100,8 @@ def perturb_normals(normal: np.ndarray, tangent: np.ndarray, sign: np.ndarray, m
     ``normal``, ``tangent`` (re-orthogonalised here) and ``sign`` are the interpolated frame at each
     pixel (:func:`tangent_frames`); the bitangent along decreasing ``v`` is ``-sign (N x T)``.
     """
-    nn = _unit(normal)
-    tt = _unit(tangent - nn * np.sum(tangent * nn, axis=-1, keepdims=True))
+    nn = unit_rows(normal)
+    tt = unit_rows(tangent - nn * np.sum(tangent * nn, axis=-1, keepdims=True))
     bb = -np.asarray(sign)[..., None] * np.cross(nn, tt)
     out = mapped[..., 0:1] * tt + mapped[..., 1:2] * bb + mapped[..., 2:3] * nn
-    return _unit(out)
-
-
-def _unit(a: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(a, axis=-1, keepdims=True)
-    return np.where(norm > 0, a / np.where(norm > 0, norm, 1.0), 0.0)
+    return unit_rows(out)
