@@ -84,6 +84,7 @@ def _export_seconds(character) -> float:
     """The foundation's exports: character.glb (photo texture), character.obj (+ MTL, texture)
     and result.json, into a temporary folder."""
     from lifelike.io.gltf import GltfTexture, write_glb
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.obj import write_obj
     from lifelike.io.units import export_transform
     from lifelike.outputs import result_document, write_json
@@ -93,8 +94,8 @@ def _export_seconds(character) -> float:
     start = time.perf_counter()
     transform = export_transform(character.landmarks)
     photo = to_uint8(character.photo.pixels)
-    write_glb(folder / "character.glb", character.mesh, transform=transform,
-              base_color=GltfTexture(image=photo, name="photo", mime_type="image/jpeg"))
+    write_glb(folder / "character.glb", CharacterExport(character.mesh, transform=transform,
+                                                        base_color=GltfTexture(image=photo, name="photo", mime_type="image/jpeg")))
     write_obj(folder / "character.obj", character.mesh, texture_image=photo, transform=transform)
     write_json(folder / "result.json", result_document(character, {}))
     elapsed = time.perf_counter() - start

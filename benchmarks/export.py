@@ -1,4 +1,4 @@
-"""Benchmark of the file writers (issues 2, 5, 7): seconds and sizes of every export format.
+"""Benchmark of the file writers: seconds and sizes of every export format.
 
 Two meshes: a 1000 x 1000 pixel-aligned grid (1M vertices, 2M triangles, normals and UVs), and a
 50k-vertex face with 60 expression blendshapes (each moving a smooth patch of 3-15 % of the
@@ -15,6 +15,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -22,10 +23,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import median, print_table, write_json  # noqa: E402
 
-from lifelike.io.gltf import GltfTexture, MorphAnimation, read_glb, write_glb  # noqa: E402
-from lifelike.io.meshfile import read_obj  # noqa: E402
+from lifelike.io.gltf import GltfTexture, read_glb, write_glb  # noqa: E402
+from lifelike.io.obj import read_obj  # noqa: E402
 from lifelike.io.obj import write_obj  # noqa: E402
 from lifelike.io.ply import write_ply  # noqa: E402
+from lifelike.io.scene import CharacterExport, MorphAnimation, MorphTargets  # noqa: E402
 from lifelike.io.units import ExportTransform  # noqa: E402
 from lifelike.io.usd import write_usd  # noqa: E402
 from lifelike.types import Mesh, Strands  # noqa: E402
@@ -110,10 +112,10 @@ def main(argv=None) -> int:
     writers = {
         "OBJ": (folder / "big.obj", lambda p: write_obj(p, big, transform=tf)),
         "PLY (+2 attributes)": (folder / "big.ply", lambda p: write_ply(p, big, transform=tf, vertex_attributes={"displacement": big.vertices[:, 2], "region": np.arange(big.n_vertices) % 5})),
-        "GLB": (folder / "big.glb", lambda p: write_glb(p, big, transform=tf)),
-        "GLB + photo and normal map (PNG, level 1)": (folder / "big_tex.glb", lambda p: write_glb(p, big, transform=tf, base_color=GltfTexture(photo, "photo"), normal_map=GltfTexture(normal_map, "normal"))),
-        "USD (usdc)": (folder / "big.usdc", lambda p: write_usd(p, big, transform=tf)),
-        "USD (usda text)": (folder / "big.usda", lambda p: write_usd(p, big, transform=tf)),
+        "GLB": (folder / "big.glb", lambda p: write_glb(p, CharacterExport(big, transform=tf))),
+        "GLB + photo and normal map (PNG, level 1)": (folder / "big_tex.glb", lambda p: write_glb(p, CharacterExport(big, transform=tf, base_color=GltfTexture(photo, "photo"), normal_map=GltfTexture(normal_map, "normal")))),
+        "USD (usdc)": (folder / "big.usdc", lambda p: write_usd(p, CharacterExport(big, transform=tf))),
+        "USD (usda text)": (folder / "big.usda", lambda p: write_usd(p, CharacterExport(big, transform=tf))),
     }
     big_rows, big_records = [], []
     for label, (path, write) in writers.items():
@@ -122,7 +124,7 @@ def main(argv=None) -> int:
         big_rows.append([label, big.n_vertices, big.n_triangles, seconds, cpu, size / 2**20])
         big_records.append({"format": label, "vertices": big.n_vertices, "triangles": big.n_triangles, "seconds": seconds, "cpu_seconds": cpu, "bytes": size})
     seconds, cpu = timed(lambda: read_obj(folder / "big.obj"), args.repeats)
-    big_rows.append(["read OBJ back (meshfile.read_obj)", big.n_vertices, big.n_triangles, seconds, cpu, (folder / "big.obj").stat().st_size / 2**20])
+    big_rows.append(["read OBJ back (read_obj)", big.n_vertices, big.n_triangles, seconds, cpu, (folder / "big.obj").stat().st_size / 2**20])
     big_records.append({"format": "read OBJ", "seconds": seconds, "cpu_seconds": cpu})
     columns = ["format", "vertices", "triangles", "seconds", "CPU s", "MiB"]
     print_table(f"{args.grid} x {args.grid} grid: write seconds (median of {args.repeats}) and size", columns, big_rows)
@@ -133,16 +135,17 @@ def main(argv=None) -> int:
     strands = hair(rng, 2000, args.rig_side)
     strand_deltas = {k: rng.normal(scale=0.5, size=strands.points.shape) * (i % 2) for i, k in enumerate(deltas)}
     animation = MorphAnimation(np.linspace(0, 2, 49), rng.uniform(size=(49, 3)), tuple(list(deltas)[:3]))
-    common = dict(transform=tf, morph_targets=deltas, strands=strands, strand_morph_targets=strand_deltas, animation=animation)
-    usd_common = dict(transform=tf, blendshapes=deltas, strands=strands, strand_blendshapes=strand_deltas, animation=animation)
+    rig = CharacterExport(face, transform=tf, rig=MorphTargets.of(deltas), strands=strands,
+                          strand_deltas=np.stack(list(strand_deltas.values())), animation=animation)
+    dense = replace(rig, sparse=False)
     rig_rows, rig_records = [], []
     rig_writers = {
-        "GLB sparse": (folder / "rig.glb", lambda p: write_glb(p, face, **common)),
-        "GLB dense": (folder / "rig_dense.glb", lambda p: write_glb(p, face, sparse=False, **common)),
-        "GLB sparse + morph normals": (folder / "rig_normals.glb", lambda p: write_glb(p, face, morph_normals=True, **common)),
-        "USD (usdc) sparse": (folder / "rig.usdc", lambda p: write_usd(p, face, **usd_common)),
-        "USD (usdc) dense": (folder / "rig_dense.usdc", lambda p: write_usd(p, face, sparse=False, **usd_common)),
-        "USD (usda) sparse": (folder / "rig.usda", lambda p: write_usd(p, face, **usd_common)),
+        "GLB sparse": (folder / "rig.glb", lambda p: write_glb(p, rig)),
+        "GLB dense": (folder / "rig_dense.glb", lambda p: write_glb(p, dense)),
+        "GLB sparse + morph normals": (folder / "rig_normals.glb", lambda p: write_glb(p, replace(rig, morph_normals=True))),
+        "USD (usdc) sparse": (folder / "rig.usdc", lambda p: write_usd(p, rig)),
+        "USD (usdc) dense": (folder / "rig_dense.usdc", lambda p: write_usd(p, dense)),
+        "USD (usda) sparse": (folder / "rig.usda", lambda p: write_usd(p, rig)),
         "OBJ, one per expression": (folder / "rig_shape_00.obj", lambda p: [write_obj(folder / f"rig_{k}.obj", Mesh(face.vertices + d, face.triangles, None, face.uv), transform=tf) for k, d in deltas.items()]),
     }
     for label, (path, write) in rig_writers.items():

@@ -53,7 +53,7 @@ from lifelike.face.coarse import pixel_surface  # noqa: E402
 from lifelike.face.landmarks import detect_landmarks  # noqa: E402
 from lifelike.face.regions import face_masks  # noqa: E402
 from lifelike.io.images import photo_from_array  # noqa: E402
-from lifelike.io.meshfile import read_glb  # noqa: E402
+from lifelike.io.gltf import read_glb  # noqa: E402
 from lifelike.lighting import fit_lighting  # noqa: E402
 from lifelike.render import interpolate, rasterize, sh  # noqa: E402
 from lifelike.render.texture import decode_normal_map, perturb_normals, sample, tangent_frames  # noqa: E402

@@ -152,6 +152,7 @@ def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_pat
     from lifelike.errors import MissingDependencyError
     from lifelike.io.gltf import write_glb
     from lifelike.io.obj import write_obj
+    from lifelike.io.scene import CharacterExport, MorphTargets
     from lifelike.io.units import AXES_ONLY
     from lifelike.rig.templates import default_template
     from lifelike.types import Mesh
@@ -163,7 +164,7 @@ def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_pat
     own = {"surprise": "browInnerUp", "blink": "eyeBlinkLeft", "grin": "mouthSmileLeft", "frown": "browDownLeft",
            "pucker": "mouthPucker", "open": "jawOpen"}
     targets = {name: anny.deltas[anny.names.index(unit)] for name, unit in own.items()}
-    write_glb(tmp_path / "mine.glb", anny.rest, morph_targets=targets)
+    write_glb(tmp_path / "mine.glb", CharacterExport(anny.rest, rig=MorphTargets.of(targets)))
     flip = np.array([1.0, -1.0, -1.0])  # the OBJ writer takes image space (y down, z away)
     write_obj(tmp_path / "head.obj", Mesh(anny.rest.vertices * 1.05 * flip, anny.rest.triangles), transform=AXES_ONLY)
     done = run("transfer", "--target", tmp_path / "head.obj", "--template", tmp_path / "mine.glb",

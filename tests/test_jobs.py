@@ -29,7 +29,7 @@ def test_refine_puts_the_wrinkles_on_the_users_own_vertices(old_man, tmp_path):
     from lifelike.face.coarse import smooth_coarse_mesh
     from lifelike.face.landmarks import detect_landmarks
     from lifelike.io.images import load_photo
-    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.formats import read_mesh
     from lifelike.io.obj import write_obj
 
     # "Someone else's" coarse reconstruction, aligned with the photo, in image pixels.
@@ -54,7 +54,7 @@ def test_refine_with_a_camera_sidecar(old_man, tmp_path):
     from lifelike.face.coarse import smooth_coarse_mesh
     from lifelike.face.landmarks import detect_landmarks
     from lifelike.io.images import load_photo
-    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.formats import read_mesh
     from lifelike.io.obj import write_obj
     from lifelike.io.units import export_transform
     from lifelike.types import Mesh

@@ -76,24 +76,24 @@ def test_capped_window_keeps_uvs_on_their_pixels():
 
 
 def test_banded_normal_map_is_the_normal_map(character, monkeypatch):
-    from lifelike import outputs
+    from lifelike import output_maps
     from lifelike.detail.maps import normal_map
 
-    window = outputs.map_window(character)
-    detail, surface = outputs._crop_detail(character.detail, character.coarse_surface, window.slices)
-    monkeypatch.setattr(outputs, "_BAND_ROWS", 37)
-    assert np.array_equal(outputs._banded_normal_map(detail, surface), normal_map(detail, surface))
+    window = output_maps.map_window(character)
+    detail, surface = output_maps._crop_detail(character.detail, character.coarse_surface, window.slices)
+    monkeypatch.setattr(output_maps, "_BAND_ROWS", 37)
+    assert np.array_equal(output_maps._banded_normal_map(detail, surface), normal_map(detail, surface))
 
 
 def test_contact_sheet_renders_a_sparser_grid_of_the_same_vertices(character, monkeypatch):
-    from lifelike import outputs
+    from lifelike import output_maps
 
-    monkeypatch.setattr(outputs, "_SHEET_VERTICES", character.mesh.n_vertices // 5)
-    keep, triangles = outputs._sheet_mesh(character)
+    monkeypatch.setattr(output_maps, "_SHEET_VERTICES", character.mesh.n_vertices // 5)
+    keep, triangles = output_maps._sheet_mesh(character)
     step = character.stride * 3  # ceil(sqrt(5))
     assert 0 < len(keep) < character.mesh.n_vertices / 5
     assert np.all(character.mesh.pixel[keep] % step == 0) and triangles.max() < len(keep)
-    sheet = outputs._contact_sheet(character)
+    sheet = output_maps._contact_sheet(character)
     assert sheet.shape == (2 * 320, 8 * 320, 3) and sheet.dtype == np.uint8
     panels = sheet.reshape(2, 320, 8, 320, 3).transpose(0, 2, 1, 3, 4).reshape(16, 320, 320, 3)
     shaded = (panels[:12] < 250).mean(axis=(1, 2, 3))

@@ -65,7 +65,7 @@ def refine_job(photo_path, mesh_path, output, *, camera=None, method: str = "res
     from lifelike.detail.refine import refine_mesh
     from lifelike.face.coarse import surface_from_mesh
     from lifelike.io.images import load_photo
-    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.formats import read_mesh
     from lifelike.outputs import save_png, staged_output, write_json, prepare_output
 
     prepare_output(output, force=force)
@@ -103,10 +103,11 @@ def transfer_job(target_path, output, *, template=None, expressions: str = "all"
 
     ``dense_morphs`` writes every morph target densely (importers without sparse accessors).
     """
+    from lifelike.io.formats import read_mesh
     from lifelike.io.gltf import write_glb
-    from lifelike.io.meshfile import read_mesh
-    from lifelike.io.usd import write_usd
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.units import AXES_ONLY
+    from lifelike.io.usd import write_usd
     from lifelike.outputs import prepare_output, staged_output, write_json
     from lifelike.rig.sheet import contact_sheet
     from lifelike.rig.templates import default_template, select_expressions, template_from_file
@@ -121,10 +122,10 @@ def transfer_job(target_path, output, *, template=None, expressions: str = "all"
     # The library's image space is y down, z away: flip the file's axes in and out.
     target = Mesh(target_file.vertices * EXPORT_FLIP, target_file.triangles, uv=target_file.uv)
     rig = ExpressionTransfer(source, target).rig()
-    targets = {name: rig.deltas[k] for k, name in enumerate(rig.names)}
+    export = CharacterExport(target, transform=AXES_ONLY, rig=rig, sparse=not dense_morphs)
     with staged_output(output, force=force) as folder:
-        write_glb(folder / "rig.glb", target, transform=AXES_ONLY, morph_targets=targets, sparse=not dense_morphs)
-        write_usd(folder / "rig.usda", target, transform=AXES_ONLY, blendshapes=targets, sparse=not dense_morphs)
+        write_glb(folder / "rig.glb", export)
+        write_usd(folder / "rig.usda", export)
         write_expression_objs(rig, folder / "expressions", transform=AXES_ONLY)
         contact_sheet(target.vertices, target.triangles, rig.deltas, list(rig.names), folder / "expressions.png")
         summary = {"schema": "lifelike.transfer/1", "target": str(target_path), "template": str(template or "default"),
@@ -167,8 +168,9 @@ def _write_mesh(path: Path, mesh: Mesh) -> None:
     from lifelike.io.gltf import write_glb
     from lifelike.io.obj import write_obj
     from lifelike.io.ply import write_ply
+    from lifelike.io.scene import CharacterExport
 
-    writer = {".obj": write_obj, ".ply": write_ply, ".glb": write_glb}[path.suffix]
+    writer = {".obj": write_obj, ".ply": write_ply, ".glb": lambda p, m: write_glb(p, CharacterExport(m))}[path.suffix]
     writer(path, mesh)
 
 

@@ -10,6 +10,7 @@ from gltf_validator import validate_gltf
 
 from lifelike.hair.colour import srgb_to_linear, strand_colours
 from lifelike.io.gltf import write_glb
+from lifelike.io.scene import CharacterExport
 from lifelike.io.usd import write_usd
 from lifelike.types import Mesh, Strands
 
@@ -62,7 +63,7 @@ def _mesh():
 def test_glb_and_usd_carry_the_colours(tmp_path):
     img, s = _photo(), _strands()
     s = Strands(s.points, s.counts, s.widths, s.region, colors=strand_colours(img, s))
-    path = write_glb(tmp_path / "c.glb", _mesh(), strands=s)
+    path = write_glb(tmp_path / "c.glb", CharacterExport(_mesh(), strands=s))
     assert validate_gltf(path)["issues"]["numErrors"] == 0
     gltf = pygltflib.GLTF2().load(str(path))
     prim = gltf.meshes[1].primitives[0]
@@ -77,7 +78,7 @@ def test_glb_and_usd_carry_the_colours(tmp_path):
     from pxr import Usd, UsdGeom
 
     usd = tmp_path / "c.usda"
-    write_usd(usd, _mesh(), strands=s)
+    write_usd(usd, CharacterExport(_mesh(), strands=s))
     stage = Usd.Stage.Open(str(usd))
     curves = [UsdGeom.BasisCurves(p) for p in stage.Traverse() if p.IsA(UsdGeom.BasisCurves)]
     colours = np.array(curves[0].GetDisplayColorPrimvar().Get())

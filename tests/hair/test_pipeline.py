@@ -175,11 +175,12 @@ def test_strands_open_in_glb_and_usd(tmp_path, face071, grown):
     from pygltflib import GLTF2
 
     from lifelike.io.gltf import write_glb
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.units import export_transform
 
     photo, lm, masks, surface, mesh = face071
     tf = export_transform(lm)
-    path = write_glb(tmp_path / "hair.glb", mesh, transform=tf, strands=grown.strands)
+    path = write_glb(tmp_path / "hair.glb", CharacterExport(mesh, transform=tf, strands=grown.strands))
     report = validate_gltf(path)
     assert report["issues"]["numErrors"] == 0, issues(report, 0)[:5]
     gltf = GLTF2().load(str(path))
@@ -190,7 +191,7 @@ def test_strands_open_in_glb_and_usd(tmp_path, face071, grown):
 
     from lifelike.io.usd import write_usd
 
-    usd = write_usd(tmp_path / "hair.usda", mesh, transform=tf, strands=grown.strands)
+    usd = write_usd(tmp_path / "hair.usda", CharacterExport(mesh, transform=tf, strands=grown.strands))
     stage = Usd.Stage.Open(str(usd))
     curves = [UsdGeom.BasisCurves(p) for p in stage.Traverse() if p.IsA(UsdGeom.BasisCurves)]
     assert len(curves) == 1
@@ -205,12 +206,13 @@ def test_hair_cards_of_real_strands(tmp_path, face071, grown):
     from gltf_validator import issues, validate_gltf
 
     from lifelike.io.gltf import write_glb
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.units import export_transform
 
     cards = hair_cards(grown.strands, min_width=0.2)
     assert cards.n_vertices == 2 * grown.strands.points.shape[0]
     assert np.isfinite(cards.vertices).all()
-    path = write_glb(tmp_path / "cards.glb", cards, transform=export_transform(face071[1]))
+    path = write_glb(tmp_path / "cards.glb", CharacterExport(cards, transform=export_transform(face071[1])))
     report = validate_gltf(path)
     assert report["issues"]["numErrors"] == 0, issues(report, 0)[:5]
 

@@ -9,7 +9,8 @@ import pytest
 import trimesh
 from gltf_validator import issues, validate_gltf
 
-from lifelike.io.gltf import GltfTexture, MorphAnimation, glb_bytes, read_glb, vertex_tangents, write_glb
+from lifelike.io.gltf import GltfTexture, glb_bytes, read_glb, vertex_tangents, write_glb
+from lifelike.io.scene import CharacterExport, ExtraMesh, MorphAnimation, MorphTargets
 from lifelike.types import Mesh
 
 N_TARGETS = 60
@@ -22,74 +23,76 @@ def character(make_grid, make_targets, make_hair, rng, transform):
     targets["everything"] = rng.normal(size=(mesh.n_vertices, 3))  # moves all: stored dense
     targets["nothing"] = np.zeros((mesh.n_vertices, 3))
     hair = make_hair(rng)
-    hair_targets = {name: rng.normal(scale=0.3, size=hair.points.shape) for name in list(targets)[:20:2]}
+    # the strands move with every tenth of the first 20 shapes and stay still in the others
+    moving = set(list(targets)[:20:2])
+    hair_deltas = np.stack([rng.normal(scale=0.3, size=hair.points.shape) if name in moving else np.zeros(hair.points.shape)
+                            for name in targets])
     photo = (rng.uniform(size=(40, 30, 3)) * 255).astype(np.uint8)
     normal = np.zeros((40, 30, 3), np.uint8) + np.array([128, 128, 255], np.uint8)
     animation = MorphAnimation(np.array([0.0, 0.5, 1.0]), np.array([[0, 0], [1, 0.5], [0, 1.0]]), ("shape_00", "shape_02"))
-    options = dict(
+    return CharacterExport(
+        mesh,
         transform=transform,
         base_color=GltfTexture(photo, "photo"),
         normal_map=GltfTexture(normal, "normal"),
-        morph_targets=targets,
+        rig=MorphTargets.of(targets),
         strands=hair,
-        strand_morph_targets=hair_targets,
+        strand_deltas=hair_deltas,
         animation=animation,
         extras={"lifelike": {"schema": 1}},
     )
-    return mesh, options
 
 
 def test_full_character_passes_the_validator(tmp_path, character):
-    mesh, options = character
-    path = write_glb(tmp_path / "character.glb", mesh, **options)
+    mesh = character.mesh
+    path = write_glb(tmp_path / "character.glb", character)
     report = validate_gltf(path)
     errors, warnings = issues(report, 0), issues(report, 1)
     assert report["issues"]["numErrors"] == 0, errors[:5]
     assert warnings == [], warnings[:5]  # reported: none expected either
     info = report["info"]
     assert info["hasMorphTargets"] and info["animationCount"] == 1 and info["hasTextures"]
-    assert info["drawCallCount"] == 2 and info["totalVertexCount"] == mesh.n_vertices + len(options["strands"].points)
+    assert info["drawCallCount"] == 2 and info["totalVertexCount"] == mesh.n_vertices + len(character.strands.points)
     assert info["totalTriangleCount"] == mesh.n_triangles
 
 
 def test_pygltflib_sees_sparse_named_targets_and_bounds(character):
-    mesh, options = character
-    gltf = pygltflib.GLTF2.load_from_bytes(glb_bytes(mesh, **options))
+    mesh = character.mesh
+    gltf = pygltflib.GLTF2.load_from_bytes(glb_bytes(character))
     face, hair = gltf.meshes
-    names = list(options["morph_targets"])
+    names = list(character.names)
     assert face.extras["targetNames"] == names == face.primitives[0].extras["targetNames"]
     assert len(face.primitives[0].targets) == len(names) == len(face.weights)
     accessors = [gltf.accessors[t["POSITION"] if isinstance(t, dict) else t.POSITION] for t in face.primitives[0].targets]
     assert all(a.sparse is not None and a.sparse.count == 40 for a in accessors[:N_TARGETS])
     assert accessors[N_TARGETS].sparse is None and accessors[N_TARGETS].bufferView is not None  # dense wins
     assert accessors[N_TARGETS + 1].bufferView is None and accessors[N_TARGETS + 1].sparse is None  # all zero
-    tf = options["transform"]
-    expected = tf.apply_offsets(options["morph_targets"]["shape_05"]).astype(np.float32)
+    tf = character.transform
+    expected = tf.apply_offsets(character.targets()["shape_05"]).astype(np.float32)
     assert np.allclose(accessors[5].min, expected.min(axis=0)) and np.allclose(accessors[5].max, expected.max(axis=0))
     position = gltf.accessors[face.primitives[0].attributes.POSITION]
     assert np.allclose(position.min, tf.apply(mesh.vertices).min(axis=0), atol=1e-7)
     assert hair.primitives[0].mode == pygltflib.LINES
     assert set(vars(hair.primitives[0].attributes)) >= {"_WIDTH", "_REGION"}
-    assert hair.extras["targetNames"] == [n for n in names if n in options["strand_morph_targets"]]
+    assert hair.extras["targetNames"] == names  # one weight moves skin and hair
     assert {c.target.node for c in gltf.animations[0].channels} == {0, 1}
 
 
 def test_reader_round_trip_is_exact(character):
-    mesh, options = character
-    tf = options["transform"]
-    scene = read_glb_bytes(glb_bytes(mesh, **options))
+    mesh, tf = character.mesh, character.transform
+    scene = read_glb_bytes(glb_bytes(character))
     assert np.allclose(scene.mesh.vertices, tf.apply(mesh.vertices), atol=1e-7)  # float32, order kept
     assert np.array_equal(scene.mesh.triangles, mesh.triangles)
     assert np.allclose(scene.mesh.uv, mesh.uv, atol=1e-7)  # v flipped on write, back on read
-    assert list(scene.morph_targets) == list(options["morph_targets"])
-    for name, delta in options["morph_targets"].items():
+    assert list(scene.morph_targets) == list(character.names)
+    for name, delta in character.targets().items():
         assert np.allclose(scene.morph_targets[name], tf.apply_offsets(delta), atol=1e-8), name
-    hair = options["strands"]
+    hair = character.strands
     assert np.array_equal(scene.strands.counts, hair.counts)
     assert np.allclose(scene.strands.points, tf.apply(hair.points), atol=1e-7)
     assert np.allclose(scene.strands.widths, tf.apply_lengths(hair.widths), atol=1e-9)
     assert np.array_equal(scene.strands.region, hair.region)
-    for name, delta in options["strand_morph_targets"].items():
+    for name, delta in character.strand_targets().items():
         assert np.allclose(scene.strand_morph_targets[name], tf.apply_offsets(delta), atol=1e-8)
     anim = scene.animation
     assert np.allclose(anim.times, [0, 0.5, 1.0])
@@ -108,8 +111,8 @@ def read_glb_bytes(data: bytes):
 
 
 def test_trimesh_loads_the_face_with_its_texture(tmp_path, character):
-    mesh, options = character
-    path = write_glb(tmp_path / "c.glb", mesh, **options)
+    mesh = character.mesh
+    path = write_glb(tmp_path / "c.glb", character)
     scene = trimesh.load(path, process=False)
     faces = [g for g in scene.geometry.values() if isinstance(g, trimesh.Trimesh)]
     assert len(faces) == 1 and len(faces[0].vertices) == mesh.n_vertices
@@ -133,16 +136,16 @@ def test_tangents_follow_the_uv_layout(make_grid, transform):
 
 
 def test_same_inputs_same_bytes(character):
-    mesh, options = character
-    assert glb_bytes(mesh, **options) == glb_bytes(mesh, **options)
+    assert glb_bytes(character) == glb_bytes(character)
 
 
 def test_bad_inputs_are_rejected(make_grid):
     mesh = make_grid(4, 4)
     with pytest.raises(ValueError, match="morph target"):
-        glb_bytes(mesh, morph_targets={"a": np.zeros((3, 3))})
+        glb_bytes(CharacterExport(mesh, rig=MorphTargets(("a",), np.zeros((1, 3, 3)))))
     with pytest.raises(ValueError, match="not morph targets"):
-        glb_bytes(mesh, morph_targets={"a": np.zeros((16, 3))}, animation=MorphAnimation(np.array([0.0]), np.zeros((1, 1)), ("b",)))
+        glb_bytes(CharacterExport(mesh, rig=MorphTargets(("a",), np.zeros((1, 16, 3))),
+                                  animation=MorphAnimation(np.array([0.0]), np.zeros((1, 1)), ("b",))))
     with pytest.raises(ValueError, match="strictly increasing"):
         MorphAnimation(np.array([0.0, 0.0]), np.zeros((2, 1)), ("a",))
 
@@ -154,7 +157,7 @@ def test_missing_or_broken_normals_are_replaced(tmp_path, make_grid):
     normals[5:8] = np.nan
     for candidate in (normals, None):
         broken = type(mesh)(mesh.vertices, mesh.triangles, candidate, mesh.uv)
-        path = write_glb(tmp_path / "n.glb", broken)
+        path = write_glb(tmp_path / "n.glb", CharacterExport(broken))
         assert validate_gltf(path)["issues"]["numErrors"] == 0
         back = read_glb(path).mesh.normals
         assert np.allclose(np.linalg.norm(back, axis=1), 1.0, atol=1e-6)
@@ -169,7 +172,7 @@ def test_ict_facekit_as_a_template_round_trips(tmp_path, ict_model):
     names = list(model.expression_names)
     mesh = Mesh(model.neutral, model.triangles)
     deltas = {n: np.asarray(d, np.float64) for n, d in zip(names, model.expression_deltas)}
-    path = write_glb(tmp_path / "ict.glb", mesh, morph_targets=deltas)
+    path = write_glb(tmp_path / "ict.glb", CharacterExport(mesh, rig=MorphTargets.of(deltas)))
     report = validate_gltf(path)
     assert report["issues"]["numErrors"] == 0
     scene = read_glb(path, require_targets=True)
@@ -184,19 +187,21 @@ def test_ict_facekit_as_a_template_round_trips(tmp_path, ict_model):
 def test_extra_meshes_are_named_nodes_with_their_own_targets(tmp_path, make_grid, rng, transform):
     face, coarse = make_grid(20, 20), make_grid(6, 6)
     targets = {"smile": rng.normal(size=(face.n_vertices, 3)), "blink": np.zeros((face.n_vertices, 3))}
-    coarse_targets = {"smile": rng.normal(size=(coarse.n_vertices, 3))}
+    coarse_deltas = np.stack([rng.normal(size=(coarse.n_vertices, 3)), np.zeros((coarse.n_vertices, 3))])
     animation = MorphAnimation(np.array([0.0, 1.0]), np.array([[0.0], [1.0]]), ("smile",))
-    path = write_glb(tmp_path / "x.glb", face, transform=transform, morph_targets=targets, animation=animation,
-                     extra_meshes={"coarse": Mesh(coarse.vertices, coarse.triangles)}, extra_morph_targets={"coarse": coarse_targets})
+    path = write_glb(tmp_path / "x.glb", CharacterExport(
+        face, transform=transform, rig=MorphTargets.of(targets), animation=animation,
+        extra_meshes=(ExtraMesh("coarse", Mesh(coarse.vertices, coarse.triangles), coarse_deltas),)))
     assert validate_gltf(path)["issues"]["numErrors"] == 0
     gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
     node = next(n for n in gltf.nodes if n.name == "coarse")
-    assert gltf.meshes[node.mesh].name == "coarse" and gltf.meshes[node.mesh].extras["targetNames"] == ["smile"]
+    assert gltf.meshes[node.mesh].name == "coarse" and gltf.meshes[node.mesh].extras["targetNames"] == ["smile", "blink"]
     assert {c.target.node for c in gltf.animations[0].channels} == {0, gltf.nodes.index(node)}
     scene = read_glb(path)  # the template reader takes the mesh with the most targets: the face
     assert scene.mesh.n_vertices == face.n_vertices and list(scene.morph_targets) == ["smile", "blink"]
-    with pytest.raises(ValueError, match="not in extra_meshes"):
-        glb_bytes(face, extra_morph_targets={"nope": {}})
+    with pytest.raises(ValueError, match="morph target"):  # an extra mesh's deltas must fit its vertices
+        glb_bytes(CharacterExport(face, rig=MorphTargets.of(targets),
+                                  extra_meshes=(ExtraMesh("coarse", coarse, np.zeros((2, 3, 3))),)))
 
 
 def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, transform):
@@ -205,7 +210,8 @@ def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, tran
     flat = Mesh(flat.vertices * [1, 1, 0], flat.triangles, None, flat.uv)
     shear = np.zeros((flat.n_vertices, 3))
     shear[:, 2] = 0.5 * flat.vertices[:, 0]  # z = 0.5 x: the plane turns about the y axis
-    path = write_glb(tmp_path / "m.glb", flat, transform=transform, morph_targets={"tilt": shear}, morph_normals=True)
+    path = write_glb(tmp_path / "m.glb", CharacterExport(flat, transform=transform, rig=MorphTargets.of({"tilt": shear}),
+                                                        morph_normals=True))
     assert validate_gltf(path)["issues"]["numErrors"] == 0
     gltf = pygltflib.GLTF2.load_from_bytes(path.read_bytes())
     target = gltf.meshes[0].primitives[0].targets[0]
@@ -213,7 +219,7 @@ def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, tran
     scene = read_glb(path)
     rest = scene.mesh.normals
     expected = transform.apply_vectors(np.array([0.5, 0.0, -1.0]) / np.sqrt(1.25))  # (dz/dx, dz/dy, -1): to the camera
-    from lifelike.io.meshfile import _Accessors, _load_gltf
+    from lifelike.io.gltf._read import _Accessors, _load_gltf
 
     document, blob = _load_gltf(path, path.read_bytes())
     delta = _Accessors(document, [blob], path)(target["NORMAL"])
@@ -222,7 +228,7 @@ def test_morph_normals_turn_the_shading_with_the_shape(tmp_path, make_grid, tran
 
 def test_extras_accept_numpy_values(make_grid):
     extras = {"sh": np.arange(6.0).reshape(2, 3), "count": np.int64(3), "rms": float("nan"), "ok": True}
-    scene = read_glb_bytes(glb_bytes(make_grid(4, 4), extras=extras))
+    scene = read_glb_bytes(glb_bytes(CharacterExport(make_grid(4, 4), extras=extras)))
     assert scene.extras == {"sh": [[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]], "count": 3, "ok": True}  # NaN: no value
     with pytest.raises(ValueError, match="JSON data"):
-        glb_bytes(make_grid(4, 4), extras={"bad": object()})
+        glb_bytes(CharacterExport(make_grid(4, 4), extras={"bad": object()}))

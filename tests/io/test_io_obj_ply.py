@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from lifelike.io.meshfile import read_mesh, read_obj, read_ply, read_ply_attributes
+from lifelike.io.formats import read_mesh
+from lifelike.io.obj import read_obj
+from lifelike.io.ply import read_ply, read_ply_attributes
 from lifelike.io.obj import write_obj
 from lifelike.io.ply import write_ply
 from lifelike.types import Mesh

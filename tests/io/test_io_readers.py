@@ -7,7 +7,8 @@ import pytest
 
 from lifelike.errors import InputFileError, LifelikeError, MeshInputError, TemplateError
 from lifelike.io.gltf import glb_bytes, read_glb
-from lifelike.io.meshfile import read_mesh, validate_mesh
+from lifelike.io.scene import CharacterExport, MorphTargets
+from lifelike.io.formats import read_mesh, validate_mesh
 from lifelike.io.ply import write_ply
 from lifelike.types import Mesh
 
@@ -76,14 +77,14 @@ def test_validate_mesh_messages():
 def glb_file(tmp_path, make_grid, make_targets, rng):
     mesh = make_grid(12, 12)
     path = tmp_path / "template.glb"
-    path.write_bytes(glb_bytes(mesh, morph_targets=make_targets(mesh.n_vertices, 3, rng, moving=10)))
+    path.write_bytes(glb_bytes(CharacterExport(mesh, rig=MorphTargets.of(make_targets(mesh.n_vertices, 3, rng, moving=10)))))
     return path
 
 
 def test_template_needs_morph_targets(tmp_path, make_grid, glb_file):
     assert len(read_glb(glb_file, require_targets=True).morph_targets) == 3
     plain = tmp_path / "plain.glb"
-    plain.write_bytes(glb_bytes(make_grid(5, 5)))
+    plain.write_bytes(glb_bytes(CharacterExport(make_grid(5, 5))))
     assert read_mesh(plain).n_vertices == 25
     with pytest.raises(TemplateError, match="no morph targets"):
         read_glb(plain, require_targets=True)

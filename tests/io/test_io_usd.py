@@ -11,7 +11,7 @@ from PIL import Image
 pxr = pytest.importorskip("pxr")
 from pxr import Usd, UsdGeom, UsdShade, UsdSkel  # noqa: E402
 
-from lifelike.io.gltf import MorphAnimation  # noqa: E402
+from lifelike.io.scene import CharacterExport, MorphAnimation, MorphTargets  # noqa: E402
 from lifelike.io.usd import write_usd  # noqa: E402
 
 
@@ -21,24 +21,25 @@ def rig(tmp_path, make_grid, make_targets, make_hair, rng, transform):
     shapes = make_targets(mesh.n_vertices, 8, rng, moving=30)
     shapes["everything"] = rng.normal(size=(mesh.n_vertices, 3))
     hair = make_hair(rng, 12)
+    shapes["hair_only"] = np.zeros((mesh.n_vertices, 3))  # a shape that moves the hair alone
     hair_shapes = {"shape_01": rng.normal(size=hair.points.shape), "hair_only": rng.normal(size=hair.points.shape)}
     maps = tmp_path / "maps"
     maps.mkdir()
     for name in ("photo", "normal", "displacement"):
         Image.fromarray((rng.uniform(size=(24, 20, 3)) * 255).astype(np.uint8)).save(maps / f"{name}.png")
-    options = dict(
+    return CharacterExport(
+        mesh,
         transform=transform,
-        texture_path=maps / "photo.png",
-        normal_map_path=maps / "normal.png",
-        displacement_map_path=maps / "displacement.png",
+        texture_file=maps / "photo.png",
+        normal_map_file=maps / "normal.png",
+        displacement_file=maps / "displacement.png",
         displacement_scale=0.002,
         displacement_bias=-0.001,
-        blendshapes=shapes,
+        rig=MorphTargets.of(shapes),
         strands=hair,
-        strand_blendshapes=hair_shapes,
+        strand_deltas=np.stack([hair_shapes.get(name, np.zeros(hair.points.shape)) for name in shapes]),
         animation=MorphAnimation(np.array([0.0, 1.0]), np.array([[0.0], [1.0]]), ("shape_01",)),
     )
-    return mesh, options
 
 
 def _bake_one(path, name):
@@ -58,9 +59,10 @@ def _bake_one(path, name):
 
 
 def test_usda_reads_back(tmp_path, rig):
-    mesh, options = rig
-    tf = options["transform"]
-    path = write_usd(tmp_path / "character.usda", mesh, **options)
+    export = rig
+    mesh = export.mesh
+    tf = export.transform
+    path = write_usd(tmp_path / "character.usda", export)
     stage = Usd.Stage.Open(str(path))
     assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0 and UsdGeom.GetStageUpAxis(stage) == "Y"
     assert stage.GetDefaultPrim().IsA(UsdSkel.Root)
@@ -70,16 +72,16 @@ def test_usda_reads_back(tmp_path, rig):
     st = UsdGeom.PrimvarsAPI(face).GetPrimvar("st")
     assert st.GetInterpolation() == "vertex" and np.allclose(np.array(st.Get()), mesh.uv, atol=1e-7)
     binding = UsdSkel.BindingAPI(face.GetPrim())
-    assert list(binding.GetBlendShapesAttr().Get()) == list(options["blendshapes"])
+    assert list(binding.GetBlendShapesAttr().Get()) == list(export.targets())
     shape = UsdSkel.BlendShape(stage.GetPrimAtPath("/character/face/shape_03"))
-    moved = np.flatnonzero(np.linalg.norm(options["blendshapes"]["shape_03"], axis=1) > 0)
+    moved = np.flatnonzero(np.linalg.norm(export.targets()["shape_03"], axis=1) > 0)
     assert np.array_equal(np.array(shape.GetPointIndicesAttr().Get()), moved)  # sparse
-    assert np.allclose(np.array(shape.GetOffsetsAttr().Get()), tf.apply_offsets(options["blendshapes"]["shape_03"][moved]), atol=1e-9)
+    assert np.allclose(np.array(shape.GetOffsetsAttr().Get()), tf.apply_offsets(export.targets()["shape_03"][moved]), atol=1e-9)
     dense = UsdSkel.BlendShape(stage.GetPrimAtPath("/character/face/everything"))
     assert not dense.GetPointIndicesAttr().HasAuthoredValue() and len(dense.GetOffsetsAttr().Get()) == mesh.n_vertices
 
     curves = UsdGeom.BasisCurves(stage.GetPrimAtPath("/character/hair"))
-    hair = options["strands"]
+    hair = export.strands
     assert curves.GetTypeAttr().Get() == "linear"
     assert np.array_equal(np.array(curves.GetCurveVertexCountsAttr().Get()), hair.counts)
     assert curves.GetWidthsInterpolation() == "vertex"
@@ -95,43 +97,46 @@ def test_usda_reads_back(tmp_path, rig):
 
 
 def test_baking_moves_skin_and_hair_by_the_offsets(tmp_path, rig):
-    mesh, options = rig
-    tf = options["transform"]
-    path = write_usd(tmp_path / "character.usda", mesh, **options)
+    export = rig
+    mesh = export.mesh
+    tf = export.transform
+    path = write_usd(tmp_path / "character.usda", export)
     face, hair = _bake_one(path, "shape_01")
-    expected = tf.apply(mesh.vertices + options["blendshapes"]["shape_01"])
+    expected = tf.apply(mesh.vertices + export.targets()["shape_01"])
     assert np.abs(face - expected).max() < 1e-6
-    assert np.abs(hair - tf.apply(options["strands"].points + options["strand_blendshapes"]["shape_01"])).max() < 1e-6
+    assert np.abs(hair - tf.apply(export.strands.points + export.strand_targets()["shape_01"])).max() < 1e-6
     face, hair = _bake_one(path, "hair_only")  # a hair-only shape leaves the skin alone
     assert np.abs(face - tf.apply(mesh.vertices)).max() < 1e-7
-    assert np.abs(hair - tf.apply(options["strands"].points + options["strand_blendshapes"]["hair_only"])).max() < 1e-6
+    assert np.abs(hair - tf.apply(export.strands.points + export.strand_targets()["hair_only"])).max() < 1e-6
 
 
 def test_animation_time_samples(tmp_path, rig):
-    mesh, options = rig
-    stage = Usd.Stage.Open(str(write_usd(tmp_path / "a.usda", mesh, **options)))
+    export = rig
+    mesh = export.mesh
+    stage = Usd.Stage.Open(str(write_usd(tmp_path / "a.usda", export)))
     anim = UsdSkel.Animation(stage.GetPrimAtPath("/character/Animation"))
     names = list(anim.GetBlendShapesAttr().Get())
-    assert names == list(options["blendshapes"]) + ["hair_only"]
+    assert names == list(export.names) and names[-1] == "hair_only"
     weights = anim.GetBlendShapeWeightsAttr()
     assert weights.GetTimeSamples() == [0.0, 24.0] and stage.GetEndTimeCode() == 24.0
     assert weights.Get(12.0)[names.index("shape_01")] == pytest.approx(0.5)
 
 
 def test_usdz_and_determinism(tmp_path, rig):
-    mesh, options = rig
+    export = rig
+    mesh = export.mesh
     digests = set()
     for folder in ("a", "b"):
         (tmp_path / folder).mkdir()
-        path = write_usd(tmp_path / folder / "c.usdz", mesh, **options)
+        path = write_usd(tmp_path / folder / "c.usdz", export)
         digests.add(hashlib.md5(path.read_bytes()).hexdigest())
     assert len(digests) == 1
     stage = Usd.Stage.Open(str(tmp_path / "a" / "c.usdz"))
     assert len(UsdGeom.Mesh(stage.GetPrimAtPath("/character/face")).GetPointsAttr().Get()) == mesh.n_vertices
     texture = UsdShade.Shader(stage.GetPrimAtPath("/character/Looks/skin/diffuseTexture")).GetInput("file").Get()
     assert texture.resolvedPath.endswith("photo.png]")  # packed inside the archive
-    first = write_usd(tmp_path / "d.usda", mesh, **options).read_bytes()
-    assert first == write_usd(tmp_path / "d.usda", mesh, **options).read_bytes()
+    first = write_usd(tmp_path / "d.usda", export).read_bytes()
+    assert first == write_usd(tmp_path / "d.usda", export).read_bytes()
     left = [p for folder in (tmp_path, tmp_path / "a") for p in folder.iterdir() if p.name.startswith(".")]
     assert not left  # no temporaries left
 
@@ -139,31 +144,33 @@ def test_usdz_and_determinism(tmp_path, rig):
 def test_usd_validators_find_no_error(tmp_path, rig):
     """usd-core's own validators (UsdValidation: schema types, shaders, skel bindings, packaging)."""
     validation = pytest.importorskip("pxr.UsdValidation")
-    mesh, options = rig
+    export = rig
+    mesh = export.mesh
     context = validation.ValidationContext(validation.ValidationRegistry().GetOrLoadAllValidators())
     for suffix in (".usda", ".usdz"):
-        stage = Usd.Stage.Open(str(write_usd(tmp_path / f"v{suffix}", mesh, **options)))
+        stage = Usd.Stage.Open(str(write_usd(tmp_path / f"v{suffix}", export)))
         errors = [e for e in context.Validate(stage) if e.GetType() == validation.ValidationErrorType.Error]
         assert errors == [], [e.GetMessage() for e in errors[:3]]
 
 
 def test_read_usd_returns_what_was_written(tmp_path, rig):
-    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.formats import read_mesh
     from lifelike.io.usd import read_usd
 
-    mesh, options = rig
-    tf = options["transform"]
+    export = rig
+    mesh = export.mesh
+    tf = export.transform
     for suffix in (".usda", ".usdz"):
-        scene = read_usd(write_usd(tmp_path / f"r{suffix}", mesh, **options), require_targets=True)
+        scene = read_usd(write_usd(tmp_path / f"r{suffix}", export), require_targets=True)
         assert np.allclose(scene.mesh.vertices, tf.apply(mesh.vertices), atol=1e-7)
         assert np.array_equal(scene.mesh.triangles, mesh.triangles) and np.allclose(scene.mesh.uv, mesh.uv, atol=1e-7)
-        assert list(scene.morph_targets) == list(options["blendshapes"])
-        for name, delta in options["blendshapes"].items():
+        assert list(scene.morph_targets) == list(export.targets())
+        for name, delta in export.targets().items():
             assert np.allclose(scene.morph_targets[name], tf.apply_offsets(delta), atol=1e-9)
-        hair = options["strands"]
+        hair = export.strands
         assert np.array_equal(scene.strands.counts, hair.counts) and np.array_equal(scene.strands.region, hair.region)
         assert np.allclose(scene.strands.widths, tf.apply_lengths(hair.widths), atol=1e-9)
-        assert np.allclose(scene.strand_morph_targets["hair_only"], tf.apply_offsets(options["strand_blendshapes"]["hair_only"]), atol=1e-8)
+        assert np.allclose(scene.strand_morph_targets["hair_only"], tf.apply_offsets(export.strand_targets()["hair_only"]), atol=1e-8)
         assert scene.extras == {"metersPerUnit": 1.0, "upAxis": "Y"}
     assert read_mesh(tmp_path / "r.usda").n_vertices == mesh.n_vertices
 
@@ -198,12 +205,13 @@ def test_full_disk_leaves_no_usd(tmp_path, rig, monkeypatch, suffix):
     from lifelike.errors import OutputError
     from lifelike.io import atomic
 
-    mesh, options = rig
+    export = rig
+    mesh = export.mesh
 
     def no_space(src, dst):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(atomic.os, "replace", no_space)
     with pytest.raises(OutputError, match="disk is full"):
-        write_usd(tmp_path / f"c{suffix}", mesh, **options)
+        write_usd(tmp_path / f"c{suffix}", export)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["maps"]  # no file, no temporary, no package folder

@@ -26,8 +26,9 @@ def test_glb_has_the_named_morph_targets(tmp_path, rig):
     from gltf_validator import validate_gltf
 
     from lifelike.io.gltf import read_glb, write_glb
+    from lifelike.io.scene import CharacterExport
 
-    path = write_glb(tmp_path / "rig.glb", rig.rest, morph_targets=dict(zip(rig.names, rig.deltas)))
+    path = write_glb(tmp_path / "rig.glb", CharacterExport(rig.rest, rig=rig))
     scene = read_glb(path)
     assert list(scene.morph_targets) == NAMES
     for k, name in enumerate(NAMES):
@@ -39,9 +40,10 @@ def test_glb_has_the_named_morph_targets(tmp_path, rig):
 def test_usd_blendshapes_bake(tmp_path, rig):
     from pxr import Usd, UsdGeom, UsdSkel
 
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.usd import read_usd, write_usd
 
-    path = write_usd(tmp_path / "rig.usda", rig.rest, blendshapes=dict(zip(rig.names, rig.deltas)))
+    path = write_usd(tmp_path / "rig.usda", CharacterExport(rig.rest, rig=rig))
     scene = read_usd(path, require_targets=True)
     assert list(scene.morph_targets) == NAMES
     stage = Usd.Stage.Open(str(path))
@@ -64,12 +66,13 @@ def test_usd_blendshapes_bake(tmp_path, rig):
 
 def test_rig_files_load_as_templates(tmp_path, ict, ict_face):
     from lifelike.io.gltf import write_glb
+    from lifelike.io.scene import CharacterExport, MorphTargets
     from lifelike.io.usd import write_usd
 
     v, t, d, lm = ict_face
     targets = {n: d[list(ict.expression_names).index(n)] for n in NAMES}
-    for path in (write_glb(tmp_path / "t.glb", Mesh(v, t), morph_targets=targets),
-                 write_usd(tmp_path / "t.usda", Mesh(v, t), blendshapes=targets)):
+    export = CharacterExport(Mesh(v, t), rig=MorphTargets.of(targets))
+    for path in (write_glb(tmp_path / "t.glb", export), write_usd(tmp_path / "t.usda", export)):
         tpl = template_from_file(path, landmarks=v[lm])
         assert tpl.names == tuple(NAMES)
         scale = np.linalg.norm(tpl.rest.vertices[lm[45]] - tpl.rest.vertices[lm[36]]) / np.linalg.norm(v[lm[45]] - v[lm[36]])

@@ -72,7 +72,7 @@ def test_no_folds_and_objs(photo_rig, tmp_path):
                for k in range(len(rig.names))) > 0
     paths = write_expression_objs(rig, tmp_path, names=["smile", "kiss"])
     assert [p.name for p in paths] == ["neutral.obj", "smile.obj", "kiss.obj"]
-    from lifelike.io.meshfile import read_obj
+    from lifelike.io.obj import read_obj
 
     back = read_obj(paths[1])
     assert np.allclose(back.vertices, rig.shape("smile"), atol=1e-3)

@@ -10,6 +10,7 @@ import pygltflib as g
 import pytest
 
 from lifelike.io.gltf import GltfTexture, write_glb
+from lifelike.io.scene import CharacterExport, MorphTargets
 from lifelike.io.units import ExportTransform
 from lifelike.types import Mesh, Strands
 
@@ -123,16 +124,16 @@ def make_character(folder: Path, *, coarse: bool = True, hair: bool = True) -> C
     deltas = _targets(vertices)
     yy, xx = np.mgrid[0:128, 0:128] / 128.0
     skin = np.stack([0.85 - 0.1 * yy, 0.65 - 0.05 * xx, 0.55 + 0.0 * xx], axis=-1)
-    options = dict(transform=TRANSFORM, morph_targets=deltas, base_color=GltfTexture(image=skin, name="photo"))
+    options = dict(transform=TRANSFORM, rig=MorphTargets.of(deltas), base_color=GltfTexture(image=skin, name="photo"))
     strand_points, strand_deltas = np.zeros((0, 3)), {}
     if hair:
         strands, tri, bary, k = _moustache(vertices, triangles, rng)
         root_delta = {n: np.einsum("sk,skd->sd", bary, d[triangles[tri]]) for n, d in deltas.items()}
         image_deltas = {n: np.repeat(d, k, axis=0) for n, d in root_delta.items()}
-        options.update(strands=strands, strand_morph_targets=image_deltas)
+        options.update(strands=strands, strand_deltas=np.stack([image_deltas[n] for n in deltas]))
         strand_points = TRANSFORM.apply(strands.points)
         strand_deltas = {n: TRANSFORM.apply_offsets(d) for n, d in image_deltas.items()}
-    path = write_glb(folder / "character.glb", Mesh(vertices=vertices, triangles=triangles, uv=uv), **options)
+    path = write_glb(folder / "character.glb", CharacterExport(Mesh(vertices=vertices, triangles=triangles, uv=uv), **options))
     if coarse:
         cv, ct, _ = _grid(11)
         _add_coarse_mesh(path, cv, ct)

@@ -154,6 +154,7 @@ def test_real_reconstruction_with_its_rig(tmp_path):
     from shared_data import PHOTOS, shared
 
     from lifelike.io.gltf import GltfTexture, read_glb, write_glb
+    from lifelike.io.scene import CharacterExport
     from lifelike.io.units import export_transform
     from lifelike.outputs import write_outputs
     from lifelike.pictures import to_uint8
@@ -171,9 +172,9 @@ def test_real_reconstruction_with_its_rig(tmp_path):
         from lifelike.rig.transfer import transfer_expressions
 
         rig = transfer_expressions(default_template("thesis7"), character.mesh, character.landmarks)
-        write_glb(out / "character.glb", character.mesh, transform=export_transform(character.landmarks),
-                  base_color=GltfTexture(image=to_uint8(character.photo.pixels), name="photo"),
-                  morph_targets={n: rig.deltas[k].astype(np.float64) for k, n in enumerate(rig.names)})
+        write_glb(out / "character.glb", CharacterExport(
+            character.mesh, transform=export_transform(character.landmarks),
+            base_color=GltfTexture(image=to_uint8(character.photo.pixels), name="photo"), rig=rig))
         scene = read_glb(out / "character.glb")
     names = list(scene.morph_targets)
     target = next((n for n in ("smile", "mouthSmileLeft", "jawOpen") if n in names), names[0])

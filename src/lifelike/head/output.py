@@ -11,7 +11,7 @@ import logging
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -233,6 +233,7 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
         File role -> path relative to ``outdir``.
     """
     from lifelike.io.gltf import GltfTexture, write_glb
+    from lifelike.io.scene import CharacterExport, ExtraMesh, MorphTargets
     from lifelike.io.usd import write_usd
 
     head = head or build_head(character, map_size=map_size)
@@ -255,30 +256,23 @@ def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None
         encoded = {k: future.result() for k, future in pending.items()}
     for key, data in encoded.items():
         (out / files[key]).write_bytes(data)
-    names = head.names
-    skin_idx = head.part_index["skin"]
-    morph = {n: head.deltas[k, skin_idx] for k, n in enumerate(names)}
-    extra = {name: mesh for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices}
-    extra_targets = {name: {n: head.deltas[k, head.part_index[name]] for k, n in enumerate(names)} for name in extra}
-    strand_targets = None if head.strands is None else {n: head.strand_deltas[k] for k, n in enumerate(names)}
     sparse = not (character.options is not None and character.options.dense_morphs)
-    write_glb(
-        out / "character.glb", head.parts["skin"], transform=tf, hair_color=hair_color,
-        base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
-        normal_map=GltfTexture(encoded["head_normal"], name="head_normal"), morph_targets=morph, strands=head.strands,
-        strand_morph_targets=strand_targets, extra_meshes=extra, extra_morph_targets=extra_targets, name="head",
-        sparse=sparse,
+    export = CharacterExport(
+        head.parts["skin"], transform=tf, name="head", rig=MorphTargets(head.names, head.deltas[:, head.part_index["skin"]]),
+        strands=head.strands, strand_deltas=head.strand_deltas, hair_color=hair_color,
+        extra_meshes=tuple(ExtraMesh(name, mesh, head.deltas[:, head.part_index[name]])
+                           for name, mesh in head.parts.items() if name != "skin" and mesh.n_vertices),
         extras={"template": "MakeHuman base mesh (CC0, anny 0.6.2)", "displacement_range_m": [lo * tf.scale, hi * tf.scale]},
-    )
+        base_color=GltfTexture(color, name="head_color", mime_type="image/jpeg"),
+        normal_map=GltfTexture(encoded["head_normal"], name="head_normal"), sparse=sparse)
+    write_glb(out / "character.glb", export)
     files["glb"] = "character.glb"
-    whole = head.whole_mesh()
-    write_usd(
-        out / "character.usdz", whole, transform=tf, texture_path=out / files["head_color"],
-        normal_map_path=out / files["head_normal"], displacement_map_path=out / files["head_displacement"],
-        displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale,
-        blendshapes={n: head.deltas[k] for k, n in enumerate(names)}, strands=head.strands,
-        strand_blendshapes=strand_targets, name="head", hair_color=hair_color, sparse=sparse,
-    )
+    # USD: skin and helpers as one mesh (they share the atlas), with the displacement map
+    write_usd(out / "character.usdz", replace(
+        export, mesh=head.whole_mesh(), rig=MorphTargets(head.names, head.deltas), extra_meshes=(), extras={},
+        base_color=None, normal_map=None, texture_file=out / files["head_color"],
+        normal_map_file=out / files["head_normal"], displacement_file=out / files["head_displacement"],
+        displacement_scale=span * tf.scale, displacement_bias=lo * tf.scale))
     files["usd"] = "character.usdz"
     head_picture(character, head, out / "head.png", texture=color)
     files["head_png"] = "head.png"

@@ -1,9 +1,10 @@
-"""Wavefront OBJ + MTL writer, with the photo as the texture.
+"""Wavefront OBJ: the writer (OBJ + MTL, with the photo as the texture) and the reader.
 
 The vertex order is never changed: vertex ``i`` of the :class:`~lifelike.types.Mesh` is ``v``
 line ``i`` of the file, and so are its ``vt`` and ``vn`` lines (faces use ``a/a/a``). Text is
 formatted by vectorised digit arithmetic instead of Python's ``%`` per number: a 1M-vertex,
-2M-triangle mesh is written in about a second instead of a minute (``benchmarks/export.py``).
+2M-triangle mesh is written in about a second instead of a minute (``benchmarks/export.py``);
+the reader classifies lines with array operations too (:class:`_ObjLines`).
 """
 
 from __future__ import annotations
@@ -11,15 +12,18 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from lifelike.errors import MeshInputError
+from lifelike.io._validate import existing_file, polygon_fans, read_bytes, validate_mesh
 from lifelike.io.atomic import atomic_path, atomic_write_text, output_error
 from lifelike.io.units import ExportTransform
 from lifelike.types import Mesh, Strands
 
-__all__ = ["write_obj", "texture_pixels"]
+__all__ = ["write_obj", "read_obj", "texture_pixels"]
 
 logger = logging.getLogger(__name__)
 
@@ -302,3 +306,180 @@ def _lines(keyword: bytes, fields: list[np.ndarray]) -> bytes:
     head = np.frombuffer(keyword, np.uint8)[None, :].repeat(n, axis=0)
     table = np.concatenate([head, *fields, np.full((n, 1), ord("\n"), np.uint8)], axis=1).ravel()
     return table.tobytes().translate(None, b"\0")
+
+
+# ------------------------------------------------------------------------------------ reader
+def _parse(text: bytes, dtype, count: int, what: str, path: Path) -> np.ndarray:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        flat = np.fromstring(text, dtype=dtype, sep=" ")
+    if flat.size != count:
+        raise MeshInputError(f"{path}: a {what} line holds something that is not a number or index; the file is malformed")
+    return flat
+
+
+class _ObjLines:
+    """The lines of an OBJ file classified by keyword, without a Python loop over the lines."""
+
+    KINDS = {b"v": 1, b"vt": 2, b"vn": 3, b"f": 4, b"g": 5, b"o": 5}
+
+    def __init__(self, data: bytes):
+        if not data.endswith(b"\n"):
+            data += b"\n"
+        self.buffer = np.frombuffer(data, np.uint8).copy()
+        ends = np.flatnonzero(self.buffer == 10)
+        self.starts = np.concatenate([[0], ends[:-1] + 1])
+        self.lengths = ends + 1 - self.starts
+        padded = np.concatenate([self.buffer, np.full(3, 10, np.uint8)])
+        c0, c1, c2 = (padded[self.starts + i] for i in range(3))
+        space = lambda c: (c == 32) | (c == 9)  # noqa: E731
+        kind = np.zeros(len(self.starts), np.uint8)
+        kind[(c0 == ord("v")) & space(c1)] = 1
+        kind[(c0 == ord("v")) & (c1 == ord("t")) & space(c2)] = 2
+        kind[(c0 == ord("v")) & (c1 == ord("n")) & space(c2)] = 3
+        kind[(c0 == ord("f")) & space(c1)] = 4
+        kind[((c0 == ord("g")) | (c0 == ord("o"))) & space(c1)] = 5
+        self.kind = kind
+        # blank the keywords so that what is left of a line is its numbers
+        keyword = np.where(kind == 1, 1, np.where((kind == 2) | (kind == 3), 2, np.where(kind > 0, 1, 0)))
+        for i in (0, 1):
+            at = self.starts[keyword > i] + i
+            self.buffer[at] = 32
+        self._bytes_kind = None
+
+    def count(self, kind: int) -> int:
+        return int((self.kind == kind).sum())
+
+    def text(self, kind: int, lines: np.ndarray | None = None) -> bytes:
+        """The bytes of all lines of ``kind`` (or of the given line numbers), keyword blanked."""
+        rows = np.flatnonzero(self.kind == kind) if lines is None else np.asarray(lines)
+        if not len(rows):
+            return b""
+        breaks = np.flatnonzero(np.diff(rows) != 1)
+        firsts, lasts = rows[np.concatenate([[0], breaks + 1])], rows[np.concatenate([breaks, [len(rows) - 1]])]
+        if len(firsts) <= 64:  # the usual layout: each kind in a few contiguous blocks
+            ends = self.starts[lasts] + self.lengths[lasts]
+            return b"".join(self.buffer[a:b].tobytes() for a, b in zip(self.starts[firsts], ends))
+        select = np.zeros(len(self.kind), bool)
+        select[rows] = True
+        return self.buffer[np.repeat(select, self.lengths)].tobytes()
+
+    def names(self) -> tuple[np.ndarray, list[str]]:
+        """For every line, the index of the group (``g``/``o`` line) it follows (-1 before any)."""
+        heads = np.flatnonzero(self.kind == 5)
+        names = [bytes(self.buffer[s : s + n]).strip().decode("utf-8", "replace") for s, n in zip(self.starts[heads], self.lengths[heads])]
+        owner = np.searchsorted(heads, np.arange(len(self.kind)), side="right") - 1
+        return owner, names
+
+
+def read_obj(path: os.PathLike | str, *, group: str | None = None, drop_degenerate: bool = False) -> Mesh:
+    """Read a Wavefront OBJ file.
+
+    Parameters
+    ----------
+    path : path-like
+    group : str, optional
+        Keep only the faces of this ``g``/``o`` group (all vertices are kept, in file order).
+    drop_degenerate : bool
+        See :func:`validate_mesh`.
+
+    Returns
+    -------
+    Mesh
+        ``uv`` and ``normals`` are set when every vertex has one texture coordinate / normal
+        (files whose seams give a vertex several are read without them). Polygons are split into
+        fans; negative (relative) indices are resolved against all vertices of the file. Extra
+        numbers on ``v`` lines (vertex colours) are ignored.
+    """
+    path = existing_file(path)
+    lines = _ObjLines(read_bytes(path))
+    vertices = _read_rows(lines, 1, 3, "v", path)
+    face_lines = None
+    if group is not None:
+        owner, names = lines.names()
+        wanted = [i for i, name in enumerate(names) if name == group]
+        face_lines = np.flatnonzero((lines.kind == 4) & np.isin(owner, wanted))
+        if not len(face_lines):
+            raise MeshInputError(f"{path}: no faces in group {group!r} (groups: {', '.join(sorted(set(names)))[:200]}); check the name")
+    n_faces = lines.count(4) if face_lines is None else len(face_lines)
+    corners, lengths = _face_corners(lines.text(4, face_lines), n_faces, path)
+    triangles = polygon_fans(corners[:, 0], lengths, len(vertices))
+    uv = normals = None
+    if (corners[:, 1] != 0).all():
+        uv = _per_vertex(corners[:, 0], corners[:, 1], _read_rows(lines, 2, 2, "vt", path), len(vertices), "texture coordinate", path)
+    if (corners[:, 2] != 0).all():
+        normals = _per_vertex(corners[:, 0], corners[:, 2], _read_rows(lines, 3, 3, "vn", path), len(vertices), "normal", path)
+    return validate_mesh(Mesh(vertices, triangles, normals, uv), path, drop_degenerate=drop_degenerate)
+
+
+def _read_rows(lines: _ObjLines, kind: int, width: int, what: str, path: Path) -> np.ndarray:
+    """``(count, width)`` numbers of the lines of ``kind``; extra columns (colours, w) are dropped."""
+    n = lines.count(kind)
+    if n == 0:
+        return np.zeros((0, width))
+    text = lines.text(kind)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        flat = np.fromstring(text, dtype=np.float64, sep=" ")
+    if flat.size == n * width:
+        return flat.reshape(n, width)
+    rows = [line.split() for line in text.splitlines()]
+    if len(rows) != n or any(len(r) < width for r in rows):
+        raise MeshInputError(f"{path}: a {what} line has fewer than {width} numbers; the file is malformed")
+    try:
+        return np.array([r[:width] for r in rows], dtype=np.float64)
+    except ValueError as exc:
+        raise MeshInputError(f"{path}: a {what} line holds something that is not a number; the file is malformed") from exc
+
+
+def _face_corners(text: bytes, n_faces: int, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """``(corners (c, 3) int64 v/vt/vn with 0 = absent, corners per face (f,))`` of OBJ face lines."""
+    if n_faces == 0:
+        raise MeshInputError(f"{path}: the file has no faces (a point cloud?); give a file with faces")
+    buffer = np.frombuffer(text, np.uint8)
+    space = (buffer == 32) | (buffer == 9) | (buffer == 10) | (buffer == 13)
+    starts = np.flatnonzero(~space & np.concatenate([[True], space[:-1]]))
+    ends = np.flatnonzero(buffer == 10)
+    lengths = np.bincount(np.searchsorted(ends, starts), minlength=n_faces)[:n_faces]
+    tokens = len(starts)
+    slashes = text.count(b"/")
+    if slashes == 0:
+        layout = [0]
+    elif slashes == tokens and b"//" not in text:
+        layout = [0, 1]
+    elif slashes == 2 * tokens and text.count(b"//") == tokens:
+        layout, text = [0, 2], text.replace(b"//", b"/")
+    elif slashes == 2 * tokens and b"//" not in text:
+        layout = [0, 1, 2]
+    else:
+        # mixed layouts in one file: spell every corner out as v/vt/vn with 0 for a missing one
+        spelled = []
+        for token in text.split():
+            parts = (token.split(b"/") + [b"", b""])[:3]
+            spelled.append(b"/".join(p or b"0" for p in parts))
+        layout, text = [0, 1, 2], b" ".join(spelled)
+    flat = _parse(text.replace(b"/", b" "), np.int64, tokens * len(layout), "face", path)
+    corners = np.zeros((tokens, 3), np.int64)
+    corners[:, layout] = flat.reshape(tokens, len(layout))
+    if (lengths < 3).any():
+        raise MeshInputError(f"{path}: face {int(np.argmax(lengths < 3))} has fewer than 3 corners; the file is malformed")
+    return corners, lengths
+
+
+
+def _per_vertex(v_index, a_index, values, n, what, path) -> np.ndarray | None:
+    """Per-vertex attribute from per-corner indices, or None when a vertex has several values."""
+    v = np.where(v_index < 0, v_index + n, v_index - 1)
+    a = np.where(a_index < 0, a_index + len(values), a_index - 1)
+    if (a < 0).any() or (a >= len(values)).any() or (v < 0).any() or (v >= n).any():
+        raise MeshInputError(f"{path}: a face refers to a {what} that does not exist; the file is corrupt")
+    chosen = np.full(n, -1, np.int64)
+    chosen[v] = a
+    if (chosen[v] != a).any():
+        logger.debug("%s: vertices with several %ss (seams); reading without them", path, what)
+        return None
+    out = np.zeros((n, values.shape[1]))
+    used = chosen >= 0
+    out[used] = values[chosen[used]]
+    return out
+

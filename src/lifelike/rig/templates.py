@@ -27,7 +27,7 @@ import numpy as np
 
 from lifelike.cache import cache_dir as default_cache_dir, cached_arrays
 from lifelike.errors import MissingDependencyError, TemplateError
-from lifelike.io.meshfile import read_obj
+from lifelike.io.obj import read_obj
 from lifelike.rig.geometry import validate_mesh_arrays
 from lifelike.types import Mesh
 

@@ -6,13 +6,15 @@ place, so it turns about itself, not about the file's origin). Three.js and Blen
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from scipy.spatial.transform import Rotation
 
-from lifelike.io.gltf import MorphAnimation, write_glb
+from lifelike.io.gltf import write_glb
+from lifelike.io.scene import CharacterExport, MorphAnimation, MorphTargets
 from lifelike.types import Mesh
 
 __all__ = ["write_animation_glb", "write_animation_usd", "root_motion"]
@@ -30,8 +32,8 @@ def root_motion(head_rotations: np.ndarray, centre: np.ndarray) -> tuple[np.ndar
     return Rotation.from_matrix(export).as_quat(), c - export @ c
 
 
-def _performance_animation(rig, performance, yup: bool | None, transform):
-    """The rig's rest mesh, its blendshapes by name and the performance as a :class:`MorphAnimation`
+def _performance_export(rig, performance, yup: bool | None, transform) -> CharacterExport:
+    """The rig's rest mesh with its blendshapes and the performance as a :class:`MorphAnimation`
     (weights, root rotation and translation), shared by the GLB and USD writers."""
     yup = type(rig).__name__ == "Template" if yup is None else yup
     names = tuple(str(n) for n in rig.names)
@@ -39,7 +41,6 @@ def _performance_animation(rig, performance, yup: bool | None, transform):
         raise ValueError("the performance was solved for another rig (blendshape names differ)")
     mesh = Mesh(vertices=np.asarray(rig.rest.vertices, np.float64), triangles=rig.rest.triangles,
                 uv=getattr(rig.rest, "uv", None))
-    targets = {n: np.asarray(d, np.float64) for n, d in zip(names, rig.deltas)}
     times = np.asarray(performance.times, np.float64)
     times = times - times[0]
     tf = None if yup else transform
@@ -47,7 +48,7 @@ def _performance_animation(rig, performance, yup: bool | None, transform):
     quaternions, shifts = root_motion(performance.head_rotations, centre if tf is None else tf.apply(centre))
     animation = MorphAnimation(times=times, weights=np.asarray(performance.weights, np.float64), names=names,
                                name="performance", rotations=quaternions, translations=shifts)
-    return mesh, targets, animation, tf
+    return CharacterExport(mesh, transform=tf, rig=MorphTargets(names, np.asarray(rig.deltas)), animation=animation)
 
 
 def write_animation_glb(path: str | os.PathLike, rig, performance, *, yup: bool | None = None, transform=None) -> Path:
@@ -68,8 +69,7 @@ def write_animation_glb(path: str | os.PathLike, rig, performance, *, yup: bool 
     The head's rotation per frame (``performance.head_rotations``) animates the root node about
     the rest mesh's centroid (:func:`root_motion`).
     """
-    mesh, targets, animation, tf = _performance_animation(rig, performance, yup, transform)
-    return write_glb(path, mesh, transform=tf, morph_targets=targets, animation=animation)
+    return write_glb(path, _performance_export(rig, performance, yup, transform))
 
 
 def write_animation_usd(path: str | os.PathLike, rig, performance, *, yup: bool | None = None,
@@ -79,5 +79,4 @@ def write_animation_usd(path: str | os.PathLike, rig, performance, *, yup: bool 
     and translation samples (:func:`lifelike.io.usd.write_usd`)."""
     from lifelike.io.usd import write_usd  # noqa: PLC0415
 
-    mesh, targets, animation, tf = _performance_animation(rig, performance, yup, transform)
-    return write_usd(path, mesh, transform=tf, blendshapes=targets, animation=animation, name="performance")
+    return write_usd(path, replace(_performance_export(rig, performance, yup, transform), name="performance"))

@@ -90,11 +90,12 @@ def _mesh_files(folder: Path) -> list[dict]:
 def _template_without_targets(folder: Path) -> Path:
     sys.path.insert(0, str(REPO / "src"))
     from lifelike.io.gltf import write_glb
+    from lifelike.io.scene import CharacterExport
     from lifelike.types import Mesh
 
     vertices = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
     path = folder / "template-no-morph-targets.glb"
-    write_glb(path, Mesh(vertices, np.array([[0, 1, 2]])))
+    write_glb(path, CharacterExport(Mesh(vertices, np.array([[0, 1, 2]]))))
     return path
 
 

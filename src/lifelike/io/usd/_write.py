@@ -1,4 +1,4 @@
-"""OpenUSD writer (``.usda`` text, ``.usdz`` package) with UsdSkel blendshapes (issues 4, 5, 7).
+"""The OpenUSD writer (``.usda`` text, ``.usdz`` package) with UsdSkel blendshapes.
 
 Layout of the stage (metres, Y up, ``defaultPrim`` = the SkelRoot)::
 
@@ -19,7 +19,6 @@ Blender, Houdini, Omniverse) deforms skin and hair with one set of weights.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 import re
@@ -29,137 +28,110 @@ from pathlib import Path
 
 import numpy as np
 
+from lifelike.io._validate import check_strands
 from lifelike.io.atomic import atomic_path
-from lifelike.io.gltf import SPARSE_TOLERANCE, MorphAnimation
-from lifelike.io.units import ExportTransform
+from lifelike.io.scene import CharacterExport, MorphAnimation
 from lifelike.types import Mesh, Strands
 
-__all__ = ["write_usd", "read_usd", "TIME_CODES_PER_SECOND"]
+__all__ = ["write_usd", "TIME_CODES_PER_SECOND"]
 
 logger = logging.getLogger(__name__)
 
 TIME_CODES_PER_SECOND = 24.0
 
 
-def write_usd(
-    path: os.PathLike | str,
-    mesh: Mesh,
-    *,
-    transform: ExportTransform | None = None,
-    texture_path: os.PathLike | str | None = None,
-    normal_map_path: os.PathLike | str | None = None,
-    displacement_map_path: os.PathLike | str | None = None,
-    displacement_scale: float = 1.0,
-    displacement_bias: float = 0.0,
-    blendshapes: dict[str, np.ndarray] | None = None,
-    strands: Strands | None = None,
-    strand_blendshapes: dict[str, np.ndarray] | None = None,
-    animation: MorphAnimation | None = None,
-    name: str = "character",
-    hair_color: tuple[float, float, float] = (0.08, 0.06, 0.05),
-    sparse_tolerance: float = SPARSE_TOLERANCE,
-    sparse: bool = True,
-) -> Path:
-    """Write the character as USD: ``.usda`` (text) or ``.usdz`` (package with its textures).
+def write_usd(path: os.PathLike | str, export: CharacterExport) -> Path:
+    """Write ``export`` as USD: ``.usda`` (text) or ``.usdz`` (package with its textures).
+
+    The mesh (``normals`` and ``uv`` as ``primvars:st``, v up, when present), the rig as UsdSkel
+    BlendShapes (Eq. (4.7); sparse, with ``pointIndices``, when most vertices do not move), the
+    strands as linear BasisCurves (``widths`` per vertex in metres, ``primvars:region`` per
+    curve) with their deltas under the same names (Eq. (5.1)), and the skin material of the
+    export's image files (``texture_file``, ``normal_map_file``, ``displacement_file``: written
+    relative to the USD file when they lie below its folder; a ``.usdz`` packs them). The
+    animation's weights and root motion become time samples at :data:`TIME_CODES_PER_SECOND`;
+    without one the Animation holds all weights at 0. The GLB-only parts of the export
+    (``base_color``, ``normal_map``, ``extra_meshes``, ``extras``) are not written.
 
     Parameters
     ----------
     path : path-like
         ``.usda``, ``.usdc``, ``.usd`` or ``.usdz``; written atomically.
-    mesh : Mesh
-        Image-space face mesh (vertex order kept); ``normals`` and ``uv`` (``primvars:st``, v up)
-        are written when present.
-    transform : ExportTransform, optional
-        Image space -> metres, Y up; None writes coordinates as they are.
-    texture_path, normal_map_path, displacement_map_path : path-like, optional
-        Image files of the skin material: diffuse colour (the photo), tangent-space normal map
-        (read raw, ``2 c - 1``), and displacement (red channel, ``value * displacement_scale +
-        displacement_bias`` metres along the normal, UsdPreviewSurface's ``displacement``, where
-        ``value`` is the *normalised* texel in [0, 1]: a 16-bit count divided by 65535, an 8-bit
-        one by 255). Paths are written relative to the USD file when they lie below its folder;
-        a ``.usdz`` packs them.
-    blendshapes : dict of str -> (n, 3) float, optional
-        Image-space vertex deltas by name (Eq. (4.7)), as UsdSkel BlendShapes, sparse
-        (``pointIndices``) when most vertices do not move.
-    strands : Strands, optional
-        Hair as linear BasisCurves, ``widths`` per vertex (metres), ``primvars:region`` per curve.
-    strand_blendshapes : dict of str -> (P, 3) float, optional
-        Strand point deltas (Eq. (5.1)); the same names as ``blendshapes`` drive both.
-    animation : MorphAnimation, optional
-        Weights over time (times in seconds, at :data:`TIME_CODES_PER_SECOND`); without it the
-        Animation holds all weights at 0.
-    name : str
-        Name of the SkelRoot (the default prim).
-    hair_color : (3,) float
-    sparse_tolerance : float
-        Delta length (export units) below which a point counts as not moving.
-    sparse : bool
-        Allow sparse (``pointIndices``) blendshapes (False: always dense, for comparison).
+    export : CharacterExport
 
     Returns
     -------
     Path
     """
-    from pxr import Sdf, Usd, UsdGeom, UsdSkel
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".usda", ".usdc", ".usd", ".usdz"):
         raise ValueError(f"{path}: USD files end in .usda, .usdc, .usd or .usdz")
-    tf = transform
-    root_name = _identifier(name)
+    package = suffix == ".usdz"
+    folder = Path(tempfile.mkdtemp(prefix=".usdz-", dir=path.parent)) if package else path.parent
+    try:
+        stage, names = _stage(export, folder, package)
+        _save(stage, path, folder, package)
+    finally:
+        if package:
+            shutil.rmtree(folder, ignore_errors=True)
+    logger.info("wrote %s: %d vertices, %d blendshapes", path, len(export.mesh.vertices), len(names))
+    return path
+
+
+def _stage(export: CharacterExport, folder: Path, package: bool):
+    """The in-memory stage of ``export`` (its textures copied into ``folder`` for a package) and
+    the blendshape names its Animation drives."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    tf = export.transform
+    root_name = _identifier(export.name)
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     UsdGeom.SetStageMetersPerUnit(stage, 1.0)
     root = UsdSkel.Root.Define(stage, f"/{root_name}")
     stage.SetDefaultPrim(root.GetPrim())
+    names = list(export.names)
+    skeleton = _skeleton(stage, f"/{root_name}", names, export.animation)
+    textures = {"diffuse": export.texture_file, "normal": export.normal_map_file, "displacement": export.displacement_file}
+    assets = {k: _asset(Path(v), folder, package) for k, v in textures.items() if v is not None}
+    looks = f"/{root_name}/Looks"
+    skin = _skin_material(stage, f"{looks}/skin", assets, export.displacement_scale, export.displacement_bias)
+    face = _face(stage, f"/{root_name}/face", export.mesh, tf)
+    _bind_material(face.GetPrim(), skin)
+    storage = (export.sparse_tolerance, export.sparse)
+    _bind(stage, face.GetPrim(), skeleton, export.targets(), tf, storage, len(export.mesh.vertices))
+    strands = export.strands
+    if strands is not None and strands.n_strands:
+        hair = _hair(stage, f"/{root_name}/hair", strands, tf)
+        _bind_material(hair.GetPrim(), _plain_material(stage, f"{looks}/hair", export.hair_color))
+        _bind(stage, hair.GetPrim(), skeleton, export.strand_targets(), tf, storage, len(strands.points))
+    if export.animation is not None:
+        stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
+        codes = np.asarray(export.animation.times, np.float64) * TIME_CODES_PER_SECOND
+        stage.SetStartTimeCode(float(codes[0]))
+        stage.SetEndTimeCode(float(codes[-1]))
+    stage.GetRootLayer().documentation = ""
+    return stage, names
 
-    names = list(blendshapes or {})
-    hair_names = list(strand_blendshapes or {})
-    all_names = names + [k for k in hair_names if k not in names]
-    skeleton = _skeleton(stage, f"/{root_name}", all_names, animation)
 
-    textures = {"diffuse": texture_path, "normal": normal_map_path, "displacement": displacement_map_path}
-    package = suffix == ".usdz"
-    folder = Path(tempfile.mkdtemp(prefix=".usdz-", dir=path.parent)) if package else path.parent
-    try:
-        assets = {k: _asset(Path(v), folder, package) for k, v in textures.items() if v is not None}
-        looks = f"/{root_name}/Looks"
-        skin = _skin_material(stage, f"{looks}/skin", assets, displacement_scale, displacement_bias)
-        face = _face(stage, f"/{root_name}/face", mesh, tf)
-        _bind_material(face.GetPrim(), skin)
-        _bind(stage, face.GetPrim(), skeleton, blendshapes or {}, tf, (sparse_tolerance, sparse), len(mesh.vertices))
-        if strands is not None and strands.n_strands:
-            hair = _hair(stage, f"/{root_name}/hair", strands, tf)
-            _bind_material(hair.GetPrim(), _plain_material(stage, f"{looks}/hair", hair_color))
-            ordered = {k: strand_blendshapes[k] for k in all_names if k in (strand_blendshapes or {})}
-            _bind(stage, hair.GetPrim(), skeleton, ordered, tf, (sparse_tolerance, sparse), len(strands.points))
-        if animation is not None:
-            stage.SetTimeCodesPerSecond(TIME_CODES_PER_SECOND)
-            codes = np.asarray(animation.times, np.float64) * TIME_CODES_PER_SECOND
-            stage.SetStartTimeCode(float(codes[0]))
-            stage.SetEndTimeCode(float(codes[-1]))
-        layer = stage.GetRootLayer()
-        layer.documentation = ""
-        if package:
-            from pxr import UsdUtils
+def _save(stage, path: Path, folder: Path, package: bool) -> None:
+    """Export the stage's root layer to ``path`` atomically (a ``.usdz`` through ``folder``)."""
+    from pxr import Sdf, UsdUtils
 
-            inner = folder / f"{path.stem}.usdc"
-            layer.Export(str(inner))
-            for file in folder.iterdir():  # the zip records file times: fix them for the same bytes
-                os.utime(file, (315532800, 315532800))
-            with atomic_path(path) as tmp:
-                if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(tmp)):
-                    raise OSError(f"usd-core could not package {path}")
-        else:
-            with atomic_path(path) as tmp:
-                if not layer.Export(str(tmp), args={"format": "usda"} if suffix == ".usda" else {}):
-                    raise OSError(f"usd-core could not write {path}")
-    finally:
-        if package:
-            shutil.rmtree(folder, ignore_errors=True)
-    logger.info("wrote %s: %d vertices, %d blendshapes", path, len(mesh.vertices), len(all_names))
-    return path
+    layer = stage.GetRootLayer()
+    if package:
+        inner = folder / f"{path.stem}.usdc"
+        layer.Export(str(inner))
+        for file in folder.iterdir():  # the zip records file times: fix them for the same bytes
+            os.utime(file, (315532800, 315532800))
+        with atomic_path(path) as tmp:
+            if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(str(inner)), str(tmp)):
+                raise OSError(f"usd-core could not package {path}")
+    else:
+        with atomic_path(path) as tmp:
+            if not layer.Export(str(tmp), args={"format": "usda"} if path.suffix.lower() == ".usda" else {}):
+                raise OSError(f"usd-core could not write {path}")
 
 
 def _identifier(name: str) -> str:
@@ -247,10 +219,9 @@ def _face(stage, prim_path: str, mesh: Mesh, tf):
 def _hair(stage, prim_path: str, strands: Strands, tf):
     from pxr import Sdf, UsdGeom, Vt
 
+    check_strands(strands)
     points = np.asarray(strands.points, np.float64)
     counts = np.asarray(strands.counts, np.int64)
-    if counts.sum() != len(points) or len(strands.widths) != len(points) or len(strands.region) != len(counts):
-        raise ValueError("strands: counts must sum to the points, widths be per point and region per strand")
     points = points if tf is None else tf.apply(points)
     widths = np.asarray(strands.widths, np.float64) if tf is None else tf.apply_lengths(strands.widths)
     curves = UsdGeom.BasisCurves.Define(stage, prim_path)
@@ -377,137 +348,3 @@ def _bind_material(prim, material) -> None:
     from pxr import UsdShade
 
     UsdShade.MaterialBindingAPI.Apply(prim).Bind(material)
-
-
-def read_usd(path: os.PathLike | str, *, require_targets: bool = False, drop_degenerate: bool = False):
-    """Read a USD rig (``.usd``, ``.usda``, ``.usdc``, ``.usdz``): mesh, blendshapes, curves.
-
-    The mesh is the ``UsdGeom.Mesh`` with the most UsdSkel blendshapes (then the most points);
-    polygons are fanned into triangles and its local-to-world transform applied (offsets get its
-    linear part). Strands come from the first linear ``BasisCurves`` (widths per vertex or
-    constant; ``primvars:region`` when present), with their blendshapes. Inbetween shapes are
-    ignored. Coordinates stay in the stage's units (see ``metersPerUnit`` in the file).
-
-    Parameters
-    ----------
-    path : path-like
-    require_targets : bool
-        The file is an expression template: it must have blendshapes.
-    drop_degenerate : bool
-        See :func:`lifelike.io.meshfile.validate_mesh`.
-
-    Returns
-    -------
-    lifelike.io.gltf.GltfScene
-        The same result type as :func:`lifelike.io.gltf.read_glb` (``animation`` is None,
-        ``extras`` holds ``metersPerUnit`` and ``upAxis``).
-
-    Raises
-    ------
-    InputFileError, MeshInputError, TemplateError
-        Missing file; not USD or no mesh; ``require_targets`` and no blendshapes.
-    """
-    from lifelike.errors import LifelikeError, MeshInputError, TemplateError
-    from lifelike.io.meshfile import _existing, validate_mesh
-
-    path = _existing(path)
-    try:
-        scene = _read_stage(path)
-        mesh = validate_mesh(scene.mesh, path, drop_degenerate=drop_degenerate)
-    except LifelikeError:
-        raise
-    except Exception as exc:  # usd-core raises Tf.ErrorException and friends on malformed files
-        raise MeshInputError(f"{path}: not a readable USD rig ({type(exc).__name__}: {str(exc)[:200]}); re-export the file") from exc
-    if require_targets and not scene.morph_targets:
-        raise TemplateError(f"{path}: the mesh has no UsdSkel blendshapes; an expression template needs one per expression")
-    return dataclasses.replace(scene, mesh=mesh)
-
-
-def _read_stage(path: Path):
-    from pxr import Usd, UsdGeom, UsdSkel
-
-    from lifelike.errors import MeshInputError
-    from lifelike.io.gltf import GltfScene
-    from lifelike.io.meshfile import _fans
-
-    stage = Usd.Stage.Open(str(path))
-    if stage is None:
-        raise MeshInputError(f"{path}: usd-core cannot open the file; give a USD file")
-    time = Usd.TimeCode.Default()
-    meshes = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
-    if not meshes:
-        raise MeshInputError(f"{path}: no UsdGeom.Mesh in the stage; give a file with a mesh")
-
-    def n_shapes(mesh) -> int:
-        binding = UsdSkel.BindingAPI(mesh.GetPrim())
-        return len(binding.GetBlendShapesAttr().Get() or []) if binding.GetBlendShapesAttr() else 0
-
-    mesh = max(meshes, key=lambda m: (n_shapes(m), len(m.GetPointsAttr().Get(time) or [])))
-    world = np.array(mesh.ComputeLocalToWorldTransform(time), np.float64).T  # Gf is row-vector
-    points = _placed(np.array(mesh.GetPointsAttr().Get(time), np.float64), world)
-    counts = np.array(mesh.GetFaceVertexCountsAttr().Get(time), np.int64)
-    indices = np.array(mesh.GetFaceVertexIndicesAttr().Get(time), np.int64)
-    if counts.sum() != len(indices):
-        raise MeshInputError(f"{path}: faceVertexCounts do not add up to faceVertexIndices; the file is corrupt")
-    if mesh.GetOrientationAttr().Get(time) == UsdGeom.Tokens.leftHanded:
-        starts = np.repeat(np.cumsum(counts) - counts, counts)
-        indices = indices[2 * starts + np.repeat(counts, counts) - 1 - np.arange(len(indices))]  # reverse each polygon
-    triangles = _fans(indices + 1, counts, len(points))
-    uv = None
-    st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
-    if st and st.HasValue() and st.GetInterpolation() in (UsdGeom.Tokens.vertex, UsdGeom.Tokens.varying):
-        values = np.array(st.ComputeFlattened(time), np.float64)
-        uv = values if values.shape == (len(points), 2) else None
-    targets = _blendshapes(stage, mesh.GetPrim(), len(points), world)
-    strands, strand_targets = _curves(stage, time)
-    extras = {"metersPerUnit": UsdGeom.GetStageMetersPerUnit(stage), "upAxis": str(UsdGeom.GetStageUpAxis(stage))}
-    return GltfScene(Mesh(points, triangles, None, uv), targets, strands, strand_targets, None, extras, ())
-
-
-def _placed(points: np.ndarray, world: np.ndarray, offsets: bool = False) -> np.ndarray:
-    linear = points @ world[:3, :3].T
-    return linear if offsets else linear + world[:3, 3]
-
-
-def _blendshapes(stage, prim, n: int, world: np.ndarray) -> dict[str, np.ndarray]:
-    from pxr import UsdSkel
-
-    binding = UsdSkel.BindingAPI(prim)
-    names = list(binding.GetBlendShapesAttr().Get() or []) if binding.GetBlendShapesAttr() else []
-    targets = binding.GetBlendShapeTargetsRel().GetTargets() if binding.GetBlendShapeTargetsRel() else []
-    out = {}
-    for name, target in zip(names, targets):
-        shape = UsdSkel.BlendShape(stage.GetPrimAtPath(target))
-        offsets = np.array(shape.GetOffsetsAttr().Get() or [], np.float64).reshape(-1, 3)
-        delta = np.zeros((n, 3))
-        if shape.GetPointIndicesAttr().HasAuthoredValue():
-            index = np.array(shape.GetPointIndicesAttr().Get(), np.int64)
-            if len(index) != len(offsets) or (len(index) and (index.min() < 0 or index.max() >= n)):
-                raise ValueError(f"blendshape {name!r}: pointIndices do not match its offsets or the mesh")
-            delta[index] = offsets
-        elif len(offsets) == n:
-            delta = offsets
-        else:
-            raise ValueError(f"blendshape {name!r} has {len(offsets)} offsets for {n} points")
-        out[str(name)] = _placed(delta, world, offsets=True)
-    return out
-
-
-def _curves(stage, time):
-    from pxr import UsdGeom, UsdSkel
-
-    for prim in stage.Traverse():
-        if not prim.IsA(UsdGeom.BasisCurves):
-            continue
-        curves = UsdGeom.BasisCurves(prim)
-        world = np.array(curves.ComputeLocalToWorldTransform(time), np.float64).T
-        points = _placed(np.array(curves.GetPointsAttr().Get(time), np.float64), world)
-        counts = np.array(curves.GetCurveVertexCountsAttr().Get(time), np.int64)
-        widths = np.array(curves.GetWidthsAttr().Get(time) or [0.0], np.float64)
-        scale = float(np.cbrt(abs(np.linalg.det(world[:3, :3])))) or 1.0
-        widths = (widths if len(widths) == len(points) else np.full(len(points), widths[0])) * scale
-        region = UsdGeom.PrimvarsAPI(curves).GetPrimvar("region")
-        labels = np.array(region.Get(time), np.int64) if region and region.HasValue() else np.zeros(len(counts), np.int64)
-        strands = Strands(points, counts, widths, labels if len(labels) == len(counts) else np.zeros(len(counts), np.int64))
-        return strands, _blendshapes(stage, prim, len(points), world)
-    return None, {}
