@@ -112,7 +112,6 @@ def test_baking_moves_skin_and_hair_by_the_offsets(tmp_path, rig):
 
 def test_animation_time_samples(tmp_path, rig):
     export = rig
-    mesh = export.mesh
     stage = Usd.Stage.Open(str(write_usd(tmp_path / "a.usda", export)))
     anim = UsdSkel.Animation(stage.GetPrimAtPath("/character/Animation"))
     names = list(anim.GetBlendShapesAttr().Get())
@@ -145,7 +144,6 @@ def test_usd_validators_find_no_error(tmp_path, rig):
     """usd-core's own validators (UsdValidation: schema types, shaders, skel bindings, packaging)."""
     validation = pytest.importorskip("pxr.UsdValidation")
     export = rig
-    mesh = export.mesh
     context = validation.ValidationContext(validation.ValidationRegistry().GetOrLoadAllValidators())
     for suffix in (".usda", ".usdz"):
         stage = Usd.Stage.Open(str(write_usd(tmp_path / f"v{suffix}", export)))
@@ -206,7 +204,6 @@ def test_full_disk_leaves_no_usd(tmp_path, rig, monkeypatch, suffix):
     from lifelike.io import atomic
 
     export = rig
-    mesh = export.mesh
 
     def no_space(src, dst):
         raise OSError(errno.ENOSPC, "No space left on device")

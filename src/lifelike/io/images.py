@@ -137,7 +137,8 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
                 raise DecompressionBombError(
                     f"{name}: the header declares {width}x{height} = {width * height / 1e6:.0f} MP, "
                     f"above the {bomb_pixels / 1e6:.0f} MP safety limit (a decompression bomb?); "
-                    "if the photo is genuine, downscale it first or raise --bomb-pixels"
+                    "if the photo is genuine, downscale it first or raise bomb_pixels",
+                    parameters=("bomb_pixels",),
                 )
             if image.format not in _SUPPORTED:
                 raise ImageDecodeError(
@@ -168,7 +169,8 @@ def _decode(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
     except Image.DecompressionBombError as exc:  # twice above the limit: Pillow refuses before we look
         raise DecompressionBombError(
             f"{name}: above the {bomb_pixels / 1e6:.0f} MP safety limit ({_short(exc)}); "
-            "if the photo is genuine, downscale it first or raise --bomb-pixels"
+            "if the photo is genuine, downscale it first or raise bomb_pixels",
+            parameters=("bomb_pixels",),
         ) from None
     except Exception as exc:  # untrusted data: Pillow raises OSError, ValueError, TypeError, IndexError...
         raise ImageDecodeError(
@@ -189,7 +191,8 @@ def _decode_tiff(data: bytes, name: str, bomb_pixels: int) -> np.ndarray:
             if width * height > bomb_pixels:
                 raise DecompressionBombError(
                     f"{name}: the header declares {width}x{height} pixels, above the "
-                    f"{bomb_pixels / 1e6:.0f} MP safety limit; downscale it first or raise --bomb-pixels"
+                    f"{bomb_pixels / 1e6:.0f} MP safety limit; downscale it first or raise bomb_pixels",
+                    parameters=("bomb_pixels",),
                 )
             array = page.asarray()
     except DecompressionBombError:
