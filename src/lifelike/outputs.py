@@ -5,7 +5,9 @@ are complete is that folder renamed onto OUTDIR. A failure at any point (disk fu
 leaves OUTDIR as it was: a complete result or nothing, never a partial one.
 
 ``result.json`` follows a versioned schema (:data:`RESULT_SCHEMA`); timing fields are the only
-ones that change between runs on the same photo and seed.
+ones that change between runs on the same photo and seed. The maps and pictures are drawn in
+:mod:`lifelike.output_maps`; the meshes go through the writers of :mod:`lifelike.io` as one
+:class:`~lifelike.io.scene.CharacterExport`.
 """
 
 from __future__ import annotations
@@ -230,8 +232,8 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
 
 
 def _save_images(character, folder: Path, window: MapWindow, files: dict, reduced: dict):
-    """The maps and pictures of :func:`lifelike.output_maps.write_images` as PNG files in ``folder`` (their roles into
-    ``files``, reduced copies for the report into ``reduced``).
+    """The maps and pictures of :func:`lifelike.output_maps.write_images` as PNG files in
+    ``folder`` (their roles into ``files``, reduced copies for the report into ``reduced``).
 
     Returns the photo texture (uint8), the normal map's PNG bytes (or None) and the displacement
     map's scale (pixel units per count).
