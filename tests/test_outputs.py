@@ -157,3 +157,22 @@ def test_the_exported_face_ends_on_smooth_loops_not_the_grid_staircase(character
     for loop in loops:
         assert np.percentile(turning(raw.vertices[loop]), 90) > 60  # the staircase the test would catch
         assert np.percentile(turning(scene.mesh.vertices[loop]), 90) < 25
+
+
+def test_refusals_name_the_parameters_the_caller_spells(tmp_path):
+    """The library's message names ``output`` / ``force``; the CLI's spelling replaces them."""
+    from lifelike.errors import UsageError
+    from lifelike.outputs import prepare_output
+
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(UsageError) as refused:
+        prepare_output(tmp_path / "full")
+    assert refused.value.parameters == ("force",) and "--" not in str(refused.value)
+    assert "use --force to replace" in refused.value.message_for({"force": "--force"})
+    assert prepare_output(tmp_path / "full", force=True) == tmp_path / "full"
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(UsageError) as refused:
+        prepare_output(tmp_path / "file")
+    assert refused.value.parameters == ("output",)
+    assert refused.value.message_for({"output": "-o/--output"}).endswith("choose another -o/--output")
