@@ -76,24 +76,24 @@ def test_capped_window_keeps_uvs_on_their_pixels():
 
 
 def test_banded_normal_map_is_the_normal_map(character, monkeypatch):
-    from lifelike import outputs
+    from lifelike import output_maps
     from lifelike.detail.maps import normal_map
 
-    window = outputs.map_window(character)
-    detail, surface = outputs._crop_detail(character.detail, character.coarse_surface, window.slices)
-    monkeypatch.setattr(outputs, "_BAND_ROWS", 37)
-    assert np.array_equal(outputs._banded_normal_map(detail, surface), normal_map(detail, surface))
+    window = output_maps.map_window(character)
+    detail, surface = output_maps._crop_detail(character.detail, character.coarse_surface, window.slices)
+    monkeypatch.setattr(output_maps, "_BAND_ROWS", 37)
+    assert np.array_equal(output_maps._banded_normal_map(detail, surface), normal_map(detail, surface))
 
 
 def test_contact_sheet_renders_a_sparser_grid_of_the_same_vertices(character, monkeypatch):
-    from lifelike import outputs
+    from lifelike import output_maps
 
-    monkeypatch.setattr(outputs, "_SHEET_VERTICES", character.mesh.n_vertices // 5)
-    keep, triangles = outputs._sheet_mesh(character)
+    monkeypatch.setattr(output_maps, "_SHEET_VERTICES", character.mesh.n_vertices // 5)
+    keep, triangles = output_maps._sheet_mesh(character)
     step = character.stride * 3  # ceil(sqrt(5))
     assert 0 < len(keep) < character.mesh.n_vertices / 5
     assert np.all(character.mesh.pixel[keep] % step == 0) and triangles.max() < len(keep)
-    sheet = outputs._contact_sheet(character)
+    sheet = output_maps._contact_sheet(character)
     assert sheet.shape == (2 * 320, 8 * 320, 3) and sheet.dtype == np.uint8
     panels = sheet.reshape(2, 320, 8, 320, 3).transpose(0, 2, 1, 3, 4).reshape(16, 320, 320, 3)
     shaded = (panels[:12] < 250).mean(axis=(1, 2, 3))
@@ -157,3 +157,22 @@ def test_the_exported_face_ends_on_smooth_loops_not_the_grid_staircase(character
     for loop in loops:
         assert np.percentile(turning(raw.vertices[loop]), 90) > 60  # the staircase the test would catch
         assert np.percentile(turning(scene.mesh.vertices[loop]), 90) < 25
+
+
+def test_refusals_name_the_parameters_the_caller_spells(tmp_path):
+    """The library's message names ``output`` / ``force``; the CLI's spelling replaces them."""
+    from lifelike.errors import UsageError
+    from lifelike.outputs import prepare_output
+
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("x")
+    with pytest.raises(UsageError) as refused:
+        prepare_output(tmp_path / "full")
+    assert refused.value.parameters == ("force",) and "--" not in str(refused.value)
+    assert "use --force to replace" in refused.value.message_for({"force": "--force"})
+    assert prepare_output(tmp_path / "full", force=True) == tmp_path / "full"
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(UsageError) as refused:
+        prepare_output(tmp_path / "file")
+    assert refused.value.parameters == ("output",)
+    assert refused.value.message_for({"output": "-o/--output"}).endswith("choose another -o/--output")
