@@ -35,17 +35,18 @@ def test_detail_map_normalised_with_minimum_on_curve_near_centroid():
     keep = np.abs(xs - curve_x) <= 3
     pix = np.column_stack([xs[keep], ys[keep]])
     g = wrinkle_geometry(pix, swapped=True)
-    assert g["a"] == pytest.approx(0.004, abs=1e-3)
-    dt = detail_map_values(g["dP"], g["dC"], g["h"], g["w"])
+    assert g.a == pytest.approx(0.004, abs=1e-3)
+    dt = detail_map_values(g.d_p, g.d_c, g.height, g.width)
+    assert np.array_equal(g.detail_map(), dt)
     assert dt.min() == pytest.approx(-1.0) and dt.max() == pytest.approx(1.0)
     x_min, y_min = pix[np.argmin(dt)]
     assert abs(x_min - (0.004 * (y_min - 50) ** 2 + 20)) <= 1.0  # on the curve
-    assert np.hypot(x_min - g["centroid"][0], y_min - g["centroid"][1]) <= 3.0  # near the centroid
-    assert g["w"] == pytest.approx(3.0, abs=0.6)
-    assert g["h"] == pytest.approx(30.0, abs=2.0)
+    assert np.hypot(x_min - g.centroid[0], y_min - g.centroid[1]) <= 3.0  # near the centroid
+    assert g.width == pytest.approx(3.0, abs=0.6)
+    assert g.height == pytest.approx(30.0, abs=2.0)
 
 
 def test_straight_line_cluster_has_zero_curvature():
     pix = np.column_stack([np.arange(10, 40), np.full(30, 7)])
     g = wrinkle_geometry(pix, swapped=False)
-    assert abs(g["a"]) < 1e-9 and np.allclose(g["dP"], 0, atol=1e-9)
+    assert abs(g.a) < 1e-9 and np.allclose(g.d_p, 0, atol=1e-9)

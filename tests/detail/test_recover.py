@@ -83,17 +83,6 @@ def test_thesis_finds_the_furrows_and_sinks_them(furrow_scene):
     assert r.energy_wrinkle <= r.energy_wrinkle_coarse
 
 
-def test_valley_signed_detection_finds_the_furrows_and_sinks_them(furrow_scene):
-    s = furrow_scene
-    r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"],
-                       options=DetailOptions(valley_sign=True, line_threshold=6.5))
-    for k, f in enumerate(s["furrows"]):
-        hit = [np.mean(s["labels"][w.pixels[:, 1], w.pixels[:, 0]] == k) for w in r.wrinkles]
-        assert max(hit, default=0) > 0.5, f"{f.name} not detected"
-        truth, got = _centre_depth(f, s["dz"]), _centre_depth(f, r.displacement)
-        assert abs(got - truth) / truth < 0.3, f"{f.name}: {got:.2f} px vs {truth:.2f} px"  # measured 3-10 %
-
-
 def test_an_unreachable_energy_gain_keeps_no_wrinkle_and_no_relief(furrow_scene):
     s = furrow_scene
     r = recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], options=DetailOptions(min_gain=1.0))
@@ -112,5 +101,8 @@ def test_hair_mask_excludes_wrinkles(furrow_scene):
 
 def test_unknown_method_is_a_usage_error(flat_scene):
     s = flat_scene
-    with pytest.raises(UsageError):
+    with pytest.raises(UsageError) as raised:
         recover_detail(s["image"], s["surface"], s["lighting"], s["masks"], method="magic")
+    # the message names the library's parameter; a caller with flags rewrites it
+    assert raised.value.parameters == ("method",)
+    assert raised.value.message_for({"method": "--detail"}).startswith("--detail must be one of residual")

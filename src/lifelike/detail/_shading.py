@@ -42,8 +42,8 @@ def normals_from_gradients(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def masked_gradient(field: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Central differences of ``field`` (h, w) treating pixels outside ``mask`` as 0.
 
-    This is the same operator :mod:`lifelike.detail.sfs` solves with, so the normals of the output
-    are the normals the solver saw.
+    The depth solvers (:mod:`lifelike.detail.thesis`, :mod:`lifelike.detail.profile`) differentiate
+    their bases with it too, so the normals of the output are the normals the solvers saw.
     """
     f = np.where(mask, field, 0.0)
     pad = np.pad(f, 1)

@@ -149,18 +149,12 @@ def _line_bank(sigma: float, n_orient: int = 8, elongation: float = 3.0):
         yield (odd / np.linalg.norm(odd)).astype(np.float32), (even / np.linalg.norm(even)).astype(np.float32)
 
 
-def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0), light_gradient=None):
+def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)):
     """Oriented quadrature energy ``odd^2 + even^2``, the maximum over 8 orientations and 2 scales.
 
     A furrow under a directional light leaves an odd (dark/bright) pattern across it, under a
     frontal one an even (dark) line; the filters are three times longer than wide, so compact
     spots answer far less than lines.
-
-    With ``light_gradient = (gx, gy)`` (each (h, w): the image-plane gradient of the log shading,
-    ``d log(l.Y) / d(p, q)``) only what a *valley* can give counts: to first order a valley's
-    residual across it is ``-(g . n) D'(u)``, so its odd answer has the sign of ``-(g . n)`` (n the
-    filter's across direction; measured on every centre pixel of the ICT furrows), and its even
-    answer is that of a dark line (positive). The other halves are zeroed before the energy.
 
     Returns
     -------
@@ -170,36 +164,23 @@ def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0), l
     centre : (h, w) float64
         The strongest odd answer alone, squared: its maximum across a line is the furrow's centre
         under a directional light (the quadrature energy peaks on the flanks when the scales differ).
-    odd : (h, w) float64
-        That odd answer with its sign, and ``odd_angle`` its orientation (the sign tells a valley
-        from a ridge once the light's direction is known).
-    odd_angle : (h, w) float64
     """
     r = np.asarray(residual, np.float32)
     best = np.zeros(r.shape, np.float32)
     centre = np.zeros(r.shape, np.float32)
-    odd_signed = np.zeros(r.shape, np.float32)
-    odd_angle = np.zeros(r.shape, np.float64)
     angle = np.zeros(r.shape, np.float64)
     n_orient = 8
     for s in scales_mm:
         for k, (odd, even) in enumerate(_line_bank(max(s * mm, 0.8), n_orient)):
             o = cv2.filter2D(r, -1, odd, borderType=cv2.BORDER_REFLECT)
             e = cv2.filter2D(r, -1, even, borderType=cv2.BORDER_REFLECT)
-            if light_gradient is not None:
-                th = k * np.pi / n_orient
-                gn = light_gradient[0] * -np.sin(th) + light_gradient[1] * np.cos(th)
-                o = np.where(o * gn < 0, o, 0.0).astype(np.float32)
-                e = np.maximum(e, 0.0)
             en = o * o + e * e
             stronger = o * o > centre
             centre[stronger] = (o * o)[stronger]
-            odd_signed[stronger] = o[stronger]
-            odd_angle[stronger] = k * np.pi / n_orient
             better = en > best
             best[better] = en[better]
             angle[better] = k * np.pi / n_orient
-    return best.astype(np.float64), angle, centre.astype(np.float64), odd_signed.astype(np.float64), odd_angle
+    return best.astype(np.float64), angle, centre.astype(np.float64)
 
 
 def line_ridges(energy: np.ndarray, angle: np.ndarray, region: np.ndarray, *, high: float, low: float,

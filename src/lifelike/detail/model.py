@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Wrinkle", "fit_parabola", "closest_point", "wrinkle_geometry", "detail_map_values"]
+__all__ = ["Wrinkle", "WrinkleGeometry", "fit_parabola", "closest_point", "wrinkle_geometry", "detail_map_values"]
 
 
 @dataclass(frozen=True)
@@ -65,6 +65,40 @@ class Wrinkle:
         return np.column_stack([f, t] if self.swapped else [t, f])
 
 
+@dataclass(frozen=True)
+class WrinkleGeometry:
+    """One cluster's curve and its pixels' distances to it (sections 2.4.2 and 2.5).
+
+    Attributes
+    ----------
+    a, b, c : float
+        Eq. (2.2) coefficients, in image coordinates (of ``x -> y``, or ``y -> x`` if swapped).
+    centroid : (2,) float64
+        Eq. (2.3), ``(x_c, y_c)``.
+    d_p : (R,) float64
+        ``dP``: distance of each pixel to its projection on the curve.
+    d_c : (R,) float64
+        ``dC``: distance along the curve from each pixel's projection to the centroid's.
+    height : float
+        ``h = max dC`` (at least 1e-6), px.
+    width : float
+        ``w = max dP`` (at least 1e-6), px.
+    """
+
+    a: float
+    b: float
+    c: float
+    centroid: np.ndarray
+    d_p: np.ndarray
+    d_c: np.ndarray
+    height: float
+    width: float
+
+    def detail_map(self) -> np.ndarray:
+        """DT of Eq. (2.8) on the cluster's pixels (:func:`detail_map_values`)."""
+        return detail_map_values(self.d_p, self.d_c, self.height, self.width)
+
+
 def fit_parabola(u: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
     """Least-squares ``v = a u^2 + b u + c`` (Eq. (2.2)), conditioned by centring ``u``.
 
@@ -110,7 +144,7 @@ def closest_point(a: float, b: float, c: float, u0: np.ndarray, v0: np.ndarray, 
     return u
 
 
-def wrinkle_geometry(pixels: np.ndarray, swapped: bool) -> dict:
+def wrinkle_geometry(pixels: np.ndarray, swapped: bool) -> WrinkleGeometry:
     """Fit one cluster: Eq. (2.2) curve, Eq. (2.3) centroid, dP, dC, h and w.
 
     Parameters
@@ -121,7 +155,7 @@ def wrinkle_geometry(pixels: np.ndarray, swapped: bool) -> dict:
 
     Returns
     -------
-    dict with ``a, b, c, centroid (2,), dP (R,), dC (R,), h, w``.
+    WrinkleGeometry
     """
     xy = np.asarray(pixels, float)
     u, v = (xy[:, 1], xy[:, 0]) if swapped else (xy[:, 0], xy[:, 1])
@@ -134,8 +168,8 @@ def wrinkle_geometry(pixels: np.ndarray, swapped: bool) -> dict:
     vcp = a * ucp * ucp + b * ucp + c
     d_p = np.hypot(u - up, v - vp)
     d_c = np.hypot(up - ucp, vp - vcp)
-    return dict(a=a, b=b, c=c, centroid=centroid, dP=d_p, dC=d_c,
-                h=float(max(d_c.max(), 1e-6)), w=float(max(d_p.max(), 1e-6)))
+    return WrinkleGeometry(a=a, b=b, c=c, centroid=centroid, d_p=d_p, d_c=d_c,
+                           height=float(max(d_c.max(), 1e-6)), width=float(max(d_p.max(), 1e-6)))
 
 
 def detail_map_values(d_p: np.ndarray, d_c: np.ndarray, h: float, w: float) -> np.ndarray:

@@ -34,9 +34,10 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from lifelike.detail import detect, intrinsic, profile
-from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
-                                      photometric_energy, shade_gradients, shade_jacobian)
-from lifelike.detail.model import Wrinkle, detail_map_values, wrinkle_geometry
+from lifelike.detail._grid import (MethodResult, WorkingGrid, down, grid_wrinkle, relief_detail_map, runs_down, smooth,
+                                   up, working_grid)
+from lifelike.detail._shading import masked_gradient, normals_from_gradients, photometric_energy, shade_gradients
+from lifelike.detail.model import Wrinkle, wrinkle_geometry
 from lifelike.detail.thesis import wrinkle_depths
 from lifelike.errors import UsageError
 from lifelike.types import FaceMasks, Lighting, PixelSurface
@@ -65,8 +66,7 @@ class DetailOptions:
         (so it can follow blotches closely without absorbing the furrows).
     line_threshold : float
         Residual detector: centre lines whose line energy exceeds this many times its median over
-        the face (hysteresis down to half of it). With ``valley_sign`` (whose energy has a lower
-        median) 6.5 gives about the precision of 5 without it.
+        the face (hysteresis down to half of it).
     min_line_contrast : float
         Residual detector: the threshold never falls below the energy of a line of this relative
         shading contrast (a clean, evenly lit face has no wrinkles, however low its median).
@@ -91,13 +91,6 @@ class DetailOptions:
         the smooth part of the residual that the albedo estimate missed); 0 disables it.
     max_aspect : float
         Residual method: largest depth / width of a furrow profile (skin folds, not cuts).
-    valley_sign : bool
-        Residual detector: count only the part of each oriented answer a *valley* gives under the
-        fitted light (odd answer of the sign ``-g.n`` predicts, ``g`` the light's image-plane
-        gradient of ``log l.Y``; even answer of a dark line), so ridges and half of the texture's
-        lines no longer reach the threshold (:func:`detect.line_energy`). Off by default: with
-        ``line_threshold=6.5`` it finds 3x the wrinkles on the old man's photo, but its median depth
-        error on the ICT scenes is 30 % (25 % is the issue's target; docs/DESIGN.md).
     grey_residual : bool
         Residual detector: detect lines in the grey shading residual left after the chromaticity
         regression of :func:`lifelike.detail.intrinsic.chroma_split` (pigment is not grey). Off: on
@@ -123,7 +116,6 @@ class DetailOptions:
     min_gain: float = 0.05
     albedo_offset: float = 0.3
     max_aspect: float = 1.0
-    valley_sign: bool = False
     grey_residual: bool = False
     reliability_radius_mm: float | None = None
 
@@ -195,58 +187,6 @@ class DetailResult:
         }
 
 
-def _blur(a: np.ndarray, sigma: float) -> np.ndarray:
-    """Gaussian blur, computed on an area-downsampled copy when ``sigma`` is large (same result
-    to within the interpolation, and a hundred times cheaper at 8 x 15 px)."""
-    k = max(1, int(sigma // 4))
-    if k == 1:
-        return cv2.GaussianBlur(a, (0, 0), sigma)
-    h, w = a.shape[:2]
-    small = cv2.resize(a, (max(w // k, 1), max(h // k, 1)), interpolation=cv2.INTER_AREA)
-    return cv2.resize(cv2.GaussianBlur(small, (0, 0), sigma / k), (w, h), interpolation=cv2.INTER_LINEAR)
-
-
-def _smooth(values: np.ndarray, weight: np.ndarray, sigma: float) -> np.ndarray:
-    """Normalised Gaussian smoothing of ``values`` (h, w, c) using only pixels with ``weight``.
-
-    Pixels far from any weighted pixel (inside a wide band) take the estimate of the smallest of
-    ``2 sigma, 4 sigma, ...`` that reaches them, so holes are filled from their own surroundings.
-    """
-    w = weight.astype(np.float32)
-    fallback = values[weight].mean(axis=0) if weight.any() else np.ones(values.shape[-1])
-    out = np.broadcast_to(fallback, values.shape).astype(np.float64).copy()
-    vw = (values * w[..., None]).astype(np.float32)
-    for k in (8, 4, 2, 1):
-        num = _blur(vw, k * sigma)
-        den = _blur(w, k * sigma)[..., None]
-        out = np.where(den > 0.05, num / np.maximum(den, 1e-6), out)
-    return out
-
-
-def _down(a: np.ndarray, f: int) -> np.ndarray:
-    if f == 1:
-        return a
-    h, w = a.shape[0] // f * f, a.shape[1] // f * f
-    return cv2.resize(np.ascontiguousarray(a[:h, :w]).astype(np.float32), (w // f, h // f),
-                      interpolation=cv2.INTER_AREA).astype(np.float64)
-
-
-def _up(a: np.ndarray, f: int, shape: tuple[int, int]) -> np.ndarray:
-    if f == 1:
-        return a
-    big = cv2.resize(a.astype(np.float32), (a.shape[1] * f, a.shape[0] * f), interpolation=cv2.INTER_LINEAR)
-    out = np.zeros(shape + a.shape[2:], np.float64)
-    out[:big.shape[0], :big.shape[1]] = big
-    return out
-
-
-def _wrinkle(cluster: np.ndarray, swapped: bool, f: int) -> tuple[Wrinkle, dict]:
-    full = cluster * f + (f - 1) // 2
-    g = wrinkle_geometry(full, swapped)
-    return Wrinkle(pixels=full, a=g["a"], b=g["b"], c=g["c"], swapped=swapped, centroid=g["centroid"],
-                   height=g["h"], width=g["w"]), g
-
-
 def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks, *,
                    hair_mask: np.ndarray | None = None, method: str = "residual",
                    options: DetailOptions = DetailOptions(), glasses_mask: np.ndarray | None = None) -> DetailResult:
@@ -266,7 +206,7 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
         Hair (the hair stage's H): no wrinkles there.
     glasses_mask : (h, w) bool, optional
         Glasses frames (:func:`lifelike.face.glasses.detect_glasses`): no wrinkles there.
-    method : {"residual", "thesis"}
+    method : {"residual", "thesis", "intrinsic"}
     options : DetailOptions
 
     Returns
@@ -275,7 +215,7 @@ def recover_detail(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Li
     """
     t0 = time.perf_counter()
     if method not in METHODS:
-        raise UsageError(f"unknown detail method {method!r}; use one of {', '.join(METHODS)}")
+        raise UsageError(f"method must be one of {', '.join(METHODS)}, got {method!r}", parameters=("method",))
     pixels = np.asarray(photo_pixels)
     shape = surface.shape
     if pixels.shape != shape + (3,) or masks.face.shape != shape:
@@ -320,26 +260,29 @@ def _shifted(w: Wrinkle, dx: int, dy: int) -> Wrinkle:
                    b=w.b - 2 * w.a * du, c=w.a * du * du - w.b * du + w.c + dv)
 
 
-def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options, allowed_mask):
+def _fit_twice(grid: WorkingGrid, albedo: np.ndarray, seeds: np.ndarray, widths: tuple[float, ...],
+               options: DetailOptions, hair_free: np.ndarray):
     """:func:`profile.fit_profiles`, then again with the rejected centre lines removed.
 
     A line on a wide furrow's flank is rejected (its depth explains nothing), but in the first
     pass it held half of the furrow's pixels (each pixel belongs to its nearest line), so the true
     centre line got a profile too narrow and too shallow. Returns the second fit, indexed like
-    ``seeds``, and which wrinkles it kept. The relief is drawn on ``allowed`` with gaps up to 2 mm
-    closed (hair strands across a fold), within ``allowed_mask``.
+    ``seeds``, and which wrinkles it kept. The relief is drawn on the allowed region with gaps up
+    to 2 mm closed (hair strands across a fold), within ``hair_free``.
     """
+    mm, allowed = grid.mm, grid.allowed
     kw = dict(widths=widths, iterations=options.profile_iterations, max_depth=options.max_depth_mm * mm,
               segment=None if options.segment_mm is None else options.segment_mm * mm, min_gain=options.min_gain,
               max_offset=options.albedo_offset, aspect=options.max_aspect,
-              relief_region=ndi.binary_closing(allowed, iterations=max(1, int(round(mm)))) & allowed_mask)
-    first = profile.fit_profiles(img, rho, p0, q0, coef, seeds, allowed, **kw)
+              relief_region=ndi.binary_closing(allowed, iterations=max(1, int(round(mm)))) & hair_free)
+    surface = (grid.pixels, albedo, grid.p0, grid.q0, grid.coefficients)
+    first = profile.fit_profiles(*surface, seeds, allowed, **kw)
     if first.kept.all() or not first.kept.any():
         return first, first.kept
     kept = np.flatnonzero(first.kept)
     renumber = np.full(first.kept.size + 1, -1, np.int64)
     renumber[kept] = np.arange(kept.size)
-    second = profile.fit_profiles(img, rho, p0, q0, coef, renumber[seeds], allowed, **kw)
+    second = profile.fit_profiles(*surface, renumber[seeds], allowed, **kw)
     back = np.append(kept, -1)
 
     def spread(values, fill=0.0):
@@ -353,132 +296,141 @@ def _fit_twice(img, rho, p0, q0, coef, seeds, allowed, widths, mm, options, allo
     return fit, fit.kept
 
 
+def _thesis_method(grid: WorkingGrid, options: DetailOptions) -> MethodResult:
+    """Sections 2.4-2.5: derivative clusters, DT (Eq. (2.8)), one depth per wrinkle (Eqs. (2.9)-(2.10))."""
+    mask, p0, q0 = grid.mask, grid.p0, grid.q0
+    cand, x_dom = detect.derivative_candidates(grid.pixels.mean(axis=2), grid.allowed, threshold=options.threshold)
+    found, n_small, n_dropped = detect.clusters(cand, min_area=grid.min_area)
+    labels = np.full(mask.shape, -1, np.int64)
+    dt = np.zeros(mask.shape)
+    fits = []
+    for k, cl in enumerate(found):
+        swapped = bool(np.mean(x_dom[cl[:, 1], cl[:, 0]]) > 0.5)
+        labels[cl[:, 1], cl[:, 0]] = k
+        dt[cl[:, 1], cl[:, 0]] = wrinkle_geometry(cl, swapped).detail_map()
+        fits.append((cl, swapped))
+    nz = -1.0 / np.sqrt(1 + p0 * p0 + q0 * q0)
+    depths, gains = wrinkle_depths(grid.pixels, grid.albedo, p0, q0, grid.coefficients, labels, nz * dt, mask,
+                                   iterations=options.thesis_iterations, max_depth=options.max_depth_mm * grid.mm)
+    dz = np.where(labels >= 0, nz * np.append(depths, 0.0)[labels] * dt, 0.0)
+    wrinkles = tuple(grid_wrinkle(cl, swapped, grid.factor, depth=float(d_k) * grid.factor, energy_gain=float(gain))
+                     for (cl, swapped), d_k, gain in zip(fits, depths, gains))
+    return MethodResult(displacement=dz, wrinkle_mask=ndi.binary_dilation(labels >= 0, iterations=1) & mask,
+                  detail_map=dt, albedo=grid.albedo, wrinkles=wrinkles, n_small=n_small, n_dropped=n_dropped)
+
+
+def _intrinsic_method(grid: WorkingGrid) -> MethodResult:
+    """Dense relief of the wrinkle band (:func:`lifelike.detail.intrinsic.dense_relief`); its valleys
+    deeper than 0.05 mm are the wrinkles."""
+    dz, _ = intrinsic.dense_relief(grid.pixels, grid.p0, grid.q0, grid.coefficients, grid.allowed, grid.mask,
+                                   grid.mm)
+    valley = dz > 0.05 * grid.mm
+    found, n_small, n_dropped = detect.clusters(valley, min_area=grid.min_area)
+    wrinkles = tuple(grid_wrinkle(cl, runs_down(cl), grid.factor, depth=float(dz[cl[:, 1], cl[:, 0]].max()) * grid.factor)
+                     for cl in found)
+    return MethodResult(displacement=dz, wrinkle_mask=ndi.binary_dilation(valley, iterations=1) & grid.allowed,
+                  detail_map=relief_detail_map(dz), albedo=grid.albedo, wrinkles=wrinkles, n_small=n_small,
+                  n_dropped=n_dropped)
+
+
+def _shading_residual(grid: WorkingGrid, options: DetailOptions) -> np.ndarray:
+    """The relative shading residual ``I / (rho S) - 1`` the residual detector looks for lines in."""
+    mask = grid.mask
+    if options.grey_residual:
+        # shading is grey, pigment is not: the part of the grey residual that the chromaticity
+        # predicts is albedo (intrinsic.chroma_split), and so is what the coarse surface's bends explain
+        e = np.where(mask[..., None], np.log(np.maximum(grid.ratio, 1e-3) / np.maximum(grid.albedo, 1e-3)), 0.0)
+        residual, _ = intrinsic.chroma_split(e, grid.allowed)
+        residual = np.where(mask, residual, 0.0)
+    else:
+        residual = np.where(mask, (grid.ratio / np.maximum(grid.albedo, 1e-3) - 1.0).mean(axis=2), 0.0)
+    if options.reliability_radius_mm:
+        residual = residual * intrinsic.reliability(grid.p0, grid.q0, grid.mm, options.reliability_radius_mm)
+    return residual
+
+
+def _furrow_lines(grid: WorkingGrid, options: DetailOptions, residual: np.ndarray, spots: np.ndarray):
+    """Centre lines of the residual's elongated patterns (spots left out): ``detect.clusters`` of them."""
+    mm = grid.mm
+    energy, angle, centre = detect.line_energy(np.where(spots, 0.0, residual), mm)
+    inner = ndi.binary_erosion(grid.allowed, iterations=max(int(2 * mm), 1))
+    level = float(np.median(energy[inner])) if inner.any() else 0.0
+    # floor: a line of residual contrast `min_line_contrast` across the smallest filter's area
+    level = max(level, options.min_line_contrast**2 * 20.0 * (0.7 * mm) ** 2 / options.line_threshold)
+    ridges = detect.line_ridges(energy, angle, inner, high=options.line_threshold * level,
+                                low=0.5 * options.line_threshold * level, centre=centre)
+    return detect.clusters(ridges, min_area=max(3, int(round(options.min_length_mm * mm))))
+
+
+def _residual_method(grid: WorkingGrid, options: DetailOptions, hair_free: np.ndarray) -> MethodResult:
+    """Furrow profiles along the residual's line patterns (:mod:`lifelike.detail.profile`), the
+    relief drawn within ``hair_free`` (working grid)."""
+    mask, mm = grid.mask, grid.mm
+    residual = _shading_residual(grid, options)
+    spots = detect.spot_mask(residual, mask, mm)
+    found, n_small, n_dropped = _furrow_lines(grid, options, residual, spots)
+    seeds = np.full(mask.shape, -1, np.int64)
+    for k, cl in enumerate(found):
+        seeds[cl[:, 1], cl[:, 0]] = k
+    widths = tuple(w * mm for w in options.widths_mm)
+    near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
+    rho1 = smooth(grid.ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
+    fit, keep = _fit_twice(grid, rho1, seeds, widths, options, hair_free)
+    wrinkles = tuple(grid_wrinkle(cl, runs_down(cl), grid.factor, depth=float(fit.depths[k]) * grid.factor,
+                              energy_gain=float(fit.gains[k]))
+                     for k, cl in enumerate(found) if keep[k])
+    dist = ndi.distance_transform_edt(fit.centre < 0) if found else np.full(mask.shape, np.inf)
+    wri = (fit.owner >= 0) & np.append(keep, False)[fit.owner] & (dist <= 2.5 * np.append(fit.widths, 0.0)[fit.owner])
+    # the albedo the depths were solved with: the per-segment offsets, softened by 1 mm
+    rho_e = rho1 * cv2.GaussianBlur(fit.shade.astype(np.float32), (0, 0), max(mm, 0.5))[..., None]
+    return MethodResult(displacement=fit.dz, wrinkle_mask=wri, detail_map=relief_detail_map(fit.dz), albedo=rho_e,
+                  wrinkles=wrinkles, n_small=n_small, n_dropped=n_dropped, n_rejected=int(np.sum(~keep)))
+
+
+def _hair_free(grid: WorkingGrid, masks: FaceMasks, surface_mask: np.ndarray, hair_mask: np.ndarray | None):
+    """Where the residual method draws relief: the allowed region without the hair exclusion (working grid)."""
+    if hair_mask is None:
+        return grid.allowed
+    no_hair = detect.allowed_region(masks, glasses=grid.occluders) & surface_mask
+    return (down(no_hair.astype(float), grid.factor) > 0.999) & grid.mask
+
+
 def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
              hair_mask: np.ndarray | None, method: str, options: DetailOptions,
              glasses: np.ndarray | None = None) -> DetailResult:
     """:func:`recover_detail` on arrays already cropped to the face."""
     t0 = time.perf_counter()
-    img_full = np.asarray(photo_pixels, np.float64)
-    shape = surface.shape
-    coef = np.asarray(lighting.coefficients, float)
-    mm_full = detect.px_per_mm(masks)
-    f = max(1, int(mm_full // options.working_px_per_mm))
-    mm = mm_full / f
-    glasses = detect.occluders(glasses, masks)
-    allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
-    p0f, q0f = gradients_from_normals(surface.normals)
-    mask_full = surface.mask & (surface.normals[..., 2] < -0.05)
-
-    img = np.stack([_down(img_full[..., c], f) for c in range(3)], axis=-1)
-    p0, q0 = _down(p0f, f), _down(q0f, f)
-    mask = _down(mask_full.astype(float), f) > 0.999
-    allowed = (_down(allowed_full.astype(float), f) > 0.999) & mask
-    s0 = shade_gradients(p0, q0, coef)
-    ratio = img / np.maximum(s0, 1e-3)
-    sigma_a = options.albedo_sigma_mm * mm
-    rho0 = _smooth(ratio, mask, sigma_a)
-    min_area = max(3, int(round(options.min_area_mm2 * mm * mm)))
-    n_rejected = 0
-
+    grid = working_grid(photo_pixels, surface, lighting, masks, hair_mask, glasses,
+                        working_px_per_mm=options.working_px_per_mm, albedo_sigma_mm=options.albedo_sigma_mm,
+                        min_area_mm2=options.min_area_mm2)
     if method == "thesis":
-        cand, x_dom = detect.derivative_candidates(img.mean(axis=2), allowed, threshold=options.threshold)
-        found, n_small, n_dropped = detect.clusters(cand, min_area=min_area)
-        labels = np.full(mask.shape, -1, np.int64)
-        dt = np.zeros(mask.shape)
-        fits = []
-        for k, cl in enumerate(found):
-            swapped = bool(np.mean(x_dom[cl[:, 1], cl[:, 0]]) > 0.5)
-            g = wrinkle_geometry(cl, swapped)
-            labels[cl[:, 1], cl[:, 0]] = k
-            dt[cl[:, 1], cl[:, 0]] = detail_map_values(g["dP"], g["dC"], g["h"], g["w"])
-            fits.append((cl, swapped))
-        nz = -1.0 / np.sqrt(1 + p0 * p0 + q0 * q0)
-        depths, gains = wrinkle_depths(img, rho0, p0, q0, coef, labels, nz * dt, mask,
-                                       iterations=options.thesis_iterations, max_depth=options.max_depth_mm * mm)
-        dz = np.where(labels >= 0, nz * np.append(depths, 0.0)[labels] * dt, 0.0)
-        wrinkles = []
-        for (cl, swapped), d_k, gain in zip(fits, depths, gains):
-            wrinkles.append(replace(_wrinkle(cl, swapped, f)[0], depth=float(d_k) * f, energy_gain=float(gain)))
-        wri = ndi.binary_dilation(labels >= 0, iterations=1) & mask
-        detail = dt
-        rho_e = rho0
+        found = _thesis_method(grid, options)
     elif method == "intrinsic":
-        dz, info = intrinsic.dense_relief(img, p0, q0, coef, allowed, mask, mm)
-        valley = dz > 0.05 * mm  # deeper than 0.05 mm
-        found, n_small, n_dropped = detect.clusters(valley, min_area=min_area)
-        wrinkles = []
-        for cl in found:
-            span = np.ptp(cl, axis=0)
-            wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0],
-                                    depth=float(dz[cl[:, 1], cl[:, 0]].max()) * f))
-        wri = ndi.binary_dilation(valley, iterations=1) & allowed
-        peak = float(np.max(np.abs(dz))) if dz.size else 0.0
-        detail = -dz / peak if peak > 0 else np.zeros_like(dz)
-        rho_e = rho0
+        found = _intrinsic_method(grid)
     else:
-        if options.grey_residual:
-            # shading is grey, pigment is not: the part of the grey residual that the chromaticity
-            # predicts is albedo (intrinsic.chroma_split), and so is what the coarse surface's bends explain
-            e = np.where(mask[..., None], np.log(np.maximum(ratio, 1e-3) / np.maximum(rho0, 1e-3)), 0.0)
-            residual, _ = intrinsic.chroma_split(e, allowed)
-            residual = np.where(mask, residual, 0.0)
-        else:
-            residual = np.where(mask, (ratio / np.maximum(rho0, 1e-3) - 1.0).mean(axis=2), 0.0)
-        if options.reliability_radius_mm:
-            residual = residual * intrinsic.reliability(p0, q0, mm, options.reliability_radius_mm)
-        spots = detect.spot_mask(residual, mask, mm)
-        lg = None
-        if options.valley_sign:
-            s_, s_p, s_q = shade_jacobian(p0, q0, coef)
-            lg = ((s_p / np.maximum(s_, 1e-3)).mean(axis=2), (s_q / np.maximum(s_, 1e-3)).mean(axis=2))
-        energy, angle, centre, _, _ = detect.line_energy(np.where(spots, 0.0, residual), mm, light_gradient=lg)
-        inner = ndi.binary_erosion(allowed, iterations=max(int(2 * mm), 1))
-        level = float(np.median(energy[inner])) if inner.any() else 0.0
-        # floor: a line of residual contrast `min_line_contrast` across the smallest filter's area
-        level = max(level, options.min_line_contrast**2 * 20.0 * (0.7 * mm) ** 2 / options.line_threshold)
-        ridges = detect.line_ridges(energy, angle, inner, high=options.line_threshold * level,
-                                    low=0.5 * options.line_threshold * level, centre=centre)
-        found, n_small, n_dropped = detect.clusters(ridges, min_area=max(3, int(round(options.min_length_mm * mm))))
-        seeds = np.full(mask.shape, -1, np.int64)
-        for k, cl in enumerate(found):
-            seeds[cl[:, 1], cl[:, 0]] = k
-        widths = tuple(w * mm for w in options.widths_mm)
-        near = ndi.distance_transform_edt(seeds < 0) <= 2.5 * max(widths) if found else np.zeros(mask.shape, bool)
-        rho1 = _smooth(ratio, mask & ~near & ~spots, options.band_albedo_sigma_mm * mm)
-        no_hair = allowed if hair_mask is None else (
-            _down((detect.allowed_region(masks, glasses=glasses) & surface.mask).astype(float), f) > 0.999) & mask
-        fit, keep = _fit_twice(img, rho1, p0, q0, coef, seeds, allowed, widths, mm, options, no_hair)
-        dz = fit.dz
-        n_rejected = int(np.sum(~keep))
-        wrinkles = []
-        for k, cl in enumerate(found):
-            if keep[k]:
-                span = np.ptp(cl, axis=0)
-                wrinkles.append(replace(_wrinkle(cl, bool(span[1] > span[0]), f)[0], depth=float(fit.depths[k]) * f,
-                                        energy_gain=float(fit.gains[k])))
-        dist = ndi.distance_transform_edt(fit.centre < 0) if found else np.full(mask.shape, np.inf)
-        wri = (fit.owner >= 0) & np.append(keep, False)[fit.owner] & (dist <= 2.5 * np.append(fit.widths, 0.0)[fit.owner])
-        peak = float(np.max(np.abs(dz))) if dz.size else 0.0
-        detail = -dz / peak if peak > 0 else np.zeros_like(dz)
-        # the albedo the depths were solved with: the per-segment offsets, softened by 1 mm
-        rho_e = rho1 * cv2.GaussianBlur(fit.shade.astype(np.float32), (0, 0), max(mm, 0.5))[..., None]
+        found = _residual_method(grid, options, _hair_free(grid, masks, surface.mask, hair_mask))
+    return _full_resolution(grid, found, surface, method, t0)
 
-    dz_full = np.where(mask_full, _up(dz, f, shape) * f, 0.0)
-    wri_full = (_up(wri.astype(float), f, shape) > 0.5) & mask_full
-    rho_full = np.clip(_up(rho_e, f, shape), 0.0, 1.0) if f > 1 else rho_e
+
+def _full_resolution(grid: WorkingGrid, found: MethodResult, surface: PixelSurface, method: str, t0: float) -> DetailResult:
+    """The method's working-grid answer upsampled to the crop, with its normals and Eq. (2.10) energies."""
+    f, shape, mask_full, coef = grid.factor, surface.shape, grid.mask_full, grid.coefficients
+    p0f, q0f, img_full = grid.p0_full, grid.q0_full, grid.photo
+    dz_full = np.where(mask_full, up(found.displacement, f, shape) * f, 0.0)
+    wri_full = (up(found.wrinkle_mask.astype(float), f, shape) > 0.5) & mask_full
+    rho_full = np.clip(up(found.albedo, f, shape), 0.0, 1.0) if f > 1 else found.albedo
     gx, gy = masked_gradient(dz_full, mask_full)
     normals = np.where(mask_full[..., None], normals_from_gradients(p0f + gx, q0f + gy), surface.normals)
     s_coarse = shade_gradients(p0f, q0f, coef)
     s_detail = shade_gradients(p0f + gx, q0f + gy, coef)
-    result = DetailResult(
+    return DetailResult(
         method=method, displacement=dz_full, depth=surface.depth + dz_full, normals=normals,
-        wrinkle_mask=wri_full, detail_map=np.where(mask_full, _up(detail, f, shape), 0.0),
-        albedo=rho_full.astype(np.float32), wrinkles=tuple(wrinkles), n_small=n_small, n_dropped=n_dropped,
-        n_rejected=n_rejected,
+        wrinkle_mask=wri_full, detail_map=np.where(mask_full, up(found.detail_map, f, shape), 0.0),
+        albedo=rho_full.astype(np.float32), wrinkles=found.wrinkles, n_small=found.n_small,
+        n_dropped=found.n_dropped, n_rejected=found.n_rejected,
         energy_total_coarse=photometric_energy(img_full, rho_full, s_coarse, mask_full),
         energy_total=photometric_energy(img_full, rho_full, s_detail, mask_full),
         energy_wrinkle_coarse=photometric_energy(img_full, rho_full, s_coarse, wri_full),
         energy_wrinkle=photometric_energy(img_full, rho_full, s_detail, wri_full),
         seconds=time.perf_counter() - t0, working_factor=f,
     )
-    return result
