@@ -137,10 +137,9 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
 
     Parameters
     ----------
-    pixels, albedo : (h, w, 3) float
-    p0, q0 : (h, w) float
-        Coarse gradients.
-    coefficients : (3, 9) float
+    pixels, albedo, p0, q0, coefficients
+        The photo, its albedo, the coarse gradients and the light, as in
+        :func:`lifelike.detail.thesis.wrinkle_depths`.
     ridges : (h, w) int
         Wrinkle index of each centre-line pixel (0..K-1), -1 elsewhere.
     region : (h, w) bool
@@ -177,81 +176,131 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         return ProfileFit(np.zeros(region.shape), none, none, empty, empty, empty, empty, empty,
                           np.ones(region.shape), empty > 0)
     segs, seg_owner, position, centres, normals = segment_ridges(ridges, np.inf if segment is None else segment)
-    n_seg = seg_owner.size
-    limit = lambda s_k: np.minimum(np.inf if max_depth is None else max_depth, aspect * s_k)
-
-    def nearest(lines: np.ndarray):
-        dist, (ri, ci) = ndi.distance_transform_edt(lines < 0, return_indices=True)
-        return dist, lines[ri, ci]
-
-    def fit(lines, width_k: np.ndarray):
-        dist, near = lines
-        s_px = width_k[seg_owner][near]
-        support = np.where((dist <= reach * s_px) & region, near, -1)
-        d, gain, e0, off = _depth_and_shade(pixels, albedo, p0, q0, coefficients, support,
-                                            np.exp(-0.5 * (dist / s_px) ** 2), region, n_seg,
-                                            iterations=iterations, max_depth=limit(width_k)[seg_owner],
-                                            max_offset=max_offset)
-        return d, off, np.bincount(seg_owner, gain, minlength=k_count), np.bincount(seg_owner, e0, minlength=k_count)
-
-    best_gain = np.full(k_count, -np.inf)
-    best_energy = np.zeros(k_count)
-    best_width = np.zeros(k_count)
-    best_shift = np.zeros(k_count)
-    seg_depth = np.zeros(n_seg)
-    seg_offset = np.zeros(n_seg)
-
-    def take(better, d, off, g_k, e_k):
-        best_gain[better], best_energy[better] = g_k[better], e_k[better]
-        seg_depth[:] = np.where(better[seg_owner], d, seg_depth)
-        seg_offset[:] = np.where(better[seg_owner], off, seg_offset)
-
-    at_segs = nearest(segs)
-    for s in widths:
-        d, off, g_k, e_k = fit(at_segs, np.full(k_count, s))
-        better = g_k > best_gain
-        best_width[better] = s
-        take(better, d, off, g_k, e_k)
-    for f in shifts:
-        moved, _ = _shift_lines(segs, position, seg_owner, normals, f * best_width)
-        d, off, g_k, e_k = fit(nearest(moved), best_width)
-        better = g_k > best_gain
-        best_shift[better] = f * best_width[better]
-        take(better, d, off, g_k, e_k)
-    segs, position = _shift_lines(segs, position, seg_owner, normals, best_shift)
-    ok = (best_gain > 0) & (best_gain >= min_gain * best_energy)
+    solver = _SegmentSolver(pixels, albedo, p0, q0, coefficients, region, seg_owner, k_count, reach=reach,
+                            iterations=iterations, max_depth=max_depth, aspect=aspect, max_offset=max_offset)
+    best = _search_widths_and_shifts(solver, segs, position, normals, widths, shifts)
+    segs, position = _shift_lines(segs, position, seg_owner, normals, best.shift)
+    ok = (best.gain > 0) & (best.gain >= min_gain * best.energy)
     first = np.searchsorted(seg_owner, np.arange(k_count + 1))
-    if segment is not None:
-        seg_depth = _smooth_along(seg_depth, first)
+    seg_depth = best.seg_depth if segment is None else _smooth_along(best.seg_depth, first)
     best_depth = np.zeros(k_count)
     np.maximum.at(best_depth, seg_owner, seg_depth)
     centre = np.where(segs >= 0, np.append(seg_owner, -1)[segs], -1)
     dist, (ri, ci) = ndi.distance_transform_edt(segs < 0, return_indices=True)
     near_seg = segs[ri, ci]
     owner = np.where((dist <= reach * max(widths)) & region, centre[ri, ci], -1)
-    # compose the kept profiles by their maximum, each from its own distance map, so two
-    # neighbouring wrinkles never leave a seam (a jump of the relief where their supports meet)
-    dz = np.zeros(region.shape)
-    h, w = region.shape
-    for k in np.flatnonzero(ok & (best_depth > 0)):
+    drawn = ok & (best_depth > 0)
+    dz = _compose_relief(centre, position, centres, seg_depth, first, best.width, drawn, reach)
+    dz[~(region if relief_region is None else relief_region)] = 0.0
+    inside = np.append(drawn, False)[owner] & (dist <= reach * np.append(best.width, 0.0)[owner])
+    shade = np.where(inside, 1.0 + np.append(best.seg_offset, 0.0)[near_seg], 1.0)
+    return ProfileFit(dz=dz, owner=owner, centre=centre, depths=best_depth, widths=best.width, gains=best.gain,
+                      energies=best.energy, shifts=best.shift, shade=shade, kept=ok)
+
+
+@dataclass(frozen=True)
+class _SegmentSolver:
+    """The depth and albedo offset of every segment's profile for given centre lines and widths."""
+
+    pixels: np.ndarray
+    albedo: np.ndarray
+    p0: np.ndarray
+    q0: np.ndarray
+    coefficients: np.ndarray
+    region: np.ndarray
+    seg_owner: np.ndarray
+    k_count: int
+    reach: float
+    iterations: int
+    max_depth: float | None
+    aspect: float
+    max_offset: float
+
+    def fit(self, lines: tuple[np.ndarray, np.ndarray], width_k: np.ndarray):
+        """Per segment depth and offset, per wrinkle gain and energy, of the profiles of ``width_k``
+        (K,) around centre lines given by :func:`_nearest`."""
+        seg_owner, k_count = self.seg_owner, self.k_count
+        dist, near = lines
+        s_px = width_k[seg_owner][near]
+        support = np.where((dist <= self.reach * s_px) & self.region, near, -1)
+        limit = np.minimum(np.inf if self.max_depth is None else self.max_depth, self.aspect * width_k)
+        d, gain, e0, off = _depth_and_shade(self.pixels, self.albedo, self.p0, self.q0, self.coefficients, support,
+                                            np.exp(-0.5 * (dist / s_px) ** 2), self.region, seg_owner.size,
+                                            iterations=self.iterations, max_depth=limit[seg_owner],
+                                            max_offset=self.max_offset)
+        return d, off, np.bincount(seg_owner, gain, minlength=k_count), np.bincount(seg_owner, e0, minlength=k_count)
+
+
+def _nearest(lines: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of every pixel to the nearest centre-line pixel, and that pixel's segment."""
+    dist, (ri, ci) = ndi.distance_transform_edt(lines < 0, return_indices=True)
+    return dist, lines[ri, ci]
+
+
+@dataclass(frozen=True)
+class _BestProfiles:
+    """Per wrinkle (K,): the best gain, its support's energy, width and shift; per segment (S,): depth, offset."""
+
+    gain: np.ndarray
+    energy: np.ndarray
+    width: np.ndarray
+    shift: np.ndarray
+    seg_depth: np.ndarray
+    seg_offset: np.ndarray
+
+
+def _search_widths_and_shifts(solver: _SegmentSolver, segs: np.ndarray, position: np.ndarray, normals: np.ndarray,
+                              widths: tuple[float, ...], shifts: tuple[float, ...]) -> _BestProfiles:
+    """Each wrinkle's width, the rung of ``widths`` that gains most, then its centre line moved
+    across itself by ``shifts`` times that width where that gains more."""
+    k_count, seg_owner = solver.k_count, solver.seg_owner
+    best = _BestProfiles(gain=np.full(k_count, -np.inf), energy=np.zeros(k_count), width=np.zeros(k_count),
+                         shift=np.zeros(k_count), seg_depth=np.zeros(seg_owner.size),
+                         seg_offset=np.zeros(seg_owner.size))
+
+    def take(better, d, off, g_k, e_k):
+        best.gain[better], best.energy[better] = g_k[better], e_k[better]
+        best.seg_depth[:] = np.where(better[seg_owner], d, best.seg_depth)
+        best.seg_offset[:] = np.where(better[seg_owner], off, best.seg_offset)
+
+    at_segs = _nearest(segs)
+    for s in widths:
+        d, off, g_k, e_k = solver.fit(at_segs, np.full(k_count, s))
+        better = g_k > best.gain
+        best.width[better] = s
+        take(better, d, off, g_k, e_k)
+    for f in shifts:
+        moved, _ = _shift_lines(segs, position, seg_owner, normals, f * best.width)
+        d, off, g_k, e_k = solver.fit(_nearest(moved), best.width)
+        better = g_k > best.gain
+        best.shift[better] = f * best.width[better]
+        take(better, d, off, g_k, e_k)
+    return best
+
+
+def _compose_relief(centre: np.ndarray, position: np.ndarray, centres: np.ndarray, seg_depth: np.ndarray,
+                    first: np.ndarray, width: np.ndarray, drawn: np.ndarray, reach: float) -> np.ndarray:
+    """The relief of the ``drawn`` wrinkles, composed by their maximum.
+
+    Each profile comes from its own distance map, so two neighbouring wrinkles never leave a seam
+    (a jump of the relief where their supports meet).
+    """
+    dz = np.zeros(centre.shape)
+    h, w = centre.shape
+    for k in np.flatnonzero(drawn):
         rows, cols = np.nonzero(centre == k)
         if rows.size == 0:  # its centre pixels were all taken by a neighbour's segments
             continue
-        m = int(np.ceil(reach * best_width[k])) + 1
+        m = int(np.ceil(reach * width[k])) + 1
         r0, r1 = max(rows.min() - m, 0), min(rows.max() + m + 1, h)
         c0, c1 = max(cols.min() - m, 0), min(cols.max() + m + 1, w)
         d_k, (ai, aj) = ndi.distance_transform_edt(centre[r0:r1, c0:c1] != k, return_indices=True)
         sk = slice(first[k], first[k + 1])
         along = np.interp(position[r0:r1, c0:c1], centres[sk], seg_depth[sk])
-        prof = along[ai, aj] * np.exp(-0.5 * (d_k / best_width[k]) ** 2)
-        prof[d_k > reach * best_width[k]] = 0.0
+        prof = along[ai, aj] * np.exp(-0.5 * (d_k / width[k]) ** 2)
+        prof[d_k > reach * width[k]] = 0.0
         np.maximum(dz[r0:r1, c0:c1], prof, out=dz[r0:r1, c0:c1])
-    dz[~(region if relief_region is None else relief_region)] = 0.0
-    own_ok = np.append(ok & (best_depth > 0), False)[owner]
-    inside = own_ok & (dist <= reach * np.append(best_width, 0.0)[owner])
-    shade = np.where(inside, 1.0 + np.append(seg_offset, 0.0)[near_seg], 1.0)
-    return ProfileFit(dz=dz, owner=owner, centre=centre, depths=best_depth, widths=best_width, gains=best_gain,
-                      energies=best_energy, shifts=best_shift, shade=shade, kept=ok)
+    return dz
 
 
 def _smooth_along(values: np.ndarray, first: np.ndarray) -> np.ndarray:
