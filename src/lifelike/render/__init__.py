@@ -4,7 +4,7 @@ Used by the lighting fit (:mod:`lifelike.lighting`), by every synthetic ground-t
 benchmarks, and by the pictures in reports.
 """
 
-from lifelike.render import sh
+from lifelike.render import raster, sh
 from lifelike.render.camera import OrthographicCamera, PinholeCamera
 from lifelike.render.raster import (
     Fragments,
@@ -16,15 +16,4 @@ from lifelike.render.raster import (
     vertex_normals,
 )
 
-__all__ = [
-    "OrthographicCamera",
-    "PinholeCamera",
-    "Fragments",
-    "rasterize",
-    "render",
-    "interpolate",
-    "face_normals",
-    "vertex_normals",
-    "render_normals",
-    "sh",
-]
+__all__ = ["OrthographicCamera", "PinholeCamera", *raster.__all__, "sh"]

@@ -20,15 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from lifelike.vectors import unit_rows
 
-__all__ = [
-    "Fragments",
-    "rasterize",
-    "render",
-    "interpolate",
-    "face_normals",
-    "vertex_normals",
-    "render_normals",
-]
+__all__ = ["Fragments", "rasterize", "render", "interpolate", "face_normals", "vertex_normals", "render_normals"]
 
 logger = logging.getLogger(__name__)
 
@@ -155,9 +147,46 @@ def rasterize(
     width, height = int(width), int(height)
     if width <= 0 or height <= 0:
         raise ValueError(f"image size must be positive, got {width}x{height}")
-    depth_buf = np.full(width * height, np.inf)
-    tri_buf = np.full(width * height, -1, dtype=np.int64)
+    edges = _screen_edges(vertices, triangles, width, height, cull_backfaces=cull_backfaces, perspective=perspective)
+    depth_buf, tri_buf, n_candidates = _z_buffer(edges, width, height, perspective, chunk_pixels)
+    bary = _barycentrics(vertices, triangles, tri_buf, width, max(chunk_pixels, 1 << 20))
+    logger.debug(
+        "rasterize: %d of %d triangles, %d candidates, %d pixels covered",
+        len(edges.ids), len(triangles), n_candidates, int((tri_buf >= 0).sum()),
+    )
+    return Fragments(
+        depth=depth_buf.reshape(height, width),
+        triangle=tri_buf.reshape(height, width),
+        barycentric=bary.reshape(height, width, 3),
+        triangles=triangles,
+        vertex_depth=vertices[:, 2].copy() if perspective else None,
+    )
 
+
+@dataclass(frozen=True)
+class _ScreenEdges:
+    """The triangles that may cover a pixel centre, set up for the coverage test (``(3, m)`` rows
+    per corner or edge, ``(m,)`` per triangle).
+
+    ``ids`` are their indices in the input; ``A, B, C`` their integer edge functions
+    (:func:`_edge_setup`); ``x0..y1`` their pixel-centre boxes, clipped to the image; ``plane`` the
+    depth (or, in perspective, ``1 / Z``) plane of each (:func:`_depth_plane`).
+    """
+
+    ids: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    x0: np.ndarray
+    x1: np.ndarray
+    y0: np.ndarray
+    y1: np.ndarray
+    plane: np.ndarray
+
+
+def _screen_edges(vertices: np.ndarray, triangles: np.ndarray, width: int, height: int, *,
+                  cull_backfaces: bool, perspective: bool) -> _ScreenEdges:
+    """Snap the corners to fixed point and keep the usable, image-touching, non-degenerate triangles."""
     # Corner coordinates as (3, m) rows: row k holds corner k of every triangle.
     corner = triangles.T
     X, Y, Z = (column[corner] for column in np.ascontiguousarray(vertices.T))
@@ -193,9 +222,16 @@ def rasterize(
     A, B, C = _edge_setup(fx, fy)
     zs = Z[:, ids]
     plane = _depth_plane(X[:, ids], Y[:, ids], 1.0 / zs if perspective else zs)
-    del X, Y, Z, zs
-    items = _work_items(A, B, C, x0, x1, y0, y1)
+    return _ScreenEdges(ids=ids, A=A, B=B, C=C, x0=x0, x1=x1, y0=y0, y1=y1, plane=plane)
 
+
+def _z_buffer(edges: _ScreenEdges, width: int, height: int, perspective: bool, chunk_pixels: int):
+    """The depth test over every covered candidate: depth and triangle buffers ``(h * w,)`` and the
+    number of candidates tested."""
+    depth_buf = np.full(width * height, np.inf)
+    tri_buf = np.full(width * height, -1, dtype=np.int64)
+    A, B, C, plane, ids = edges.A, edges.B, edges.C, edges.plane, edges.ids
+    items = _work_items(A, B, C, edges.x0, edges.x1, edges.y0, edges.y1)
     n_candidates = 0
     for item_t, ox, oy, iw, ih, pw, ph in _groups(items, chunk_pixels):
         n_candidates += item_t.size * pw * ph
@@ -207,19 +243,7 @@ def rasterize(
         np.minimum.at(depth_buf, pid, d)
         win = d <= depth_buf[pid]
         tri_buf[pid[win]] = ids[t[win]]
-
-    bary = _barycentrics(vertices, triangles, tri_buf, width, max(chunk_pixels, 1 << 20))
-    logger.debug(
-        "rasterize: %d of %d triangles, %d candidates, %d pixels covered",
-        len(ids), len(triangles), n_candidates, int((tri_buf >= 0).sum()),
-    )
-    return Fragments(
-        depth=depth_buf.reshape(height, width),
-        triangle=tri_buf.reshape(height, width),
-        barycentric=bary.reshape(height, width, 3),
-        triangles=triangles,
-        vertex_depth=vertices[:, 2].copy() if perspective else None,
-    )
+    return depth_buf, tri_buf, n_candidates
 
 
 _TILE = 32  # large triangles are cut into tiles of at most this many pixels a side
