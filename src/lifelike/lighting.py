@@ -26,6 +26,7 @@ below ``tolerance``) or ``max_iterations``. Only then is the per-pixel de-lit al
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -234,7 +235,34 @@ def fit_lighting(
         mask (clipped to [0, 1], skin mean elsewhere); ``residual_rms`` of
         ``I - rho_low (l . Y)`` over the fitted pixels.
     """
-    image, normals, mask = np.asarray(image), np.asarray(normals), np.asarray(mask, dtype=bool)
+    image = np.asarray(image)
+    ys, xs, I_all, n_all = _face_pixels(image, normals, mask)
+    n_pix = int(ys.size)
+    sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(n_pix))
+    ridge = 0.01 if prior_weight is None else float(prior_weight)
+    sample = np.arange(0, ys.size, max(1, ys.size // max_samples))
+    fit = _Samples(colours=I_all[sample], basis=sh_basis(n_all[sample]),
+                   xy=np.stack([xs[sample], ys[sample]], axis=1).astype(np.float64))
+    skin = _trimmed_mean(I_all)
+    l, w, iterations = _alternate(fit, skin, sigma, ridge, robust=robust, max_iterations=max_iterations,
+                                  tolerance=tolerance)
+    albedo, rms = _de_lit_albedo(image.shape, ys, xs, I_all, n_all, fit, w, l, sigma, skin)
+    logger.debug("fit_lighting: %d pixels, %d iterations, residual rms %.4f", n_pix, iterations, rms)
+    return Lighting(coefficients=l, albedo=albedo, skin_albedo=skin, residual_rms=rms, iterations=iterations)
+
+
+@dataclass(frozen=True)
+class _Samples:
+    """The pixels ``l`` is fitted on: colours ``I`` (k, 3), SH basis ``Y`` (k, 9), positions (k, 2) ``(x, y)``."""
+
+    colours: np.ndarray
+    basis: np.ndarray
+    xy: np.ndarray
+
+
+def _face_pixels(image: np.ndarray, normals, mask):
+    """Rows, columns, colours and normals of the mask's pixels with a usable normal and a finite colour."""
+    normals, mask = np.asarray(normals), np.asarray(mask, dtype=bool)
     if image.ndim != 3 or image.shape[2] != 3:
         raise ValueError(f"image must be (h, w, 3), got shape {image.shape}")
     if normals.shape != image.shape or mask.shape != image.shape[:2]:
@@ -245,17 +273,18 @@ def fit_lighting(
     good = (np.einsum("ij,ij->i", n_all, n_all) > 0.25) & np.isfinite(I_all).all(axis=1) & np.isfinite(n_all).all(axis=1)
     if not good.all():
         ys, xs, I_all, n_all = ys[good], xs[good], I_all[good], n_all[good]
-    n_pix = int(ys.size)
-    if n_pix < _MIN_PIXELS:
-        raise NoFaceError(f"only {n_pix} face pixels to estimate the lighting from; use a photo with a larger face")
-    sigma = float(albedo_sigma) if albedo_sigma is not None else max(2.0, 0.05 * np.sqrt(n_pix))
-    ridge = 0.01 if prior_weight is None else float(prior_weight)
+    if ys.size < _MIN_PIXELS:
+        raise NoFaceError(f"only {ys.size} face pixels to estimate the lighting from; use a photo with a larger face")
+    return ys, xs, I_all, n_all
 
-    sample = np.arange(0, ys.size, max(1, ys.size // max_samples))
-    I, Y = I_all[sample], sh_basis(n_all[sample])
-    xy = np.stack([xs[sample], ys[sample]], axis=1).astype(np.float64)
 
-    skin = _trimmed_mean(I_all)
+def _alternate(fit: _Samples, skin: np.ndarray, sigma: float, ridge: float, *, robust: bool, max_iterations: int,
+               tolerance: float):
+    """``l`` and the low-frequency ``rho`` in turn until the robust residual variance stops falling.
+
+    Returns the coefficients (3, 9), the last robust weights (k,) and the number of iterations.
+    """
+    I, Y, xy = fit.colours, fit.basis, fit.xy
     rho = np.broadcast_to(skin, I.shape).copy()
     w = np.ones(len(I))
     l = _solve_light(Y, rho, I, w, ridge)
@@ -272,11 +301,16 @@ def fit_lighting(
             break
         rho = _skin_normalised(_albedo_field(I, Y, xy, w, l, sigma, xy), skin)
         l = _solve_light(Y, rho, I, w, ridge)
+    return l, w, iterations
 
-    # The per-pixel albedo and the residual over every mask pixel, in chunks (16 MP photos).
+
+def _de_lit_albedo(shape, ys, xs, I_all, n_all, fit: _Samples, w, l, sigma, skin):
+    """The per-pixel albedo ``I / (l . Y)`` (``shape``, skin mean off the pixels) and the residual
+    rms of ``I - rho_low (l . Y)`` over every pixel, in chunks (16 MP photos)."""
+    I, Y, xy = fit.colours, fit.basis, fit.xy
     rho_sample = _albedo_field(I, Y, xy, w, l, sigma, xy)
     scale = skin / np.maximum(rho_sample, 0.02).mean(axis=0)
-    albedo = np.broadcast_to(skin.astype(np.float32), image.shape).copy()
+    albedo = np.broadcast_to(skin.astype(np.float32), shape).copy()
     sq = 0.0
     for a in range(0, ys.size, 1 << 18):
         part = slice(a, a + (1 << 18))
@@ -287,9 +321,7 @@ def fit_lighting(
         with np.errstate(divide="ignore", invalid="ignore"):
             per_pixel = np.where(s_part > 1e-3, I_all[part] / s_part, rho_low)
         albedo[ys[part], xs[part]] = np.clip(per_pixel, 0.0, 1.0)
-    rms = float(np.sqrt(sq / (3 * ys.size)))
-    logger.debug("fit_lighting: %d pixels, %d iterations, residual rms %.4f", n_pix, iterations, rms)
-    return Lighting(coefficients=l, albedo=albedo, skin_albedo=skin, residual_rms=rms, iterations=iterations)
+    return albedo, float(np.sqrt(sq / (3 * ys.size)))
 
 
 def _trimmed_mean(colours: np.ndarray, trim: float = 0.1) -> np.ndarray:
