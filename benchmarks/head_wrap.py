@@ -165,7 +165,7 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
     raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
     """
-    from lifelike.head.bake import _within
+    from lifelike.face.regions import grow_mask as _within
     from lifelike.head.output import build_head
     from lifelike.head.texture import SkinModel, clean_texture
     from lifelike.io.images import photo_from_array

@@ -12,24 +12,21 @@ normal (Eq. (2.8)'s surface) at that point in the texel's (T, B, N) frame, built
 writer builds it (:func:`lifelike.io.gltf.vertex_tangents` in export space); both maps get a
 gutter round the UV islands. Colour (the photo) and albedo (the de-lit ``rho`` of Eq. (2.1)) are
 read where the camera sees the texel inside the face, then at the texel's mirror point (the
-template is left-right symmetric), and the rest is filled on the surface (:class:`_MeshFill`),
-each layer feathered into the next.
+template is left-right symmetric), and the rest is filled on the surface
+(:class:`~lifelike.head.texels.MeshFill`), each layer feathered into the next.
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
-import scipy.sparse as sp
 from scipy.ndimage import binary_fill_holes, map_coordinates
-from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from lifelike.face.regions import grow_mask as _within
+from lifelike.head.texels import MeshFill, TexelSamples, pad_gutter, texel_samples
 from lifelike.head.wrap import _sample
 from lifelike.io.gltf import vertex_tangents
 from lifelike.io.units import ExportTransform
@@ -90,68 +87,6 @@ def _first(values: np.ndarray, index: np.ndarray) -> np.ndarray:
     out = np.zeros((index.max() + 1,) + values.shape[1:])
     out[index] = values
     return out
-
-
-@dataclass(frozen=True)
-class TexelSamples:
-    """The texels a mesh's UV layout covers, as points on the mesh.
-
-    Attributes
-    ----------
-    rows, cols : (k,) int64
-        Texel of each sample (row 0 at ``v = 1``).
-    triangle : (k,) int64
-        Triangle of the mesh under the texel centre.
-    barycentric : (k, 3) float64
-    covered : (S, S) bool
-    weights : (k, n) scipy.sparse.csr_matrix
-        The barycentric weights of each sample on the mesh's vertices.
-    """
-
-    rows: np.ndarray
-    cols: np.ndarray
-    triangle: np.ndarray
-    barycentric: np.ndarray
-    covered: np.ndarray
-    weights: sp.csr_matrix
-
-    def interpolate(self, values: np.ndarray, where: np.ndarray | None = None) -> np.ndarray:
-        """(k, c): per-vertex ``values (n, c)`` at every sample, or at the samples ``where`` selects."""
-        return (self.weights if where is None else self.weights[where]) @ values
-
-
-_SAMPLES: dict = {}  # (size, digest of the layout) -> TexelSamples: every head has the template's UVs
-
-
-def texel_samples(mesh: Mesh, size: int) -> TexelSamples:
-    """Rasterise ``mesh``'s UV layout (:func:`lifelike.render.raster.rasterize` in UV space) into
-    ``size x size`` texels: which triangle and barycentrics each covered texel centre has.
-
-    Depends on the UVs and triangles only, which every wrapped head shares with the template, so
-    the last few layouts are kept (1.2 s a head at 2048 after the first).
-    """
-    digest = hashlib.sha1(np.ascontiguousarray(mesh.uv, np.float64).tobytes())
-    digest.update(np.ascontiguousarray(mesh.triangles, np.int64).tobytes())
-    key = (size, mesh.n_vertices, digest.hexdigest())
-    if key not in _SAMPLES:
-        if len(_SAMPLES) >= 4:
-            _SAMPLES.pop(next(iter(_SAMPLES)))
-        _SAMPLES[key] = _rasterise_layout(mesh, size)
-    return _SAMPLES[key]
-
-
-def _rasterise_layout(mesh: Mesh, size: int) -> TexelSamples:
-    uv = mesh.uv
-    screen = np.column_stack([uv[:, 0] * size - 0.5, (1.0 - uv[:, 1]) * size - 0.5, np.zeros(len(uv))])
-    frags = rasterize(screen, mesh.triangles, size, size)
-    covered = frags.triangle >= 0
-    rows, cols = np.nonzero(covered)
-    triangle = frags.triangle[rows, cols]
-    bary = frags.barycentric[rows, cols].astype(np.float64)
-    k = len(rows)
-    weights = sp.csr_matrix((bary.ravel(), (np.repeat(np.arange(k), 3), mesh.triangles[triangle].ravel())),
-                            shape=(k, mesh.n_vertices))
-    return TexelSamples(rows, cols, triangle, bary, covered, weights)
 
 
 def depth_steps(depth: np.ndarray, mask: np.ndarray, normals: np.ndarray, jump: float = 1.0) -> np.ndarray:
@@ -306,24 +241,6 @@ def _hit_facing(points, normals, depth, blocked, visible_depth, max_offset, iter
     return t, xy, ok
 
 
-def _pad(images: list[np.ndarray], covered: np.ndarray, gutter: int) -> list[np.ndarray]:
-    """``images`` with the texels outside the layout within ``gutter`` texels of it set to their
-    nearest covered texel (a bake's gutter: bilinear lookups and mipmaps at the islands' borders
-    then read the island's values, not the background)."""
-    if gutter <= 0 or covered.all() or not covered.any():
-        return images
-    source = np.where(covered, 0, 1).astype(np.uint8)
-    distance, label = cv2.distanceTransformWithLabels(source, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
-    near = (distance > 0) & (distance <= gutter)
-    nearest = np.flatnonzero(covered.ravel())[label[near] - 1]  # labels number the covered texels in scan order
-    out = []
-    for image in images:
-        flat = image.reshape(covered.size, -1).copy()
-        flat[np.flatnonzero(near.ravel())] = flat[nearest]
-        out.append(flat.reshape(image.shape))
-    return out
-
-
 def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.ndarray, albedo: np.ndarray,
               transform: ExportTransform, skin_colour: np.ndarray | None = None, size: int = 1024,
               max_offset_fraction: float = 0.03, colour_margin: float = 0.04, gutter: int | None = None,
@@ -357,11 +274,11 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
         map is hit.
     feather : float
         Seen colours within this fraction of ``size`` texels of an unseen one blend into the fill
-        (:class:`_MeshFill`).
+        (:class:`lifelike.head.texels.MeshFill`).
     gutter : int, optional
         Texels outside the UV islands that take the nearest island texel's displacement and normal
-        (:func:`_pad`; default ``size // 128``), so bilinear lookups at the islands' borders and
-        seams read the island.
+        (:func:`lifelike.head.texels.pad_gutter`; default ``size // 128``), so bilinear lookups at
+        the islands' borders and seams read the island.
     exclude : (h, w) bool, optional
         Photo pixels not to read colours from (not skin: background, stray hair;
         :func:`lifelike.head.texture.clean_texture`): their texels are filled on the surface.
@@ -372,7 +289,6 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     v, tri = mesh.vertices, mesh.triangles
     normals = seam_normals(v, tri)
     samples = texel_samples(mesh, size)
-    tex2 = (samples.rows, samples.cols)
     p = samples.interpolate(v)
     n = samples.interpolate(normals)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
@@ -382,14 +298,38 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     max_offset = max_offset_fraction * np.linalg.norm(np.ptp(v, axis=0))
     blocked = depth_steps(depth, surface.mask, surface.normals)
     t, xy, ok = _hit(p, n, depth, blocked, zbuf, max_offset)
-
     displacement = np.zeros((size, size))
-    displacement[tex2[0][ok], tex2[1][ok]] = t[ok]
-    # tangent frame in export space, as the glTF writer computes it
-    pe = transform.apply(v)
+    displacement[samples.rows[ok], samples.cols[ok]] = t[ok]
+    normal = _normal_map(mesh, normals, samples, ok, xy[ok], surface.normals, transform)
+
+    # colours: seen texels, then their mirror points, then a local average into the skin colour
+    region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
+    views = _colour_views(samples, v, normals, mirror, (p, n), zbuf, region, exclude)
+    (ok_c, _), (ok_mirror, _) = views
+    color, albedo_map = _colour_maps((photo, albedo), views, MeshFill(v, tri, samples), skin_colour, feather * size,
+                                     scalp)
+    logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
+                100 * ok.mean() if ok.size else 0, 100 * (ok_mirror & ~ok_c).mean() if ok.size else 0)
+    seen = np.zeros((size, size), bool)
+    seen[samples.rows[ok], samples.cols[ok]] = True
+    gutter = max(size // 128, 1) if gutter is None else gutter
+    displacement, normal = pad_gutter([displacement, normal], samples.covered, gutter)
+    return HeadMaps(displacement=displacement, normal=normal, color=color, albedo=albedo_map, seen=seen,
+                    covered=samples.covered)
+
+
+def _normal_map(mesh: Mesh, normals: np.ndarray, samples: TexelSamples, ok: np.ndarray, hit_xy: np.ndarray,
+                detail_normals: np.ndarray, transform: ExportTransform) -> np.ndarray:
+    """(S, S, 3) float32 tangent-space normal map: the detailed normal at each hit ``hit_xy`` (the
+    texels ``ok``) in the texel's (T, B, N) frame, (0.5, 0.5, 1) elsewhere.
+
+    The frame is the one the glTF writer computes, in export space, so a viewer's normal mapping
+    undoes it exactly.
+    """
+    v, tri = mesh.vertices, mesh.triangles
     ne = transform.apply_vectors(normals)
     ne /= np.maximum(np.linalg.norm(ne, axis=1, keepdims=True), 1e-12)
-    tangents = vertex_tangents(pe, ne, mesh.uv, tri)
+    tangents = vertex_tangents(transform.apply(v), ne, mesh.uv, tri)
     tt = samples.interpolate(tangents[:, :3], ok)
     sign = np.sign(samples.interpolate(tangents[:, 3:4], ok)[:, 0])
     nn = samples.interpolate(ne, ok)
@@ -397,45 +337,52 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     tt -= nn * np.einsum("ij,ij->i", tt, nn)[:, None]
     tt /= np.maximum(np.linalg.norm(tt, axis=1, keepdims=True), 1e-12)
     bb = np.cross(nn, tt) * np.where(sign == 0, 1.0, sign)[:, None]
-    detail_n = np.stack([_sample(surface.normals[..., k], xy[ok]) for k in range(3)], axis=1)
+    detail_n = np.stack([_sample(detail_normals[..., k], hit_xy) for k in range(3)], axis=1)
     detail_n = transform.apply_vectors(detail_n)
     detail_n /= np.maximum(np.linalg.norm(detail_n, axis=1, keepdims=True), 1e-12)
     local = np.stack([np.einsum("ij,ij->i", detail_n, tt), np.einsum("ij,ij->i", detail_n, bb),
                       np.einsum("ij,ij->i", detail_n, nn)], axis=1)
+    size = samples.covered.shape[0]
     normal = np.zeros((size, size, 3), np.float32)
     normal[...] = (0.5, 0.5, 1.0)
-    normal[tex2[0][ok], tex2[1][ok]] = (local + 1) / 2
+    normal[samples.rows[ok], samples.cols[ok]] = (local + 1) / 2
+    return normal
 
-    # colours: seen texels, then their mirror points, then a local average into the skin colour
+
+def _colour_views(samples: TexelSamples, v: np.ndarray, normals: np.ndarray, mirror: np.ndarray, at_texels,
+                  zbuf: np.ndarray, region: np.ndarray, exclude: np.ndarray | None):
+    """``((where, xy), (where, xy))``: the texels whose colour the camera sees inside ``region``
+    (``at_texels``: their points and normals), then those whose mirror point it sees, and where
+    each is in the photo; pixels ``exclude`` selects (not skin) are read by neither."""
+    p, n = at_texels
+    ok_c = _seen(p, n, zbuf, region)
     pm = samples.interpolate(v[mirror])
     nm = samples.interpolate(normals[mirror])
     nm /= np.maximum(np.linalg.norm(nm, axis=1, keepdims=True), 1e-12)
-    region = _colour_region(surface.mask, colour_margin * max_offset / max_offset_fraction)
-    ok_c = _seen(p, n, zbuf, region)
-    xy, xy_m = p[:, :2], pm[:, :2]
-    covered = samples.covered
-    seen = np.zeros((size, size), bool)
-    seen[tex2[0][ok], tex2[1][ok]] = True
-    fill_graph = _MeshFill(v, tri, samples)
     ok_mirror = _seen(pm, nm, zbuf, region)
+    xy, xy_m = p[:, :2], pm[:, :2]
     if exclude is not None and exclude.any():
         skin_px = (~exclude).astype(np.float32)
         ok_c[ok_c] = _sample(skin_px, xy[ok_c], order=0) > 0.5
         ok_mirror[ok_mirror] = _sample(skin_px, xy_m[ok_mirror], order=0) > 0.5
+    return (ok_c, xy), (ok_mirror, xy_m)
+
+
+def _colour_maps(images, views, fill_graph: MeshFill, skin_colour, feather: float, scalp) -> list[np.ndarray]:
+    """The colour and albedo maps of ``images`` (photo, albedo): read at the texels each of
+    ``views`` (``(where, xy)``: the texels seen, then their mirror points) selects, in that order,
+    and filled on the surface (:class:`lifelike.head.texels.MeshFill`) where neither sees."""
+    (ok_c, _), _ = views
     maps = []
-    for k_image, image in enumerate((photo, albedo)):
+    for k_image, image in enumerate(images):
         layers = [(np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1), where)
-                  for where, at in ((ok_c, xy), (ok_mirror, xy_m))]
+                  for where, at in views]
         fill = np.median(layers[0][0], axis=0) if skin_colour is None or k_image == 0 else np.asarray(skin_colour)
         if not ok_c.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
         cap = None if scalp is None else (scalp[0], np.asarray(scalp[1 + k_image], np.float64))
-        maps.append(fill_graph.fill(layers, fill, feather * size, cap=cap))
-    logger.info("baked %d x %d head maps: %.0f %% of the skin texels seen, %.0f %% mirrored", size, size,
-                100 * ok.mean() if ok.size else 0, 100 * (ok_mirror & ~ok_c).mean() if ok.size else 0)
-    gutter = max(size // 128, 1) if gutter is None else gutter
-    displacement, normal = _pad([displacement, normal], covered, gutter)
-    return HeadMaps(displacement=displacement, normal=normal, color=maps[0], albedo=maps[1], seen=seen, covered=covered)
+        maps.append(fill_graph.fill(layers, fill, feather, cap=cap))
+    return maps
 
 
 def _colour_region(mask: np.ndarray, margin: float) -> np.ndarray:
@@ -451,86 +398,6 @@ def _seen(points, normals, zbuf, region, min_facing: float = 0.3) -> np.ndarray:
     ok[ok] = _sample(region.astype(np.float32), xy[ok], order=0) > 0.5
     ok[ok] = _unoccluded(points[ok], normals[ok], zbuf)
     return ok
-
-
-class _MeshFill:
-    """Colours of the texels the camera did not see, filled *on the surface* (seamless across UV
-    seams, unlike a blur of the atlas, whose neighbouring texels can lie on different parts of the
-    head): per-vertex colours from the known texels, a harmonic extension over the seam-welded
-    skin ``min sum_edges |c_i - c_j|^2 + sum_known a_i |c_i - k_i|^2 + eps |c - fill|^2`` (``eps`` = 0.2:
-    the known colours reach about 1 / sqrt(eps) = 2 edges, 1-2 cm, then fade into the
-    skin colour, so a background or hair colour at the photo's edge does not cover the head), and
-    its interpolation back to the texels. Known texels within ``feather`` texels of an unknown one
-    blend into the fill linearly with the distance, so the photo's edge (the hairline, the jaw,
-    the side of the face) shows no step of colour or shading."""
-
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, samples: TexelSamples, eps: float = 0.2):
-        _, weld = np.unique(np.round(vertices, 9), axis=0, return_inverse=True)
-        self.weld = weld.ravel()
-        n = int(self.weld.max()) + 1
-        to_welded = sp.csr_matrix((np.ones(len(self.weld)), (np.arange(len(self.weld)), self.weld)), shape=(len(self.weld), n))
-        self.weights = (samples.weights @ to_welded).tocsr()  # (k, n_welded)
-        t = self.weld[triangles]
-        rows = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
-        cols = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
-        adjacency = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
-        adjacency = ((adjacency + adjacency.T) > 0).astype(np.float64)
-        self.laplacian = sp.diags(np.asarray(adjacency.sum(axis=1)).ravel()) - adjacency
-        self.support = np.asarray(self.weights.sum(axis=0)).ravel()
-        self.eps = eps
-        self.samples = samples
-        self._system = None
-
-    def fill(self, layers: list[tuple[np.ndarray, np.ndarray]], fill: np.ndarray, feather: float,
-             cap: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-        """(S, S, 3) float32 map from ``layers``: ``(values (m, 3), where (k,) bool)`` in priority
-        order (the photo, then the mirror), each feathered into the ones below it, over the
-        surface fill of everything they leave unknown, which tends to ``fill`` (3,). ``cap``
-        (``(n,)`` weights per vertex of the mesh, ``(3,)`` colour): a hair cap painted over the
-        fill in proportion to the weights (under the layers: the photo's skin stays where seen)."""
-        k = len(self.samples.rows)
-        known = np.zeros((k, 3))
-        have = np.zeros(k, bool)
-        for values, where in layers:
-            new = where & ~have
-            known[new] = values[new[where]]
-            have |= new
-        w = self.weights.T
-        seen = np.asarray(w @ have.astype(np.float64)).ravel()
-        fraction = seen / np.maximum(self.support, 1e-12)
-        mean = (w @ (known * have[:, None])) / np.maximum(seen, 1e-12)[:, None]
-        anchor = np.where(fraction > 0.3, 100.0 * fraction, 0.0)
-        fill = np.asarray(fill, np.float64)
-        key = hashlib.sha1(anchor.tobytes()).hexdigest()
-        if self._system is None or self._system[0] != key:  # the photo and the albedo share it
-            self._system = (key, splu((self.laplacian + sp.diags(anchor + self.eps)).tocsc()))
-        system = self._system[1]
-        vertex = np.stack([system.solve(anchor * mean[:, c] + self.eps * fill[c]) for c in range(3)], axis=1)
-        colour = self.weights @ vertex
-        if cap is not None:
-            weight = self.samples.interpolate(np.asarray(cap[0], np.float64)[:, None])
-            colour = (1 - weight) * colour + weight * cap[1]
-        for values, where in reversed(layers):
-            full = np.zeros((k, 3))
-            full[where] = values
-            keep = where * self._inside(where, feather)
-            colour = keep[:, None] * full + (1 - keep[:, None]) * colour
-        size = self.samples.covered.shape[0]
-        out = np.empty((size, size, 3), np.float32)
-        out[...] = fill
-        out[self.samples.rows, self.samples.cols] = colour
-        return _pad([out], self.samples.covered, max(size // 128, 1))[0]
-
-    def _inside(self, where: np.ndarray, feather: float) -> np.ndarray:
-        """(k,) in [0, 1]: how far each sample is inside ``where``, ramping up over ``feather``
-        texels from the nearest covered texel outside it."""
-        if feather <= 0 or where.all():
-            return np.ones(len(where))
-        size = self.samples.covered.shape[0]
-        outside = np.ones((size, size), np.uint8)
-        outside[self.samples.rows[~where], self.samples.cols[~where]] = 0
-        distance = cv2.distanceTransform(outside, cv2.DIST_L2, 5)
-        return np.clip(distance[self.samples.rows, self.samples.cols] / max(feather, 1.0), 0, 1)
 
 
 def apply_displacement(mesh: Mesh, displacement: np.ndarray) -> np.ndarray:
