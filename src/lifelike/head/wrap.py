@@ -297,23 +297,73 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     """
     start = time.perf_counter()
     target68 = landmarks.points[IBUG68]
-    gap = np.linalg.norm(target68[66, :2] - target68[62, :2]) / max(landmarks.face_size, 1e-9)
-    pose, offsets = {}, np.zeros_like(template.mesh.vertices)
-    if options.mouth_units and gap > options.open_mouth:
-        weights, offsets, s, rot, t = fit_mouth(template, target68, options.mouth_units)
-        pose = {u: float(w) for u, w in zip([u for u in options.mouth_units if u in template.names], weights)}
-        logger.info("open mouth (gap %.1f %% of the face): posed %s", 100 * gap,
-                    ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05))
-    else:
-        s, rot, t = similarity_procrustes(template.landmarks, target68)
+    s, rot, t, offsets, pose = _align(template, target68, landmarks.face_size, options)
     aligned = s * template.mesh.vertices @ rot.T + t
-    pose_image = s * offsets @ rot.T
-    rest = welded(template, aligned + pose_image)
+    rest = welded(template, aligned + s * offsets @ rot.T)
     tri_w = template.weld[template.mesh.triangles]
     skin_w = np.zeros(template.n_welded, bool)
     skin_w[template.weld[template.part == 0]] = True
     skin_tris = tri_w[skin_w[tri_w[:, 0]]]
+    system = _wrap_system(template, rest, skin_w, skin_tris, target68, options)
+    disp, pulled = _register(system, rest, skin_w, skin_tris, surface, target68, landmarks.face_size, options)
+    disp[~skin_w] = 0.0
+    if options.spatial_radius > 0:
+        disp = _spatial_smooth(rest, disp, skin_w, options.spatial_radius * landmarks.face_size)
+    disp, folds = unfold(rest, disp, skin_tris, system.adjacency, rounds=options.unfold_rounds)
+    if folds:
+        logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
+    disp = _helpers(template, rest, disp, skin_w, landmarks)
+    posed_w = rest + disp
+    posed = posed_w[template.weld]
+    if pose:
+        neutral = _unpose(rest, posed_w, welded(template, aligned), skin_w, skin_tris,
+                          options.pose_radius * landmarks.face_size)[template.weld]
+    else:
+        neutral = posed
+    mesh = Mesh(neutral, template.mesh.triangles, uv=template.mesh.uv)
+    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
+    seconds = time.perf_counter() - start
+    logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
+    return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
+                      pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
 
+
+def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions):
+    """The similarity of the template onto the photo's 68 landmarks, with the template's mouth
+    posed first when the photo's is open (:func:`fit_mouth`).
+
+    Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when closed) and the
+    pose's weights by blendshape name.
+    """
+    gap = np.linalg.norm(target68[66, :2] - target68[62, :2]) / max(face_size, 1e-9)
+    if not (options.mouth_units and gap > options.open_mouth):
+        s, rot, t = similarity_procrustes(template.landmarks, target68)
+        return s, rot, t, np.zeros_like(template.mesh.vertices), {}
+    weights, offsets, s, rot, t = fit_mouth(template, target68, options.mouth_units)
+    pose = {u: float(w) for u, w in zip([u for u in options.mouth_units if u in template.names], weights)}
+    logger.info("open mouth (gap %.1f %% of the face): posed %s", 100 * gap,
+                ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05))
+    return s, rot, t, offsets, pose
+
+
+@dataclass(frozen=True)
+class _WrapSystem:
+    """The parts of the registration's normal equations that do not change over the ICP rounds.
+
+    ``bend`` is ``L^T L`` (area-weighted, skin only), ``landmark`` and ``landmark_rhs`` the
+    landmark terms' matrices and right-hand sides per coordinate (x, y, z), ``area`` the relative
+    vertex areas (the data term's weights), ``adjacency`` the skin's vertex graph.
+    """
+
+    bend: sp.csc_matrix
+    landmark: list
+    landmark_rhs: list
+    area: np.ndarray
+    adjacency: sp.csr_matrix
+
+
+def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
+                 target68: np.ndarray, options: WrapOptions) -> _WrapSystem:
     adjacency = vertex_adjacency(skin_tris, template.n_welded)
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
     lap = sp.identity(template.n_welded, format="csr") - sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency
@@ -322,28 +372,34 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     area = _vertex_areas(rest, skin_tris)
     area = area / area[skin_w].mean()
     lap = sp.diags(skin_w / np.sqrt(np.maximum(area, 1e-6))) @ lap
-    bend = (lap.T @ lap).tocsc()
     rows = _landmark_rows(template)
     use = np.zeros(68, bool)
     use[list(options.landmarks)] = True
     rows = sp.diags(use.astype(float)) @ rows
     residual68 = target68 - rows @ rest
     inner = np.arange(68) >= 17  # the jaw contour is a silhouette: its depth is not the surface's
-    lm = [rows.T @ rows * options.landmark_weight,
-          rows.T @ rows * options.landmark_weight,
-          rows[inner].T @ rows[inner] * options.landmark_weight]
-    lm_rhs = [rows.T @ residual68[:, 0] * options.landmark_weight,
-              rows.T @ residual68[:, 1] * options.landmark_weight,
-              rows[inner].T @ residual68[inner, 2] * options.landmark_weight]
+    weight = options.landmark_weight
+    landmark = [rows.T @ rows * weight, rows.T @ rows * weight, rows[inner].T @ rows[inner] * weight]
+    landmark_rhs = [rows.T @ residual68[:, 0] * weight, rows.T @ residual68[:, 1] * weight,
+                    rows[inner].T @ residual68[inner, 2] * weight]
+    return _WrapSystem(bend=(lap.T @ lap).tocsc(), landmark=landmark, landmark_rhs=landmark_rhs, area=area,
+                       adjacency=adjacency)
 
+
+def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
+              surface: PixelSurface, target68: np.ndarray, face_size: float, options: WrapOptions):
+    """The non-rigid ICP rounds (one per ``options.stiffness``): the displacement (n_welded, 3) of
+    ``rest`` and the vertices the data term pulled in the last round."""
     mask = binary_erosion(surface.mask, iterations=options.erode) if options.erode else surface.mask
-    mask = mask & ~_feature_mask(target68, surface.shape, options.feature_margin * landmarks.face_size)
+    mask = mask & ~_feature_mask(target68, surface.shape, options.feature_margin * face_size)
     depth = np.where(surface.mask, np.nan_to_num(surface.depth, nan=0.0), 0.0)
-    eye = sp.identity(template.n_welded, format="csc") * options.anchor
-    # helpers are solved rigidly below: keep them out of the system (pure anchor rows)
+    n_welded = len(rest)
+    eye = sp.identity(n_welded, format="csc") * options.anchor
+    # helpers are solved rigidly after the fit: keep them out of the system (pure anchor rows)
     freeze = sp.diags((~skin_w).astype(float)) * 1.0
-    disp = np.zeros((template.n_welded, 3))
-    pulled = np.zeros(template.n_welded, bool)
+    lm, lm_rhs = system.landmark, system.landmark_rhs
+    disp = np.zeros((n_welded, 3))
+    pulled = np.zeros(n_welded, bool)
     h, w = surface.shape
     for stiffness in options.stiffness:
         current = rest + disp
@@ -355,34 +411,16 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
         pulled = skin_w & on_face & (-normals[:, 2] >= options.min_facing) & _visible(current, skin_tris, (h, w))
         target_z = np.zeros(len(current))
         target_z[pulled] = _sample(depth, xy[pulled]) - rest[pulled, 2]
-        weight = pulled * area
+        weight = pulled * system.area
         data = sp.diags(weight)
         new = np.empty_like(disp)
         # x and y share their matrix (the same landmark rows): one factorisation for both
-        solve_xy = splu((stiffness * bend + lm[0] + eye + freeze).tocsc()).solve
+        solve_xy = splu((stiffness * system.bend + lm[0] + eye + freeze).tocsc()).solve
         new[:, 0], new[:, 1] = solve_xy(lm_rhs[0]), solve_xy(lm_rhs[1])
-        new[:, 2] = splu((stiffness * bend + lm[2] + eye + freeze + data).tocsc()).solve(lm_rhs[2] + weight * target_z)
+        new[:, 2] = splu((stiffness * system.bend + lm[2] + eye + freeze + data).tocsc()).solve(
+            lm_rhs[2] + weight * target_z)
         disp = new
-    disp[~skin_w] = 0.0
-    if options.spatial_radius > 0:
-        disp = _spatial_smooth(rest, disp, skin_w, options.spatial_radius * landmarks.face_size)
-    disp, folds = unfold(rest, disp, skin_tris, adjacency, rounds=options.unfold_rounds)
-    if folds:
-        logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
-    disp = _helpers(template, rest, disp, skin_w, landmarks)
-    posed_w = rest + disp
-    posed = posed_w[template.weld]
-    if pose:
-        neutral = _unpose(rest, posed_w, welded(template, aligned), skin_w, tri_w[skin_w[tri_w[:, 0]]],
-                          options.pose_radius * landmarks.face_size)[template.weld]
-    else:
-        neutral = posed
-    mesh = Mesh(neutral, template.mesh.triangles, uv=template.mesh.uv)
-    fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
-    seconds = time.perf_counter() - start
-    logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
-    return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
-                      pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
+    return disp, pulled
 
 
 def _unpose(rest: np.ndarray, posed: np.ndarray, neutral_rest: np.ndarray, skin: np.ndarray, triangles: np.ndarray,
