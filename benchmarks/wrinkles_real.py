@@ -125,6 +125,69 @@ def square_crop(mask: np.ndarray, mm: float):
     return slice(max(cy - half, 0), cy + half), slice(max(cx - half, 0), cx + half)
 
 
+def _face_stages(photo, landmarks, with_hair: bool):
+    """The stages before the detail, as the pipeline runs them: masks, surface, light, H and frames."""
+    shape = (photo.height, photo.width)
+    masks = face_masks(landmarks, shape)
+    surface = pixel_surface(landmarks, masks, shape)
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+    hair = None
+    if with_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
+        from lifelike.hair.pipeline import HairOptions, detect_hairs
+
+        hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
+    frames = detect_glasses(photo.pixels, landmarks).mask  # as the pipeline: the one glasses detector
+    return masks, surface, lighting, hair, frames
+
+
+def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
+    ridges, ring_relief = frame_ridges(r, masks)
+    return {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
+            "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
+            "pose": lab.get("pose"), "hair_mask": hair is not None,
+            "nW": r.n_wrinkles, "dropped_under_3px": r.n_dropped, "E_tot_coarse": r.energy_total_coarse,
+            "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
+            "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
+            "frame_ridges": ridges, "ring_relief_mm": ring_relief,
+            "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s}
+
+
+def _pictures(out: Path, name: str, method: str, first: bool, photo, surface, lighting, masks, r, sheet: list):
+    """The contact sheet's tile (first method), the wrinkle pictures and the geometry views."""
+    if first:
+        crop = square_crop(surface.mask, detect.px_per_mm(masks))
+        coef = lighting.coefficients
+        sheet.append((name, (photo.pixels[crop], grey_shading(surface.normals, coef, surface.mask)[crop],
+                             grey_shading(r.normals, coef, surface.mask)[crop])))
+    if name in ("028", "050"):
+        save(out / f"{name}_{method}_wrinkles.png", wrinkle_picture(photo.pixels, r))
+    if name == "028" and first:
+        coarse = render_views(surface.depth, surface)
+        detailed = render_views(r.depth, surface)
+        save(out / "028_geometry_front_side.png",
+             np.concatenate([np.concatenate(coarse, axis=1), np.concatenate(detailed, axis=1)], axis=0))
+
+
+def _summary(rows: list, methods: list) -> dict:
+    summary = {}
+    for method in methods:
+        sel = [r for r in rows if r["method"] == method]
+        if not sel:
+            continue
+        glasses = [r for r in sel if r["glasses"] != "none"]
+        summary[method] = {
+            "min_E_wri_reduction": min(r["E_wri_reduction"] for r in sel),
+            "median_E_wri_reduction": median([r["E_wri_reduction"] for r in sel]),
+            "photos_under_10pc": [r["photo"] for r in sel if r["E_wri_reduction"] < 0.10],
+            "frame_ridges_on_glasses": int(sum(r["frame_ridges"] for r in glasses)),
+            "median_seconds": median([r["seconds"] for r in sel]), "median_cpu_s": median([r["cpu_s"] for r in sel])}
+        s = summary[method]
+        print(f"{method}: E_wri reduction min {s['min_E_wri_reduction']:.1%} median {s['median_E_wri_reduction']:.1%}; "
+              f"{len(s['photos_under_10pc'])} photos under 10 %; {s['frame_ridges_on_glasses']} frame ridges on "
+              f"{len(glasses)} photos with glasses; median {s['median_seconds']:.2f} s wall, {s['median_cpu_s']:.2f} s CPU")
+    return summary
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--photos", help="comma-separated names (default: every frontal or three-quarter photo)")
@@ -150,68 +213,23 @@ def main(argv=None) -> int:
             except Exception as exc:  # a labelled photo the landmarker cannot read is reported, not fatal
                 print(f"  {name}: no face ({type(exc).__name__}: {exc})", file=sys.stderr)
                 break
-            shape = (photo.height, photo.width)
-            masks = face_masks(landmarks, shape)
-            surface = pixel_surface(landmarks, masks, shape)
-            lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
-            hair = None
-            if not args.no_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
-                from lifelike.hair.pipeline import HairOptions, detect_hairs
-
-                hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
-            frames = detect_glasses(photo.pixels, landmarks).mask  # as the pipeline: the one glasses detector
+            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair)
             face_s = time.perf_counter() - t0
             for method in methods:
                 c0 = time.process_time()
                 r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method,
-                                  glasses_mask=frames)
-                cpu = time.process_time() - c0
-                ridges, ring_relief = frame_ridges(r, masks)
-                row = {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
-                       "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
-                       "pose": lab.get("pose"), "hair_mask": hair is not None,
-                       "nW": r.n_wrinkles, "dropped_under_3px": r.n_dropped, "E_tot_coarse": r.energy_total_coarse,
-                       "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
-                       "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
-                       "frame_ridges": ridges, "ring_relief_mm": ring_relief,
-                       "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s}
+                                   glasses_mask=frames)
+                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s)
                 rows.append(row)
                 print(f"  {name} x{factor} {method:9s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->"
-                      f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {ridges} {r.seconds:.2f}s",
-                      file=sys.stderr, flush=True)
-                if factor != 1:
-                    continue
-                if method == methods[0]:
-                    crop = square_crop(surface.mask, detect.px_per_mm(masks))
-                    coef = lighting.coefficients
-                    sheet.append((name, (photo.pixels[crop], grey_shading(surface.normals, coef, surface.mask)[crop],
-                                         grey_shading(r.normals, coef, surface.mask)[crop])))
-                if name in ("028", "050"):
-                    save(args.out / f"{name}_{method}_wrinkles.png", wrinkle_picture(photo.pixels, r))
-                if name == "028" and method == methods[0]:
-                    coarse = render_views(surface.depth, surface)
-                    detailed = render_views(r.depth, surface)
-                    save(args.out / "028_geometry_front_side.png",
-                         np.concatenate([np.concatenate(coarse, axis=1), np.concatenate(detailed, axis=1)], axis=0))
+                      f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {row['frame_ridges']} "
+                      f"{r.seconds:.2f}s", file=sys.stderr, flush=True)
+                if factor == 1:
+                    _pictures(args.out, name, method, method == methods[0], photo, surface, lighting, masks, r, sheet)
     cols = ["photo", "scale", "method", "glasses", "nW", "E_wri_coarse", "E_wri", "E_wri_reduction",
             "frame_ridges", "ring_relief_mm", "seconds", "cpu_s"]
     print_table("wrinkles on real photos", cols, [[r[c] for c in cols] for r in rows])
-    summary = {}
-    for method in methods:
-        sel = [r for r in rows if r["method"] == method]
-        if not sel:
-            continue
-        glasses = [r for r in sel if r["glasses"] != "none"]
-        summary[method] = {
-            "min_E_wri_reduction": min(r["E_wri_reduction"] for r in sel),
-            "median_E_wri_reduction": median([r["E_wri_reduction"] for r in sel]),
-            "photos_under_10pc": [r["photo"] for r in sel if r["E_wri_reduction"] < 0.10],
-            "frame_ridges_on_glasses": int(sum(r["frame_ridges"] for r in glasses)),
-            "median_seconds": median([r["seconds"] for r in sel]), "median_cpu_s": median([r["cpu_s"] for r in sel])}
-        s = summary[method]
-        print(f"{method}: E_wri reduction min {s['min_E_wri_reduction']:.1%} median {s['median_E_wri_reduction']:.1%}; "
-              f"{len(s['photos_under_10pc'])} photos under 10 %; {s['frame_ridges_on_glasses']} frame ridges on "
-              f"{len(glasses)} photos with glasses; median {s['median_seconds']:.2f} s wall, {s['median_cpu_s']:.2f} s CPU")
+    summary = _summary(rows, methods)
     if sheet:
         contact_sheet(sheet, args.out / "contact_sheet.png")
         print(f"contact sheet: {args.out / 'contact_sheet.png'}")
