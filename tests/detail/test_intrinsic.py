@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from lifelike.detail import recover_detail
-from lifelike.detail.intrinsic import chroma_split, poisson_dirichlet
+from lifelike.detail.intrinsic import chroma_split, dense_relief, poisson_dirichlet
 
 
 def test_chroma_split_removes_pigment_and_keeps_grey_shading():
@@ -58,3 +58,17 @@ def test_intrinsic_invents_little_relief_on_freckled_furrow_free_skin(intrinsic_
     assert invented < 0.25 * on_furrows  # measured 12 %
     flat_s, flat_r = intrinsic_results["flat"]
     assert np.abs(flat_r.displacement).max() < 0.05  # pixels; measured 0.012
+
+
+def test_dense_relief_is_scaled_by_its_amplitude_and_stays_in_its_region(make_sphere_scene):
+    from lifelike.detail._shading import gradients_from_normals
+
+    s = make_sphere_scene(size=192)
+    p0, q0 = gradients_from_normals(s["surface"].normals)
+    region = s["surface"].mask
+    mm = s["mm"]
+    relief = dense_relief(s["image"].astype(np.float64), p0, q0, s["lighting"].coefficients, region, region, mm)
+    assert relief.alpha in (0.0, 0.25, 0.5, 0.75, 1.0)  # the line search's steps
+    assert relief.dz.shape == region.shape and np.all(relief.dz[~region] == 0.0)
+    assert relief.shading_residual.shape == region.shape and relief.beta.shape == (2,)
+    assert relief.alpha > 0 and np.abs(relief.dz).max() > 0  # the planted furrows are relief worth keeping

@@ -22,6 +22,8 @@ a least-squares answer (thesis Eq. (2.10) linearised around the coarse surface, 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 from scipy import fft as sfft
@@ -30,7 +32,29 @@ from scipy import ndimage as ndi
 from lifelike.detail import detect
 from lifelike.detail._shading import masked_gradient, shade_gradients, shade_jacobian
 
-__all__ = ["dense_relief", "chroma_split", "poisson_dirichlet"]
+__all__ = ["DenseRelief", "dense_relief", "chroma_split", "poisson_dirichlet"]
+
+
+@dataclass(frozen=True)
+class DenseRelief:
+    """What :func:`dense_relief` solved.
+
+    Attributes
+    ----------
+    dz : (h, w) float64
+        Displacement, working-grid pixels (positive = deeper), 0 off the region.
+    beta : (2,) float64
+        The chromaticity regression of :func:`chroma_split` (zeros without it).
+    alpha : float
+        Amplitude in [0, 1] the line search kept (``dz`` is already scaled by it).
+    shading_residual : (h, w) float64
+        The grey shading residual the relief was integrated from.
+    """
+
+    dz: np.ndarray
+    beta: np.ndarray
+    alpha: float
+    shading_residual: np.ndarray
 
 
 def _masked_blur(a: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
@@ -83,7 +107,7 @@ def poisson_dirichlet(p: np.ndarray, q: np.ndarray) -> np.ndarray:
 def dense_relief(img: np.ndarray, p0: np.ndarray, q0: np.ndarray, coef: np.ndarray, region: np.ndarray,
                  mask: np.ndarray, mm: float, *, sigma_mm: float = 4.0, eps: float = 0.5,
                  spots: bool = True, chroma: bool = True, radius_mm: float | None = 15.0,
-                 iterations: int = 1) -> tuple[np.ndarray, dict]:
+                 iterations: int = 1) -> DenseRelief:
     """Displacement ``dz`` (working-grid pixels, positive = deeper) on ``region`` (module docstring).
 
     Parameters
@@ -108,9 +132,7 @@ def dense_relief(img: np.ndarray, p0: np.ndarray, q0: np.ndarray, coef: np.ndarr
 
     Returns
     -------
-    dz : (h, w) float64
-    info : dict
-        ``beta`` (chroma regression), ``alpha`` (line-search amplitude), ``shading_residual``.
+    DenseRelief
     """
     s0 = np.maximum(shade_gradients(p0, q0, coef), 1e-3)
     log_ratio = np.log(np.maximum(img, 1e-3) / s0)
@@ -130,7 +152,7 @@ def dense_relief(img: np.ndarray, p0: np.ndarray, q0: np.ndarray, coef: np.ndarr
     rows, cols = np.nonzero(region)
     dz = np.zeros(region.shape)
     if rows.size == 0:
-        return dz, {"beta": beta, "alpha": 0.0, "shading_residual": s}
+        return DenseRelief(dz=dz, beta=beta, alpha=0.0, shading_residual=s)
     box = (slice(max(rows.min() - 2, 0), rows.max() + 3), slice(max(cols.min() - 2, 0), cols.max() + 3))
     left = s
     for _ in range(iterations):
@@ -145,7 +167,7 @@ def dense_relief(img: np.ndarray, p0: np.ndarray, q0: np.ndarray, coef: np.ndarr
     fade = ndi.distance_transform_edt(region) / max(sigma, 1.0)
     dz = np.where(region, dz - _masked_blur(dz, region, sigma), 0.0) * np.clip(fade, 0.0, 1.0)
     alpha = _amplitude(img, low, s, e, p0, q0, coef, dz, region)
-    return alpha * dz, {"beta": beta, "alpha": alpha, "shading_residual": s}
+    return DenseRelief(dz=alpha * dz, beta=beta, alpha=alpha, shading_residual=s)
 
 
 def reliability(p0: np.ndarray, q0: np.ndarray, mm: float, radius_mm: float) -> np.ndarray:

@@ -322,8 +322,8 @@ def _thesis_method(grid: WorkingGrid, options: DetailOptions) -> MethodResult:
 def _intrinsic_method(grid: WorkingGrid) -> MethodResult:
     """Dense relief of the wrinkle band (:func:`lifelike.detail.intrinsic.dense_relief`); its valleys
     deeper than 0.05 mm are the wrinkles."""
-    dz, _ = intrinsic.dense_relief(grid.pixels, grid.p0, grid.q0, grid.coefficients, grid.allowed, grid.mask,
-                                   grid.mm)
+    dz = intrinsic.dense_relief(grid.pixels, grid.p0, grid.q0, grid.coefficients, grid.allowed, grid.mask,
+                                grid.mm).dz
     valley = dz > 0.05 * grid.mm
     found, n_small, n_dropped = detect.clusters(valley, min_area=grid.min_area)
     wrinkles = tuple(grid_wrinkle(cl, runs_down(cl), grid.factor, depth=float(dz[cl[:, 1], cl[:, 0]].max()) * grid.factor)
