@@ -18,7 +18,7 @@ Three methods, selected by ``method``:
     linearised Eq. (2.1) and integrated (Poisson). Measured better on a real head scan, worse on the
     synthetic furrows' depth (docs/DESIGN.md, "Real skin").
 
-Both run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
+All three run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
 downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
 stage stays flat with resolution.
 """
