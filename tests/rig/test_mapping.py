@@ -123,3 +123,23 @@ def test_one_shape_equals_the_batch_and_the_one_sided_path_runs(ict_face, remesh
     assert local._linear is None
     moved = np.linalg.norm(batch, axis=2).max(axis=1)
     assert np.all(np.abs(local.transfer(tpl.deltas) - batch).max(axis=(1, 2)) < 0.5 * moved)
+
+
+def test_symmetric_with_frame_correction_is_refused_naming_both_parameters(ict_face):
+    """The half-way mapping has no local frame correction: asking for both is an error, not a
+    silent switch to the one-sided mapping."""
+    from lifelike.errors import UsageError
+
+    v, t, d, lm = ict_face
+    tpl = template_from_arrays(v, t, ["a"], d[:1], v[lm])
+    with pytest.raises(UsageError) as caught:
+        ExpressionTransfer(tpl, Mesh(v, t), v[lm], frame_correction=0.5)
+    assert caught.value.parameters == ("frame_correction", "symmetric")
+    assert "--frame-correction" in caught.value.message_for({"frame_correction": "--frame-correction"})
+
+
+def test_element_matching_refuses_an_unknown_projection():
+    from lifelike.rig.mapping import ElementMatching
+
+    with pytest.raises(ValueError, match="projection"):
+        ElementMatching(projection="sideways")

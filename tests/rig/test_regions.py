@@ -85,7 +85,7 @@ def test_lip_sides_are_topological_and_agree_across_identities(ict, ict_face):
 def test_split_lips_keeps_each_lip_on_its_own_lip(ict, ict_face):
     """ICT's vertices mapped onto a re-meshed identity (the benchmark's back leg): with the lip
     split none lands on an element of the other lip; without it some at the contact line do."""
-    from lifelike.rig.mapping import build_mapping
+    from lifelike.rig.mapping import ElementMatching, build_mapping
     from lifelike.rig.regions import lip_sides
     from lifelike.rig.remesh import resample_surface
     from lifelike.synthetic import sample_identity
@@ -97,7 +97,8 @@ def test_split_lips_keeps_each_lip_on_its_own_lip(ict, ict_face):
     side_grid, side_ict = lip_sides(grid.vertices, grid.triangles, lm_grid), lip_sides(v, t, v[lm_idx])
 
     def crossed(split):
-        m = build_mapping(grid.vertices, grid.triangles, lm_grid, v, t, v[lm_idx], split_lips=split)
+        m = build_mapping(grid.vertices, grid.triangles, lm_grid, v, t, v[lm_idx],
+                          matching=ElementMatching(split_lips=split))
         under = side_grid[grid.triangles[m.source_triangle]]  # (n_ict, 3) sides of the element's corners
         return int(np.sum((side_ict != 0) & (under == -side_ict[:, None]).any(axis=1)))
 

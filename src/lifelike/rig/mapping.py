@@ -32,7 +32,7 @@ from lifelike.errors import TemplateError
 from lifelike.rig.geometry import closest_point_on_triangles, similarity_procrustes, validate_mesh_arrays, vertex_adjacency
 from lifelike.rig.regions import classify_vertices, face_frame, lip_sides
 
-__all__ = ["ExpressionMapping", "build_mapping"]
+__all__ = ["ElementMatching", "ExpressionMapping", "build_mapping", "warp_points"]
 
 logger = logging.getLogger(__name__)
 
@@ -107,11 +107,61 @@ def _warp_jacobians(rbf: RBFInterpolator, points: np.ndarray, step: float) -> np
     return jac
 
 
+@dataclass(frozen=True)
+class ElementMatching:
+    """How each warped target vertex finds its source element (section 4.5.2's projection).
+
+    One bundle for :func:`build_mapping` and :func:`lifelike.rig.transfer.build_symmetric_mapping`,
+    which match elements the same way after different warps.
+
+    Attributes
+    ----------
+    restrict_to_regions : bool
+        Project only onto source triangles of the target vertex's super-triangle (section 4.5.2).
+    falloff : (float, float)
+        Target vertices farther than ``falloff[0]`` face sizes from the source surface get their
+        displacement faded out, reaching 0 at ``falloff[1]`` (surface the source does not have).
+    knn : int
+        ``K`` of the iterative KNN repair of the super-triangle labels.
+    projection : {"view", "closest"}
+        How a warped target vertex finds its source element: along the face's frontal axis (the
+        thesis's projection on the XY plane; continuous where the two faces' depth profiles
+        differ, e.g. a flat photo reconstruction over a sculpted template), falling back to the
+        closest point where no source element lies in front or behind (holes, outside); or the
+        exact closest point in 3D.
+    view_offset : float
+        With ``"view"``: a target vertex whose in-line element is farther than ``1.5 x`` its
+        closest distance plus this (face sizes) is hidden from the front (the inside of a lip)
+        and keeps its closest point.
+    split_lips : bool
+        A target vertex of one lip is matched only to source elements with no vertex of the other
+        lip (:func:`lifelike.rig.regions.lip_sides`, on both faces): the inner-lip landmarks
+        do not separate the lips of a closed mouth exactly.
+    """
+
+    restrict_to_regions: bool = True
+    falloff: tuple[float, float] = (0.08, 0.2)
+    knn: int = 2
+    projection: str = "view"
+    view_offset: float = 0.01
+    split_lips: bool = True
+
+    def __post_init__(self):
+        if self.projection not in ("view", "closest"):
+            raise ValueError(f"projection must be 'view' or 'closest', not {self.projection!r}")
+
+
+def warp_points(rbf: RBFInterpolator, points: np.ndarray) -> np.ndarray:
+    """``points + rbf(points)`` ``(n, 3)``, in chunks that bound the spline's working memory."""
+    out = np.empty_like(points)
+    for a in range(0, len(points), 100_000):
+        out[a:a + 100_000] = points[a:a + 100_000] + rbf(points[a:a + 100_000])
+    return out
+
+
 def build_mapping(source_vertices, source_triangles, source_landmarks, target_vertices, target_triangles,
                   target_landmarks, *, frame_correction: float = 0.0, warp_smoothing: float = 1e-3,
-                  restrict_to_regions: bool = True, falloff: tuple[float, float] = (0.08, 0.2),
-                  knn: int = 2, projection: str = "view", view_offset: float = 0.01,
-                  split_lips: bool = True,
+                  matching: ElementMatching = ElementMatching(),
                   lip_labels: tuple[np.ndarray, np.ndarray] | None = None) -> ExpressionMapping:
     """Build the mapping of Eqs. (4.3)-(4.6) from a source rig's rest shape to a target mesh.
 
@@ -131,27 +181,8 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
         scale, 1 = the full local scale and orientation of Eq. (4.6).
     warp_smoothing : float
         Thin-plate-spline regularisation, relative to the squared face size.
-    restrict_to_regions : bool
-        Project only onto source triangles of the target vertex's super-triangle (section 4.5.2).
-    falloff : (float, float)
-        Target vertices farther than ``falloff[0]`` face sizes from the source surface get their
-        displacement faded out, reaching 0 at ``falloff[1]`` (surface the source does not have).
-    knn : int
-        ``K`` of the iterative KNN repair.
-    projection : {"view", "closest"}
-        How a warped target vertex finds its source element: along the face's frontal axis (the
-        thesis's projection on the XY plane; continuous where the two faces' depth profiles
-        differ, e.g. a flat photo reconstruction over a sculpted template), falling back to the
-        closest point where no source element lies in front or behind (holes, outside); or the
-        exact closest point in 3D.
-    view_offset : float
-        With ``"view"``: a target vertex whose in-line element is farther than ``1.5 x`` its
-        closest distance plus this (face sizes) is hidden from the front (the inside of a lip)
-        and keeps its closest point.
-    split_lips : bool
-        A target vertex of one lip is matched only to source elements with no vertex of the other
-        lip (:func:`lifelike.rig.regions.lip_sides`, on both faces): the inner-lip landmarks
-        do not separate the lips of a closed mouth exactly.
+    matching : ElementMatching
+        How target vertices find their source elements.
     lip_labels : ((n_s,), (n_t,)) int8, optional
         The two meshes' lip sides, if already known (:func:`lifelike.rig.regions.lip_sides` of each
         mesh in its own frame; default: computed here from the given vertices and landmarks).
@@ -174,42 +205,19 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
     vs_a = s * vs @ rot.T + shift
     ls_a = s * ls @ rot.T + shift
     size = _face_size(lt)
-    reg_t = classify_vertices(vt, vertex_adjacency(ft, len(vt)), lt, k=knn)
-    reg_s = classify_vertices(vs_a, vertex_adjacency(fs, len(vs)), ls_a, k=knn)
-    tri_regions = reg_s[fs]  # (m_s, 3): a source element belongs to the regions of its vertices
+    reg_t = classify_vertices(vt, vertex_adjacency(ft, len(vt)), lt, k=matching.knn)
+    reg_s = classify_vertices(vs_a, vertex_adjacency(fs, len(vs)), ls_a, k=matching.knn)
 
     rbf = RBFInterpolator(lt, ls_a - lt, kernel="thin_plate_spline", degree=1,
                           smoothing=warp_smoothing * size**2 / 68)
-    warped = np.empty_like(vt)
-    for a in range(0, len(vt), 100_000):
-        warped[a:a + 100_000] = vt[a:a + 100_000] + rbf(vt[a:a + 100_000])
-
-    if projection not in ("view", "closest"):
-        raise ValueError(f"projection must be 'view' or 'closest', not {projection!r}")
-    # (target vertices, source elements they may use): by lip side, or all with all.
-    groups = [(np.ones(len(vt), bool), np.ones(len(fs), bool))]
-    if split_lips:
+    warped = warp_points(rbf, vt)
+    if matching.split_lips and lip_labels is None:
         # Each mesh's own topology and landmarks decide (not the warp): the same labels both ways.
-        side_s, side_t = lip_labels if lip_labels is not None else (lip_sides(vs, fs, ls), lip_sides(vt, ft, lt))
-        side_s = np.asarray(side_s)[fs]
-        groups = [(side_t == 0, np.ones(len(fs), bool)), (side_t == 1, ~(side_s == -1).any(axis=1)),
-                  (side_t == -1, ~(side_s == 1).any(axis=1))]
-    tri = np.empty(len(vt), np.int64)
-    bary = np.empty((len(vt), 3))
-    dist = np.empty(len(vt))
-    axes = face_frame(ls_a).axes
-    winding = _winding(warped, vs_a, fs, axes)
-    for points, elements in groups:
-        if not points.any():
-            continue
-        ids = np.flatnonzero(elements)
-        args = (warped[points], reg_t[points], vs_a, fs[ids], tri_regions[ids], restrict_to_regions)
-        found = _project(*args)
-        if projection == "view":
-            found = _project_view(*args, axes, found, falloff[1] * size, view_offset * size, winding)
-        tri[points], bary[points], dist[points] = ids[found[0]], found[1], found[2]
+        lip_labels = (lip_sides(vs, fs, ls), lip_sides(vt, ft, lt))
+    tri, bary, dist = _match_elements(warped, reg_t, vs_a, fs, reg_s[fs], face_frame(ls_a).axes, size, matching,
+                                      lip_labels if matching.split_lips else None)
 
-    a0, a1 = falloff
+    a0, a1 = matching.falloff
     fade = np.clip((a1 * size - dist) / max((a1 - a0) * size, 1e-300), 0.0, 1.0)
     if frame_correction:
         eps = np.linalg.inv(_warp_jacobians(rbf, vt, 1e-3 * size))
@@ -225,6 +233,39 @@ def build_mapping(source_vertices, source_triangles, source_landmarks, target_ve
                              target_regions=reg_t, source_regions=reg_s,
                              landmark_vertices=np.asarray(lm_vertices, np.int64), scale=float(s),
                              face_size=size, n_source=len(vs))
+
+
+def _match_elements(warped, target_regions, vs, fs, tri_regions, axes, size, matching: ElementMatching,
+                    lip_labels) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Source element, barycentric coordinates and distance ``(n_t,), (n_t, 3), (n_t,)`` of each
+    warped target vertex (Eq. (4.5)'s projection), each lip's vertices onto that lip's elements.
+
+    ``vs`` are the aligned source vertices, ``tri_regions`` ``(m_s, 3)`` the regions of each source
+    element's corners (an element belongs to the regions of its vertices), ``lip_labels`` the two
+    meshes' lip sides or None (no lip split).
+    """
+    n_t = len(warped)
+    # (target vertices, source elements they may use): by lip side, or all with all.
+    groups = [(np.ones(n_t, bool), np.ones(len(fs), bool))]
+    if lip_labels is not None:
+        side_s, side_t = lip_labels
+        side_s = np.asarray(side_s)[fs]
+        groups = [(side_t == 0, np.ones(len(fs), bool)), (side_t == 1, ~(side_s == -1).any(axis=1)),
+                  (side_t == -1, ~(side_s == 1).any(axis=1))]
+    tri = np.empty(n_t, np.int64)
+    bary = np.empty((n_t, 3))
+    dist = np.empty(n_t)
+    winding = _winding(warped, vs, fs, axes)
+    for points, elements in groups:
+        if not points.any():
+            continue
+        ids = np.flatnonzero(elements)
+        args = (warped[points], target_regions[points], vs, fs[ids], tri_regions[ids], matching.restrict_to_regions)
+        found = _project(*args)
+        if matching.projection == "view":
+            found = _project_view(*args, axes, found, matching.falloff[1] * size, matching.view_offset * size, winding)
+        tri[points], bary[points], dist[points] = ids[found[0]], found[1], found[2]
+    return tri, bary, dist
 
 
 def _project(points, point_regions, vs, fs, tri_regions, restrict):

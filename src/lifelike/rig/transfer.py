@@ -18,11 +18,11 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.interpolate import RBFInterpolator
 
-from lifelike.errors import TemplateError
+from lifelike.errors import TemplateError, UsageError
 from lifelike.face.landmarks import IBUG68
 from lifelike.rig.folds import FoldRepair, folded_triangles, source_folds, source_gradients
 from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
-from lifelike.rig.mapping import ExpressionMapping, build_mapping
+from lifelike.rig.mapping import ElementMatching, ExpressionMapping, build_mapping, warp_points
 from lifelike.rig.regions import lip_sides
 from lifelike.rig.smoothing import TVSmoother
 from lifelike.rig.templates import Template
@@ -110,7 +110,9 @@ def _mapped_points(mapping: ExpressionMapping, source: Mesh) -> np.ndarray:
 
 
 def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks, target_vertices, target_triangles,
-                            target_landmarks, *, warp_smoothing: float = 1e-3, **options) -> ExpressionMapping:
+                            target_landmarks, *, warp_smoothing: float = 1e-3,
+                            matching: ElementMatching = ElementMatching(),
+                            lip_labels: tuple[np.ndarray, np.ndarray] | None = None) -> ExpressionMapping:
     """The mapping of Eqs. (4.3)-(4.6) built half-way between the two faces (inverse-consistent).
 
     :func:`lifelike.rig.mapping.build_mapping` warps the target onto the source by a thin-plate
@@ -119,7 +121,8 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
     the deltas change fastest). Here both faces are warped, after the similarity Procrustes of
     Algorithm 3, onto the mean of their landmarks, and the elements are matched there: swapping
     source and target gives the same meeting point, so the two directions agree. The expression
-    displacements are carried by the global similarity only (``frame_correction = 0``).
+    displacements are carried by the global similarity only: there is no local frame correction
+    (``build_mapping``'s ``frame_correction``) on this path.
 
     Parameters
     ----------
@@ -127,10 +130,10 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
         As for :func:`lifelike.rig.mapping.build_mapping`.
     warp_smoothing : float
         Thin-plate-spline regularisation, relative to the squared face size.
-    **options :
-        ``restrict_to_regions``, ``falloff``, ``knn``, ``projection``, ``view_offset``,
-        ``split_lips``, ``lip_labels`` of :func:`lifelike.rig.mapping.build_mapping` (not
-        ``frame_correction``); the lip sides are each face's own, before the warps.
+    matching : ElementMatching
+        How target vertices find their source elements (after both warps).
+    lip_labels : ((n_s,), (n_t,)) int8, optional
+        The two meshes' lip sides (default: each face's own, computed before the warps).
 
     Returns
     -------
@@ -138,8 +141,6 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
         ``scale`` is the Procrustes scale source -> target, ``distance`` is measured between the
         warped surfaces (target units).
     """
-    if options.get("frame_correction"):
-        raise ValueError("the symmetric mapping carries no local frame correction; use build_mapping")
     vs = np.asarray(source_vertices, np.float64)
     vt = np.asarray(target_vertices, np.float64)
     ls = np.asarray(source_landmarks, np.float64)
@@ -151,10 +152,10 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
     smoothing = warp_smoothing * size**2 / 68
     warped_s = _tps_warp(ls_a, mid, smoothing, s * vs @ rot.T + shift)
     warped_t = _tps_warp(lt, mid, smoothing, vt)
-    if options.get("split_lips", True) and options.get("lip_labels") is None:
-        options["lip_labels"] = (lip_sides(vs, source_triangles, ls), lip_sides(vt, target_triangles, lt))
+    if matching.split_lips and lip_labels is None:
+        lip_labels = (lip_sides(vs, source_triangles, ls), lip_sides(vt, target_triangles, lt))
     inner = build_mapping(warped_s, source_triangles, mid, warped_t, target_triangles, mid,
-                          warp_smoothing=warp_smoothing, **options)
+                          warp_smoothing=warp_smoothing, matching=matching, lip_labels=lip_labels)
     # inner's blocks are its own (identity) Procrustes; swap in source -> target's rotation and scale.
     weights = _vertex_weights(inner.matrix, inner.scale * _procrustes_rotation(mid, mid), len(vs))
     matrix = sp.kron(weights, s * rot, format="csr")
@@ -163,10 +164,7 @@ def build_symmetric_mapping(source_vertices, source_triangles, source_landmarks,
 
 def _tps_warp(src: np.ndarray, dst: np.ndarray, smoothing: float, points: np.ndarray) -> np.ndarray:
     rbf = RBFInterpolator(src, dst - src, kernel="thin_plate_spline", degree=1, smoothing=smoothing)
-    out = np.empty_like(points)
-    for a in range(0, len(points), 100_000):
-        out[a:a + 100_000] = points[a:a + 100_000] + rbf(points[a:a + 100_000])
-    return out
+    return warp_points(rbf, points)
 
 
 def _procrustes_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -203,7 +201,9 @@ class ExpressionTransfer:
         Build the mapping half-way between the faces (:func:`build_symmetric_mapping`, default);
         False: warp the target onto the source (:func:`lifelike.rig.mapping.build_mapping`).
     frame_correction, warp_smoothing, restrict_to_regions :
-        See :func:`lifelike.rig.mapping.build_mapping` (``frame_correction`` needs ``symmetric=False``).
+        See :func:`lifelike.rig.mapping.build_mapping` and :class:`lifelike.rig.mapping.ElementMatching`.
+        A non-zero ``frame_correction`` needs ``symmetric=False`` (a :class:`lifelike.errors.UsageError`
+        otherwise: the symmetric mapping has no local frame correction).
     smoothing_levels, data_weight, iterations :
         See :class:`lifelike.rig.smoothing.TVSmoother`.
     unfold : bool
@@ -227,17 +227,23 @@ class ExpressionTransfer:
                  keep_source_folds: bool = False, workers: int | None = None):
         if template.landmarks is None:
             raise TemplateError(f"{template.source}: the template has no landmarks; build it with template_landmarks")
+        if symmetric and frame_correction:
+            # The half-way mapping carries the displacements by the global similarity only; a frame
+            # correction asks for the one-sided warp, which must be chosen, not switched to.
+            raise UsageError(f"frame_correction={frame_correction} needs symmetric=False: the symmetric "
+                             "mapping has no local frame correction", parameters=("frame_correction", "symmetric"))
         self.template = template
         self.target = target
         self.landmarks = target_landmarks68(landmarks, target)
         args = (template.rest.vertices, template.rest.triangles, template.landmarks,
                 target.vertices, target.triangles, self.landmarks)
-        if symmetric and not frame_correction:
-            self.mapping: ExpressionMapping = build_symmetric_mapping(
-                *args, warp_smoothing=warp_smoothing, restrict_to_regions=restrict_to_regions)
+        matching = ElementMatching(restrict_to_regions=restrict_to_regions)
+        if symmetric:
+            self.mapping: ExpressionMapping = build_symmetric_mapping(*args, warp_smoothing=warp_smoothing,
+                                                                      matching=matching)
         else:
             self.mapping = build_mapping(*args, frame_correction=frame_correction, warp_smoothing=warp_smoothing,
-                                         restrict_to_regions=restrict_to_regions)
+                                         matching=matching)
         self._linear = None
         if not frame_correction:
             s, rot, _ = similarity_procrustes(template.landmarks, self.landmarks)
