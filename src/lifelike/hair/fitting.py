@@ -128,6 +128,15 @@ def initial_azimuth(normals: np.ndarray, elevation: np.ndarray, chord: np.ndarra
     return grid[best], np.maximum(nn[np.arange(s), best], 1e-3)
 
 
+def _coil_amplitude(observed: np.ndarray, chord: np.ndarray) -> np.ndarray:
+    """Start value of the coil radius ``r`` ``(S,)``: half the spread of the observed points
+    across the chord (the largest perpendicular excursion either side)."""
+    u = chord / np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
+    d = observed - observed[:, :1]
+    perp = d[..., 0] * u[:, None, 1] - d[..., 1] * u[:, None, 0]
+    return 0.5 * (perp.max(axis=1) - perp.min(axis=1))
+
+
 def fit_strands(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, elevation,
                 *, correspondence: str = "index", max_radius: float | None = None,
                 iterations: int = 40, along: float = 1.0) -> StrandParameters:
@@ -169,11 +178,7 @@ def fit_strands(observed: np.ndarray, roots: np.ndarray, normals: np.ndarray, el
     az0, fore = initial_azimuth(normals, elev, chord)
     l0 = np.clip(np.linalg.norm(chord, axis=1) / fore, 1e-3, None)
     l0 = np.minimum(l0, 4.0 * arc + 1e-3)
-    # Coil amplitude: the largest perpendicular excursion from the chord.
-    u = chord / np.maximum(np.linalg.norm(chord, axis=1, keepdims=True), 1e-12)
-    d = observed - observed[:, :1]
-    perp = d[..., 0] * u[:, None, 1] - d[..., 1] * u[:, None, 0]
-    r0 = 0.5 * (perp.max(axis=1) - perp.min(axis=1))
+    r0 = _coil_amplitude(observed, chord)
     rmax = 0.5 * arc if max_radius is None else np.full(s, max_radius)
 
     turn = coil_turn_estimate(observed if correspondence == "index" else resample_arclength(observed, segments + 1))

@@ -260,27 +260,11 @@ def fit_lashes(observed: np.ndarray, lids: EyelidSplines, lid: np.ndarray, t0: n
     lid = np.asarray(lid, np.int64)
     t0 = np.asarray(t0, float)
     elev = np.broadcast_to(np.asarray(elevation, float), (n,)).copy()
-    lines = np.unique(lid)
-    members = [np.nonzero(lid == v)[0] for v in lines]
-    b, m = lines.size, max(mem.size for mem in members)
-    idx = np.zeros((b, m), np.int64)
-    wgt = np.zeros((b, m))
-    for i, mem in enumerate(members):
-        idx[i, : mem.size], wgt[i, : mem.size] = mem, 1.0
+    lines, idx, wgt = _lid_lines(lid)
+    b, m = idx.shape
     flat = idx.ravel()
     o_obs, o_lid, o_elev = observed[flat], lid[flat], elev[flat]
-    root0, nrm0 = lids.at(lid, t0)
-    chord = observed[:, -1] - root0[:, :2]
-    arc = np.sum(np.linalg.norm(np.diff(observed, axis=1), axis=2), axis=1) + np.linalg.norm(
-        observed[:, 0] - root0[:, :2], axis=1)
-    az0, fore = initial_azimuth(nrm0, elev, chord)
-    l0 = np.minimum(np.clip(np.linalg.norm(chord, axis=1) / fore, 1e-3, None), 2.5 * arc + 1e-3)
-    g0 = np.where(lids.upper[lines], curl[0], curl[1])
-    x0 = np.concatenate([g0[:, None], t0[idx], az0[idx], l0[idx]], axis=1)
-    lower = np.concatenate([np.full((b, 1), -4.0), np.maximum(t0[idx] - slide, 0.0), np.full((b, m), -4 * np.pi),
-                            np.full((b, m), 1e-3)], axis=1)
-    upper = np.concatenate([np.full((b, 1), 4.0), np.minimum(t0[idx] + slide, 1.0), np.full((b, m), 4 * np.pi),
-                            2.5 * arc[idx] + 1e-3], axis=1)
+    x0, lower, upper = _lash_start(observed, lids, lid, t0, elev, lines, idx, curl, slide)
 
     def residuals(x):
         g = np.repeat(x[:, 0], m)
@@ -291,11 +275,7 @@ def fit_lashes(observed: np.ndarray, lids: EyelidSplines, lid: np.ndarray, t0: n
         return (strand_energy_residuals(model, seen).reshape(b, m, -1) * wgt[:, :, None]).reshape(b, -1)
 
     per = 5 + k
-    colors = np.concatenate([[0], np.repeat([1, 2, 3], m)])
-    sparsity = np.zeros((m * per, 1 + 3 * m), bool)
-    sparsity[:, 0] = True
-    for j in range(m):
-        sparsity[j * per:(j + 1) * per, [1 + j, 1 + m + j, 1 + 2 * m + j]] = True
+    colors, sparsity = _lash_sparsity(m, per)
     x, _ = batched_lm(residuals, x0, lower, upper, iterations=iterations, colors=colors, sparsity=sparsity)
     cost_each = np.sum(residuals(x).reshape(b, m, per) ** 2, axis=2)
     out = {name: np.zeros(n) for name in ("g", "t", "az", "l", "cost")}
@@ -311,6 +291,48 @@ def fit_lashes(observed: np.ndarray, lids: EyelidSplines, lid: np.ndarray, t0: n
     zero = np.zeros(n)
     return StrandParameters(roots=roots, normals=normals, azimuth=out["az"], elevation=elev, length=out["l"],
                             radius=zero, theta=zero.copy(), gravity=out["g"], cost=out["cost"]), out["t"]
+
+
+def _lid_lines(lid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The lid lines as a batch: the lids present ``(b,)``, each line's lashes ``(b, m) int64``
+    (padded with lash 0) and their weights ``(b, m)`` (0 on the padding)."""
+    lines = np.unique(lid)
+    members = [np.nonzero(lid == v)[0] for v in lines]
+    b, m = lines.size, max(mem.size for mem in members)
+    idx = np.zeros((b, m), np.int64)
+    wgt = np.zeros((b, m))
+    for i, mem in enumerate(members):
+        idx[i, : mem.size], wgt[i, : mem.size] = mem, 1.0
+    return lines, idx, wgt
+
+
+def _lash_start(observed, lids: EyelidSplines, lid, t0, elev, lines, idx, curl, slide):
+    """Start ``x0`` and bounds ``(b, 1 + 3 m)`` of each line's ``[g, t..., azimuth..., l...]``."""
+    b, m = idx.shape
+    root0, nrm0 = lids.at(lid, t0)
+    chord = observed[:, -1] - root0[:, :2]
+    arc = np.sum(np.linalg.norm(np.diff(observed, axis=1), axis=2), axis=1) + np.linalg.norm(
+        observed[:, 0] - root0[:, :2], axis=1)
+    az0, fore = initial_azimuth(nrm0, elev, chord)
+    l0 = np.minimum(np.clip(np.linalg.norm(chord, axis=1) / fore, 1e-3, None), 2.5 * arc + 1e-3)
+    g0 = np.where(lids.upper[lines], curl[0], curl[1])
+    x0 = np.concatenate([g0[:, None], t0[idx], az0[idx], l0[idx]], axis=1)
+    lower = np.concatenate([np.full((b, 1), -4.0), np.maximum(t0[idx] - slide, 0.0), np.full((b, m), -4 * np.pi),
+                            np.full((b, m), 1e-3)], axis=1)
+    upper = np.concatenate([np.full((b, 1), 4.0), np.minimum(t0[idx] + slide, 1.0), np.full((b, m), 4 * np.pi),
+                            2.5 * arc[idx] + 1e-3], axis=1)
+    return x0, lower, upper
+
+
+def _lash_sparsity(m: int, per: int) -> tuple[np.ndarray, np.ndarray]:
+    """Column colours and Jacobian pattern of one line: the shared curl touches every residual,
+    a lash's ``(t, azimuth, l)`` only its own ``per`` residuals."""
+    colors = np.concatenate([[0], np.repeat([1, 2, 3], m)])
+    sparsity = np.zeros((m * per, 1 + 3 * m), bool)
+    sparsity[:, 0] = True
+    for j in range(m):
+        sparsity[j * per:(j + 1) * per, [1 + j, 1 + m + j, 1 + 2 * m + j]] = True
+    return colors, sparsity
 
 
 def _azimuth_of(normals: np.ndarray, image_dir: np.ndarray) -> np.ndarray:
@@ -403,24 +425,9 @@ def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float
         t = a + (z - a) * (np.arange(count) + rng.uniform(0.0, 1.0, count)) / count
         offset, scale, g = 0.0, 1.0, float(curl[0] if up else curl[1])
         if have:
-            mine = np.asarray(fitted_lid) == lid
-            for td in np.asarray(fitted_t)[mine]:  # each detected lash takes the place of its nearest template one
-                if t.size:
-                    t = np.delete(t, np.argmin(np.abs(t - td)))
-            det = mine if mine.any() else lids.upper[np.asarray(fitted_lid)] == up
-            d_t, l_t = lash_template(lids, np.asarray(fitted_lid), np.asarray(fitted_t), length=length,
-                                     fan_deg=fan_deg)
-            # A "lash" more than consistent_deg off the template is a crease or a frame: not evidence.
-            det &= agrees_with_template(lids, fitted, fitted_lid, fitted_t, max_deg=consistent_deg, fan_deg=fan_deg)
-            d_t, l_t = d_t[det], l_t[det]
-            n_det = int(det.sum())
-            if n_det:
-                w = n_det / (n_det + prior_weight)
-                delta = np.angle(np.exp(1j * (fitted.azimuth[det] - _azimuth_of(fitted.normals[det], d_t))))
-                offset = float(np.clip(w * np.median(delta), -np.deg2rad(25), np.deg2rad(25)))
-                scale = float(np.exp(np.clip(w * np.median(np.log(fitted.length[det] / l_t)), np.log(0.6),
-                                             np.log(1.6))))
-                g = float(np.clip(g + w * (np.median(fitted.gravity[det]) - g), -2.0, 2.0))
+            t, offset, scale, g = _row_from_detected(lids, lid, t, g, fitted, np.asarray(fitted_lid),
+                                                     np.asarray(fitted_t), length=length, fan_deg=fan_deg,
+                                                     prior_weight=prior_weight, consistent_deg=consistent_deg)
         k = t.size
         if k == 0:
             continue
@@ -441,3 +448,32 @@ def lash_rows(lids: EyelidSplines, rng: np.random.Generator, *, elevation: float
         z = np.zeros(0)
         return StrandSet(z3, z3, z3, z, z, z, z, z, np.zeros(0, np.int64), np.zeros(0, bool))
     return StrandSet.concatenate(parts)
+
+
+def _row_from_detected(lids: EyelidSplines, lid: int, t: np.ndarray, g: float, fitted: StrandParameters,
+                       fitted_lid: np.ndarray, fitted_t: np.ndarray, *, length, fan_deg: float,
+                       prior_weight: float, consistent_deg: float) -> tuple[np.ndarray, float, float, float]:
+    """One lid's template row adapted to the detected lashes (see :func:`lash_rows`).
+
+    Returns the template roots ``t`` less those the detected lashes on this lid take the place of,
+    and the row's azimuth offset (radians), length scale and curl ``g``.
+    """
+    offset, scale = 0.0, 1.0
+    mine = fitted_lid == lid
+    for td in fitted_t[mine]:  # each detected lash takes the place of its nearest template one
+        if t.size:
+            t = np.delete(t, np.argmin(np.abs(t - td)))
+    det = mine if mine.any() else lids.upper[fitted_lid] == bool(lids.upper[lid])
+    d_t, l_t = lash_template(lids, fitted_lid, fitted_t, length=length, fan_deg=fan_deg)
+    # A "lash" more than consistent_deg off the template is a crease or a frame: not evidence.
+    det &= agrees_with_template(lids, fitted, fitted_lid, fitted_t, max_deg=consistent_deg, fan_deg=fan_deg)
+    d_t, l_t = d_t[det], l_t[det]
+    n_det = int(det.sum())
+    if n_det:
+        w = n_det / (n_det + prior_weight)
+        delta = np.angle(np.exp(1j * (fitted.azimuth[det] - _azimuth_of(fitted.normals[det], d_t))))
+        offset = float(np.clip(w * np.median(delta), -np.deg2rad(25), np.deg2rad(25)))
+        scale = float(np.exp(np.clip(w * np.median(np.log(fitted.length[det] / l_t)), np.log(0.6),
+                                     np.log(1.6))))
+        g = float(np.clip(g + w * (np.median(fitted.gravity[det]) - g), -2.0, 2.0))
+    return t, offset, scale, g

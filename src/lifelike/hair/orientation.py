@@ -215,13 +215,53 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     reference = np.zeros_like(region) if reference is None else (np.asarray(reference, bool) & ~region)
     if pixels.ndim != 3 or pixels.shape[:2] != region.shape:
         raise ValueError(f"pixels {pixels.shape} and region {region.shape} do not match")
-    h, w = region.shape
     k = max(1.0, float(face_px) / reference_face_px)
     if not region.any():
         empty = np.zeros((1, 1), np.float32)
         return OrientationMaps(empty, empty, empty.astype(bool), empty.astype(bool), (0, 0), k, threshold)
-    ys, xs = np.nonzero(region | reference)
     margin = int(np.ceil(3 * max(wavelengths) * k))
+    (x0, y0), crop, reg, ref = _analysis_box(pixels, region, reference, margin, k)
+    v, s = _hsv(crop)
+    kernels = [gabor_kernels(lam, orientations) for lam in wavelengths]
+    per_theta, dark = _bank_responses(v, s, kernels, orientations, workers)
+    m, o = _strongest_orientation(per_theta)
+    if ref.any():
+        threshold = max(threshold, threshold_factor * float(np.median(m[ref])))
+    m = np.where(reg, m, 0.0).astype(np.float32)
+    hair = _hair_pixels(m, o, dark, reg, threshold, polarity, ridge_ratio, lobe_ratio, tip_ratio, max(wavelengths))
+    log.debug("orientation maps: box %dx%d at k=%.2f, %d hair pixels", v.shape[1], v.shape[0], k, int(hair.sum()))
+    return OrientationMaps(m, o.astype(np.float32), hair, reg, (int(x0), int(y0)), k, float(threshold))
+
+
+def _hair_pixels(m: np.ndarray, o: np.ndarray, dark: np.ndarray, region: np.ndarray, threshold: float,
+                 polarity: str, ridge_ratio: float, lobe_ratio: float, tip_ratio: float,
+                 longest: float) -> np.ndarray:
+    """``H`` (Eq. 3.4) ``(hb, wb) bool``: ``M > tau`` in the region, of the winning polarity, on
+    the ridge of ``M`` (``longest``: the bank's largest wavelength, working pixels)."""
+    # |K * V| also answers beside a line (the kernels' negative lobes, and the main lobe's own
+    # width): like Canny, a pixel is hair only on the ridge of M across its own orientation.
+    reach = int(np.ceil(0.75 * longest))
+    candidate = (m > threshold) & region
+    # The side lobes answer with the opposite sign: hairs darker than the skin (or, for white
+    # beards, lighter) win a vote weighted by M^3 (two side lobes per hair, each weaker than it)
+    # and only that polarity is kept.
+    if polarity == "auto":
+        w3 = m[candidate].astype(np.float64) ** 3
+        vote = float(np.sum(np.where(dark[candidate], w3, -w3)))
+    else:
+        vote = 1.0 if polarity == "dark" else -1.0
+    return candidate & (dark if vote >= 0 else ~dark) & _ridge(m, o, ridge_ratio, lobe_ratio, reach, tip_ratio,
+                                                              int(np.ceil(1.5 * longest)))
+
+
+def _analysis_box(pixels: np.ndarray, region: np.ndarray, reference: np.ndarray, margin: int, k: float):
+    """The bounding box of ``region | reference`` grown by ``margin``, at ``1/k`` scale.
+
+    Returns ``(x0, y0)``, the crop ``(hb, wb, 3) float``, and the region and reference masks
+    ``(hb, wb) bool`` in it.
+    """
+    h, w = region.shape
+    ys, xs = np.nonzero(region | reference)
     x0, y0 = max(0, xs.min() - margin), max(0, ys.min() - margin)
     x1, y1 = min(w, xs.max() + 1 + margin), min(h, ys.max() + 1 + margin)
     crop = pixels[y0:y1, x0:x1]
@@ -232,9 +272,15 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
         crop = cv2.resize(np.ascontiguousarray(crop, np.float32), size, interpolation=cv2.INTER_AREA)
         reg = cv2.resize(reg.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
         ref = cv2.resize(ref.astype(np.uint8), size, interpolation=cv2.INTER_NEAREST).astype(bool)
-    v, s = _hsv(crop)
+    return (x0, y0), crop, reg, ref
+
+
+def _bank_responses(v: np.ndarray, s: np.ndarray, kernels: list[np.ndarray], orientations: int,
+                    workers: int) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (3.1) for the whole bank: ``F`` per orientation ``(orientations, hb, wb) float32`` (the
+    largest over the wavelengths), and where the strongest answer of all is a line darker than its
+    sides ``(hb, wb) bool``."""
     hb, wb = v.shape
-    kernels = [gabor_kernels(lam, orientations) for lam in wavelengths]
     pad = max(kk.shape[-1] for kk in kernels) // 2
     shape = (scipy.fft.next_fast_len(hb + 2 * pad), scipy.fft.next_fast_len(wb + 2 * pad))
     signal = np.zeros(shape, np.complex64)
@@ -244,7 +290,7 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     spectrum = scipy.fft.fft2(signal, workers=workers)
     per_theta = np.zeros((orientations, hb, wb), np.float32)
     best = np.zeros((hb, wb), np.float32)
-    dark = np.zeros((hb, wb), bool)  # the strongest answer is a line darker than its sides
+    dark = np.zeros((hb, wb), bool)
     jobs = [(bank, j) for bank in kernels for j in range(orientations)]
     for start in range(0, len(jobs), 2):
         pair = jobs[start: start + 2]
@@ -264,6 +310,13 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
             up = f > best
             best[up] = f[up]
             dark[up] = resp.real[up] < 0
+    return per_theta, dark
+
+
+def _strongest_orientation(per_theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``M`` (Eq. 3.2) and ``O`` (Eq. 3.3) ``(hb, wb)``: the best kernel's answer and its direction,
+    refined between the bank's steps by a parabola through the best and its two neighbours."""
+    orientations = per_theta.shape[0]
     arg = np.argmax(per_theta, axis=0)
     m = np.take_along_axis(per_theta, arg[None], axis=0)[0]
     prev = np.take_along_axis(per_theta, ((arg - 1) % orientations)[None], axis=0)[0]
@@ -271,22 +324,4 @@ def orientation_maps(pixels: np.ndarray, region: np.ndarray, *, face_px: float, 
     denom = prev - 2 * m + nxt
     offset = np.where(denom < -1e-9, 0.5 * (prev - nxt) / np.where(denom < -1e-9, denom, -1.0), 0.0)
     o = ((arg + np.clip(offset, -0.5, 0.5)) * (np.pi / orientations)) % np.pi
-    if ref.any():
-        threshold = max(threshold, threshold_factor * float(np.median(m[ref])))
-    m = np.where(reg, m, 0.0).astype(np.float32)
-    # |K * V| also answers beside a line (the kernels' negative lobes, and the main lobe's own
-    # width): like Canny, a pixel is hair only on the ridge of M across its own orientation.
-    reach = int(np.ceil(0.75 * max(wavelengths)))
-    candidate = (m > threshold) & reg
-    # The side lobes answer with the opposite sign: hairs darker than the skin (or, for white
-    # beards, lighter) win a vote weighted by M^3 (two side lobes per hair, each weaker than it)
-    # and only that polarity is kept.
-    if polarity == "auto":
-        w3 = m[candidate].astype(np.float64) ** 3
-        vote = float(np.sum(np.where(dark[candidate], w3, -w3)))
-    else:
-        vote = 1.0 if polarity == "dark" else -1.0
-    hair = candidate & (dark if vote >= 0 else ~dark) & _ridge(m, o, ridge_ratio, lobe_ratio, reach, tip_ratio,
-                                                                int(np.ceil(1.5 * max(wavelengths))))
-    log.debug("orientation maps: box %dx%d at k=%.2f, %d hair pixels", wb, hb, k, int(hair.sum()))
-    return OrientationMaps(m, o.astype(np.float32), hair, reg, (int(x0), int(y0)), k, float(threshold))
+    return m, o

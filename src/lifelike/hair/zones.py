@@ -103,17 +103,9 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     pts = landmarks.points[:, :2]
     face = landmarks.face_size
     eyes_mid, down = face_axes(pts)
-    nose_tip = pts[NOSE_TIP]
     jaw = pts[IBUG68[:17]]
-    spread = nose_tip + beard_spread * (jaw - nose_tip)
-    # Close the polygon across the cheeks at 60% of the way from the eyes to the nose tip.
-    cut = eyes_mid + 0.6 * np.dot(nose_tip - eyes_mid, down) * down
     side = np.array([-down[1], down[0]])
-    reach = 1.2 * np.max(np.abs((jaw - eyes_mid) @ side))
-    top = np.array([cut + reach * side, cut - reach * side])
-    if np.dot(top[0] - top[1], spread[0] - spread[-1]) < 0:
-        top = top[::-1]
-    beard_poly = np.vstack([spread, top[::-1]])
+    beard_poly, cut = _beard_polygon(pts, eyes_mid, down, side, beard_spread)
     # Everything happens in the face's box (24 MP photos: full-size dilations would dominate).
     allp = np.vstack([beard_poly, pts])
     margin = 0.05 * face
@@ -140,17 +132,7 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     cv2.fillConvexPoly(nose_mask, nose, 1, shift=4)
     nose_mask = _grow(nose_mask.astype(bool), 0.012 * face)
     beard &= ~nose_mask
-    # Moustache: between the nose bottom and the upper lip, a little wider than the mouth.
-    mouth_l, mouth_r = pts[IBUG68[48]], pts[IBUG68[54]]
-    centre = 0.5 * (mouth_l + mouth_r)
-    half = 0.5 * np.linalg.norm(mouth_r - mouth_l) * 1.25
-    top_y = np.dot(pts[IBUG68[33]] - eyes_mid, down) - 0.01 * face
-    bottom_y = np.dot(pts[IBUG68[51]] - eyes_mid, down) + 0.01 * face
-    corners = [centre + half * side, centre - half * side]
-    across = [np.dot(p - eyes_mid, side) * side for p in corners]
-    quad = np.array([eyes_mid + top_y * down + across[0], eyes_mid + top_y * down + across[1],
-                     eyes_mid + bottom_y * down + across[1], eyes_mid + bottom_y * down + across[0]])
-    moustache = _fill(quad, local) & beard
+    moustache = _fill(_moustache_quad(pts, eyes_mid, down, side, face), local) & beard
     eyes = masks.eyes[box]
     lash = _grow(eyes, lash_ring * face) & ~eyes
     if glasses is None and detect_glasses and pixels is not None:
@@ -166,6 +148,36 @@ def hair_zones(landmarks: Landmarks, masks: FaceMasks, *, pixels: np.ndarray | N
     full[box] = lab
     return HairZones(label=full, glasses=frame, has_glasses=bool(glasses is not None and glasses.present),
                      found_glasses=glasses)
+
+
+def _beard_polygon(pts: np.ndarray, eyes_mid: np.ndarray, down: np.ndarray, side: np.ndarray,
+                   beard_spread: float) -> tuple[np.ndarray, np.ndarray]:
+    """The beard zone's outline ``(n, 2)`` (the jaw spread about the nose tip, closed across the
+    cheeks) and the point ``(2,)`` of the cheek line it is closed along."""
+    nose_tip = pts[NOSE_TIP]
+    jaw = pts[IBUG68[:17]]
+    spread = nose_tip + beard_spread * (jaw - nose_tip)
+    # Close the polygon across the cheeks at 60% of the way from the eyes to the nose tip.
+    cut = eyes_mid + 0.6 * np.dot(nose_tip - eyes_mid, down) * down
+    reach = 1.2 * np.max(np.abs((jaw - eyes_mid) @ side))
+    top = np.array([cut + reach * side, cut - reach * side])
+    if np.dot(top[0] - top[1], spread[0] - spread[-1]) < 0:
+        top = top[::-1]
+    return np.vstack([spread, top[::-1]]), cut
+
+
+def _moustache_quad(pts: np.ndarray, eyes_mid: np.ndarray, down: np.ndarray, side: np.ndarray,
+                    face: float) -> np.ndarray:
+    """``(4, 2)``: between the nose bottom and the upper lip, a little wider than the mouth."""
+    mouth_l, mouth_r = pts[IBUG68[48]], pts[IBUG68[54]]
+    centre = 0.5 * (mouth_l + mouth_r)
+    half = 0.5 * np.linalg.norm(mouth_r - mouth_l) * 1.25
+    top_y = np.dot(pts[IBUG68[33]] - eyes_mid, down) - 0.01 * face
+    bottom_y = np.dot(pts[IBUG68[51]] - eyes_mid, down) + 0.01 * face
+    corners = [centre + half * side, centre - half * side]
+    across = [np.dot(p - eyes_mid, side) * side for p in corners]
+    return np.array([eyes_mid + top_y * down + across[0], eyes_mid + top_y * down + across[1],
+                     eyes_mid + bottom_y * down + across[1], eyes_mid + bottom_y * down + across[0]])
 
 
 def region_anchor(landmarks: Landmarks, region: np.ndarray, xy: np.ndarray) -> np.ndarray:
