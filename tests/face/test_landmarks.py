@@ -108,8 +108,10 @@ def test_two_faces_take_the_largest_with_a_warning(photo_paths, caplog):
     second = detect_landmarks(photo, face=1)
     assert second.points[:, 0].mean() > 1080
     assert second.face_size < first.face_size
-    with pytest.raises(UsageError, match="only 2 face"):
+    with pytest.raises(UsageError, match="only 2 were found") as caught:
         detect_landmarks(photo, face=2)
+    assert caught.value.parameters == ("face",)  # the CLI writes it as its flag
+    assert "--face=2 asked for" in caught.value.message_for({"face": "--face"})
 
 
 def test_small_face_in_a_large_photo_is_found(photo_paths):

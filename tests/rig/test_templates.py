@@ -115,3 +115,11 @@ def test_a_user_template_with_the_arkit_units_gets_the_thesis_mixes_but_keeps_it
     expected = sum(np.float32(w) * template.deltas[units.index(u)] for u, w in recipes["kiss"].items())
     assert np.allclose(kiss, expected, atol=1e-6)
     assert np.array_equal(chosen.deltas[len(units)], template.deltas[-1])
+
+
+def test_a_template_of_an_unknown_format_is_refused_without_naming_cli_flags(tmp_path):
+    from lifelike.rig.templates import template_from_file
+
+    with pytest.raises(TemplateError, match=r"must be \.glb, \.gltf or \.usd") as caught:
+        template_from_file(tmp_path / "rig.obj")
+    assert "--" not in str(caught.value)

@@ -297,10 +297,11 @@ def detect_landmarks(photo: Photo, *, face: int = 0, max_faces: int = 8) -> Land
     if not faces:
         raise NoFaceError(f"{name}: no face found; use a photo where one face is clearly visible")
     if len(faces) > 1:
-        logger.warning("%s: %d faces found; using face %d (largest = 0; pick another with --face)",
+        logger.warning("%s: %d faces found; using face %d (by decreasing size: the largest is 0)",
                        name, len(faces), face)
     if points is None:
-        raise UsageError(f"{name}: --face {face} asked for, but only {len(faces)} face(s) found (0..{len(faces) - 1})")
+        raise UsageError(f"{name}: face={face} asked for, but only {len(faces)} were found (0..{len(faces) - 1})",
+                         parameters=("face",))
     if unusable is not None:
         raise unusable
     return Landmarks(points=points, box=box, confidence=confidence, face_index=face, n_faces=len(faces))

@@ -289,7 +289,8 @@ def template_from_file(path, landmarks: np.ndarray | None = None) -> Template:
     elif suffix in (".usd", ".usda", ".usdc", ".usdz"):
         from lifelike.io.usd import read_usd as reader
     else:
-        raise TemplateError(f"{path}: a template file must be .glb, .gltf or .usd[a|c|z] (or OBJ files via --expressions)")
+        raise TemplateError(f"{path}: a template file must be .glb, .gltf or .usd[a|c|z], with its expressions as "
+                            "morph targets or blendshapes")
     scene = reader(path, require_targets=True)
     mesh, targets = scene.mesh, scene.morph_targets
     if not targets:
