@@ -375,9 +375,14 @@ class _SeamSmoother:
                 delta[self.vertices] = d
 
 
-def transfer_expressions(template: Template, target: Mesh, landmarks=None, **options) -> Rig:
-    """One-shot: the template's blendshapes transferred to ``target`` (see :class:`ExpressionTransfer`)."""
-    return ExpressionTransfer(template, target, landmarks, **options).rig()
+def transfer_expressions(template: Template, target: Mesh, landmarks=None, *, smooth: bool = True,
+                         unfold: bool = True) -> Rig:
+    """One-shot: the template's blendshapes transferred to ``target``.
+
+    ``smooth`` and ``unfold`` as for :class:`ExpressionTransfer`; build one for its other settings
+    (or to transfer more shapes to the same target later).
+    """
+    return ExpressionTransfer(template, target, landmarks, smooth=smooth, unfold=unfold).rig()
 
 
 def write_expression_objs(rig: Rig, folder: str | os.PathLike, *, transform=None, names=None) -> list[Path]:
