@@ -21,14 +21,14 @@ thin or three-quarter frames and light mirrored lenses 0.06-0.14 (missed); thres
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
 from lifelike.types import Landmarks
 
-__all__ = ["Glasses", "detect_glasses", "glasses_cues"]
+__all__ = ["Glasses", "GlassesCues", "detect_glasses", "glasses_cues"]
 
 log = logging.getLogger(__name__)
 
@@ -36,6 +36,39 @@ log = logging.getLogger(__name__)
 _UNIT = 40.0
 #: Extent of the canonical frame in units: x in [-_X, _X], y in [_Y0, _Y1] (y down, eyes at y = 0).
 _X, _Y0, _Y1 = 2.4, -1.4, 2.0
+
+
+@dataclass(frozen=True)
+class GlassesCues:
+    """The detector's measurements on one face (:func:`glasses_cues`).
+
+    Attributes
+    ----------
+    ring : float
+        The two eyes' mean rim strength (:func:`_ring`): the luminance step along each eye's most
+        continuous rim.
+    rings : (2,) tuple of float
+        Each eye's (the subject's right, then left).
+    tint : float
+        The darker side's luminance just below the eye (under a lens) over the cheek's below where
+        a rim can be.
+    tints : (2,) tuple of float
+        Each eye's.
+    affine : (2, 3) float64
+        Photo pixels -> the face-aligned frame.
+    lum : (H, W) float32
+        The face-frame luminance.
+    curves : tuple of (n, 2) float
+        Each eye's rim path in the frame (px).
+    """
+
+    ring: float
+    rings: tuple[float, float]
+    tint: float
+    tints: tuple[float, float]
+    affine: np.ndarray = field(repr=False)
+    lum: np.ndarray = field(repr=False)
+    curves: tuple = field(repr=False)
 
 
 @dataclass(frozen=True)
@@ -51,15 +84,15 @@ class Glasses:
         In [0, 1]: how far the evidence lies from the decision boundary (0.5 = on it).
     mask : (h, w) bool
         The frame and lens rims (dilated), empty without glasses; sunglasses cover the lenses.
-    cues : dict
-        The measured cues (bridge, rim, tint), for reports and tests.
+    cues : GlassesCues
+        The measured cues (rims, tint), for reports and tests.
     """
 
     present: bool
     tinted: bool
     confidence: float
     mask: np.ndarray
-    cues: dict
+    cues: GlassesCues
 
     def summary(self) -> dict:
         """JSON-ready ``{present, tinted, confidence}``."""
@@ -149,16 +182,12 @@ def _ring(lum: np.ndarray, centre: np.ndarray, half: float, *, angles: int = 36,
     return float(np.median(along)), pts[np.arange(n), path]
 
 
-def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> dict:
+def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> GlassesCues:
     """The detector's measurements on one face.
 
     Returns
     -------
-    dict
-        ``ring``: the two eyes' mean rim strength (:func:`_ring`), ``rings``: each;
-        ``tint``: the darker side's luminance just below the eye (under a lens) over the cheek's
-        below where a rim can be; ``affine``: the ``(2, 3)`` photo -> face-frame map; ``lum``: the
-        face-frame luminance; ``curves``: each eye's rim path in the frame (px).
+    GlassesCues
     """
     from lifelike.face.landmarks import LEFT_UPPER_EYELID, RIGHT_UPPER_EYELID
 
@@ -188,8 +217,8 @@ def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> dict:
         under = _median_box(lum, centre + [0, 0.55 * half], 0.7 * half, 0.25 * half)
         cheek = _median_box(lum, centre + [0, 3.0 * half], 0.7 * half, 0.35 * half)
         tints.append(under / max(cheek, 1e-3))
-    return {"ring": float(np.mean(rings)), "rings": rings, "tint": float(min(tints)), "tints": tints,
-            "affine": full_affine, "lum": lum, "curves": curves}
+    return GlassesCues(ring=float(np.mean(rings)), rings=tuple(float(r) for r in rings), tint=float(min(tints)),
+                       tints=tuple(float(t) for t in tints), affine=full_affine, lum=lum, curves=tuple(curves))
 
 
 def _median_box(img: np.ndarray, centre: np.ndarray, half_w: float, half_h: float) -> float:
@@ -220,25 +249,23 @@ def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_rim: float =
     """
     shape = pixels.shape[:2]
     cues = glasses_cues(pixels, landmarks)
-    evidence = cues["ring"] / min_rim
+    evidence = cues.ring / min_rim
     present = bool(evidence >= 1.0)
     confidence = float(1.0 / (1.0 + np.exp(-6.0 * np.log(max(evidence, 1e-3)))))
     confidence = confidence if present else 1.0 - confidence
-    tinted = bool(present and cues["tint"] < tint_ratio)
+    tinted = bool(present and cues.tint < tint_ratio)
     mask = _frame_mask(cues, shape, tinted) if present else np.zeros(shape, bool)
-    public = {k: (float(v) if np.isscalar(v) else [float(x) for x in v]) for k, v in cues.items()
-              if k in ("ring", "rings", "tint", "tints")}
     if present:
-        log.info("glasses found (%s; rim %.3f, tint %.2f)", "tinted" if tinted else "clear", cues["ring"], cues["tint"])
-    return Glasses(present=present, tinted=tinted, confidence=confidence, mask=mask, cues=public)
+        log.info("glasses found (%s; rim %.3f, tint %.2f)", "tinted" if tinted else "clear", cues.ring, cues.tint)
+    return Glasses(present=present, tinted=tinted, confidence=confidence, mask=mask, cues=cues)
 
 
-def _frame_mask(cues: dict, shape: tuple[int, int], tinted: bool) -> np.ndarray:
+def _frame_mask(cues: GlassesCues, shape: tuple[int, int], tinted: bool) -> np.ndarray:
     """The frame in the photo: both rim paths and the bridge between them, a frame's width wide
     (tinted lenses: the whole lenses)."""
-    frame = np.zeros(cues["lum"].shape, np.uint8)
+    frame = np.zeros(cues.lum.shape, np.uint8)
     width = max(2, int(round(0.2 * _UNIT)))
-    curves = [np.round(c).astype(np.int32) for c in cues["curves"]]
+    curves = [np.round(c).astype(np.int32) for c in cues.curves]
     for c in curves:
         cv2.polylines(frame, [c], True, 1, width)  # closed: the top rim runs between the path's ends
         if tinted:
@@ -246,6 +273,6 @@ def _frame_mask(cues: dict, shape: tuple[int, int], tinted: bool) -> np.ndarray:
     # The bridge: from the right lens's innermost point to the left's.
     inner = [c[np.argmax(c[:, 0])] if i == 0 else c[np.argmin(c[:, 0])] for i, c in enumerate(curves)]
     cv2.line(frame, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), 1, width)
-    full = cv2.warpAffine(frame, cues["affine"], (shape[1], shape[0]), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
+    full = cv2.warpAffine(frame, cues.affine, (shape[1], shape[0]), flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
     return full.astype(bool)
