@@ -33,6 +33,6 @@ def test_scalp_hair_over_the_jaw_is_not_a_beard(name):
 def test_dense_dark_beard_found_in_every_region():
     fh = _detect("071").facial_hair
     assert fh.present and fh.kind == "beard"
-    assert all(fh.regions[k]["hair"] for k in ("moustache", "right_cheek", "left_cheek"))
+    assert all(fh.regions[k].hair for k in ("moustache", "right_cheek", "left_cheek"))
     summary = fh.summary()
     assert set(summary) == {"present", "kind", "coverage", "strands"}

@@ -18,7 +18,7 @@ a hand or a collar, not a beard, and so is cheek hair on one side only without t
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -28,10 +28,29 @@ from lifelike.types import FaceMasks, Landmarks
 
 from .zones import BEARD, MOUSTACHE, face_axes
 
-__all__ = ["FACIAL_REGIONS", "FacialHair", "facial_hair_regions", "skin_reference"]
+__all__ = ["FACIAL_REGIONS", "RegionHair", "FacialHair", "facial_hair_regions", "skin_reference"]
 
 #: The lower-face regions decided one by one.
 FACIAL_REGIONS = ("moustache", "chin", "right_cheek", "left_cheek")
+
+
+@dataclass(frozen=True)
+class RegionHair:
+    """The verdict on one lower-face region.
+
+    Attributes
+    ----------
+    hair : bool
+        The region has hair (strands grow there).
+    coverage : float
+        Share of its pixels whose colour differs from the skin's.
+    texture : float
+        Share of its pixels on ridges of ``H``.
+    """
+
+    hair: bool
+    coverage: float
+    texture: float
 
 
 @dataclass(frozen=True)
@@ -45,9 +64,8 @@ class FacialHair:
     kind : str
         ``none``, ``moustache``, ``goatee`` (chin, with or without a moustache), ``beard``
         (cheeks and chin).
-    regions : dict
-        Per region of :data:`FACIAL_REGIONS`: ``{"hair": bool, "coverage": colour share,
-        "texture": ridge share over the skin's}``.
+    regions : dict of str to RegionHair
+        The verdict per region of :data:`FACIAL_REGIONS`.
     allowed : (h, w) bool
         Beard and moustache zone pixels in regions with hair (strands grow only there).
     where : (h, w) int8
@@ -61,7 +79,7 @@ class FacialHair:
 
     present: bool
     kind: str
-    regions: dict
+    regions: dict[str, RegionHair]
     allowed: np.ndarray
     where: np.ndarray
     differs: np.ndarray
@@ -70,7 +88,7 @@ class FacialHair:
     def summary(self) -> dict:
         """JSON-ready ``{present, kind, coverage, strands}``."""
         return {"present": bool(self.present), "kind": self.kind,
-                "coverage": {k: round(float(v["coverage"]), 3) if v["hair"] else 0.0 for k, v in self.regions.items()},
+                "coverage": {k: round(float(v.coverage), 3) if v.hair else 0.0 for k, v in self.regions.items()},
                 "strands": dict(self.strands)}
 
 
@@ -127,7 +145,7 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     zone = np.isin(label, (BEARD, MOUSTACHE))
     rows, cols = np.nonzero(zone | skin)
     if rows.size == 0:
-        return FacialHair(False, "none", {k: {"hair": False, "coverage": 0.0, "texture": 0.0} for k in FACIAL_REGIONS},
+        return FacialHair(False, "none", {k: RegionHair(False, 0.0, 0.0) for k in FACIAL_REGIONS},
                           np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8), np.zeros(label.shape, bool))
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     box = (slice(r0, r1), slice(c0, c1))
@@ -143,20 +161,20 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         n = int(part.sum())
         cov = float(differs[part].mean()) if n else 0.0
         tex = float(hair[box][part].mean()) if n else 0.0
-        regions[name] = {"hair": bool(n and tex >= min_ridges), "coverage": cov, "texture": tex}
-    centre = regions["chin"]["hair"] or regions["moustache"]["hair"]
+        regions[name] = RegionHair(hair=bool(n and tex >= min_ridges), coverage=cov, texture=tex)
+    centre = regions["chin"].hair or regions["moustache"].hair
     for name in ("right_cheek", "left_cheek"):
         # Cheek hair belongs to a beard only with hair on the chin or the upper lip.
-        regions[name]["hair"] = bool(centre and regions[name]["texture"] >= cheek_ridges)
+        regions[name] = replace(regions[name], hair=bool(centre and regions[name].texture >= cheek_ridges))
     allowed = np.zeros(label.shape, bool)
     where = np.full(label.shape, -1, np.int8)
     for k, (name, part) in enumerate(parts.items()):
         where[box][part] = k
-        if regions[name]["hair"]:
+        if regions[name].hair:
             allowed[box] |= part
-    cheeks = regions["right_cheek"]["hair"] or regions["left_cheek"]["hair"]
-    kind = ("beard" if cheeks else "goatee" if regions["chin"]["hair"] else
-            "moustache" if regions["moustache"]["hair"] else "none")
+    cheeks = regions["right_cheek"].hair or regions["left_cheek"].hair
+    kind = ("beard" if cheeks else "goatee" if regions["chin"].hair else
+            "moustache" if regions["moustache"].hair else "none")
     full = np.zeros(label.shape, bool)
     full[box] = differs
     return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where,
