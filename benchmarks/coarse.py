@@ -65,7 +65,7 @@ def main(argv=None) -> int:
 
     depth = []
     if ICT_NPZ.exists() and args.ict > 0:
-        from lifelike.synthetic import depth_error_on_ict, load_ict
+        from lifelike.testing.faces import depth_error_on_ict, load_ict
 
         model = load_ict(ICT_NPZ)
         rng = np.random.default_rng(0)

@@ -32,7 +32,7 @@ from lifelike.rig.remesh import resample_surface
 from lifelike.rig.sheet import contact_sheet
 from lifelike.rig.templates import Template, template_from_arrays, with_mixes
 from lifelike.rig.transfer import ExpressionTransfer
-from lifelike.synthetic import load_ict, sample_identity
+from lifelike.testing.faces import load_ict, sample_identity
 from lifelike.types import Mesh
 
 from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)

@@ -34,7 +34,7 @@ from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.hair.orientation import orientation_difference
 from lifelike.hair.pipeline import HairOptions, detect_hairs, grow_hair
-from lifelike.hair.synthetic import face_hair_scene
+from lifelike.testing.hair import face_hair_scene
 from lifelike.hair.zones import BEARD, EYEBROW, EYELASH, MOUSTACHE
 from lifelike.io.images import load_photo
 from lifelike.types import Photo

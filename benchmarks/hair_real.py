@@ -48,7 +48,7 @@ from lifelike.face.landmarks import IBUG68, detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.hair import grow_hair
 from lifelike.hair.facial import skin_reference
-from lifelike.hair.synthetic import scale_landmarks
+from lifelike.testing.hair import scale_landmarks
 from lifelike.hair.zones import BEARD, MOUSTACHE, face_axes, hair_zones
 from lifelike.io.images import load_photo
 from lifelike.types import Landmarks, Photo

@@ -28,7 +28,7 @@ import numpy as np
 
 from lifelike.hair.fitting import fit_strands
 from lifelike.hair.lashes import LID_NAMES, assign_lids, fit_lashes
-from lifelike.hair.synthetic import BANDS, eyelash_scene, half_sphere_strands
+from lifelike.testing.hair import BANDS, eyelash_scene, half_sphere_strands
 
 
 def run(per_band: int, seed: int, repeats: int) -> dict:

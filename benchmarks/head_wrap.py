@@ -89,7 +89,7 @@ def one_face(model, rng, size: int, options: WrapOptions, template) -> dict:
     from lifelike.io.images import photo_from_array
     from lifelike.pipeline import ReconstructOptions, reconstruct
     from lifelike.render.sh import directional_light
-    from lifelike.synthetic import render_face, sample_identity, skin_albedo, to_image_space
+    from lifelike.testing.faces import render_face, sample_identity, skin_albedo, to_image_space
     from lifelike.types import Mesh
 
     vertices, _ = to_image_space(sample_identity(model, rng), size, size, reference=np.arange(model.face_vertices))
@@ -277,7 +277,7 @@ def main(argv=None) -> int:
     if not ICT_NPZ.is_file():
         print(f"ICT-FaceKit model not found at {ICT_NPZ}; see ../shared/data/SOURCES.md", file=sys.stderr)
         return 1
-    from lifelike.synthetic import load_ict
+    from lifelike.testing.faces import load_ict
 
     model = load_ict(ICT_NPZ)
     template = head_template()

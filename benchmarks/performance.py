@@ -31,7 +31,7 @@ from scipy.spatial.transform import Rotation
 from lifelike.rig.templates import default_template
 from lifelike.video.performance import capture_performance, rig_landmarks
 from lifelike.video.reader import read_video
-from lifelike.video.synthetic import performance_weights, render_performance
+from lifelike.testing.video import performance_weights, render_performance
 from lifelike.video.tracking import track_landmarks
 
 from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)

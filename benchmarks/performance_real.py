@@ -72,7 +72,7 @@ def small_faces(base: VideoFrames, scale: float = 0.25, seed: int = 0) -> np.nda
 def group(frames: int, seed: int = 0) -> VideoFrames:
     from lifelike.face.landmarks import detect_landmarks
     from lifelike.io.images import load_photo
-    from lifelike.video.synthetic import group_clip
+    from lifelike.testing.video import group_clip
 
     portraits = []
     for name in PORTRAITS:

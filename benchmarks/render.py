@@ -120,7 +120,7 @@ def lighting_table(seeds, quick):
 
     from lifelike.lighting import fit_lighting
     from lifelike.render.sh import directional_light, sh_basis
-    from lifelike.synthetic import load_ict, render_face
+    from lifelike.testing.faces import load_ict, render_face
     from lifelike.types import Mesh
 
     model = load_ict(ICT) if ICT.exists() else None

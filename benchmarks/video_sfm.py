@@ -22,12 +22,12 @@ from pathlib import Path
 
 import numpy as np
 
-from lifelike.synthetic import load_ict
+from lifelike.testing.faces import load_ict
 from lifelike.video.flow import optical_flow
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import procrustes_error
 from lifelike.video.sfm import reconstruct_rest_shape
-from lifelike.video.synthetic import synthetic_sequence
+from lifelike.testing.video import synthetic_sequence
 from lifelike.video.tracking import Tracks
 
 from _common import SHARED_DATA as SHARED  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)

@@ -31,9 +31,9 @@ from scipy import ndimage as ndi
 
 from lifelike.detail import METHODS, recover_detail
 from lifelike.detail._shading import gradients_from_normals, photometric_energy, shade_gradients
-from lifelike.detail.synthetic import ict_detail_scene, portrait_lights
+from lifelike.testing.detail import ict_detail_scene, portrait_lights
 from lifelike.lighting import fit_lighting
-from lifelike.synthetic import load_ict, sample_identity
+from lifelike.testing.faces import load_ict, sample_identity
 
 from _common import ICT_NPZ as DATA  # noqa: E402  ($LIFELIKE_TEST_DATA or ../shared/data)
 

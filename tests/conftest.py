@@ -26,7 +26,7 @@ def photo_paths() -> dict[str, Path]:
 
 @pytest.fixture(scope="session")
 def ict_model():
-    from lifelike.synthetic import load_ict
+    from lifelike.testing.faces import load_ict
 
     return load_ict(shared(ICT_NPZ))
 

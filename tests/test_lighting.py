@@ -10,7 +10,7 @@ from lifelike.errors import NoFaceError
 from lifelike.lighting import fit_lighting, low_frequency_albedo, relight, residual
 from lifelike.render import rasterize
 from lifelike.render.sh import directional_light, shading
-from lifelike.synthetic import render_face, sample_identity, skin_albedo, to_image_space
+from lifelike.testing.faces import render_face, sample_identity, skin_albedo, to_image_space
 from lifelike.types import Mesh
 
 def random_light(rng):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lifelike.detail import synthetic as syn
+from lifelike.testing import detail as syn
 from lifelike.detail._shading import normals_from_gradients
 from lifelike.render.sh import directional_light
 from lifelike.types import FaceMasks, Lighting, PixelSurface
@@ -25,7 +25,7 @@ def sphere_scene(size=384, furrows=True, textured=True, seed=1, light=None):
                syn.Furrow("cheek", syn._curve((cx + 0.1 * w, cy - 0.02 * h), (cx + 0.3 * w, cy - 0.08 * h), 0.04), 0.6 * mm, 1.0 * mm)]
     rng = np.random.default_rng(seed)
     if textured:
-        from lifelike.synthetic import skin_albedo
+        from lifelike.testing.faces import skin_albedo
         albedo = skin_albedo(h, w, rng)
     else:
         albedo = np.ones((h, w, 3), np.float32) * np.array([0.8, 0.6, 0.5], np.float32)

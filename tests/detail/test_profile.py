@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from lifelike.detail import synthetic as syn
+from lifelike.testing import detail as syn
 from lifelike.detail._shading import normals_from_gradients
 from lifelike.detail.profile import fit_profiles, segment_ridges
 from lifelike.render.sh import directional_light, sh_basis

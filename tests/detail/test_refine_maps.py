@@ -6,7 +6,7 @@ import pytest
 from lifelike.detail import recover_detail
 from lifelike.detail.maps import displacement_map, normal_map, side_by_side, wrinkle_picture
 from lifelike.detail.refine import refine_mesh
-from lifelike.detail.synthetic import ict_detail_scene
+from lifelike.testing.detail import ict_detail_scene
 from lifelike.render.sh import directional_light
 from lifelike.types import Lighting
 

@@ -111,7 +111,7 @@ def test_grid_mesh_one_vertex_per_pixel(old_man):
 
 def test_depth_matches_ict_renders_within_5_percent(ict_model):
     """The reconstructed depth of random ICT faces after a similarity alignment."""
-    from lifelike.synthetic import depth_error_on_ict
+    from lifelike.testing.faces import depth_error_on_ict
 
     rng = np.random.default_rng(3)
     errors = [depth_error_on_ict(ict_model, rng) for _ in range(3)]

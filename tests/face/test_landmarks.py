@@ -61,7 +61,7 @@ def test_ibug68_order_follows_the_face(detected):
 
 def test_ibug68_matches_ict_landmarks_on_renders(ict_model):
     from lifelike.render.sh import directional_light
-    from lifelike.synthetic import render_face, sample_identity, skin_albedo, to_image_space
+    from lifelike.testing.faces import render_face, sample_identity, skin_albedo, to_image_space
     from lifelike.types import Mesh
 
     rng = np.random.default_rng(7)

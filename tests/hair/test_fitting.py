@@ -7,7 +7,7 @@ from lifelike.hair.fitting import cluster_hairs, coil_turn_estimate, fit_groups,
 from lifelike.hair.orientation import orientation_maps
 from lifelike.hair.solver import resample_arclength
 from lifelike.hair.strand_model import growth_direction, helix_frame, strand_points
-from lifelike.hair.synthetic import draw_strands, half_sphere_strands
+from lifelike.testing.hair import draw_strands, half_sphere_strands
 from lifelike.hair.tracing import orient_from_landmark, trace_hairs
 
 

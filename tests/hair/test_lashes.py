@@ -6,7 +6,7 @@ import pytest
 from lifelike.hair.fitting import StrandParameters, initial_azimuth
 from lifelike.hair.lashes import (UPPER_SPAN, assign_lids, eyelid_splines_from_curves, fit_lashes, lash_rows,
                                   lash_template)
-from lifelike.hair.synthetic import eyelash_scene
+from lifelike.testing.hair import eyelash_scene
 from lifelike.hair.zones import EYELASH
 
 

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from lifelike.hair.orientation import gabor_kernels, orientation_difference, orientation_maps
-from lifelike.hair.synthetic import draw_strands
+from lifelike.testing.hair import draw_strands
 
 
 @pytest.mark.parametrize("wavelength", [2.0, 3.0, 4.0])

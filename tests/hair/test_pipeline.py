@@ -10,7 +10,7 @@ from shared_data import PHOTOS, shared
 from lifelike.hair import REGIONS, HairOptions, grow_hair
 from lifelike.hair.cards import hair_cards
 from lifelike.hair.pictures import save_pictures
-from lifelike.hair.synthetic import face_hair_scene
+from lifelike.testing.hair import face_hair_scene
 from lifelike.hair.zones import BEARD, EYEBROW, EYELASH, MOUSTACHE, hair_zones
 from lifelike.types import Photo
 

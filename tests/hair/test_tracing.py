@@ -3,7 +3,7 @@
 import numpy as np
 
 from lifelike.hair.orientation import orientation_maps
-from lifelike.hair.synthetic import draw_strands
+from lifelike.testing.hair import draw_strands
 from lifelike.hair.tracing import orient_from_landmark, rejoin_traces, trace_hairs
 
 

@@ -48,7 +48,7 @@ def noisy_target(ict):
     the benchmark's noisy kind: edges about as long as the noise, many near-degenerate triangles."""
     from lifelike.rig.landmarks import template_landmarks
     from lifelike.rig.remesh import resample_surface
-    from lifelike.synthetic import sample_identity
+    from lifelike.testing.faces import sample_identity
 
     n = ict.face_vertices
     faces = ict.face_triangles()

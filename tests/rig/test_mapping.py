@@ -36,7 +36,7 @@ def test_moved_and_scaled_target_gets_moved_and_scaled_expressions(ict_face):
 
 @pytest.fixture(scope="module")
 def remeshed_identity(ict):
-    from lifelike.synthetic import sample_identity
+    from lifelike.testing.faces import sample_identity
 
     n = ict.face_vertices
     faces = ict.face_triangles()

@@ -57,7 +57,7 @@ def test_lip_sides_are_topological_and_agree_across_identities(ict, ict_face):
     """The same ICT vertex gets the same lip on any identity (the labels follow the mesh, not the
     landmark line), while a frontal-plane rule on the landmark line alone mislabels the band."""
     from lifelike.rig.regions import lip_sides
-    from lifelike.synthetic import sample_identity
+    from lifelike.testing.faces import sample_identity
 
     v, t, _, lm_idx = ict_face
     ident = sample_identity(ict, np.random.default_rng(3))[: len(v)]
@@ -88,7 +88,7 @@ def test_split_lips_keeps_each_lip_on_its_own_lip(ict, ict_face):
     from lifelike.rig.mapping import build_mapping
     from lifelike.rig.regions import lip_sides
     from lifelike.rig.remesh import resample_surface
-    from lifelike.synthetic import sample_identity
+    from lifelike.testing.faces import sample_identity
 
     v, t, _, lm_idx = ict_face
     ident = sample_identity(ict, np.random.default_rng(11))[: len(v)]

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import procrustes_error
 from lifelike.video.sfm import reconstruct_rest_shape
-from lifelike.video.synthetic import synthetic_sequence
+from lifelike.testing.video import synthetic_sequence
 from lifelike.video.tracking import Tracks
 
 

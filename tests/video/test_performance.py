@@ -111,7 +111,7 @@ def test_synthetic_performance_recovers_known_weights():
     on the same rig: brows included, with the shapes that look like them to the detector."""
     from lifelike.rig.templates import default_template
     from lifelike.video.performance import capture_performance, rig_landmarks
-    from lifelike.video.synthetic import performance_weights, render_performance
+    from lifelike.testing.video import performance_weights, render_performance
     from lifelike.video.tracking import track_landmarks
 
     full = default_template("arkit")
@@ -181,7 +181,7 @@ def test_a_neutral_head_turning_60_degrees_reads_neutral():
     turns read as frowns and smiles (measured: max 0.04 vs 0.37)."""
     from lifelike.rig.templates import default_template
     from lifelike.video.performance import capture_performance, rig_landmarks
-    from lifelike.video.synthetic import render_performance
+    from lifelike.testing.video import render_performance
     from lifelike.video.tracking import track_landmarks
 
     full = default_template("arkit")

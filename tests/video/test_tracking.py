@@ -13,7 +13,7 @@ def group():
     """A 24-frame hand-held group shot of four shared portraits with faces ~50 px wide."""
     from lifelike.face.landmarks import detect_landmarks
     from lifelike.io.images import load_photo
-    from lifelike.video.synthetic import group_clip
+    from lifelike.testing.video import group_clip
 
     portraits = []
     for name in ("001.jpg", "016.jpg", "029.jpg", "044.jpg"):

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from lifelike.synthetic import IctModel, sample_identity
+from lifelike.testing.faces import IctModel, sample_identity
 
 __all__ = ["SyntheticSequence", "synthetic_sequence", "IMAGE_FROM_ICT", "performance_weights", "render_performance",
            "PERFORMANCE_TRACKS", "group_clip"]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .strand_model import SEGMENTS, growth_direction, helix_frame, strand_points
+from lifelike.hair.strand_model import SEGMENTS, growth_direction, helix_frame, strand_points
 
 __all__ = ["BANDS", "SphereStrands", "half_sphere_strands", "draw_strands", "HairScene", "face_hair_scene",
            "LashScene", "eyelash_scene",
@@ -215,11 +215,11 @@ def face_hair_scene(landmarks, masks, normals: np.ndarray, rng: np.random.Genera
     from lifelike.face.landmarks import NOSE_TOP
     from lifelike.face.regions import face_masks
 
-    from .zones import BEARD, EYEBROW, MOUSTACHE, hair_zones
-    from .fitting import initial_azimuth
+    from lifelike.hair.zones import BEARD, EYEBROW, MOUSTACHE, hair_zones
+    from lifelike.hair.fitting import initial_azimuth
 
     h, w = masks.face.shape
-    from lifelike.synthetic import skin_albedo
+    from lifelike.testing.faces import skin_albedo
     albedo = skin_albedo(h, w, rng)
     n = np.where(np.linalg.norm(normals, axis=2, keepdims=True) > 0.5, normals, [0.0, 0.0, -1.0])
     light = np.array([-0.3, -0.4, -0.87])
@@ -304,7 +304,7 @@ def eyelash_scene(rng: np.random.Generator, per_lid: int = 30, *, eye_width: flo
     The surface is the bowl ``z = 0.002 |xy - c|^2`` (pixels) with its true normals; lash lengths
     are ``length`` eye widths, the curl of each line is drawn per lid (upper: up, lower: down).
     """
-    from .lashes import eyelid_splines_from_curves
+    from lifelike.hair.lashes import eyelid_splines_from_curves
 
     centre = np.array([200.0, 150.0])
 
@@ -332,14 +332,14 @@ def eyelash_scene(rng: np.random.Generator, per_lid: int = 30, *, eye_width: flo
     out = lids.outward_at(lid, t)
     a = np.deg2rad(rng.uniform(*tilt_deg, s)) * rng.choice([-1.0, 1.0], s)
     d2 = np.column_stack([np.cos(a) * out[:, 0] - np.sin(a) * out[:, 1], np.sin(a) * out[:, 0] + np.cos(a) * out[:, 1]])
-    from .fitting import initial_azimuth
+    from lifelike.hair.fitting import initial_azimuth
 
     elev = np.full(s, np.deg2rad(elevation_deg))
     az, _ = initial_azimuth(nrm, elev, d2)
     ln = rng.uniform(*length, s) * eye_width
     pts = strand_points(roots, helix_frame(growth_direction(nrm, az, elev), nrm), ln, 0.0, 0.0, curl[lid])
     hid = rng.uniform(*hidden, s)
-    from .solver import resample_arclength
+    from lifelike.hair.solver import resample_arclength
 
     dense = resample_arclength(pts[..., :2], 201)
     obs = np.stack([resample_arclength(dense[i:i + 1, int(round(h * 200)):], samples)[0] for i, h in enumerate(hid)])

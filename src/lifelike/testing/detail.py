@@ -19,7 +19,7 @@ from lifelike.detail._shading import gradients_from_normals, normals_from_gradie
 from lifelike.face.coarse import surface_from_mesh
 from lifelike.render.raster import vertex_normals
 from lifelike.render.sh import directional_light, sh_basis
-from lifelike.synthetic import skin_albedo, to_image_space
+from lifelike.testing.faces import skin_albedo, to_image_space
 from lifelike.types import FaceMasks, Mesh, PixelSurface
 
 __all__ = ["Furrow", "furrow_field", "face_furrows", "portrait_lights", "render_detail_scene", "DetailScene",
@@ -263,7 +263,7 @@ def ict_detail_scene(model, vertices: np.ndarray, size: int, coefficients: np.nd
 
     Parameters
     ----------
-    model : lifelike.synthetic.IctModel
+    model : lifelike.testing.faces.IctModel
     vertices : (n, 3) float
         Model-space vertices (the neutral or a sampled identity).
     size : int
