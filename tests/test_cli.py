@@ -16,6 +16,7 @@ import skimage.data
 
 from gltf_validator import issues, validate_gltf
 from lifelike.io.gltf import read_glb
+from shared_data import missing
 from usd_check import usd_problems
 
 LIFELIKE = [sys.executable, "-m", "lifelike.cli"]
@@ -159,7 +160,7 @@ def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_pat
     try:
         anny = default_template("arkit")
     except MissingDependencyError as exc:
-        pytest.skip(str(exc))
+        missing(str(exc))
     own = {"surprise": "browInnerUp", "blink": "eyeBlinkLeft", "grin": "mouthSmileLeft", "frown": "browDownLeft",
            "pucker": "mouthPucker", "open": "jawOpen"}
     targets = {name: anny.deltas[anny.names.index(unit)] for name, unit in own.items()}

@@ -6,6 +6,7 @@ import pytest
 
 from lifelike.errors import MissingDependencyError
 from lifelike.head.template import head_template
+from shared_data import missing
 
 
 @pytest.fixture(scope="session")
@@ -13,4 +14,4 @@ def template():
     try:
         return head_template()
     except MissingDependencyError as exc:
-        pytest.skip(f"the head template needs the anny wheel's data files: {exc}")
+        missing(f"the head template needs the anny wheel's data files: {exc}")

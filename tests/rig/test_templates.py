@@ -5,6 +5,7 @@ from lifelike.errors import TemplateError
 from lifelike.rig.templates import (default_template, select_expressions, template_from_arrays, template_from_obj,
                                     thesis7_recipes, with_mixes)
 from lifelike.types import Mesh
+from shared_data import missing
 
 
 def _anny_or_skip(tmp_path_factory):
@@ -13,7 +14,7 @@ def _anny_or_skip(tmp_path_factory):
     try:
         return default_template("arkit", cache_dir=tmp_path_factory.mktemp("cache"))
     except MissingDependencyError as exc:
-        pytest.skip(str(exc))
+        missing(str(exc))
 
 
 @pytest.fixture(scope="module")
