@@ -13,6 +13,8 @@ every stage uses (the rasteriser, the file formats, the cache) come first, where
 from __future__ import annotations
 
 import ast
+import tomllib
+from fnmatch import fnmatch
 from pathlib import Path
 
 import pytest
@@ -270,3 +272,12 @@ def test_the_package_root_lends_its_modules_only_its_own_names():
                 wrong += [f"{module}: {alias.name} (line {node.lineno})" for alias in node.names
                           if alias.name in lazy]
     assert not wrong
+
+
+def test_testing_ships_in_the_wheel():
+    """Package discovery (pyproject's ``packages.find``) takes ``lifelike.testing``: tests of a wheel use it."""
+    find = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"]["find"]
+    assert [SRC.parent / where for where in find["where"]] == [SRC]
+    assert (SRC / "lifelike" / TESTING / "__init__.py").is_file()  # a regular package, as discovery needs
+    assert not any(fnmatch("lifelike.testing", pattern) for pattern in find.get("exclude", []))
+    assert any(fnmatch("lifelike.testing", pattern) for pattern in find.get("include", ["*"]))

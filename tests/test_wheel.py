@@ -18,6 +18,8 @@ from pathlib import Path
 
 import pytest
 
+from shared_data import missing
+
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,10 +33,7 @@ def _run(command: list, **kw) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory) -> Path:
     if not all(path.is_file() for path in ASSETS):
-        message = "the wheel's data is not built: run `make assets` (tools/build_assets.py)"
-        if os.environ.get("CI") == "true":
-            pytest.fail(message)
-        pytest.skip(message)
+        missing("the wheel's data is not built: run `make assets` (tools/build_assets.py)")
     folder = tmp_path_factory.mktemp("dist")
     done = _run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--wheel-dir", folder, REPO], timeout=300)
     assert done.returncode == 0, done.stderr
