@@ -25,7 +25,8 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 #: A unit may import its own modules and the units of earlier layers only: neither a later layer nor a
 #: sibling of its own layer (``hair`` and ``detail`` both follow the lighting; neither needs the other).
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("lifelike", "types", "errors", "vectors"),  # the shared types (``lifelike`` itself: ``__version__``)
+    ("lifelike", "errors"),  # ``lifelike`` itself for ``__version__``; the errors every stage raises
+    ("types", "vectors"),  # the shared types and vector helpers
     ("render",),  # rasteriser, SH shading, textures: what every stage draws with
     ("io",),  # the file formats: the photo's loader and the mesh / scene readers and writers
     ("cache", "limits"),  # arrays kept on disk; the stage time and memory limits
@@ -83,8 +84,8 @@ def imports_in(source: str, module: str, *, package: bool, modules) -> list[tupl
     """``(imported module, line)`` for every import of one of ``modules`` that ``module`` runs.
 
     ``package``: the source is the module's ``__init__.py`` (relative imports start from it). The
-    imports of the package root's ``__getattr__`` are left out: :func:`test_the_package_root_lends_its_modules_only_its_own_names`
-    checks that no module of the package reaches them.
+    imports of the package root's ``__getattr__`` are left out:
+    :func:`test_the_package_root_lends_its_modules_only_its_own_names` checks that no module reaches them.
     """
     tree = ast.parse(source)
     skip = _type_checking_only(tree)
@@ -119,8 +120,8 @@ def _unit(module: str) -> str:
     return parts[1] if len(parts) > 1 else parts[0]
 
 
-def _cycles() -> list[list[str]]:
-    """The import cycles: every strongly connected set of two or more modules (Tarjan's algorithm)."""
+def _cycles(graph: dict[str, list[tuple[str, int]]]) -> list[list[str]]:
+    """The import cycles of ``graph``: every strongly connected set of two or more modules (Tarjan)."""
     index: dict[str, int] = {}
     low: dict[str, int] = {}
     stack: list[str] = []
@@ -129,7 +130,7 @@ def _cycles() -> list[list[str]]:
     def visit(module: str) -> None:
         index[module] = low[module] = len(index)
         stack.append(module)
-        for target, _ in GRAPH[module]:
+        for target, _ in graph[module]:
             if target not in index:
                 visit(target)
                 low[module] = min(low[module], low[target])
@@ -142,7 +143,7 @@ def _cycles() -> list[list[str]]:
             if len(component) > 1:
                 cycles.append(sorted(component))
 
-    for module in GRAPH:
+    for module in graph:
         if module not in index:
             visit(module)
     return cycles
@@ -215,11 +216,11 @@ def f():
     assert imports_in(lazy, "lifelike.io", package=True, modules=modules) == [("lifelike.pipeline", 2)]
 
 
-def test_the_cycle_finder_finds_a_cycle_through_a_function_level_import(monkeypatch):
+def test_the_cycle_finder_finds_each_cycle_and_nothing_else():
     graph = {"lifelike.a": [("lifelike.b", 1)], "lifelike.b": [("lifelike.c", 3)], "lifelike.c": [("lifelike.a", 9)],
-             "lifelike.d": [("lifelike.a", 1)]}
-    monkeypatch.setitem(globals(), "GRAPH", graph)
-    assert _cycles() == [["lifelike.a", "lifelike.b", "lifelike.c"]]
+             "lifelike.d": [("lifelike.a", 1), ("lifelike.e", 2)], "lifelike.e": [("lifelike.d", 5)],
+             "lifelike.f": [("lifelike.d", 1)]}
+    assert sorted(_cycles(graph)) == [["lifelike.a", "lifelike.b", "lifelike.c"], ["lifelike.d", "lifelike.e"]]
 
 
 def test_every_module_belongs_to_a_layer():
@@ -229,7 +230,7 @@ def test_every_module_belongs_to_a_layer():
 
 @pytest.mark.parametrize("unit", _cases(_KNOWN))
 def test_no_import_cycle_runs_through(unit):
-    through = [cycle for cycle in _cycles() if any(_unit(module) == unit for module in cycle)]
+    through = [cycle for cycle in _cycles(GRAPH) if any(_unit(module) == unit for module in cycle)]
     assert not through, "import cycles: " + "; ".join(" <-> ".join(cycle) for cycle in through)
 
 
@@ -276,7 +277,8 @@ def test_the_package_root_lends_its_modules_only_its_own_names():
 
 def test_testing_ships_in_the_wheel():
     """Package discovery (pyproject's ``packages.find``) takes ``lifelike.testing``: tests of a wheel use it."""
-    find = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"]["find"]
+    pyproject = tomllib.loads((SRC.parent / "pyproject.toml").read_text(encoding="utf-8"))
+    find = pyproject["tool"]["setuptools"]["packages"]["find"]
     assert [SRC.parent / where for where in find["where"]] == [SRC]
     assert (SRC / "lifelike" / TESTING / "__init__.py").is_file()  # a regular package, as discovery needs
     assert not any(fnmatch("lifelike.testing", pattern) for pattern in find.get("exclude", []))
