@@ -1,6 +1,6 @@
 """Thesis protocol of section 3.8 / Table 3.1: recover strands from their 2D points.
 
-150 strands (10 per band of ``lifelike.hair.synthetic.BANDS``, Fig. 3.4's variety) grow along the
+150 strands (10 per band of ``lifelike.testing.hair.BANDS``, Fig. 3.4's variety) grow along the
 normals of a unit half-sphere; their points are projected orthographically; ``fit_strands``
 recovers ``(l, r, theta, g)`` from the 2D points with the known root and normal; the error is the
 mean 3D distance between true and recovered points (unit-sphere units).
@@ -8,7 +8,7 @@ mean 3D distance between true and recovered points (unit-sphere units).
 Targets: mean 3D error <= 0.005 (thesis 0.011), the whole set under 2 s (thesis ~52 s
 per case).
 
-Part 2, eyelash roots (section 3.6.5): ``lifelike.hair.synthetic.eyelash_scene``, lashes on four
+Part 2, eyelash roots (section 3.6.5): ``lifelike.testing.hair.eyelash_scene``, lashes on four
 synthetic lids (60 px eyes on a curved surface) slanted 25-55 degrees off the lid normal with the
 first 15-40 % of each lash hidden; ``fit_lashes`` with the root's lid parameter ``t`` optimised
 ("slide") against the same fit with ``t`` fixed at the lid point nearest the trace's start (what

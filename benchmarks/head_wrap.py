@@ -1,10 +1,10 @@
 """Head wrap on random ICT faces: how close the wrapped template head lands.
 
 Each face: a random ICT-FaceKit identity (all 100 modes, N(0,1) clipped at 3 sigma) rendered from
-the front (:mod:`lifelike.synthetic`), reconstructed by :func:`lifelike.pipeline.reconstruct`
+the front (:mod:`lifelike.testing.faces`), reconstructed by :func:`lifelike.pipeline.reconstruct`
 (no hair, no rig), then wrapped (:func:`lifelike.head.wrap.wrap_head`). An orthographic photo
 fixes no depth offset and the landmarks' depth scale is MediaPipe's, so, as in
-:func:`lifelike.synthetic.depth_error_on_ict`, the reconstructed surface is similarity-aligned to
+:func:`lifelike.testing.faces.depth_error_on_ict`, the reconstructed surface is similarity-aligned to
 the true one over the pixels both cover, and that same transform is applied to the wrapped head.
 
 Reported per face (medians over the faces in the summary):

@@ -10,7 +10,7 @@ Clips (none of them tuned on; all made here from shared data, nothing is written
 * ``shared-small``: the same scaled by 0.25 and pasted, drifting, into a grey 640x480 frame (faces
   ~45-60 px wide, the size of a group shot);
 * ``group``: four to five shared CC0 portraits scaled to faces ~50 px, side by side on a wall,
-  filmed by a drifting, zooming, jittering camera (:func:`lifelike.video.synthetic.group_clip`).
+  filmed by a drifting, zooming, jittering camera (:func:`lifelike.testing.video.group_clip`).
 
 Per clip: the fraction of frames with the face found (and how: region / flow / search), segments,
 tracking throughput at 640x480 (frames per wall second and per CPU second of this process,

@@ -38,6 +38,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("video",),  # performance capture: rest shape, weights per frame, animation files
     ("pictures", "viewer"),  # pictures of the stage results; report.html and ``lifelike view``
     ("pipeline",),  # orchestration: ``reconstruct`` runs the stages into a ``Character``
+    ("output_maps",),  # the maps and pictures OUTDIR holds, drawn from a ``Character``'s stage results
     ("outputs",),  # a ``Character`` -> OUTDIR
     ("jobs",),  # ``refine``, ``transfer``, ``animate``, each written through ``outputs``
     ("batch",),  # many photos through ``pipeline`` and ``outputs``
@@ -160,16 +161,13 @@ LAYER_OF = {unit: rank for rank, units in enumerate(LAYERS) for unit in units}
 UNITS = sorted({_unit(module) for module in MODULES})
 
 # The cycles and the layer break the package has today, each named by its modules and lines.
-_IO_CYCLE = pytest.mark.xfail(strict=False, reason="import cycle lifelike.io.gltf <-> lifelike.io.meshfile "
-                                                  "<-> lifelike.io.usd (meshfile reads glTF and USD, the writers "
-                                                  "use meshfile)")
 # pipeline.Character.write imports outputs.write_outputs (pipeline.py, in Character.write) while
 # outputs.result_document imports pipeline.euler_degrees: the orchestration imports a later stage.
 _PIPELINE_OUTPUTS = pytest.mark.xfail(strict=False, reason="lifelike.pipeline -> lifelike.outputs "
                                                            "(Character.write) and lifelike.outputs -> "
                                                            "lifelike.pipeline (result_document): a cycle, and "
                                                            "the pipeline imports a later stage")
-_KNOWN = {"io": _IO_CYCLE, "pipeline": _PIPELINE_OUTPUTS, "outputs": _PIPELINE_OUTPUTS}
+_KNOWN = {"pipeline": _PIPELINE_OUTPUTS, "outputs": _PIPELINE_OUTPUTS}
 
 
 def _cases(known: dict[str, pytest.MarkDecorator]) -> list:

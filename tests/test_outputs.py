@@ -1,6 +1,6 @@
 """The output folder's maps: they cover the face's box (not the whole photo), the exported UVs
 address them exactly, the banded normal map is the normal map, and the report embeds the reduced
-copies it is given instead of decoding the big files again (docs/DESIGN.md, "Pipeline speed and memory at 16 MP")."""
+copies it is given instead of decoding the big files again (docs/design/pipeline.md, "Speed and memory at 16 MP")."""
 
 from __future__ import annotations
 

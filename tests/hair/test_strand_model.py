@@ -1,4 +1,4 @@
-"""Properties of the strand model, Eqs. (3.7)-(3.9) as implemented (docs/DESIGN.md, Facial hair)."""
+"""Properties of the strand model, Eqs. (3.7)-(3.9) as implemented (docs/design/hair.md, "Strand model as implemented")."""
 
 import numpy as np
 import pytest

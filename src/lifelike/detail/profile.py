@@ -13,7 +13,7 @@ each segment's depth is solved by the vectorised Gauss-Newton of
 :func:`lifelike.detail.thesis.wrinkle_depths` (Eq. (2.10) with the normals of the displaced
 surface), and ``d_k(t)`` interpolates them linearly. The width ``s_k`` is one per wrinkle, the rung
 of a small ladder that lowers its energy most. A few numbers per wrinkle cannot turn albedo
-gradients into drifting relief, which a free per-pixel solve over a wide band does (docs/DESIGN.md).
+gradients into drifting relief, which a free per-pixel solve over a wide band does (docs/design/detail.md, "Default method").
 """
 
 from __future__ import annotations

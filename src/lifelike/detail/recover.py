@@ -6,7 +6,7 @@ Three methods, selected by ``method``:
     Section 2.4-2.5 as written: derivative detection (2.4.1), a parabola per cluster (2.4.2), the
     detail map DT (Eq. (2.8)) and one depth scale per wrinkle (Eqs. (2.9)-(2.10)).
 ``"residual"`` (default)
-    Measured better (docs/DESIGN.md, "Wrinkles and detail"): furrows are found as
+    Measured better (docs/design/detail.md, "Default method"): furrows are found as
     elongated line patterns of the *shading residual* (compact spots in it are albedo), their
     centre lines by non-maximum suppression, and each gets a valley profile (a depth per 4 mm of
     line, one width, a small lateral shift, :mod:`lifelike.detail.profile`) fitted to Eq. (2.10)
@@ -16,7 +16,7 @@ Three methods, selected by ``method``:
     Dense relief of the whole wrinkle band (:mod:`lifelike.detail.intrinsic`): the grey part of the
     shading residual that its chromaticity does not predict, turned into a gradient field by the
     linearised Eq. (2.1) and integrated (Poisson). Measured better on a real head scan, worse on the
-    synthetic furrows' depth (docs/DESIGN.md, "Real skin").
+    synthetic furrows' depth (docs/design/detail.md, "Method intrinsic").
 
 All three run on a working grid of at most ``DetailOptions.working_px_per_mm`` (larger photos are area-
 downsampled by an integer factor, and the displacement is upsampled back), so the cost of the
@@ -91,13 +91,6 @@ class DetailOptions:
         the smooth part of the residual that the albedo estimate missed); 0 disables it.
     max_aspect : float
         Residual method: largest depth / width of a furrow profile (skin folds, not cuts).
-    grey_residual : bool
-        Residual detector: detect lines in the grey shading residual left after the chromaticity
-        regression of :func:`lifelike.detail.intrinsic.chroma_split` (pigment is not grey). Off: on
-        the scan benchmark it found as many false valleys (docs/DESIGN.md, "Real skin").
-    reliability_radius_mm : float or None
-        Residual detector: weight the residual by :func:`lifelike.detail.intrinsic.reliability`
-        (low where the coarse surface bends faster than this radius). Off by default (same record).
     """
 
     threshold: float = 0.25
@@ -116,8 +109,6 @@ class DetailOptions:
     min_gain: float = 0.05
     albedo_offset: float = 0.3
     max_aspect: float = 1.0
-    grey_residual: bool = False
-    reliability_radius_mm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -333,20 +324,9 @@ def _intrinsic_method(grid: WorkingGrid) -> MethodResult:
                   n_dropped=n_dropped)
 
 
-def _shading_residual(grid: WorkingGrid, options: DetailOptions) -> np.ndarray:
+def _shading_residual(grid: WorkingGrid) -> np.ndarray:
     """The relative shading residual ``I / (rho S) - 1`` the residual detector looks for lines in."""
-    mask = grid.mask
-    if options.grey_residual:
-        # shading is grey, pigment is not: the part of the grey residual that the chromaticity
-        # predicts is albedo (intrinsic.chroma_split), and so is what the coarse surface's bends explain
-        e = np.where(mask[..., None], np.log(np.maximum(grid.ratio, 1e-3) / np.maximum(grid.albedo, 1e-3)), 0.0)
-        residual, _ = intrinsic.chroma_split(e, grid.allowed)
-        residual = np.where(mask, residual, 0.0)
-    else:
-        residual = np.where(mask, (grid.ratio / np.maximum(grid.albedo, 1e-3) - 1.0).mean(axis=2), 0.0)
-    if options.reliability_radius_mm:
-        residual = residual * intrinsic.reliability(grid.p0, grid.q0, grid.mm, options.reliability_radius_mm)
-    return residual
+    return np.where(grid.mask, (grid.ratio / np.maximum(grid.albedo, 1e-3) - 1.0).mean(axis=2), 0.0)
 
 
 def _furrow_lines(grid: WorkingGrid, options: DetailOptions, residual: np.ndarray, spots: np.ndarray):
@@ -366,7 +346,7 @@ def _residual_method(grid: WorkingGrid, options: DetailOptions, hair_free: np.nd
     """Furrow profiles along the residual's line patterns (:mod:`lifelike.detail.profile`), the
     relief drawn within ``hair_free`` (working grid)."""
     mask, mm = grid.mask, grid.mm
-    residual = _shading_residual(grid, options)
+    residual = _shading_residual(grid)
     spots = detect.spot_mask(residual, mask, mm)
     found, n_small, n_dropped = _furrow_lines(grid, options, residual, spots)
     seeds = np.full(mask.shape, -1, np.int64)

@@ -323,7 +323,7 @@ def _template_landmarks(cache_dir) -> np.ndarray:
     The wrap was tuned and measured (UV stretch < 2x) with the lid landmarks where the detector's
     points first hit MakeHuman's head, the socket's back wall (each then attaches to its nearest
     skin triangle); the rig's rim-depth landmarks pull the lid rims and stretch the face's UVs to
-    2.3x on ICT faces, so the head keeps those (see DESIGN, rig: template landmarks over holes).
+    2.3x on ICT faces, so the head keeps those (docs/design/rig.md, "Automatic template landmarks").
     """
     from lifelike.rig.landmarks import template_landmarks
 

@@ -315,7 +315,7 @@ def save_png(path: str | os.PathLike, image: np.ndarray, *, bits: int = 8) -> No
 
 
 #: zlib level 1 with the run-length strategy: on photos, normal maps and masks it is 2-3x faster
-#: than level 3 and the files are as small or smaller (measured in docs/DESIGN.md).
+#: than level 3 and the files are as small or smaller (measured in docs/design/exports.md, "PNG at zlib level 1").
 _PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1, cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 
 

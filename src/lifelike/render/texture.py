@@ -7,7 +7,7 @@ UV derivatives of each triangle (accumulated per vertex, Gram-Schmidt against th
 kept), and :func:`decode_normal_map` turns an 8-bit map into unit tangent-space vectors.
 
 UV convention: ``u`` right and ``v`` *down* from the image's top-left corner (as
-:func:`lifelike.io.meshfile.read_glb` returns glTF texture coordinates), so texel row ``v * rows``.
+:func:`lifelike.io.gltf.read_glb` returns glTF texture coordinates), so texel row ``v * rows``.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ element's vertex displacements (Fig. 4.4), and the inverse mapping carries it in
 All of it is linear in the source displacements, so the whole mapping is one sparse
 ``(3 n_t, 3 n_s)`` matrix and transferring a blendshape is one matrix product.
 
-How we do each step (choices measured in ``benchmarks/expressions.py``, see docs/DESIGN.md):
+How we do each step (choices measured in ``benchmarks/expressions.py``, see docs/design/rig.md, "Mapping"):
 
 * Alignment: similarity Procrustes of the 68 landmarks (Algorithm 3, "mesh aligning").
 * The super-triangles' deformation ``epsilon(T) = T_target T_source^-1`` of Eq. (4.5) is realised

@@ -3,7 +3,7 @@ strands drawn over a face image, for tests and benchmarks.
 
 Parameter bands reproduce Fig. 3.4's variety on a unit sphere (lengths in sphere radii): row 1 short
 to long straight hairs, row 2 increasingly curly coils, row 3 increasing gravity. Each band is a
-box of ranges; see ``docs/DESIGN.md`` (Facial hair).
+box of ranges; see ``docs/design/hair.md`` ("Fitting").
 """
 
 from __future__ import annotations
