@@ -171,3 +171,62 @@ def test_transfer_with_a_user_template_of_its_own_names_works_by_default(tmp_pat
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["names"] == list(own)
     assert usd_problems(tmp_path / "rig" / "rig.usda") == []
+
+
+def test_library_errors_name_parameters_and_the_cli_names_flags(tmp_path):
+    """The library's message names its parameter (``workers``); the same failure through the CLI
+    names the flag (``--workers``), also for a parameter whose flag is spelled otherwise."""
+    from typer.testing import CliRunner
+
+    from lifelike.batch import run_batch
+    from lifelike.cli import _message, app
+    from lifelike.errors import LimitExceededError, UsageError
+    from lifelike.pipeline import ReconstructOptions
+
+    (tmp_path / "photos").mkdir()
+    with pytest.raises(UsageError) as refused:
+        run_batch([tmp_path / "photos"], tmp_path / "out", workers=0)
+    assert str(refused.value).startswith("workers must be 1 or more") and "--workers" not in str(refused.value)
+    done = CliRunner().invoke(app, ["batch", str(tmp_path / "photos"), "-o", str(tmp_path / "out"), "--workers", "0"])
+    assert done.exit_code == 2 and "error: --workers must be 1 or more" in done.output
+    with pytest.raises(UsageError) as refused:
+        ReconstructOptions(detail_method="sharpest")
+    assert str(refused.value).startswith("detail_method must be") and _message(refused.value).startswith("--detail must be")
+    limit = LimitExceededError("raise memory_limit_mb, or use a smaller photo (max_pixels) or preset fast",
+                               parameters=("memory_limit_mb", "max_pixels", "preset"))
+    assert _message(limit) == "raise --memory-limit, or use a smaller photo (--max-pixels) or --preset fast"
+
+
+def test_every_flag_the_errors_are_spelled_with_is_a_flag_of_the_cli():
+    """The table of spellings, and the plain ``--name`` of every parameter the library's messages
+    name, are options of some command."""
+    import typer.main
+
+    from lifelike.cli import _FLAG_OF, _flag, app
+
+    group = typer.main.get_command(app)
+    flags = {opt for command in group.commands.values() for param in command.params
+             for opt in (*param.opts, *param.secondary_opts)}
+    assert set(_FLAG_OF.values()) <= flags
+    named = ("stage_timeout", "memory_limit_mb", "max_pixels", "preset", "step", "start", "end", "face", "resume",
+             "force", "workers", "address", "backend", "expressions", "detail_method", "stride", "vertex_budget", "port",
+             "camera", "method")
+    assert {name: _flag(name) for name in named if _flag(name) not in flags} == {}
+
+
+def test_a_batch_error_keeps_its_parameters_across_a_worker():
+    """Worker results are pickled: an error and a failed photo's summary keep the parameters
+    their message names, and the batch display writes them as flags."""
+    import pickle
+
+    from lifelike.batch.manifest import PhotoSummary
+    from lifelike.cli import _spelled
+    from lifelike.errors import LimitExceededError
+
+    error = pickle.loads(pickle.dumps(LimitExceededError("raise stage_timeout", parameters=("stage_timeout",))))
+    assert type(error) is LimitExceededError and error.parameters == ("stage_timeout",)
+    summary = pickle.loads(pickle.dumps(PhotoSummary(
+        input="a.jpg", name="a", sha256=None, status="failed", error=str(error), error_type="LimitExceededError",
+        exit_code=10, seconds=1.0, error_parameters=list(error.parameters))))
+    assert summary.record()["error_parameters"] == ["stage_timeout"]
+    assert _spelled(summary.error, summary.error_parameters) == "raise --stage-timeout"

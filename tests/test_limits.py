@@ -15,10 +15,12 @@ from lifelike.limits import guarded
 
 def test_a_stage_past_its_time_limit_stops():
     start = time.perf_counter()
-    with pytest.raises(LimitExceededError, match="tracing stage ran longer than its 0.3 s limit"):
+    with pytest.raises(LimitExceededError, match="tracing stage ran longer than its 0.3 s limit") as hit:
         with guarded("tracing", seconds=0.3):
             while True:
                 np.linalg.svd(np.random.default_rng(0).random((60, 60)))
+    assert "raise stage_timeout" in str(hit.value) and "--" not in str(hit.value)  # the library's own words
+    assert hit.value.parameters == ("stage_timeout", "max_pixels", "preset")
     assert time.perf_counter() - start < 5
 
 
@@ -59,4 +61,5 @@ def test_the_cli_reports_the_limit_it_hit(tmp_path, bearded_photo):
                            str(tmp_path / "out"), "--stage-timeout", "0.05"], capture_output=True, text=True, timeout=300)
     assert done.returncode == 10, done.stderr
     assert done.stderr.startswith("error: the ") and "limit" in done.stderr and "Traceback" not in done.stderr
+    assert "raise --stage-timeout" in done.stderr and "(--max-pixels) or --preset fast" in done.stderr
     assert not (tmp_path / "out").exists()

@@ -17,6 +17,7 @@ import typer
 
 from lifelike import __version__
 from lifelike.errors import LifelikeError
+from lifelike.terminal import BatchView, StageProgress, Working, stop_working
 
 app = typer.Typer(
     name="lifelike",
@@ -25,8 +26,6 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
-
-_state: dict = {"working": None}
 
 # The choices, spelled here so that `--help` and shell completion need no heavy import;
 # tests/test_cli.py checks them against lifelike.pipeline and lifelike.batch.
@@ -60,64 +59,10 @@ def _setup_logging(quiet: bool, verbose: bool) -> None:
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
 
 
-class _StageProgress:
-    """A rich status line on stderr naming the running stage (nothing when quiet or not a TTY)."""
-
-    def __init__(self, quiet: bool, total: int):
-        self.enabled = not quiet and sys.stderr.isatty()  # no bar, and no stray newline, in logs
-        self._progress = None
-        self._task = None
-        self._total = total
-
-    def __enter__(self):
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-            self._progress = Progress(SpinnerColumn(), TextColumn("{task.description:<14}"), BarColumn(),
-                                      TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                                      console=Console(stderr=True), transient=True)
-            self._progress.__enter__()
-            self._task = self._progress.add_task("starting", total=self._total)
-        return self
-
-    def __call__(self, stage: str) -> None:
-        if self._progress is not None:
-            done = self._progress.tasks[0].completed
-            self._progress.update(self._task, description=stage, completed=min(done + (1 if done or stage != "load" else 0), self._total))
-
-    def __exit__(self, *exc):
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
-        return False
-
-
-class _Working:
-    """A rich spinner on stderr while a job without stages runs (nothing when quiet or not a TTY)."""
-
-    def __init__(self, quiet: bool, text: str):
-        self._status = None
-        if not quiet and sys.stderr.isatty():
-            from rich.console import Console
-
-            self._status = Console(stderr=True).status(text)
-
-    def start(self) -> "_Working":
-        if self._status is not None:
-            self._status.start()
-        _state["working"] = self
-        return self
-
-    def stop(self) -> None:
-        if self._status is not None:
-            self._status.stop()
-            self._status = None
-
-
-def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> _Working:
+def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> Working:
     """Logging for a command (errors only with -q or --json), then its spinner."""
     _setup_logging(quiet or json_output, verbose)
-    return _Working(quiet or json_output, text).start()
+    return Working(quiet or json_output, text).start()
 
 
 def _executable() -> str:
@@ -132,18 +77,29 @@ def _executable() -> str:
 
 
 #: Library parameters whose flag is not ``--`` and the name with hyphens for underscores.
-_FLAG_OF: dict[str, str] = {"detail_method": "--detail"}
+_FLAG_OF: dict[str, str] = {
+    "detail_method": "--detail",  # ReconstructOptions.detail_method
+    "method": "--detail",  # refine_job / recover_detail
+    "memory_limit_mb": "--memory-limit",  # ReconstructOptions.memory_limit_mb, limits.guarded
+}
 
 
 def _flag(parameter: str) -> str:
     return _FLAG_OF.get(parameter, "--" + parameter.replace("_", "-"))
 
 
+def _spelled(message: str, parameters) -> str:
+    """``message`` with each library parameter it names (``parameters``) written as the CLI's flag."""
+    return LifelikeError(message, parameters=tuple(parameters)).message_for({name: _flag(name) for name in parameters})
+
+
+def _message(error: LifelikeError) -> str:
+    return _spelled(str(error), error.parameters)
+
+
 def _fail(error: LifelikeError) -> None:
-    if _state["working"] is not None:
-        _state["working"].stop()
-    message = error.message_for({name: _flag(name) for name in error.parameters})
-    typer.echo(f"error: {message}", err=True)
+    stop_working()
+    typer.echo(f"error: {_message(error)}", err=True)
     raise typer.Exit(code=error.exit_code)
 
 
@@ -229,7 +185,7 @@ def reconstruct(
                            expressions, no_expressions, template, False if face_only else head, stage_timeout,
                            memory_limit, dense_morphs)
         prepare_output(output, force=force)
-        with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
+        with StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
             progress("export")
             result = write_outputs(character, output, force=force)
@@ -240,6 +196,18 @@ def reconstruct(
     elif not quiet:
         typer.echo(f"wrote {output}/ (character.glb, character.usdz, report.html, ...) in "
                    f"{sum(result['seconds'].values()):.1f} s; look at it with: {_executable()} view {output}")
+
+
+def _with_defaults(command, **given):
+    """Call the typer ``command`` from Python: each parameter not ``given`` takes its option's
+    default, so a command that runs another (``demo`` runs ``reconstruct``) never repeats them."""
+    import inspect
+
+    values = {}
+    for name, parameter in inspect.signature(command).parameters.items():
+        default = parameter.default
+        values[name] = given[name] if name in given else getattr(default, "default", default)
+    return command(**values)
 
 
 @app.command()
@@ -259,11 +227,8 @@ def demo(
         import matplotlib.cbook
 
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
-    reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
-                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset=Preset.balanced, wrinkles=True,
-                detail=None, hair=True, expressions=None, no_expressions=False, template=None, head=None, face_only=False,
-                stage_timeout=900.0, memory_limit=0.0, dense_morphs=False, quiet=quiet, json_output=json_output,
-                verbose=verbose)
+    _with_defaults(reconstruct, photo=photo, output=output, force=force, quiet=quiet, json_output=json_output,
+                   verbose=verbose)
     if json_output or quiet:
         return
     typer.echo(f"results: {output.resolve()}")
@@ -410,46 +375,6 @@ def view(
                    f"three.js {summary['three_version']} from {summary['three_dir']}")
 
 
-class _BatchView:
-    """Batch progress: a rich bar on a terminal (stderr), JSON lines on stdout with --json."""
-
-    def __init__(self, json_lines: bool, quiet: bool):
-        from rich.console import Console
-
-        self.json_lines = json_lines
-        self.console = Console(stderr=True)
-        self.bar = None if (json_lines or quiet or not self.console.is_terminal) else self._make_bar()
-        self.task = None
-
-    def _make_bar(self):
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        return Progress(TextColumn("batch"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[rate]:.1f}/min"),
-                        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=self.console)
-
-    def __call__(self, state) -> None:
-        if self.json_lines:
-            line = {"event": "photo" if state.last else "start", "total": state.total, "done": state.done + state.skipped,
-                    "failed": state.failed, "skipped": state.skipped, "rate_per_min": round(state.rate, 3),
-                    "eta_s": None if state.eta is None else round(state.eta, 1),
-                    "photo": state.last.record() if state.last else None}
-            typer.echo(json.dumps(line, ensure_ascii=False))
-            return
-        if state.last is not None and state.last.status != "ok":
-            error = state.last.error if state.last.input in state.last.error else f"{state.last.input}: {state.last.error}"
-            self.console.print(f"failed: {error}", markup=False, highlight=False, soft_wrap=True)
-        if self.bar is not None:
-            if self.task is None:
-                self.bar.start()
-                self.task = self.bar.add_task("batch", total=state.total, completed=state.skipped, failed=0, rate=0.0)
-            self.bar.update(self.task, completed=state.skipped + state.done, failed=state.failed, rate=state.rate)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
 @app.command()
 def batch(
     inputs: list[Path] = typer.Argument(..., help="Photos, folders (searched recursively for images) and .txt lists of paths."),
@@ -496,7 +421,7 @@ def batch(
     from lifelike.batch import run_batch
 
     _setup_logging(quiet or json_output, verbose)
-    view = _BatchView(json_output, quiet)
+    view = BatchView(json_output, quiet, spell=_spelled)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
                            expressions, no_expressions, template, False if face_only else head, stage_timeout,
@@ -528,7 +453,7 @@ def main() -> None:
     try:
         app()
     except LifelikeError as error:  # raised outside a command's own handler
-        typer.echo(f"error: {error}", err=True)
+        typer.echo(f"error: {_message(error)}", err=True)
         sys.exit(error.exit_code)
 
 

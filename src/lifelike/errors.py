@@ -43,11 +43,15 @@ class LifelikeError(Exception):
         self.parameters = tuple(parameters)
 
     def message_for(self, spelling: Mapping[str, str]) -> str:
-        """The message with every named parameter found in ``spelling`` replaced by its spelling there."""
+        """The message with every named parameter found in ``spelling`` replaced by its spelling there.
+
+        A name inside a path (``/data/face/clip.mp4``, ``face.mp4``) or a longer word (``faces``)
+        stays as it is: only the name between spaces, punctuation or brackets is the parameter.
+        """
         message = str(self)
         for name in self.parameters:
             if name in spelling:
-                message = re.sub(rf"(?<![\w-]){re.escape(name)}(?![\w-])", spelling[name], message)
+                message = re.sub(rf"(?<![\w\-/\\.]){re.escape(name)}(?![\w\-/\\]|\.\w)", spelling[name], message)
         return message
 
 

@@ -143,7 +143,8 @@ def _check_overlap(mesh: Mesh, photo, path) -> None:
     if inside.mean() < 0.5:
         raise MeshInputError(
             f"{path}: only {inside.mean():.0%} of the mesh falls inside the {photo.width}x{photo.height} photo; "
-            "give vertices in the photo's pixels or a camera sidecar (--camera, see `lifelike refine --help`)"
+            "give vertices in the photo's pixels, or a sidecar file with the mesh-to-photo matrix as camera",
+            parameters=("camera",),
         )
 
 

@@ -54,7 +54,8 @@ def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None
                 return
             raise LimitExceededError(
                 f"the {stage} stage ran longer than its {seconds:g} s limit; "
-                "raise --stage-timeout, or use a smaller photo (--max-pixels) or --preset fast")
+                "raise stage_timeout, or use a smaller photo (max_pixels) or preset fast",
+                parameters=("stage_timeout", "max_pixels", "preset"))
 
         previous_handler = signal.signal(signal.SIGALRM, on_alarm)
         signal.setitimer(signal.ITIMER_REAL, seconds)
@@ -79,7 +80,8 @@ def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None
         if "rss" in hit:
             raise LimitExceededError(
                 f"the {stage} stage used {hit['rss']:.0f} MB, above its {memory_mb:g} MB memory limit; "
-                "raise --memory-limit, or use a smaller photo (--max-pixels) or --preset fast") from None
+                "raise memory_limit_mb, or use a smaller photo (max_pixels) or preset fast",
+                parameters=("memory_limit_mb", "max_pixels", "preset")) from None
         raise
     finally:
         stop.set()

@@ -126,17 +126,20 @@ class ReconstructOptions:
 
     def __post_init__(self):
         if self.expressions is not None and self.expressions not in EXPRESSION_SETS:
-            raise UsageError(f"--expressions must be one of {', '.join(EXPRESSION_SETS)}, got {self.expressions!r}")
+            raise UsageError(f"expressions must be one of {', '.join(EXPRESSION_SETS)}, got {self.expressions!r}",
+                             parameters=("expressions",))
         if self.detail_method not in ("residual", "thesis"):
-            raise UsageError(f"--detail must be 'residual' or 'thesis', got {self.detail_method!r}")
+            raise UsageError(f"detail_method must be 'residual' or 'thesis', got {self.detail_method!r}",
+                             parameters=("detail_method",))
         if self.preset not in PRESETS:
-            raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {self.preset!r}")
+            raise UsageError(f"preset must be one of {', '.join(PRESETS)}, got {self.preset!r}", parameters=("preset",))
         if self.stride is not None and self.stride < 1:
-            raise UsageError(f"--stride must be 1 or more, got {self.stride}")
+            raise UsageError(f"stride must be 1 or more, got {self.stride}", parameters=("stride",))
         if self.vertex_budget < 1000:
-            raise UsageError(f"the vertex budget must be at least 1000, got {self.vertex_budget}")
+            raise UsageError(f"vertex_budget must be at least 1000, got {self.vertex_budget}",
+                             parameters=("vertex_budget",))
         if self.face < 0:
-            raise UsageError(f"--face must be 0 or more, got {self.face}")
+            raise UsageError(f"face must be 0 or more, got {self.face}", parameters=("face",))
 
 
 @dataclass(frozen=True)
@@ -381,7 +384,7 @@ def preset_options(preset: str = "balanced", **overrides) -> ReconstructOptions:
     whole head) or ``best`` (a larger mesh, the head's maps at 2048).
     Explicit ``overrides`` win over the preset."""
     if preset not in PRESETS:
-        raise UsageError(f"--preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+        raise UsageError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}", parameters=("preset",))
     base = {"preset": preset}
     if preset == "fast":
         from lifelike.hair import HairOptions

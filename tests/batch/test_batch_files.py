@@ -154,8 +154,9 @@ def test_plan_rejects_nothing_to_do_in_run_batch(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(UsageError, match="no photos found"):
         run_batch([tmp_path / "empty"], tmp_path / "out")
-    with pytest.raises(UsageError, match="--workers"):
+    with pytest.raises(UsageError, match="^workers must be 1 or more") as refused:
         run_batch([tmp_path / "empty"], tmp_path / "out", workers=0)
+    assert refused.value.parameters == ("workers",)
     with pytest.raises(UsageError, match="back-end"):
         run_batch([tmp_path / "empty"], tmp_path / "out", backend="slurm")
 
@@ -166,8 +167,9 @@ def test_an_earlier_batch_needs_resume_or_force(tmp_path):
     photo = _touch(tmp_path / "a.jpg")
     out = tmp_path / "out"
     _touch(out / MANIFEST, b"")
-    with pytest.raises(UsageError, match="--resume"):
+    with pytest.raises(UsageError, match="set resume to finish it, or force") as refused:
         run_batch([photo], out)
+    assert refused.value.parameters == ("resume", "force")
     os.remove(out / MANIFEST)
     _touch(out / "something")
     with pytest.raises(UsageError, match="not empty"):

@@ -135,10 +135,11 @@ def test_find_three_from_env(tmp_path, monkeypatch):
 def test_user_errors(tmp_path):
     with pytest.raises(InputFileError, match="not a folder"):
         ViewerServer(tmp_path / "missing")
-    with pytest.raises(UsageError, match="--port"):
+    with pytest.raises(UsageError, match="port 70000 is not in 0..65535") as refused:
         ViewerServer(tmp_path, port=70000)
+    assert refused.value.parameters == ("port",)  # the CLI writes it as --port
     with ViewerServer(tmp_path, port=0) as first:
-        with pytest.raises(UsageError, match="choose another --port"):
+        with pytest.raises(UsageError, match="choose another port"):
             ViewerServer(tmp_path, port=first.port)
     config = viewer_config(tmp_path, None)
     assert any("no .glb" in e for e in config["errors"])

@@ -32,7 +32,8 @@ def _backend(backend: str, workers: int | None, address: str | None) -> Iterator
 
     if backend == "local":
         if address:
-            raise UsageError("--address is for --backend dask or ray; the local back-end runs on this machine")
+            raise UsageError("address is for backend dask or ray; the local back-end runs on this machine",
+                             parameters=("address", "backend"))
         n = workers or _cpu_count()
         with parallel_config(backend="loky", n_jobs=n, inner_max_num_threads=1):
             yield n

@@ -193,8 +193,9 @@ def process_photo(source: str, output: str, options: ReconstructOptions = Recons
             logger.exception("internal error on %s", source)
         code = error.exit_code if isinstance(error, LifelikeError) else 1
         message = str(error) if isinstance(error, LifelikeError) else f"internal error: {type(error).__name__}: {error}"
+        parameters = list(error.parameters) if isinstance(error, LifelikeError) else []
         return PhotoSummary(sha256=digest, status="failed", error=message, error_type=type(error).__name__,
-                            exit_code=code, seconds=round(time.perf_counter() - start, 4),
+                            error_parameters=parameters, exit_code=code, seconds=round(time.perf_counter() - start, 4),
                             cpu_seconds=round(time.process_time() - cpu, 4), **common)
     finally:
         if marker is not None:

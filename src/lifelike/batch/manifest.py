@@ -38,6 +38,9 @@ class PhotoSummary:
     status : str                ``"ok"`` or ``"failed"``.
     error : str or None         the one-line message of a failure.
     error_type : str or None    the error class (``NoFaceError``, ...).
+    error_parameters : list of str
+        The library parameters ``error`` names (:attr:`~lifelike.errors.LifelikeError.parameters`):
+        the CLI writes them as its flags when it shows the failure.
     exit_code : int             what ``lifelike reconstruct`` would exit with (0 when ok).
     seconds : float             wall time of the job on its worker.
     cpu_seconds : float         CPU time of the worker process during the job (one thread per job).
@@ -58,6 +61,7 @@ class PhotoSummary:
     outputs: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)
     worker: str = ""
+    error_parameters: list = field(default_factory=list)
 
     def record(self) -> dict:
         """The manifest line's JSON object."""

@@ -79,7 +79,8 @@ def _prepare_outdir(outdir: Path, *, resume: bool, force: bool) -> None:
     from lifelike.outputs import prepare_output
 
     if (outdir / MANIFEST).is_file() and not (resume or force):
-        raise UsageError(f"{outdir} holds an earlier batch; add --resume to finish it, or --force to redo every photo")
+        raise UsageError(f"{outdir} holds an earlier batch; set resume to finish it, or force to redo every photo",
+                         parameters=("resume", "force"))
     prepare_output(outdir, force=resume or force)
     try:
         outdir.mkdir(exist_ok=True)
@@ -142,7 +143,7 @@ def _run_jobs(todo: list[BatchJob], outdir: Path, options: ReconstructOptions, n
             remove_stale_staging(outdir)
             if n < 2 or unexplained >= _MAX_UNEXPLAINED:
                 raise LifelikeError(f"the batch stopped: {reason}; the {len(record.summaries)} photo(s) finished are "
-                                    "recorded, rerun with --resume to do the rest") from exc
+                                    "recorded, rerun with resume to do the rest", parameters=("resume",)) from exc
             logger.warning("a worker died (%s); rerunning %d photo(s) one by one, then the rest", reason, len(suspects))
             blamed = 0
             for name in suspects:
@@ -157,8 +158,8 @@ def _run_jobs(todo: list[BatchJob], outdir: Path, options: ReconstructOptions, n
                     blamed += 1
                     summary = PhotoSummary(input=str(job.source), name=name, sha256=None, status="failed",
                                            error=f"{job.source}: the worker died while reconstructing this photo, twice "
-                                                 "(out of memory, or a crash); try a smaller --max-pixels",
-                                           error_type="WorkerDied", exit_code=1, seconds=0.0)
+                                                 "(out of memory, or a crash); try a smaller max_pixels",
+                                           error_type="WorkerDied", error_parameters=["max_pixels"], exit_code=1, seconds=0.0)
                 record(summary)
             unexplained = 0 if blamed else unexplained + 1
 
@@ -214,7 +215,7 @@ def run_batch(
     """
     outdir = Path(outdir).resolve()
     if workers is not None and workers < 1:
-        raise UsageError(f"--workers must be 1 or more, got {workers}")
+        raise UsageError(f"workers must be 1 or more, got {workers}", parameters=("workers",))
     if backend not in BACKENDS:
         raise UsageError(f"unknown back-end {backend!r}; choose one of {', '.join(BACKENDS)}")
     jobs = plan_jobs(discover_inputs(inputs, exclude=outdir))

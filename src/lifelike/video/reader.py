@@ -133,7 +133,7 @@ def read_video(
 
     path = Path(path)
     if step < 1:
-        raise UsageError(f"--step must be at least 1 (got {step})")
+        raise UsageError(f"step must be at least 1 (got {step})", parameters=("step",))
     if start is not None and end is not None and end <= start:
         raise UsageError(f"the time range is empty: end {end} s <= start {start} s")
     if not path.exists():
@@ -172,7 +172,8 @@ def read_video(
             if total > max_bytes:
                 raise LimitExceededError(
                     f"{path}: the selected frames need more than {max_bytes / 1024**3:.1f} GB; "
-                    "use --step or --start/--end to take fewer frames"
+                    "use step, start or end to take fewer frames",
+                    parameters=("step", "start", "end"),
                 )
             frames.append(np.ascontiguousarray(rgb))
             times.append(t)

@@ -216,7 +216,7 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
     import cv2  # noqa: PLC0415
 
     if face < 0:
-        raise UsageError(f"--face must be 0 or more (got {face})")
+        raise UsageError(f"face must be 0 or more (got {face})", parameters=("face",))
     f = frames.n_frames
     height, width = frames.shape
     points = np.full((f, _lm.N_LANDMARKS, 3), np.nan)
@@ -262,9 +262,9 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
                 if candidates and last is None:
                     candidates.sort(key=_lm._box_area, reverse=True)
                     if face >= len(candidates):
-                        raise UsageError(f"{name}: --face {face} asked for, but the first frame with faces (file "
+                        raise UsageError(f"{name}: face {face} asked for, but the first frame with faces (file "
                                          f"frame {int(frames.indices[i])}) shows {len(candidates)} "
-                                         f"(0..{len(candidates) - 1})")
+                                         f"(0..{len(candidates) - 1})", parameters=("face",))
                     found = candidates[face]
                 elif candidates and recent:
                     found = continuing(candidates, _box(last))

@@ -294,7 +294,7 @@ class ViewerServer:
         if not outdir.is_dir():
             raise InputFileError(f"{outdir} is not a folder; give the output folder of `lifelike reconstruct`")
         if not 0 <= int(port) <= 65535:
-            raise UsageError(f"port {port} is not in 0..65535; choose another with --port")
+            raise UsageError(f"port {port} is not in 0..65535; choose another", parameters=("port",))
         self.outdir = outdir.resolve()
         self.three_dir = find_three() if three_dir is None else Path(three_dir).resolve()
         if self.three_dir is not None and not (self.three_dir / "build" / "three.module.js").is_file():
@@ -304,7 +304,8 @@ class ViewerServer:
         try:
             self._httpd = _Server(("127.0.0.1", int(port)), self.outdir, self.three_dir)
         except OSError as exc:
-            raise UsageError(f"cannot listen on 127.0.0.1:{port} ({exc.strerror}); choose another --port") from None
+            raise UsageError(f"cannot listen on 127.0.0.1:{port} ({exc.strerror}); choose another port",
+                             parameters=("port",)) from None
         self._thread: threading.Thread | None = None
 
     @property
