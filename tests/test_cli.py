@@ -230,3 +230,27 @@ def test_a_batch_error_keeps_its_parameters_across_a_worker():
         exit_code=10, seconds=1.0, error_parameters=list(error.parameters))))
     assert summary.record()["error_parameters"] == ["stage_timeout"]
     assert _spelled(summary.error, summary.error_parameters) == "raise --stage-timeout"
+
+
+def test_demo_runs_reconstruct_with_its_own_defaults(tmp_path, monkeypatch):
+    """``demo`` passes no option of its own to the stages: the options it reaches the pipeline
+    with are those of ``reconstruct PHOTO -o OUT`` without flags."""
+    from typer.testing import CliRunner
+
+    import lifelike.pipeline
+    from lifelike.cli import app
+    from lifelike.errors import NoFaceError
+
+    seen = []
+
+    def stop_here(photo, options, progress=None):
+        seen.append(options)
+        raise NoFaceError("stopped before any stage")
+
+    monkeypatch.setattr(lifelike.pipeline, "reconstruct", stop_here)
+    photo = tmp_path / "photo.jpg"
+    photo.write_bytes(b"not read")
+    runner = CliRunner()
+    assert runner.invoke(app, ["demo", "--photo", str(photo), "-o", str(tmp_path / "a"), "-q"]).exit_code == 6
+    assert runner.invoke(app, ["reconstruct", str(photo), "-o", str(tmp_path / "b"), "-q"]).exit_code == 6
+    assert len(seen) == 2 and seen[0] == seen[1] and seen[0].stage_timeout == 900.0
