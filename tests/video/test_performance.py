@@ -149,6 +149,7 @@ def test_synthetic_performance_recovers_known_weights():
 def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     """The second request for the same rig reads the measured basis back (no renderings); a rig
     whose blendshape changed is measured anew."""
+    import lifelike.video.calibration as calibration
     import lifelike.video.performance as performance
     from lifelike.rig.templates import default_template
 
@@ -161,7 +162,7 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     def no_renderings(*args, **kwargs):
         raise AssertionError("measured again")
 
-    monkeypatch.setattr(performance, "_measure_rig_landmarks", no_renderings)
+    monkeypatch.setattr(calibration, "_measure_rig_landmarks", no_renderings)
     again = performance.rig_landmarks(rig, pose_samples=2, wide_samples=2, cache=tmp_path)
     assert again.names == first.names
     for a, b in ((again.rest, first.rest), (again.deltas, first.deltas), (again.pose_residuals, first.pose_residuals)):

@@ -9,27 +9,22 @@ does for templates), and solved for the rig's blendshape weights: the rig's own 
 per blendshape ``A (478*3 x K)``, by bounded least squares over all frames with a temporal
 smoothness term (:func:`~lifelike.video.weights.solve_weights`).
 
-Both the basis and the detector's non-rigid response to head rotation are *measured*: the rig is
-rendered at rest, with each blendshape, and at rest under a few head rotations, and the same
-detector runs on every rendering (:func:`rig_landmarks`). The last set is the detector's "pose
-noise": under 10 degrees of yaw a neutral face's brow landmarks move as much as a brow raise does,
-so the solve whitens the displacements by it (a generalised least squares) instead of reading a
-head turn as a frown.
+Both the basis and the detector's non-rigid response to head rotation are *measured* on
+renderings of the rig (:mod:`lifelike.video.calibration`): under 10 degrees of yaw a neutral
+face's brow landmarks move as much as a brow raise does, so the solve whitens the displacements
+by that "pose noise" (a generalised least squares) instead of reading a head turn as a frown.
 """
 
 from __future__ import annotations
 
-import hashlib
 import logging
-import os
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
-from lifelike.cache import cache_dir, cached_arrays
-from lifelike.errors import TemplateError, VideoError
+from lifelike.errors import VideoError
+from lifelike.video.calibration import (YUP_FLIP, RigLandmarks, align_to_neutral, calibration_poses, rig_arrays,
+                                        rig_landmarks)
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
@@ -37,46 +32,12 @@ from lifelike.video.smoothing import POSE_FILTER, WEIGHTS_FILTER, one_euro, smoo
 from lifelike.video.tracking import Tracks, track_landmarks
 from lifelike.video.weights import mirror_pairs, solve_weights
 
+# RigLandmarks, rig_landmarks, calibration_poses and align_to_neutral live in video.calibration
+# and stay importable from here, where performance capture's users have always found them.
 __all__ = ["Performance", "RigLandmarks", "rig_landmarks", "calibration_poses", "capture_performance", "solve_weights",
            "align_to_neutral", "fit_projected", "mirror_pairs"]
 
 logger = logging.getLogger(__name__)
-
-_YUP = np.array([1.0, -1.0, -1.0])
-
-
-@dataclass(frozen=True)
-class RigLandmarks:
-    """The performer's landmark model placed on a rig.
-
-    Attributes
-    ----------
-    rest : (478, 3) float64
-        Landmarks on the rig's rest surface, in the rig's space.
-    deltas : (K, 478, 3) float64
-        How each blendshape moves them.
-    names : tuple of str
-    pose_residuals : (n, 478, 3) float64, optional
-        What the detector reports for the rig's *rest* face under ``n`` head rotations, in the
-        rig's space, after the same robust similarity alignment as a performer's frame: zero for
-        a detector that rotated rigidly, in fact several pixels at the brows for 10 degrees of
-        yaw. :func:`solve_weights` treats them as structured noise (``nuisance``).
-    wide_residuals : (n, 478, 3) float64, optional
-        The same for the rest face under ``n`` head rotations over the whole range a performer
-        turns (+-60 yaw, +-30 pitch, +-8 roll by default), where the detector's non-rigid response
-        is larger and depends on the pose.
-    wide_rotations : (n, 3, 3) float64, optional
-        The head rotation the alignment found in each of those renderings, as the rotation from
-        :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
-        them (:func:`pose_offsets`, :func:`pose_noise_samples`).
-    """
-
-    rest: np.ndarray
-    deltas: np.ndarray
-    names: tuple[str, ...]
-    pose_residuals: np.ndarray | None = None
-    wide_residuals: np.ndarray | None = None
-    wide_rotations: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -117,209 +78,6 @@ class Performance:
     lost: np.ndarray
     residual: np.ndarray
     smoothed: bool = False
-
-
-def _rig_arrays(rig, yup: bool | None):
-    rest = getattr(rig, "rest", None)
-    names = getattr(rig, "names", None)
-    deltas = getattr(rig, "deltas", None)
-    if rest is None or names is None or deltas is None:
-        raise TemplateError("the rig needs rest (Mesh), names and deltas (K, N, 3)")
-    if yup is None:
-        yup = type(rig).__name__ == "Template"  # templates are Y up; rigs on photos are image space
-    return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
-
-
-def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
-    """``(n, 3)`` head rotations (yaw, pitch, roll in degrees, Y-up ``"yxz"`` Euler angles) spread
-    evenly over ``+-extent`` (a Halton sequence, unscrambled: the same poses on every run)."""
-    from scipy.stats import qmc  # noqa: PLC0415
-
-    if n <= 0:
-        return np.zeros((0, 3))
-    return (qmc.Halton(3, scramble=False).random(n + 1)[1:] * 2.0 - 1.0) * np.asarray(extent, np.float64)
-
-
-def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
-                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_samples: int = 96,
-                  wide_extent=(60.0, 30.0, 8.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
-    """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
-
-    The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
-    framing), the same detector that tracks the performer (:func:`track_landmarks`, one kept
-    graph: ~10 ms a rendering, not the 0.46 s of the photo detector) finds the 478 landmarks, and
-    the displacement after a robust similarity alignment to the rest, as a least-squares slope
-    over the amounts, is the blendshape's landmark basis. Measured, this *detector-space* basis is
-    what makes the solve work: lifting the rest landmarks onto the surface and moving them with the
-    blendshape geometry predicts what the detector reports badly (cosine 0.2 for a brow, -0.1 for a
-    blink, 0.6 and half the amplitude for jawOpen on the default head), because the detector
-    under-reacts to eyelids, brows and lips in a consistent way on the performer and on the rig.
-
-    Parameters
-    ----------
-    rig : Rig or Template (anything with ``rest``, ``names``, ``deltas``)
-    yup : bool, optional
-        Whether the rig is Y up / facing +Z (default: True for a ``Template``, else image space).
-    amount : float or sequence of float
-        Blendshape weights rendered for each basis vector; the basis is the slope through 0 of the
-        detector's response (it is not linear: on the 52-shape default head, 0.5 and 1.0 beat 1.0
-        alone, e.g. smile correlation 0.83 -> 0.90 on the hardest benchmark seed).
-    pose_samples : int
-        The rest face is also rendered under this many head rotations
-        (:func:`calibration_poses` over ``pose_extent`` degrees of yaw, pitch, roll): what the
-        detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
-        (0: none; the brow channels then follow head turns instead of the brows). 48 over
-        +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
-    wide_samples, wide_extent :
-        More rest renderings over the whole range of head turns (default 96 over +-60 yaw, +-30
-        pitch, +-8 roll): :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, used per
-        frame at that frame's pose (:func:`capture_performance` ``pose_model="wide"``).
-    cache : bool or path
-        Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
-        hash of the rig's arrays, these parameters and the detector's version: the ~150 renderings
-        take most of a minute, and a rig is usually driven by many videos. ``False``: always build.
-
-    Raises
-    ------
-    TemplateError
-        No face is found on the rig's frontal rendering.
-    """
-    rest, names, deltas, yup = _rig_arrays(rig, yup)
-    amounts = np.atleast_1d(np.asarray(amount, np.float64))
-    if amounts.size == 0 or np.any(amounts == 0):
-        raise ValueError("amount must hold non-zero blendshape weights")
-    lm_box = getattr(rig, "landmarks", None)
-    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), wide_samples,
-                np.asarray(wide_extent, np.float64))
-
-    def build() -> dict[str, np.ndarray]:
-        found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
-        arrays = dict(rest=found.rest, deltas=found.deltas, names=np.array(names, dtype=str))
-        for key in ("pose_residuals", "wide_residuals", "wide_rotations"):
-            if getattr(found, key) is not None:
-                arrays[key] = getattr(found, key)
-        return arrays
-
-    if cache is False:
-        arrays = build()
-    else:
-        folder = Path(cache) if cache is not True else cache_dir() / "rig-landmarks"
-        key = _rig_key(rest, names, deltas, yup, lm_box, settings)
-        arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
-    return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
-                        pose_residuals=arrays.get("pose_residuals"), wide_residuals=arrays.get("wide_residuals"),
-                        wide_rotations=arrays.get("wide_rotations"))
-
-
-# bump when the measurement below changes what it returns for the same rig
-_RIG_LANDMARKS_VERSION = "rig-landmarks-3"
-
-
-def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
-    """A hash of everything :func:`_measure_rig_landmarks` reads, and of the detector's version."""
-    from importlib import metadata  # noqa: PLC0415
-
-    digest = hashlib.sha256(f"{_RIG_LANDMARKS_VERSION}|{metadata.version('mediapipe')}|{yup}|{names}".encode())
-    for array in (rest.vertices, rest.triangles, deltas, lm_box, *settings):
-        if array is not None:
-            a = np.ascontiguousarray(array)
-            digest.update(f"{a.dtype}{a.shape}".encode())
-            digest.update(a.tobytes())
-    return digest.hexdigest()[:24]
-
-
-def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
-                           pose_extent, wide_samples=0, wide_extent=(60.0, 30.0, 8.0)) -> RigLandmarks:
-    """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
-    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
-
-    flip = np.ones(3) if yup else _YUP
-    v0 = rest.vertices * flip
-    # A rig on a photo (image space) has only the face: frame the whole mesh then.
-    box = v0 if lm_box is None else np.asarray(lm_box) * flip
-    frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
-    colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
-    centre = v0.mean(axis=0)  # head rotations about the centroid
-    poses = np.concatenate([calibration_poses(pose_samples, pose_extent), calibration_poses(wide_samples, wide_extent)])
-    rotations = Rotation.from_euler("yxz", poses, degrees=True).as_matrix()
-    shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts]
-    shapes += [(v0 - centre) @ r.T + centre for r in rotations]
-    points = _detect_renderings(shapes, rest.triangles, frame, colours)
-    if not np.isfinite(points[0]).all():
-        raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven")
-    n = len(shapes)
-    p0 = points[0]
-    seen = np.isfinite(points[1:]).all(axis=(1, 2))
-    to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * _YUP)
-    response = np.zeros((n - 1,) + p0.shape)
-    if seen.any():
-        aligned, _ = align_to_neutral(points[1:][seen], p0)
-        response[seen] = to_rig(aligned - p0)
-    k, na = len(names), amounts.size
-    resp = response[: k * na].reshape((k, na) + p0.shape)
-    ok = seen[: k * na].reshape(k, na)
-    a = amounts[None, :] * ok
-    basis = np.einsum("ka,kami->kmi", a, resp) / np.maximum((a * a).sum(axis=1), 1e-12)[:, None, None]
-    if not ok.all():
-        logger.warning("rig landmarks: no face on %d blendshape rendering(s) (%s); fitted from the others",
-                       int((~ok).sum()), ", ".join(sorted({names[i] for i in np.flatnonzero(~ok.all(axis=1))})))
-    rest_rig = to_rig(p0 - frame.offset)
-    sets = []
-    for first, count in ((k * na, pose_samples), (k * na + pose_samples, wide_samples)):
-        turned = seen[first : first + count]
-        if turned.size and not turned.all():
-            logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
-        picked = np.flatnonzero(turned) + first
-        rotations = align_to_neutral(points[1:][picked], rest_rig)[1] if picked.size else None
-        sets.append((response[picked] if picked.size else None, rotations))
-    return RigLandmarks(rest=rest_rig, deltas=basis, names=names, pose_residuals=sets[0][0],
-                        wide_residuals=sets[1][0], wide_rotations=sets[1][1])
-
-
-def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:
-    """``(len(shapes), 478, 3)`` landmarks of each shape's frontal rendering (NaN: no face), through
-    one kept tracker graph per chunk of renderings (bounded memory: 32 frames are 28 MB)."""
-    from lifelike.video.render import render_frontal  # noqa: PLC0415
-
-    out = np.full((len(shapes), 478, 3), np.nan)
-    for a in range(0, len(shapes), chunk):
-        pixels = np.stack([render_frontal(v, triangles, frame, colours) for v in shapes[a : a + chunk]])
-        n = pixels.shape[0]
-        try:
-            tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
-                                                 indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"),
-                                     follow=False)
-        except VideoError:
-            continue  # no face on any of them
-        out[a : a + n] = tracks.points
-    return out
-
-
-def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int = 3, huber: float = 2.0):
-    """Similarity-align each frame's landmarks to the neutral ones, robustly.
-
-    Parameters
-    ----------
-    points : (f, m, 3) float
-    neutral : (m, 3) float
-
-    Returns
-    -------
-    aligned : (f, m, 3) float64
-        ``s R^T (p - t)``-style: each frame in the neutral frame's pose and scale.
-    rotations : (f, 3, 3) float64
-        ``R`` with ``p ~ s neutral R^T + t``.
-    """
-    f, m = points.shape[:2]
-    w = np.ones((f, m))
-    for _ in range(iterations + 1):
-        rot, s, t = similarity_procrustes(neutral, points, w)
-        pred = s[:, None, None] * np.einsum("fij,mj->fmi", rot, neutral) + t[:, None]
-        r = np.linalg.norm(points - pred, axis=2)
-        sigma = 1.4826 * np.median(r, axis=1, keepdims=True) + 1e-12
-        w = np.minimum(1.0, huber * sigma / np.maximum(r, 1e-300))
-    aligned = np.einsum("fmj,fji->fmi", points - t[:, None], rot) / s[:, None, None]
-    return aligned, rot
 
 
 def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, *, iterations: int = 4,
@@ -409,12 +167,10 @@ def pose_noise_samples(rotations: np.ndarray, rig_lm: RigLandmarks, sigma: float
 
 
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
-                        smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05,
-                        segment: int | None = None,
-                        neutral_frames: int = 5, method: str = "aligned",
-                        reference: str = "rig", symmetry: float = 2.0, max_residual: float = 4.0,
-                        pose_noise: float | None = 1.0, pose_model: str = "wide", pose_kernel: float = 10.0,
-                        smooth: bool = True) -> Performance:
+                        smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05, segment: int | None = None,
+                        neutral_frames: int = 5, method: str = "aligned", reference: str = "rig", symmetry: float = 2.0,
+                        max_residual: float = 4.0, pose_noise: float | None = 1.0, pose_model: str = "wide",
+                        pose_kernel: float = 10.0, smooth: bool = True) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -424,9 +180,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     rig : Rig or Template
         The target: ``rest`` Mesh, ``names``, ``deltas (K, N, 3)``.
     rig_lm : RigLandmarks, optional
-        Precomputed :func:`rig_landmarks` (reuse it for several videos).
-    yup : bool, optional
-        See :func:`rig_landmarks`.
+        Precomputed :func:`rig_landmarks` (reuse it for several videos); ``yup``: see there.
     smoothness, ridge, sparsity, symmetry : float
         See :func:`solve_weights` (symmetry acts on the rig's left/right pairs).
     segment : int, optional
@@ -438,33 +192,27 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         are dropped (occlusions the detector does not report) and listed in ``lost``.
     reference : {"rig", "performer"}
         Expressions are displacements from the rig's rest landmarks, seen in the performer's space
-        (default: works when the performer is never neutral, as in the shared clip, where the
-        performer's own "neutral" frame already smiles and a bigger smile barely registered; the
-        identity difference between performer and rig then shows as a constant offset), or from
-        the performer's own neutral (robust mean of the most neutral frames; right when the
-        performer starts neutral and differs much from the rig). Same result when the rig is the
-        performer's own face (synthetic benchmark: MAE 0.041 both ways on a 5-shape rig).
+        (default: works when the performer is never neutral, as in the shared clip, whose "neutral"
+        frame already smiles), or from the performer's own neutral (right when the performer starts
+        neutral and differs much from the rig). Same result when the rig is the performer's own
+        face (synthetic benchmark: MAE 0.041 both ways on a 5-shape rig).
     pose_noise : float or None
-        Whiten the landmark displacements by the detector's response to head rotation
-        (:attr:`RigLandmarks.pose_residuals`) with this white floor (``nuisance_floor`` of
-        :func:`solve_weights`); ``None``: plain least squares. On the synthetic benchmark (3 seeds)
-        brow correlations rose from 0.36-0.95 to >= 0.95.
-    pose_model : {"wide", "near"}
+        Whiten the displacements by the detector's response to head rotation (:attr:`RigLandmarks.pose_residuals`)
+        with this white floor (``nuisance_floor`` of :func:`solve_weights`); ``None``: plain least
+        squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
+    pose_model : {"wide", "near"}, pose_kernel : float
         ``"wide"`` (default, ``method="aligned"``): each frame's displacement is first corrected by
         what the detector reports for the rig's neutral face at that frame's head rotation
-        (:func:`pose_offsets`, kernel ``pose_kernel`` degrees over the wide calibration), and
+        (:func:`pose_offsets`, a kernel of ``pose_kernel`` degrees over the wide calibration), and
         whitened against the near-frontal pose residuals plus the wide ones nearest its pose
-        (:func:`pose_noise_samples`): head turns up to +-60 degrees. ``"near"``: the near-frontal
-        whitening only, the same for every frame (the previous model).
-    pose_kernel : float
-        Width in degrees of that kernel.
+        (:func:`pose_noise_samples`): head turns up to +-60 degrees. ``"near"``: the same
+        near-frontal whitening for every frame.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
         the weights on the 3D displacement (x, y, z weighted 1, 1, 0.5).
     smooth : bool
-        One-euro filter on the weights and head rotations (:data:`~lifelike.video.smoothing.WEIGHTS_FILTER`,
-        :data:`~lifelike.video.smoothing.POSE_FILTER`); False: the solve's raw values.
+        One-euro filter on the weights and head rotations (:mod:`lifelike.video.smoothing`); False: raw.
 
     Raises
     ------
@@ -479,77 +227,127 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     lost_all = ~tracks.tracked
     tracks = tracks.restricted(tracks.segment_mask(segment))
     rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
-    yup_rig = _rig_arrays(rig, yup)[3]
-    # Neutral = closest to the rig's rest landmarks (the thesis's S_S(0)); the performer's own
-    # median shape would be a mid-expression shape in a lively clip.
-    sel = select_neutral(tracks, rl.rest, refine=0)
-    ok = np.flatnonzero(tracks.tracked)
-    pts = tracks.points[ok]
-    order = np.argsort(np.where(sel.neutral[ok], sel.errors[ok], np.inf))[:max(1, neutral_frames)]
-    ref = pts[order[0]]
-    # Robust neutral: the best few neutral frames, aligned to the best one, averaged.
-    aligned_best, _ = align_to_neutral(pts[order], ref)
-    neutral = np.median(aligned_best, axis=0)
-    # The performer's neutral in the rig's space (one similarity: the chapter-4 landmark alignment),
-    # then pose + weights from the 2D landmarks of every frame.
-    r, s, t = similarity_procrustes(neutral, rl.rest[None])
-    if reference == "rig":  # displacements from the rig's own rest, seen in the performer's space
-        neutral = (rl.rest - t[0]) @ r[0] / s[0]
-    elif reference != "performer":
-        raise ValueError(f"unknown reference {reference!r}; use 'performer' or 'rig'")
-    model = s[0] * neutral @ r[0].T + t[0]
-    size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
-    options = dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity, pairs=mirror_pairs(rl.names),
-                   symmetry=symmetry)
-    noise = rl.pose_residuals if pose_noise else None
-    if noise is not None:
-        options["nuisance_floor"] = pose_noise
-
-    def solve(rows):
-        if method == "projected":
-            w, rot, rms = fit_projected(pts[rows, :, :2], model, rl.deltas, nuisance=noise, **options)
-            return w, rot @ np.transpose(rot[int(np.argmin(np.abs(rows - order[0])))]), rms / size
-        if method == "aligned":
-            aligned, rot = align_to_neutral(pts[rows], neutral)
-            d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - neutral, r[0])
-            frame_noise = noise
-            if pose_model == "wide" and rl.wide_rotations is not None and noise is not None:
-                # the head pose of each frame among the wide calibration renderings (rig -> image)
-                turn = rot @ r[0].T
-                d_rig = d_rig - pose_offsets(turn, rl, np.diag(_YUP) if yup_rig else np.eye(3), pose_kernel)
-                frame_noise = pose_noise_samples(turn, rl, 1.5 * pose_kernel)
-            elif pose_model not in ("wide", "near"):
-                raise ValueError(f"unknown pose_model {pose_model!r}; use 'wide' or 'near'")
-            basis = rl.deltas
-            w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
-                              **options)
-            fit = np.einsum("fk,kmi->fmi", w, basis)
-            return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / size
-        raise ValueError(f"unknown method {method!r}; use 'projected' or 'aligned'")
-
-    rows = np.arange(ok.size)
-    weights, rotations, residual = solve(rows)
-    # Frames no blend of the rig explains (a hand over the face: the detector still returns a face)
-    # are dropped and reported like lost frames, and the rest solved again without them.
-    med = float(np.median(residual))
-    mad = 1.4826 * float(np.median(np.abs(residual - med)))
-    bad = residual > max(med + max_residual * mad, 1.5 * med)
-    if bad.any() and (~bad).sum() >= 2:
-        logger.warning("performance: %d frame(s) dropped, no expression of the rig explains their landmarks "
-                       "(occluded?): file frames %s", int(bad.sum()),
-                       ", ".join(map(str, tracks.indices[ok[bad]][:20])))
-        rows = rows[~bad]
-        weights, rotations, residual = solve(rows)
-    segment_lost = ~tracks.tracked & ~lost_all
+    ok, order, neutral = _performer_neutral(tracks, rl.rest, neutral_frames)
+    solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method,
+                                pose_model=pose_model, pose_kernel=pose_kernel, yup=rig_arrays(rig, yup)[3],
+                                pose_noise=pose_noise, neutral_row=int(order[0]),
+                                options=dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity,
+                                             pairs=mirror_pairs(rl.names), symmetry=symmetry))
+    rows, (weights, rotations, residual) = _solve_explained(solve, tracks.indices[ok], max_residual)
     logger.info("performance: %d frames solved (%d lost, %d of other faces), neutral = file frame %d, "
-                "median residual %.2f%% of the face", rows.size, int(lost_all.sum()), int(segment_lost.sum()),
-                tracks.indices[ok[order[0]]], 100 * float(np.median(residual)))
+                "median residual %.2f%% of the face", rows.size, int(lost_all.sum()),
+                int((~tracks.tracked & ~lost_all).sum()), tracks.indices[ok[order[0]]], 100 * float(np.median(residual)))
     used = ok[rows]
-    dropped = np.setdiff1d(np.arange(tracks.n_frames), used)
     times = tracks.times[used]
     if smooth:
         weights = np.clip(one_euro(weights, times, WEIGHTS_FILTER), 0.0, 1.0)
         rotations = smooth_rotations(rotations, times, POSE_FILTER)
     return Performance(weights=weights, names=rl.names, head_rotations=rotations, times=times,
                        indices=tracks.indices[used], neutral_index=int(tracks.indices[ok[order[0]]]),
-                       lost=tracks.indices[dropped], residual=residual, smoothed=bool(smooth))
+                       lost=tracks.indices[np.setdiff1d(np.arange(tracks.n_frames), used)], residual=residual,
+                       smoothed=bool(smooth))
+
+
+def _solve_explained(solve: "_FrameSolve", file_frames: np.ndarray, max_residual: float):
+    """``rows`` kept and ``solve(rows)``: every tracked frame, then, when some have a residual no
+    blend of the rig explains (a hand over the face: the detector still returns a face), the
+    others solved again without them (they are reported like lost frames)."""
+    rows = np.arange(file_frames.size)
+    solved = solve(rows)
+    bad = _unexplained(solved[2], max_residual)
+    if bad.any() and (~bad).sum() >= 2:
+        logger.warning("performance: %d frame(s) dropped, no expression of the rig explains their landmarks "
+                       "(occluded?): file frames %s", int(bad.sum()), ", ".join(map(str, file_frames[bad][:20])))
+        rows = rows[~bad]
+        solved = solve(rows)
+    return rows, solved
+
+
+def _performer_neutral(tracks: Tracks, rest: np.ndarray, neutral_frames: int):
+    """The tracked frames ``ok (n,)``, their order by neutrality ``order`` (the most neutral first,
+    at most ``neutral_frames``) and the performer's robust neutral ``(478, 3)``."""
+    # Neutral = closest to the rig's rest landmarks (the thesis's S_S(0)); the performer's own
+    # median shape would be a mid-expression shape in a lively clip.
+    sel = select_neutral(tracks, rest, refine=0)
+    ok = np.flatnonzero(tracks.tracked)
+    pts = tracks.points[ok]
+    order = np.argsort(np.where(sel.neutral[ok], sel.errors[ok], np.inf))[:max(1, neutral_frames)]
+    # Robust neutral: the best few neutral frames, aligned to the best one, averaged.
+    aligned_best, _ = align_to_neutral(pts[order], pts[order[0]])
+    return ok, order, np.median(aligned_best, axis=0)
+
+
+def _unexplained(residual: np.ndarray, max_residual: float) -> np.ndarray:
+    """``(f,) bool`` frames whose residual exceeds ``max(median + max_residual MAD, 1.5 median)``."""
+    med = float(np.median(residual))
+    mad = 1.4826 * float(np.median(np.abs(residual - med)))
+    return residual > max(med + max_residual * mad, 1.5 * med)
+
+
+@dataclass(frozen=True)
+class _FrameSolve:
+    """Weights, head rotations and residuals for any subset of the tracked frames: what the
+    solve of :func:`capture_performance` shares between its first pass and the one without the
+    unexplained frames.
+
+    ``r, s, t`` (each with a leading axis of 1) is the similarity from the performer's neutral to
+    the rig's rest landmarks (the chapter-4 landmark alignment); ``neutral`` is the reference the
+    displacements are taken from, in the performer's space, and ``model`` the same in the rig's.
+    """
+
+    points: np.ndarray
+    neutral: np.ndarray
+    model: np.ndarray
+    r: np.ndarray
+    s: np.ndarray
+    rl: RigLandmarks
+    size: float
+    noise: np.ndarray | None
+    options: dict
+    method: str
+    pose_model: str
+    pose_kernel: float
+    yup: bool
+    neutral_row: int
+
+    @classmethod
+    def between(cls, points, neutral, rl: RigLandmarks, *, reference, pose_noise, options, **settings) -> "_FrameSolve":
+        r, s, t = similarity_procrustes(neutral, rl.rest[None])
+        if reference == "rig":  # displacements from the rig's own rest, seen in the performer's space
+            neutral = (rl.rest - t[0]) @ r[0] / s[0]
+        elif reference != "performer":
+            raise ValueError(f"unknown reference {reference!r}; use 'performer' or 'rig'")
+        model = s[0] * neutral @ r[0].T + t[0]
+        size = float(np.linalg.norm(np.ptp(rl.rest, axis=0)))
+        noise = rl.pose_residuals if pose_noise else None
+        if noise is not None:
+            options = {**options, "nuisance_floor": pose_noise}
+        return cls(points=points, neutral=neutral, model=model, r=r, s=s, rl=rl, size=size, noise=noise,
+                   options=options, **settings)
+
+    def __call__(self, rows: np.ndarray):
+        if self.method == "projected":
+            w, rot, rms = fit_projected(self.points[rows, :, :2], self.model, self.rl.deltas, nuisance=self.noise,
+                                        **self.options)
+            return w, rot @ np.transpose(rot[int(np.argmin(np.abs(rows - self.neutral_row)))]), rms / self.size
+        if self.method == "aligned":
+            return self._aligned(rows)
+        raise ValueError(f"unknown method {self.method!r}; use 'projected' or 'aligned'")
+
+    def _aligned(self, rows: np.ndarray):
+        r, s, rl = self.r, self.s, self.rl
+        aligned, rot = align_to_neutral(self.points[rows], self.neutral)
+        d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - self.neutral, r[0])
+        frame_noise = self.noise
+        if self.pose_model == "wide" and rl.wide_rotations is not None and self.noise is not None:
+            # the head pose of each frame among the wide calibration renderings (rig -> image)
+            turn = rot @ r[0].T
+            frontal = np.diag(YUP_FLIP) if self.yup else np.eye(3)
+            d_rig = d_rig - pose_offsets(turn, rl, frontal, self.pose_kernel)
+            frame_noise = pose_noise_samples(turn, rl, 1.5 * self.pose_kernel)
+        elif self.pose_model not in ("wide", "near"):
+            raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
+        w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
+                          **self.options)
+        fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
+        return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size

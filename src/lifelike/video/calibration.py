@@ -1,0 +1,270 @@
+"""How the landmark detector sees a rig: its rest landmarks, each blendshape's landmark basis and
+the detector's response to head rotation, all *measured* on renderings of the rig (thesis 4.7).
+
+The rig is rendered at rest, with each blendshape, and at rest under a few head rotations, and
+the same detector that tracks the performer runs on every rendering (:func:`rig_landmarks`). The
+last set is the detector's "pose noise": under 10 degrees of yaw a neutral face's brow landmarks
+move as much as a brow raise does, so :func:`~lifelike.video.performance.capture_performance`
+whitens the displacements by it instead of reading a head turn as a frown.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lifelike.cache import cache_dir, cached_arrays
+from lifelike.errors import TemplateError, VideoError
+from lifelike.video.procrustes import similarity_procrustes
+from lifelike.video.reader import VideoFrames
+from lifelike.video.tracking import track_landmarks
+
+__all__ = ["RigLandmarks", "rig_landmarks", "calibration_poses", "align_to_neutral"]
+
+logger = logging.getLogger(__name__)
+
+#: Image space (y down, z away) to Y up / facing +Z, and back.
+YUP_FLIP = np.array([1.0, -1.0, -1.0])
+
+
+@dataclass(frozen=True)
+class RigLandmarks:
+    """The performer's landmark model placed on a rig.
+
+    Attributes
+    ----------
+    rest : (478, 3) float64
+        Landmarks on the rig's rest surface, in the rig's space.
+    deltas : (K, 478, 3) float64
+        How each blendshape moves them.
+    names : tuple of str
+    pose_residuals : (n, 478, 3) float64, optional
+        What the detector reports for the rig's *rest* face under ``n`` head rotations, in the
+        rig's space, after the same robust similarity alignment as a performer's frame: zero for
+        a detector that rotated rigidly, in fact several pixels at the brows for 10 degrees of
+        yaw. :func:`solve_weights` treats them as structured noise (``nuisance``).
+    wide_residuals : (n, 478, 3) float64, optional
+        The same for the rest face under ``n`` head rotations over the whole range a performer
+        turns (+-60 yaw, +-30 pitch, +-8 roll by default), where the detector's non-rigid response
+        is larger and depends on the pose.
+    wide_rotations : (n, 3, 3) float64, optional
+        The head rotation the alignment found in each of those renderings, as the rotation from
+        :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
+        them (:func:`pose_offsets`, :func:`pose_noise_samples`).
+    """
+
+    rest: np.ndarray
+    deltas: np.ndarray
+    names: tuple[str, ...]
+    pose_residuals: np.ndarray | None = None
+    wide_residuals: np.ndarray | None = None
+    wide_rotations: np.ndarray | None = None
+
+
+def rig_arrays(rig, yup: bool | None):
+    rest = getattr(rig, "rest", None)
+    names = getattr(rig, "names", None)
+    deltas = getattr(rig, "deltas", None)
+    if rest is None or names is None or deltas is None:
+        raise TemplateError("the rig needs rest (Mesh), names and deltas (K, N, 3)")
+    if yup is None:
+        yup = type(rig).__name__ == "Template"  # templates are Y up; rigs on photos are image space
+    return rest, tuple(names), np.asarray(deltas, np.float64), bool(yup)
+
+
+def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
+    """``(n, 3)`` head rotations (yaw, pitch, roll in degrees, Y-up ``"yxz"`` Euler angles) spread
+    evenly over ``+-extent`` (a Halton sequence, unscrambled: the same poses on every run)."""
+    from scipy.stats import qmc  # noqa: PLC0415
+
+    if n <= 0:
+        return np.zeros((0, 3))
+    return (qmc.Halton(3, scramble=False).random(n + 1)[1:] * 2.0 - 1.0) * np.asarray(extent, np.float64)
+
+
+def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
+                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_samples: int = 96,
+                  wide_extent=(60.0, 30.0, 8.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
+    """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
+
+    The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
+    framing), the same detector that tracks the performer (:func:`track_landmarks`, one kept
+    graph: ~10 ms a rendering, not the 0.46 s of the photo detector) finds the 478 landmarks, and
+    the displacement after a robust similarity alignment to the rest, as a least-squares slope
+    over the amounts, is the blendshape's landmark basis. Measured, this *detector-space* basis is
+    what makes the solve work: lifting the rest landmarks onto the surface and moving them with the
+    blendshape geometry predicts what the detector reports badly (cosine 0.2 for a brow, -0.1 for a
+    blink, 0.6 and half the amplitude for jawOpen on the default head), because the detector
+    under-reacts to eyelids, brows and lips in a consistent way on the performer and on the rig.
+
+    Parameters
+    ----------
+    rig : Rig or Template (anything with ``rest``, ``names``, ``deltas``)
+    yup : bool, optional
+        Whether the rig is Y up / facing +Z (default: True for a ``Template``, else image space).
+    amount : float or sequence of float
+        Blendshape weights rendered for each basis vector; the basis is the slope through 0 of the
+        detector's response (it is not linear: on the 52-shape default head, 0.5 and 1.0 beat 1.0
+        alone, e.g. smile correlation 0.83 -> 0.90 on the hardest benchmark seed).
+    pose_samples : int
+        The rest face is also rendered under this many head rotations
+        (:func:`calibration_poses` over ``pose_extent`` degrees of yaw, pitch, roll): what the
+        detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
+        (0: none; the brow channels then follow head turns instead of the brows). 48 over
+        +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
+    wide_samples, wide_extent :
+        More rest renderings over the whole range of head turns (default 96 over +-60 yaw, +-30
+        pitch, +-8 roll): :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, used per
+        frame at that frame's pose (:func:`capture_performance` ``pose_model="wide"``).
+    cache : bool or path
+        Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
+        hash of the rig's arrays, these parameters and the detector's version: the ~150 renderings
+        take most of a minute, and a rig is usually driven by many videos. ``False``: always build.
+
+    Raises
+    ------
+    TemplateError
+        No face is found on the rig's frontal rendering.
+    """
+    rest, names, deltas, yup = rig_arrays(rig, yup)
+    amounts = np.atleast_1d(np.asarray(amount, np.float64))
+    if amounts.size == 0 or np.any(amounts == 0):
+        raise ValueError("amount must hold non-zero blendshape weights")
+    lm_box = getattr(rig, "landmarks", None)
+    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), wide_samples,
+                np.asarray(wide_extent, np.float64))
+
+    def build() -> dict[str, np.ndarray]:
+        found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
+        arrays = dict(rest=found.rest, deltas=found.deltas, names=np.array(names, dtype=str))
+        for key in ("pose_residuals", "wide_residuals", "wide_rotations"):
+            if getattr(found, key) is not None:
+                arrays[key] = getattr(found, key)
+        return arrays
+
+    if cache is False:
+        arrays = build()
+    else:
+        folder = Path(cache) if cache is not True else cache_dir() / "rig-landmarks"
+        key = _rig_key(rest, names, deltas, yup, lm_box, settings)
+        arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
+    return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
+                        pose_residuals=arrays.get("pose_residuals"), wide_residuals=arrays.get("wide_residuals"),
+                        wide_rotations=arrays.get("wide_rotations"))
+
+
+# bump when the measurement below changes what it returns for the same rig
+_RIG_LANDMARKS_VERSION = "rig-landmarks-3"
+
+
+def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
+    """A hash of everything :func:`_measure_rig_landmarks` reads, and of the detector's version."""
+    from importlib import metadata  # noqa: PLC0415
+
+    digest = hashlib.sha256(f"{_RIG_LANDMARKS_VERSION}|{metadata.version('mediapipe')}|{yup}|{names}".encode())
+    for array in (rest.vertices, rest.triangles, deltas, lm_box, *settings):
+        if array is not None:
+            a = np.ascontiguousarray(array)
+            digest.update(f"{a.dtype}{a.shape}".encode())
+            digest.update(a.tobytes())
+    return digest.hexdigest()[:24]
+
+
+def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
+                           pose_extent, wide_samples=0, wide_extent=(60.0, 30.0, 8.0)) -> RigLandmarks:
+    """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
+    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
+
+    flip = np.ones(3) if yup else YUP_FLIP
+    v0 = rest.vertices * flip
+    # A rig on a photo (image space) has only the face: frame the whole mesh then.
+    box = v0 if lm_box is None else np.asarray(lm_box) * flip
+    frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
+    colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
+    centre = v0.mean(axis=0)  # head rotations about the centroid
+    poses = np.concatenate([calibration_poses(pose_samples, pose_extent), calibration_poses(wide_samples, wide_extent)])
+    rotations = Rotation.from_euler("yxz", poses, degrees=True).as_matrix()
+    shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts]
+    shapes += [(v0 - centre) @ r.T + centre for r in rotations]
+    points = _detect_renderings(shapes, rest.triangles, frame, colours)
+    if not np.isfinite(points[0]).all():
+        raise TemplateError("no face found on a frontal rendering of the rig; it cannot be driven")
+    n = len(shapes)
+    p0 = points[0]
+    seen = np.isfinite(points[1:]).all(axis=(1, 2))
+    to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * YUP_FLIP)
+    response = np.zeros((n - 1,) + p0.shape)
+    if seen.any():
+        aligned, _ = align_to_neutral(points[1:][seen], p0)
+        response[seen] = to_rig(aligned - p0)
+    k, na = len(names), amounts.size
+    resp = response[: k * na].reshape((k, na) + p0.shape)
+    ok = seen[: k * na].reshape(k, na)
+    a = amounts[None, :] * ok
+    basis = np.einsum("ka,kami->kmi", a, resp) / np.maximum((a * a).sum(axis=1), 1e-12)[:, None, None]
+    if not ok.all():
+        logger.warning("rig landmarks: no face on %d blendshape rendering(s) (%s); fitted from the others",
+                       int((~ok).sum()), ", ".join(sorted({names[i] for i in np.flatnonzero(~ok.all(axis=1))})))
+    rest_rig = to_rig(p0 - frame.offset)
+    sets = []
+    for first, count in ((k * na, pose_samples), (k * na + pose_samples, wide_samples)):
+        turned = seen[first : first + count]
+        if turned.size and not turned.all():
+            logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)
+        picked = np.flatnonzero(turned) + first
+        rotations = align_to_neutral(points[1:][picked], rest_rig)[1] if picked.size else None
+        sets.append((response[picked] if picked.size else None, rotations))
+    return RigLandmarks(rest=rest_rig, deltas=basis, names=names, pose_residuals=sets[0][0],
+                        wide_residuals=sets[1][0], wide_rotations=sets[1][1])
+
+
+def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:
+    """``(len(shapes), 478, 3)`` landmarks of each shape's frontal rendering (NaN: no face), through
+    one kept tracker graph per chunk of renderings (bounded memory: 32 frames are 28 MB)."""
+    from lifelike.video.render import render_frontal  # noqa: PLC0415
+
+    out = np.full((len(shapes), 478, 3), np.nan)
+    for a in range(0, len(shapes), chunk):
+        pixels = np.stack([render_frontal(v, triangles, frame, colours) for v in shapes[a : a + chunk]])
+        n = pixels.shape[0]
+        try:
+            tracks = track_landmarks(VideoFrames(pixels=pixels, times=np.arange(n, dtype=np.float64),
+                                                 indices=np.arange(n, dtype=np.int64), fps=1.0, path="rig renderings"),
+                                     follow=False)
+        except VideoError:
+            continue  # no face on any of them
+        out[a : a + n] = tracks.points
+    return out
+
+
+def align_to_neutral(points: np.ndarray, neutral: np.ndarray, *, iterations: int = 3, huber: float = 2.0):
+    """Similarity-align each frame's landmarks to the neutral ones, robustly.
+
+    Parameters
+    ----------
+    points : (f, m, 3) float
+    neutral : (m, 3) float
+
+    Returns
+    -------
+    aligned : (f, m, 3) float64
+        ``s R^T (p - t)``-style: each frame in the neutral frame's pose and scale.
+    rotations : (f, 3, 3) float64
+        ``R`` with ``p ~ s neutral R^T + t``.
+    """
+    f, m = points.shape[:2]
+    w = np.ones((f, m))
+    for _ in range(iterations + 1):
+        rot, s, t = similarity_procrustes(neutral, points, w)
+        pred = s[:, None, None] * np.einsum("fij,mj->fmi", rot, neutral) + t[:, None]
+        r = np.linalg.norm(points - pred, axis=2)
+        sigma = 1.4826 * np.median(r, axis=1, keepdims=True) + 1e-12
+        w = np.minimum(1.0, huber * sigma / np.maximum(r, 1e-300))
+    aligned = np.einsum("fmj,fji->fmi", points - t[:, None], rot) / s[:, None, None]
+    return aligned, rot
