@@ -218,78 +218,112 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
     if face < 0:
         raise UsageError(f"face must be 0 or more (got {face})", parameters=("face",))
     f = frames.n_frames
-    height, width = frames.shape
     points = np.full((f, _lm.N_LANDMARKS, 3), np.nan)
     segment = np.full(f, -1, np.int64)
     source = np.zeros(f, np.int8)
-    last, last_frame, n_seg, flowed, searches = None, -10**9, 0, 0, 0
-    grey_prev = None
     name = frames.path or "the video"
-
-    def usable(candidates):
-        return [p for p in candidates if _usable(p, (height, width))]
-
-    def continuing(candidates, box):
-        scores = [_continues(_box(p), box, min_overlap) for p in candidates]
-        k = int(np.argmax(scores)) if scores else -1
-        return candidates[k] if k >= 0 and scores[k] >= min_overlap else None
-
     with _lm.FaceFinder(max_faces=max_faces, min_confidence=min_confidence) as finder:
+        follower = _Follower(finder, frames, face=face, max_gap=max_gap, min_overlap=min_overlap, flow=flow,
+                             follow=follow, search_every=search_every)
+        grey_prev = None
         for i in range(f):
-            image = frames.pixels[i]
-            grey = cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if flow and follow else None
-            found, how = None, LOST
-            recent = last is not None and i - last_frame <= max_gap
-            if follow and recent:
-                found = continuing(usable(finder.in_region(image, _box(last))), _box(last))
-                how = REGION
-                if found is None and flow and grey_prev is not None and last_frame == i - 1:
-                    moved = _flow(grey_prev, grey, last)
-                    if moved is not None:
-                        found = continuing(usable(finder.in_region(image, _box(moved))), _box(moved))
-                        if found is None and flowed < max_gap and _usable(moved, (height, width)):
-                            found, how = moved, FLOW
-            if found is None:
-                # the tiled search (small faces) costs ~30 detector runs on a frame without a face:
-                # only while no face or a small one was followed, every ``search_every``-th search
-                # (3x as seldom after 30 frames without the face); the others look at the whole frame
-                small = last is None or float(np.ptp(last[:468, 0])) < min(height, width) / 4
-                every = search_every * (3 if i - last_frame > 30 else 1)
-                tiles = (1, 2, 3, 4) if small and searches % every == 0 else (1,)
-                searches += 1
-                candidates = usable(finder.find(image, tiles, every=last is None))
-                how = DETECTED
-                if candidates and last is None:
-                    candidates.sort(key=_lm._box_area, reverse=True)
-                    if face >= len(candidates):
-                        raise UsageError(f"{name}: face {face} asked for, but the first frame with faces (file "
-                                         f"frame {int(frames.indices[i])}) shows {len(candidates)} "
-                                         f"(0..{len(candidates) - 1})", parameters=("face",))
-                    found = candidates[face]
-                elif candidates and recent:
-                    found = continuing(candidates, _box(last))
-                elif candidates:  # taken back after a long loss: the face most like the last one
-                    found = min(candidates, key=lambda p: _likeness(_box(p), _box(last)))
+            grey = cv2.cvtColor(frames.pixels[i], cv2.COLOR_RGB2GRAY) if flow and follow else None
+            found = follower.step(i, grey, grey_prev)
             if found is not None:
-                if not recent:
-                    n_seg += 1
-                points[i], segment[i], source[i] = found, n_seg - 1, how
-                flowed = flowed + 1 if how == FLOW else 0
-                last, last_frame = found, i
+                points[i], segment[i], source[i] = found
             grey_prev = grey
     tracked = segment >= 0
     if not tracked.any():
         raise VideoError(f"{name}: no face found in any of its {f} frames; use a video where the face is clearly visible")
+    _log_tracks(name, frames.indices, tracked, source, follower.segments, max_gap)
+    return Tracks(points=points, tracked=tracked, times=frames.times.copy(), indices=frames.indices.copy(),
+                  shape=frames.shape, segment=segment, source=source)
+
+
+class _Follower:
+    """The state of :func:`track_landmarks` between frames: the face followed (its last landmarks
+    and frame), the segments so far, and how many frames in a row only flow found it."""
+
+    def __init__(self, finder, frames: VideoFrames, *, face, max_gap, min_overlap, flow, follow, search_every):
+        self.finder, self.frames, self.shape = finder, frames, frames.shape
+        self.face, self.max_gap, self.min_overlap = face, max_gap, min_overlap
+        self.flow, self.follow, self.search_every = flow, follow, search_every
+        self.last, self.last_frame, self.segments, self.flowed, self.searches = None, -10**9, 0, 0, 0
+
+    def step(self, i: int, grey, grey_prev):
+        """``(points, segment, source)`` of frame ``i``, or None where the face is not found."""
+        image = self.frames.pixels[i]
+        found, how = None, LOST
+        recent = self.last is not None and i - self.last_frame <= self.max_gap
+        if self.follow and recent:
+            found, how = self._followed(i, image, grey, grey_prev)
+        if found is None:
+            found, how = self._searched(i, image, recent), DETECTED
+        if found is None:
+            return None
+        if not recent:
+            self.segments += 1
+        self.flowed = self.flowed + 1 if how == FLOW else 0
+        self.last, self.last_frame = found, i
+        return found, self.segments - 1, how
+
+    def _usable(self, candidates):
+        return [p for p in candidates if _usable(p, self.shape)]
+
+    def _continuing(self, candidates, box):
+        scores = [_continues(_box(p), box, self.min_overlap) for p in candidates]
+        k = int(np.argmax(scores)) if scores else -1
+        return candidates[k] if k >= 0 and scores[k] >= self.min_overlap else None
+
+    def _followed(self, i, image, grey, grey_prev):
+        """The region step around the last landmarks, then optical flow (module docstring, 1-2)."""
+        last = self.last
+        found = self._continuing(self._usable(self.finder.in_region(image, _box(last))), _box(last))
+        if found is None and self.flow and grey_prev is not None and self.last_frame == i - 1:
+            moved = _flow(grey_prev, grey, last)
+            if moved is not None:
+                found = self._continuing(self._usable(self.finder.in_region(image, _box(moved))), _box(moved))
+                if found is None and self.flowed < self.max_gap and _usable(moved, self.shape):
+                    return moved, FLOW
+        return found, REGION
+
+    def _searched(self, i, image, recent):
+        """The whole frame searched (module docstring, 3): the face asked for in the first frame
+        with faces, afterwards the one continuing or most like the last."""
+        height, width = self.shape
+        last = self.last
+        # the tiled search (small faces) costs ~30 detector runs on a frame without a face:
+        # only while no face or a small one was followed, every ``search_every``-th search
+        # (3x as seldom after 30 frames without the face); the others look at the whole frame
+        small = last is None or float(np.ptp(last[:468, 0])) < min(height, width) / 4
+        every = self.search_every * (3 if i - self.last_frame > 30 else 1)
+        tiles = (1, 2, 3, 4) if small and self.searches % every == 0 else (1,)
+        self.searches += 1
+        candidates = self._usable(self.finder.find(image, tiles, every=last is None))
+        if candidates and last is None:
+            candidates.sort(key=_lm._box_area, reverse=True)
+            if self.face >= len(candidates):
+                raise UsageError(f"{self.frames.path or 'the video'}: face {self.face} asked for, but the first "
+                                 f"frame with faces (file frame {int(self.frames.indices[i])}) shows "
+                                 f"{len(candidates)} (0..{len(candidates) - 1})", parameters=("face",))
+            return candidates[self.face]
+        if candidates and recent:
+            return self._continuing(candidates, _box(last))
+        if candidates:  # taken back after a long loss: the face most like the last one
+            return min(candidates, key=lambda p: _likeness(_box(p), _box(last)))
+        return None
+
+
+def _log_tracks(name, indices, tracked, source, segments, max_gap) -> None:
     counts = {label: int((source == code).sum()) for label, code in
               (("detected", DETECTED), ("region", REGION), ("flow", FLOW))}
+    f = tracked.size
     logger.info("%s: face found in %d of %d frames (%s)", name, int(tracked.sum()), f,
                 ", ".join(f"{v} {k}" for k, v in counts.items()))
     if not tracked.all():
-        lost = frames.indices[~tracked]
+        lost = indices[~tracked]
         logger.warning("%s: face lost in %d of %d frames (file frames %s); they are skipped",
                        name, lost.size, f, ", ".join(map(str, lost[:20])) + (" ..." if lost.size > 20 else ""))
-    if n_seg > 1:
+    if segments > 1:
         logger.info("%s: %d face segments (the face was taken back after a loss of more than %d frames)",
-                    name, n_seg, max_gap)
-    return Tracks(points=points, tracked=tracked, times=frames.times.copy(), indices=frames.indices.copy(),
-                  shape=(height, width), segment=segment, source=source)
+                    name, segments, max_gap)
