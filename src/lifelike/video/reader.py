@@ -150,34 +150,7 @@ def read_video(
         if not np.isfinite(fps) or fps <= 0:
             fps = 30.0
             logger.warning("%s: no frame rate in the file; assuming 30 frames/s", path)
-        frames, times, indices = [], [], []
-        index, total = -1, 0
-        while True:
-            if not cap.grab():
-                break
-            index += 1
-            t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
-            if not np.isfinite(t) or t <= 0 and index > 0:
-                t = index / fps
-            if end is not None and t >= end:
-                break
-            if (start is not None and t < start) or index % step:
-                continue
-            ok, bgr = cap.retrieve()
-            if not ok or bgr is None:
-                logger.warning("%s: frame %d cannot be decoded; skipped", path, index)
-                continue
-            rgb = _rotate(bgr, rotation)[:, :, ::-1]
-            total += rgb.nbytes
-            if total > max_bytes:
-                raise LimitExceededError(
-                    f"{path}: the selected frames need more than {max_bytes / 1024**3:.1f} GB; "
-                    "use step, start or end to take fewer frames",
-                    parameters=("step", "start", "end"),
-                )
-            frames.append(np.ascontiguousarray(rgb))
-            times.append(t)
-            indices.append(index)
+        frames, times, indices, index = _decode(cv2, cap, path, fps, rotation, step, start, end, max_bytes)
     finally:
         cap.release()
     if not frames:
@@ -193,3 +166,37 @@ def read_video(
         rotation=rotation,
         path=str(path),
     )
+
+
+def _decode(cv2, cap, path: Path, fps: float, rotation: int, step: int, start, end, max_bytes: int):
+    """The frames of ``cap`` in ``[start, end)``, every ``step``-th, upright RGB: ``(frames, times,
+    indices, last index read)``; raises LimitExceededError past ``max_bytes`` of pixels."""
+    frames, times, indices = [], [], []
+    index, total = -1, 0
+    while True:
+        if not cap.grab():
+            break
+        index += 1
+        t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+        if not np.isfinite(t) or t <= 0 and index > 0:
+            t = index / fps
+        if end is not None and t >= end:
+            break
+        if (start is not None and t < start) or index % step:
+            continue
+        ok, bgr = cap.retrieve()
+        if not ok or bgr is None:
+            logger.warning("%s: frame %d cannot be decoded; skipped", path, index)
+            continue
+        rgb = _rotate(bgr, rotation)[:, :, ::-1]
+        total += rgb.nbytes
+        if total > max_bytes:
+            raise LimitExceededError(
+                f"{path}: the selected frames need more than {max_bytes / 1024**3:.1f} GB; "
+                "use step, start or end to take fewer frames",
+                parameters=("step", "start", "end"),
+            )
+        frames.append(np.ascontiguousarray(rgb))
+        times.append(t)
+        indices.append(index)
+    return frames, times, indices, index

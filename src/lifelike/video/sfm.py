@@ -260,6 +260,28 @@ def rest_shape_from_video(source, *, rest_shape: np.ndarray | None = None, step:
                        confidence=1.0)
     mask = face_masks(ref_lm, frames.shape).face
     lm_cols = IBUG68 if rest.shape[0] == 68 and tracks.points.shape[1] == N_LANDMARKS else np.arange(rest.shape[0])
+    dense = _unoccluded_tracks(frames, tracks, ref, mask, keep, stride, method, max_missing)
+    pos = int(np.flatnonzero(dense.frames == ref)[0])
+    shape = reconstruct_rest_shape(dense.points, tracks.points[dense.frames][:, lm_cols, :2], rest, pos)
+    points = shape.points.copy()
+    points[:, :2] = dense.pixels  # the reference frame's track is the pixel itself
+    if prior_sigma > 0:
+        points[:, 2] = _depth_with_prior(points[:, 2], shape, pos, dense.pixels, tracks.points[ref],
+                                         prior_sigma * ref_lm.face_size, stride, smooth)
+    mesh = delaunay_mesh(points, dense.pixels, mask, stride)
+    logger.info("video rest shape: %d vertices, %d triangles from %d frames (reference = file frame %d), rms %.2f px",
+                mesh.n_vertices, mesh.n_triangles, dense.frames.size, frames.indices[ref], shape.factorization.rms)
+    return VideoReconstruction(
+        mesh=mesh, reference=ref, reference_index=int(frames.indices[ref]), photo=frames.photo(ref),
+        landmarks=ref_lm, rejected=frames.indices[sel.overreacted], lost=all_lost,
+        selection=sel, missing_fraction=dense.missing_fraction, rms=shape.factorization.rms,
+    )
+
+
+def _unoccluded_tracks(frames: VideoFrames, tracks: Tracks, ref: int, mask, keep, stride: int, method: str,
+                       max_missing: float) -> DenseTracks:
+    """Dense tracks of the face's pixels over the frames ``keep``, without the frames where more
+    than ``max_missing`` of them fail the flow check (a hand over the face, motion blur)."""
     dense = dense_tracks(frames.pixels, tracks.points[:, :, :2], ref, mask, keep, stride=stride, method=method)
     occluded = np.isnan(dense.points[..., 0]).mean(axis=1) > max_missing
     if occluded.any():
@@ -270,24 +292,15 @@ def rest_shape_from_video(source, *, rest_shape: np.ndarray | None = None, step:
     if dense.frames.size < 3:
         raise VideoError(f"{frames.path or 'the video'}: fewer than 3 frames with a trackable face surface; "
                          "use a clip where the face is not covered")
-    pos = int(np.flatnonzero(dense.frames == ref)[0])
-    shape = reconstruct_rest_shape(dense.points, tracks.points[dense.frames][:, lm_cols, :2], rest, pos)
-    points = shape.points.copy()
-    points[:, :2] = dense.pixels  # the reference frame's track is the pixel itself
-    if prior_sigma > 0:
-        # Depth prior: the landmark model's own depth of the reference frame, piecewise linear.
-        from lifelike.video.flow import landmark_warp_matrix  # noqa: PLC0415
+    return dense
 
-        lm_ref = tracks.points[ref]
-        prior = landmark_warp_matrix(lm_ref[:, :2], dense.pixels.astype(np.float64)) @ lm_ref[:, 2]
-        info = depth_information(shape.factorization, pos, dense.pixels.shape[0])
-        points[:, 2] = fuse_depth(points[:, 2], info, prior, prior_sigma * ref_lm.face_size,
-                                  dense.pixels, stride, smooth)
-    mesh = delaunay_mesh(points, dense.pixels, mask, stride)
-    logger.info("video rest shape: %d vertices, %d triangles from %d frames (reference = file frame %d), rms %.2f px",
-                mesh.n_vertices, mesh.n_triangles, dense.frames.size, frames.indices[ref], shape.factorization.rms)
-    return VideoReconstruction(
-        mesh=mesh, reference=ref, reference_index=int(frames.indices[ref]), photo=frames.photo(ref),
-        landmarks=ref_lm, rejected=frames.indices[sel.overreacted], lost=all_lost,
-        selection=sel, missing_fraction=dense.missing_fraction, rms=shape.factorization.rms,
-    )
+
+def _depth_with_prior(depth, shape, pos: int, pixels, reference_landmarks, sigma: float, stride: int, smooth: float):
+    """The SfM depth fused with the depth prior (:func:`fuse_depth`): the landmark model's own
+    depth of the reference frame, piecewise linear between the landmarks."""
+    from lifelike.video.flow import landmark_warp_matrix  # noqa: PLC0415
+
+    lm_ref = reference_landmarks
+    prior = landmark_warp_matrix(lm_ref[:, :2], pixels.astype(np.float64)) @ lm_ref[:, 2]
+    info = depth_information(shape.factorization, pos, pixels.shape[0])
+    return fuse_depth(depth, info, prior, sigma, pixels, stride, smooth)

@@ -108,6 +108,33 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     -------
     (f, K) float64 in [0, 1]
     """
+    f = targets.shape[0]
+    a, d, per_frame = _whitened_system(basis, targets, coordinate_weights, nuisance, nuisance_floor)
+    k = a.shape[2]
+    g = np.einsum("fik,fil->fkl", a, a)
+    scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
+    # Ridge and L1 per channel in proportion to the channel's own strength diag(G): a weak shape
+    # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
+    diag = np.einsum("fkk->fk", g) + 1e-12 * scale
+    h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
+    _add_symmetry(h, diag, pairs if symmetry > 0 else (), symmetry)
+    chol = np.linalg.cholesky(h)
+    atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
+    rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
+    lam = smoothness * scale if f > 1 else 0.0
+    if solver == "bvls":
+        w = _block_gauss_seidel(chol, rhs, lam, sweeps, init)
+    elif solver == "fista":
+        w = _fista(h, rhs, lam, init, iterations)
+    else:
+        raise ValueError(f"unknown solver {solver!r}; use 'fista' or 'bvls'")
+    return np.clip(w, 0.0, 1.0)
+
+
+def _whitened_system(basis, targets, coordinate_weights, nuisance, nuisance_floor):
+    """The least-squares system of :func:`solve_weights`: ``a (f or 1, c m, K)`` and ``d (f, c m)``
+    with each coordinate weighted and, given ``nuisance``, whitened by its covariance; and whether
+    ``a`` differs per frame."""
     f, m, dim = targets.shape
     per_frame = basis.ndim == 4
     b = basis if per_frame else basis[None]
@@ -122,31 +149,19 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
         a = _whiten(a, directions, shrink)
         d = _whiten(d[:, :, None], directions, shrink)[:, :, 0]
         per_frame = per_frame or a.shape[0] > 1
-    g = np.einsum("fik,fil->fkl", a, a)
-    scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
-    # Ridge and L1 per channel in proportion to the channel's own strength diag(G): a weak shape
-    # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
-    diag = np.einsum("fkk->fk", g) + 1e-12 * scale
-    h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
-    for left, right in (pairs if symmetry > 0 else ()):
-        # + gamma (w_L - w_R)^2: the detector moves both eyes (brows) together, so a lone left or
-        # right basis vector cannot tell a blink from a wink; a mild symmetry prior splits it.
+    return a, d, per_frame
+
+
+def _add_symmetry(h: np.ndarray, diag: np.ndarray, pairs, symmetry: float) -> None:
+    """Add ``gamma (w_L - w_R)^2`` per left/right pair to the normal matrices ``h`` in place."""
+    for left, right in pairs:
+        # the detector moves both eyes (brows) together, so a lone left or right basis vector
+        # cannot tell a blink from a wink; a mild symmetry prior splits it.
         gam = symmetry * 0.5 * (diag[:, left] + diag[:, right])
         h[:, left, left] += gam
         h[:, right, right] += gam
         h[:, left, right] -= gam
         h[:, right, left] -= gam
-    chol = np.linalg.cholesky(h)
-    atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
-    rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
-    lam = smoothness * scale if f > 1 else 0.0
-    if solver == "bvls":
-        w = _block_gauss_seidel(chol, rhs, lam, sweeps, init)
-    elif solver == "fista":
-        w = _fista(h, rhs, lam, init, iterations)
-    else:
-        raise ValueError(f"unknown solver {solver!r}; use 'fista' or 'bvls'")
-    return np.clip(w, 0.0, 1.0)
 
 
 def _block_gauss_seidel(chol, rhs, lam, sweeps, init):
