@@ -231,21 +231,24 @@ def run_batch(
         skipped = len(jobs) - len(todo)
         logger.info("%d photo(s): %d to do, %d already done", len(jobs), len(todo), skipped)
         start = time.perf_counter()
-        summaries: list[PhotoSummary] = []
         if progress is not None:
             progress(BatchProgress(len(jobs), 0, 0, skipped, 0.0))
-        n = 0
         try:
-            if todo:
-                with open_backend(backend, workers, address) as n:
-                    ready = time.perf_counter()
-                    on_summary = _Recorder(manifest, len(jobs), skipped, ready, progress)
-                    _run_jobs(todo, outdir, options, n, on_summary)
-                    summaries = on_summary.summaries
-            else:
-                ready = start
+            summaries, n, ready = _run_todo(todo, outdir, options, workers, backend, address,
+                                            _Recorder(manifest, len(jobs), skipped, start, progress))
         finally:
             remove_stale_staging(outdir)
     end = time.perf_counter()
     return BatchReport(total=len(jobs), skipped=skipped, summaries=tuple(summaries), workers=n, backend=backend,
                        startup_seconds=round(ready - start, 4), wall_seconds=round(end - start, 4))
+
+
+def _run_todo(todo, outdir, options, workers, backend, address, record: _Recorder):
+    """Run ``todo`` on a back-end opened for it (none when nothing is to do): ``(summaries,
+    workers, the time the back-end was ready)``; the recorder's clock starts then."""
+    if not todo:
+        return [], 0, record.ready
+    with open_backend(backend, workers, address) as n:
+        record.ready = time.perf_counter()
+        _run_jobs(todo, outdir, options, n, record)
+        return record.summaries, n, record.ready
