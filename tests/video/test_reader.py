@@ -54,8 +54,14 @@ def test_errors(tmp_path, counter_video):
     assert "junk.mp4" in str(err.value) and isinstance(err.value, LifelikeError)
     with pytest.raises(VideoError):
         read_video(counter_video, start=100.0)
-    with pytest.raises(UsageError):
+    with pytest.raises(UsageError, match="^step must be at least 1") as err:
         read_video(counter_video, step=0)
+    assert err.value.parameters == ("step",) and err.value.message_for({"step": "--step"}).startswith("--step must")
+    from lifelike.errors import LimitExceededError
+
+    with pytest.raises(LimitExceededError, match="use step, start or end to take fewer frames") as err:
+        read_video(counter_video, max_bytes=48 * 64 * 3 * 5)
+    assert err.value.parameters == ("step", "start", "end")
     with pytest.raises(UsageError):
         read_video(counter_video, start=2.0, end=1.0)
 

@@ -50,8 +50,11 @@ def test_the_face_is_chosen_once_by_size(group):
         assert tracks.tracked.mean() >= 0.9
         np.testing.assert_allclose(_centres(tracks)[0], faces[k][:468, :2].mean(axis=0), atol=2.0)
         assert np.nanmax(np.linalg.norm(np.diff(_centres(tracks), axis=0), axis=1)) < 12
-    with pytest.raises(UsageError):
+    with pytest.raises(UsageError, match=r": face 4 asked for, but the first frame with faces .* shows 4 \(0..3\)") as err:
         track_landmarks(group, face=4)
+    assert err.value.parameters == ("face",)
+    with pytest.raises(UsageError, match="^face must be 0 or more"):
+        track_landmarks(group, face=-1)
 
 
 def test_optical_flow_carries_the_face_where_the_detector_misses(group, monkeypatch):
