@@ -34,8 +34,9 @@ from lifelike.lighting import fit_lighting
 from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface, Strands
 
 if TYPE_CHECKING:  # the later stages are imported where they run (a --no-hair run never loads hair)
+    from lifelike.detail import DetailOptions
     from lifelike.detail.recover import DetailResult
-    from lifelike.hair.pipeline import HairResult
+    from lifelike.hair.pipeline import HairOptions, HairResult
     from lifelike.head.output import Head
     from lifelike.rig.transfer import Rig
 
@@ -121,8 +122,8 @@ class ReconstructOptions:
     head: bool = True
     dense_morphs: bool = False
     preset: str = "balanced"
-    detail_options: object = None
-    hair_options: object = None
+    detail_options: DetailOptions | None = None
+    hair_options: HairOptions | None = None
 
     def __post_init__(self):
         if self.expressions is not None and self.expressions not in EXPRESSION_SETS:
@@ -265,42 +266,12 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     # pipeline's heavy parts are sparse solves and image filters, which this does not slow.
     blas = threadpool_limits(limits=1, user_api="blas")
     try:
-        video = None
-        with timer.stage("load"):
-            if not isinstance(photo, Photo) and is_video(photo):
-                # Section 4.4: the rest shape by structure from motion; the image stages run on
-                # the reference (most neutral) frame.
-                from lifelike.video import rest_shape_from_video
-
-                video = rest_shape_from_video(photo)
-                photo = video.photo
-            elif not isinstance(photo, Photo):
-                photo = load_photo(photo, max_pixels=options.max_pixels, bomb_pixels=options.bomb_pixels)
-        shape = (photo.height, photo.width)
-        with timer.stage("landmarks"):
-            landmarks = video.landmarks if video is not None else detect_landmarks(photo, face=options.face)
-            masks = face_masks(landmarks, shape)
-        with timer.stage("dense_mesh"):
-            coarse = coarse_mesh(landmarks)
-            if video is not None:
-                surface = surface_from_mesh(video.mesh, shape, region=masks.face)
-            else:
-                surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
+        photo, video = _load(photo, options, timer)
+        landmarks, masks, coarse, surface = _face(photo, video, options, timer)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
-        hair_mask = detection = None
-        if options.hair or options.wrinkles:
-            with timer.stage("hair_maps"):
-                # H before both stages (5.3): the detail stage must not read beard as wrinkles;
-                # the hair stage reuses this detection (the Gabor bank is its costliest step).
-                detection = _hair_detection(photo, landmarks, masks, options)
-                hair_mask = detection.hair_mask((photo.height, photo.width))
-        coarse_surface, detail = surface, None
-        if options.wrinkles:
-            with timer.stage("detail"):
-                glasses = None if detection is None else detection.zones.glasses
-                detail = _detail(photo, surface, lighting, masks, hair_mask, glasses, options)
-                surface = PixelSurface(depth=detail.depth, normals=detail.normals, mask=surface.mask)
+        coarse_surface = surface
+        detection, detail, surface = _hair_maps_and_detail(photo, landmarks, masks, surface, lighting, options, timer)
         with timer.stage("mesh"):
             stride = choose_stride(int(surface.mask.sum()), options)
             mesh = grid_mesh(surface, stride=stride)
@@ -308,14 +279,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         if options.hair:
             with timer.stage("hair"):
                 hair = _hair(photo, landmarks, masks, surface, mesh, detail, detection, options)
-        rig, strand_deltas = None, None
-        if options.expressions is not None:
-            with timer.stage("rig"):
-                rig = _rig(mesh, landmarks, options)
-                if hair is not None and hair.strands.n_strands:
-                    from lifelike.rig.hair import strand_morph_targets
-
-                    strand_deltas = strand_morph_targets(mesh, hair.strands, rig.deltas).astype(np.float32)
+        rig, strand_deltas = _rig_and_strand_deltas(mesh, landmarks, hair, options, timer)
         character = Character(
             photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
             stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
@@ -337,6 +301,72 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         blas.unregister()
         root.removeHandler(collector)
     return character
+
+
+def _load(photo, options: ReconstructOptions, timer: _Timer):
+    """The ``load`` stage: ``(Photo, VideoReconstruction or None)``."""
+    video = None
+    with timer.stage("load"):
+        if not isinstance(photo, Photo) and is_video(photo):
+            # Section 4.4: the rest shape by structure from motion; the image stages run on
+            # the reference (most neutral) frame.
+            from lifelike.video import rest_shape_from_video
+
+            video = rest_shape_from_video(photo)
+            photo = video.photo
+        elif not isinstance(photo, Photo):
+            photo = load_photo(photo, max_pixels=options.max_pixels, bomb_pixels=options.bomb_pixels)
+    return photo, video
+
+
+def _face(photo: Photo, video, options: ReconstructOptions, timer: _Timer):
+    """The ``landmarks`` and ``dense_mesh`` stages: ``(landmarks, masks, coarse mesh, surface)``;
+    a video's landmarks and rest shape stand in for the photo's."""
+    shape = (photo.height, photo.width)
+    with timer.stage("landmarks"):
+        landmarks = video.landmarks if video is not None else detect_landmarks(photo, face=options.face)
+        masks = face_masks(landmarks, shape)
+    with timer.stage("dense_mesh"):
+        coarse = coarse_mesh(landmarks)
+        if video is not None:
+            surface = surface_from_mesh(video.mesh, shape, region=masks.face)
+        else:
+            surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
+    return landmarks, masks, coarse, surface
+
+
+def _hair_maps_and_detail(photo, landmarks, masks, surface, lighting, options: ReconstructOptions, timer: _Timer):
+    """The ``hair_maps`` and ``detail`` stages: ``(Detection or None, DetailResult or None, the
+    detailed surface)`` (the surface as it was without the detail stage)."""
+    hair_mask = detection = None
+    if options.hair or options.wrinkles:
+        with timer.stage("hair_maps"):
+            # H before both stages (5.3): the detail stage must not read beard as wrinkles;
+            # the hair stage reuses this detection (the Gabor bank is its costliest step).
+            detection = _hair_detection(photo, landmarks, masks, options)
+            hair_mask = detection.hair_mask((photo.height, photo.width))
+    detail = None
+    if options.wrinkles:
+        with timer.stage("detail"):
+            glasses = None if detection is None else detection.zones.glasses
+            detail = _detail(photo, surface, lighting, masks, hair_mask, glasses, options)
+            surface = PixelSurface(depth=detail.depth, normals=detail.normals, mask=surface.mask)
+    return detection, detail, surface
+
+
+def _rig_and_strand_deltas(mesh, landmarks, hair, options: ReconstructOptions, timer: _Timer):
+    """The ``rig`` stage: the rig on ``mesh`` and its blendshapes on the hair, Eq. (5.1) (None, None
+    without expressions)."""
+    if options.expressions is None:
+        return None, None
+    strand_deltas = None
+    with timer.stage("rig"):
+        rig = _rig(mesh, landmarks, options)
+        if hair is not None and hair.strands.n_strands:
+            from lifelike.rig.hair import strand_morph_targets
+
+            strand_deltas = strand_morph_targets(mesh, hair.strands, rig.deltas).astype(np.float32)
+    return rig, strand_deltas
 
 
 def _head_map_size(options: ReconstructOptions) -> int:
