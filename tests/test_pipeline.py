@@ -122,3 +122,25 @@ def test_presets_write_the_head_but_fast():
     assert ReconstructOptions().head and preset_options().head and preset_options("best").head
     assert not preset_options("fast").head
     assert not preset_options("balanced", head=False).head  # --no-head / --output-face-only win
+
+
+def test_the_character_and_its_options_are_typed():
+    """Every field of Character and ReconstructOptions names a real type (the later stages' types
+    are imported only for type checkers: resolved here with their modules)."""
+    import typing
+
+    from lifelike import pipeline
+    from lifelike.detail import DetailOptions
+    from lifelike.detail.recover import DetailResult
+    from lifelike.hair.pipeline import HairOptions, HairResult
+    from lifelike.head.output import Head
+    from lifelike.rig.transfer import Rig
+
+    later = dict(DetailOptions=DetailOptions, DetailResult=DetailResult, HairOptions=HairOptions,
+                 HairResult=HairResult, Head=Head, Rig=Rig)
+    character = typing.get_type_hints(pipeline.Character, localns=later)
+    assert character["detail"] == DetailResult | None and character["hair"] == HairResult | None
+    assert character["rig"] == Rig | None and character["head"] == Head | None
+    options = typing.get_type_hints(pipeline.ReconstructOptions, localns=later)
+    assert options["detail_options"] == DetailOptions | None and options["hair_options"] == HairOptions | None
+    assert object not in {*character.values(), *options.values()}
