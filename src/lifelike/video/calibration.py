@@ -23,14 +23,12 @@ from lifelike.cache import cache_dir, cached_arrays
 from lifelike.errors import TemplateError, VideoError
 from lifelike.video.procrustes import similarity_procrustes
 from lifelike.video.reader import VideoFrames
+from lifelike.video.render import YUP_FLIP
 from lifelike.video.tracking import track_landmarks
 
 __all__ = ["RigLandmarks", "rig_landmarks", "calibration_poses", "align_to_neutral"]
 
 logger = logging.getLogger(__name__)
-
-#: Image space (y down, z away) to Y up / facing +Z, and back.
-YUP_FLIP = np.array([1.0, -1.0, -1.0])
 
 
 @dataclass(frozen=True)

@@ -23,11 +23,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from lifelike.errors import VideoError
-from lifelike.video.calibration import (YUP_FLIP, RigLandmarks, align_to_neutral, calibration_poses, rig_arrays,
-                                        rig_landmarks)
+from lifelike.video.calibration import RigLandmarks, align_to_neutral, calibration_poses, rig_arrays, rig_landmarks
 from lifelike.video.neutral import select_neutral
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
+from lifelike.video.render import YUP_FLIP
 from lifelike.video.smoothing import POSE_FILTER, WEIGHTS_FILTER, one_euro, smooth_rotations
 from lifelike.video.tracking import Tracks, track_landmarks
 from lifelike.video.weights import mirror_pairs, solve_weights

@@ -15,14 +15,11 @@ import numpy as np
 
 from lifelike.io.atomic import atomic_path
 from lifelike.video.livelink import head_angles
-from lifelike.video.render import framing, render_frontal
+from lifelike.video.render import YUP_FLIP, framing, render_frontal
 
 __all__ = ["performance_sheet", "SHARED_CLIP_CREDIT"]
 
 SHARED_CLIP_CREDIT = 'Video: Aaron "tango" Tang, CC BY 2.0 (openmpf test data)'
-
-_YUP = np.array([1.0, -1.0, -1.0])
-
 
 def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup: bool | None = None, count: int = 6,
                       credit: str | None = None, rows: np.ndarray | None = None, head: bool = True) -> Path:
@@ -53,7 +50,7 @@ def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup:
     import matplotlib.pyplot as plt  # noqa: PLC0415
 
     yup = type(rig).__name__ == "Template" if yup is None else yup
-    flip = np.ones(3) if yup else _YUP
+    flip = np.ones(3) if yup else YUP_FLIP
     rest = rig.rest.vertices * flip
     deltas = np.asarray(rig.deltas, np.float64) * flip
     lm = getattr(rig, "landmarks", None)
@@ -75,7 +72,7 @@ def performance_sheet(path: str | os.PathLike, frames, performance, rig, *, yup:
         axes[0, col].set_title(f"t={performance.times[r]:.2f}s yaw {yaw:.0f} pitch {pitch:.0f}", fontsize=6)
         pose = rest + np.tensordot(w[r], deltas, axes=1)
         if head:  # the head turns as the performer's does (image-space rotation in the Y-up frame)
-            turn = _YUP[:, None] * performance.head_rotations[r] * _YUP[None, :]
+            turn = YUP_FLIP[:, None] * performance.head_rotations[r] * YUP_FLIP[None, :]
             pose = (pose - centre) @ turn.T + centre
         axes[1, col].imshow(render_frontal(pose, rig.rest.triangles, frame))
         axes[1, col].set_title(label or "neutral", fontsize=6)

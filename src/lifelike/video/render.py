@@ -11,9 +11,10 @@ import numpy as np
 from lifelike.render.raster import interpolate, rasterize, vertex_normals
 from lifelike.render.sh import directional_light, shading
 
-__all__ = ["Framing", "framing", "render_frontal", "face_colours"]
+__all__ = ["Framing", "framing", "render_frontal", "face_colours", "YUP_FLIP"]
 
-_FLIP = np.array([1.0, -1.0, -1.0])
+#: Y up / facing +Z to image space (y down, z away from the camera), and back: the same flip.
+YUP_FLIP = np.array([1.0, -1.0, -1.0])
 
 
 class Framing:
@@ -23,17 +24,17 @@ class Framing:
         self.scale, self.offset, self.width, self.height = float(scale), np.asarray(offset, np.float64), width, height
 
     def to_screen(self, points_yup: np.ndarray) -> np.ndarray:
-        return self.scale * np.asarray(points_yup, np.float64) * _FLIP + self.offset
+        return self.scale * np.asarray(points_yup, np.float64) * YUP_FLIP + self.offset
 
     def to_model(self, vectors_screen: np.ndarray) -> np.ndarray:
         """Screen *displacements* back to model units (no offset)."""
-        return np.asarray(vectors_screen, np.float64) * _FLIP / self.scale
+        return np.asarray(vectors_screen, np.float64) * YUP_FLIP / self.scale
 
 
 def framing(points_yup: np.ndarray, width: int = 640, height: int = 480, *, fill: float = 0.8) -> Framing:
     """The framing where the x-y box of ``points_yup (k, 3)`` (e.g. the face landmarks) spans
     ``fill`` of the image height, centred."""
-    p = np.asarray(points_yup, np.float64) * _FLIP
+    p = np.asarray(points_yup, np.float64) * YUP_FLIP
     lo, hi = p.min(axis=0), p.max(axis=0)
     scale = fill * min(height / max(hi[1] - lo[1], 1e-12), width / max(hi[0] - lo[0], 1e-12))
     offset = np.array([(width - 1) / 2.0, (height - 1) / 2.0, 0.0]) - scale * np.append((lo[:2] + hi[:2]) / 2, 0.0)
