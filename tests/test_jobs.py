@@ -126,3 +126,20 @@ def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
     assert issues(validate_gltf(out / "animation.glb"), 0) == []
     assert (out / "preview.png").is_file() and (out / "animation.usda").is_file()
     assert summary["smoothed"] is True and 0.3 < summary["found_fraction"] <= 1.0
+
+
+def test_a_mesh_outside_the_photo_names_the_camera_parameter():
+    """The library names ``camera``; the CLI writes it as ``--camera``."""
+    from types import SimpleNamespace
+
+    from lifelike.cli import _message
+    from lifelike.errors import MeshInputError
+    from lifelike.jobs import _check_overlap
+    from lifelike.types import Mesh
+
+    mesh = Mesh(vertices=np.array([[500.0, 500.0, 0.0], [501.0, 500.0, 0.0], [500.0, 501.0, 0.0]]),
+                triangles=np.array([[0, 1, 2]]))
+    with pytest.raises(MeshInputError, match="only 0% of the mesh falls inside the 100x80 photo") as refused:
+        _check_overlap(mesh, SimpleNamespace(width=100, height=80), "scan.obj")
+    assert refused.value.parameters == ("camera",) and str(refused.value).endswith("matrix as camera")
+    assert _message(refused.value).endswith("matrix as --camera")
