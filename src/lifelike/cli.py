@@ -117,6 +117,28 @@ def _main(
     """One photo of a face -> an animation-ready 3D character."""
 
 
+# The stage options of `reconstruct` and `batch`, and the output options of every command,
+# defined once: the same flag, default and help wherever it appears.
+_FACE = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest).")
+_STRIDE = typer.Option(None, "--stride", help="Pixels between mesh vertices (1 = every pixel). Default: 1, or what fits the vertex budget.")
+_VERTEX_BUDGET = typer.Option(None, "--vertex-budget", help="Most vertices the character mesh may have (default: the preset's, 150k balanced; full-resolution detail stays in the maps).")
+_MAX_PIXELS = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning).")
+_BOMB_PIXELS = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs).")
+_SEED = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files.")
+_PRESET = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head).")
+_WRINKLES = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2).")
+_DETAIL = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model).")
+_HAIR = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3).")
+_EXPRESSIONS = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP)
+_NO_EXPRESSIONS = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes).")
+_TEMPLATE = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets.")
+_HEAD = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) as character.glb/.usdz, the pixel-aligned face as face.glb (default: on; off in --preset fast).")
+_DENSE_MORPHS = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP)
+_FACE_ONLY = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh, as character.glb/.usdz/.obj/.ply (no head): what `lifelike refine` and face-sheet users need.")
+_QUIET = typer.Option(False, "--quiet", "-q", help="No progress display, errors only.")
+_VERBOSE = typer.Option(False, "--verbose", "-v", help="Debug logging.")
+
+
 def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
              expressions, no_expressions, template, head, stage_timeout, memory_limit, dense_morphs=False):
     """The CLI's stage options (shared by reconstruct and batch) as ReconstructOptions."""
@@ -141,27 +163,27 @@ def reconstruct(
     photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the results (created; must be empty unless --force)."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
-    face: int = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest)."),
-    stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices (1 = every pixel). Default: 1, or what fits the vertex budget."),
-    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices the character mesh may have (default: the preset's, 150k balanced; full-resolution detail stays in the maps)."),
-    max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
-    bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
-    seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
-    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model)."),
-    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
-    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
-    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
+    face: int = _FACE,
+    stride: Optional[int] = _STRIDE,
+    vertex_budget: Optional[int] = _VERTEX_BUDGET,
+    max_pixels: int = _MAX_PIXELS,
+    bomb_pixels: int = _BOMB_PIXELS,
+    seed: int = _SEED,
+    preset: Preset = _PRESET,
+    wrinkles: bool = _WRINKLES,
+    detail: Optional[Detail] = _DETAIL,
+    hair: bool = _HAIR,
+    expressions: Optional[Expressions] = _EXPRESSIONS,
+    no_expressions: bool = _NO_EXPRESSIONS,
+    template: Optional[Path] = _TEMPLATE,
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) as character.glb/.usdz, the pixel-aligned face as face.glb (default: on; off in --preset fast)."),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
-    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh, as character.glb/.usdz/.obj/.ply (no head): what `lifelike refine` and face-sheet users need."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    head: Optional[bool] = _HEAD,
+    dense_morphs: bool = _DENSE_MORPHS,
+    face_only: bool = _FACE_ONLY,
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Reconstruct a 3D character from one photo into OUTPUT.
 
@@ -215,9 +237,9 @@ def demo(
     photo: Optional[Path] = typer.Option(None, "--photo", help="A photo of your own (default: matplotlib's bundled Grace Hopper portrait)."),
     output: Path = typer.Option(Path("demo-out"), "-o", "--output", help="Folder for the results."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of the output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Run the main job on a bundled photo and say where the results are.
 
@@ -245,9 +267,9 @@ def refine(
     camera: Optional[Path] = typer.Option(None, "--camera", help="Camera sidecar JSON: {'matrix': 4x4 mesh->image pixels} or lifelike's export scale/origin. Default: MESH.camera.json if present, else the mesh is in image pixels."),
     detail: Detail = typer.Option(Detail.residual, "--detail", help="Detail method: residual (default) or thesis."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Add the photo's wrinkles to anyone's mesh, on its own vertices and topology (thesis 1.2.4, 2.3).
 
@@ -273,11 +295,11 @@ def transfer(
     output: Path = typer.Option(..., "-o", "--output", help="Folder for rig.glb, rig.usda, expressions/*.obj, expressions.png."),
     template: Optional[Path] = typer.Option(None, "--template", help="A template with morph targets (GLB/USD); default: the MakeHuman head with 52 ARKit units."),
     expressions: Expressions = typer.Option(Expressions.all, "--expressions", help=EXPRESSIONS_HELP),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
+    dense_morphs: bool = _DENSE_MORPHS,
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Transfer a template's blendshapes onto any face mesh (chapter 4).
 
@@ -312,9 +334,9 @@ def animate(
     face: int = typer.Option(0, "--face", help="Which face to follow, chosen where faces first appear, by decreasing size (0 = the largest)."),
     no_smooth: bool = typer.Option(False, "--no-smooth", help="Raw per-frame weights and head pose (no one-euro filter)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Capture a performer's expressions from a video and put them on a rig (thesis 4.7).
 
@@ -384,27 +406,27 @@ def batch(
     address: Optional[str] = typer.Option(None, "--address", help="Cluster to connect to: tcp://HOST:8786 (dask) or HOST:6379 (ray). Default: start a local one."),
     resume: bool = typer.Option(False, "--resume", help="Continue an earlier batch: skip photos done with unchanged input, redo the rest."),
     force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
-    face: int = typer.Option(0, "--face", help="Which face when a photo has several (0 = largest)."),
-    stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices. Default: 1, or what fits the vertex budget."),
-    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices a character mesh may have (default: the preset's)."),
-    max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
-    bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
-    seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
-    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default) or thesis."),
-    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
-    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
-    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head as character.glb, the face as face.glb (default: on; off in --preset fast)."),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
-    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh (no head)."),
+    face: int = _FACE,
+    stride: Optional[int] = _STRIDE,
+    vertex_budget: Optional[int] = _VERTEX_BUDGET,
+    max_pixels: int = _MAX_PIXELS,
+    bomb_pixels: int = _BOMB_PIXELS,
+    seed: int = _SEED,
+    preset: Preset = _PRESET,
+    wrinkles: bool = _WRINKLES,
+    detail: Optional[Detail] = _DETAIL,
+    hair: bool = _HAIR,
+    expressions: Optional[Expressions] = _EXPRESSIONS,
+    no_expressions: bool = _NO_EXPRESSIONS,
+    template: Optional[Path] = _TEMPLATE,
+    head: Optional[bool] = _HEAD,
+    dense_morphs: bool = _DENSE_MORPHS,
+    face_only: bool = _FACE_ONLY,
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="JSON lines on stdout: one per finished photo, then a summary."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Reconstruct every photo of INPUTS into OUTPUT/<name>/, on all cores or a Dask/Ray cluster.
 
