@@ -254,3 +254,18 @@ def test_demo_runs_reconstruct_with_its_own_defaults(tmp_path, monkeypatch):
     assert runner.invoke(app, ["demo", "--photo", str(photo), "-o", str(tmp_path / "a"), "-q"]).exit_code == 6
     assert runner.invoke(app, ["reconstruct", str(photo), "-o", str(tmp_path / "b"), "-q"]).exit_code == 6
     assert len(seen) == 2 and seen[0] == seen[1] and seen[0].stage_timeout == 900.0
+
+
+def test_an_error_raised_outside_a_command_also_names_the_flag(monkeypatch, capsys):
+    """``main`` catches what escapes the commands' own handlers and spells it as ``_fail`` does."""
+    from lifelike import cli
+    from lifelike.errors import UsageError
+
+    def refuse():
+        raise UsageError("stage_timeout must be positive", parameters=("stage_timeout",))
+
+    monkeypatch.setattr(cli, "app", refuse)
+    with pytest.raises(SystemExit) as stopped:
+        cli.main()
+    assert stopped.value.code == UsageError.exit_code
+    assert capsys.readouterr().err == "error: --stage-timeout must be positive\n"
