@@ -17,6 +17,7 @@ import typer
 
 from lifelike import __version__
 from lifelike.errors import LifelikeError
+from lifelike.terminal import BatchView, StageProgress, Working, stop_working
 
 app = typer.Typer(
     name="lifelike",
@@ -25,8 +26,6 @@ app = typer.Typer(
     no_args_is_help=True,
     pretty_exceptions_enable=False,
 )
-
-_state: dict = {"working": None}
 
 # The choices, spelled here so that `--help` and shell completion need no heavy import;
 # tests/test_cli.py checks them against lifelike.pipeline and lifelike.batch.
@@ -60,64 +59,10 @@ def _setup_logging(quiet: bool, verbose: bool) -> None:
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
 
 
-class _StageProgress:
-    """A rich status line on stderr naming the running stage (nothing when quiet or not a TTY)."""
-
-    def __init__(self, quiet: bool, total: int):
-        self.enabled = not quiet and sys.stderr.isatty()  # no bar, and no stray newline, in logs
-        self._progress = None
-        self._task = None
-        self._total = total
-
-    def __enter__(self):
-        if self.enabled:
-            from rich.console import Console
-            from rich.progress import BarColumn, Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-            self._progress = Progress(SpinnerColumn(), TextColumn("{task.description:<14}"), BarColumn(),
-                                      TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                                      console=Console(stderr=True), transient=True)
-            self._progress.__enter__()
-            self._task = self._progress.add_task("starting", total=self._total)
-        return self
-
-    def __call__(self, stage: str) -> None:
-        if self._progress is not None:
-            done = self._progress.tasks[0].completed
-            self._progress.update(self._task, description=stage, completed=min(done + (1 if done or stage != "load" else 0), self._total))
-
-    def __exit__(self, *exc):
-        if self._progress is not None:
-            self._progress.__exit__(*exc)
-        return False
-
-
-class _Working:
-    """A rich spinner on stderr while a job without stages runs (nothing when quiet or not a TTY)."""
-
-    def __init__(self, quiet: bool, text: str):
-        self._status = None
-        if not quiet and sys.stderr.isatty():
-            from rich.console import Console
-
-            self._status = Console(stderr=True).status(text)
-
-    def start(self) -> "_Working":
-        if self._status is not None:
-            self._status.start()
-        _state["working"] = self
-        return self
-
-    def stop(self) -> None:
-        if self._status is not None:
-            self._status.stop()
-            self._status = None
-
-
-def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> _Working:
+def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> Working:
     """Logging for a command (errors only with -q or --json), then its spinner."""
     _setup_logging(quiet or json_output, verbose)
-    return _Working(quiet or json_output, text).start()
+    return Working(quiet or json_output, text).start()
 
 
 def _executable() -> str:
@@ -132,18 +77,29 @@ def _executable() -> str:
 
 
 #: Library parameters whose flag is not ``--`` and the name with hyphens for underscores.
-_FLAG_OF: dict[str, str] = {"detail_method": "--detail"}
+_FLAG_OF: dict[str, str] = {
+    "detail_method": "--detail",  # ReconstructOptions.detail_method
+    "method": "--detail",  # refine_job / recover_detail
+    "memory_limit_mb": "--memory-limit",  # ReconstructOptions.memory_limit_mb, limits.guarded
+}
 
 
 def _flag(parameter: str) -> str:
     return _FLAG_OF.get(parameter, "--" + parameter.replace("_", "-"))
 
 
+def _spelled(message: str, parameters) -> str:
+    """``message`` with each library parameter it names (``parameters``) written as the CLI's flag."""
+    return LifelikeError(message, parameters=tuple(parameters)).message_for({name: _flag(name) for name in parameters})
+
+
+def _message(error: LifelikeError) -> str:
+    return _spelled(str(error), error.parameters)
+
+
 def _fail(error: LifelikeError) -> None:
-    if _state["working"] is not None:
-        _state["working"].stop()
-    message = error.message_for({name: _flag(name) for name in error.parameters})
-    typer.echo(f"error: {message}", err=True)
+    stop_working()
+    typer.echo(f"error: {_message(error)}", err=True)
     raise typer.Exit(code=error.exit_code)
 
 
@@ -159,6 +115,28 @@ def _main(
                                  callback=_print_version),
 ) -> None:
     """One photo of a face -> an animation-ready 3D character."""
+
+
+# The stage options of `reconstruct` and `batch`, and the output options of every command,
+# defined once: the same flag, default and help wherever it appears.
+_FACE = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest).")
+_STRIDE = typer.Option(None, "--stride", help="Pixels between mesh vertices (1 = every pixel). Default: 1, or what fits the vertex budget.")
+_VERTEX_BUDGET = typer.Option(None, "--vertex-budget", help="Most vertices the character mesh may have (default: the preset's, 150k balanced; full-resolution detail stays in the maps).")
+_MAX_PIXELS = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning).")
+_BOMB_PIXELS = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs).")
+_SEED = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files.")
+_PRESET = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head).")
+_WRINKLES = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2).")
+_DETAIL = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model).")
+_HAIR = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3).")
+_EXPRESSIONS = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP)
+_NO_EXPRESSIONS = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes).")
+_TEMPLATE = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets.")
+_HEAD = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) as character.glb/.usdz, the pixel-aligned face as face.glb (default: on; off in --preset fast).")
+_DENSE_MORPHS = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP)
+_FACE_ONLY = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh, as character.glb/.usdz/.obj/.ply (no head): what `lifelike refine` and face-sheet users need.")
+_QUIET = typer.Option(False, "--quiet", "-q", help="No progress display, errors only.")
+_VERBOSE = typer.Option(False, "--verbose", "-v", help="Debug logging.")
 
 
 def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
@@ -185,27 +163,27 @@ def reconstruct(
     photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the results (created; must be empty unless --force)."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
-    face: int = typer.Option(0, "--face", help="Which face when the photo has several (0 = largest)."),
-    stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices (1 = every pixel). Default: 1, or what fits the vertex budget."),
-    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices the character mesh may have (default: the preset's, 150k balanced; full-resolution detail stays in the maps)."),
-    max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
-    bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
-    seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
-    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default, measured best) or thesis (the thesis's per-wrinkle model)."),
-    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
-    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig (no blendshapes)."),
-    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template: a GLB with named morph targets."),
+    face: int = _FACE,
+    stride: Optional[int] = _STRIDE,
+    vertex_budget: Optional[int] = _VERTEX_BUDGET,
+    max_pixels: int = _MAX_PIXELS,
+    bomb_pixels: int = _BOMB_PIXELS,
+    seed: int = _SEED,
+    preset: Preset = _PRESET,
+    wrinkles: bool = _WRINKLES,
+    detail: Optional[Detail] = _DETAIL,
+    hair: bool = _HAIR,
+    expressions: Optional[Expressions] = _EXPRESSIONS,
+    no_expressions: bool = _NO_EXPRESSIONS,
+    template: Optional[Path] = _TEMPLATE,
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head (standard topology and UVs, eyes, teeth, tongue) as character.glb/.usdz, the pixel-aligned face as face.glb (default: on; off in --preset fast)."),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
-    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh, as character.glb/.usdz/.obj/.ply (no head): what `lifelike refine` and face-sheet users need."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    head: Optional[bool] = _HEAD,
+    dense_morphs: bool = _DENSE_MORPHS,
+    face_only: bool = _FACE_ONLY,
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Reconstruct a 3D character from one photo into OUTPUT.
 
@@ -229,7 +207,7 @@ def reconstruct(
                            expressions, no_expressions, template, False if face_only else head, stage_timeout,
                            memory_limit, dense_morphs)
         prepare_output(output, force=force)
-        with _StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
+        with StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
             progress("export")
             result = write_outputs(character, output, force=force)
@@ -242,14 +220,26 @@ def reconstruct(
                    f"{sum(result['seconds'].values()):.1f} s; look at it with: {_executable()} view {output}")
 
 
+def _with_defaults(command, **given):
+    """Call the typer ``command`` from Python: each parameter not ``given`` takes its option's
+    default, so a command that runs another (``demo`` runs ``reconstruct``) never repeats them."""
+    import inspect
+
+    values = {}
+    for name, parameter in inspect.signature(command).parameters.items():
+        default = parameter.default
+        values[name] = given[name] if name in given else getattr(default, "default", default)
+    return command(**values)
+
+
 @app.command()
 def demo(
     photo: Optional[Path] = typer.Option(None, "--photo", help="A photo of your own (default: matplotlib's bundled Grace Hopper portrait)."),
     output: Path = typer.Option(Path("demo-out"), "-o", "--output", help="Folder for the results."),
     force: bool = typer.Option(False, "--force", help="Replace the contents of the output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Run the main job on a bundled photo and say where the results are.
 
@@ -259,11 +249,8 @@ def demo(
         import matplotlib.cbook
 
         photo = Path(matplotlib.cbook.get_sample_data("grace_hopper.jpg", asfileobj=False))
-    reconstruct(photo=photo, output=output, force=force, face=0, stride=None, vertex_budget=None,
-                max_pixels=40_000_000, bomb_pixels=250_000_000, seed=0, preset=Preset.balanced, wrinkles=True,
-                detail=None, hair=True, expressions=None, no_expressions=False, template=None, head=None, face_only=False,
-                stage_timeout=900.0, memory_limit=0.0, dense_morphs=False, quiet=quiet, json_output=json_output,
-                verbose=verbose)
+    _with_defaults(reconstruct, photo=photo, output=output, force=force, quiet=quiet, json_output=json_output,
+                   verbose=verbose)
     if json_output or quiet:
         return
     typer.echo(f"results: {output.resolve()}")
@@ -280,9 +267,9 @@ def refine(
     camera: Optional[Path] = typer.Option(None, "--camera", help="Camera sidecar JSON: {'matrix': 4x4 mesh->image pixels} or lifelike's export scale/origin. Default: MESH.camera.json if present, else the mesh is in image pixels."),
     detail: Detail = typer.Option(Detail.residual, "--detail", help="Detail method: residual (default) or thesis."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Add the photo's wrinkles to anyone's mesh, on its own vertices and topology (thesis 1.2.4, 2.3).
 
@@ -308,11 +295,11 @@ def transfer(
     output: Path = typer.Option(..., "-o", "--output", help="Folder for rig.glb, rig.usda, expressions/*.obj, expressions.png."),
     template: Optional[Path] = typer.Option(None, "--template", help="A template with morph targets (GLB/USD); default: the MakeHuman head with 52 ARKit units."),
     expressions: Expressions = typer.Option(Expressions.all, "--expressions", help=EXPRESSIONS_HELP),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
+    dense_morphs: bool = _DENSE_MORPHS,
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Transfer a template's blendshapes onto any face mesh (chapter 4).
 
@@ -347,9 +334,9 @@ def animate(
     face: int = typer.Option(0, "--face", help="Which face to follow, chosen where faces first appear, by decreasing size (0 = the largest)."),
     no_smooth: bool = typer.Option(False, "--no-smooth", help="Raw per-frame weights and head pose (no one-euro filter)."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Capture a performer's expressions from a video and put them on a rig (thesis 4.7).
 
@@ -410,46 +397,6 @@ def view(
                    f"three.js {summary['three_version']} from {summary['three_dir']}")
 
 
-class _BatchView:
-    """Batch progress: a rich bar on a terminal (stderr), JSON lines on stdout with --json."""
-
-    def __init__(self, json_lines: bool, quiet: bool):
-        from rich.console import Console
-
-        self.json_lines = json_lines
-        self.console = Console(stderr=True)
-        self.bar = None if (json_lines or quiet or not self.console.is_terminal) else self._make_bar()
-        self.task = None
-
-    def _make_bar(self):
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-        return Progress(TextColumn("batch"), BarColumn(), MofNCompleteColumn(),
-                        TextColumn("[red]{task.fields[failed]} failed[/red]"), TextColumn("{task.fields[rate]:.1f}/min"),
-                        TimeElapsedColumn(), TextColumn("ETA"), TimeRemainingColumn(), console=self.console)
-
-    def __call__(self, state) -> None:
-        if self.json_lines:
-            line = {"event": "photo" if state.last else "start", "total": state.total, "done": state.done + state.skipped,
-                    "failed": state.failed, "skipped": state.skipped, "rate_per_min": round(state.rate, 3),
-                    "eta_s": None if state.eta is None else round(state.eta, 1),
-                    "photo": state.last.record() if state.last else None}
-            typer.echo(json.dumps(line, ensure_ascii=False))
-            return
-        if state.last is not None and state.last.status != "ok":
-            error = state.last.error if state.last.input in state.last.error else f"{state.last.input}: {state.last.error}"
-            self.console.print(f"failed: {error}", markup=False, highlight=False, soft_wrap=True)
-        if self.bar is not None:
-            if self.task is None:
-                self.bar.start()
-                self.task = self.bar.add_task("batch", total=state.total, completed=state.skipped, failed=0, rate=0.0)
-            self.bar.update(self.task, completed=state.skipped + state.done, failed=state.failed, rate=state.rate)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.stop()
-
-
 @app.command()
 def batch(
     inputs: list[Path] = typer.Argument(..., help="Photos, folders (searched recursively for images) and .txt lists of paths."),
@@ -459,27 +406,27 @@ def batch(
     address: Optional[str] = typer.Option(None, "--address", help="Cluster to connect to: tcp://HOST:8786 (dask) or HOST:6379 (ray). Default: start a local one."),
     resume: bool = typer.Option(False, "--resume", help="Continue an earlier batch: skip photos done with unchanged input, redo the rest."),
     force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
-    face: int = typer.Option(0, "--face", help="Which face when a photo has several (0 = largest)."),
-    stride: Optional[int] = typer.Option(None, "--stride", help="Pixels between mesh vertices. Default: 1, or what fits the vertex budget."),
-    vertex_budget: Optional[int] = typer.Option(None, "--vertex-budget", help="Most vertices a character mesh may have (default: the preset's)."),
-    max_pixels: int = typer.Option(40_000_000, "--max-pixels", help="Downscale photos with more pixels than this (with a warning)."),
-    bomb_pixels: int = typer.Option(250_000_000, "--bomb-pixels", help="Refuse images whose header declares more pixels (decompression bombs)."),
-    seed: int = typer.Option(0, "--seed", help="Seed for every random choice: same photo + seed = same files."),
-    preset: Preset = typer.Option(Preset.balanced, "--preset", help="Time against detail: fast, balanced or best (also wraps the whole head)."),
-    wrinkles: bool = typer.Option(True, "--wrinkles/--no-wrinkles", help="Recover wrinkles into the geometry (chapter 2)."),
-    detail: Optional[Detail] = typer.Option(None, "--detail", help="Detail method: residual (default) or thesis."),
-    hair: bool = typer.Option(True, "--hair/--no-hair", help="Grow 3D facial-hair strands (chapter 3)."),
-    expressions: Optional[Expressions] = typer.Option(None, "--expressions", help=EXPRESSIONS_HELP),
-    no_expressions: bool = typer.Option(False, "--no-expressions", help="Skip the rig."),
-    template: Optional[Path] = typer.Option(None, "--template", help="Your own expression template (GLB/USD with morph targets)."),
-    head: Optional[bool] = typer.Option(None, "--head/--no-head", help="The whole MakeHuman head as character.glb, the face as face.glb (default: on; off in --preset fast)."),
-    dense_morphs: bool = typer.Option(False, "--dense-morphs", help=DENSE_MORPHS_HELP),
-    face_only: bool = typer.Option(False, "--output-face-only", help="Only the pixel-aligned face mesh (no head)."),
+    face: int = _FACE,
+    stride: Optional[int] = _STRIDE,
+    vertex_budget: Optional[int] = _VERTEX_BUDGET,
+    max_pixels: int = _MAX_PIXELS,
+    bomb_pixels: int = _BOMB_PIXELS,
+    seed: int = _SEED,
+    preset: Preset = _PRESET,
+    wrinkles: bool = _WRINKLES,
+    detail: Optional[Detail] = _DETAIL,
+    hair: bool = _HAIR,
+    expressions: Optional[Expressions] = _EXPRESSIONS,
+    no_expressions: bool = _NO_EXPRESSIONS,
+    template: Optional[Path] = _TEMPLATE,
+    head: Optional[bool] = _HEAD,
+    dense_morphs: bool = _DENSE_MORPHS,
+    face_only: bool = _FACE_ONLY,
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
-    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display, errors only."),
+    quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="JSON lines on stdout: one per finished photo, then a summary."),
-    verbose: bool = typer.Option(False, "--verbose", "-v", help="Debug logging."),
+    verbose: bool = _VERBOSE,
 ) -> None:
     """Reconstruct every photo of INPUTS into OUTPUT/<name>/, on all cores or a Dask/Ray cluster.
 
@@ -496,7 +443,7 @@ def batch(
     from lifelike.batch import run_batch
 
     _setup_logging(quiet or json_output, verbose)
-    view = _BatchView(json_output, quiet)
+    view = BatchView(json_output, quiet, spell=_spelled)
     try:
         options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
                            expressions, no_expressions, template, False if face_only else head, stage_timeout,
@@ -528,7 +475,7 @@ def main() -> None:
     try:
         app()
     except LifelikeError as error:  # raised outside a command's own handler
-        typer.echo(f"error: {error}", err=True)
+        typer.echo(f"error: {_message(error)}", err=True)
         sys.exit(error.exit_code)
 
 
