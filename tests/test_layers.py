@@ -37,11 +37,12 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("head",),  # the whole head around the face, with the rig's shapes
     ("video",),  # performance capture: rest shape, weights per frame, animation files
     ("pictures", "viewer"),  # pictures of the stage results; report.html and ``lifelike view``
-    ("pipeline",),  # orchestration: ``reconstruct`` runs the stages into a ``Character``
     ("output_maps",),  # the maps and pictures OUTDIR holds, drawn from a ``Character``'s stage results
     ("outputs",),  # a ``Character`` -> OUTDIR
+    ("pipeline",),  # orchestration: ``reconstruct`` runs the stages into a ``Character`` (``save`` writes it)
     ("jobs",),  # ``refine``, ``transfer``, ``animate``, each written through ``outputs``
     ("batch",),  # many photos through ``pipeline`` and ``outputs``
+    ("terminal",),  # the CLI's progress displays
     ("cli",),  # the typer commands: nothing but ``python -m lifelike`` imports them
     ("__main__",),
 )
@@ -160,19 +161,6 @@ def _lazy_names() -> set[str]:
 LAYER_OF = {unit: rank for rank, units in enumerate(LAYERS) for unit in units}
 UNITS = sorted({_unit(module) for module in MODULES})
 
-# The cycles and the layer break the package has today, each named by its modules and lines.
-# pipeline.Character.write imports outputs.write_outputs (pipeline.py, in Character.write) while
-# outputs.result_document imports pipeline.euler_degrees: the orchestration imports a later stage.
-_PIPELINE_OUTPUTS = pytest.mark.xfail(strict=False, reason="lifelike.pipeline -> lifelike.outputs "
-                                                           "(Character.write) and lifelike.outputs -> "
-                                                           "lifelike.pipeline (result_document): a cycle, and "
-                                                           "the pipeline imports a later stage")
-_KNOWN = {"pipeline": _PIPELINE_OUTPUTS, "outputs": _PIPELINE_OUTPUTS}
-
-
-def _cases(known: dict[str, pytest.MarkDecorator]) -> list:
-    return [pytest.param(unit, marks=known[unit]) if unit in known else unit for unit in UNITS]
-
 
 def test_the_reader_finds_every_import_that_runs():
     """Top-level, relative, function-level and conditional imports count; TYPE_CHECKING ones do not."""
@@ -226,13 +214,13 @@ def test_every_module_belongs_to_a_layer():
     assert not unplaced, f"place {unplaced} in LAYERS (tests/test_layers.py) where the data flow puts them"
 
 
-@pytest.mark.parametrize("unit", _cases(_KNOWN))
+@pytest.mark.parametrize("unit", UNITS)
 def test_no_import_cycle_runs_through(unit):
     through = [cycle for cycle in _cycles(GRAPH) if any(_unit(module) == unit for module in cycle)]
     assert not through, "import cycles: " + "; ".join(" <-> ".join(cycle) for cycle in through)
 
 
-@pytest.mark.parametrize("unit", [case for case in _cases({"pipeline": _PIPELINE_OUTPUTS}) if case != TESTING])
+@pytest.mark.parametrize("unit", [unit for unit in UNITS if unit != TESTING])
 def test_no_stage_imports_a_later_stage_or_a_sibling(unit):
     wrong = [f"{module} -> {target} (line {line})"
              for module, imports in GRAPH.items() if _unit(module) == unit

@@ -32,6 +32,7 @@ from lifelike.io.obj import write_obj
 from lifelike.io.units import export_transform
 from lifelike.output_maps import MAP_MAX_SIDE, MapWindow, map_window, write_images
 from lifelike.pictures import fit_side
+from lifelike.vectors import euler_degrees
 
 __all__ = ["prepare_output", "staged_output", "write_outputs", "write_json", "result_document", "RESULT_SCHEMA", "save_png",
            "MapWindow", "map_window", "MAP_MAX_SIDE"]
@@ -65,7 +66,6 @@ def result_document(character, files: dict[str, str], *, window: "MapWindow | No
 
     ``window`` (default: :func:`map_window` of the character) is where the maps sit in the photo.
     """
-    from lifelike.pipeline import euler_degrees
 
     photo, landmarks, lighting = character.photo, character.landmarks, character.lighting
     transform = export_transform(landmarks)

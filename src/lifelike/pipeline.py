@@ -457,12 +457,3 @@ def head_pose(landmarks: Landmarks) -> np.ndarray:
     down /= np.linalg.norm(down)
     forward = np.cross(right, down)
     return np.column_stack([right, down, forward])
-
-
-def euler_degrees(rotation: np.ndarray) -> dict[str, float]:
-    """Yaw (about the down axis), pitch (about right) and roll (about forward), in degrees."""
-    r = rotation
-    yaw = math.degrees(math.atan2(-r[2, 0], r[2, 2]))
-    pitch = math.degrees(math.asin(float(np.clip(r[2, 1], -1, 1))))
-    roll = math.degrees(math.atan2(r[1, 0], r[0, 0]))
-    return {"yaw": round(yaw, 3), "pitch": round(pitch, 3), "roll": round(roll, 3)}

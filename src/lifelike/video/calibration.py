@@ -115,7 +115,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         (:func:`calibration_poses` over ``pose_extent`` degrees of yaw, pitch, roll): what the
         detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
         (0: none; the brow channels then follow head turns instead of the brows). 48 over
-        +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (DESIGN, Video).
+        +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (docs/design/video.md, "Pose whitening").
     wide_samples, wide_extent :
         More rest renderings over the whole range of head turns (default 96 over +-60 yaw, +-30
         pitch, +-8 roll): :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, used per

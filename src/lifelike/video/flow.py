@@ -7,7 +7,7 @@ moved to the frame's landmarks), and the optical flow only has to find the small
 that the landmarks miss. A forward-backward check on the residual flow marks tracks that are
 occluded or unreliable as *missing* (NaN), which the factorisation handles.
 
-Method choice (``docs/DESIGN.md``, ``benchmarks/video_sfm.py``): OpenCV's DIS and Farneback are
+Method choice (``docs/design/video.md``, "Flow"; ``benchmarks/video_sfm.py``): OpenCV's DIS and Farneback are
 measured on known warps of a frame of the shared clip.
 """
 

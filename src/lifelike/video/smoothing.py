@@ -7,7 +7,7 @@ A first-order low-pass filter whose cutoff rises with the signal's speed,
 (a low cutoff), in a fast move (a blink, a turn) the cutoff opens and the lag stays small. It runs
 forward only (causal, as a live capture would) with each frame's own time step, and restarts
 after a gap longer than ``max_gap_s`` (frames without a face). Parameters and how they were
-chosen: docs/DESIGN.md, Video, "Smoothing".
+chosen: docs/design/video.md, "Smoothing".
 """
 
 from __future__ import annotations
