@@ -3,17 +3,17 @@
 from __future__ import annotations
 
 import json
-import os
 import statistics
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from lifelike.testing.data import shared_data
+
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("LIFELIKE_TEST_DATA") or REPO.parent / "shared" / "data").resolve()
-PHOTOS = SHARED_DATA / "photos"
-ICT_NPZ = SHARED_DATA / "ict-facekit" / "ict_facekit_light.npz"
+_DATA = shared_data(REPO)
+SHARED_DATA, PHOTOS, ICT_NPZ = _DATA.root, _DATA.photos, _DATA.ict_npz
 
 
 def shared_photos() -> dict[str, np.ndarray]:

@@ -14,12 +14,11 @@ from typing import NoReturn
 
 import pytest
 
+from lifelike.testing.data import shared_data
+
 REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = Path(os.environ.get("LIFELIKE_TEST_DATA") or REPO.parent / "shared" / "data").resolve()
-PHOTOS = SHARED_DATA / "photos"
-ICT_NPZ = SHARED_DATA / "ict-facekit" / "ict_facekit_light.npz"
-CANONICAL_NPZ = SHARED_DATA / "mediapipe-canonical" / "mediapipe_canonical.npz"
-VIDEO = SHARED_DATA / "video" / "openmpf_new_face_video-90.mp4"
+DATA = shared_data(REPO)
+SHARED_DATA, PHOTOS, ICT_NPZ, CANONICAL_NPZ, VIDEO = DATA.root, DATA.photos, DATA.ict_npz, DATA.canonical_npz, DATA.video
 
 #: The one reason every skip for missing data gives, so that pytest folds them into one line.
 MISSING = (f"needs the shared test data (photos, ICT-FaceKit, video) at {SHARED_DATA}: "

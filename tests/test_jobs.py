@@ -124,8 +124,36 @@ def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
     header = (out / "animation.csv").read_text().splitlines()[0].split(",")
     assert header[:2] == ["Timecode", "BlendShapeCount"] and "JawOpen" in header and "EyeBlinkLeft" in header
     assert issues(validate_gltf(out / "animation.glb"), 0) == []
-    assert (out / "preview.png").is_file() and (out / "animation.usda").is_file()
+    assert (out / "animation.usda").is_file()
     assert summary["smoothed"] is True and 0.3 < summary["found_fraction"] <= 1.0
+    _assert_preview_pairs_frames_with_posed_heads(out / "preview.png")
+
+
+def _assert_preview_pairs_frames_with_posed_heads(path):
+    """What a person checks on preview.png: a row of video frames over a row of rendered heads, the
+    heads lit skin on the dark render background, posed differently from column to column."""
+    import cv2
+
+    sheet = cv2.imread(str(path))[..., ::-1].astype(np.float64)
+    inked = (sheet < 200).any(axis=2)  # the white page between tiles has no ink
+    rows = np.flatnonzero(inked.mean(axis=1) > 0.5)
+    top, bottom = rows[rows < sheet.shape[0] / 2], rows[rows > sheet.shape[0] / 2]
+    assert top.size > 50 and bottom.size > 50, "two rows of tiles"
+    heads = sheet[bottom[0]:bottom[-1] + 1]
+    columns = np.flatnonzero(inked[bottom[0]:bottom[-1] + 1].mean(axis=0) > 0.9)
+    starts = columns[np.r_[True, np.diff(columns) > 1]]
+    ends = columns[np.r_[np.diff(columns) > 1, True]]
+    tiles = [heads[:, a:b + 1] for a, b in zip(starts, ends) if b - a > 40]
+    assert len(tiles) >= 3, f"one rendered head per shown frame, found {len(tiles)}"
+    size = min(t.shape[1] for t in tiles)
+    for tile in tiles:
+        h, w = tile.shape[:2]
+        centre, corner = tile[h // 3:2 * h // 3, w // 3:2 * w // 3], tile[:h // 8, :w // 8]
+        r, g, b = centre.reshape(-1, 3).mean(axis=0)
+        assert r > g > b and r > 120, "the head is skin-coloured and lit"
+        assert corner.mean() < 60, "the render background is dark"
+    diffs = [np.abs(a[:, :size] - b[:, :size]).mean() for a, b in zip(tiles, tiles[1:])]
+    assert max(diffs) > 1.0, "the heads are posed by the performance, not one still"
 
 
 def test_a_mesh_outside_the_photo_names_the_camera_parameter():

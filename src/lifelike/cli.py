@@ -59,10 +59,23 @@ def _setup_logging(quiet: bool, verbose: bool) -> None:
     root.setLevel(logging.DEBUG if verbose else logging.INFO)
 
 
-def _begin(quiet: bool, verbose: bool, json_output: bool, text: str) -> Working:
-    """Logging for a command (errors only with -q or --json), then its spinner."""
+def _run_job(text: str, quiet: bool, verbose: bool, json_output: bool, job, /, *args, **kwargs) -> dict | None:
+    """Run ``job(*args, **kwargs)`` (one of :mod:`lifelike.jobs`) under a spinner saying ``text``.
+
+    Logging is errors only with -q or --json; a library error becomes the one-line message and its
+    exit code; with --json the summary is printed. Returns the summary for the command's own closing
+    line, or None when there is none to print (-q, --json).
+    """
     _setup_logging(quiet or json_output, verbose)
-    return Working(quiet or json_output, text).start()
+    working = Working(quiet or json_output, text).start()
+    try:
+        summary = job(*args, **kwargs)
+    except LifelikeError as error:
+        _fail(error)
+    working.stop()
+    if json_output:
+        typer.echo(json.dumps(summary, indent=2, default=str))
+    return None if quiet or json_output else summary
 
 
 def _executable() -> str:
@@ -139,30 +152,7 @@ _QUIET = typer.Option(False, "--quiet", "-q", help="No progress display, errors 
 _VERBOSE = typer.Option(False, "--verbose", "-v", help="Debug logging.")
 
 
-def _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-             expressions, no_expressions, template, head, stage_timeout, memory_limit, dense_morphs=False):
-    """The CLI's stage options (shared by reconstruct and batch) as ReconstructOptions."""
-    from dataclasses import replace
-
-    from lifelike.pipeline import preset_options
-
-    options = preset_options(
-        _value(preset), face=face, stride=stride, vertex_budget=vertex_budget,
-        max_pixels=max_pixels, bomb_pixels=bomb_pixels, seed=seed, wrinkles=wrinkles, detail_method=_value(detail),
-        hair=hair, template=None if template is None else str(template), head=head,
-    )
-    options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None,
-                      dense_morphs=dense_morphs)
-    if no_expressions or expressions is not None:
-        options = replace(options, expressions=None if no_expressions else _value(expressions))
-    return options
-
-
-@app.command()
-def reconstruct(
-    photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
-    output: Path = typer.Option(..., "-o", "--output", help="Folder for the results (created; must be empty unless --force)."),
-    force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
+def _stage_flags(
     face: int = _FACE,
     stride: Optional[int] = _STRIDE,
     vertex_budget: Optional[int] = _VERTEX_BUDGET,
@@ -176,11 +166,66 @@ def reconstruct(
     expressions: Optional[Expressions] = _EXPRESSIONS,
     no_expressions: bool = _NO_EXPRESSIONS,
     template: Optional[Path] = _TEMPLATE,
-    stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
-    memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
     head: Optional[bool] = _HEAD,
     dense_morphs: bool = _DENSE_MORPHS,
     face_only: bool = _FACE_ONLY,
+) -> None:
+    """The stage flags that ``reconstruct`` and ``batch`` share: their one definition."""
+
+
+def _with_stage_flags(command):
+    """``command`` with the flags of :func:`_stage_flags` where its ``stage`` parameter stands.
+
+    Typer reads a command's flags from its signature and type hints; this sets both, so each
+    command lists the shared flags without repeating them, and receives their values as the one
+    dict ``stage``.
+    """
+    import functools
+    import inspect
+
+    shared = inspect.signature(_stage_flags).parameters
+    own = list(inspect.signature(command).parameters.values())
+    at = [p.name for p in own].index("stage")
+
+    @functools.wraps(command)
+    def with_flags(**values):
+        return command(stage={name: values.pop(name) for name in shared}, **values)
+
+    with_flags.__signature__ = inspect.Signature([*own[:at], *shared.values(), *own[at + 1:]])
+    hints = {name: hint for name, hint in command.__annotations__.items() if name != "stage"}
+    with_flags.__annotations__ = {**hints, **_stage_flags.__annotations__}
+    return with_flags
+
+
+def _options(stage: dict, stage_timeout: float, memory_limit: float):
+    """The CLI's stage flags (shared by reconstruct and batch) as ReconstructOptions."""
+    from dataclasses import replace
+
+    from lifelike.pipeline import preset_options
+
+    s = stage
+    options = preset_options(
+        _value(s["preset"]), face=s["face"], stride=s["stride"], vertex_budget=s["vertex_budget"],
+        max_pixels=s["max_pixels"], bomb_pixels=s["bomb_pixels"], seed=s["seed"], wrinkles=s["wrinkles"],
+        detail_method=_value(s["detail"]), hair=s["hair"], template=None if s["template"] is None else str(s["template"]),
+        head=False if s["face_only"] else s["head"],
+    )
+    options = replace(options, stage_timeout=stage_timeout or None, memory_limit_mb=memory_limit or None,
+                      dense_morphs=s["dense_morphs"])
+    if s["no_expressions"] or s["expressions"] is not None:
+        options = replace(options, expressions=None if s["no_expressions"] else _value(s["expressions"]))
+    return options
+
+
+@app.command()
+@_with_stage_flags
+def reconstruct(
+    photo: Path = typer.Argument(..., help="The photo (JPEG, PNG, TIFF, WebP) with one face, or a video (rest shape by structure from motion, section 4.4)."),
+    output: Path = typer.Option(..., "-o", "--output", help="Folder for the results (created; must be empty unless --force)."),
+    force: bool = typer.Option(False, "--force", help="Replace the contents of a non-empty output folder."),
+    stage: dict = None,  # the flags of _stage_flags (see _with_stage_flags)
+    stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run (0 = no limit); past it the run stops with exit 10."),
+    memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB of memory the process may use during a stage (0 = no limit); past it the run stops with exit 10."),
     quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary (result.json's content) on stdout."),
     verbose: bool = _VERBOSE,
@@ -203,9 +248,7 @@ def reconstruct(
 
     _setup_logging(quiet or json_output, verbose)
     try:
-        options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, False if face_only else head, stage_timeout,
-                           memory_limit, dense_morphs)
+        options = _options(stage, stage_timeout, memory_limit)
         prepare_output(output, force=force)
         with StageProgress(quiet or json_output, len(STAGES) + 1) as progress:
             character = run(photo, options, progress=progress)
@@ -277,15 +320,9 @@ def refine(
     """
     from lifelike.jobs import refine_job
 
-    working = _begin(quiet, verbose, json_output, "recovering the photo's detail")
-    try:
-        summary = refine_job(photo, mesh, output, camera=camera, method=_value(detail), force=force)
-    except LifelikeError as error:
-        _fail(error)
-    working.stop()
-    if json_output:
-        typer.echo(json.dumps(summary, indent=2, default=str))
-    elif not quiet:
+    summary = _run_job("recovering the photo's detail", quiet, verbose, json_output, refine_job, photo, mesh, output,
+                       camera=camera, method=_value(detail), force=force)
+    if summary:
         typer.echo(f"wrote {output / summary['output']}: {summary['vertices_moved']} of {summary['vertices']} vertices moved")
 
 
@@ -309,16 +346,9 @@ def transfer(
     """
     from lifelike.jobs import transfer_job
 
-    working = _begin(quiet, verbose, json_output, "transferring the expressions")
-    try:
-        summary = transfer_job(target, output, template=template, expressions=_value(expressions), force=force,
-                               dense_morphs=dense_morphs)
-    except LifelikeError as error:
-        _fail(error)
-    working.stop()
-    if json_output:
-        typer.echo(json.dumps(summary, indent=2, default=str))
-    elif not quiet:
+    summary = _run_job("transferring the expressions", quiet, verbose, json_output, transfer_job, target, output,
+                       template=template, expressions=_value(expressions), force=force, dense_morphs=dense_morphs)
+    if summary:
         typer.echo(f"wrote {output}/rig.glb with {summary['blendshapes']} blendshapes")
 
 
@@ -344,20 +374,10 @@ def animate(
     """
     from lifelike.jobs import animate_job
 
-    working = _begin(quiet, verbose, json_output, "capturing the performance")
-    try:
-        summary = animate_job(video, rig, output, step=step, start=start, end=end, credit=credit, face=face,
-                              smooth=not no_smooth, force=force)
-    except LifelikeError as error:
-        _fail(error)
-    working.stop()
-    if json_output:
-        typer.echo(json.dumps(summary, indent=2, default=str))
-    elif not quiet:
+    summary = _run_job("capturing the performance", quiet, verbose, json_output, animate_job, video, rig, output,
+                       step=step, start=start, end=end, credit=credit, face=face, smooth=not no_smooth, force=force)
+    if summary:
         typer.echo(f"wrote {output}/animation.glb: {summary['frames']} frames, {len(summary['lost_frames'])} skipped")
-
-
-# ---- more commands: each engineer adds one function below this line (lazy imports inside) ----
 
 
 @app.command()
@@ -398,6 +418,7 @@ def view(
 
 
 @app.command()
+@_with_stage_flags
 def batch(
     inputs: list[Path] = typer.Argument(..., help="Photos, folders (searched recursively for images) and .txt lists of paths."),
     output: Path = typer.Option(..., "-o", "--output", help="Folder for the results: one sub-folder per photo and manifest.jsonl."),
@@ -406,22 +427,7 @@ def batch(
     address: Optional[str] = typer.Option(None, "--address", help="Cluster to connect to: tcp://HOST:8786 (dask) or HOST:6379 (ray). Default: start a local one."),
     resume: bool = typer.Option(False, "--resume", help="Continue an earlier batch: skip photos done with unchanged input, redo the rest."),
     force: bool = typer.Option(False, "--force", help="Redo every photo even if done (and write into a non-empty folder)."),
-    face: int = _FACE,
-    stride: Optional[int] = _STRIDE,
-    vertex_budget: Optional[int] = _VERTEX_BUDGET,
-    max_pixels: int = _MAX_PIXELS,
-    bomb_pixels: int = _BOMB_PIXELS,
-    seed: int = _SEED,
-    preset: Preset = _PRESET,
-    wrinkles: bool = _WRINKLES,
-    detail: Optional[Detail] = _DETAIL,
-    hair: bool = _HAIR,
-    expressions: Optional[Expressions] = _EXPRESSIONS,
-    no_expressions: bool = _NO_EXPRESSIONS,
-    template: Optional[Path] = _TEMPLATE,
-    head: Optional[bool] = _HEAD,
-    dense_morphs: bool = _DENSE_MORPHS,
-    face_only: bool = _FACE_ONLY,
+    stage: dict = None,  # the flags of _stage_flags (see _with_stage_flags)
     stage_timeout: float = typer.Option(900.0, "--stage-timeout", help="Seconds any one stage may run per photo (0 = no limit)."),
     memory_limit: float = typer.Option(0.0, "--memory-limit", help="MB a photo's process may use during a stage (0 = no limit)."),
     quiet: bool = _QUIET,
@@ -445,9 +451,7 @@ def batch(
     _setup_logging(quiet or json_output, verbose)
     view = BatchView(json_output, quiet, spell=_spelled)
     try:
-        options = _options(preset, face, stride, vertex_budget, max_pixels, bomb_pixels, seed, wrinkles, detail, hair,
-                           expressions, no_expressions, template, False if face_only else head, stage_timeout,
-                           memory_limit, dense_morphs)
+        options = _options(stage, stage_timeout, memory_limit)
         report = run_batch(inputs, output, options, workers=workers, backend=_value(backend), address=address,
                            resume=resume, force=force, progress=view)
     except LifelikeError as error:
