@@ -24,7 +24,7 @@ with atheris.instrument_imports():
     from lifelike.errors import LifelikeError
     from lifelike.io.gltf import read_glb
     from lifelike.io.images import load_photo
-    from lifelike.io.meshfile import read_mesh
+    from lifelike.io.formats import read_mesh
 
 TARGETS = (".png", ".jpg", ".tif", ".webp", ".obj", ".ply", ".glb", "template.glb")
 _FOLDER = Path(tempfile.mkdtemp(prefix="lifelike-fuzz-"))

@@ -29,6 +29,7 @@ def _image(fmt: str, mode: str = "RGB") -> bytes:
 
 def _mesh_files(folder: Path) -> dict[str, bytes]:
     from lifelike.io.gltf import glb_bytes
+    from lifelike.io.scene import CharacterExport, MorphTargets
     from lifelike.io.obj import write_obj
     from lifelike.io.ply import write_ply
     from lifelike.types import Mesh
@@ -41,8 +42,8 @@ def _mesh_files(folder: Path) -> dict[str, bytes]:
     return {
         ".obj": (folder / "m.obj").read_bytes(),
         ".ply": (folder / "m.ply").read_bytes(),
-        ".glb": glb_bytes(mesh),
-        "template.glb": glb_bytes(mesh, morph_targets={"smile": np.full((4, 3), 0.1)}),
+        ".glb": glb_bytes(CharacterExport(mesh)),
+        "template.glb": glb_bytes(CharacterExport(mesh, rig=MorphTargets.of({"smile": np.full((4, 3), 0.1)}))),
     }
 
 
