@@ -13,9 +13,10 @@ from lifelike.face.landmarks import LEFT_EYE_CENTER, RIGHT_EYE_CENTER, detect_la
 from lifelike.io.images import load_photo, photo_from_array
 from tests.shared_data import PHOTOS, shared
 
-# labels.jsonl: clear 016 050 082; sun 043 048; none 028 071 001 007
-CASES = {"016": "clear", "050": "clear", "082": "clear", "043": "sun", "048": "sun",
-         "028": "none", "071": "none", "001": "none", "007": "none"}
+# labels.jsonl: clear 016 050 082, 029 (thin metal, three-quarter); sun 043 048, 075 (light frame, mirrored
+# lenses); none 028 071 001 007, 093 (three-quarter, strong lashes: the rim cue alone fired on it)
+CASES = {"016": "clear", "050": "clear", "082": "clear", "029": "clear", "043": "sun", "048": "sun", "075": "sun",
+         "028": "none", "071": "none", "001": "none", "007": "none", "093": "none"}
 
 
 @pytest.fixture(scope="module")

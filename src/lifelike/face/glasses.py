@@ -5,17 +5,23 @@ it, ``result.json`` and ``landmarks.png`` report it). It looks where the landmar
 be (thesis section 3.8's "subject with eyeglasses"), in a face-aligned frame so that the pose and
 the photo's resolution do not matter:
 
+* the *bridge*: every frame, rimmed or rimless, clear or tinted, crosses the nose between the eyes
+  as one horizontal bar; on the columns around the nose's top the median over the columns of the
+  bar profile (a row against the rows 3 px above and below) is the decision cue: the nose's own
+  skin is smooth across its width, so a row that stands out over the whole width is the bridge;
 * the *rims*: around each eye, beyond the lids and the eye bag, a lens's rim is one continuous
   curve of strong luminance step; dynamic programming finds the most continuous such curve over
-  three quarters of the way round (the top, where the brows are, is not used) and its median step
-  is the cue: on bare skin a curve that continuous must cross weak skin, so the median is low;
+  three quarters of the way round (the top, where the brows are, is not used); the rims give the
+  frame's mask and a floor on the evidence (a face with no curve at all around its eyes wears no
+  glasses);
 * the *tint*: a tinted lens darkens the skin it covers: the ratio of the luminance just below
-  the eye (under the lens) to the cheek's below the rim.
+  the eye (under a lens) to the cheek's below the rim.
 
-The rim cue is an absolute luminance step along a whole curve (a frame of any colour is a step
-against skin on one of its sides); measured on the two eyes' mean over the labelled portraits:
-bare skin 0.04-0.12 (a hand at the eye 0.21, hair over one eye 0.18), frontal frames 0.21-0.38,
-thin or three-quarter frames and light mirrored lenses 0.06-0.14 (missed); threshold 0.16.
+Measured on the labelled portraits with a face found: bridge on bare skin 0.00-0.045 except a
+finger's knuckle crease over the nose of a face behind a camera (0.100), frames 0.079-0.27 (thin
+metal, rimless-looking light frames and three-quarter faces included); threshold 0.06, the middle
+of the gap on either half of the set. The rim alone (the former cue) overlapped: bare skin
+0.04-0.21, frames 0.05-0.38.
 """
 
 from __future__ import annotations
@@ -44,6 +50,11 @@ class GlassesCues:
 
     Attributes
     ----------
+    bridge : float
+        The bar across the nose between the eyes (:func:`_bridge`): the luminance by which the
+        strongest row stands out of its neighbours, median over the nose's width.
+    bridge_row : float
+        That row in the frame (px).
     ring : float
         The two eyes' mean rim strength (:func:`_ring`): the luminance step along each eye's most
         continuous rim.
@@ -62,6 +73,8 @@ class GlassesCues:
         Each eye's rim path in the frame (px).
     """
 
+    bridge: float
+    bridge_row: float
     ring: float
     rings: tuple[float, float]
     tint: float
@@ -189,7 +202,7 @@ def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> GlassesCues:
     -------
     GlassesCues
     """
-    from lifelike.face.landmarks import LEFT_UPPER_EYELID, RIGHT_UPPER_EYELID
+    from lifelike.face.landmarks import LEFT_UPPER_EYELID, NOSE_TOP, RIGHT_UPPER_EYELID
 
     affine = full_affine = _canonical(landmarks)
     size = (int(round(2 * _X * _UNIT)), int(round((_Y1 - _Y0) * _UNIT)))
@@ -217,8 +230,40 @@ def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> GlassesCues:
         under = _median_box(lum, centre + [0, 0.55 * half], 0.7 * half, 0.25 * half)
         cheek = _median_box(lum, centre + [0, 3.0 * half], 0.7 * half, 0.35 * half)
         tints.append(under / max(cheek, 1e-3))
-    return GlassesCues(ring=float(np.mean(rings)), rings=tuple(float(r) for r in rings), tint=float(min(tints)),
+    bridge, row = _bridge(lum, float(pts[NOSE_TOP, 0]))
+    return GlassesCues(bridge=bridge, bridge_row=row, ring=float(np.mean(rings)), rings=tuple(float(r) for r in rings), tint=float(min(tints)),
                        tints=tuple(float(t) for t in tints), affine=full_affine, lum=lum, curves=tuple(curves))
+
+
+def _bridge(lum: np.ndarray, nose_x: float, *, half_width: float = 0.2, top: float = -0.8, bottom: float = 0.5,
+            gap: int = 3) -> tuple[float, float]:
+    """The bar a frame's bridge makes across the nose between the eyes.
+
+    On the columns within ``half_width`` units of the nose's top (``nose_x``, frame px) and the rows
+    ``top``..``bottom`` units from the eye line, each pixel's bar profile is its luminance against
+    the mean of the pixels ``gap`` px above and below; its median over the columns, per row, is how
+    much that row stands out over the nose's whole width (a dark or a light bar). Skin is smooth
+    across the nose, and a crease, a pore or a stray hair covers only part of its width.
+
+    Returns
+    -------
+    strength : float
+        The largest absolute row median.
+    row : float
+        That row (frame px).
+    """
+    x0, x1 = int(round(nose_x - half_width * _UNIT)), int(round(nose_x + half_width * _UNIT)) + 1
+    y0, y1 = _px(0.0, top)[1], _px(0.0, bottom)[1] + 1
+    h, w = lum.shape
+    x0, x1 = int(np.clip(x0, 0, w - 1)), int(np.clip(x1, 1, w))
+    y0, y1 = max(y0, gap), min(y1, h - gap)
+    if x1 <= x0 or y1 <= y0:
+        return 0.0, float(y0)
+    band = lum[y0 - gap:y1 + gap, x0:x1]
+    bar = band[gap:-gap] - 0.5 * (band[:-2 * gap] + band[2 * gap:])
+    med = np.abs(np.median(bar, axis=1))
+    i = int(np.argmax(med))
+    return float(med[i]), float(y0 + i)
 
 
 def _median_box(img: np.ndarray, centre: np.ndarray, half_w: float, half_h: float) -> float:
@@ -228,7 +273,7 @@ def _median_box(img: np.ndarray, centre: np.ndarray, half_w: float, half_h: floa
     return float(np.median(img[y0:max(y1, y0 + 1), x0:max(x1, x0 + 1)]))
 
 
-def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_rim: float = 0.16,
+def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_bridge: float = 0.06, min_rim: float = 0.04,
                    tint_ratio: float = 0.45) -> Glasses:
     """Glasses on the face of ``landmarks`` (see the module docstring for the cues).
 
@@ -236,10 +281,14 @@ def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_rim: float =
     ----------
     pixels : (h, w, 3) float in [0, 1]
     landmarks : Landmarks
+    min_bridge : float
+        Glasses are present when a bar across the nose between the eyes stands out of the rows
+        around it by at least this luminance (the median over the nose's width; bare skin
+        0.00-0.045, frames 0.079-0.27 on the labelled portraits) ...
     min_rim : float
-        Glasses are present when a continuous rim around the eyes makes at least this luminance
-        step (absolute, the two eyes' mean of the median along the rim; bare skin: 0.04-0.12, thin
-        metal frames seen from the side fall below it too).
+        ... and a continuous curve around the eyes makes at least this luminance step (the two
+        eyes' mean of the median along it; the weakest frame, thin metal on a three-quarter face,
+        0.054).
     tint_ratio : float
         Lenses that leave the skin under them darker than this fraction of the cheek are tinted.
 
@@ -249,14 +298,15 @@ def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_rim: float =
     """
     shape = pixels.shape[:2]
     cues = glasses_cues(pixels, landmarks)
-    evidence = cues.ring / min_rim
+    evidence = min(cues.bridge / min_bridge, cues.ring / min_rim)
     present = bool(evidence >= 1.0)
-    confidence = float(1.0 / (1.0 + np.exp(-6.0 * np.log(max(evidence, 1e-3)))))
+    confidence = float(1.0 / (1.0 + np.exp(-4.0 * np.log(max(evidence, 1e-3)))))
     confidence = confidence if present else 1.0 - confidence
     tinted = bool(present and cues.tint < tint_ratio)
     mask = _frame_mask(cues, shape, tinted) if present else np.zeros(shape, bool)
     if present:
-        log.info("glasses found (%s; rim %.3f, tint %.2f)", "tinted" if tinted else "clear", cues.ring, cues.tint)
+        log.info("glasses found (%s; bridge %.3f, rim %.3f, tint %.2f)", "tinted" if tinted else "clear",
+                 cues.bridge, cues.ring, cues.tint)
     return Glasses(present=present, tinted=tinted, confidence=confidence, mask=mask, cues=cues)
 
 
