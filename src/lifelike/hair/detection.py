@@ -120,7 +120,8 @@ def detect_hairs(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, 
             cv2.polylines(edges, [np.round(p).astype(np.int32)], False, 1, max(1, int(round(2 * maps.scale))))
         traced = maps.full_resolution(hair, shape) & ~edges.astype(bool)
         facial = facial_hair_regions(pixels, landmarks, masks, zones.label, traced.astype(bool),
-                                     skin_reference(landmarks, masks, ~zones.region & ~zones.glasses))
+                                     skin_reference(landmarks, masks, ~zones.region & ~zones.glasses),
+                                     maps.full_resolution(maps.orientation, shape))
         label = zones.label.copy()
         label[np.isin(label, (BEARD, MOUSTACHE)) & ~facial.allowed] = -1
         zones = replace(zones, label=label)

@@ -11,7 +11,10 @@ thesis's zones (section 3.3) read with what a photo of skin shows:
   the ridges of traces longer than any facial hair: a shadow under the lip or the nose has colour
   contrast but no ridges, hair has ridges, and scalp strands over the face or a straw are long.
 
-The texture decides (the colour share is reported as the region's coverage). A beard is continuous with the chin or the upper lip: cheek
+The texture decides (the colour share is reported as the region's coverage). Ridges on the chin
+that mostly run along the jaw's contour are the jaw's silhouette and the shading or scalp hair
+beyond it (a face looking down, hair falling behind the jaw), not a beard, whose hairs cross the
+contour at every angle. A beard is continuous with the chin or the upper lip: cheek
 and jaw hair without hair on the chin or the moustache is scalp hair falling over the face border,
 a hand or a collar, not a beard, and so is cheek hair on one side only without the chin.
 """
@@ -22,6 +25,7 @@ from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
 
 from lifelike.face.landmarks import IBUG68
 from lifelike.types import FaceMasks, Landmarks
@@ -46,11 +50,15 @@ class RegionHair:
         Share of its pixels whose colour differs from the skin's.
     texture : float
         Share of its pixels on ridges of ``H``.
+    along_jaw : float
+        Share of its ridge pixels whose hair direction ``O`` runs within ``jaw_angle_deg`` of the
+        jaw contour's direction at the nearest jaw point (NaN when not measured).
     """
 
     hair: bool
     coverage: float
     texture: float
+    along_jaw: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -109,9 +117,10 @@ def skin_reference(landmarks: Landmarks, masks: FaceMasks, free: np.ndarray) -> 
 
 
 def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, label: np.ndarray,
-                        hair: np.ndarray, skin: np.ndarray, *, min_ridges: float = 0.06,
-                        cheek_ridges: float = 0.035, colour_floor: float = 10.0,
-                        colour_spread: float = 3.0) -> FacialHair:
+                        hair: np.ndarray, skin: np.ndarray, orientation: np.ndarray | None = None, *,
+                        min_ridges: float = 0.06, cheek_ridges: float = 0.035, colour_floor: float = 10.0,
+                        colour_spread: float = 3.0, max_along_jaw: float = 0.6,
+                        jaw_angle_deg: float = 20.0) -> FacialHair:
     """Decide per region whether there is facial hair (see the module docstring).
 
     Parameters
@@ -124,6 +133,9 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         ``H`` at the photo's resolution, less the ridges of over-long traces.
     skin : (h, w) bool
         The skin reference (:func:`skin_reference`).
+    orientation : (h, w) float, optional
+        ``O`` (Eq. 3.3) at the photo's resolution, radians in ``[0, pi)``; without it the chin's
+        ridges are not compared with the jaw.
     min_ridges : float
         The moustache or the chin has hair when at least this share of its pixels lies on hair
         centre lines of ``H`` (bare skin: 0-6 %, pores, creases and the lip edge; a beard
@@ -137,6 +149,11 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         difference anyone sees; the spread covers the skin's own mottling and shading. The share
         of such pixels is the region's reported ``coverage`` (it does not decide: shading under
         the lip and the nose makes colour contrast too).
+    max_along_jaw, jaw_angle_deg : float
+        The chin has no hair when more than ``max_along_jaw`` of its ridge pixels run within
+        ``jaw_angle_deg`` of the jaw contour (uniform directions give 0.22; on the labelled
+        portraits beards and goatees 0.00-0.40, a face looking down whose "chin" is the neck's
+        shading and scalp hair 0.81).
 
     Returns
     -------
@@ -162,6 +179,10 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         cov = float(differs[part].mean()) if n else 0.0
         tex = float(hair[box][part].mean()) if n else 0.0
         regions[name] = RegionHair(hair=bool(n and tex >= min_ridges), coverage=cov, texture=tex)
+    if orientation is not None:
+        along = _along_jaw(landmarks, orientation[box], hair[box] & parts["chin"], (r0, c0), jaw_angle_deg)
+        chin = regions["chin"]
+        regions["chin"] = replace(chin, along_jaw=along, hair=bool(chin.hair and not along > max_along_jaw))
     centre = regions["chin"].hair or regions["moustache"].hair
     for name in ("right_cheek", "left_cheek"):
         # Cheek hair belongs to a beard only with hair on the chin or the upper lip.
@@ -179,6 +200,23 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     full[box] = differs
     return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where,
                       differs=full & allowed)
+
+
+def _along_jaw(landmarks: Landmarks, orientation: np.ndarray, ridges: np.ndarray, origin: tuple[int, int],
+               angle_deg: float) -> float:
+    """Share of the ``ridges`` pixels whose ``orientation`` lies within ``angle_deg`` of the jaw
+    contour's direction (iBUG points 0-16) at its nearest point; NaN without ridges."""
+    ys, xs = np.nonzero(ridges)
+    if ys.size == 0:
+        return float("nan")
+    jaw = landmarks.points[IBUG68[:17], :2] - np.array([origin[1], origin[0]], float)
+    t = np.linspace(0.0, 1.0, 8, endpoint=False)[None, :, None]
+    dense = (jaw[:-1, None] + t * (jaw[1:] - jaw[:-1])[:, None]).reshape(-1, 2)
+    seg = np.repeat(np.diff(jaw, axis=0), t.shape[1], axis=0)
+    _, nearest = cKDTree(dense).query(np.stack([xs, ys], axis=1))
+    tangent = np.arctan2(seg[nearest, 1], seg[nearest, 0])
+    diff = np.abs((orientation[ys, xs] - tangent + np.pi / 2) % np.pi - np.pi / 2)
+    return float(np.mean(diff <= np.deg2rad(angle_deg)))
 
 
 def _parts(landmarks: Landmarks, label: np.ndarray, origin: tuple[int, int]) -> dict:
