@@ -81,3 +81,28 @@ def test_reposed_moves_and_turns_strands_rigidly():
     np.testing.assert_allclose(after[:, 0], s.roots + [[1, 2, 3], [0, 0, 0]])
     # Straight strands: the shape turns with the root's triangle (gravity 0 here).
     np.testing.assert_allclose(rel_a, np.einsum("ij,skj->ski", rot[0], rel_b), atol=1e-9)
+
+
+def test_added_hairs_are_centred_on_their_pixel_and_lie_on_hair():
+    hair = np.zeros((60, 60), bool)
+    for x in range(5, 56, 3):
+        hair[10:31, x] = True      # 17 vertical hairs, 20 px long
+    start = _set([(5, 10), (8, 10), (11, 10)], length=20.0)
+
+    def attach(uv):
+        roots = np.column_stack([uv, np.zeros(len(uv))])
+        return roots, np.tile([0.0, 0.0, -1.0], (len(uv), 1)), np.ones(len(uv), bool)
+
+    def grown(**kw):
+        out = densify(start, hair, lambda xy: xy, attach, lambda uv: np.zeros(len(uv), np.int64),
+                      np.random.default_rng(0), max_rounds=20, max_added_fraction=10.0, **kw)
+        return out.points()[out.added][..., 1]
+
+    # Grown from a random hair pixel, a hair runs past the hair's tip (row 30); centred on it, and
+    # kept only when most of it lies on hair, it does not.
+    from_pixel = grown(centre=0.0, min_on_hair=0.0)
+    centred = grown()
+    assert from_pixel.size and centred.size
+    assert np.mean(from_pixel > 32) > 0.2
+    assert np.mean(centred > 32) < 0.5 * np.mean(from_pixel > 32)
+    assert np.mean((centred >= 8) & (centred <= 32)) >= 0.7

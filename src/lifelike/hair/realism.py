@@ -115,7 +115,8 @@ def density_deficit(hair: np.ndarray, projected: np.ndarray) -> int:
 def densify(strands: StrandSet, hair: np.ndarray, to_mask: Callable[[np.ndarray], np.ndarray],
             attach: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]],
             region_at: Callable[[np.ndarray], np.ndarray], rng: np.random.Generator, *,
-            thickness: int = 1, max_rounds: int = 8, max_added_fraction: float = 1.0) -> StrandSet:
+            thickness: int = 1, max_rounds: int = 8, max_added_fraction: float = 1.0,
+            centre: float = 0.5, min_on_hair: float = 0.7) -> StrandSet:
     """Add hairs where the projected strands leave hair pixels uncovered, section 3.7.1.
 
     Each round computes ``G`` (Eq. 3.15); while it is positive, new roots are drawn (with ``rng``)
@@ -140,6 +141,11 @@ def densify(strands: StrandSet, hair: np.ndarray, to_mask: Callable[[np.ndarray]
     max_rounds : int
     max_added_fraction : float
         Never add more than this fraction of the fitted hairs.
+    centre : float
+        Each new hair's root moves back along its own projection by this fraction of the
+        projection (0.5: the hair is centred on the drawn pixel), where the skin and the region
+        allow: a pixel of ``H`` drawn at random lies anywhere along a hair, so a hair grown *from*
+        it runs past the hair's tip half its length on average.
 
     Returns
     -------
@@ -175,9 +181,34 @@ def densify(strands: StrandSet, hair: np.ndarray, to_mask: Callable[[np.ndarray]
         new = _average_neighbours(current, roots, normals, regions)
         if new.n_strands == 0:
             break
+        if centre > 0:
+            new = _centred(new, to_mask, attach, region_at, centre)
+        if min_on_hair > 0:
+            near = cv2.dilate(hair.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+            new = new.take(_share_on(new, to_mask, near) >= min_on_hair)
+            if new.n_strands == 0:
+                break
         current = StrandSet.concatenate([current, new])
     log.debug("density: %d hairs added", current.n_strands - strands.n_strands)
     return current
+
+
+def _centred(new: StrandSet, to_mask, attach, region_at, fraction: float) -> StrandSet:
+    pts = to_mask(new.points()[..., :2].reshape(-1, 2)).reshape(new.n_strands, -1, 2)
+    back = pts[:, 0] - fraction * (pts[:, -1] - pts[:, 0])
+    roots, normals, ok = attach(back)
+    ok &= region_at(back) == new.region
+    return replace(new, roots=np.where(ok[:, None], roots, new.roots), normals=np.where(ok[:, None], normals, new.normals))
+
+
+def _share_on(strands: StrandSet, to_mask, near: np.ndarray) -> np.ndarray:
+    """``(S,)``: share of each strand's points that project onto ``near``."""
+    pts = np.round(to_mask(strands.points()[..., :2].reshape(-1, 2))).astype(int)
+    h, w = near.shape
+    inside = (pts[:, 0] >= 0) & (pts[:, 0] < w) & (pts[:, 1] >= 0) & (pts[:, 1] < h)
+    on = np.zeros(pts.shape[0], bool)
+    on[inside] = near[pts[inside, 1], pts[inside, 0]]
+    return on.reshape(strands.n_strands, -1).mean(axis=1)
 
 
 def _spaced(cand: np.ndarray, spacing: float, want: int) -> np.ndarray:
