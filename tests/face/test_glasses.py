@@ -50,7 +50,7 @@ def test_mask_is_around_the_eyes(found):
     assert g.mask.mean() < 0.1
 
 
-def _draw_frame(pixels: np.ndarray, landmarks) -> np.ndarray:
+def _draw_frame(pixels: np.ndarray, landmarks, bridge: bool = True) -> np.ndarray:
     """Black round rims around both eyes and a bridge between them, 4 % of the eye distance thick."""
     img = np.ascontiguousarray((pixels * 255).astype(np.uint8))
     eyes = landmarks.points[[RIGHT_EYE_CENTER, LEFT_EYE_CENTER], :2]
@@ -60,8 +60,19 @@ def _draw_frame(pixels: np.ndarray, landmarks) -> np.ndarray:
     for c in eyes:
         cv2.ellipse(img, tuple(int(v) for v in c), (int(0.42 * iod), int(0.33 * iod)), angle, 0, 360, (20, 20, 20), thick)
     inner = [eyes[0] + 0.42 * (eyes[1] - eyes[0]), eyes[1] - 0.42 * (eyes[1] - eyes[0])]
-    cv2.line(img, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), (20, 20, 20), thick)
+    if bridge:
+        cv2.line(img, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), (20, 20, 20), thick)
     return img.astype(np.float32) / 255
+
+
+def test_the_bridge_across_the_nose_decides(found):
+    photo = found["028"][0]
+    lm = detect_landmarks(photo)
+    rims = detect_glasses(_draw_frame(photo.pixels, lm, bridge=False), lm)
+    framed = detect_glasses(_draw_frame(photo.pixels, lm), lm)
+    # Strong rims around both eyes without a bar across the nose are not a pair of glasses.
+    assert rims.cues.ring > 0.16 and rims.cues.bridge < 0.06 and not rims.present, rims.cues
+    assert framed.cues.bridge > 0.1 and framed.present, framed.cues
 
 
 @pytest.mark.parametrize("roll", [0.0, 25.0])
