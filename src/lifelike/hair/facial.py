@@ -166,12 +166,7 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
                           np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8), np.zeros(label.shape, bool))
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     box = (slice(r0, r1), slice(c0, c1))
-    lab = cv2.cvtColor(np.ascontiguousarray(pixels[box], np.float32), cv2.COLOR_RGB2LAB)
-    lab = cv2.medianBlur(lab, 5)
-    ref = lab[skin[box]]
-    med = np.median(ref, axis=0)
-    spread = float(np.median(np.linalg.norm(ref - med, axis=1)))
-    differs = np.linalg.norm(lab - med, axis=-1) > max(colour_floor, colour_spread * spread)
+    differs = _differs(pixels[box], skin[box], colour_floor, colour_spread)
     parts = _parts(landmarks, label[box], (r0, c0))
     regions = {}
     for name, part in parts.items():
@@ -200,6 +195,16 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     full[box] = differs
     return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where,
                       differs=full & allowed)
+
+
+def _differs(pixels: np.ndarray, skin: np.ndarray, floor: float, spread_factor: float) -> np.ndarray:
+    """Pixels whose smoothed CIELAB colour lies farther from the ``skin`` pixels' median than
+    ``max(floor, spread_factor x`` their median distance from it``)``."""
+    lab = cv2.medianBlur(cv2.cvtColor(np.ascontiguousarray(pixels, np.float32), cv2.COLOR_RGB2LAB), 5)
+    ref = lab[skin]
+    med = np.median(ref, axis=0)
+    spread = float(np.median(np.linalg.norm(ref - med, axis=1)))
+    return np.linalg.norm(lab - med, axis=-1) > max(floor, spread_factor * spread)
 
 
 def _along_jaw(landmarks: Landmarks, orientation: np.ndarray, ridges: np.ndarray, origin: tuple[int, int],
