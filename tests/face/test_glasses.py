@@ -13,9 +13,10 @@ from lifelike.face.landmarks import LEFT_EYE_CENTER, RIGHT_EYE_CENTER, detect_la
 from lifelike.io.images import load_photo, photo_from_array
 from tests.shared_data import PHOTOS, shared
 
-# labels.jsonl: clear 016 050 082; sun 043 048; none 028 071 001 007
-CASES = {"016": "clear", "050": "clear", "082": "clear", "043": "sun", "048": "sun",
-         "028": "none", "071": "none", "001": "none", "007": "none"}
+# labels.jsonl: clear 016 050 082, 029 (thin metal, three-quarter); sun 043 048, 075 (light frame, mirrored
+# lenses); none 028 071 001 007, 093 (three-quarter, strong lashes: the rim cue alone fired on it)
+CASES = {"016": "clear", "050": "clear", "082": "clear", "029": "clear", "043": "sun", "048": "sun", "075": "sun",
+         "028": "none", "071": "none", "001": "none", "007": "none", "093": "none"}
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +50,7 @@ def test_mask_is_around_the_eyes(found):
     assert g.mask.mean() < 0.1
 
 
-def _draw_frame(pixels: np.ndarray, landmarks) -> np.ndarray:
+def _draw_frame(pixels: np.ndarray, landmarks, bridge: bool = True) -> np.ndarray:
     """Black round rims around both eyes and a bridge between them, 4 % of the eye distance thick."""
     img = np.ascontiguousarray((pixels * 255).astype(np.uint8))
     eyes = landmarks.points[[RIGHT_EYE_CENTER, LEFT_EYE_CENTER], :2]
@@ -59,8 +60,19 @@ def _draw_frame(pixels: np.ndarray, landmarks) -> np.ndarray:
     for c in eyes:
         cv2.ellipse(img, tuple(int(v) for v in c), (int(0.42 * iod), int(0.33 * iod)), angle, 0, 360, (20, 20, 20), thick)
     inner = [eyes[0] + 0.42 * (eyes[1] - eyes[0]), eyes[1] - 0.42 * (eyes[1] - eyes[0])]
-    cv2.line(img, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), (20, 20, 20), thick)
+    if bridge:
+        cv2.line(img, tuple(int(v) for v in inner[0]), tuple(int(v) for v in inner[1]), (20, 20, 20), thick)
     return img.astype(np.float32) / 255
+
+
+def test_the_bridge_across_the_nose_decides(found):
+    photo = found["028"][0]
+    lm = detect_landmarks(photo)
+    rims = detect_glasses(_draw_frame(photo.pixels, lm, bridge=False), lm)
+    framed = detect_glasses(_draw_frame(photo.pixels, lm), lm)
+    # Strong rims around both eyes without a bar across the nose are not a pair of glasses.
+    assert rims.cues.ring > 0.16 and rims.cues.bridge < 0.06 and not rims.present, rims.cues
+    assert framed.cues.bridge > 0.1 and framed.present, framed.cues
 
 
 @pytest.mark.parametrize("roll", [0.0, 25.0])
