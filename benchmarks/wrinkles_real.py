@@ -16,7 +16,8 @@ the photo, the coarse and the detailed surface shaded grey under the same fitted
 method), the wrinkle picture (Fig. 2.2) of 028 and 050, and 028's front and side renders of the
 coarse and detailed *geometry*.
 
-Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--json PATH] [--out DIR]``.
+Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--no-forehead] [--json PATH]
+[--out DIR]``.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ from lifelike.detail.maps import render_views, wrinkle_picture  # noqa: E402
 from lifelike.face.coarse import pixel_surface  # noqa: E402
 from lifelike.face.glasses import detect_glasses  # noqa: E402
 from lifelike.face.landmarks import detect_landmarks  # noqa: E402
-from lifelike.face.regions import face_masks  # noqa: E402
+from lifelike.face.regions import face_masks, skin_beyond_oval  # noqa: E402
 from lifelike.io.images import load_photo, photo_from_array  # noqa: E402
 from lifelike.lighting import fit_lighting  # noqa: E402
 
@@ -125,12 +126,14 @@ def square_crop(mask: np.ndarray, mm: float):
     return slice(max(cy - half, 0), cy + half), slice(max(cx - half, 0), cx + half)
 
 
-def _face_stages(photo, landmarks, with_hair: bool):
-    """The stages before the detail, as the pipeline runs them: masks, surface, light, H and frames."""
+def _face_stages(photo, landmarks, with_hair: bool, forehead: bool = True):
+    """The stages before the detail, as the pipeline runs them: masks, surface (carried up the forehead
+    to the hairline unless ``forehead`` is False), light, H and frames."""
     shape = (photo.height, photo.width)
     masks = face_masks(landmarks, shape)
-    surface = pixel_surface(landmarks, masks, shape)
-    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+    beyond = skin_beyond_oval(photo.pixels, landmarks, masks) if forehead else None
+    surface = pixel_surface(landmarks, masks, shape, beyond=beyond)
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask & masks.face)
     hair = None
     if with_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
         from lifelike.hair.pipeline import HairOptions, detect_hairs
@@ -197,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "wrinkles")
     ap.add_argument("--no-hair", action="store_true",
                     help="do not give the stage the hair stage's mask H (the pipeline always does)")
+    ap.add_argument("--no-forehead", action="store_true",
+                    help="the surface stops at the landmark oval (as before the forehead extension)")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     if not PHOTOS.exists():
@@ -213,7 +218,8 @@ def main(argv=None) -> int:
             except Exception as exc:  # a labelled photo the landmarker cannot read is reported, not fatal
                 print(f"  {name}: no face ({type(exc).__name__}: {exc})", file=sys.stderr)
                 break
-            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair)
+            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair,
+                                                                       not args.no_forehead)
             face_s = time.perf_counter() - t0
             for method in methods:
                 c0 = time.process_time()
