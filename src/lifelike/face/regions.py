@@ -158,6 +158,12 @@ def grow_mask(mask: np.ndarray, radius: float) -> np.ndarray:
     return out
 
 
+#: Bounds of the skin's spread in the rim (r, g chromaticity, log luminance): below, 8-bit noise on an
+#: even face; above, the rim holds more than skin (glasses temples, strands over the face), and hair of
+#: the skin's hue would pass (023's auburn hair with a rim spread of 0.034 in r).
+_SPREAD_MIN, _SPREAD_MAX = (0.004, 0.004, 0.03), (0.015, 0.008, 0.16)
+
+
 def skin_beyond_oval(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *, reach: float = 0.45,
                      band: float = 0.08, sigmas: float = 3.0, open_mm: float = 2.0) -> np.ndarray:
     """Skin outside the landmark oval that belongs to the face: the forehead up to the hairline and
@@ -168,7 +174,8 @@ def skin_beyond_oval(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks,
     ``(r, g) / (r + g + b)`` and log luminance, smoothed there (8 mm) into a local reference that is
     carried outward to each pixel from its nearest rim pixel. A pixel beyond the oval, within
     ``reach`` x the width of it and above the nose tip's level, is skin when it differs from its
-    reference by at most ``sigmas`` robust spreads (1.4826 MAD of the rim's own differences) in
+    reference by at most ``sigmas`` robust spreads (1.4826 MAD of the rim's own differences, held
+    between ``_SPREAD_MIN`` and ``_SPREAD_MAX``) in
     chromaticity and in luminance: hair is greyer, darker or lighter than the skin next to it, a
     background another hue. The skin pixels are opened by ``open_mm`` (stray strands), only the parts
     touching the oval are kept and holes are filled (the shadow of a deep furrow).
@@ -219,7 +226,7 @@ def _skin_in_box(rgb: np.ndarray, face: np.ndarray, rim: np.ndarray, near: np.nd
                           for k in range(3)], axis=-1) / np.maximum(weight, 1e-6)[..., None]
     nearest = ndi.distance_transform_edt(~rim, return_distances=False, return_indices=True)
     difference = features - reference[nearest[0], nearest[1]]
-    spread = np.maximum(1.4826 * np.median(np.abs(difference[rim]), axis=0), (0.004, 0.004, 0.03))
+    spread = np.clip(1.4826 * np.median(np.abs(difference[rim]), axis=0), _SPREAD_MIN, _SPREAD_MAX)
     z = difference / spread
     skin = near & (np.hypot(z[..., 0], z[..., 1]) <= sigmas) & (np.abs(z[..., 2]) <= sigmas)
     radius = max(1, int(round(open_mm * mm)))
