@@ -183,7 +183,7 @@ def _circular_mean(values: np.ndarray, width: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
-def extended_mesh(mesh: Mesh, landmarks: Landmarks, *, reach: float = 0.45, side_reach: float = 0.1, rings: int = 6,
+def extended_mesh(mesh: Mesh, landmarks: Landmarks, *, reach: float = 0.45, side_reach: float = 0.1, rings: int = 12,
                   max_slope: float = 5.0) -> Mesh:
     """The smooth face carried beyond the landmark oval: up the forehead and out to the ears.
 
@@ -219,7 +219,7 @@ def extended_mesh(mesh: Mesh, landmarks: Landmarks, *, reach: float = 0.45, side
     ok = np.isfinite(z1) & np.isfinite(z2)
     slope = np.where(ok, (z - np.nan_to_num(z1)) / h, 0.0)
     curve = np.where(ok, (z - 2 * np.nan_to_num(z1) + np.nan_to_num(z2)) / h**2, 0.0)
-    smooth = max(1, len(loop) // 24)
+    smooth = max(1, len(loop) // 12)
     slope = np.clip(_circular_mean(slope, smooth), 0.0, max_slope)
     curve = np.clip(_circular_mean(curve, smooth), 1.0 / (1.2 * width), 1.0 / (0.35 * width))
     # How far each line may go: the face's upper half and its sides, not the jaw.
@@ -255,12 +255,11 @@ def extended_mesh(mesh: Mesh, landmarks: Landmarks, *, reach: float = 0.45, side
 
 
 def _sample_depth(depth: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Nearest-pixel depth at ``xy`` (NaN off the surface or off the image)."""
-    col, row = np.round(xy[:, 0]).astype(int), np.round(xy[:, 1]).astype(int)
-    inside = (row >= 0) & (row < depth.shape[0]) & (col >= 0) & (col < depth.shape[1])
-    out = np.full(len(xy), np.nan)
-    out[inside] = depth[row[inside], col[inside]]
-    return out
+    """Bilinear depth at ``xy`` (NaN where a corner is off the surface or off the image): a
+    nearest-pixel sample's half-pixel error, divided by the 5 % baseline, rippled the rings."""
+    from scipy.ndimage import map_coordinates
+
+    return map_coordinates(depth, [xy[:, 1], xy[:, 0]], order=1, mode="constant", cval=np.nan)
 
 
 def pixel_surface(
@@ -290,7 +289,41 @@ def pixel_surface(
     smooth = smooth_coarse_mesh(landmarks, subdivisions=subdivisions)
     if beyond is None or not np.any(beyond):
         return surface_from_mesh(smooth, shape, region=masks.face)
-    return surface_from_mesh(extended_mesh(smooth, landmarks), shape, region=masks.face | beyond)
+    extended = extended_mesh(smooth, landmarks)
+    surface, triangle = _surface_and_triangles(extended, shape, masks.face | beyond)
+    return _smooth_strip(surface, triangle >= smooth.n_triangles)
+
+
+def _smooth_strip(surface: PixelSurface, strip: np.ndarray, *, sigma_fraction: float = 0.02) -> PixelSurface:
+    """The depth of the rings' pixels (``strip``) smoothed: the rings' triangles are flat facets tens
+    of pixels long, which a render of the grid mesh showed.
+
+    Each strip pixel takes the Gaussian-weighted mean (``sigma_fraction`` x the surface's width) of
+    its neighbours' depths carried to it along their own slopes (``z_i + g_i . (x - x_i)``, the
+    slopes from the surface's smooth normals), so the mean has no bias where the surface tilts and
+    its support is one-sided (the outer edge); blended in over two sigmas from the landmark mesh's
+    pixels, which, like every normal, stay as they are.
+    """
+    import cv2
+    from scipy.ndimage import distance_transform_edt
+
+    strip = strip & surface.mask
+    if not strip.any():
+        return surface
+    mask = surface.mask
+    cols = np.flatnonzero(mask.any(axis=0))
+    sigma = max(1.0, sigma_fraction * (cols[-1] - cols[0] + 1))
+    nz = np.minimum(surface.normals[..., 2], -0.05)
+    gx, gy = np.where(mask, -surface.normals[..., 0] / nz, 0.0), np.where(mask, -surface.normals[..., 1] / nz, 0.0)
+    rows_i, cols_i = np.indices(mask.shape, dtype=np.float64)
+    z = np.where(mask, np.nan_to_num(surface.depth), 0.0)
+    blur = lambda a: cv2.GaussianBlur(np.where(mask, a, 0.0), (0, 0), sigma)  # noqa: E731
+    weight = np.maximum(blur(np.ones_like(z)), 1e-9)
+    # sum_i w_i (z_i - g_i . x_i) + x . sum_i w_i g_i, over sum_i w_i
+    carried = (blur(z - gx * cols_i - gy * rows_i) + cols_i * blur(gx) + rows_i * blur(gy)) / weight
+    ramp = np.clip(distance_transform_edt(~(mask & ~strip)) / (2.0 * sigma), 0.0, 1.0)
+    depth = np.where(strip, surface.depth + ramp * (carried - surface.depth), surface.depth)
+    return PixelSurface(depth=depth, normals=surface.normals, mask=mask)
 
 
 def surface_from_mesh(mesh: Mesh, shape: tuple[int, int], *, region: np.ndarray | None = None) -> PixelSurface:
@@ -299,6 +332,11 @@ def surface_from_mesh(mesh: Mesh, shape: tuple[int, int], *, region: np.ndarray 
     Normals are the mesh's vertex normals interpolated and renormalised, so a smooth mesh gives
     smooth shading; ``region`` (h, w) bool restricts the mask (default: all covered pixels).
     """
+    return _surface_and_triangles(mesh, shape, region)[0]
+
+
+def _surface_and_triangles(mesh: Mesh, shape: tuple[int, int], region: np.ndarray | None):
+    """:func:`surface_from_mesh` and the visible triangle per pixel (-1 where none)."""
     height, width = shape
     fragments = rasterize(mesh.vertices, mesh.triangles, width, height)
     covered = fragments.mask
@@ -308,7 +346,7 @@ def surface_from_mesh(mesh: Mesh, shape: tuple[int, int], *, region: np.ndarray 
     normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-12), 0.0)
     depth = np.where(covered, fragments.depth, np.nan)
     mask = covered if region is None else covered & region
-    return PixelSurface(depth=depth, normals=normals, mask=mask)
+    return PixelSurface(depth=depth, normals=normals, mask=mask), fragments.triangle
 
 
 def grid_mesh(surface: PixelSurface, *, stride: int = 1) -> Mesh:
