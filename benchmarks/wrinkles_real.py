@@ -72,9 +72,10 @@ def load(name: str):
     return load_photo(PHOTOS / f"{name}.jpg")
 
 
-def frame_ridges(result, masks) -> tuple[int, float]:
-    """Valleys along the frame ring (count) and the largest relief there (mm)."""
-    ring = detect.frame_ring(masks)
+def frame_ridges(result, masks, region=None) -> tuple[int, float]:
+    """Valleys along the frame ring (count) and the largest relief there (mm); the ring runs out to the
+    edge of ``region`` (the surface's mask: temple arms cross the cheeks out to the ears)."""
+    ring = detect.frame_ring(masks, region=region)
     lab, n = ndi.label(masks.eyes)
     eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]) if n else 1.0
     count = 0
@@ -143,8 +144,8 @@ def _face_stages(photo, landmarks, with_hair: bool, forehead: bool = True):
     return masks, surface, lighting, hair, frames
 
 
-def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
-    ridges, ring_relief = frame_ridges(r, masks)
+def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s, region=None) -> dict:
+    ridges, ring_relief = frame_ridges(r, masks, region)
     return {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
             "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
             "pose": lab.get("pose"), "hair_mask": hair is not None,
@@ -225,7 +226,8 @@ def main(argv=None) -> int:
                 c0 = time.process_time()
                 r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method,
                                    glasses_mask=frames)
-                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s)
+                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s,
+                           surface.mask)
                 rows.append(row)
                 print(f"  {name} x{factor} {method:9s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->"
                       f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {row['frame_ridges']} "
