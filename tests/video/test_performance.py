@@ -126,7 +126,7 @@ def test_synthetic_performance_recovers_known_weights():
     tracks = track_landmarks(render_performance(rig, truth, rotations))
     assert tracks.tracked.all()
     # measured here, never read from an older cache; small head motion: the near-frontal set only
-    rl = rig_landmarks(rig, cache=False, wide_samples=0)
+    rl = rig_landmarks(rig, cache=False, wide_step=0)
     assert rl.pose_residuals is not None and rl.pose_residuals.shape == (48, 478, 3) and rl.wide_residuals is None
     perf = capture_performance(tracks, rig, rig_lm=rl)
     est = perf.weights
@@ -156,20 +156,20 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     full = default_template("arkit")
     keep = [full.names.index(n) for n in ("jawOpen", "eyeBlinkLeft")]
     rig = replace(full, names=("jawOpen", "eyeBlinkLeft"), deltas=full.deltas[keep])
-    first = performance.rig_landmarks(rig, pose_samples=2, wide_samples=2, cache=tmp_path)
+    first = performance.rig_landmarks(rig, pose_samples=2, wide_step=120, cache=tmp_path)
     assert len(list(tmp_path.glob("*.npz"))) == 1
 
     def no_renderings(*args, **kwargs):
         raise AssertionError("measured again")
 
     monkeypatch.setattr(calibration, "_measure_rig_landmarks", no_renderings)
-    again = performance.rig_landmarks(rig, pose_samples=2, wide_samples=2, cache=tmp_path)
+    again = performance.rig_landmarks(rig, pose_samples=2, wide_step=120, cache=tmp_path)
     assert again.names == first.names
     for a, b in ((again.rest, first.rest), (again.deltas, first.deltas), (again.pose_residuals, first.pose_residuals)):
         np.testing.assert_array_equal(a, b)
     monkeypatch.undo()
     changed = replace(rig, deltas=rig.deltas * np.array([0.5, 1.0])[:, None, None])
-    half = performance.rig_landmarks(changed, pose_samples=2, wide_samples=2, cache=tmp_path)
+    half = performance.rig_landmarks(changed, pose_samples=2, wide_step=120, cache=tmp_path)
     assert len(list(tmp_path.glob("*.npz"))) == 2
     # half the jaw, measured: the basis is the detector's slope per unit weight, so it shrinks
     jaw, jaw_before = np.linalg.norm(half.deltas[0]), np.linalg.norm(first.deltas[0])
@@ -179,7 +179,7 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
 def test_a_neutral_head_turning_60_degrees_reads_neutral():
     """The rig at rest turning through +-55 degrees of yaw and +-25 of pitch: with the wide pose
     calibration every weight stays <= 0.1 at every frame; with the near-frontal one only, head
-    turns read as frowns and smiles (measured: max 0.04 vs 0.37)."""
+    turns read as frowns and smiles (measured: near-only max 0.37)."""
     from lifelike.rig.templates import default_template
     from lifelike.video.performance import capture_performance, rig_landmarks
     from lifelike.testing.video import render_performance
@@ -189,8 +189,9 @@ def test_a_neutral_head_turning_60_degrees_reads_neutral():
     names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight", "browDownLeft",
              "browDownRight", "mouthFrownLeft", "mouthFrownRight")
     rig = replace(full, names=names, deltas=full.deltas[[full.names.index(n) for n in names]])
-    rl = rig_landmarks(rig, cache=False, pose_samples=24, wide_samples=48)
-    assert rl.wide_residuals.shape == (48, 478, 3) and rl.wide_rotations.shape == (48, 3, 3)
+    rl = rig_landmarks(rig, cache=False, pose_samples=24, wide_step=15)
+    n = rl.wide_residuals.shape[0]  # a 10 x 6 grid; the detector loses the face at a few corners
+    assert 50 <= n <= 60 and rl.wide_residuals.shape == (n, 478, 3) and rl.wide_rotations.shape == (n, 3, 3)
     f = 16
     angles = np.stack([np.linspace(-55, 55, f), 25 * np.sin(np.linspace(0, 2 * np.pi, f))], 1)
     rotations = Rotation.from_euler("yx", angles, degrees=True).as_matrix()

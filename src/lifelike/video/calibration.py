@@ -21,6 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from lifelike.cache import cache_dir, cached_arrays
 from lifelike.errors import TemplateError, VideoError
+from lifelike.video.posemodel import wide_grid
 from lifelike.video.procrustes import similarity_procrustes
 from lifelike.video.reader import VideoFrames
 from lifelike.video.render import YUP_FLIP
@@ -48,13 +49,14 @@ class RigLandmarks:
         a detector that rotated rigidly, in fact several pixels at the brows for 10 degrees of
         yaw. :func:`solve_weights` treats them as structured noise (``nuisance``).
     wide_residuals : (n, 478, 3) float64, optional
-        The same for the rest face under ``n`` head rotations over the whole range a performer
-        turns (+-60 yaw, +-30 pitch, +-8 roll by default), where the detector's non-rigid response
-        is larger and depends on the pose.
+        The same for the rest face on a grid of head poses over the whole range a performer
+        turns (every 5 degrees of yaw and pitch over +-65 / +-35 by default,
+        :func:`~lifelike.video.posemodel.wide_grid`), where the detector's non-rigid response is
+        larger and depends on the pose.
     wide_rotations : (n, 3, 3) float64, optional
         The head rotation the alignment found in each of those renderings, as the rotation from
         :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
-        them (:func:`pose_offsets`, :func:`pose_noise_samples`).
+        them (:func:`~lifelike.video.posemodel.pose_offsets`).
     """
 
     rest: np.ndarray
@@ -87,8 +89,8 @@ def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
 
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
-                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_samples: int = 96,
-                  wide_extent=(60.0, 30.0, 8.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
+                  pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_step: float = 5.0,
+                  wide_extent=(65.0, 35.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -116,14 +118,17 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         detector then reports beyond a rigid motion is :attr:`RigLandmarks.pose_residuals`
         (0: none; the brow channels then follow head turns instead of the brows). 48 over
         +-30/15/8 degrees beat 24 over +-20/12/6 and every other set measured (docs/design/video.md, "Pose whitening").
-    wide_samples, wide_extent :
-        More rest renderings over the whole range of head turns (default 96 over +-60 yaw, +-30
-        pitch, +-8 roll): :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, used per
-        frame at that frame's pose (:func:`capture_performance` ``pose_model="wide"``).
+    wide_step, wide_extent :
+        More rest renderings on a grid of yaw x pitch (roll 0) every ``wide_step`` degrees over
+        ``+-wide_extent`` (default 5 over +-65 / +-35: 405 renderings; 0: none):
+        :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, interpolated at each frame's
+        pose (:func:`capture_performance` ``pose_model="wide"``). A 10-degree grid left false
+        weights up to 0.27 on a neutral head turning +-60 degrees, the 5-degree one 0.13
+        (docs/design/video.md, "Pose whitening").
     cache : bool or path
         Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
-        hash of the rig's arrays, these parameters and the detector's version: the ~150 renderings
-        take most of a minute, and a rig is usually driven by many videos. ``False``: always build.
+        hash of the rig's arrays, these parameters and the detector's version: the ~550 renderings
+        take several minutes, and a rig is usually driven by many videos. ``False``: always build.
 
     Raises
     ------
@@ -135,7 +140,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     if amounts.size == 0 or np.any(amounts == 0):
         raise ValueError("amount must hold non-zero blendshape weights")
     lm_box = getattr(rig, "landmarks", None)
-    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), wide_samples,
+    settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), float(wide_step),
                 np.asarray(wide_extent, np.float64))
 
     def build() -> dict[str, np.ndarray]:
@@ -158,7 +163,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
 
 
 # bump when the measurement below changes what it returns for the same rig
-_RIG_LANDMARKS_VERSION = "rig-landmarks-3"
+_RIG_LANDMARKS_VERSION = "rig-landmarks-4"
 
 
 def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
@@ -175,7 +180,7 @@ def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
 
 
 def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
-                           pose_extent, wide_samples=0, wide_extent=(60.0, 30.0, 8.0)) -> RigLandmarks:
+                           pose_extent, wide_step=0.0, wide_extent=(65.0, 35.0)) -> RigLandmarks:
     """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
     from lifelike.video.render import face_colours, framing  # noqa: PLC0415
 
@@ -186,7 +191,8 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
     frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
     colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
     centre = v0.mean(axis=0)  # head rotations about the centroid
-    poses = np.concatenate([calibration_poses(pose_samples, pose_extent), calibration_poses(wide_samples, wide_extent)])
+    wide = wide_grid(wide_step, wide_extent)
+    poses = np.concatenate([calibration_poses(pose_samples, pose_extent), wide])
     rotations = Rotation.from_euler("yxz", poses, degrees=True).as_matrix()
     shapes = [v0] + [v0 + a * d * flip for d in deltas for a in amounts]
     shapes += [(v0 - centre) @ r.T + centre for r in rotations]
@@ -211,7 +217,7 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
                        int((~ok).sum()), ", ".join(sorted({names[i] for i in np.flatnonzero(~ok.all(axis=1))})))
     rest_rig = to_rig(p0 - frame.offset)
     sets = []
-    for first, count in ((k * na, pose_samples), (k * na + pose_samples, wide_samples)):
+    for first, count in ((k * na, pose_samples), (k * na + pose_samples, len(wide))):
         turned = seen[first : first + count]
         if turned.size and not turned.all():
             logger.info("rig landmarks: no face on %d of %d turned renderings; left out", int((~turned).sum()), turned.size)

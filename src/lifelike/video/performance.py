@@ -25,6 +25,7 @@ import numpy as np
 from lifelike.errors import VideoError
 from lifelike.video.calibration import RigLandmarks, align_to_neutral, calibration_poses, rig_arrays, rig_landmarks
 from lifelike.video.neutral import select_neutral
+from lifelike.video.posemodel import pose_noise_samples, pose_offsets
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
 from lifelike.video.render import YUP_FLIP
@@ -124,48 +125,6 @@ def fit_projected(points2d: np.ndarray, neutral: np.ndarray, basis: np.ndarray, 
     return w, rot, rms / s
 
 
-def _angles(rotations: np.ndarray, calib: np.ndarray) -> np.ndarray:
-    """``(f, n)`` geodesic angle in degrees between each frame's rotation and each calibration one."""
-    cos = (np.einsum("fij,nij->fn", rotations, calib) - 1.0) / 2.0
-    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
-
-
-def pose_offsets(rotations: np.ndarray, rig_lm: RigLandmarks, frontal: np.ndarray, sigma: float = 10.0) -> np.ndarray:
-    """``(f, 478, 3)`` what the detector reports, beyond a rigid motion, for the rig's *neutral*
-    face at each frame's head rotation: a Gaussian-kernel (Nadaraya-Watson) average of
-    :attr:`RigLandmarks.wide_residuals` over the geodesic angle between the frame's rotation and
-    theirs (``sigma`` degrees), the frontal rendering (rotation ``frontal``, residual 0 by
-    definition) included.
-
-    Parameters
-    ----------
-    rotations : (f, 3, 3) float
-        Rotation from the rig's rest landmarks (rig space) to each frame's landmarks.
-    rig_lm : RigLandmarks
-        With ``wide_residuals`` and ``wide_rotations``.
-    frontal : (3, 3) float
-        The same rotation for the frontal rendering (rig space -> screen).
-    """
-    calib = np.concatenate([np.asarray(frontal, np.float64)[None], rig_lm.wide_rotations])
-    residuals = np.concatenate([np.zeros((1,) + rig_lm.wide_residuals.shape[1:]), rig_lm.wide_residuals])
-    kernel = np.exp(-0.5 * (_angles(rotations, calib) / sigma) ** 2) + 1e-300
-    kernel /= kernel.sum(axis=1, keepdims=True)
-    return np.einsum("fn,nmi->fmi", kernel, residuals)
-
-
-def pose_noise_samples(rotations: np.ndarray, rig_lm: RigLandmarks, sigma: float = 15.0, count: int = 16) -> np.ndarray:
-    """``(f, n + count, 478, 3)`` per-frame samples of the detector's pose noise for the whitening:
-    the near-frontal :attr:`RigLandmarks.pose_residuals` for every frame, plus the ``count``
-    :attr:`RigLandmarks.wide_residuals` nearest the frame's rotation, scaled by
-    ``exp(-(angle / sigma)^2 / 4)`` (the square root of a Gaussian weight): a frame near the
-    front is whitened as before, a turned one also against what the detector does at its pose."""
-    angle = _angles(rotations, rig_lm.wide_rotations)
-    near = np.argsort(angle, axis=1)[:, :count]
-    weight = np.exp(-0.25 * (np.take_along_axis(angle, near, axis=1) / sigma) ** 2)
-    base = np.broadcast_to(rig_lm.pose_residuals, (rotations.shape[0],) + rig_lm.pose_residuals.shape)
-    return np.concatenate([base, weight[:, :, None, None] * rig_lm.wide_residuals[near]], axis=1)
-
-
 def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = None, yup: bool | None = None,
                         smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05, segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned", reference: str = "rig", symmetry: float = 2.0,
@@ -202,11 +161,12 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
     pose_model : {"wide", "near"}, pose_kernel : float
         ``"wide"`` (default, ``method="aligned"``): each frame's displacement is first corrected by
-        what the detector reports for the rig's neutral face at that frame's head rotation
-        (:func:`pose_offsets`, a kernel of ``pose_kernel`` degrees over the wide calibration), and
-        whitened against the near-frontal pose residuals plus the wide ones nearest its pose
-        (:func:`pose_noise_samples`): head turns up to +-60 degrees. ``"near"``: the same
-        near-frontal whitening for every frame.
+        what the detector reports for the rig's neutral face at that frame's head pose
+        (:func:`~lifelike.video.posemodel.pose_offsets`, interpolated on the wide calibration
+        grid), and whitened against the near-frontal pose residuals plus the spread of the grid
+        residuals nearest its pose about that offset, weighted over ``1.5 pose_kernel`` degrees
+        (:func:`~lifelike.video.posemodel.pose_noise_samples`): head turns up to +-60 degrees.
+        ``"near"``: the same near-frontal whitening for every frame.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -343,8 +303,9 @@ class _FrameSolve:
             # the head pose of each frame among the wide calibration renderings (rig -> image)
             turn = rot @ r[0].T
             frontal = np.diag(YUP_FLIP) if self.yup else np.eye(3)
-            d_rig = d_rig - pose_offsets(turn, rl, frontal, self.pose_kernel)
-            frame_noise = pose_noise_samples(turn, rl, 1.5 * self.pose_kernel)
+            offsets = pose_offsets(turn, rl, frontal)
+            d_rig = d_rig - offsets
+            frame_noise = pose_noise_samples(turn, rl, frontal, offsets, 1.5 * self.pose_kernel)
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
         w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
