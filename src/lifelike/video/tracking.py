@@ -198,7 +198,8 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
         While the face is not followed, every ``search_every``-th frame (every third of that after
         30 frames without it) is searched with the full-range detector on tiles, if the followed
         face was small (narrower than a quarter of the frame) or none was found yet; the others by
-        the mesh and one detector run on the whole frame.
+        the mesh and one detector run on the whole frame (after a small face, by that detector
+        run alone: the whole-frame mesh's short-range detector does not see such a face).
 
     Returns
     -------
@@ -299,7 +300,10 @@ class _Follower:
         every = self.search_every * (3 if i - self.last_frame > 30 else 1)
         tiles = (1, 2, 3, 4) if small and self.searches % every == 0 else (1,)
         self.searches += 1
-        candidates = self._usable(self.finder.find(image, tiles, every=last is None))
+        if small and last is not None:  # below the whole-frame mesh's own short-range detector: skip it
+            candidates = self._usable(self.finder.on_detections(image, tiles))
+        else:
+            candidates = self._usable(self.finder.find(image, tiles, every=last is None))
         if candidates and last is None:
             candidates.sort(key=_lm._box_area, reverse=True)
             if self.face >= len(candidates):
