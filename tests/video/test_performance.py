@@ -70,7 +70,7 @@ def test_live_link_csv_layout(tmp_path):
 def test_shared_video_performance(shared_video, tmp_path):
     from lifelike.rig.templates import default_template
     from lifelike.video.animation import write_animation_glb
-    from lifelike.video.performance import capture_performance
+    from lifelike.video.performance import capture_performance, rig_landmarks
     from lifelike.video.reader import read_video
     from lifelike.video.sfm import rest_shape_from_video
     from lifelike.video.tracking import track_landmarks
@@ -88,7 +88,8 @@ def test_shared_video_performance(shared_video, tmp_path):
     full = default_template("arkit")
     keep = [full.names.index(n) for n in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")]
     rig = replace(full, names=tuple(full.names[i] for i in keep), deltas=full.deltas[keep])
-    perf = capture_performance(tracks, rig, sparsity=0.05)
+    # a 15-degree pose grid (60 renderings) keeps the basis cheap; the default 5-degree one is benchmarked
+    perf = capture_performance(tracks, rig, rig_lm=rig_landmarks(rig, wide_step=15), sparsity=0.05)
     in_segment = int(tracks.segment_mask().sum())
     assert perf.weights.shape[1] == 5 and 0.8 * in_segment <= perf.weights.shape[0] <= in_segment
     # every frame of the clip is either solved or reported as skipped, never both
