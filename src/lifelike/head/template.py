@@ -177,12 +177,25 @@ def above_neck_loop(v: np.ndarray, quads: np.ndarray) -> np.ndarray:
     return keep
 
 
+def _boundary_edges(triangles: np.ndarray) -> np.ndarray:
+    """``(b, 2)`` int64 edges used by one triangle only, each as (low, high) vertex, sorted.
+
+    One integer key per edge (``low * n + high``): a 1-D unique is ~10x faster than the
+    row-wise ``unique(axis=0)`` on a pixel-dense face (~360 k edges).
+    """
+    t = np.asarray(triangles, np.int64)
+    e = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    low, high = e.min(axis=1), e.max(axis=1)
+    n = int(high.max()) + 1 if len(high) else 1
+    keys, count = np.unique(low * n + high, return_counts=True)
+    single = keys[count == 1]
+    return np.stack([single // n, single % n], axis=1)
+
+
 def boundary_loops(triangles: np.ndarray) -> list[list[int]]:
     """The closed boundary loops of a triangle mesh (edges used by one triangle), vertex lists in order."""
-    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
-    edges, count = np.unique(e, axis=0, return_counts=True)
     nbr: dict = {}
-    for a, b in edges[count == 1].tolist():
+    for a, b in _boundary_edges(triangles).tolist():
         nbr.setdefault(a, []).append(b)
         nbr.setdefault(b, []).append(a)
     seen, loops = set(), []
@@ -214,9 +227,7 @@ def smooth_boundaries(vertices: np.ndarray, triangles: np.ndarray, iterations: i
     vertex) are left as they are.
     """
     out = np.asarray(vertices, np.float64).copy()
-    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
-    edges, count = np.unique(e, axis=0, return_counts=True)
-    boundary = {(int(a), int(b)) for a, b in edges[count == 1]}
+    boundary = {(a, b) for a, b in _boundary_edges(triangles).tolist()}
     # closed loops only (a vertex where two loops touch can leave a chain open: its ends must not be joined)
     loops = [loop for loop in boundary_loops(triangles)
              if len(loop) >= 5 and (min(loop[0], loop[-1]), max(loop[0], loop[-1])) in boundary]

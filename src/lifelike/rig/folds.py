@@ -240,7 +240,7 @@ class FoldRepair:
         inside[self.triangles[triangles].ravel()] = True
         front = np.flatnonzero(inside)
         for _ in range(rings):
-            front = self.adjacency[front].indices
+            front = _gather(self.adjacency, front)
             front = np.unique(front[~inside[front]])
             inside[front] = True
         return np.flatnonzero(inside)
@@ -313,10 +313,15 @@ class FoldRepair:
 
 def _rows(matrix: sp.csr_matrix, rows: np.ndarray) -> np.ndarray:
     """Sorted unique column indices of the given CSR rows (no sparse slicing: it is called often)."""
+    return np.unique(_gather(matrix, rows))
+
+
+def _gather(matrix: sp.csr_matrix, rows: np.ndarray) -> np.ndarray:
+    """The column indices of the given CSR rows, row after row, repeats kept."""
     start, stop = matrix.indptr[rows], matrix.indptr[rows + 1]
     n = stop - start
     offsets = np.repeat(start - np.concatenate([[0], np.cumsum(n)[:-1]]), n)
-    return np.unique(matrix.indices[np.arange(int(n.sum())) + offsets])
+    return matrix.indices[np.arange(int(n.sum())) + offsets]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -49,13 +49,14 @@ def render_shapes(shapes: Sequence[np.ndarray], triangles: np.ndarray, size: int
         screen[:, :2] = (s[:, :2] - centre) * scale + (size - 1) / 2
         screen[:, 2] = s[:, 2] * scale
         frags = rasterize(screen, triangles, size, size)
-        n = interpolate(frags, vertex_normals(screen, triangles))
-        n /= np.maximum(np.linalg.norm(n, axis=2, keepdims=True), 1e-12)
-        if np.mean(n[frags.mask][:, 2]) > 0:  # wound the other way: face the light anyway
+        # shaded where the mesh covers the picture only (the background is white anyway)
+        n = interpolate(frags, vertex_normals(screen, triangles))[frags.mask]
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+        if np.mean(n[:, 2]) > 0:  # wound the other way: face the light anyway
             n = -n
-        img = np.clip(shading(n, light)[..., 0], 0, None)
-        img[~frags.mask] = 1.0
-        out.append(np.clip(img, 0, 1))
+        img = np.ones((size, size))
+        img[frags.mask] = np.clip(shading(n, light)[:, 0], 0, 1)
+        out.append(img)
     return out
 
 
