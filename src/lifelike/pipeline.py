@@ -19,7 +19,7 @@ import math
 import os
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Callable
 
@@ -279,28 +279,55 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         if options.hair:
             with timer.stage("hair"):
                 hair = _hair(photo, landmarks, masks, surface, mesh, detail, detection, options)
-        rig, strand_deltas = _rig_and_strand_deltas(mesh, landmarks, hair, options, timer)
         character = Character(
             photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
             stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
-            warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, rig=rig,
-            strand_deltas=strand_deltas, options=options,
+            warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, options=options,
         )
+        # The head's wrap and bake read no rig: they run on a second thread beside the rig stage
+        # (both are mostly NumPy / SciPy / OpenCV, which release the GIL).
+        head_job = _HeadJob(character, options) if options.head else None
+        try:
+            rig, strand_deltas = _rig_and_strand_deltas(mesh, landmarks, hair, options, timer)
+            character = replace(character, rig=rig, strand_deltas=strand_deltas)
+            if head_job is not None:
+                with timer.stage("head"):
+                    character = replace(character, head=head_job.finish(character))
+                # the head's own seconds (on its thread), not the wait for it
+                timer.seconds["head"] = round(sum(character.head.seconds.values()), 4)
+        finally:
+            if head_job is not None:
+                head_job.close()
         if video is not None:
             character.warnings.append(
                 f"video: reference frame {video.reference_index}; {len(video.rejected)} overreacted and "
                 f"{len(video.lost)} untracked frames left out")
-        if options.head:
-            with timer.stage("head"):
-                from dataclasses import replace
-
-                from lifelike.head.output import build_head
-
-                character = replace(character, head=build_head(character, map_size=_head_map_size(options)))
     finally:
         blas.unregister()
         root.removeHandler(collector)
     return character
+
+
+class _HeadJob:
+    """:func:`lifelike.head.output.bake_head` on a thread of its own, started at once;
+    :meth:`finish` waits for it and adds the rig's shapes (:func:`~lifelike.head.output.finish_head`)."""
+
+    def __init__(self, character: Character, options: ReconstructOptions):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from lifelike.head.output import bake_head
+
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lifelike-head")
+        self._baked = self._pool.submit(bake_head, character, map_size=_head_map_size(options))
+
+    def finish(self, character: Character):
+        from lifelike.head.output import finish_head
+
+        return finish_head(self._baked.result(), character)
+
+    def close(self) -> None:
+        # a failed rig stage does not wait for the bake (the thread ends on its own)
+        self._pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _load(photo, options: ReconstructOptions, timer: _Timer):

@@ -1,7 +1,8 @@
 """The whole head as the character's files: ``character.glb``, ``character.usdz``, its maps and
 ``head.png`` (thesis section 5.5: the pipeline's animation-ready character).
 
-:func:`build_head` runs wrap, bake and rig on a reconstructed character; :func:`write_head`
+:func:`build_head` runs wrap, bake and rig on a reconstructed character (:func:`bake_head`, which
+needs no rig, then :func:`finish_head`); :func:`write_head`
 writes the result (the pixel-aligned face goes to ``face.glb`` beside it, :mod:`lifelike.outputs`).
 """
 
@@ -26,7 +27,7 @@ from lifelike.io.images import encode_png
 from lifelike.io.units import export_transform
 from lifelike.types import Mesh, Strands
 
-__all__ = ["Head", "build_head", "write_head", "head_picture"]
+__all__ = ["Head", "BakedHead", "build_head", "bake_head", "finish_head", "write_head", "head_picture"]
 
 logger = logging.getLogger(__name__)
 
@@ -167,6 +168,31 @@ def head_shape_indices(template_names, rig) -> list[int]:
 def build_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
                map_size: int = 1024) -> Head:
     """Wrap the template head onto ``character`` (a :class:`lifelike.pipeline.Character`), bake, rig."""
+    return finish_head(bake_head(character, template=template, options=options, map_size=map_size), character)
+
+
+@dataclass(frozen=True)
+class BakedHead:
+    """What :func:`bake_head` made without the rig: the wrap, the parts and the baked maps
+    (:func:`finish_head` adds the shapes and the re-rooted strands)."""
+
+    template: HeadTemplate
+    wrap: WrapResult
+    parts: dict
+    part_index: dict
+    seen_skin: Mesh
+    maps: HeadMaps
+    seconds: dict
+    texture: dict
+
+
+def bake_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
+              map_size: int = 1024) -> BakedHead:
+    """The wrap (Algorithm 3 and the non-rigid fit), the clean texture and the bake of ``character``.
+
+    Reads the photo, landmarks, masks, detailed surface, lighting and hair of ``character``,
+    never its rig: the pipeline runs it beside the rig stage.
+    """
     template = template or head_template()
     seconds = {}
     t0 = time.perf_counter()
@@ -187,21 +213,29 @@ def build_head(character, *, template: HeadTemplate | None = None, options: Wrap
                      export_transform(character.landmarks), skin_colour=character.lighting.skin_albedo, size=map_size,
                      exclude=clean.exclude, scalp=scalp)
     seconds["bake"] = time.perf_counter() - t0
+    summary = {"glasses_px_inpainted": 0 if clean.glasses is None else int(clean.glasses.sum()),
+               "not_skin_px_left_out": int(clean.exclude.sum()),
+               "hair_cap": None if clean.hair is None else [round(float(c), 4) for c in clean.hair]}
+    return BakedHead(template, wrap, parts, index, seen_skin, maps, seconds, summary)
+
+
+def finish_head(baked: BakedHead, character) -> Head:
+    """The :class:`Head` of a :func:`bake_head` result: the shapes the character's rig has
+    (Eq. (4.5) with an identity correspondence) and the strands re-rooted on the skin (Eq. (5.1))."""
+    template, wrap, index = baked.template, baked.wrap, baked.part_index
+    seconds = dict(baked.seconds)
     t0 = time.perf_counter()
     keep = head_shape_indices(template.names, getattr(character, "rig", None))
     deltas = head_deltas(template, wrap)[keep]
     strands = strand_deltas = None
     if character.strands is not None and character.strands.n_strands:
-        strands, strand_deltas = reroot_strands(skin, character.strands, deltas[:, index["skin"]],
-                                                posed=None if not wrap.pose else seen_skin.vertices)
+        strands, strand_deltas = reroot_strands(baked.parts["skin"], character.strands, deltas[:, index["skin"]],
+                                                posed=None if not wrap.pose else baked.seen_skin.vertices)
     seconds["rig"] = time.perf_counter() - t0
     logger.info("head: wrap %.2f s, texture %.2f s, bake %.2f s, rig %.2f s", seconds["wrap"], seconds["texture"],
                 seconds["bake"], seconds["rig"])
-    summary = {"glasses_px_inpainted": 0 if clean.glasses is None else int(clean.glasses.sum()),
-               "not_skin_px_left_out": int(clean.exclude.sum()),
-               "hair_cap": None if clean.hair is None else [round(float(c), 4) for c in clean.hair]}
-    return Head(template, wrap, parts, index, deltas, maps, strands, strand_deltas, seconds, summary,
-                tuple(template.names[k] for k in keep))
+    return Head(template, wrap, baked.parts, index, deltas, baked.maps, strands, strand_deltas, seconds,
+                baked.texture, tuple(template.names[k] for k in keep))
 
 
 def write_head(character, outdir: str | os.PathLike, *, head: Head | None = None, map_size: int = 1024,
