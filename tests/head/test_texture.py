@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from lifelike.head.bake import bake_maps, mirror_vertices
-from lifelike.head.texture import SkinModel, hair_colour, scalp_weights
+from lifelike.head.texture import SkinModel, hair_cap_shading, hair_colour, scalp_weights
 from lifelike.io.units import export_transform
 from lifelike.types import Mesh
 from shared_data import PHOTOS, shared
@@ -29,6 +29,26 @@ def test_scalp_weights_cap_the_crown_not_the_face_ears_or_neck(template):
     assert ears.sum() > 10 and w[ears].max() < 0.05
     neck = v[:, 1] < lm[8, 1] - 0.02  # well below the chin, front and back
     assert w[neck].max() == 0
+
+
+def test_the_hair_cap_is_streaked_across_the_strands_and_lit_from_above(template):
+    """Round the head (across the meridians the strands follow) the lightness varies strand by
+    strand; along a meridian it changes slowly; the crown is lighter than the nape; the median
+    stays 1, so the cap keeps the photo's hair colour."""
+    skin = template.mesh.vertices[template.part == 0]
+    centre = 0.5 * (skin.min(axis=0) + skin.max(axis=0))
+    radius = 0.5 * float(skin[:, 2].max() - skin[:, 2].min())
+    angles = np.linspace(-np.pi, np.pi, 2000, endpoint=False)
+    height = centre[1] + 0.5 * (skin[:, 1].max() - centre[1])
+    ring = np.column_stack([centre[0] + radius * np.sin(angles), np.full_like(angles, height),
+                            centre[2] + radius * np.cos(angles)])
+    across = hair_cap_shading(ring, template)
+    heights = np.linspace(template.landmarks[33, 1], skin[:, 1].max(), 2000)
+    meridian = np.column_stack([np.full_like(heights, centre[0]), heights, np.full_like(heights, centre[2] - radius)])
+    along = hair_cap_shading(meridian, template)
+    assert abs(np.median(across) - 1) < 0.03 and across.std() > 0.03
+    assert np.abs(np.diff(across)).mean() > 5 * np.abs(np.diff(along)).mean()  # streaks run along the meridians
+    assert along[-1] > along[0] + 0.1  # the crown lighter than the nape
 
 
 def test_bake_reads_no_excluded_pixel_and_fills_the_scalp_with_the_cap(template):

@@ -282,9 +282,11 @@ def bake_maps(mesh: Mesh, mirror: np.ndarray, surface: PixelSurface, photo: np.n
     exclude : (h, w) bool, optional
         Photo pixels not to read colours from (not skin: background, stray hair;
         :func:`lifelike.head.texture.clean_texture`): their texels are filled on the surface.
-    scalp : ((n,) weights, (3,) colour, (3,) albedo), optional
+    scalp : ((n,) weights, (3,) colour, (3,) albedo[, shading]), optional
         A hair cap: the surface fill tends to ``colour`` (``albedo`` in the albedo map) instead of
-        the skin colour in proportion to each vertex's weight (:func:`lifelike.head.texture.scalp_weights`).
+        the skin colour in proportion to each vertex's weight (:func:`lifelike.head.texture.scalp_weights`);
+        ``shading``, a function of the :class:`~lifelike.head.texels.TexelSamples`, gives the cap's
+        lightness per texel (:func:`lifelike.head.texture.hair_cap_shading`).
     """
     v, tri = mesh.vertices, mesh.triangles
     normals = seam_normals(v, tri)
@@ -374,13 +376,16 @@ def _colour_maps(images, views, fill_graph: MeshFill, skin_colour, feather: floa
     and filled on the surface (:class:`lifelike.head.texels.MeshFill`) where neither sees."""
     (ok_c, _), _ = views
     maps = []
+    shading = 1.0
+    if scalp is not None and len(scalp) > 3:  # per texel: the streaks are finer than the vertices
+        shading = scalp[3](fill_graph.samples)[:, None]
     for k_image, image in enumerate(images):
         layers = [(np.stack([_sample(image[..., k], at[where]) for k in range(3)], axis=1), where)
                   for where, at in views]
         fill = np.median(layers[0][0], axis=0) if skin_colour is None or k_image == 0 else np.asarray(skin_colour)
         if not ok_c.any():
             fill = np.asarray(skin_colour if skin_colour is not None else (0.7, 0.55, 0.45), np.float32)
-        cap = None if scalp is None else (scalp[0], np.asarray(scalp[1 + k_image], np.float64))
+        cap = None if scalp is None else (scalp[0], np.asarray(scalp[1 + k_image], np.float64) * shading)
         maps.append(fill_graph.fill(layers, fill, feather, cap=cap))
     return maps
 

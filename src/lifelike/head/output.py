@@ -21,7 +21,7 @@ from PIL import Image
 from lifelike.head.bake import HeadMaps, bake_maps, mirror_vertices
 from lifelike.head.rig import head_deltas, reroot_strands
 from lifelike.head.template import PARTS, HeadTemplate, head_template
-from lifelike.head.texture import clean_texture, scalp_weights
+from lifelike.head.texture import clean_texture, hair_cap_shading, scalp_weights
 from lifelike.head.wrap import WrapOptions, WrapResult, wrap_head
 from lifelike.io.images import encode_png
 from lifelike.io.units import export_transform
@@ -203,7 +203,12 @@ def bake_head(character, *, template: HeadTemplate | None = None, options: WrapO
     t0 = time.perf_counter()
     clean = clean_texture(character)
     skin_yup = template.mesh.vertices[index["skin"]]
-    scalp = None if clean.hair is None else (scalp_weights(template, skin_yup), clean.hair, clean.hair_albedo)
+    scalp = None
+    if clean.hair is not None:
+        def shading(samples):
+            return hair_cap_shading(samples.interpolate(skin_yup), template)
+
+        scalp = (scalp_weights(template, skin_yup), clean.hair, clean.hair_albedo, shading)
     seconds["texture"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     mirror = mirror_vertices(skin_yup)

@@ -29,7 +29,7 @@ from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
 
-__all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "scalp_weights"]
+__all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "hair_cap_shading", "scalp_weights"]
 
 logger = logging.getLogger(__name__)
 
@@ -131,21 +131,26 @@ def glasses_mask(character) -> np.ndarray | None:
     return frames | _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
 
 
-def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks) -> np.ndarray:
-    """(h, w) bool: sunglasses lenses: where the eyes are mostly darker than half the skin's
-    median value, the dark pixels connected to them within an eye width of the eyes (with the
-    frames, holes filled); nothing for clear lenses, which show the eye's own colours."""
+def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, core: float = 0.5,
+                 grown: float = 0.75, reach: float = 1.5) -> np.ndarray:
+    """(h, w) bool: sunglasses lenses: where the eyes are mostly darker than ``core`` times the
+    skin's median value, the pixels darker than ``grown`` times it that connect to the eyes
+    within ``reach`` eye widths of them (an aviator's lens reaches 1.2 eye widths above the eye) (a hysteresis: a gradient lens, dark at the top and light at the
+    bottom, is one lens), with the frames, holes filled. Nothing for
+    clear lenses, which show the eye's own colours."""
     out = np.zeros(frames.shape, bool)
     value = photo.max(axis=2)
     skin = masks.face & ~frames
     if not skin.any() or not masks.eyes.any():
         return out
-    dark = value < 0.5 * float(np.median(value[skin]))
+    median = float(np.median(value[skin]))
+    dark = value < core * median
     if dark[masks.eyes].mean() < 0.6:
         return out
-    near = _within(masks.eyes, int(round(_eye_width(landmarks))))
-    count, labels = cv2.connectedComponents((dark & near).astype(np.uint8))
-    touching = np.unique(labels[masks.eyes & dark])
+    near = _within(masks.eyes, int(round(reach * _eye_width(landmarks))))
+    weak = value < grown * median
+    count, labels = cv2.connectedComponents((weak & near).astype(np.uint8))
+    touching = np.unique(labels[masks.eyes & weak])
     lens = np.isin(labels, touching[touching > 0])
     return binary_fill_holes(lens | (frames & near)) | masks.eyes
 
@@ -319,3 +324,30 @@ def scalp_weights(template, vertices_yup: np.ndarray, feather: float = 0.012) ->
     line = front - (front - nape) * ((1 - np.cos(angle)) / 2) ** 3
     x = np.clip((vertices_yup[:, 1] - line) / feather + 0.5, 0, 1)
     return x * x * (3 - 2 * x)
+
+
+#: Strands per radian round the head (incommensurate, so the streaks do not repeat) and their
+#: slow drift with the height (radians per metre): combed-back hair seen as fine streaks.
+_STREAKS = ((97.0, 31.0), (151.0, -47.0), (233.0, 73.0), (389.0, -113.0))
+
+
+def hair_cap_shading(points_yup: np.ndarray, template, streaks: float = 0.12, gradient: float = 0.1) -> np.ndarray:
+    """(k,) lightness factors of the hair cap at ``points_yup`` (template space: Y up, metres).
+
+    A one-colour cap reads as a painted helmet: hair shows fine streaks along its strands and is
+    lit from above. The strands are taken to run from the hairline over the crown (along the
+    head's meridians), so the streaks vary with the angle round the vertical axis and slowly with
+    the height: ``1 + streaks * mean_i sin(k_i a + m_i y + phi_i)`` (fixed, incommensurate
+    frequencies: the same for every head), times a top-to-nape ramp of ``+-gradient``. Procedural,
+    not read from the photo (the photo shows the hair from the front only). Median about 1, so the
+    cap keeps the photo's median hair colour.
+    """
+    p = np.asarray(points_yup, np.float64)
+    skin = template.mesh.vertices[template.part == 0]
+    lo, hi = skin.min(axis=0), skin.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    angle = np.arctan2(p[:, 0] - centre[0], p[:, 2] - centre[2])
+    wave = np.mean([np.sin(k * angle + m * p[:, 1] + 1.7 * i) for i, (k, m) in enumerate(_STREAKS)], axis=0)
+    nape = template.landmarks[33, 1]  # the nose base's height: where the cap ends at the back
+    height = np.clip((p[:, 1] - nape) / max(hi[1] - nape, 1e-9), 0.0, 1.0)
+    return (1.0 + streaks * wave) * (1.0 + gradient * (2.0 * height - 1.0))
