@@ -18,6 +18,7 @@ import logging
 import os
 import shutil
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
 
@@ -187,15 +188,31 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
     Returns ``{role: relative path}``, ``{relative path: reduced copy}`` of the pictures larger than
     the report embeds (so the report need not decode them again), and the maps' window.
     """
-    from lifelike.io.gltf import write_glb
-    from lifelike.io.ply import write_ply
-    from lifelike.io.usd import write_usd
-
     (folder / "maps").mkdir()
     transform = export_transform(character.landmarks)
     window = map_window(character)
     files: dict[str, str] = {}
     reduced: dict[str, np.ndarray] = {}
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="lifelike-head-files") as pool:
+        # the head's files (its own maps and meshes) are written beside the face's
+        head_files = None
+        if character.head is not None:
+            from lifelike.head.output import write_head
+
+            head_files = pool.submit(write_head, character, folder, head=character.head,
+                                     hair_color=_hair_colour(character))
+        _write_face_files(character, folder, window, transform, files, reduced)
+        if head_files is not None:
+            files.update(head_files.result())
+    return files, reduced, window
+
+
+def _write_face_files(character, folder: Path, window: MapWindow, transform, files: dict, reduced: dict) -> None:
+    """The maps, pictures and the pixel-aligned face's meshes (the character's without the head)."""
+    from lifelike.io.gltf import write_glb
+    from lifelike.io.ply import write_ply
+    from lifelike.io.usd import write_usd
+
     photo_u8, normal_png, displacement_scale = _save_images(character, folder, window, files, reduced)
     export = _face_export(character, window, transform, photo_u8, normal_png)
     mesh, detail = export.mesh, character.detail
@@ -224,11 +241,6 @@ def _write_files(character, folder: Path) -> tuple[dict[str, str], dict[str, np.
         attributes["displacement"] = detail.displacement[mesh.pixel[:, 1], mesh.pixel[:, 0]]
     write_ply(folder / f"{stem}.ply", mesh, transform=transform, vertex_attributes=attributes)
     files["ply"] = f"{stem}.ply"
-    if character.head is not None:
-        from lifelike.head.output import write_head
-
-        files.update(write_head(character, folder, head=character.head, hair_color=export.hair_color))
-    return files, reduced, window
 
 
 def _save_images(character, folder: Path, window: MapWindow, files: dict, reduced: dict):
@@ -238,8 +250,6 @@ def _save_images(character, folder: Path, window: MapWindow, files: dict, reduce
     Returns the photo texture (uint8), the normal map's PNG bytes (or None) and the displacement
     map's scale (pixel units per count).
     """
-    from concurrent.futures import ThreadPoolExecutor
-
     from lifelike.viewer.report import MAX_EMBED_SIDE
 
     # PNG encoding (zlib, outside the GIL) runs on two threads while the pictures are drawn.
