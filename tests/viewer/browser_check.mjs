@@ -112,6 +112,20 @@ try {
     await page.mouse.up();
     await shot(page, 'orbit');
     await page.screenshot({ path: path.join(artefacts, 'page_orbit.png') });
+    // the head / pixel-aligned face toggle: it reloads the page with ?face=1 and back
+    if (!(await page.evaluate(() => document.getElementById('row-face').hidden))) {
+      const loaded = async () => {
+        await page.waitForSelector('body[data-state="ready"], body[data-state="error"]', { timeout: 90000 });
+        return page.evaluate(() => ({ state: document.body.dataset.state, search: location.search,
+          checked: document.getElementById('toggle-face').checked, hasHair: window.lifelike ? lifelike.hasHair : null }));
+      };
+      await Promise.all([page.waitForNavigation(), page.locator('#toggle-face').check()]);
+      report.faceToggle = { face: await loaded() };
+      await shot(page, 'face');
+      await Promise.all([page.waitForNavigation(), page.locator('#toggle-face').uncheck()]);
+      report.faceToggle.head = await loaded();
+      await shot(page, 'head_again');
+    }
   }
   await page.close();
   if (missingUrl) {

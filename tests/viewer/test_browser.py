@@ -71,11 +71,18 @@ def _report_for(outdir: Path) -> Path:
 
 @pytest.fixture(scope="module")
 def browser_report(character, tmp_path_factory):
+    """The viewer on ``character.glb`` (the head) with a ``face.glb`` beside it: the same face
+    without the moustache, so the head / face toggle shows which one it loaded."""
+    from tests.viewer.conftest import make_character
+
     _need_browser()
     empty = tmp_path_factory.mktemp("no_three")
-    page = _report_for(character.path.parent)
-    with ViewerServer(character.path.parent, port=0) as server, \
-            ViewerServer(character.path.parent, port=0, three_dir=empty) as without_three:
+    folder = tmp_path_factory.mktemp("with_face")
+    shutil.copy(character.path, folder / "character.glb")
+    face = make_character(tmp_path_factory.mktemp("face"), coarse=False, hair=False)
+    shutil.copy(face.path, folder / "face.glb")
+    page = _report_for(folder)
+    with ViewerServer(folder, port=0) as server, ViewerServer(folder, port=0, three_dir=empty) as without_three:
         return _run(server.url, ARTEFACTS, without_three.url, "smile", str(page))
 
 
@@ -117,6 +124,16 @@ def test_toggles_and_light_change_the_picture(browser_report):
         assert _changed(shots["slider"], shots[other]) > 0.002, other
     # the neutral picture has dark strand pixels that are gone without hair
     assert _changed(shots["slider"], shots["slider_nohair"]) < 0.05
+
+
+def test_the_face_toggle_loads_face_glb_and_back_the_head(browser_report):
+    toggle = browser_report["faceToggle"]
+    assert toggle["face"] == {"state": "ready", "search": "?face=1", "checked": True, "hasHair": False}
+    assert toggle["head"] == {"state": "ready", "search": "", "checked": False, "hasHair": True}
+    shots = browser_report["shots"]
+    assert _changed(shots["neutral"], shots["face"]) > 0.002  # no moustache on the face
+    assert _changed(shots["neutral"], shots["head_again"]) < 0.001
+    assert browser_report["errors"] == []
 
 
 def test_hair_moves_with_the_slider_by_its_morph_deltas(browser_report, character):
