@@ -133,3 +133,28 @@ def test_sunglasses_and_frames_are_inpainted_from_the_skin():
     skin = np.median(value(image)[character.masks.face & ~clean.glasses])
     assert np.median(value(image)[character.masks.eyes]) < 0.3 * skin  # the lenses were dark
     assert np.median(value(clean.photo)[clean.glasses]) > 0.6 * skin
+
+
+def test_a_gradient_sunglass_lens_is_one_lens_up_to_its_frame():
+    """A lens dark at the top and light at the bottom (darker than the skin all over) that reaches
+    more than an eye width above the eye: the whole lens is glasses, the skin round it is not."""
+    from types import SimpleNamespace
+
+    from lifelike.head.texture import _dark_lenses
+
+    h, w = 300, 400
+    yy, xx = np.mgrid[0:h, 0:w]
+    photo = np.full((h, w, 3), 0.8, np.float32)  # skin
+    eye = ((xx - 200) / 30.0) ** 2 + ((yy - 170) / 8.0) ** 2 <= 1
+    lens = ((xx - 200) / 60.0) ** 2 + ((yy - 140) / 60.0) ** 2 <= 1  # its top 90 px above the eye
+    # 0.1 at the top, 0.35 across the eye, 0.55 at the bottom (the skin: 0.8)
+    shade = np.where(yy < 175, 0.1 + 0.25 * (yy - 80) / 95.0, 0.35 + 0.2 * (yy - 175) / 25.0)
+    photo[lens] = shade[lens, None]
+    points = np.zeros((478, 3))
+    points[[33, 263], 0], points[[133, 362], 0] = 170, 230  # both "eyes" 60 px wide: one lens here
+    points[:, 1] = 170
+    masks = SimpleNamespace(face=np.ones((h, w), bool), eyes=eye, brows=np.zeros((h, w), bool))
+    frames = np.zeros((h, w), bool)
+    found = _dark_lenses(photo, frames, masks, SimpleNamespace(points=points))
+    assert found[lens].mean() > 0.97
+    assert not found[~lens & (np.hypot(xx - 200, yy - 140) > 70)].any()
