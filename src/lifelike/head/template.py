@@ -33,7 +33,7 @@ logger = logging.getLogger(__name__)
 #: Part labels (index = value of :attr:`HeadTemplate.part`) and their MakeHuman groups.
 PARTS = ("skin", "eye_left", "eye_right", "teeth_upper", "teeth_lower", "tongue")
 _GROUPS = ("body", "helper-l-eye", "helper-r-eye", "helper-upper-teeth", "helper-lower-teeth", "helper-tongue")
-_VERSION = "head-8"
+_VERSION = "head-7"
 _NECK_FRONT_Y = 5.80  # MakeHuman decimetres: the neck's edge loop that starts here at the front ends the head
 
 
@@ -335,20 +335,10 @@ def _template_landmarks(cache_dir) -> np.ndarray:
     points first hit MakeHuman's head, the socket's back wall (each then attaches to its nearest
     skin triangle); the rig's rim-depth landmarks pull the lid rims and stretch the face's UVs to
     2.3x on ICT faces, so the head keeps those (docs/design/rig.md, "Automatic template landmarks").
-    The jaw line (0-16) is the exception: on the rendering its points lie on the face's outline,
-    where a pixel can show the ear or the neck behind it; at the rim's depth they are on the
-    cheek's edge, the outline a photo's detector traces (landmark error of the jaw on the photos
-    1.3-1.5 % -> 0.6-0.7 % of the interocular distance, docs/design/head.md).
     """
     from lifelike.rig.landmarks import template_landmarks
 
-    rest = default_template("arkit", cache_dir=cache_dir).rest
-    points = np.asarray(template_landmarks(rest, rim_reach=None), np.float64)
-    points[_JAW] = np.asarray(template_landmarks(rest), np.float64)[_JAW]
-    return points
-
-
-_JAW = np.arange(17)
+    return np.asarray(template_landmarks(default_template("arkit", cache_dir=cache_dir).rest, rim_reach=None), np.float64)
 
 
 def _split_inner_lips(vertices, skin, jaw_open, landmarks, tri, bary, radius: float = 0.004):
