@@ -16,8 +16,7 @@ the photo, the coarse and the detailed surface shaded grey under the same fitted
 method), the wrinkle picture (Fig. 2.2) of 028 and 050, and 028's front and side renders of the
 coarse and detailed *geometry*.
 
-Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--no-forehead] [--json PATH]
-[--out DIR]``.
+Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--json PATH] [--out DIR]``.
 """
 
 from __future__ import annotations
@@ -41,7 +40,7 @@ from lifelike.detail.maps import render_views, wrinkle_picture  # noqa: E402
 from lifelike.face.coarse import pixel_surface  # noqa: E402
 from lifelike.face.glasses import detect_glasses  # noqa: E402
 from lifelike.face.landmarks import detect_landmarks  # noqa: E402
-from lifelike.face.regions import face_masks, skin_beyond_oval  # noqa: E402
+from lifelike.face.regions import face_masks  # noqa: E402
 from lifelike.io.images import load_photo, photo_from_array  # noqa: E402
 from lifelike.lighting import fit_lighting  # noqa: E402
 
@@ -72,10 +71,9 @@ def load(name: str):
     return load_photo(PHOTOS / f"{name}.jpg")
 
 
-def frame_ridges(result, masks, region=None) -> tuple[int, float]:
-    """Valleys along the frame ring (count) and the largest relief there (mm); the ring runs out to the
-    edge of ``region`` (the surface's mask: temple arms cross the cheeks out to the ears)."""
-    ring = detect.frame_ring(masks, region=region)
+def frame_ridges(result, masks) -> tuple[int, float]:
+    """Valleys along the frame ring (count) and the largest relief there (mm)."""
+    ring = detect.frame_ring(masks)
     lab, n = ndi.label(masks.eyes)
     eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]) if n else 1.0
     count = 0
@@ -127,14 +125,12 @@ def square_crop(mask: np.ndarray, mm: float):
     return slice(max(cy - half, 0), cy + half), slice(max(cx - half, 0), cx + half)
 
 
-def _face_stages(photo, landmarks, with_hair: bool, forehead: bool = True):
-    """The stages before the detail, as the pipeline runs them: masks, surface (carried up the forehead
-    to the hairline unless ``forehead`` is False), light, H and frames."""
+def _face_stages(photo, landmarks, with_hair: bool):
+    """The stages before the detail, as the pipeline runs them: masks, surface, light, H and frames."""
     shape = (photo.height, photo.width)
     masks = face_masks(landmarks, shape)
-    beyond = skin_beyond_oval(photo.pixels, landmarks, masks) if forehead else None
-    surface = pixel_surface(landmarks, masks, shape, beyond=beyond)
-    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask & masks.face)
+    surface = pixel_surface(landmarks, masks, shape)
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
     hair = None
     if with_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
         from lifelike.hair.pipeline import HairOptions, detect_hairs
@@ -144,8 +140,8 @@ def _face_stages(photo, landmarks, with_hair: bool, forehead: bool = True):
     return masks, surface, lighting, hair, frames
 
 
-def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s, region=None) -> dict:
-    ridges, ring_relief = frame_ridges(r, masks, region)
+def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
+    ridges, ring_relief = frame_ridges(r, masks)
     return {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
             "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
             "pose": lab.get("pose"), "hair_mask": hair is not None,
@@ -201,8 +197,6 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "wrinkles")
     ap.add_argument("--no-hair", action="store_true",
                     help="do not give the stage the hair stage's mask H (the pipeline always does)")
-    ap.add_argument("--no-forehead", action="store_true",
-                    help="the surface stops at the landmark oval (as before the forehead extension)")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     if not PHOTOS.exists():
@@ -219,15 +213,13 @@ def main(argv=None) -> int:
             except Exception as exc:  # a labelled photo the landmarker cannot read is reported, not fatal
                 print(f"  {name}: no face ({type(exc).__name__}: {exc})", file=sys.stderr)
                 break
-            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair,
-                                                                       not args.no_forehead)
+            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair)
             face_s = time.perf_counter() - t0
             for method in methods:
                 c0 = time.process_time()
                 r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method,
                                    glasses_mask=frames)
-                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s,
-                           surface.mask)
+                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s)
                 rows.append(row)
                 print(f"  {name} x{factor} {method:9s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->"
                       f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {row['frame_ridges']} "

@@ -28,7 +28,7 @@ import numpy as np
 from lifelike.errors import UsageError
 from lifelike.face.coarse import coarse_mesh, grid_mesh, pixel_surface, surface_from_mesh
 from lifelike.face.landmarks import detect_landmarks
-from lifelike.face.regions import face_masks, skin_beyond_oval
+from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
 from lifelike.lighting import fit_lighting
 from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface, Strands
@@ -269,8 +269,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         photo, video = _load(photo, options, timer)
         landmarks, masks, coarse, surface = _face(photo, video, options, timer)
         with timer.stage("lighting"):
-            # Fitted on the landmark oval: the extrapolated forehead's shape is less sure.
-            lighting = fit_lighting(photo.pixels, surface.normals, surface.mask & masks.face)
+            lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
         coarse_surface = surface
         detection, detail, surface = _hair_maps_and_detail(photo, landmarks, masks, surface, lighting, options, timer)
         with timer.stage("mesh"):
@@ -359,9 +358,7 @@ def _face(photo: Photo, video, options: ReconstructOptions, timer: _Timer):
         if video is not None:
             surface = surface_from_mesh(video.mesh, shape, region=masks.face)
         else:
-            # The forehead up to the hairline and the cheeks out to the ears (section 2.4's region).
-            beyond = skin_beyond_oval(photo.pixels, landmarks, masks)
-            surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions, beyond=beyond)
+            surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
     return landmarks, masks, coarse, surface
 
 

@@ -1,6 +1,5 @@
 """The coarse triangulation is a clean manifold like MediaPipe's canonical mesh; the pixel-aligned
-surface is smooth, camera-facing and accurate in depth on renders with known geometry, and reaches
-the hairline."""
+surface is smooth, camera-facing and accurate in depth on renders with known geometry."""
 
 from __future__ import annotations
 
@@ -10,7 +9,7 @@ import trimesh
 
 from lifelike.face.coarse import coarse_mesh, coarse_triangles, grid_mesh, pixel_surface
 from lifelike.face.landmarks import detect_landmarks
-from lifelike.face.regions import FACE_OVAL, face_masks, skin_beyond_oval
+from lifelike.face.regions import FACE_OVAL, face_masks
 from lifelike.io.images import load_photo, photo_from_array
 from lifelike.render.raster import rasterize
 from lifelike.types import Mesh
@@ -92,31 +91,6 @@ def test_pixel_surface_is_full_resolution_smooth_and_masked(old_man):
     both = m[:, 1:] & m[:, :-1] & (np.abs(np.diff(np.nan_to_num(surface.depth), axis=1)) < 2.0)
     step = np.degrees(np.arccos(np.clip(np.sum(n[:, 1:] * n[:, :-1], axis=2)[both], -1, 1)))
     assert np.median(step) < 1.0 and np.percentile(step, 99) < 3.5  # degrees per pixel
-
-
-def test_surface_reaches_the_hairline_and_keeps_the_oval_unchanged(old_man):
-    """Deliverable 4: 028's forehead (bald up to white hair) is in the surface; the hair is not."""
-    photo, landmarks, masks, surface = old_man
-    beyond = skin_beyond_oval(photo.pixels, landmarks, masks)
-    assert not (beyond & masks.face).any()
-    extended = pixel_surface(landmarks, masks, (photo.height, photo.width), beyond=beyond)
-    inside = surface.mask
-    assert (extended.mask >= inside).all()
-    assert np.array_equal(extended.depth[inside], surface.depth[inside])
-    assert np.array_equal(extended.normals[inside], surface.normals[inside])
-    top = np.flatnonzero(masks.face.any(axis=1))[0]
-    new_rows = np.flatnonzero((extended.mask & ~inside).any(axis=1))
-    assert top - new_rows[0] > 0.08 * photo.height  # the forehead goes on well above the oval
-    assert extended.mask[200, 500] and not inside[200, 500]  # bare forehead above the oval
-    assert not extended.mask[133, 333] and not extended.mask[90, 500]  # white hair, background
-    assert not (beyond & (masks.eyes | masks.mouth)).any()
-    m = extended.mask
-    assert np.isfinite(extended.depth[m]).all() and np.mean(extended.normals[m][:, 2] < 0) > 0.98
-    # No crease along the oval: the normals of neighbouring pixels, one of them new, stay smooth.
-    n, new = extended.normals, m & ~inside
-    pairs = m[1:] & m[:-1] & (new[1:] | new[:-1])
-    step = np.degrees(np.arccos(np.clip(np.sum(n[1:] * n[:-1], axis=2)[pairs], -1, 1)))
-    assert pairs.sum() > 10000 and np.percentile(step, 99.9) < 2.0  # degrees per pixel
 
 
 def test_grid_mesh_one_vertex_per_pixel(old_man):

@@ -30,12 +30,10 @@ def px_per_mm(masks: FaceMasks) -> float:
     return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
 
 
-def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0,
-               region: np.ndarray | None = None) -> np.ndarray:
+def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0) -> np.ndarray:
     """Where the frames of glasses run: ``inner_mm`` to ``outer_mm`` around each eye (rims, bridge,
     the top bar of aviators) and, for the temple arms, the rows within ``arm_mm`` of the eyes out to
-    the edge of ``region`` (default the face mask; the surface's mask reaches the ears); not the eyes
-    or brows."""
+    the face's edge; not the eyes or brows."""
     mm = px_per_mm(masks)
     inner = ndi.binary_dilation(masks.eyes, iterations=max(int(inner_mm * mm), 1))
     outer = ndi.binary_dilation(masks.eyes, iterations=max(int(outer_mm * mm), 2))
@@ -44,10 +42,10 @@ def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.
     if rows.size:
         pad = int(arm_mm * mm)
         arms[max(rows[0] - pad, 0):rows[-1] + pad + 1] = True
-    return (outer | arms) & ~inner & ~masks.brows & (masks.face if region is None else region)
+    return (outer | arms) & ~inner & ~masks.brows & masks.face
 
 
-def occluders(frames: np.ndarray | None, masks: FaceMasks, region: np.ndarray | None = None) -> np.ndarray:
+def occluders(frames: np.ndarray | None, masks: FaceMasks) -> np.ndarray:
     """Glasses frames (clear and tinted) the detail solve must not read as relief: the one place the
     detail stage asks for them.
 
@@ -60,8 +58,6 @@ def occluders(frames: np.ndarray | None, masks: FaceMasks, region: np.ndarray | 
     ----------
     frames : (h, w) bool or None
     masks : FaceMasks
-    region : (h, w) bool, optional
-        Where the surface is (default the face mask): the ring runs out to its edge.
 
     Returns
     -------
@@ -69,16 +65,14 @@ def occluders(frames: np.ndarray | None, masks: FaceMasks, region: np.ndarray | 
     """
     if frames is None or not np.any(frames):
         return np.zeros(masks.face.shape, bool)
-    return np.asarray(frames, bool) | frame_ring(masks, region=region)
+    return np.asarray(frames, bool) | frame_ring(masks)
 
 
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,
-                   margin_mm: float = 1.5, region: np.ndarray | None = None) -> np.ndarray:
+                   margin_mm: float = 1.5) -> np.ndarray:
     """Face pixels where wrinkles may be detected: not eyes, mouth, lips, brows, glasses or hair.
 
     Eyes, mouth and brows are grown by ``margin_mm`` (their contours are edges, not wrinkles).
-    ``region`` is the face (default ``masks.face``; the detail stage passes the surface's mask, which
-    takes in the forehead up to the hairline).
     """
     grow = max(int(round(margin_mm * px_per_mm(masks))), 1)
     blocked = ndi.binary_dilation(masks.eyes | masks.mouth | masks.lips | masks.brows, iterations=grow)
@@ -86,7 +80,7 @@ def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_
         blocked |= glasses
     if hair_mask is not None:
         blocked |= np.asarray(hair_mask, bool)
-    return (masks.face if region is None else region) & ~blocked
+    return masks.face & ~blocked
 
 
 def derivative_candidates(gray: np.ndarray, region: np.ndarray, *, threshold: float = 0.25,

@@ -371,7 +371,7 @@ def _hair_free(grid: WorkingGrid, masks: FaceMasks, surface_mask: np.ndarray, ha
     """Where the residual method draws relief: the allowed region without the hair exclusion (working grid)."""
     if hair_mask is None:
         return grid.allowed
-    no_hair = detect.allowed_region(masks, glasses=grid.occluders, region=surface_mask)
+    no_hair = detect.allowed_region(masks, glasses=grid.occluders) & surface_mask
     return (down(no_hair.astype(float), grid.factor) > 0.999) & grid.mask
 
 

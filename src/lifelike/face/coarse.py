@@ -27,7 +27,7 @@ import scipy.sparse.linalg as spl
 from lifelike.render.raster import rasterize, interpolate, vertex_normals
 from lifelike.types import FaceMasks, Landmarks, Mesh, PixelSurface
 
-__all__ = ["coarse_triangles", "coarse_mesh", "smooth_coarse_mesh", "extended_mesh", "pixel_surface", "grid_mesh"]
+__all__ = ["coarse_triangles", "coarse_mesh", "smooth_coarse_mesh", "pixel_surface", "grid_mesh"]
 
 _N_MESH_POINTS = 468
 
@@ -168,103 +168,8 @@ def smooth_coarse_mesh(landmarks: Landmarks, *, subdivisions: int = 2) -> Mesh:
     return Mesh(vertices=vertices, triangles=triangles, normals=vertex_normals(vertices, triangles))
 
 
-def _boundary_loop(triangles: np.ndarray) -> np.ndarray:
-    """The longest boundary loop (edges in one triangle only) of a disk mesh, as ordered vertices."""
-    from lifelike.face.regions import contour_loops
-
-    edges = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]]), axis=1)
-    unique, counts = np.unique(edges, axis=0, return_counts=True)
-    return contour_loops(map(tuple, unique[counts == 1]))[0]
-
-
-def _circular_mean(values: np.ndarray, width: int) -> np.ndarray:
-    kernel = np.ones(2 * width + 1) / (2 * width + 1)
-    padded = np.concatenate([values[-width:], values, values[:width]])
-    return np.convolve(padded, kernel, mode="valid")
-
-
-def extended_mesh(mesh: Mesh, landmarks: Landmarks, *, reach: float = 0.45, side_reach: float = 0.1, rings: int = 12,
-                  max_slope: float = 5.0) -> Mesh:
-    """The smooth face carried beyond the landmark oval: up the forehead and out to the ears.
-
-    The landmark mesh stops at MediaPipe's face oval, a few centimetres above the brows, so the
-    forehead lines of section 2.4 (the wrinkles an old face shows most) had no surface to live in.
-    Rings of vertices are added outward from the mesh's boundary, along the boundary's outward
-    normal in the image plane, out to ``reach`` x the face's width straight up and ``side_reach`` x it
-    sideways (where the ears are), tapering to nothing at the jaw, which borders the neck. Along each outward line the
-    depth continues the surface: ``z(s) = z0 + g s + c s^2 / 2`` with the slope ``g`` and curvature
-    ``c`` measured on the surface over the last 10 % of the face width inside the boundary
-    (smoothed around the loop; ``c`` held between a head's 1 / (1.2 width) and 1 / (0.35 width),
-    bending away from the camera). A line stops where its slope reaches ``max_slope`` (the
-    silhouette). The boundary vertices keep their normals, so the shading inside is unchanged and
-    continuous across the seam. Which of the new pixels are skin is the caller's mask
-    (:func:`lifelike.face.regions.skin_beyond_oval`).
-
-    Returns
-    -------
-    Mesh
-        The input's vertices and triangles first (unchanged), then ``rings`` rings of vertices.
-    """
-    loop = _boundary_loop(mesh.triangles)
-    xy, z = mesh.vertices[loop, :2], mesh.vertices[loop, 2]
-    width = float(np.ptp(xy[:, 0])) or 1.0
-    tangent = np.roll(xy, -2, axis=0) - np.roll(xy, 2, axis=0)
-    outward = np.column_stack([tangent[:, 1], -tangent[:, 0]])
-    outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-9)
-    if np.sum(outward * (xy - xy.mean(axis=0))) < 0:
-        outward = -outward
-    h = 0.05 * width
-    inner = surface_from_mesh(mesh, (int(np.ceil(xy[:, 1].max())) + 2, int(np.ceil(xy[:, 0].max())) + 2))
-    z1, z2 = (_sample_depth(inner.depth, xy - k * h * outward) for k in (1, 2))
-    ok = np.isfinite(z1) & np.isfinite(z2)
-    slope = np.where(ok, (z - np.nan_to_num(z1)) / h, 0.0)
-    curve = np.where(ok, (z - 2 * np.nan_to_num(z1) + np.nan_to_num(z2)) / h**2, 0.0)
-    smooth = max(1, len(loop) // 12)
-    slope = np.clip(_circular_mean(slope, smooth), 0.0, max_slope)
-    curve = np.clip(_circular_mean(curve, smooth), 1.0 / (1.2 * width), 1.0 / (0.35 * width))
-    # How far each line may go: the face's upper half and its sides, not the jaw.
-    points = landmarks.points[:, :2]
-    up = points[10] - points[152]
-    up /= max(np.linalg.norm(up), 1e-9)
-    elevation = ((xy - points[1]) @ up) / np.maximum(np.linalg.norm(xy - points[1], axis=1), 1e-9)
-    rise = np.clip(outward @ up, 0.0, 1.0)
-    length = width * (side_reach + (reach - side_reach) * rise) * np.clip((elevation + 0.35) / 0.35, 0.0, 1.0)
-    length = np.minimum(length, (max_slope - slope) / curve)
-    s = length[None, :] * (np.arange(1, rings + 1)[:, None] / rings)  # (rings, n)
-    ring_xy = xy[None] + s[..., None] * outward[None]
-    ring_z = z[None] + slope[None] * s + 0.5 * curve[None] * s**2
-    new = np.concatenate([ring_xy, ring_z[..., None]], axis=2).reshape(-1, 3)
-    n0, n = mesh.n_vertices, len(loop)
-    ids = np.vstack([loop[None], n0 + np.arange(rings * n).reshape(rings, n)])
-    a, b = ids[:-1], np.roll(ids[:-1], -1, axis=1)
-    c, d = ids[1:], np.roll(ids[1:], -1, axis=1)
-    strip = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
-    vertices = np.vstack([mesh.vertices, new])
-    e1, e2 = vertices[strip[:, 1]] - vertices[strip[:, 0]], vertices[strip[:, 2]] - vertices[strip[:, 0]]
-    facing = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
-    strip = strip[np.abs(facing) > 1e-6]
-    facing = facing[np.abs(facing) > 1e-6]
-    # Orient the strip like the face (normals toward the camera).
-    f0 = mesh.triangles[0]
-    inside = np.cross(vertices[f0[1]] - vertices[f0[0]], vertices[f0[2]] - vertices[f0[0]])[2]
-    strip[np.sign(facing) != np.sign(inside)] = strip[np.sign(facing) != np.sign(inside)][:, ::-1]
-    triangles = np.vstack([mesh.triangles, strip])
-    normals = vertex_normals(vertices, triangles)
-    normals[:n0] = mesh.normals if mesh.normals is not None else vertex_normals(mesh.vertices, mesh.triangles)
-    return Mesh(vertices=vertices, triangles=triangles, normals=normals)
-
-
-def _sample_depth(depth: np.ndarray, xy: np.ndarray) -> np.ndarray:
-    """Bilinear depth at ``xy`` (NaN where a corner is off the surface or off the image): a
-    nearest-pixel sample's half-pixel error, divided by the 5 % baseline, rippled the rings."""
-    from scipy.ndimage import map_coordinates
-
-    return map_coordinates(depth, [xy[:, 1], xy[:, 0]], order=1, mode="constant", cval=np.nan)
-
-
 def pixel_surface(
-    landmarks: Landmarks, masks: FaceMasks, shape: tuple[int, int], *, subdivisions: int = 2,
-    beyond: np.ndarray | None = None,
+    landmarks: Landmarks, masks: FaceMasks, shape: tuple[int, int], *, subdivisions: int = 2
 ) -> PixelSurface:
     """Rasterise the smooth coarse face at full resolution: one depth and normal per pixel.
 
@@ -277,53 +182,13 @@ def pixel_surface(
         ``(height, width)`` of the photo.
     subdivisions : int, optional
         Loop subdivision levels of the coarse mesh before rasterising.
-    beyond : (h, w) bool, optional
-        Skin beyond the landmark oval (:func:`lifelike.face.regions.skin_beyond_oval`): the surface
-        is carried there by :func:`extended_mesh` and its mask is ``masks.face | beyond`` where
-        covered. None: the landmark oval only.
 
     Returns
     -------
     PixelSurface
     """
     smooth = smooth_coarse_mesh(landmarks, subdivisions=subdivisions)
-    if beyond is None or not np.any(beyond):
-        return surface_from_mesh(smooth, shape, region=masks.face)
-    extended = extended_mesh(smooth, landmarks)
-    surface, triangle = _surface_and_triangles(extended, shape, masks.face | beyond)
-    return _smooth_strip(surface, triangle >= smooth.n_triangles)
-
-
-def _smooth_strip(surface: PixelSurface, strip: np.ndarray, *, sigma_fraction: float = 0.02) -> PixelSurface:
-    """The depth of the rings' pixels (``strip``) smoothed: the rings' triangles are flat facets tens
-    of pixels long, which a render of the grid mesh showed.
-
-    Each strip pixel takes the Gaussian-weighted mean (``sigma_fraction`` x the surface's width) of
-    its neighbours' depths carried to it along their own slopes (``z_i + g_i . (x - x_i)``, the
-    slopes from the surface's smooth normals), so the mean has no bias where the surface tilts and
-    its support is one-sided (the outer edge); blended in over two sigmas from the landmark mesh's
-    pixels, which, like every normal, stay as they are.
-    """
-    import cv2
-    from scipy.ndimage import distance_transform_edt
-
-    strip = strip & surface.mask
-    if not strip.any():
-        return surface
-    mask = surface.mask
-    cols = np.flatnonzero(mask.any(axis=0))
-    sigma = max(1.0, sigma_fraction * (cols[-1] - cols[0] + 1))
-    nz = np.minimum(surface.normals[..., 2], -0.05)
-    gx, gy = np.where(mask, -surface.normals[..., 0] / nz, 0.0), np.where(mask, -surface.normals[..., 1] / nz, 0.0)
-    rows_i, cols_i = np.indices(mask.shape, dtype=np.float64)
-    z = np.where(mask, np.nan_to_num(surface.depth), 0.0)
-    blur = lambda a: cv2.GaussianBlur(np.where(mask, a, 0.0), (0, 0), sigma)  # noqa: E731
-    weight = np.maximum(blur(np.ones_like(z)), 1e-9)
-    # sum_i w_i (z_i - g_i . x_i) + x . sum_i w_i g_i, over sum_i w_i
-    carried = (blur(z - gx * cols_i - gy * rows_i) + cols_i * blur(gx) + rows_i * blur(gy)) / weight
-    ramp = np.clip(distance_transform_edt(~(mask & ~strip)) / (2.0 * sigma), 0.0, 1.0)
-    depth = np.where(strip, surface.depth + ramp * (carried - surface.depth), surface.depth)
-    return PixelSurface(depth=depth, normals=surface.normals, mask=mask)
+    return surface_from_mesh(smooth, shape, region=masks.face)
 
 
 def surface_from_mesh(mesh: Mesh, shape: tuple[int, int], *, region: np.ndarray | None = None) -> PixelSurface:
@@ -332,11 +197,6 @@ def surface_from_mesh(mesh: Mesh, shape: tuple[int, int], *, region: np.ndarray 
     Normals are the mesh's vertex normals interpolated and renormalised, so a smooth mesh gives
     smooth shading; ``region`` (h, w) bool restricts the mask (default: all covered pixels).
     """
-    return _surface_and_triangles(mesh, shape, region)[0]
-
-
-def _surface_and_triangles(mesh: Mesh, shape: tuple[int, int], region: np.ndarray | None):
-    """:func:`surface_from_mesh` and the visible triangle per pixel (-1 where none)."""
     height, width = shape
     fragments = rasterize(mesh.vertices, mesh.triangles, width, height)
     covered = fragments.mask
@@ -346,7 +206,7 @@ def _surface_and_triangles(mesh: Mesh, shape: tuple[int, int], region: np.ndarra
     normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-12), 0.0)
     depth = np.where(covered, fragments.depth, np.nan)
     mask = covered if region is None else covered & region
-    return PixelSurface(depth=depth, normals=normals, mask=mask), fragments.triangle
+    return PixelSurface(depth=depth, normals=normals, mask=mask)
 
 
 def grid_mesh(surface: PixelSurface, *, stride: int = 1) -> Mesh:
