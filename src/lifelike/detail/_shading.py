@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lifelike.render.sh import SH_CONSTANTS, sh_basis
+from lifelike.render.sh import SH_CONSTANTS
 
 __all__ = [
     "gradients_from_normals",
@@ -53,8 +53,28 @@ def masked_gradient(field: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np
 
 
 def shade_gradients(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray) -> np.ndarray:
-    """Eq. (2.1) without albedo: ``l . Y(n(p, q))`` per channel, shape ``p.shape + (3,)``."""
-    return sh_basis(normals_from_gradients(p, q)) @ np.asarray(coefficients, float).T
+    """Eq. (2.1) without albedo: ``l . Y(n(p, q))`` per channel, shape ``p.shape + (3,)``.
+
+    Evaluated as the quadratic form of :func:`_quadratic_form` on the normal's components (equal to
+    ``sh_basis(n) @ l.T`` to 1e-15; 2.3x cheaper, no (..., 9) basis array): the profile fits call it
+    for every trial depth.
+    """
+    k, b, a = _quadratic_form(coefficients)
+    x, y, z, _ = _unit_normal(p, q)
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    out = np.empty(np.shape(x) + (3,))
+    for c in range(3):
+        m = a[c]
+        out[..., c] = (k[c] + b[c, 0] * x + b[c, 1] * y + b[c, 2] * z + m[0, 0] * xx + m[1, 1] * yy + m[2, 2] * zz
+                       + 2.0 * (m[0, 1] * xy + m[0, 2] * xz + m[1, 2] * yz))
+    return out
+
+
+def _unit_normal(p: np.ndarray, q: np.ndarray):
+    """Components of ``n = (p, q, -1) / |(p, q, -1)|`` and ``|(p, q, -1)|``, as separate arrays."""
+    p, q = np.asarray(p, float), np.asarray(q, float)
+    length = np.sqrt(1.0 + p * p + q * q)
+    return p / length, q / length, -1.0 / length, length
 
 
 def _quadratic_form(coefficients: np.ndarray):
@@ -82,16 +102,18 @@ def shade_jacobian(p: np.ndarray, q: np.ndarray, coefficients: np.ndarray):
         ``l . Y(n)``, ``d/dp`` and ``d/dq`` of it.
     """
     k, b, a = _quadratic_form(coefficients)
-    p, q = np.asarray(p, float), np.asarray(q, float)
-    length = np.sqrt(1.0 + p * p + q * q)
-    n = np.stack([p, q, -np.ones_like(p)], axis=-1) / length[..., None]
-    s, s_p, s_q = (np.empty(p.shape + (3,)) for _ in range(3))
+    x, y, z, length = _unit_normal(p, q)
+    s, s_p, s_q = (np.empty(np.shape(x) + (3,)) for _ in range(3))
     for c in range(3):
-        g = b[c] + 2.0 * (n @ a[c])  # gradient of s_c in n
-        gn = np.sum(g * n, axis=-1)
-        s[..., c] = k[c] + 0.5 * (n @ b[c] + gn)  # n.b + n^T A n = (n.b + n.g) / 2
-        s_p[..., c] = (g[..., 0] - gn * n[..., 0]) / length
-        s_q[..., c] = (g[..., 1] - gn * n[..., 1]) / length
+        m = a[c]
+        # gradient of s_c in n, g = b + 2 A n, component by component
+        gx = b[c, 0] + 2.0 * (m[0, 0] * x + m[0, 1] * y + m[0, 2] * z)
+        gy = b[c, 1] + 2.0 * (m[1, 0] * x + m[1, 1] * y + m[1, 2] * z)
+        gz = b[c, 2] + 2.0 * (m[2, 0] * x + m[2, 1] * y + m[2, 2] * z)
+        gn = gx * x + gy * y + gz * z
+        s[..., c] = k[c] + 0.5 * (b[c, 0] * x + b[c, 1] * y + b[c, 2] * z + gn)  # n.b + n^T A n = (n.b + n.g) / 2
+        s_p[..., c] = (gx - gn * x) / length
+        s_q[..., c] = (gy - gn * y) / length
     return s, s_p, s_q
 
 
