@@ -246,7 +246,7 @@ def test_write_head_files_and_rig(template, tmp_path):
     assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
     # the skin in the template's vertex order: the same for every person
     assert scene.mesh.n_vertices == (template.part == 0).sum()
-    assert Image.open(tmp_path / files["head_png"]).size == (4 * 384, 384)
+    _assert_head_picture_shows_photo_front_side_smile(np.asarray(Image.open(tmp_path / files["head_png"]).convert("RGB")))
     from gltf_validator import validate_gltf
 
     assert validate_gltf(tmp_path / files["glb"])["issues"]["numErrors"] == 0
@@ -309,3 +309,23 @@ def test_every_boundary_is_a_smooth_loop_and_the_neck_ends_on_one(template):
             assert _turning_degrees(wrapped[neck]).max() < 25
         for loop in loops:
             assert _turning_degrees(welded[np.asarray(loop)]).max() < 70, name
+
+
+def _assert_head_picture_shows_photo_front_side_smile(sheet: np.ndarray) -> None:
+    """What a person checks on head.png: the photo, then the head from the front, the side and smiling,
+    each head one lit shape in the middle of its tile, the side's outline not the front's, the smile
+    changing the lower face more than the upper."""
+    assert sheet.shape == (384, 4 * 384, 3)
+    tiles = [sheet[:, k * 384:(k + 1) * 384].astype(np.float64) for k in range(4)]
+    heads = [(np.abs(t - t[0, 0]).sum(axis=2) > 30) for t in tiles[1:]]  # not the tile's background colour
+    for head in heads:
+        rows, cols = np.nonzero(head)
+        assert 0.1 < head.mean() < 0.7, "a head fills part of its tile"
+        assert abs(cols.mean() - 192) < 60 and abs(rows.mean() - 192) < 80, "centred in its tile"
+    front, side, smile = heads
+    assert (front ^ side).mean() > 0.02, "the side view has its own outline"
+    change = np.abs(tiles[3] - tiles[1]).sum(axis=2) * (front & smile)
+    rows = np.nonzero(front)[0]
+    middle = int(np.median(rows))
+    assert change[middle:].sum() > change[:middle].sum(), "the smile moves the lower face most"
+
