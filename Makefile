@@ -45,8 +45,11 @@ js: node_modules/.installed
 demo: venv assets
 	$(VENV)/bin/lifelike demo $(if $(PHOTO),--photo "$(PHOTO)") -o $(OUT) --force
 
+# Two workers (pytest-xdist), one test file each at a time: the suite's time budget is for a 2-core
+# machine, and a file's module-scoped fixtures (the bad-input corpus, the built wheel) are built once.
+TEST_WORKERS ?= 2
 test: $(VENV)/.test-extras js assets
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 # Every benchmark prints its table and writes JSON into benchmarks/results/.
 BENCHMARKS := coarse render export wrinkles_synthetic wrinkles_real hair_synthetic hair_detection hair_real \
