@@ -14,9 +14,10 @@ from lifelike.io.images import load_photo, photo_from_array
 from tests.shared_data import PHOTOS, shared
 
 # labels.jsonl: clear 016 050 082, 029 (thin metal, three-quarter); sun 043 048, 075 (light frame, mirrored
-# lenses); none 028 071 001 007, 093 (three-quarter, strong lashes: the rim cue alone fired on it)
+# lenses); none 028 071 001 007, 093 (three-quarter, strong lashes: the rim cue alone fired on it), 003 (a camera
+# held at the eye: the landmarks lie on it and a knuckle crease on the "nose")
 CASES = {"016": "clear", "050": "clear", "082": "clear", "029": "clear", "043": "sun", "048": "sun", "075": "sun",
-         "028": "none", "071": "none", "001": "none", "007": "none", "093": "none"}
+         "028": "none", "071": "none", "001": "none", "007": "none", "093": "none", "003": "none"}
 
 
 @pytest.fixture(scope="module")
@@ -73,6 +74,21 @@ def test_the_bridge_across_the_nose_decides(found):
     # Strong rims around both eyes without a bar across the nose are not a pair of glasses.
     assert rims.cues.ring > 0.16 and rims.cues.bridge < 0.06 and not rims.present, rims.cues
     assert framed.cues.bridge > 0.1 and framed.present, framed.cues
+
+
+def test_a_frame_behind_an_object_over_the_cheek_is_not_taken(found):
+    photo = found["028"][0]
+    lm = detect_landmarks(photo)
+    framed = _draw_frame(photo.pixels, lm)
+    eyes = lm.points[[RIGHT_EYE_CENTER, LEFT_EYE_CENTER], :2]
+    iod = float(np.linalg.norm(eyes[1] - eyes[0]))
+    # A blue-grey object (a camera body) held over the right half of the face, below the eye.
+    hidden = framed.copy()
+    x, y = eyes[0]
+    hidden[int(y + 0.2 * iod):int(y + 0.9 * iod), int(x - 0.6 * iod):int(x + 0.4 * iod)] = (0.30, 0.36, 0.42)
+    seen, behind = detect_glasses(framed, lm), detect_glasses(hidden, lm)
+    assert seen.present and max(seen.cues.not_skin) < 0.1, seen.cues
+    assert behind.cues.not_skin[0] > 0.9 and not behind.present and behind.confidence < 0.6, behind.cues
 
 
 @pytest.mark.parametrize("roll", [0.0, 25.0])

@@ -15,7 +15,12 @@ the photo's resolution do not matter:
   frame's mask and a floor on the evidence (a face with no curve at all around its eyes wears no
   glasses);
 * the *tint*: a tinted lens darkens the skin it covers: the ratio of the luminance just below
-  the eye (under a lens) to the cheek's below the rim.
+  the eye (under a lens) to the cheek's below the rim;
+* the *skin below the lenses*: the same cheek boxes, where no frame can be, must show the face's
+  own skin. When the landmarks were placed on an object held in front of the face (a camera at
+  the eye), the "cheek" is that object, whose colour is no skin's (a hue outside skin's red to
+  yellow range): the evidence is scaled down by how much of the worse cheek is not skin, since
+  what looks like a frame there is the object's edges.
 
 Measured on the labelled portraits with a face found: bridge on bare skin 0.00-0.045 except a
 finger's knuckle crease over the nose of a face behind a camera (0.100), frames 0.079-0.27 (thin
@@ -65,6 +70,8 @@ class GlassesCues:
         a rim can be.
     tints : (2,) tuple of float
         Each eye's.
+    not_skin : (2,) tuple of float
+        Share of each cheek box below the lenses whose colour is no skin's (:func:`_not_skin`).
     affine : (2, 3) float64
         Photo pixels -> the face-aligned frame.
     lum : (H, W) float32
@@ -79,6 +86,7 @@ class GlassesCues:
     rings: tuple[float, float]
     tint: float
     tints: tuple[float, float]
+    not_skin: tuple[float, float]
     affine: np.ndarray = field(repr=False)
     lum: np.ndarray = field(repr=False)
     curves: tuple = field(repr=False)
@@ -218,8 +226,9 @@ def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> GlassesCues:
         px = small
     warped = cv2.warpAffine(px, affine, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     lum = cv2.GaussianBlur(warped @ np.array([0.299, 0.587, 0.114], np.float32), (0, 0), 1.0)
+    lab = cv2.cvtColor(np.clip(warped, 0.0, 1.0), cv2.COLOR_RGB2LAB)
     pts = landmarks.points[:, :2] @ full_affine[:, :2].T + full_affine[:, 2]
-    rings, tints, curves = [], [], []
+    rings, tints, curves, not_skin = [], [], [], []
     for lid in (RIGHT_UPPER_EYELID, LEFT_UPPER_EYELID):
         a, b = pts[lid[0]], pts[lid[-1]]
         centre, half = 0.5 * (a + b), max(0.5 * float(np.linalg.norm(b - a)), 2.0)
@@ -230,9 +239,10 @@ def glasses_cues(pixels: np.ndarray, landmarks: Landmarks) -> GlassesCues:
         under = _median_box(lum, centre + [0, 0.55 * half], 0.7 * half, 0.25 * half)
         cheek = _median_box(lum, centre + [0, 3.0 * half], 0.7 * half, 0.35 * half)
         tints.append(under / max(cheek, 1e-3))
+        not_skin.append(_not_skin(lab, centre + [0, 3.0 * half], 0.7 * half, 0.35 * half))
     bridge, row = _bridge(lum, float(pts[NOSE_TOP, 0]))
     return GlassesCues(bridge=bridge, bridge_row=row, ring=float(np.mean(rings)), rings=tuple(float(r) for r in rings), tint=float(min(tints)),
-                       tints=tuple(float(t) for t in tints), affine=full_affine, lum=lum, curves=tuple(curves))
+                       tints=tuple(float(t) for t in tints), not_skin=tuple(not_skin), affine=full_affine, lum=lum, curves=tuple(curves))
 
 
 def _bridge(lum: np.ndarray, nose_x: float, *, half_width: float = 0.2, top: float = -0.8, bottom: float = 0.5,
@@ -273,8 +283,25 @@ def _median_box(img: np.ndarray, centre: np.ndarray, half_w: float, half_h: floa
     return float(np.median(img[y0:max(y1, y0 + 1), x0:max(x1, x0 + 1)]))
 
 
+def _not_skin(lab: np.ndarray, centre: np.ndarray, half_w: float, half_h: float, *, min_chroma: float = 5.0,
+              hue_deg: tuple[float, float] = (-15.0, 105.0)) -> float:
+    """Share of a box's pixels (CIELAB, frame px) whose colour is no skin's: chroma at least
+    ``min_chroma`` with a hue angle outside ``hue_deg`` (skin of every tone lies between red and
+    yellow, 20-70 degrees on the labelled portraits; greys, and so greyscale photos, count as
+    skin: they cannot be told apart). An empty box (off the frame) gives 0."""
+    h, w = lab.shape[:2]
+    x0, x1 = int(np.clip(centre[0] - half_w, 0, w)), int(np.clip(centre[0] + half_w, 0, w))
+    y0, y1 = int(np.clip(centre[1] - half_h, 0, h)), int(np.clip(centre[1] + half_h, 0, h))
+    box = lab[y0:y1, x0:x1].reshape(-1, 3)
+    if box.shape[0] == 0:
+        return 0.0
+    chroma = np.hypot(box[:, 1], box[:, 2])
+    hue = np.degrees(np.arctan2(box[:, 2], box[:, 1]))
+    return float(np.mean((chroma >= min_chroma) & ((hue < hue_deg[0]) | (hue > hue_deg[1]))))
+
+
 def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_bridge: float = 0.06, min_rim: float = 0.04,
-                   tint_ratio: float = 0.45) -> Glasses:
+                   tint_ratio: float = 0.45, skin_free: float = 0.5) -> Glasses:
     """Glasses on the face of ``landmarks`` (see the module docstring for the cues).
 
     Parameters
@@ -291,6 +318,12 @@ def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_bridge: floa
         0.054).
     tint_ratio : float
         Lenses that leave the skin under them darker than this fraction of the cheek are tinted.
+    skin_free : float
+        The evidence is kept while at most this share of the worse cheek below the lenses is not
+        skin, and falls linearly to 0 when all of it is not (labelled portraits: faces with glasses
+        0.00-0.27; a camera held at the eye 0.92; the far cheek of three-quarter and profile
+        faces, which lies on the background, up to 0.84). The confidence, either way, shrinks
+        toward 0.5 by the same factor: what the object hides is not known.
 
     Returns
     -------
@@ -298,10 +331,13 @@ def detect_glasses(pixels: np.ndarray, landmarks: Landmarks, *, min_bridge: floa
     """
     shape = pixels.shape[:2]
     cues = glasses_cues(pixels, landmarks)
-    evidence = min(cues.bridge / min_bridge, cues.ring / min_rim)
+    visible = float(np.clip((1.0 - max(cues.not_skin)) / (1.0 - skin_free), 0.0, 1.0))
+    evidence = min(cues.bridge / min_bridge, cues.ring / min_rim) * visible
     present = bool(evidence >= 1.0)
     confidence = float(1.0 / (1.0 + np.exp(-4.0 * np.log(max(evidence, 1e-3)))))
     confidence = confidence if present else 1.0 - confidence
+    # A face hidden behind an object is uncertain either way.
+    confidence = 0.5 + (confidence - 0.5) * visible
     tinted = bool(present and cues.tint < tint_ratio)
     mask = _frame_mask(cues, shape, tinted) if present else np.zeros(shape, bool)
     if present:
