@@ -1,7 +1,8 @@
 """Facial hair by region: a clean-shaven face whose long scalp hair falls over the jaw gets no
 lower-face hair, nor does a face looking down whose "chin" is the neck's shading and scalp hair
-running along the jaw; a full dark beard on dark skin is found on the chin, the lip and both
-cheeks."""
+running along the jaw, nor one whose scalp hair lies across the neck below the chin; a full dark
+beard on dark skin is found on the chin, the lip and both cheeks, and a short dense one on its
+cheeks by the chin's hair colour."""
 
 from __future__ import annotations
 
@@ -30,6 +31,21 @@ def test_scalp_hair_over_the_jaw_is_not_a_beard(name):
     assert not np.isin(det.region, (BEARD, MOUSTACHE)).any()
     # Without the region decision the same photo has beard traces (the scalp hair's).
     assert np.isin(_detect(name, facial_regions=False).region, (BEARD, MOUSTACHE)).sum() > 10
+
+
+def test_a_chin_whose_ridges_all_lie_below_the_jaw_has_no_hair():
+    # 054: a clean-shaven face, scalp hair falling across the neck under the chin.
+    fh = _detect("054").facial_hair
+    assert fh.regions["chin"].on_face < 0.01 and fh.regions["chin"].texture >= 0.06
+    assert not fh.present and not fh.allowed.any()
+
+
+def test_a_short_dense_beard_is_read_on_the_cheeks_by_its_colour():
+    # 006: a short dense beard on dark skin along the jaw; its cheeks have few separable hairs.
+    fh = _detect("006").facial_hair
+    cheeks = [fh.regions[k] for k in ("right_cheek", "left_cheek")]
+    assert fh.kind == "beard" and all(c.hair for c in cheeks)
+    assert all(c.texture < 0.035 and c.beard_coloured > 0.5 for c in cheeks), cheeks
 
 
 def test_dense_dark_beard_found_in_every_region():

@@ -14,7 +14,9 @@ thesis's zones (section 3.3) read with what a photo of skin shows:
 The texture decides (the colour share is reported as the region's coverage). Ridges on the chin
 that mostly run along the jaw's contour are the jaw's silhouette and the shading or scalp hair
 beyond it (a face looking down, hair falling behind the jaw), not a beard, whose hairs cross the
-contour at every angle. A beard is continuous with the chin or the upper lip: cheek
+contour at every angle; and a beard grows on the face: a chin whose ridges all lie beyond the
+jaw contour (the neck's shading, scalp hair falling across the neck, a collar) has no hair.
+A beard is continuous with the chin or the upper lip: cheek
 and jaw hair without hair on the chin or the moustache is scalp hair falling over the face border,
 a hand or a collar, not a beard, and so is cheek hair on one side only without the chin.
 """
@@ -53,12 +55,19 @@ class RegionHair:
     along_jaw : float
         Share of its ridge pixels whose hair direction ``O`` runs within ``jaw_angle_deg`` of the
         jaw contour's direction at the nearest jaw point (NaN when not measured).
+    on_face : float
+        Share of its pixels inside the jaw contour that lie on ridges (NaN when not measured).
+    beard_coloured : float
+        A cheek's: share of its pixels on the face below the mouth corners whose colour is nearer
+        the chin's hair than the skin and differs from the skin (NaN when not measured).
     """
 
     hair: bool
     coverage: float
     texture: float
     along_jaw: float = float("nan")
+    on_face: float = float("nan")
+    beard_coloured: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -120,7 +129,8 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
                         hair: np.ndarray, skin: np.ndarray, orientation: np.ndarray | None = None, *,
                         min_ridges: float = 0.06, cheek_ridges: float = 0.035, colour_floor: float = 10.0,
                         colour_spread: float = 3.0, max_along_jaw: float = 0.6,
-                        jaw_angle_deg: float = 20.0) -> FacialHair:
+                        jaw_angle_deg: float = 20.0, min_on_face: float = 0.01,
+                        cheek_colour: float = 0.5) -> FacialHair:
     """Decide per region whether there is facial hair (see the module docstring).
 
     Parameters
@@ -147,26 +157,33 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         A pixel differs from the skin when its CIELAB distance from the skin's median exceeds
         ``max(colour_floor, colour_spread x`` the skin's median distance``)``: 10 is a colour
         difference anyone sees; the spread covers the skin's own mottling and shading. The share
-        of such pixels is the region's reported ``coverage`` (it does not decide: shading under
-        the lip and the nose makes colour contrast too).
+        of such pixels is the region's reported ``coverage``.
     max_along_jaw, jaw_angle_deg : float
         The chin has no hair when more than ``max_along_jaw`` of its ridge pixels run within
         ``jaw_angle_deg`` of the jaw contour (uniform directions give 0.22; on the labelled
         portraits beards and goatees 0.00-0.40, a face looking down whose "chin" is the neck's
         shading and scalp hair 0.81).
+    min_on_face : float
+        The chin has no hair when under this share of its pixels inside the jaw contour are ridges
+        (labelled portraits: beards and goatees 0.025-0.23; two clean chins with every ridge
+        below the jaw 0.000-0.003).
+    cheek_colour : float
+        With chin hair, a cheek under ``cheek_ridges`` has hair when this share of its face
+        below the mouth corners has the chin's hair colour (:func:`_beard_coloured`): a dense
+        beard continues along the jaw in one colour, a goatee's cheeks are skin (labelled
+        portraits: goatees 0.00-0.16, beards 0.08-1.00, a short dense beard on dark skin 0.87-0.96).
 
     Returns
     -------
     FacialHair
     """
-    zone = np.isin(label, (BEARD, MOUSTACHE))
-    rows, cols = np.nonzero(zone | skin)
+    rows, cols = np.nonzero(np.isin(label, (BEARD, MOUSTACHE)) | skin)
     if rows.size == 0:
         return FacialHair(False, "none", {k: RegionHair(False, 0.0, 0.0) for k in FACIAL_REGIONS},
                           np.zeros(label.shape, bool), np.full(label.shape, -1, np.int8), np.zeros(label.shape, bool))
     r0, r1, c0, c1 = rows.min(), rows.max() + 1, cols.min(), cols.max() + 1
     box = (slice(r0, r1), slice(c0, c1))
-    differs = _differs(pixels[box], skin[box], colour_floor, colour_spread)
+    lab, skin_lab, differs = _colour(pixels[box], skin[box], colour_floor, colour_spread)
     parts = _parts(landmarks, label[box], (r0, c0))
     regions = {}
     for name, part in parts.items():
@@ -174,16 +191,40 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
         cov = float(differs[part].mean()) if n else 0.0
         tex = float(hair[box][part].mean()) if n else 0.0
         regions[name] = RegionHair(hair=bool(n and tex >= min_ridges), coverage=cov, texture=tex)
-    if orientation is not None:
-        along = _along_jaw(landmarks, orientation[box], hair[box] & parts["chin"], (r0, c0), jaw_angle_deg)
-        chin = regions["chin"]
-        regions["chin"] = replace(chin, along_jaw=along, hair=bool(chin.hair and not along > max_along_jaw))
+    jaw_in = _inside_jaw(landmarks, differs.shape, (r0, c0))
+    regions["chin"] = _chin(regions["chin"], landmarks, hair[box], parts["chin"], jaw_in,
+                            None if orientation is None else orientation[box], (r0, c0), max_along_jaw,
+                            jaw_angle_deg, min_on_face)
+    lower = _below_mouth_corners(landmarks, differs.shape, (r0, c0)) & jaw_in
+    beardish = _beard_coloured(lab, skin_lab, differs, hair[box] & parts["chin"]) if regions["chin"].hair else None
+    area = _cheeks(regions, parts, lower, beardish, differs, cheek_ridges, cheek_colour)
+    return _verdict(regions, parts, area, label.shape, box)
+
+
+def _cheeks(regions: dict, parts: dict, lower: np.ndarray, beardish: np.ndarray | None, differs: np.ndarray,
+            cheek_ridges: float, cheek_colour: float) -> np.ndarray:
+    """Decide the two cheeks in ``regions`` (updated in place) by their ridges or, with chin hair,
+    by the share of ``beardish`` pixels on their ``lower`` face. Returns the hair's area: ``differs``,
+    but ``beardish`` on a cheek found by its colour alone (there the shading differs from the skin
+    too)."""
     centre = regions["chin"].hair or regions["moustache"].hair
+    area = differs.copy()
     for name in ("right_cheek", "left_cheek"):
         # Cheek hair belongs to a beard only with hair on the chin or the upper lip.
-        regions[name] = replace(regions[name], hair=bool(centre and regions[name].texture >= cheek_ridges))
-    allowed = np.zeros(label.shape, bool)
-    where = np.full(label.shape, -1, np.int8)
+        low = parts[name] & lower
+        share = float(beardish[low].mean()) if beardish is not None and low.any() else float("nan")
+        by_colour = regions[name].texture < cheek_ridges and share >= cheek_colour
+        if by_colour:  # the beard's area there is its colour, not the shading that differs from the skin
+            area[parts[name]] = beardish[parts[name]]
+        has = regions[name].texture >= cheek_ridges or by_colour
+        regions[name] = replace(regions[name], beard_coloured=share, hair=bool(centre and has))
+    return area
+
+
+def _verdict(regions: dict, parts: dict, differs: np.ndarray, shape: tuple[int, int], box) -> FacialHair:
+    """The regions' verdicts laid out over the photo (``box``: the analysed box's slices)."""
+    allowed = np.zeros(shape, bool)
+    where = np.full(shape, -1, np.int8)
     for k, (name, part) in enumerate(parts.items()):
         where[box][part] = k
         if regions[name].hair:
@@ -191,20 +232,54 @@ def facial_hair_regions(pixels: np.ndarray, landmarks: Landmarks, masks: FaceMas
     cheeks = regions["right_cheek"].hair or regions["left_cheek"].hair
     kind = ("beard" if cheeks else "goatee" if regions["chin"].hair else
             "moustache" if regions["moustache"].hair else "none")
-    full = np.zeros(label.shape, bool)
+    full = np.zeros(shape, bool)
     full[box] = differs
     return FacialHair(present=kind != "none", kind=kind, regions=regions, allowed=allowed, where=where,
                       differs=full & allowed)
 
 
-def _differs(pixels: np.ndarray, skin: np.ndarray, floor: float, spread_factor: float) -> np.ndarray:
-    """Pixels whose smoothed CIELAB colour lies farther from the ``skin`` pixels' median than
-    ``max(floor, spread_factor x`` their median distance from it``)``."""
+def _chin(chin: RegionHair, landmarks: Landmarks, hair: np.ndarray, part: np.ndarray, jaw_in: np.ndarray,
+          orientation: np.ndarray | None, origin: tuple[int, int], max_along_jaw: float, jaw_angle_deg: float,
+          min_on_face: float) -> RegionHair:
+    """The chin's verdict after the jaw tests: no hair when its ridges run along the jaw contour
+    (more than ``max_along_jaw`` of them) or when under ``min_on_face`` of its pixels inside the
+    jaw contour are ridges (all its hair lies beyond the face)."""
+    if orientation is not None:
+        along = _along_jaw(landmarks, orientation, hair & part, origin, jaw_angle_deg)
+        chin = replace(chin, along_jaw=along, hair=bool(chin.hair and not along > max_along_jaw))
+    inside = jaw_in & part
+    on_face = float(hair[inside].mean()) if inside.any() else 0.0
+    return replace(chin, on_face=on_face, hair=bool(chin.hair and on_face >= min_on_face))
+
+
+def _beard_coloured(lab: np.ndarray, skin_lab: np.ndarray, differs: np.ndarray,
+                    chin_hair: np.ndarray) -> np.ndarray | None:
+    """Pixels that differ from the skin and lie nearer (CIELAB) the chin's ridge pixels' median
+    colour than the skin's; None with fewer than 20 such ridge pixels."""
+    if chin_hair.sum() < 20:
+        return None
+    near_beard = np.linalg.norm(lab - np.median(lab[chin_hair], axis=0), axis=-1)
+    return differs & (near_beard < np.linalg.norm(lab - skin_lab, axis=-1))
+
+
+def _colour(pixels: np.ndarray, skin: np.ndarray, floor: float,
+            spread_factor: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The smoothed CIELAB image, the ``skin`` pixels' median colour, and the pixels whose colour
+    lies farther from it than ``max(floor, spread_factor x`` their median distance from it``)``."""
     lab = cv2.medianBlur(cv2.cvtColor(np.ascontiguousarray(pixels, np.float32), cv2.COLOR_RGB2LAB), 5)
     ref = lab[skin]
     med = np.median(ref, axis=0)
     spread = float(np.median(np.linalg.norm(ref - med, axis=1)))
-    return np.linalg.norm(lab - med, axis=-1) > max(floor, spread_factor * spread)
+    return lab, med, np.linalg.norm(lab - med, axis=-1) > max(floor, spread_factor * spread)
+
+
+def _below_mouth_corners(landmarks: Landmarks, shape: tuple[int, int], origin: tuple[int, int]) -> np.ndarray:
+    """``(h, w) bool``: below the mouth corners' level across the face, in the box at ``origin``."""
+    pts = landmarks.points[:, :2] - np.array([origin[1], origin[0]], float)
+    eyes_mid, down = face_axes(pts)
+    yy, xx = np.indices(shape)
+    along = np.stack([xx - eyes_mid[0], yy - eyes_mid[1]], axis=-1) @ down
+    return along > float((pts[IBUG68[[48, 54]]].mean(axis=0) - eyes_mid) @ down)
 
 
 def _along_jaw(landmarks: Landmarks, orientation: np.ndarray, ridges: np.ndarray, origin: tuple[int, int],
@@ -222,6 +297,15 @@ def _along_jaw(landmarks: Landmarks, orientation: np.ndarray, ridges: np.ndarray
     tangent = np.arctan2(seg[nearest, 1], seg[nearest, 0])
     diff = np.abs((orientation[ys, xs] - tangent + np.pi / 2) % np.pi - np.pi / 2)
     return float(np.mean(diff <= np.deg2rad(angle_deg)))
+
+
+def _inside_jaw(landmarks: Landmarks, shape: tuple[int, int], origin: tuple[int, int]) -> np.ndarray:
+    """``(h, w) bool``: inside the polygon of the jaw contour (iBUG points 0-16, closed across the
+    face at the ears' level), in the box at ``origin``."""
+    jaw = landmarks.points[IBUG68[:17], :2] - np.array([origin[1], origin[0]], float)
+    out = np.zeros(shape, np.uint8)
+    cv2.fillPoly(out, [np.round(jaw).astype(np.int32)], 1)
+    return out.astype(bool)
 
 
 def _parts(landmarks: Landmarks, label: np.ndarray, origin: tuple[int, int]) -> dict:
