@@ -26,7 +26,8 @@ Measured on the labelled portraits with a face found: bridge on bare skin 0.00-0
 finger's knuckle crease over the nose of a face behind a camera (0.100), frames 0.079-0.27 (thin
 metal, rimless-looking light frames and three-quarter faces included); threshold 0.06, the middle
 of the gap on either half of the set. The rim alone (the former cue) overlapped: bare skin
-0.04-0.21, frames 0.05-0.38.
+0.04-0.21, frames 0.05-0.38. Not-skin share of the worse cheek below the lenses: faces with glasses
+0.00-0.27, the camera held at the eye 0.92.
 """
 
 from __future__ import annotations
