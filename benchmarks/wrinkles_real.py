@@ -5,11 +5,13 @@ the astronaut (scikit-image), at native size (``--scale 2`` adds 2x bicubic copi
 stage's mask H as in the pipeline (``--no-hair``: without). Per photo and method: nW, E(d)_tot and
 E(d)_wri of the coarse surface and the detailed one (Eq. (2.10) as a mean, each method's own albedo
 for both), the stage's seconds (wall and this process's CPU), and a glasses check: on photos labelled
-with glasses, the recovered valleys that lie along a frame (most of their pixels where frames run,
-:func:`lifelike.detail.detect.frame_ring`, and longer than 0.8 eye widths) are counted as
-``frame_ridges``, and ``ring_relief_mm`` is the largest relief there. When the stage's own detector
-finds frames it occludes that whole ring, so the count then only catches what it misses; look at
-the contact sheet too.
+with glasses, the recovered valleys that lie along a frame are counted as ``frame_ridges``: most of
+their pixels within a zone wider than the one the stage occludes (:func:`lifelike.detail.detect.frame_ring`
+grown to 30 mm around the eyes, carried 15 mm up and 25 mm down, ``CHECK_ZONE``) and longer than half an
+eye's width; ``ring_relief_mm`` is the largest relief in that zone. (The zone used to be the stage's own
+ring, which it occludes whenever it finds frames, so the count could not see a frame beyond it.) The
+``overlays/<photo>.png`` pictures show, per photo labelled with glasses, the frames found (red), the occluded zone (blue), the relief
+(yellow) and the centre lines (green); look at them and at the contact sheet too.
 
 Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): ``contact_sheet.png`` (per photo:
 the photo, the coarse and the detailed surface shaded grey under the same fitted light, default
@@ -71,20 +73,38 @@ def load(name: str):
     return load_photo(PHOTOS / f"{name}.jpg")
 
 
+#: The zone the frame check looks in (keywords of :func:`lifelike.detail.detect.frame_ring`): wider than
+#: the one the stage occludes, so that a frame piece beyond it is counted.
+CHECK_ZONE = {"outer_mm": 30.0, "rise_mm": 15.0, "drop_mm": 25.0}
+
+
 def frame_ridges(result, masks) -> tuple[int, float]:
-    """Valleys along the frame ring (count) and the largest relief there (mm)."""
-    ring = detect.frame_ring(masks)
+    """Valleys along the frames (count, in ``CHECK_ZONE``) and the largest relief there (mm)."""
+    ring = detect.frame_ring(masks, **CHECK_ZONE)
     lab, n = ndi.label(masks.eyes)
     eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)]) if n else 1.0
     count = 0
     for w in result.wrinkles:
         px = w.pixels
         inside = ring[px[:, 1], px[:, 0]].mean()
-        if inside >= 0.6 and np.hypot(*np.ptp(px, axis=0)) >= 0.8 * eye_w:
+        if inside >= 0.6 and np.hypot(*np.ptp(px, axis=0)) >= 0.5 * eye_w:
             count += 1
     mm = detect.px_per_mm(masks)
     relief = float(np.abs(result.displacement[ring]).max() / mm) if ring.any() else 0.0
     return count, relief
+
+
+def overlay(photo, result, masks, frames, crop) -> np.ndarray:
+    """The photo with the frames found (red), the occluded zone (blue), relief over 0.05 mm (yellow)
+    and the wrinkles' centre lines (green)."""
+    img = np.array(photo.pixels, np.float64)
+    occluded = detect.occluders(frames, masks)
+    for where, colour, alpha in ((occluded, (0, 0, 1.0), 0.4), (frames, (1.0, 0, 0), 0.6),
+                                 (np.abs(result.displacement) > 0.05 * detect.px_per_mm(masks), (1.0, 1.0, 0), 0.5)):
+        img[where] = (1 - alpha) * img[where] + alpha * np.array(colour)
+    for w in result.wrinkles:
+        img[w.pixels[:, 1], w.pixels[:, 0]] = (0, 1.0, 0)
+    return img[crop]
 
 
 def grey_shading(normals, coef, mask) -> np.ndarray:
@@ -152,10 +172,13 @@ def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
             "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s}
 
 
-def _pictures(out: Path, name: str, method: str, first: bool, photo, surface, lighting, masks, r, sheet: list):
-    """The contact sheet's tile (first method), the wrinkle pictures and the geometry views."""
+def _pictures(out: Path, name: str, method: str, first: bool, photo, surface, lighting, masks, r, sheet: list,
+              frames=None):
+    """The contact sheet's tile (first method), the glasses overlay, the wrinkle pictures and the geometry views."""
     if first:
         crop = square_crop(surface.mask, detect.px_per_mm(masks))
+        if frames is not None and frames.any():
+            save(out / "overlays" / f"{name}.png", overlay(photo, r, masks, frames, crop))
         coef = lighting.coefficients
         sheet.append((name, (photo.pixels[crop], grey_shading(surface.normals, coef, surface.mask)[crop],
                              grey_shading(r.normals, coef, surface.mask)[crop])))
@@ -225,7 +248,8 @@ def main(argv=None) -> int:
                       f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {row['frame_ridges']} "
                       f"{r.seconds:.2f}s", file=sys.stderr, flush=True)
                 if factor == 1:
-                    _pictures(args.out, name, method, method == methods[0], photo, surface, lighting, masks, r, sheet)
+                    _pictures(args.out, name, method, method == methods[0], photo, surface, lighting, masks, r, sheet,
+                              frames if lab.get("glasses", "none") != "none" else None)
     cols = ["photo", "scale", "method", "glasses", "nW", "E_wri_coarse", "E_wri", "E_wri_reduction",
             "frame_ridges", "ring_relief_mm", "seconds", "cpu_s"]
     print_table("wrinkles on real photos", cols, [[r[c] for c in cols] for r in rows])

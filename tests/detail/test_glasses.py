@@ -46,3 +46,20 @@ def test_the_frame_ring_is_occluded_only_where_glasses_are_found(photo_paths):
         ring = frame_ring(masks)
         covered = (occluders(detect_glasses(photo.pixels, landmarks).mask, masks) & ring).sum() / ring.sum()
         assert (covered == 1.0) if worn else (covered == 0.0), (name, covered)
+
+
+def test_large_lower_rims_never_become_valleys():
+    """034's frames are large: their lower rims run up to 35 mm below the lids, past the rims the
+    detector traces; no valley may follow them (a zone wider than the stage's own, so it can fail)."""
+    photo, landmarks, masks, surface = _scene(shared(PHOTOS / "034.jpg"))
+    glasses = detect_glasses(photo.pixels, landmarks)
+    assert glasses.present
+    lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+    r = recover_detail(photo.pixels, surface, lighting, masks, glasses_mask=glasses.mask)
+    near = frame_ring(masks, outer_mm=30.0, rise_mm=15.0, drop_mm=25.0)
+    lab, n = ndi.label(masks.eyes)
+    eye_w = np.median([sl[1].stop - sl[1].start for sl in ndi.find_objects(lab)])
+    along = [w for w in r.wrinkles if near[w.pixels[:, 1], w.pixels[:, 0]].mean() >= 0.6
+             and np.hypot(*np.ptp(w.pixels, axis=0)) >= 0.5 * eye_w]
+    assert not along, [w.centroid for w in along]
+    assert r.n_wrinkles > 0  # the rest of the face keeps its wrinkles

@@ -16,6 +16,7 @@ import numpy as np
 from scipy import ndimage as ndi
 from skimage.feature import hessian_matrix, hessian_matrix_eigvals
 
+from lifelike.face.regions import grow_mask
 from lifelike.types import FaceMasks
 
 __all__ = ["allowed_region", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
@@ -30,19 +31,60 @@ def px_per_mm(masks: FaceMasks) -> float:
     return max((cols[-1] - cols[0] + 1) / 140.0, 0.5) if cols.size else 1.0
 
 
-def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0) -> np.ndarray:
-    """Where the frames of glasses run: ``inner_mm`` to ``outer_mm`` around each eye (rims, bridge,
-    the top bar of aviators) and, for the temple arms, the rows within ``arm_mm`` of the eyes out to
-    the face's edge; not the eyes or brows."""
+def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.0, arm_mm: float = 5.0,
+               rise_mm: float = 10.0, drop_mm: float = 15.0) -> np.ndarray:
+    """Where the frames of glasses run: ``inner_mm`` to ``outer_mm`` around each eye; the eyes also
+    carried ``rise_mm`` up and, beside the nose, ``drop_mm`` down the face before growing (lenses are
+    taller than the eyes and sit lower: the lower rims of large frames lay up to 35 mm below the lids,
+    an aviator's top bar 30 mm above them; below the eyes, the nose between their inner corners
+    carries no frame, its flanks are skin); and, for the temple arms, the rows within ``arm_mm`` of the eyes out to the face's
+    edge; not the eyes or brows."""
     mm = px_per_mm(masks)
     inner = ndi.binary_dilation(masks.eyes, iterations=max(int(inner_mm * mm), 1))
-    outer = ndi.binary_dilation(masks.eyes, iterations=max(int(outer_mm * mm), 2))
+    down = _face_down(masks)
+    outer = grow_mask(masks.eyes, outer_mm * mm)
+    outer |= grow_mask(_moved(masks.eyes, -down * rise_mm * mm), outer_mm * mm)
+    outer |= grow_mask(_moved(masks.eyes, down * drop_mm * mm), outer_mm * mm) & ~_nose_strip(masks, down)
     rows = np.flatnonzero(masks.eyes.any(axis=1))
     arms = np.zeros_like(outer)
     if rows.size:
         pad = int(arm_mm * mm)
         arms[max(rows[0] - pad, 0):rows[-1] + pad + 1] = True
     return (outer | arms) & ~inner & ~masks.brows & masks.face
+
+
+def _face_down(masks: FaceMasks) -> np.ndarray:
+    """Unit (x, y) image direction from the eyes to the mouth (straight down when either is missing)."""
+    if not masks.eyes.any() or not masks.mouth.any():
+        return np.array([0.0, 1.0])
+    ey, ex = np.nonzero(masks.eyes)
+    my, mx = np.nonzero(masks.mouth)
+    d = np.array([mx.mean() - ex.mean(), my.mean() - ey.mean()])
+    n = float(np.hypot(*d))
+    return d / n if n > 0 else np.array([0.0, 1.0])
+
+
+def _nose_strip(masks: FaceMasks, down: np.ndarray) -> np.ndarray:
+    """Pixels between the two eyes' inner corners, across the face (the whole image height)."""
+    lab, n = ndi.label(masks.eyes)
+    if n < 2:
+        return np.zeros(masks.eyes.shape, bool)
+    rows, cols = np.indices(masks.eyes.shape)
+    ey, ex = np.nonzero(masks.eyes)
+    across = (cols - ex.mean()) * down[1] - (rows - ey.mean()) * down[0]
+    sizes = np.bincount(lab.ravel())[1:]
+    inner = [np.abs(across[lab == k]).min() for k in np.argsort(sizes)[-2:] + 1]
+    return np.abs(across) < min(inner)
+
+
+def _moved(mask: np.ndarray, shift_xy: np.ndarray) -> np.ndarray:
+    """``mask`` translated by ``shift_xy`` pixels (rounded), empty where it leaves the image."""
+    dx, dy = (int(round(v)) for v in shift_xy)
+    out = np.zeros_like(mask)
+    h, w = mask.shape
+    out[max(dy, 0):h + min(dy, 0), max(dx, 0):w + min(dx, 0)] = mask[max(-dy, 0):h - max(dy, 0),
+                                                                      max(-dx, 0):w - max(dx, 0)]
+    return out
 
 
 def occluders(frames: np.ndarray | None, masks: FaceMasks) -> np.ndarray:
