@@ -216,12 +216,11 @@ def line_energy(residual: np.ndarray, mm: float, *, scales_mm=(0.7, 1.2, 2.0)):
         for k, (odd, even) in enumerate(_line_bank(max(s * mm, 0.8), n_orient)):
             o = cv2.filter2D(r, -1, odd, borderType=cv2.BORDER_REFLECT)
             e = cv2.filter2D(r, -1, even, borderType=cv2.BORDER_REFLECT)
-            en = o * o + e * e
-            stronger = o * o > centre
-            centre[stronger] = (o * o)[stronger]
-            better = en > best
-            best[better] = en[better]
-            angle[better] = k * np.pi / n_orient
+            oo = o * o
+            np.maximum(centre, oo, out=centre)
+            en = oo + e * e
+            angle[en > best] = k * np.pi / n_orient
+            np.maximum(best, en, out=best)
     return best.astype(np.float64), angle, centre.astype(np.float64)
 
 
