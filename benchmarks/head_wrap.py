@@ -157,9 +157,11 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
 
     ``lm % IOD``: mean 2D distance of the head's 68 landmarks in the photo's pose to the detected
     ones, % of the interocular distance (iris centres). The head's landmarks for this are the
-    rig's (:func:`lifelike.rig.landmarks.template_landmarks`: the lid points at the lid rims),
-    attached to the head's skin, not the wrap's own (whose lid points sit on the sockets' back
-    wall, where the detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
+    rig's (:func:`lifelike.rig.landmarks.template_landmarks`, lifted with a rim reach) attached
+    to the head's skin, with the lids and inner lips at the head's margin points
+    (``HeadTemplate.margin_triangle``: on the lid margins and the lips, each inner-lip point on
+    its own lip); not the wrap's own (whose lid points sit on the sockets' back wall, where the
+    detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
     over the 44 it pulls (jaw, brows, nose, eye and mouth corners, lip midpoints). ``not skin %``: of the photo pixels the
     bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
@@ -203,11 +205,15 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
 
 
 _RIM: dict = {}
+_MARGIN_ROWS = [37, 38, 40, 41, 43, 44, 46, 47] + list(range(60, 68))
 
 
 def _rim_landmarks(template) -> tuple[np.ndarray, np.ndarray]:
     """Triangles (of ``template.mesh``) and barycentrics of the rig's 68 template landmarks on the
-    head's skin (found once: it renders the template and runs the detector)."""
+    head's skin (found once: it renders the template and runs the detector), the lids and inner
+    lips replaced by the head's margin points. The rig's own put an upper-lid point (37) on the
+    lower lid and every lower inner-lip point on the upper lip (its closed mouth: the nearest
+    triangle), where the photo's open mouth then read as a 16 % error of a well-posed head."""
     if not _RIM:
         from lifelike.rig.hair import attach_roots
         from lifelike.rig.landmarks import template_landmarks
@@ -217,7 +223,10 @@ def _rim_landmarks(template) -> tuple[np.ndarray, np.ndarray]:
         skin = np.flatnonzero(template.part[template.mesh.triangles[:, 0]] == 0)
         points = template_landmarks(default_template("arkit").rest)
         triangle, barycentric = attach_roots(Mesh(template.mesh.vertices, template.mesh.triangles[skin]), points)
-        _RIM["value"] = (skin[triangle], barycentric)
+        triangle = skin[triangle]
+        triangle[_MARGIN_ROWS] = template.margin_triangle[_MARGIN_ROWS]
+        barycentric[_MARGIN_ROWS] = template.margin_barycentric[_MARGIN_ROWS]
+        _RIM["value"] = (triangle, barycentric)
     return _RIM["value"]
 
 

@@ -368,7 +368,7 @@ def _head_document(head) -> dict:
             "triangles": int(len(head.template.mesh.triangles)), "skin_vertices": skin.n_vertices,
             "parts": {name: mesh.n_vertices for name, mesh in head.parts.items()},
             "blendshapes": len(head.names), "map_px": int(head.maps.color.shape[0]),
-            "texels_measured": int(head.maps.seen.sum()), "mouth_pose": _jsonable(dict(head.wrap.pose or {})),
+            "texels_measured": int(head.maps.seen.sum()), "pose": _jsonable(dict(head.wrap.pose or {})),
             "hair_follows": head.strands is not None, "texture": head.texture}
 
 

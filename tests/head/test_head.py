@@ -11,7 +11,7 @@ from scipy.spatial.transform import Rotation
 from lifelike.face.landmarks import IBUG68  # noqa: E402
 from lifelike.head.bake import apply_displacement, bake_maps, mirror_vertices  # noqa: E402
 from lifelike.head.template import PARTS  # noqa: E402
-from lifelike.head.wrap import wrap_head  # noqa: E402
+from lifelike.head.wrap import _fit_points, wrap_head  # noqa: E402
 from lifelike.io.units import export_transform  # noqa: E402
 from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
 from lifelike.types import Landmarks, PixelSurface  # noqa: E402
@@ -35,7 +35,8 @@ def _scene(template, vertices, bump=None):
     frags = rasterize(shown, skin, SIZE, SIZE, cull_backfaces=True)
     normals = interpolate(frags, vertex_normals(shown, skin))
     normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-12)
-    lm = np.einsum("kj,kjd->kd", template.landmark_barycentric, vertices[template.mesh.triangles[template.landmark_triangle]])
+    tri, bary = _fit_points(template)  # a detector's lid and inner-lip points lie on their margins
+    lm = np.einsum("kj,kjd->kd", bary, vertices[template.mesh.triangles[tri]])
     # the face: inside the jaw and brow contour, facing the camera
     import cv2
 
@@ -137,7 +138,25 @@ def test_an_open_mouth_is_posed_and_the_neutral_head_recovered(template):
     assert np.linalg.norm(unposed.posed - posed, axis=1)[skin].max() / size > 3 * posed_error
     # a closed mouth is not posed
     closed, _ = _scene(template, placed)
-    assert wrap_head(template, closed, _scene(template, placed)[1]).pose == {}
+    pose = wrap_head(template, closed, _scene(template, placed)[1]).pose
+    assert not set(pose) & set(WrapOptions().mouth_units) and max(pose.values()) < 0.05, pose
+
+
+def test_half_closed_lids_are_posed_on_their_margins(template):
+    """The lids' landmarks pose eyeBlink at the lid margins (at the socket's back wall they closed
+    every eye), and the posed head's lids then meet the photo's."""
+    placed, scale, r = _place(template)
+    offsets = sum(0.5 * template.deltas[template.names.index(u)] for u in ("eyeBlinkLeft", "eyeBlinkRight"))
+    surface, landmarks = _scene(template, placed + scale * offsets @ r.T)
+    result = wrap_head(template, surface, landmarks)
+    assert result.pose["eyeBlinkLeft"] == pytest.approx(0.5, abs=0.12), result.pose
+    assert result.pose["eyeBlinkRight"] == pytest.approx(0.5, abs=0.12), result.pose
+    tri, bary = _fit_points(template)
+    lids = [37, 38, 40, 41, 43, 44, 46, 47]
+    on_head = np.einsum("kj,kjd->kd", bary[lids], result.posed[template.mesh.triangles[tri[lids]]])
+    error = np.linalg.norm(on_head[:, :2] - landmarks.points[IBUG68][lids, :2], axis=1).max()
+    opening = np.linalg.norm(landmarks.points[IBUG68][38, :2] - landmarks.points[IBUG68][40, :2])
+    assert error < 0.5 * opening, (error, opening)
 
 
 def _bumped_scene(template):

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from lifelike.head.layout import pack_islands
+from lifelike.render.raster import rasterize
 from lifelike.rig.hair import attach_roots
 from lifelike.rig.templates import (
     _BUILD_VERSION, _DM_TO_M, anny_files, cached_build, default_template, thesis7_recipes,
@@ -63,6 +64,13 @@ class HeadTemplate:
     landmark_triangle : (68,) int64
         Skin triangle each landmark lies on.
     landmark_barycentric : (68, 3) float64
+    margin_triangle : (68,) int64
+        The same 68 points where a viewer takes them to be (the rig's landmarks, lifted with a
+        rim reach): the lid points on the lid margins, not the socket's back wall behind them,
+        the inner lips on the lips' surfaces, not the mouth's inside (the upper points on the
+        upper lip, the lower on the lower). The wrap poses the lids and pulls the inner lips with
+        these; the reprojection error is measured on them.
+    margin_barycentric : (68, 3) float64
     patches : dict of str -> (u0, u1, v0, v1)
         Free rectangles of the atlas for the helpers' painted textures (``eye``, ``teeth``,
         ``tongue``; :func:`lifelike.head.layout.pack_islands`).
@@ -77,6 +85,8 @@ class HeadTemplate:
     landmarks: np.ndarray
     landmark_triangle: np.ndarray
     landmark_barycentric: np.ndarray
+    margin_triangle: np.ndarray
+    margin_barycentric: np.ndarray
     patches: dict = field(default_factory=dict)
 
     @property
@@ -341,6 +351,45 @@ def _template_landmarks(cache_dir) -> np.ndarray:
     return np.asarray(template_landmarks(default_template("arkit", cache_dir=cache_dir).rest, rim_reach=None), np.float64)
 
 
+_MARGINS = {(37, 38, 40, 41): (36, 39), (43, 44, 46, 47): (42, 45), tuple(range(60, 68)): (62, 66)}
+_UPPER = (37, 38, 43, 44, 61, 62, 63)  # lid and lip points on the upper side of their opening
+
+
+def _margin_points(vertices: np.ndarray, skin: np.ndarray, landmarks: np.ndarray, pixels: int = 1024,
+                   depth: float = 0.008) -> np.ndarray:
+    """(68, 3) the landmarks with the lids and inner lips moved onto the lid margins and lips.
+
+    The detector's lid and inner-lip points, found on a frontal rendering of the template, lie
+    over the eye's opening and the lips' parting, and lifting them onto what the pixel shows puts
+    them on the socket's back wall or inside the mouth. A viewer takes them to be on the nearest
+    edge of the near surface: each moves, in the frontal view, straight up (the upper lid and
+    lip) or down (the lower) to the nearest pixel of the skin at most ``depth`` (metres) behind
+    its feature's front (the eye corners' depth; the lips' midpoints') and takes that pixel's
+    surface point (the mouth corners: the nearest such pixel). The detector's upper-lid points
+    on the template's rendering lie half-way down its opening, so the nearest pixel alone would
+    put some on the lower lid.
+    """
+    lo, hi = vertices[skin.ravel()].min(axis=0), vertices[skin.ravel()].max(axis=0)
+    scale = (pixels - 1) / max(hi[0] - lo[0], hi[1] - lo[1])
+    screen = np.column_stack([(vertices[:, 0] - lo[0]) * scale, (hi[1] - vertices[:, 1]) * scale, -vertices[:, 2] * scale])
+    frags = rasterize(screen, skin, pixels, pixels, cull_backfaces=True)
+    depth_m = np.where(frags.mask, -frags.depth / scale, -np.inf)  # template z of the front surface
+    out = landmarks.copy()
+    for points, (a, b) in _MARGINS.items():
+        front = min(landmarks[a, 2], landmarks[b, 2]) - depth
+        rows, cols = np.nonzero(depth_m >= front)
+        for k in points:
+            x, y = (landmarks[k, 0] - lo[0]) * scale, (hi[1] - landmarks[k, 1]) * scale
+            side = -1 if k in _UPPER else 1 if k not in (60, 64) else 0
+            cost = (cols - x) ** 2 + (rows - y) ** 2
+            if side and ((np.abs(cols - x) <= 1) & (side * (rows - y) >= 0)).any():
+                cost = np.where((np.abs(cols - x) <= 1) & (side * (rows - y) >= 0), cost, np.inf)
+            j = int(np.argmin(cost))
+            tri = skin[frags.triangle[rows[j], cols[j]]]
+            out[k] = frags.barycentric[rows[j], cols[j]] @ vertices[tri]
+    return out
+
+
 def _split_inner_lips(vertices, skin, jaw_open, landmarks, tri, bary, radius: float = 0.004):
     """Attach the inner lips' upper points (61-63) to the upper lip and the lower ones (65-67) to
     the lower lip: on the closed mouth each pair meets, and the nearest triangle alone puts both
@@ -380,9 +429,13 @@ def _assemble(data: dict) -> HeadTemplate:
     if "jawOpen" in index:
         tri, bary = _split_inner_lips(mesh.vertices, skin, deltas[index["jawOpen"]], landmarks, tri, bary)
         landmarks = np.einsum("kj,kjd->kd", bary, mesh.vertices[skin[tri]])  # on the lips they now follow
+    margins = _margin_points(mesh.vertices, skin, landmarks)
+    m_tri, m_bary = attach_roots(Mesh(mesh.vertices, skin), margins)
+    if "jawOpen" in index:
+        m_tri, m_bary = _split_inner_lips(mesh.vertices, skin, deltas[index["jawOpen"]], margins, m_tri, m_bary)
     skin_index = np.flatnonzero(part[mesh.triangles[:, 0]] == 0)
     return HeadTemplate(mesh=mesh, part=part, weld=np.asarray(data["weld"], np.int64),
                         n_welded=int(np.max(data["weld"]) + 1), names=tuple(names), deltas=deltas,
                         landmarks=np.asarray(landmarks, np.float64), landmark_triangle=skin_index[tri],
-                        landmark_barycentric=bary,
+                        landmark_barycentric=bary, margin_triangle=skin_index[m_tri], margin_barycentric=m_bary,
                         patches={str(n): tuple(float(x) for x in b) for n, b in zip(data["patch_names"], data["patch_boxes"])})

@@ -17,7 +17,7 @@
    back of the head, the ears and under the chin. ``lambda`` decreases over the ICP rounds
    (stiff first, then detailed). Each round is two sparse LU factorisations (``splu``: x and y share one).
 3. **Open mouth**: when the photo's inner lips part, the template's own mouth shapes are posed
-   to the photo's mouth landmarks first (:func:`fit_mouth`) and the posed template is wrapped;
+   to the photo's mouth landmarks first (:func:`fit_pose`) and the posed template is wrapped;
    the neutral head is the wrap's deformation moved onto the neutral template (:func:`_unpose`,
    deformation transfer).
 4. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
@@ -47,7 +47,7 @@ from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
 from lifelike.rig.smoothing import unfold
 from lifelike.types import Landmarks, Mesh, PixelSurface
 
-__all__ = ["WrapOptions", "WrapResult", "deformation_gradients", "fit_mouth", "wrap_head", "welded"]
+__all__ = ["WrapOptions", "WrapResult", "deformation_gradients", "fit_pose", "wrap_head", "welded"]
 
 logger = logging.getLogger(__name__)
 
@@ -64,10 +64,15 @@ class WrapOptions:
         ``w_l`` per landmark coordinate.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
-        the eye corners, the mouth corners and the lips' midpoints. The eyelid and inner-lip
-        points fold the thin eyelids and lips when the template's eyes or mouth open differently
-        from the photo's (300 and 200 flipped triangles on ICT faces), and the other outer-lip
-        points stretch the lips 2-2.7x; so they do not pull.
+        the eye corners, the mouth corners and the lips' midpoints. The other outer-lip points
+        stretch the lips 2-2.7x; so they do not pull.
+    margin_landmarks : tuple of int
+        The lid and inner-lip landmarks, which pull (x, y) at their margins (``HeadTemplate.
+        margin_triangle``) once the lids (and an open mouth) are posed (:func:`_align`). Pulled
+        unposed, or at the socket's back wall, they folded the thin lids (300 and 200 flipped
+        triangles on ICT faces).
+    margin_weight : float
+        ``w_l`` of the margin landmarks.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
         (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
@@ -88,14 +93,18 @@ class WrapOptions:
         template has eyelids, lips and nostrils, and flattening them onto it folds them.
         Landmarks place those features instead.
     mouth_units : tuple of str
-        Template blendshapes posed to the photo's mouth when it is open (:func:`fit_mouth`).
+        Template blendshapes posed to the photo's mouth when it is open (:func:`fit_pose`).
+    eye_units : tuple of str
+        Template blendshapes posed to the photo's lids (fitted on the lid margins), always: the
+        lids are too thin for the data term and their landmarks do not pull.
     open_mouth : float
         Gap between the inner lips (landmarks 62, 66), as a fraction of the face size, above which
         the mouth counts as open and is posed; a closed mouth is wrapped neutral (posing it would
         read a wide or full mouth as an expression).
     pose_radius : float
         Radius (fraction of the face size) over which the wrap's deformation gradient is averaged
-        before it is moved from the posed template onto the neutral one (:func:`_unpose`).
+        before it is moved from the posed template onto the neutral one (:func:`_unpose`). With
+        the lids posed, 0.015 left an ICT face's upper lids stretched 2.15x, 0.03 1.73x.
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
@@ -107,11 +116,15 @@ class WrapOptions:
     feature_margin: float = 0.03
     landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
     spatial_radius: float = 0.03
+    margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
+    margin_weight: float = 2.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
     open_mouth: float = 0.015
-    pose_radius: float = 0.015
+    eye_units: tuple[str, ...] = ("eyeBlinkLeft", "eyeBlinkRight", "eyeWideLeft", "eyeWideRight", "eyeSquintLeft",
+                                  "eyeSquintRight")
+    pose_radius: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -122,7 +135,7 @@ class WrapResult:
     ----------
     mesh : Mesh
         The template's topology and UVs, vertices in image space (pixels, y down, z away); the
-        neutral head (the photo's mouth pose, if any, taken off).
+        neutral head (the photo's lid and mouth pose taken off).
     aligned : (N, 3) float64
         The template after the similarity only (the rest the rig's correction starts from).
     scale : float
@@ -135,10 +148,10 @@ class WrapResult:
         Vertices the data term pulled onto the detailed surface in the last round.
     seconds : float
     posed : (N, 3) float64
-        The wrapped head in the photo's mouth pose (what the camera saw: the bake reads colours
+        The wrapped head in the photo's lid and mouth pose (what the camera saw: the bake reads colours
         and detail with it); ``mesh`` is this minus the pose, the neutral head.
     pose : dict of str -> float
-        Weights of the template's mouth blendshapes fitted to the photo (empty: mouth closed).
+        Weights of the template's lid blendshapes fitted to the photo, and its mouth's when open.
     """
 
     mesh: Mesh
@@ -160,11 +173,13 @@ def welded(template: HeadTemplate, vertices: np.ndarray) -> np.ndarray:
     return out
 
 
-def _landmark_rows(template: HeadTemplate) -> sp.csr_matrix:
-    """(68, n_welded) barycentric rows of the landmarks on the welded mesh."""
-    corners = template.weld[template.mesh.triangles[template.landmark_triangle]]
+def _landmark_rows(template: HeadTemplate, margins: bool = False) -> sp.csr_matrix:
+    """(68, n_welded) barycentric rows of the landmarks on the welded mesh (``margins``: the lids
+    and inner lips at their margins, :func:`_fit_points`)."""
+    tri, bary = _fit_points(template) if margins else (template.landmark_triangle, template.landmark_barycentric)
+    corners = template.weld[template.mesh.triangles[tri]]
     rows = np.repeat(np.arange(68), 3)
-    return sp.csr_matrix((template.landmark_barycentric.ravel(), (rows, corners.ravel())), shape=(68, template.n_welded))
+    return sp.csr_matrix((bary.ravel(), (rows, corners.ravel())), shape=(68, template.n_welded))
 
 
 def _feature_mask(points68: np.ndarray, shape: tuple[int, int], margin: float) -> np.ndarray:
@@ -241,14 +256,38 @@ def deformation_gradients(rest: np.ndarray, moved: np.ndarray, triangles: np.nda
     return (fe + mu) @ np.linalg.inv(ee + mu)
 
 
-def fit_mouth(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rounds: int = 3,
-              ridge: float = 0.05):
-    """Pose the template's mouth to the photo's: blendshape weights in [0, 1] and the similarity.
+_LIDS = (37, 38, 40, 41, 43, 44, 46, 47)
+_MOUTH_ROWS = tuple(range(48, 68)) + tuple(range(6, 11))
+_MARGIN_ROWS = _LIDS + tuple(range(60, 68))
+
+
+def _fit_points(template: HeadTemplate) -> tuple[np.ndarray, np.ndarray]:
+    """(68,) triangles and (68, 3) barycentrics of the points the pose is fitted on: the
+    landmarks, with the lids and inner lips at their margins (``HeadTemplate.margin_triangle``)."""
+    tri, bary = template.landmark_triangle.copy(), template.landmark_barycentric.copy()
+    rows = list(_MARGIN_ROWS)
+    tri[rows], bary[rows] = template.margin_triangle[rows], template.margin_barycentric[rows]
+    return tri, bary
+
+
+def _similarity(points68: np.ndarray, target68: np.ndarray):
+    """Umeyama of the template's landmarks onto the photo's (Algorithm 3) over all but the lids
+    and inner lips: how open the eyes and the mouth are is the pose's to fit, not the similarity's
+    (with them the brows of an ICT face stretched 2.6x)."""
+    keep = np.setdiff1d(np.arange(68), _MARGIN_ROWS)
+    return similarity_procrustes(points68[keep], target68[keep])
+
+
+def fit_pose(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rows: tuple[int, ...],
+             rounds: int = 3, ridge: float = 0.05):
+    """Pose the template to the photo: blendshape weights in [0, 1] and the similarity.
 
     Alternates Umeyama (:func:`similarity_procrustes`) of the posed template's 68 landmarks onto
     ``target68`` with a bounded linear least-squares fit (:func:`scipy.optimize.lsq_linear`) of
-    the weights to the image-plane residual of the mouth (48-67) and chin (6-10) landmarks, with
-    a ridge ``ridge * mean(diag(A^T A))`` toward 0.
+    the weights to the image-plane residual of the landmarks ``rows`` (the mouth 48-67 and chin
+    6-10 for an open mouth, the lids for the eyes), with a ridge ``ridge * mean(diag(A^T A))``
+    toward 0. The lids and inner lips are fitted at their margins (:func:`_fit_points`): the
+    landmarks the similarity uses sit behind them, on the socket's back wall and in the mouth.
 
     Returns
     -------
@@ -260,21 +299,21 @@ def fit_mouth(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ..
     """
     index = [template.names.index(u) for u in units if u in template.names]
     deltas = template.deltas[index].astype(np.float64)
-    corners = template.mesh.triangles[template.landmark_triangle]
-    lm_deltas = np.einsum("lj,kljd->kld", template.landmark_barycentric, deltas[:, corners])  # (k, 68, 3)
-    rows = np.r_[np.arange(48, 68), np.arange(6, 11)]
+    fit_tri, fit_bary = _fit_points(template)
+    corners = template.mesh.triangles[fit_tri]
+    fit_rest = np.einsum("lj,ljd->ld", fit_bary, template.mesh.vertices[corners])
+    fit_deltas = np.einsum("lj,kljd->kld", fit_bary, deltas[:, corners])  # (k, 68, 3)
+    rows = list(rows)
     weights = np.zeros(len(index))
     for _ in range(rounds):
-        posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
-        s, rot, t = similarity_procrustes(posed, target68)
-        base = s * template.landmarks[rows] @ rot.T + t
-        a = (s * np.einsum("kld,ed->kle", lm_deltas[:, rows], rot))[..., :2].reshape(len(index), -1).T
+        s, rot, t = _similarity(fit_rest + np.einsum("k,kld->ld", weights, fit_deltas), target68)
+        base = s * fit_rest[rows] @ rot.T + t
+        a = (s * np.einsum("kld,ed->kle", fit_deltas[:, rows], rot))[..., :2].reshape(len(index), -1).T
         b = (target68[rows] - base)[:, :2].ravel()
         lam = np.sqrt(ridge * np.mean(np.sum(a * a, axis=0)))
         weights = lsq_linear(np.vstack([a, lam * np.eye(len(index))]), np.r_[b, np.zeros(len(index))],
                              bounds=(0.0, 1.0)).x
-    posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
-    s, rot, t = similarity_procrustes(posed, target68)
+    s, rot, t = _similarity(fit_rest + np.einsum("k,kld->ld", weights, fit_deltas), target68)
     return weights, np.einsum("k,knd->nd", weights, deltas), s, rot, t
 
 
@@ -329,20 +368,25 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
 
 
 def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions):
-    """The similarity of the template onto the photo's 68 landmarks, with the template's mouth
-    posed first when the photo's is open (:func:`fit_mouth`).
+    """The similarity of the template onto the photo's 68 landmarks, with the template's lids
+    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`).
 
-    Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when closed) and the
-    pose's weights by blendshape name.
+    Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when nothing is posed)
+    and the pose's weights by blendshape name.
     """
     gap = np.linalg.norm(target68[66, :2] - target68[62, :2]) / max(face_size, 1e-9)
-    if not (options.mouth_units and gap > options.open_mouth):
-        s, rot, t = similarity_procrustes(template.landmarks, target68)
+    units, rows = tuple(options.eye_units), _LIDS if options.eye_units else ()
+    if options.mouth_units and gap > options.open_mouth:
+        units, rows = units + tuple(options.mouth_units), rows + _MOUTH_ROWS
+        logger.info("open mouth (gap %.1f %% of the face): posed", 100 * gap)
+    if not units:
+        tri, bary = _fit_points(template)
+        points = np.einsum("lj,ljd->ld", bary, template.mesh.vertices[template.mesh.triangles[tri]])
+        s, rot, t = _similarity(points, target68)
         return s, rot, t, np.zeros_like(template.mesh.vertices), {}
-    weights, offsets, s, rot, t = fit_mouth(template, target68, options.mouth_units)
-    pose = {u: float(w) for u, w in zip([u for u in options.mouth_units if u in template.names], weights)}
-    logger.info("open mouth (gap %.1f %% of the face): posed %s", 100 * gap,
-                ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05))
+    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows)
+    pose = {u: float(w) for u, w in zip([u for u in units if u in template.names], weights)}
+    logger.info("posed %s", ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05) or "nothing")
     return s, rot, t, offsets, pose
 
 
@@ -382,6 +426,15 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
     landmark = [rows.T @ rows * weight, rows.T @ rows * weight, rows[inner].T @ rows[inner] * weight]
     landmark_rhs = [rows.T @ residual68[:, 0] * weight, rows.T @ residual68[:, 1] * weight,
                     rows[inner].T @ residual68[inner, 2] * weight]
+    if options.margin_landmarks:  # x, y only: the photo's lid and lip depth is not the margin's
+        pick = np.zeros(68)
+        pick[list(options.margin_landmarks)] = options.margin_weight
+        margin = _landmark_rows(template, margins=True)
+        residual = target68 - margin @ rest
+        weighted = sp.diags(pick) @ margin
+        for k in range(2):
+            landmark[k] = landmark[k] + margin.T @ weighted
+            landmark_rhs[k] = landmark_rhs[k] + weighted.T @ residual[:, k]
     return _WrapSystem(bend=(lap.T @ lap).tocsc(), landmark=landmark, landmark_rhs=landmark_rhs, area=area,
                        adjacency=adjacency)
 
