@@ -11,7 +11,8 @@ from scipy.spatial.transform import Rotation
 from lifelike.face.landmarks import IBUG68  # noqa: E402
 from lifelike.head.bake import apply_displacement, bake_maps, mirror_vertices  # noqa: E402
 from lifelike.head.template import PARTS  # noqa: E402
-from lifelike.head.wrap import _fit_points, wrap_head  # noqa: E402
+from lifelike.head.pose import fit_points
+from lifelike.head.wrap import wrap_head  # noqa: E402
 from lifelike.io.units import export_transform  # noqa: E402
 from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
 from lifelike.types import Landmarks, PixelSurface  # noqa: E402
@@ -35,7 +36,7 @@ def _scene(template, vertices, bump=None):
     frags = rasterize(shown, skin, SIZE, SIZE, cull_backfaces=True)
     normals = interpolate(frags, vertex_normals(shown, skin))
     normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-12)
-    tri, bary = _fit_points(template)  # a detector's lid and inner-lip points lie on their margins
+    tri, bary = fit_points(template)  # a detector's lid and inner-lip points lie on their margins
     lm = np.einsum("kj,kjd->kd", bary, vertices[template.mesh.triangles[tri]])
     # the face: inside the jaw and brow contour, facing the camera
     import cv2
@@ -151,7 +152,7 @@ def test_half_closed_lids_are_posed_on_their_margins(template):
     result = wrap_head(template, surface, landmarks)
     assert result.pose["eyeBlinkLeft"] == pytest.approx(0.5, abs=0.12), result.pose
     assert result.pose["eyeBlinkRight"] == pytest.approx(0.5, abs=0.12), result.pose
-    tri, bary = _fit_points(template)
+    tri, bary = fit_points(template)
     lids = [37, 38, 40, 41, 43, 44, 46, 47]
     on_head = np.einsum("kj,kjd->kd", bary[lids], result.posed[template.mesh.triangles[tri[lids]]])
     error = np.linalg.norm(on_head[:, :2] - landmarks.points[IBUG68][lids, :2], axis=1).max()
