@@ -158,3 +158,30 @@ def test_a_gradient_sunglass_lens_is_one_lens_up_to_its_frame():
     found = _dark_lenses(photo, frames, masks, SimpleNamespace(points=points))
     assert found[lens].mean() > 0.97
     assert not found[~lens & (np.hypot(xx - 200, yy - 140) > 70)].any()
+
+
+def test_frame_pixels_the_detector_missed_join_the_glasses_not_the_brows_eyes_or_a_stray_mark():
+    """A dark ring (a lens's frame, a ninth of the face wide) of which the detector missed the
+    right quarter: that quarter joins the mask; a brow touching the frame, the eye inside it and
+    a dark mark apart stay out."""
+    from types import SimpleNamespace
+
+    from lifelike.head.texture import _frame_remains
+
+    h = w = 200
+    rng = np.random.default_rng(0)
+    photo = np.clip(np.array([0.8, 0.6, 0.5]) + rng.normal(0, 0.01, (h, w, 3)), 0, 1).astype(np.float32)
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(yy - 100, xx - 100)
+    ring = (r > 30) & (r < 34)
+    eye = r < 8
+    brow = (np.abs(yy - 64) < 4) & (np.abs(xx - 100) < 25)
+    mark = np.hypot(yy - 150, xx - 100) < 5  # within reach of the frame, not touching it
+    photo[ring | eye | brow | mark] = 0.1
+    skin = np.ones((h, w), bool)
+    model = SkinModel.fit(photo, skin & ~ring & ~eye & ~brow & ~mark)
+    masks = SimpleNamespace(face=skin, eyes=eye, brows=brow)
+    missed = ring & (np.abs(np.arctan2(yy - 100, xx - 100)) < np.pi / 4)
+    found = _frame_remains(photo, ring & ~missed, model, masks, face=600.0, threshold=4.0)
+    assert found[missed].mean() > 0.95
+    assert not found[brow].any() and not found[eye].any() and not found[mark].any()

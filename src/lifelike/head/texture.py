@@ -183,6 +183,23 @@ def _opaque_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, thre
     return binary_fill_holes(lens | (frames & near)) | masks.eyes
 
 
+def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, masks, face: float, threshold: float,
+                   reach: float = 0.05) -> np.ndarray:
+    """(h, w) bool: the frame pixels the detector's mask missed: inside the face oval, within
+    ``reach`` of the face size of the glasses mask, not skin (:class:`SkinModel`), connected to
+    the mask, and neither the eyes (grown by 1 % of the face: the lashes) nor the brows. The
+    detector's frames leave a lens's outer rim, the bridge or the temples' start; inpainted
+    around, they stayed as lines across the head's eyes."""
+    near = _within(glasses, int(round(reach * face))) & binary_fill_holes(masks.face)
+    near &= ~_within(masks.eyes, int(round(0.01 * face))) & ~masks.brows
+    ys, xs = np.nonzero(near & ~glasses)
+    far = np.zeros(glasses.shape, bool)
+    far[ys, xs] = model.distance(photo[ys, xs]) > threshold
+    count, labels = cv2.connectedComponents((far | glasses).astype(np.uint8))
+    touching = np.unique(labels[glasses])
+    return far & np.isin(labels, touching[touching > 0])
+
+
 def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
     """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box."""
     ys, xs = np.nonzero(mask)
@@ -226,6 +243,8 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         not_skin_source = not_skin_source | hair_map
     model = SkinModel.fit(photo, masks.face & ~not_skin_source)
     if glasses is not None:
+        if model is not None:
+            glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
         radius = max(int(round(0.005 * face)), 3)
         photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
