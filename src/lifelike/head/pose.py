@@ -114,12 +114,20 @@ def deformation_gradients(rest: np.ndarray, moved: np.ndarray, triangles: np.nda
     e = rest[both[:, 1]] - rest[both[:, 0]]
     f = moved[both[:, 1]] - moved[both[:, 0]]
     n = len(rest)
-    ee = np.zeros((n, 3, 3))
-    fe = np.zeros((n, 3, 3))
-    np.add.at(ee, both[:, 0], e[:, :, None] * e[:, None, :])
-    np.add.at(fe, both[:, 0], f[:, :, None] * e[:, None, :])
+    ring = sp.csr_matrix((np.ones(len(both)), (both[:, 0], np.arange(len(both)))), shape=(n, len(both)))
+    ee = (ring @ (e[:, :, None] * e[:, None, :]).reshape(-1, 9)).reshape(n, 3, 3)
+    fe = (ring @ (f[:, :, None] * e[:, None, :]).reshape(-1, 9)).reshape(n, 3, 3)
     mu = regularise * np.trace(ee, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 1e-12 * np.eye(3)
-    return (fe + mu) @ np.linalg.inv(ee + mu)
+    return (fe + mu) @ _inverse3(ee + mu)
+
+
+def _inverse3(m: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) inverses by the adjugate: no LAPACK call, whose thread pool (one batch of small
+    matrices) took 0.5 s of wall time against 10 ms on one thread on a busy machine."""
+    a, b, c = m[:, 0], m[:, 1], m[:, 2]
+    adj = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2)  # columns: row cross products
+    det = np.einsum("ij,ij->i", a, adj[:, :, 0])
+    return adj / det[:, None, None]
 
 
 def unpose(rest: np.ndarray, posed: np.ndarray, neutral_rest: np.ndarray, skin: np.ndarray, triangles: np.ndarray,
