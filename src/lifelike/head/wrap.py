@@ -62,11 +62,14 @@ class WrapOptions:
     stiffness : tuple of float
         ``lambda`` per ICP round, relative to the data weight (1 per vertex).
     landmark_weight : float
-        ``w_l`` per landmark coordinate.
+        ``w_l`` per landmark coordinate. 4: against 2, reprojection 1.35 -> 1.22 % IOD on the
+        15 benchmark photos (odd / even numbers 1.56 / 1.22 -> 1.35 / 1.10) and ICT surface
+        0.884 -> 0.876 %, worst stretch 1.73 -> 1.75.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
-        the eye corners, the mouth corners and the lips' midpoints. The other outer-lip points
-        stretch the lips 2-2.7x; so they do not pull.
+        the eye corners and the outer lips. (With the similarity fitted on the lids' and inner
+        lips' socket and mouth points, outer-lip points other than the corners and midpoints
+        stretched the lips 2-2.7x; without them, 1.73x at most on ICT faces.)
     margin_landmarks : tuple of int
         The lid and inner-lip landmarks, which pull (x, y) at their margins (``HeadTemplate.
         margin_triangle``) once the lids (and an open mouth) are posed (:func:`_align`). Pulled
@@ -109,13 +112,13 @@ class WrapOptions:
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
-    landmark_weight: float = 2.0
+    landmark_weight: float = 4.0
     anchor: float = 1e-3
     erode: int = 3
     min_facing: float = 0.5
     unfold_rounds: int = 60
     feature_margin: float = 0.03
-    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
+    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
     spatial_radius: float = 0.03
     margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
     margin_weight: float = 2.0
