@@ -162,7 +162,7 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     (``HeadTemplate.margin_triangle``: on the lid margins and the lips, each inner-lip point on
     its own lip); not the wrap's own (whose lid points sit on the sockets' back wall, where the
     detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
-    over the 44 it pulls (jaw, brows, nose, eye and mouth corners, lip midpoints). ``not skin %``: of the photo pixels the
+    over the 52 it pulls (jaw, brows, nose, eye corners, outer lips). ``not skin %``: of the photo pixels the
     bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
     raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
