@@ -122,8 +122,8 @@ def deformation_gradients(rest: np.ndarray, moved: np.ndarray, triangles: np.nda
 
 
 def _inverse3(m: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) inverses by the adjugate: no LAPACK call, whose thread pool (one batch of small
-    matrices) took 0.5 s of wall time against 10 ms on one thread on a busy machine."""
+    """(n, 3, 3) inverses by the adjugate: no LAPACK call, whose thread pool cost more wall time
+    than the inversion (one batch of small matrices: 0.5 s against 10 ms on one thread)."""
     a, b, c = m[:, 0], m[:, 1], m[:, 2]
     adj = np.stack([np.cross(b, c), np.cross(c, a), np.cross(a, b)], axis=2)  # columns: row cross products
     det = np.einsum("ij,ij->i", a, adj[:, :, 0])
