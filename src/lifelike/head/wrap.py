@@ -17,8 +17,8 @@
    back of the head, the ears and under the chin. ``lambda`` decreases over the ICP rounds
    (stiff first, then detailed). Each round is two sparse LU factorisations (``splu``: x and y share one).
 3. **Open mouth**: when the photo's inner lips part, the template's own mouth shapes are posed
-   to the photo's mouth landmarks first (:func:`fit_mouth`) and the posed template is wrapped;
-   the neutral head is the wrap's deformation moved onto the neutral template (:func:`_unpose`,
+   to the photo's mouth landmarks first (:func:`fit_pose`) and the posed template is wrapped;
+   the neutral head is the wrap's deformation moved onto the neutral template (:func:`unpose`,
    deformation transfer).
 4. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
    landmark (x, y) at the depth change of the surrounding eyelids; teeth and tongue move rigidly
@@ -35,19 +35,20 @@ import cv2
 import numpy as np
 import scipy.sparse as sp
 from scipy.ndimage import binary_erosion, map_coordinates
-from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from lifelike.face.landmarks import IBUG68
+from lifelike.head.pose import (LIDS, MOUTH_ROWS, deformation_gradients, fit_points, fit_pose, similarity,
+                                spatial_smooth, unpose)
 from lifelike.head.template import HeadTemplate
 from lifelike.io.units import eye_centres
 from lifelike.render.raster import rasterize, vertex_normals
-from lifelike.rig.geometry import similarity_procrustes, vertex_adjacency
+from lifelike.rig.geometry import vertex_adjacency
 from lifelike.rig.smoothing import unfold
 from lifelike.types import Landmarks, Mesh, PixelSurface
 
-__all__ = ["WrapOptions", "WrapResult", "deformation_gradients", "fit_mouth", "wrap_head", "welded"]
+__all__ = ["WrapOptions", "WrapResult", "deformation_gradients", "fit_pose", "wrap_head", "welded"]
 
 logger = logging.getLogger(__name__)
 
@@ -61,16 +62,24 @@ class WrapOptions:
     stiffness : tuple of float
         ``lambda`` per ICP round, relative to the data weight (1 per vertex).
     landmark_weight : float
-        ``w_l`` per landmark coordinate.
+        ``w_l`` per landmark coordinate. 4: against 2, reprojection 1.35 -> 1.22 % IOD on the
+        15 benchmark photos (odd / even numbers 1.56 / 1.22 -> 1.35 / 1.10) and ICT surface
+        0.884 -> 0.876 %, worst stretch 1.73 -> 1.75.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
-        the eye corners, the mouth corners and the lips' midpoints. The eyelid and inner-lip
-        points fold the thin eyelids and lips when the template's eyes or mouth open differently
-        from the photo's (300 and 200 flipped triangles on ICT faces), and the other outer-lip
-        points stretch the lips 2-2.7x; so they do not pull.
+        the eye corners and the outer lips. (With the similarity fitted on the lids' and inner
+        lips' socket and mouth points, outer-lip points other than the corners and midpoints
+        stretched the lips 2-2.7x; without them, 1.73x at most on ICT faces.)
+    margin_landmarks : tuple of int
+        The lid and inner-lip landmarks, which pull (x, y) at their margins (``HeadTemplate.
+        margin_triangle``) once the lids (and an open mouth) are posed (:func:`_align`). Pulled
+        unposed, or at the socket's back wall, they folded the thin lids (300 and 200 flipped
+        triangles on ICT faces).
+    margin_weight : float
+        ``w_l`` of the margin landmarks.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
-        (:func:`_spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
+        (:func:`spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
         brows' and temples' UV stretch under 2x (1.90 worst on ICT faces, 2.10 at 0.02).
     anchor : float
         ``eps``, the pull of every vertex toward the aligned template.
@@ -88,30 +97,38 @@ class WrapOptions:
         template has eyelids, lips and nostrils, and flattening them onto it folds them.
         Landmarks place those features instead.
     mouth_units : tuple of str
-        Template blendshapes posed to the photo's mouth when it is open (:func:`fit_mouth`).
+        Template blendshapes posed to the photo's mouth when it is open (:func:`fit_pose`).
+    eye_units : tuple of str
+        Template blendshapes posed to the photo's lids (fitted on the lid margins), always: the
+        lids are too thin for the data term and their landmarks do not pull.
     open_mouth : float
         Gap between the inner lips (landmarks 62, 66), as a fraction of the face size, above which
         the mouth counts as open and is posed; a closed mouth is wrapped neutral (posing it would
         read a wide or full mouth as an expression).
     pose_radius : float
         Radius (fraction of the face size) over which the wrap's deformation gradient is averaged
-        before it is moved from the posed template onto the neutral one (:func:`_unpose`).
+        before it is moved from the posed template onto the neutral one (:func:`unpose`). With
+        the lids posed, 0.015 left an ICT face's upper lids stretched 2.15x, 0.03 1.73x.
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
-    landmark_weight: float = 2.0
+    landmark_weight: float = 4.0
     anchor: float = 1e-3
     erode: int = 3
     min_facing: float = 0.5
     unfold_rounds: int = 60
     feature_margin: float = 0.03
-    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45, 48, 51, 54, 57)
+    landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
     spatial_radius: float = 0.03
+    margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
+    margin_weight: float = 2.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
     open_mouth: float = 0.015
-    pose_radius: float = 0.015
+    eye_units: tuple[str, ...] = ("eyeBlinkLeft", "eyeBlinkRight", "eyeWideLeft", "eyeWideRight", "eyeSquintLeft",
+                                  "eyeSquintRight")
+    pose_radius: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -122,7 +139,7 @@ class WrapResult:
     ----------
     mesh : Mesh
         The template's topology and UVs, vertices in image space (pixels, y down, z away); the
-        neutral head (the photo's mouth pose, if any, taken off).
+        neutral head (the photo's lid and mouth pose taken off).
     aligned : (N, 3) float64
         The template after the similarity only (the rest the rig's correction starts from).
     scale : float
@@ -135,10 +152,10 @@ class WrapResult:
         Vertices the data term pulled onto the detailed surface in the last round.
     seconds : float
     posed : (N, 3) float64
-        The wrapped head in the photo's mouth pose (what the camera saw: the bake reads colours
+        The wrapped head in the photo's lid and mouth pose (what the camera saw: the bake reads colours
         and detail with it); ``mesh`` is this minus the pose, the neutral head.
     pose : dict of str -> float
-        Weights of the template's mouth blendshapes fitted to the photo (empty: mouth closed).
+        Weights of the template's lid blendshapes fitted to the photo, and its mouth's when open.
     """
 
     mesh: Mesh
@@ -160,11 +177,13 @@ def welded(template: HeadTemplate, vertices: np.ndarray) -> np.ndarray:
     return out
 
 
-def _landmark_rows(template: HeadTemplate) -> sp.csr_matrix:
-    """(68, n_welded) barycentric rows of the landmarks on the welded mesh."""
-    corners = template.weld[template.mesh.triangles[template.landmark_triangle]]
+def _landmark_rows(template: HeadTemplate, margins: bool = False) -> sp.csr_matrix:
+    """(68, n_welded) barycentric rows of the landmarks on the welded mesh (``margins``: the lids
+    and inner lips at their margins, :func:`fit_points`)."""
+    tri, bary = fit_points(template) if margins else (template.landmark_triangle, template.landmark_barycentric)
+    corners = template.weld[template.mesh.triangles[tri]]
     rows = np.repeat(np.arange(68), 3)
-    return sp.csr_matrix((template.landmark_barycentric.ravel(), (rows, corners.ravel())), shape=(68, template.n_welded))
+    return sp.csr_matrix((bary.ravel(), (rows, corners.ravel())), shape=(68, template.n_welded))
 
 
 def _feature_mask(points68: np.ndarray, shape: tuple[int, int], margin: float) -> np.ndarray:
@@ -177,24 +196,6 @@ def _feature_mask(points68: np.ndarray, shape: tuple[int, int], margin: float) -
     if r:
         out = cv2.dilate(out, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1)))
     return out.astype(bool)
-
-
-def _spatial_smooth(rest: np.ndarray, disp: np.ndarray, active: np.ndarray, radius: float) -> np.ndarray:
-    """Gaussian average of ``disp`` over the *3D* neighbourhood (``radius`` = 2 sigma) of each vertex.
-
-    The bending energy is smooth along the mesh graph; where two layers are close in space but far
-    apart on the graph (an eyelid over its socket, the lips' inner rolls) a graph-smooth field can
-    still differ between them and fold one through the other. A spatial average cannot.
-    """
-    idx = np.flatnonzero(active)
-    tree = cKDTree(rest[idx])
-    pairs = tree.sparse_distance_matrix(tree, radius, output_type="coo_matrix")
-    weight = np.exp(-2.0 * (pairs.data / radius) ** 2)
-    kernel = sp.csr_matrix((weight, (pairs.row, pairs.col)), shape=(idx.size, idx.size)) + sp.identity(idx.size)
-    norm = np.asarray(kernel.sum(axis=1)).ravel()
-    out = disp.copy()
-    out[idx] = (kernel @ disp[idx]) / norm[:, None]
-    return out
 
 
 def _vertex_areas(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
@@ -218,64 +219,6 @@ def _visible(vertices: np.ndarray, triangles: np.ndarray, shape: tuple[int, int]
     front[inside] = frags.depth[xy[inside, 1], xy[inside, 0]]
     span = np.ptp(vertices[:, 2])
     return inside & (vertices[:, 2] <= front + 0.01 * span)
-
-
-def deformation_gradients(rest: np.ndarray, moved: np.ndarray, triangles: np.ndarray, regularise: float = 0.05) -> np.ndarray:
-    """(n, 3, 3) deformation gradient of ``rest -> moved`` at each vertex.
-
-    ``J = argmin sum_e |J e - e'|^2 + mu |J - I|^2`` over the vertex's one-ring edges ``e`` (rest)
-    and ``e'`` (moved); ``mu`` is ``regularise`` times the vertex's summed squared edge length,
-    which fixes the direction along the normal that the edges leave free.
-    """
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
-    both = np.concatenate([edges, edges[:, ::-1]])
-    e = rest[both[:, 1]] - rest[both[:, 0]]
-    f = moved[both[:, 1]] - moved[both[:, 0]]
-    n = len(rest)
-    ee = np.zeros((n, 3, 3))
-    fe = np.zeros((n, 3, 3))
-    np.add.at(ee, both[:, 0], e[:, :, None] * e[:, None, :])
-    np.add.at(fe, both[:, 0], f[:, :, None] * e[:, None, :])
-    mu = regularise * np.trace(ee, axis1=1, axis2=2)[:, None, None] * np.eye(3) + 1e-12 * np.eye(3)
-    return (fe + mu) @ np.linalg.inv(ee + mu)
-
-
-def fit_mouth(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rounds: int = 3,
-              ridge: float = 0.05):
-    """Pose the template's mouth to the photo's: blendshape weights in [0, 1] and the similarity.
-
-    Alternates Umeyama (:func:`similarity_procrustes`) of the posed template's 68 landmarks onto
-    ``target68`` with a bounded linear least-squares fit (:func:`scipy.optimize.lsq_linear`) of
-    the weights to the image-plane residual of the mouth (48-67) and chin (6-10) landmarks, with
-    a ridge ``ridge * mean(diag(A^T A))`` toward 0.
-
-    Returns
-    -------
-    weights : (k,) float64
-    offsets : (N, 3) float64
-        ``sum_k w_k delta_k`` in template space (metres, Y up).
-    s, rot, t :
-        The similarity of the posed template onto the photo.
-    """
-    index = [template.names.index(u) for u in units if u in template.names]
-    deltas = template.deltas[index].astype(np.float64)
-    corners = template.mesh.triangles[template.landmark_triangle]
-    lm_deltas = np.einsum("lj,kljd->kld", template.landmark_barycentric, deltas[:, corners])  # (k, 68, 3)
-    rows = np.r_[np.arange(48, 68), np.arange(6, 11)]
-    weights = np.zeros(len(index))
-    for _ in range(rounds):
-        posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
-        s, rot, t = similarity_procrustes(posed, target68)
-        base = s * template.landmarks[rows] @ rot.T + t
-        a = (s * np.einsum("kld,ed->kle", lm_deltas[:, rows], rot))[..., :2].reshape(len(index), -1).T
-        b = (target68[rows] - base)[:, :2].ravel()
-        lam = np.sqrt(ridge * np.mean(np.sum(a * a, axis=0)))
-        weights = lsq_linear(np.vstack([a, lam * np.eye(len(index))]), np.r_[b, np.zeros(len(index))],
-                             bounds=(0.0, 1.0)).x
-    posed = template.landmarks + np.einsum("k,kld->ld", weights, lm_deltas)
-    s, rot, t = similarity_procrustes(posed, target68)
-    return weights, np.einsum("k,knd->nd", weights, deltas), s, rot, t
 
 
 def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmarks,
@@ -308,7 +251,7 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     disp, pulled = _register(system, rest, skin_w, skin_tris, surface, target68, landmarks.face_size, options)
     disp[~skin_w] = 0.0
     if options.spatial_radius > 0:
-        disp = _spatial_smooth(rest, disp, skin_w, options.spatial_radius * landmarks.face_size)
+        disp = spatial_smooth(rest, disp, skin_w, options.spatial_radius * landmarks.face_size)
     disp, folds = unfold(rest, disp, skin_tris, system.adjacency, rounds=options.unfold_rounds)
     if folds:
         logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
@@ -316,7 +259,7 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     posed_w = rest + disp
     posed = posed_w[template.weld]
     if pose:
-        neutral = _unpose(rest, posed_w, welded(template, aligned), skin_w, skin_tris,
+        neutral = unpose(rest, posed_w, welded(template, aligned), skin_w, skin_tris,
                           options.pose_radius * landmarks.face_size)[template.weld]
     else:
         neutral = posed
@@ -329,20 +272,25 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
 
 
 def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions):
-    """The similarity of the template onto the photo's 68 landmarks, with the template's mouth
-    posed first when the photo's is open (:func:`fit_mouth`).
+    """The similarity of the template onto the photo's 68 landmarks, with the template's lids
+    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`).
 
-    Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when closed) and the
-    pose's weights by blendshape name.
+    Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when nothing is posed)
+    and the pose's weights by blendshape name.
     """
     gap = np.linalg.norm(target68[66, :2] - target68[62, :2]) / max(face_size, 1e-9)
-    if not (options.mouth_units and gap > options.open_mouth):
-        s, rot, t = similarity_procrustes(template.landmarks, target68)
+    units, rows = tuple(options.eye_units), LIDS if options.eye_units else ()
+    if options.mouth_units and gap > options.open_mouth:
+        units, rows = units + tuple(options.mouth_units), rows + MOUTH_ROWS
+        logger.info("open mouth (gap %.1f %% of the face): posed", 100 * gap)
+    if not units:
+        tri, bary = fit_points(template)
+        points = np.einsum("lj,ljd->ld", bary, template.mesh.vertices[template.mesh.triangles[tri]])
+        s, rot, t = similarity(points, target68)
         return s, rot, t, np.zeros_like(template.mesh.vertices), {}
-    weights, offsets, s, rot, t = fit_mouth(template, target68, options.mouth_units)
-    pose = {u: float(w) for u, w in zip([u for u in options.mouth_units if u in template.names], weights)}
-    logger.info("open mouth (gap %.1f %% of the face): posed %s", 100 * gap,
-                ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05))
+    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows)
+    pose = {u: float(w) for u, w in zip([u for u in units if u in template.names], weights)}
+    logger.info("posed %s", ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05) or "nothing")
     return s, rot, t, offsets, pose
 
 
@@ -382,6 +330,15 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
     landmark = [rows.T @ rows * weight, rows.T @ rows * weight, rows[inner].T @ rows[inner] * weight]
     landmark_rhs = [rows.T @ residual68[:, 0] * weight, rows.T @ residual68[:, 1] * weight,
                     rows[inner].T @ residual68[inner, 2] * weight]
+    if options.margin_landmarks:  # x, y only: the photo's lid and lip depth is not the margin's
+        pick = np.zeros(68)
+        pick[list(options.margin_landmarks)] = options.margin_weight
+        margin = _landmark_rows(template, margins=True)
+        residual = target68 - margin @ rest
+        weighted = sp.diags(pick) @ margin
+        for k in range(2):
+            landmark[k] = landmark[k] + margin.T @ weighted
+            landmark_rhs[k] = landmark_rhs[k] + weighted.T @ residual[:, k]
     return _WrapSystem(bend=(lap.T @ lap).tocsc(), landmark=landmark, landmark_rhs=landmark_rhs, area=area,
                        adjacency=adjacency)
 
@@ -421,35 +378,6 @@ def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tr
             lm_rhs[2] + weight * target_z)
         disp = new
     return disp, pulled
-
-
-def _unpose(rest: np.ndarray, posed: np.ndarray, neutral_rest: np.ndarray, skin: np.ndarray, triangles: np.ndarray,
-            radius: float, anchor: float = 1e-3) -> np.ndarray:
-    """(n, 3) the neutral head: the wrap's deformation of the posed template moved onto the
-    neutral one (deformation transfer).
-
-    ``J`` is the deformation gradient of ``rest -> posed`` (posed template to posed wrap,
-    :func:`deformation_gradients`, averaged over ``radius``); the neutral ``X`` minimises
-    ``sum_edges |X_j - X_i - J_ij (N_j - N_i)|^2 + anchor |X - (posed - rest + N)|^2`` with ``N`` the
-    neutral template and ``J_ij`` the mean of the edge's two gradients. Subtracting the pose
-    instead would leave the wrap's squeeze of the open lips on the closed ones (UV stretch 5x
-    under the nose of an open smile; the transfer keeps the posed wrap's 1.9x). Helpers move
-    rigidly: their raw un-posed place.
-    """
-    jac = deformation_gradients(rest, posed, triangles)
-    if radius > 0:
-        jac = _spatial_smooth(rest, jac.reshape(-1, 9), skin, radius).reshape(-1, 3, 3)
-    edges = np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [2, 0]]])
-    edges = np.unique(np.sort(edges, axis=1), axis=0)
-    i, j = edges[:, 0], edges[:, 1]
-    n = len(rest)
-    rows = np.arange(len(i))
-    grad = sp.csr_matrix((np.r_[-np.ones(len(i)), np.ones(len(i))], (np.r_[rows, rows], np.r_[i, j])), shape=(len(i), n))
-    target = np.einsum("eab,eb->ea", 0.5 * (jac[i] + jac[j]), neutral_rest[j] - neutral_rest[i])
-    raw = posed - rest + neutral_rest
-    weight = np.where(skin, anchor, 1e6)  # helpers stay where the raw un-posing puts them
-    solve = splu((grad.T @ grad + sp.diags(weight)).tocsc()).solve
-    return np.stack([solve(grad.T @ target[:, k] + weight * raw[:, k]) for k in range(3)], axis=1)
 
 
 def _cornea(eye: np.ndarray) -> np.ndarray:
