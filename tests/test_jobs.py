@@ -116,8 +116,9 @@ def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
     write_obj(tmp_path / "face.obj", grid_mesh(character.surface, stride=6), transform=export_transform(character.landmarks))
     transfer_job(tmp_path / "face.obj", tmp_path / "rig", expressions="thesis7")
     out = tmp_path / "anim"
+    # a 15-degree pose grid: a quarter of the calibration renderings; nothing below depends on its density
     done = subprocess.run([*CLI, "animate", str(shared(VIDEO)), "--rig", str(tmp_path / "rig" / "rig.glb"), "-o", str(out),
-                           "--step", "3", "-q"], capture_output=True, text=True, timeout=900)
+                           "--step", "3", "--pose-step", "15", "-q"], capture_output=True, text=True, timeout=900)
     assert done.returncode == 0, done.stderr
     summary = json.loads((out / "result.json").read_text())
     assert summary["frames"] > 10 and "Tang" in summary["credit"]
@@ -125,7 +126,7 @@ def test_animate_drives_a_rig_from_the_shared_video(tmp_path, character):
     assert header[:2] == ["Timecode", "BlendShapeCount"] and "JawOpen" in header and "EyeBlinkLeft" in header
     assert issues(validate_gltf(out / "animation.glb"), 0) == []
     assert (out / "animation.usda").is_file()
-    assert summary["smoothed"] is True and 0.3 < summary["found_fraction"] <= 1.0
+    assert summary["smoothed"] is True and 0.3 < summary["found_fraction"] <= 1.0 and summary["pose_step"] == 15
     _assert_preview_pairs_frames_with_posed_heads(out / "preview.png")
 
 

@@ -363,6 +363,7 @@ def animate(
     credit: Optional[str] = typer.Option(None, "--credit", help="A credit line for the preview (the bundled test clip's author is credited automatically)."),
     face: int = typer.Option(0, "--face", help="Which face to follow, chosen where faces first appear, by decreasing size (0 = the largest)."),
     no_smooth: bool = typer.Option(False, "--no-smooth", help="Raw per-frame weights and head pose (no one-euro filter)."),
+    pose_step: float = typer.Option(5.0, "--pose-step", help="Degrees between the head poses the rig is calibrated at; 15 needs a third to a quarter of the renderings, less exact for large head turns."),
     force: bool = typer.Option(False, "--force", help="Replace a non-empty output folder."),
     quiet: bool = _QUIET,
     json_output: bool = typer.Option(False, "--json", help="Print a JSON summary on stdout."),
@@ -375,7 +376,8 @@ def animate(
     from lifelike.jobs import animate_job
 
     summary = _run_job("capturing the performance", quiet, verbose, json_output, animate_job, video, rig, output,
-                       step=step, start=start, end=end, credit=credit, face=face, smooth=not no_smooth, force=force)
+                       step=step, start=start, end=end, credit=credit, face=face, smooth=not no_smooth,
+                       pose_step=pose_step, force=force)
     if summary:
         typer.echo(f"wrote {output}/animation.glb: {summary['frames']} frames, {len(summary['lost_frames'])} skipped")
 

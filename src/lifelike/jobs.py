@@ -186,19 +186,25 @@ def _plain(value):
 
 
 def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | None = None, end: float | None = None,
-                credit: str | None = None, face: int = 0, smooth: bool = True, force: bool = False) -> dict:
+                credit: str | None = None, face: int = 0, smooth: bool = True, pose_step: float = 5.0,
+                force: bool = False) -> dict:
     """A performer's video drives a rig (thesis 4.7): animation GLB and USD (weights and head
-    motion), Live Link CSV, preview sheet; ``smooth=False`` keeps the per-frame solve's raw values."""
+    motion), Live Link CSV, preview sheet; ``smooth=False`` keeps the per-frame solve's raw values.
+    ``pose_step``: degrees between the rig's calibration poses (:func:`~lifelike.video.rig_landmarks`
+    ``wide_step``); 15 measures the rig in a third to a quarter of the renderings, at the price of false
+    weights under large head turns (docs/design/video.md, "Pose whitening")."""
     from lifelike.outputs import prepare_output, staged_output, write_json
     from lifelike.rig.templates import template_from_file
-    from lifelike.video import (SHARED_CLIP_CREDIT, capture_performance, performance_sheet, read_video,
+    from lifelike.video import (SHARED_CLIP_CREDIT, capture_performance, performance_sheet, read_video, rig_landmarks,
                                 track_landmarks, write_animation_glb, write_animation_usd, write_live_link_csv)
 
+    if not pose_step > 0:
+        raise UsageError(f"pose_step must be a positive number of degrees, not {pose_step}", parameters=("pose_step",))
     prepare_output(output, force=force)
     frames = read_video(video_path, step=step, start=start, end=end)
     tracks = track_landmarks(frames, face=face)  # a video without a face fails here, before the rig is read
     rig = template_from_file(rig_path)
-    performance = capture_performance(tracks, rig, smooth=smooth)
+    performance = capture_performance(tracks, rig, rig_lm=rig_landmarks(rig, wide_step=pose_step), smooth=smooth)
     if credit is None and Path(video_path).name == "openmpf_new_face_video-90.mp4":
         credit = SHARED_CLIP_CREDIT  # CC BY 2.0: its author is credited wherever its frames are shown
     with staged_output(output, force=force) as folder:
@@ -209,6 +215,7 @@ def animate_job(video_path, rig_path, output, *, step: int = 1, start: float | N
         summary = {"schema": "lifelike.animate/1", "video": str(video_path), "rig": str(rig_path),
                    "frames": int(len(performance.weights)), "lost_frames": [int(i) for i in performance.lost],
                    "face": int(face), "found_fraction": float(tracks.tracked.mean()), "smoothed": bool(smooth),
+                   "pose_step": float(pose_step),
                    "neutral_frame": int(performance.neutral_index), "blendshapes": list(performance.names),
                    "credit": credit}
         write_json(folder / "result.json", summary)

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from lifelike.errors import TemplateError
 from lifelike.video.livelink import LIVE_LINK_HEADER, head_angles, write_live_link_csv
 from lifelike.video.performance import Performance, align_to_neutral, solve_weights
 
@@ -67,10 +68,9 @@ def test_live_link_csv_layout(tmp_path):
     np.testing.assert_allclose(head_angles(perf.head_rotations)[1], [0.3, 0, 0], atol=1e-9)
 
 
-def test_shared_video_performance(shared_video, tmp_path):
-    from lifelike.rig.templates import default_template
+def test_shared_video_performance(shared_video, test_rig, tmp_path):
     from lifelike.video.animation import write_animation_glb
-    from lifelike.video.performance import capture_performance, rig_landmarks
+    from lifelike.video.performance import capture_performance
     from lifelike.video.reader import read_video
     from lifelike.video.sfm import rest_shape_from_video
     from lifelike.video.tracking import track_landmarks
@@ -85,11 +85,8 @@ def test_shared_video_performance(shared_video, tmp_path):
     assert np.isfinite(rec.mesh.vertices).all() and rec.mesh.n_triangles > 1000
     assert rec.photo.pixels.shape == (480, 640, 3)
     # Drive a small rig (a few ARKit units of the default head) with the performer.
-    full = default_template("arkit")
-    keep = [full.names.index(n) for n in ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight")]
-    rig = replace(full, names=tuple(full.names[i] for i in keep), deltas=full.deltas[keep])
-    # a 15-degree pose grid (60 renderings) keeps the basis cheap; the default 5-degree one is benchmarked
-    perf = capture_performance(tracks, rig, rig_lm=rig_landmarks(rig, wide_step=15), sparsity=0.05)
+    rig, rl = test_rig(("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight"))
+    perf = capture_performance(tracks, rig, rig_lm=rl, sparsity=0.05)
     in_segment = int(tracks.segment_mask().sum())
     assert perf.weights.shape[1] == 5 and 0.8 * in_segment <= perf.weights.shape[0] <= in_segment
     # every frame of the clip is either solved or reported as skipped, never both
@@ -107,29 +104,25 @@ def test_shared_video_performance(shared_video, tmp_path):
     assert report["issues"]["numErrors"] == 0
 
 
-def test_synthetic_performance_recovers_known_weights():
+def test_synthetic_performance_recovers_known_weights(test_rig):
     """The default head animated with known weights, rendered under head motion, tracked and solved
     on the same rig: brows included, with the shapes that look like them to the detector."""
-    from lifelike.rig.templates import default_template
-    from lifelike.video.performance import capture_performance, rig_landmarks
+    from lifelike.video.performance import capture_performance
     from lifelike.testing.video import performance_weights, render_performance
     from lifelike.video.tracking import track_landmarks
 
-    full = default_template("arkit")
     names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight", "browInnerUp",
              "browDownLeft", "browDownRight", "browOuterUpLeft", "browOuterUpRight", "noseSneerLeft",
              "noseSneerRight", "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight")
-    keep = [full.names.index(n) for n in names]
-    rig = replace(full, names=names, deltas=full.deltas[keep])
+    rig, rl = test_rig(names)
     truth = performance_weights(names, 40, np.random.default_rng(3))
     angles = np.stack([10 * np.sin(np.linspace(0, 4, 40)), 5 * np.cos(np.linspace(0, 3, 40))], 1)
     rotations = Rotation.from_euler("yx", angles, degrees=True).as_matrix()
     tracks = track_landmarks(render_performance(rig, truth, rotations))
     assert tracks.tracked.all()
-    # measured here, never read from an older cache; small head motion: the near-frontal set only
-    rl = rig_landmarks(rig, cache=False, wide_step=0)
-    assert rl.pose_residuals is not None and rl.pose_residuals.shape == (48, 478, 3) and rl.wide_residuals is None
-    perf = capture_performance(tracks, rig, rig_lm=rl)
+    # small head motion: the near-frontal pose residuals only
+    assert rl.pose_residuals is not None and rl.pose_residuals.shape == (48, 478, 3)
+    perf = capture_performance(tracks, rig, rig_lm=rl, pose_model="near")
     est = perf.weights
     moving = [j for j in range(len(names)) if truth[:, j].std() > 0.1]
     assert {1, 2, 3, 6, 7} <= set(moving)  # this seed smiles, blinks and frowns
@@ -137,7 +130,7 @@ def test_synthetic_performance_recovers_known_weights():
         assert np.corrcoef(est[:, j], truth[:, j])[0, 1] > 0.9, names[j]
     # Without the detector's pose residuals, head turns read as expressions (measured: MAE 0.064 vs
     # 0.032, browDownRight correlation 0.91 vs 0.99).
-    plain = capture_performance(tracks, rig, rig_lm=rl, pose_noise=None).weights
+    plain = capture_performance(tracks, rig, rig_lm=rl, pose_noise=None, pose_model="near").weights
     assert np.abs(est - truth).mean() < 0.05 < np.abs(plain - truth).mean()
     # Head rotation relative to the neutral frame follows the rendered yaw (export-space yaw).
     from lifelike.video.livelink import head_angles
@@ -149,7 +142,8 @@ def test_synthetic_performance_recovers_known_weights():
 
 def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     """The second request for the same rig reads the measured basis back (no renderings); a rig
-    whose blendshape changed is measured anew."""
+    whose blendshape changed is measured anew; a rig with fewer shapes has the measurement's
+    ``select``."""
     import lifelike.video.calibration as calibration
     import lifelike.video.performance as performance
     from lifelike.rig.templates import default_template
@@ -169,6 +163,17 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     for a, b in ((again.rest, first.rest), (again.deltas, first.deltas), (again.pose_residuals, first.pose_residuals)):
         np.testing.assert_array_equal(a, b)
     monkeypatch.undo()
+    # a smaller rig measured on its own gets what the bigger one's measurement holds for its shapes
+    alone = performance.rig_landmarks(replace(rig, names=("eyeBlinkLeft",), deltas=rig.deltas[1:]), pose_samples=2,
+                                      wide_step=120, cache=False)
+    chosen = first.select(("eyeBlinkLeft",))
+    assert chosen.names == alone.names == ("eyeBlinkLeft",)
+    for a, b in ((chosen.deltas, alone.deltas), (chosen.pose_residuals, alone.pose_residuals),
+                 (chosen.wide_residuals, alone.wide_residuals), (chosen.rest, alone.rest)):
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    with pytest.raises(TemplateError, match="no blendshape browDownLeft") as refused:
+        first.select(("jawOpen", "browDownLeft"))
+    assert refused.value.parameters == ("names",)
     changed = replace(rig, deltas=rig.deltas * np.array([0.5, 1.0])[:, None, None])
     half = performance.rig_landmarks(changed, pose_samples=2, wide_step=120, cache=tmp_path)
     assert len(list(tmp_path.glob("*.npz"))) == 2
@@ -177,20 +182,17 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     assert 0.35 * jaw_before < jaw < 0.7 * jaw_before
 
 
-def test_a_neutral_head_turning_60_degrees_reads_neutral():
+def test_a_neutral_head_turning_60_degrees_reads_neutral(test_rig):
     """The rig at rest turning through +-55 degrees of yaw and +-25 of pitch: with the wide pose
     calibration every weight stays <= 0.1 at every frame; with the near-frontal one only, head
     turns read as frowns and smiles (measured: near-only max 0.37)."""
-    from lifelike.rig.templates import default_template
-    from lifelike.video.performance import capture_performance, rig_landmarks
+    from lifelike.video.performance import capture_performance
     from lifelike.testing.video import render_performance
     from lifelike.video.tracking import track_landmarks
 
-    full = default_template("arkit")
     names = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "eyeBlinkLeft", "eyeBlinkRight", "browDownLeft",
              "browDownRight", "mouthFrownLeft", "mouthFrownRight")
-    rig = replace(full, names=names, deltas=full.deltas[[full.names.index(n) for n in names]])
-    rl = rig_landmarks(rig, cache=False, pose_samples=24, wide_step=15)
+    rig, rl = test_rig(names)
     n = rl.wide_residuals.shape[0]  # a 10 x 6 grid; the detector loses the face at a few corners
     assert 50 <= n <= 60 and rl.wide_residuals.shape == (n, 478, 3) and rl.wide_rotations.shape == (n, 3, 3)
     f = 16

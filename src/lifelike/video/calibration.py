@@ -13,7 +13,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -65,6 +65,17 @@ class RigLandmarks:
     pose_residuals: np.ndarray | None = None
     wide_residuals: np.ndarray | None = None
     wide_rotations: np.ndarray | None = None
+
+    def select(self, names) -> "RigLandmarks":
+        """The same measurement for a rig holding only the blendshapes ``names`` (in that order):
+        each basis vector and the pose residuals are measured shape by shape, so this is what
+        :func:`rig_landmarks` returns for that smaller rig, without its renderings."""
+        index = {n: i for i, n in enumerate(self.names)}
+        missing = [n for n in names if n not in index]
+        if missing:
+            raise TemplateError(f"the rig's landmark basis has no blendshape {', '.join(missing)}", parameters=("names",))
+        keep = [index[n] for n in names]
+        return replace(self, deltas=self.deltas[keep], names=tuple(names))
 
 
 def rig_arrays(rig, yup: bool | None):
