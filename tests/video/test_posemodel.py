@@ -56,3 +56,31 @@ def test_offsets_interpolate_a_linear_response_exactly_and_clamp_outside():
     assert noise.shape == (3, 4 + 6, 478, 3)
     # the grid samples are taken about the interpolated offset: near a grid point, small
     assert np.abs(noise[0, 4:]).max() < np.abs(rl.wide_residuals).max()
+
+
+def test_posed_basis_interpolates_the_measured_response_and_keeps_the_other_channels():
+    from lifelike.video.calibration import RigLandmarks
+    from lifelike.video.posemodel import posed_basis
+
+    rng = np.random.default_rng(1)
+    grid = wide_grid(10.0, (60.0, 30.0))
+    rotations = _image_rotations(grid[:, 0], grid[:, 1])
+    yp = head_yaw_pitch(rotations, FRONTAL)
+    deltas = rng.normal(size=(3, 478, 3))
+    field = rng.normal(size=(2, 478, 3)) * 0.01
+    # channel 1 responds differently with the pose: its frontal value plus a linear change
+    response = (deltas[1] * 0.5)[None, None] + np.einsum("nc,cmi->nmi", yp, field)[:, None]
+    rl = RigLandmarks(rest=np.zeros((478, 3)), deltas=deltas, names=("a", "b", "c"), posed_names=("b",),
+                      posed_deltas=response, posed_rotations=rotations)
+    at = _image_rotations(np.array([0.0, 23.0, -47.0]), np.array([0.0, -12.0, 26.0]))
+    got = posed_basis(at, rl, FRONTAL)
+    assert got.shape == (3, 3, 478, 3)
+    np.testing.assert_array_equal(got[:, [0, 2]], np.broadcast_to(deltas[[0, 2]], (3, 2, 478, 3)))
+    # scaled so the frontal pose gives the frontal basis (the slope), elsewhere the same scale
+    want = 2.0 * (deltas[1] * 0.5 + np.einsum("fc,cmi->fmi", head_yaw_pitch(at, FRONTAL), field))
+    np.testing.assert_allclose(got[:, 1], want, atol=1e-9)
+    np.testing.assert_allclose(got[0, 1], deltas[1], atol=1e-9)
+    # a rig of fewer shapes keeps only its own posed channels
+    assert rl.select(("c", "a")).posed_deltas is None and rl.select(("c", "a")).posed_names == ()
+    both = rl.select(("b", "a"))
+    assert both.posed_names == ("b",) and both.posed_deltas.shape == response.shape

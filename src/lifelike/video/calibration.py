@@ -57,6 +57,14 @@ class RigLandmarks:
         The head rotation the alignment found in each of those renderings, as the rotation from
         :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
         them (:func:`~lifelike.video.posemodel.pose_offsets`).
+    posed_names : tuple of str
+        Blendshapes whose landmark response is also measured under head rotation (default none).
+    posed_deltas : (n, P, 478, 3) float64, optional
+        Their response at weight 1 on a grid of ``n`` head poses (the rendering with the shape
+        minus the rest rendering at the same pose, both aligned like :attr:`deltas`): the detector
+        reports a blink at 15 degrees of yaw with a cosine of 0.46 to the frontal one.
+    posed_rotations : (n, 3, 3) float64, optional
+        The rest rendering's rotation at each of those poses (as :attr:`wide_rotations`).
     """
 
     rest: np.ndarray
@@ -65,6 +73,9 @@ class RigLandmarks:
     pose_residuals: np.ndarray | None = None
     wide_residuals: np.ndarray | None = None
     wide_rotations: np.ndarray | None = None
+    posed_names: tuple[str, ...] = ()
+    posed_deltas: np.ndarray | None = None
+    posed_rotations: np.ndarray | None = None
 
     def select(self, names) -> "RigLandmarks":
         """The same measurement for a rig holding only the blendshapes ``names`` (in that order):
@@ -75,7 +86,12 @@ class RigLandmarks:
         if missing:
             raise TemplateError(f"the rig's landmark basis has no blendshape {', '.join(missing)}", parameters=("names",))
         keep = [index[n] for n in names]
-        return replace(self, deltas=self.deltas[keep], names=tuple(names))
+        posed = [j for j, n in enumerate(self.posed_names) if n in names]
+        if self.posed_deltas is None or not posed:
+            return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_names=(), posed_deltas=None,
+                           posed_rotations=None)
+        return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_deltas=self.posed_deltas[:, posed],
+                       posed_names=tuple(self.posed_names[j] for j in posed))
 
 
 def rig_arrays(rig, yup: bool | None):
@@ -101,7 +117,8 @@ def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
                   pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_step: float = 5.0,
-                  wide_extent=(65.0, 35.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
+                  wide_extent=(65.0, 35.0), posed_shapes=(), posed_step: float = 10.0, posed_extent=(60.0, 30.0),
+                  cache: bool | str | os.PathLike = True) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -133,13 +150,16 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         More rest renderings on a grid of yaw x pitch (roll 0) every ``wide_step`` degrees over
         ``+-wide_extent`` (default 5 over +-65 / +-35: 405 renderings; 0: none):
         :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, interpolated at each frame's
-        pose (:func:`capture_performance` ``pose_model="wide"``). A 10-degree grid left false
-        weights up to 0.27 on a neutral head turning +-60 degrees, the 5-degree one 0.13
-        (docs/design/video.md, "Pose whitening").
+        pose (:func:`capture_performance` ``pose_model="wide"``). A 10-degree grid left false weights
+        up to 0.27 on a neutral head turning +-60 degrees, the 5-degree one 0.13 (docs/design/video.md).
+    posed_shapes, posed_step, posed_extent :
+        Blendshapes also rendered, at weight 1, every ``posed_step`` degrees of yaw x pitch over
+        ``+-posed_extent`` (:attr:`RigLandmarks.posed_deltas`, :func:`~lifelike.video.posemodel.posed_basis`;
+        blinks under +-60 degree turns: docs/design/video.md, "Pose whitening"). Default: none.
     cache : bool or path
-        Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a
-        hash of the rig's arrays, these parameters and the detector's version: the ~550 renderings
-        take several minutes, and a rig is usually driven by many videos. ``False``: always build.
+        Keep the result in ``$XDG_CACHE_HOME/lifelike/rig-landmarks`` (or this folder), keyed by a hash
+        of the rig's arrays, these parameters and the detector's version (~550 renderings take minutes,
+        and a rig is usually driven by many videos). ``False``: always build.
 
     Raises
     ------
@@ -153,24 +173,28 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     lm_box = getattr(rig, "landmarks", None)
     settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), float(wide_step),
                 np.asarray(wide_extent, np.float64))
+    posed = tuple(n for n in posed_shapes if n in names) if posed_step > 0 else ()
 
     def build() -> dict[str, np.ndarray]:
         found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
-        arrays = dict(rest=found.rest, deltas=found.deltas, names=np.array(names, dtype=str))
-        for key in ("pose_residuals", "wide_residuals", "wide_rotations"):
-            if getattr(found, key) is not None:
-                arrays[key] = getattr(found, key)
-        return arrays
+        arrays = {key: getattr(found, key) for key in ("rest", "deltas", "pose_residuals", "wide_residuals",
+                                                      "wide_rotations") if getattr(found, key) is not None}
+        posed_arrays = _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, posed_step,
+                                      posed_extent, found.rest) if posed else {}
+        return dict(arrays, names=np.array(names, dtype=str), **posed_arrays)
 
     if cache is False:
         arrays = build()
     else:
         folder = Path(cache) if cache is not True else cache_dir() / "rig-landmarks"
-        key = _rig_key(rest, names, deltas, yup, lm_box, settings)
+        posed_settings = (np.array(posed, dtype=str), float(posed_step), np.asarray(posed_extent, np.float64))
+        key = _rig_key(rest, names, deltas, yup, lm_box, settings + (posed_settings if posed else ()))
         arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
     return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
                         pose_residuals=arrays.get("pose_residuals"), wide_residuals=arrays.get("wide_residuals"),
-                        wide_rotations=arrays.get("wide_rotations"))
+                        wide_rotations=arrays.get("wide_rotations"),
+                        posed_names=tuple(str(n) for n in arrays.get("posed_names", ())),
+                        posed_deltas=arrays.get("posed_deltas"), posed_rotations=arrays.get("posed_rotations"))
 
 
 # bump when the measurement below changes what it returns for the same rig
@@ -193,15 +217,7 @@ def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
 def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, height, pose_samples,
                            pose_extent, wide_step=0.0, wide_extent=(65.0, 35.0)) -> RigLandmarks:
     """:func:`rig_landmarks` without its cache: render, detect, fit the slopes."""
-    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
-
-    flip = np.ones(3) if yup else YUP_FLIP
-    v0 = rest.vertices * flip
-    # A rig on a photo (image space) has only the face: frame the whole mesh then.
-    box = v0 if lm_box is None else np.asarray(lm_box) * flip
-    frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
-    colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
-    centre = v0.mean(axis=0)  # head rotations about the centroid
+    flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
     wide = wide_grid(wide_step, wide_extent)
     poses = np.concatenate([calibration_poses(pose_samples, pose_extent), wide])
     rotations = Rotation.from_euler("yxz", poses, degrees=True).as_matrix()
@@ -213,7 +229,6 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
     n = len(shapes)
     p0 = points[0]
     seen = np.isfinite(points[1:]).all(axis=(1, 2))
-    to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * YUP_FLIP)
     response = np.zeros((n - 1,) + p0.shape)
     if seen.any():
         aligned, _ = align_to_neutral(points[1:][seen], p0)
@@ -237,6 +252,44 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
         sets.append((response[picked] if picked.size else None, rotations))
     return RigLandmarks(rest=rest_rig, deltas=basis, names=names, pose_residuals=sets[0][0],
                         wide_residuals=sets[1][0], wide_rotations=sets[1][1])
+
+
+def _rig_view(rest, yup, lm_box, width, height):
+    """How the rig is rendered for the detector: ``flip`` (rig -> Y up), the Y-up rest vertices,
+    the fixed framing, the painted colours, the centre the head turns about, and ``to_rig``
+    (screen displacements -> rig space)."""
+    from lifelike.video.render import face_colours, framing  # noqa: PLC0415
+
+    flip = np.ones(3) if yup else YUP_FLIP
+    v0 = rest.vertices * flip
+    # A rig on a photo (image space) has only the face: frame the whole mesh then.
+    box = v0 if lm_box is None else np.asarray(lm_box) * flip
+    frame = framing(box, width, height, fill=0.9 if lm_box is None else 0.8)
+    colours = face_colours(v0, np.asarray(lm_box) * flip) if lm_box is not None else None
+    to_rig = frame.to_model if yup else (lambda d: frame.to_model(d) * YUP_FLIP)
+    return flip, v0, frame, colours, v0.mean(axis=0), to_rig
+
+
+def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step, extent, rest_rig) -> dict:
+    """``posed_deltas (n, P, 478, 3)``: the response of the blendshapes ``posed`` at weight 1 on the
+    pose grid (the rendering with the shape minus the rest one at the same pose, both aligned to the
+    frontal rest like the basis), ``posed_rotations (n, 3, 3)``: the rest rendering's rotation at
+    each pose, and ``posed_names``; poses where the detector misses any rendering are left out."""
+    flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
+    rotations = Rotation.from_euler("yxz", wide_grid(step, extent), degrees=True).as_matrix()
+    faces = [v0] + [v0 + deltas[names.index(n)] * flip for n in posed]
+    shapes = [v0] + [(v - centre) @ r.T + centre for r in rotations for v in faces]
+    points = _detect_renderings(shapes, rest.triangles, frame, colours)
+    blocks = points[1:].reshape((len(rotations), len(faces)) + points.shape[1:])
+    seen = np.isfinite(blocks).all(axis=(1, 2, 3))
+    if not seen.any():
+        raise TemplateError("no face found on any turned rendering of the rig", parameters=("posed_shapes",))
+    if not seen.all():
+        logger.info("rig landmarks: no face at %d of %d posed-shape poses; left out", int((~seen).sum()), seen.size)
+    aligned, _ = align_to_neutral(blocks[seen].reshape((-1,) + points.shape[1:]), points[0])
+    response = to_rig(aligned - points[0]).reshape((int(seen.sum()), len(faces)) + points.shape[1:])
+    return dict(posed_deltas=response[:, 1:] - response[:, :1], posed_names=np.array(posed, dtype=str),
+                posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1])
 
 
 def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:

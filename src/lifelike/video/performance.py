@@ -25,7 +25,7 @@ import numpy as np
 from lifelike.errors import VideoError
 from lifelike.video.calibration import RigLandmarks, align_to_neutral, calibration_poses, rig_arrays, rig_landmarks
 from lifelike.video.neutral import select_neutral
-from lifelike.video.posemodel import pose_noise_samples, pose_offsets
+from lifelike.video.posemodel import pose_noise_samples, pose_offsets, posed_basis
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
 from lifelike.video.render import YUP_FLIP
@@ -298,7 +298,7 @@ class _FrameSolve:
         r, s, rl = self.r, self.s, self.rl
         aligned, rot = align_to_neutral(self.points[rows], self.neutral)
         d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - self.neutral, r[0])
-        frame_noise = self.noise
+        frame_noise, basis = self.noise, rl.deltas
         if self.pose_model == "wide" and rl.wide_rotations is not None and self.noise is not None:
             # the head pose of each frame among the wide calibration renderings (rig -> image)
             turn = rot @ r[0].T
@@ -306,9 +306,11 @@ class _FrameSolve:
             offsets = pose_offsets(turn, rl, frontal)
             d_rig = d_rig - offsets
             frame_noise = pose_noise_samples(turn, rl, frontal, offsets, 1.5 * self.pose_kernel)
+            if rl.posed_deltas is not None:
+                basis = posed_basis(turn, rl, frontal)
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
-        w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
+        w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
                           **self.options)
-        fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
+        fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
         return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size

@@ -8,7 +8,9 @@ placed on that grid by its head rotation with the roll about the camera axis rem
 (:func:`head_yaw_pitch`: the detector crops the face rotated upright, so an in-plane roll changes
 nothing after the alignment), the residual there is interpolated linearly (:func:`pose_offsets`)
 and subtracted, and what the interpolation cannot know, the spread of the nearby grid residuals
-about it, whitens the solve (:func:`pose_noise_samples`).
+about it, whitens the solve (:func:`pose_noise_samples`). The detector's response to some
+blendshapes (blinks) changes with the pose as well; where those were measured on a grid of poses,
+the basis is interpolated per frame the same way (:func:`posed_basis`).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from scipy.spatial.transform import Rotation
 
-__all__ = ["wide_grid", "head_yaw_pitch", "pose_offsets", "pose_noise_samples"]
+__all__ = ["wide_grid", "head_yaw_pitch", "pose_offsets", "pose_noise_samples", "posed_basis"]
 
 
 def wide_grid(step: float, extent=(65.0, 35.0)) -> np.ndarray:
@@ -62,14 +64,37 @@ def pose_offsets(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarr
     frontal : (3, 3) float
         The same rotation for the frontal rendering (rig space -> screen).
     """
-    grid = head_yaw_pitch(rig_lm.wide_rotations, frontal)
-    values = rig_lm.wide_residuals.reshape(len(grid), -1)
-    at = head_yaw_pitch(rotations, frontal)
-    out = LinearNDInterpolator(grid, values)(at) if len(grid) >= 3 else np.full((len(at), values.shape[1]), np.nan)
+    return _interpolated(head_yaw_pitch(rig_lm.wide_rotations, frontal), rig_lm.wide_residuals,
+                         head_yaw_pitch(rotations, frontal))
+
+
+def _interpolated(grid: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values (n, ...)`` given at the yaw-pitch points ``grid (n, 2)``, interpolated linearly at
+    ``at (f, 2)`` (barycentric on the Delaunay triangles, the nearest value outside them)."""
+    flat = values.reshape(len(grid), -1)
+    out = LinearNDInterpolator(grid, flat)(at) if len(grid) >= 3 else np.full((len(at), flat.shape[1]), np.nan)
     outside = ~np.isfinite(out).all(axis=1)
     if outside.any():
-        out[outside] = NearestNDInterpolator(grid, values)(at[outside])
-    return out.reshape((len(at),) + rig_lm.wide_residuals.shape[1:])
+        out[outside] = NearestNDInterpolator(grid, flat)(at[outside])
+    return out.reshape((len(at),) + values.shape[1:])
+
+
+def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarray:
+    """``(f, K, 478, 3)`` the rig's landmark basis at each frame's head pose: :attr:`RigLandmarks.deltas`
+    with the channels of :attr:`RigLandmarks.posed_names` replaced by their response measured on
+    the pose grid (:attr:`RigLandmarks.posed_deltas`), interpolated like :func:`pose_offsets` and
+    scaled by the ratio of the frontal basis's norm to the response at the grid's most frontal
+    pose (the basis is a slope over several weights, the grid response one weight).
+    """
+    grid = head_yaw_pitch(rig_lm.posed_rotations, frontal)
+    at = head_yaw_pitch(rotations, frontal)
+    index = [rig_lm.names.index(n) for n in rig_lm.posed_names]
+    centre = int(np.argmin(np.linalg.norm(grid, axis=1)))
+    ratio = (np.linalg.norm(rig_lm.deltas[index].reshape(len(index), -1), axis=1)
+             / np.maximum(np.linalg.norm(rig_lm.posed_deltas[centre].reshape(len(index), -1), axis=1), 1e-300))
+    basis = np.repeat(np.asarray(rig_lm.deltas, np.float64)[None], len(at), axis=0)
+    basis[:, index] = _interpolated(grid, rig_lm.posed_deltas, at) * ratio[:, None, None]
+    return basis
 
 
 def pose_noise_samples(rotations: np.ndarray, rig_lm, frontal: np.ndarray, offsets: np.ndarray,
