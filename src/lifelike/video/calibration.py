@@ -84,7 +84,8 @@ class RigLandmarks:
         index = {n: i for i, n in enumerate(self.names)}
         missing = [n for n in names if n not in index]
         if missing:
-            raise TemplateError(f"the rig's landmark basis has no blendshape {', '.join(missing)}", parameters=("names",))
+            raise TemplateError(f"the rig's landmark basis has no blendshape {', '.join(missing)}",
+                                parameters=("names",))
         keep = [index[n] for n in names]
         posed = [j for j, n in enumerate(self.posed_names) if n in names]
         if self.posed_deltas is None or not posed:

@@ -160,13 +160,12 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         with this white floor (``nuisance_floor`` of :func:`solve_weights`); ``None``: plain least
         squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
     pose_model : {"wide", "near"}, pose_kernel : float
-        ``"wide"`` (default, ``method="aligned"``): each frame's displacement is first corrected by
-        what the detector reports for the rig's neutral face at that frame's head pose
-        (:func:`~lifelike.video.posemodel.pose_offsets`, interpolated on the wide calibration
-        grid), and whitened against the near-frontal pose residuals plus the spread of the grid
-        residuals nearest its pose about that offset, weighted over ``1.5 pose_kernel`` degrees
-        (:func:`~lifelike.video.posemodel.pose_noise_samples`): head turns up to +-60 degrees.
-        ``"near"``: the same near-frontal whitening for every frame.
+        ``"wide"`` (default, ``method="aligned"``): each frame's displacement is corrected by what the
+        detector reports for the rig's neutral face at its head pose (:func:`~lifelike.video.posemodel.pose_offsets`),
+        whitened against the near-frontal pose residuals plus the spread of the nearest grid residuals
+        about it, weighted over ``1.5 pose_kernel`` degrees (:func:`~lifelike.video.posemodel.pose_noise_samples`),
+        and solved on the basis at its pose where that was measured (:func:`~lifelike.video.posemodel.posed_basis`,
+        ~0.6 MB a frame for 52 shapes). ``"near"``: near-frontal whitening, frontal basis, every frame.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
