@@ -164,7 +164,7 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
         np.testing.assert_array_equal(a, b)
     monkeypatch.undo()
     # a smaller rig measured on its own gets what the bigger one's measurement holds for its shapes
-    # (and the blink measured under head turns too: yaw -60, 0, 60, one rendering each with the rest)
+    # (and the blink measured under head turns too: yaw -60, 0, 60, at both weights, with the rest)
     alone = performance.rig_landmarks(replace(rig, names=("eyeBlinkLeft",), deltas=rig.deltas[1:]), pose_samples=2,
                                       wide_step=120, posed_shapes=("eyeBlinkLeft", "mouthX"), posed_step=60,
                                       posed_extent=(60.0, 0.0), cache=False)
@@ -173,7 +173,7 @@ def test_rig_landmarks_are_cached_per_rig(tmp_path, monkeypatch):
     for a, b in ((chosen.deltas, alone.deltas), (chosen.pose_residuals, alone.pose_residuals),
                  (chosen.wide_residuals, alone.wide_residuals), (chosen.rest, alone.rest)):
         np.testing.assert_allclose(a, b, atol=1e-9)
-    # frontally the posed blink is the basis (a slope) at weight 1; the frontal pose is measured
+    # frontally the posed blink is the basis; the frontal pose is among the measured ones
     assert alone.posed_names == ("eyeBlinkLeft",) and alone.posed_deltas.shape[1:] == (1, 478, 3)
     n = alone.posed_rotations.shape[0]
     assert 2 <= n <= 3 and alone.posed_deltas.shape[0] == n

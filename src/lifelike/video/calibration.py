@@ -60,9 +60,9 @@ class RigLandmarks:
     posed_names : tuple of str
         Blendshapes whose landmark response is also measured under head rotation (default none).
     posed_deltas : (n, P, 478, 3) float64, optional
-        Their response at weight 1 on a grid of ``n`` head poses (the rendering with the shape
-        minus the rest rendering at the same pose, both aligned like :attr:`deltas`): the detector
-        reports a blink at 15 degrees of yaw with a cosine of 0.46 to the frontal one.
+        Their response on a grid of ``n`` head poses, a slope like :attr:`deltas` (the rendering with
+        the shape minus the rest rendering at the same pose, both aligned like :attr:`deltas`): the
+        detector reports a blink at 15 degrees of yaw with a cosine of 0.46 to the frontal one.
     posed_rotations : (n, 3, 3) float64, optional
         The rest rendering's rotation at each of those poses (as :attr:`wide_rotations`).
     """
@@ -154,7 +154,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         pose (:func:`capture_performance` ``pose_model="wide"``). A 10-degree grid left false weights
         up to 0.27 on a neutral head turning +-60 degrees, the 5-degree one 0.13 (docs/design/video.md).
     posed_shapes, posed_step, posed_extent :
-        Blendshapes also rendered, at weight 1, every ``posed_step`` degrees of yaw x pitch over
+        Blendshapes also rendered, at the weights ``amount``, every ``posed_step`` degrees of yaw x pitch over
         ``+-posed_extent`` (:attr:`RigLandmarks.posed_deltas`, :func:`~lifelike.video.posemodel.posed_basis`;
         blinks under +-60 degree turns: docs/design/video.md, "Pose whitening"). Default: none.
     cache : bool or path
@@ -181,7 +181,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         arrays = {key: getattr(found, key) for key in ("rest", "deltas", "pose_residuals", "wide_residuals",
                                                       "wide_rotations") if getattr(found, key) is not None}
         posed_arrays = _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, posed_step,
-                                      posed_extent, found.rest) if posed else {}
+                                      posed_extent, found.rest, amounts) if posed else {}
         return dict(arrays, names=np.array(names, dtype=str), **posed_arrays)
 
     if cache is False:
@@ -271,14 +271,17 @@ def _rig_view(rest, yup, lm_box, width, height):
     return flip, v0, frame, colours, v0.mean(axis=0), to_rig
 
 
-def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step, extent, rest_rig) -> dict:
-    """``posed_deltas (n, P, 478, 3)``: the response of the blendshapes ``posed`` at weight 1 on the
-    pose grid (the rendering with the shape minus the rest one at the same pose, both aligned to the
-    frontal rest like the basis), ``posed_rotations (n, 3, 3)``: the rest rendering's rotation at
-    each pose, and ``posed_names``; poses where the detector misses any rendering are left out."""
+def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step, extent, rest_rig,
+                   amounts=(1.0,)) -> dict:
+    """``posed_deltas (n, P, 478, 3)``: the response of the blendshapes ``posed`` on the pose grid,
+    the slope through 0 over ``amounts`` like the basis (each rendering with the shape minus the
+    rest one at the same pose, both aligned to the frontal rest), ``posed_rotations (n, 3, 3)``: the
+    rest rendering's rotation at each pose, and ``posed_names``; poses where the detector misses any
+    rendering are left out."""
     flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
     rotations = Rotation.from_euler("yxz", wide_grid(step, extent), degrees=True).as_matrix()
-    faces = [v0] + [v0 + deltas[names.index(n)] * flip for n in posed]
+    amounts = np.asarray(amounts, np.float64)
+    faces = [v0] + [v0 + a * deltas[names.index(n)] * flip for n in posed for a in amounts]
     shapes = [v0] + [(v - centre) @ r.T + centre for r in rotations for v in faces]
     points = _detect_renderings(shapes, rest.triangles, frame, colours)
     blocks = points[1:].reshape((len(rotations), len(faces)) + points.shape[1:])
@@ -289,7 +292,10 @@ def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step,
         logger.info("rig landmarks: no face at %d of %d posed-shape poses; left out", int((~seen).sum()), seen.size)
     aligned, _ = align_to_neutral(blocks[seen].reshape((-1,) + points.shape[1:]), points[0])
     response = to_rig(aligned - points[0]).reshape((int(seen.sum()), len(faces)) + points.shape[1:])
-    return dict(posed_deltas=response[:, 1:] - response[:, :1], posed_names=np.array(posed, dtype=str),
+    moved = (response[:, 1:] - response[:, :1]).reshape((len(response), len(posed), amounts.size) + points.shape[1:])
+    # the detector is far from linear in the weight under a turn (a half blink is not half a blink)
+    slope = np.einsum("a,kpami->kpmi", amounts, moved) / float((amounts * amounts).sum())
+    return dict(posed_deltas=slope, posed_names=np.array(posed, dtype=str),
                 posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1])
 
 

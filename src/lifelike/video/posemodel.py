@@ -84,7 +84,7 @@ def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarra
     with the channels of :attr:`RigLandmarks.posed_names` replaced by their response measured on
     the pose grid (:attr:`RigLandmarks.posed_deltas`), interpolated like :func:`pose_offsets` and
     scaled by the ratio of the frontal basis's norm to the response at the grid's most frontal
-    pose (the basis is a slope over several weights, the grid response one weight).
+    pose, so that the two meet there (they are measured on different renderings).
     """
     grid = head_yaw_pitch(rig_lm.posed_rotations, frontal)
     at = head_yaw_pitch(rotations, frontal)
