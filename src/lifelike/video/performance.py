@@ -25,7 +25,7 @@ import numpy as np
 from lifelike.errors import VideoError
 from lifelike.video.calibration import RigLandmarks, align_to_neutral, calibration_poses, rig_arrays, rig_landmarks
 from lifelike.video.neutral import select_neutral
-from lifelike.video.posemodel import pose_noise_samples, pose_offsets
+from lifelike.video.posemodel import pose_noise_samples, pose_offsets, posed_basis
 from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fit
 from lifelike.video.reader import VideoFrames
 from lifelike.video.render import YUP_FLIP
@@ -160,13 +160,12 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         with this white floor (``nuisance_floor`` of :func:`solve_weights`); ``None``: plain least
         squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
     pose_model : {"wide", "near"}, pose_kernel : float
-        ``"wide"`` (default, ``method="aligned"``): each frame's displacement is first corrected by
-        what the detector reports for the rig's neutral face at that frame's head pose
-        (:func:`~lifelike.video.posemodel.pose_offsets`, interpolated on the wide calibration
-        grid), and whitened against the near-frontal pose residuals plus the spread of the grid
-        residuals nearest its pose about that offset, weighted over ``1.5 pose_kernel`` degrees
-        (:func:`~lifelike.video.posemodel.pose_noise_samples`): head turns up to +-60 degrees.
-        ``"near"``: the same near-frontal whitening for every frame.
+        ``"wide"`` (default, ``method="aligned"``): each frame's displacement is corrected by what the
+        detector reports for the rig's neutral face at its head pose (:func:`~lifelike.video.posemodel.pose_offsets`),
+        whitened against the near-frontal pose residuals plus the spread of the nearest grid residuals
+        about it, weighted over ``1.5 pose_kernel`` degrees (:func:`~lifelike.video.posemodel.pose_noise_samples`),
+        and solved on the basis at its pose where that was measured (:func:`~lifelike.video.posemodel.posed_basis`,
+        ~0.6 MB a frame for 52 shapes). ``"near"``: near-frontal whitening, frontal basis, every frame.
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -298,7 +297,7 @@ class _FrameSolve:
         r, s, rl = self.r, self.s, self.rl
         aligned, rot = align_to_neutral(self.points[rows], self.neutral)
         d_rig = s[0] * np.einsum("fmj,ij->fmi", aligned - self.neutral, r[0])
-        frame_noise = self.noise
+        frame_noise, basis = self.noise, rl.deltas
         if self.pose_model == "wide" and rl.wide_rotations is not None and self.noise is not None:
             # the head pose of each frame among the wide calibration renderings (rig -> image)
             turn = rot @ r[0].T
@@ -306,9 +305,11 @@ class _FrameSolve:
             offsets = pose_offsets(turn, rl, frontal)
             d_rig = d_rig - offsets
             frame_noise = pose_noise_samples(turn, rl, frontal, offsets, 1.5 * self.pose_kernel)
+            if rl.posed_deltas is not None:
+                basis = posed_basis(turn, rl, frontal)
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
-        w = solve_weights(rl.deltas, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
+        w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
                           **self.options)
-        fit = np.einsum("fk,kmi->fmi", w, rl.deltas)
+        fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
         return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size
