@@ -185,3 +185,46 @@ def test_frame_pixels_the_detector_missed_join_the_glasses_not_the_brows_eyes_or
     found = _frame_remains(photo, ring & ~missed, model, masks, face=600.0, threshold=4.0)
     assert found[missed].mean() > 0.95
     assert not found[brow].any() and not found[eye].any() and not found[mark].any()
+
+
+def test_a_thin_rim_near_the_skin_colour_joins_the_glasses_pores_and_the_eye_do_not():
+    """A lens's rim a little lighter than the skin (a light-brown frame): the arc the mask covers
+    not, apart from it, joins by its ridge; a pore-sized mark and the eye stay out."""
+    from types import SimpleNamespace
+
+    from lifelike.head.texture import _frame_ridges
+
+    h = w = 200
+    rng = np.random.default_rng(1)
+    photo = np.clip(np.array([0.8, 0.6, 0.5]) + rng.normal(0, 0.01, (h, w, 3)), 0, 1).astype(np.float32)
+    yy, xx = np.mgrid[0:h, 0:w]
+    r, a = np.hypot(yy - 100, xx - 100), np.arctan2(yy - 100, xx - 100)
+    ring = (r > 30) & (r < 33)
+    eye = r < 8
+    pore = np.hypot(yy - 100, xx - 140) < 2
+    photo[ring | pore] += 0.12
+    photo[eye] = 0.1
+    points = np.zeros((478, 2))
+    points[133], points[362] = (40, 0), (40, 0)
+    landmarks = SimpleNamespace(points=points, face_size=200.0)
+    masks = SimpleNamespace(face=np.ones((h, w), bool), eyes=eye, brows=np.zeros((h, w), bool))
+    missed = ring & (a > np.pi / 4) & (a < 3 * np.pi / 4)
+    found = _frame_ridges(photo, ring & (a < 0), masks, landmarks)
+    assert found[missed].mean() > 0.9
+    assert not found[pore].any() and not found[eye].any()
+
+
+def test_the_glasses_fill_reads_no_colour_beyond_the_face():
+    """A glasses patch touching a blue wall beyond the face is filled with the skin's colour."""
+    from lifelike.head.texture import _inpaint
+
+    image = np.full((60, 60, 3), (0.8, 0.6, 0.5), np.float32)
+    image[:, 40:] = (0.2, 0.4, 0.9)
+    mask = np.zeros((60, 60), bool)
+    mask[20:40, 25:40] = True
+    foreign = np.zeros((60, 60), bool)
+    foreign[:, 40:] = True
+    out = _inpaint(image, mask, 3, foreign)
+    assert np.abs(out[mask] - (0.8, 0.6, 0.5)).max() < 0.02
+    assert np.array_equal(out[~mask], image[~mask])
+    assert np.abs(_inpaint(image, mask, 3)[mask][:, 2] - 0.5).max() > 0.1  # without: the wall's blue

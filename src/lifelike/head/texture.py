@@ -200,8 +200,53 @@ def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, mas
     return far & np.isin(labels, touching[touching > 0])
 
 
-def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
-    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box."""
+def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reach: float = 0.06,
+                  width: float = 0.025, contrast: float = 0.08, min_length: float = 0.04,
+                  thickness: float = 0.05, alone: float = 0.1) -> np.ndarray:
+    """(h, w) bool: thin frame pieces of any colour the detector's mask and the colour search
+    missed (a wire rim's arc under a lens, a light-brown rim close to the skin's colour): the
+    ridges of the luminance (morphological black-hat and top-hat over ``width`` of the face size,
+    stronger than ``contrast``) in the lenses' reach (within ``reach`` of the glasses mask or an
+    eye width of the eyes, where a lens's rim runs), inside the face oval and away from the eyes
+    (grown by 1 % of the face: the lashes) and the brows, kept as pieces no thicker on average
+    (their area over the extent of their box) than ``thickness`` of the face size and at least
+    ``min_length`` of it long when they touch the mask grown by 1 % of the face, ``alone`` when
+    they do not (a lower rim's arc the detector's mask does not reach). A rim follows the lens
+    outline on for its whole length; skin's pores and short creases are shorter, and a net of
+    wrinkles or a hair's edge is thicker.""" 
+    face = landmarks.face_size
+    lenses = _within(glasses, int(round(reach * face))) | _within(masks.eyes, int(round(_eye_width(landmarks))))
+    near = lenses & binary_fill_holes(masks.face)
+    near &= ~_within(masks.eyes, int(round(0.01 * face))) & ~masks.brows & ~glasses
+    ys, xs = np.nonzero(near)
+    if len(ys) == 0:
+        return np.zeros(glasses.shape, bool)
+    y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+    grey = np.ascontiguousarray(photo[y0:y1, x0:x1].mean(axis=2), np.float32)
+    size = 2 * max(int(round(0.5 * width * face)), 1) + 1
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size))
+    ridge = np.maximum(cv2.morphologyEx(grey, cv2.MORPH_BLACKHAT, kernel),
+                       cv2.morphologyEx(grey, cv2.MORPH_TOPHAT, kernel)) > contrast
+    ridge &= near[y0:y1, x0:x1]
+    touch = _within(glasses, int(round(0.01 * face)) + 1)[y0:y1, x0:x1]
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(ridge.astype(np.uint8), connectivity=8)
+    extent = np.maximum(stats[:, cv2.CC_STAT_WIDTH], stats[:, cv2.CC_STAT_HEIGHT])
+    touching = np.zeros(count, bool)
+    touching[np.unique(labels[touch & ridge])] = True
+    area = stats[:, cv2.CC_STAT_AREA]
+    keep = (area <= thickness * face * extent) & (extent >= np.where(touching, min_length, alone) * face)
+    keep[0] = False
+    out = np.zeros(glasses.shape, bool)
+    out[y0:y1, x0:x1] = keep[labels]
+    return out
+
+
+def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int, foreign: np.ndarray | None = None) -> np.ndarray:
+    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box.
+
+    ``foreign`` ((h, w) bool): pixels that must not be read as a source (the background beyond the
+    face): they are given the median colour of the other pixels round the mask first (in the
+    copy the fill reads, not in the output), so the fill does not drag the wall into the face."""
     ys, xs = np.nonzero(mask)
     pad = 3 * radius + 2
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
@@ -209,10 +254,17 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
     out = np.array(image, np.float32, copy=True)
     m = mask[y0:y1, x0:x1]
     crop = out[y0:y1, x0:x1]
+    source = crop
+    if foreign is not None:
+        bad = foreign[y0:y1, x0:x1] & ~m
+        ring = _within(m, pad) & ~m & ~bad
+        if bad.any() and ring.any():
+            source = crop.copy()
+            source[bad] = np.median(crop[ring], axis=0)
     # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
     # (which may exceed 1) within the 256 levels the texture is saved with anyway
     top = max(float(crop.max()), 1e-6)
-    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
+    filled = cv2.inpaint(np.clip(source / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
                          cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
     crop[m] = filled[m]
     return out
@@ -243,11 +295,14 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         not_skin_source = not_skin_source | hair_map
     model = SkinModel.fit(photo, masks.face & ~not_skin_source)
     if glasses is not None:
+        foreign = None
         if model is not None:
             glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold)
+            glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks)
+            foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
         radius = max(int(round(0.005 * face)), 3)
-        photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
+        photo, albedo = _inpaint(photo, grown, radius, foreign), _inpaint(albedo, grown, radius, foreign)
         glasses = grown
     exclude = np.zeros((h, w), bool)
     hair = hair_albedo = None
@@ -265,6 +320,15 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
                 0 if glasses is None else int(glasses.sum()), int(exclude.sum()),
                 "bald" if hair is None else "hair " + ", ".join(f"{c:.2f}" for c in hair))
     return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo)
+
+
+def _beyond_face(photo: np.ndarray, near: np.ndarray, masks, model: SkinModel, threshold: float) -> np.ndarray:
+    """(h, w) bool: the not-skin pixels beyond the face oval and ``near`` (the wall, a railing,
+    hair round the glasses): no source for the glasses' fill."""
+    out = near & ~binary_fill_holes(masks.face)
+    ys, xs = np.nonzero(out)
+    out[ys, xs] = model.distance(photo[ys, xs]) > threshold
+    return out
 
 
 def _below_nose(landmarks, shape) -> np.ndarray:
