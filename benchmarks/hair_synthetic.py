@@ -14,7 +14,13 @@ first 15-40 % of each lash hidden; ``fit_lashes`` with the root's lid parameter 
 ("slide") against the same fit with ``t`` fixed at the lid point nearest the trace's start (what
 snapping the root afterwards gives): root error and mean 3D point error in pixels.
 
+Part 3, long beards (``benchmarks/hair_long_beard.py``): long white and dark beards drawn hanging
+0.55 face sizes below the chin over shirts of a similar and a different colour, and short beards over
+a dark sweater, on one photo's face geometry; length recall, precision and the short beards' strand
+points below the zone; a contact sheet (``--long-beard-sheet``). Skipped without the shared data.
+
     python benchmarks/hair_synthetic.py [--json PATH] [--repeats 3] [--per-band 10] [--seed 0] [--lashes-per-lid 30]
+        [--long-beard-sheet PNG] [--no-long-beards]
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ import numpy as np
 from lifelike.hair.fitting import fit_strands
 from lifelike.hair.lashes import LID_NAMES, assign_lids, fit_lashes
 from lifelike.testing.hair import BANDS, eyelash_scene, half_sphere_strands
+
+import hair_long_beard  # noqa: E402  (beside this script)
 
 
 def run(per_band: int, seed: int, repeats: int) -> dict:
@@ -91,6 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--lashes-per-lid", type=int, default=30)
+    ap.add_argument("--long-beard-sheet", default="hair_long_beard.png")
+    ap.add_argument("--no-long-beards", action="store_true", help="skip part 3")
     args = ap.parse_args(argv)
     res = run(args.per_band, args.seed, args.repeats)
     print(f"{'band':28s} {'n':>3s} {'mean err':>9s} {'median':>9s} {'|dl|':>8s} {'|dr|':>8s} {'|dg|':>7s}")
@@ -118,6 +128,10 @@ def main(argv=None) -> int:
               f"{r['root_error_slide_p95']:6.3f} {r['point_error_fixed']:9.3f} {r['point_error_slide']:9.3f} "
               f"{r['curl_true']:9.3f} {r['curl_fitted']:7.3f}")
     print(f"{lash['kept_as_lashes']}/{lash['lashes']} traces kept as lashes; fit {lash['seconds_median']:.3f} s")
+    if not args.no_long_beards and hair_long_beard.DATA.is_dir():
+        print("\nlong beards (drawn silhouettes on the face geometry of photo 028)")
+        res["long_beards"] = hair_long_beard.run("028", args.seed, args.long_beard_sheet)
+        hair_long_beard.report(res["long_beards"])
     if args.json:
         with open(args.json, "w") as f:
             json.dump(res, f, indent=2)

@@ -74,6 +74,9 @@ class HairOptions:
     facial_regions : bool
         Decide per lower-face region whether it has hair before tracing
         (:func:`lifelike.hair.facial.facial_hair_regions`); off, every beard-zone hair is traced.
+    hanging_beard : bool
+        Grow a beard that hangs below the beard zone to its silhouette in the photo
+        (:func:`lifelike.hair.hanging.hanging_beard`).
     beard_added_fraction : float
         Where a beard's hairs could not be traced over much of its area, densification fills that
         area and may add up to this many strands per fitted one (few traces, a large area).
@@ -112,3 +115,4 @@ class HairOptions:
     min_neighbours: int = 2
     facial_regions: bool = True
     beard_added_fraction: float = 3.0
+    hanging_beard: bool = True

@@ -21,6 +21,7 @@ from .attach import SurfaceSampler, mesh_attachment
 from .colour import strand_colours
 from .detection import Detection, detect_hairs, labels_at, work_pixels
 from .facial import FACIAL_REGIONS, FacialHair
+from .hanging import hanging_beard, hanging_strands
 from .fitting import StrandParameters, cluster_hairs, fit_groups
 from .lashes import EyelidSplines, agrees_with_template, assign_lids, eyelid_splines, fit_lashes, lash_rows
 from .options import HairOptions
@@ -188,6 +189,10 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     grown = fitted
     if options.densify and fitted.n_strands >= 3:
         grown = _densified(fitted, det, sampler, options, rng, face, width)
+    hanging = _hanging(photo, landmarks, det, sampler, rng, width) if options.hanging_beard else None
+    if hanging is not None:
+        grown = StrandSet.concatenate([grown, hanging])
+    lap("hanging")
     shown = (_lids_showing_lashes(det.hair, det.zones.label, maps, lids, options.lash_min_evidence)
              if options.lash_rows else None)
     if shown is not None and shown.any():
@@ -205,6 +210,7 @@ def grow_hair(photo: Photo, landmarks: Landmarks, masks: FaceMasks, surface: Pix
     strands = replace(strands, colors=strand_colours(photo.pixels, strands, hair_mask))
     lap("output")
     counts = _counts(grown)
+    counts["hanging"] = 0 if hanging is None else hanging.n_strands
     facial = det.facial_hair
     if facial is not None:
         facial = replace(facial, strands=_facial_strands(facial, grown, counts))
@@ -342,6 +348,15 @@ def _densified(fitted: StrandSet, det: Detection, sampler: SurfaceSampler, optio
             target, budget = area, options.beard_added_fraction
     return densify(fitted, target, maps.to_work, attach, region_at, rng, thickness=thick,
                    max_added_fraction=budget)
+
+
+def _hanging(photo: Photo, landmarks: Landmarks, det: Detection, sampler: SurfaceSampler, rng: np.random.Generator,
+             width: float) -> StrandSet | None:
+    """Strands of a beard hanging below the beard zone (section 3.6), None when none hangs."""
+    beard = hanging_beard(photo.pixels, landmarks, det.facial_hair, det.zones.label, scale=det.maps.scale)
+    if beard is None:
+        return None
+    return hanging_strands(beard, sampler, rng, width=width, face=landmarks.face_size)
 
 
 def _beard_area(hair: np.ndarray, facial: FacialHair, maps, fitted: StrandSet, face: float,

@@ -1,0 +1,83 @@
+"""A beard hanging below the chin: hair texture told from cloth, the silhouette cut where it spreads
+like clothes, strands that fill the silhouette down to its edge and leave the skin; a short beard
+over a dark sweater does not hang."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lifelike.hair.hanging import HangingBeard, _connected_below, _tensor, hanging_strands
+
+
+def _lines(shape, rng, angle=np.pi / 2, n=400, length=60.0):
+    """Fine dark lines at ``angle`` (image radians) on mid grey, plus the grey's noise."""
+    import cv2
+
+    img = np.full(shape, 0.5, np.float32) + rng.normal(0, 0.01, shape).astype(np.float32)
+    h, w = shape
+    for _ in range(n):
+        x, y = rng.uniform(0, w), rng.uniform(0, h)
+        dx, dy = length * np.cos(angle), length * np.sin(angle)
+        cv2.line(img, (int(x), int(y)), (int(x + dx), int(y + dy)), 0.2, 1, cv2.LINE_AA)
+    return img
+
+
+def test_hair_texture_is_coherent_and_cloth_is_not():
+    rng = np.random.default_rng(0)
+    hair = _lines((120, 120), rng)
+    coh, direction, energy = _tensor(hair, 4.0)
+    inner = (slice(20, 100), slice(20, 100))
+    assert np.median(coh[inner]) > 0.5
+    err = np.abs((direction[inner] - np.pi / 2 + np.pi / 2) % np.pi - np.pi / 2)
+    assert np.median(err) < np.deg2rad(10)
+    # Cloth: soft folds (low frequency, strongly oriented) and a fine isotropic weave.
+    yy, xx = np.indices((120, 120))
+    cloth = (0.5 + 0.05 * np.sin(xx / 6.0) + rng.normal(0, 0.01, (120, 120))).astype(np.float32)
+    coh_c, _, energy_c = _tensor(cloth, 4.0)
+    assert np.median(coh_c[inner]) < 0.2
+    assert np.median(energy_c[inner]) < 0.2 * np.median(energy[inner])
+
+
+def test_the_silhouette_ends_where_it_spreads_like_clothes():
+    h, w = 200, 160
+    seed = np.zeros((h, w), bool)
+    seed[20:40, 50:110] = True
+    zone = np.zeros((h, w), bool)
+    zone[:40, 20:140] = True
+    yy, xx = np.indices((h, w))
+    half = 30 - 15 * np.clip((yy - 40) / 100.0, 0, 1)
+    beard = (np.abs(xx - 80) < half) & (yy < 140)
+    shirt = yy >= 120  # the whole width from row 120: clothes touching the beard
+    mask = _connected_below(seed | beard | shirt, seed, zone, 1.15, 100.0, 120.0)
+    rows = np.nonzero(mask.any(axis=1))[0]
+    assert 110 <= rows.max() < 120  # down to the shirt, not into it
+    assert not mask[:, :20].any() and not mask[:, 140:].any()
+    # Without the shirt the beard's own tapering edge is kept to its end.
+    mask = _connected_below(seed | beard, seed, zone, 1.15, 100.0, 120.0)
+    assert np.nonzero(mask.any(axis=1))[0].max() == 139
+
+
+def _flat(xy):
+    n = len(xy)
+    roots = np.column_stack([xy, np.zeros(n)])
+    return roots, np.tile([0.0, 0.0, -1.0], (n, 1)), np.ones(n, bool)
+
+
+def test_strands_fill_the_silhouette_down_to_its_edge_and_leave_the_skin():
+    h, w = 200, 160
+    yy, xx = np.indices((h, w))
+    mask = (np.abs(xx - 80) < 30) & (yy > 10) & (yy < 180)
+    beard = HangingBeard(mask=mask, origin=np.array([100.0, 50.0]), scale=2.0,
+                         direction=np.full((h, w), np.pi / 2), top=50.0 + 2 * 40, length=2.0 * 140)
+    s = hanging_strands(beard, _flat, np.random.default_rng(0), width=1.0, face=400.0)
+    assert s.n_strands > 50
+    pts = s.points()
+    tips = pts[:, -1]
+    # Tips near the silhouette's lower edge (photo row 50 + 2 * 180 = 410), roots above the zone's edge.
+    assert np.median(tips[:, 1]) > 380 and tips[:, 1].max() < 420
+    assert np.all(s.roots[:, 1] <= beard.top + 1e-9)
+    inside = np.abs((pts[..., 0] - 100) / 2 - 80) < 31
+    assert inside.mean() > 0.95
+    # Volume: the strands leave the skin toward the camera, more with the length.
+    depth = -(pts[..., 2] - pts[:, :1, 2])
+    assert np.all(depth[:, -1] > depth[:, pts.shape[1] // 2]) and np.median(depth[:, -1]) > 0.1 * s.length.min()
