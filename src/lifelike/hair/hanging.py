@@ -133,7 +133,8 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     hairlike = ((coh >= 0.5 * np.median(coh[seed])) & (energy >= 0.2 * np.median(energy[seed]))
                 & (turn <= np.deg2rad(max_turn_deg)))
     dense = cv2.GaussianBlur(hairlike.astype(np.float32), (0, 0), 0.02 * wface) > 0.5
-    mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k)
+    mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k,
+                            int(np.clip(round((cx - x0) / k), 0, size[0] - 1)))
     if mask is None:
         return None
     top_row = _zone_bottom(zone, seed)
@@ -156,10 +157,12 @@ def _zone_bottom(zone: np.ndarray, seed: np.ndarray) -> int:
 
 
 def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, spread: float, face: float,
-                     jaw: float) -> np.ndarray | None:
-    """The candidate pixels connected to the chin's hair, cut at the first row below the zone
-    that is empty, touches the box's sides, is wider than the jaw (``jaw`` box pixels) or than
-    ``spread`` times the widest row within 0.1 face sizes (``face`` box pixels) below the zone."""
+                     jaw: float, centre: int) -> np.ndarray | None:
+    """The candidate pixels connected to the chin's hair; below the zone, in each row, only the
+    run through the chin's column ``centre`` (a beard hangs from the chin, a collar beside it),
+    cut at the first row whose run is empty, touches the box's sides, is wider than the jaw
+    (``jaw`` box pixels) or than ``spread`` times the widest row within 0.1 face sizes (``face``
+    box pixels) below the zone."""
     n, lab = cv2.connectedComponents(cand.astype(np.uint8), connectivity=8)
     keep = np.unique(lab[seed & cand])
     keep = keep[keep > 0]
@@ -167,16 +170,29 @@ def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, sprea
         return None
     mask = np.isin(lab, keep)
     top = _zone_bottom(zone, seed)
-    widths = mask.sum(axis=1)
-    bound = min(spread * widths[top:top + int(round(0.1 * face)) + 1].max(), jaw)
+    first = range(top, min(top + int(round(0.1 * face)) + 1, mask.shape[0]))
+    bound = min(spread * max(int(_run(mask[r], centre).sum()) for r in first), jaw)
     end = top
     for r in range(top + 1, mask.shape[0]):
-        row = mask[r]
-        if widths[r] == 0 or widths[r] > bound or row[0] or row[-1]:
+        run = _run(mask[r], centre)
+        mask[r] = run
+        if not run.any() or run.sum() > bound or run[0] or run[-1]:
             break
         end = r
     mask[end + 1:] = False
     return mask
+
+
+def _run(row: np.ndarray, at: int) -> np.ndarray:
+    """The contiguous run of ``row`` that contains column ``at`` (all False when ``at`` is not set)."""
+    out = np.zeros_like(row)
+    if not row[at]:
+        return out
+    off = np.nonzero(~row)[0]
+    left = off[off < at]
+    right = off[off > at]
+    out[(left.max() + 1 if left.size else 0):(right.min() if right.size else row.size)] = True
+    return out
 
 
 def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, width: float,
@@ -185,7 +201,7 @@ def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, wi
     """Strands from the chin's hair down along the direction field to the silhouette's edge.
 
     Roots: pixels of the silhouette within 0.08 face sizes above the zone's lower edge (the chin's
-    hair), drawn by ``rng``. Each root follows ``beard.direction`` in steps of ``step`` box pixels
+    hair), in the columns of its first hanging row, drawn by ``rng``. Each root follows ``beard.direction`` in steps of ``step`` box pixels
     until it leaves the silhouette; the strand's chord runs to that end. Its growth direction leaves
     the skin at ``elevation_deg`` along the root's normal (the offset from the skin grows with the
     length: the beard's volume) and its length is solved so that, with gravity ``gravity``
@@ -200,7 +216,8 @@ def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, wi
     """
     k, mask = beard.scale, beard.mask
     top = (beard.top - beard.origin[1]) / k
-    rows, cols = np.nonzero(mask & (np.arange(mask.shape[0])[:, None] >= top - 0.08 * face / k)
+    below = mask[min(int(np.floor(top)) + 1, mask.shape[0] - 1)]
+    rows, cols = np.nonzero(mask & below[None, :] & (np.arange(mask.shape[0])[:, None] >= top - 0.08 * face / k)
                             & (np.arange(mask.shape[0])[:, None] <= top))
     hanging = int(np.sum(mask[int(np.ceil(top)):]))
     want = int(min(max_strands, coverage * hanging * k * k / max(width * beard.length * 0.6, 1e-9)))
