@@ -130,7 +130,7 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     coh, hair_dir, energy = _tensor(grey, 0.012 * wface)
     _, down = face_axes(pts)
     turn = np.abs((hair_dir - np.arctan2(down[1], down[0]) + np.pi / 2) % np.pi - np.pi / 2)
-    hairlike = ((coh >= 0.5 * np.median(coh[seed])) & (energy >= 0.2 * np.median(energy[seed]))
+    hairlike = ((coh >= 0.6 * np.median(coh[seed])) & (energy >= 0.05 * np.median(energy[seed]))
                 & (turn <= np.deg2rad(max_turn_deg)))
     dense = cv2.GaussianBlur(hairlike.astype(np.float32), (0, 0), 0.02 * wface) > 0.5
     mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k,
