@@ -13,6 +13,8 @@ Scores (``grow_hair`` with default options):
   their points' rows) over how far the drawn beard does (98th percentile of its covered rows);
 * precision: share of grown strand points below the zone's edge that lie within the drawn beard's
   silhouette (its coverage closed and grown by 0.01 face sizes);
+* area recall: share of the drawn silhouette below the zone's edge within 0.01 face sizes of a
+  grown strand point (reported, no target yet);
 * short scenes: grown strand points more than 0.03 face sizes below the zone's edge (target 0).
 
 Targets: length recall >= 0.8, precision >= 0.9 on the long scenes, 0 points on the short ones.
@@ -143,7 +145,11 @@ def score(res, lm, masks, cover) -> dict:
     true_reach = float(np.percentile(drawn_rows, 98) - edge)
     reach = float(np.percentile(pts[:, 1], 98) - edge) if pts.size else 0.0
     ij = np.clip(np.round(below).astype(int), 0, [w - 1, h - 1])
-    row.update({"true_reach_face": true_reach / face, "reach_face": reach / face,
+    near = np.zeros((h, w), np.uint8)
+    near[ij[:, 1], ij[:, 0]] = 1
+    near = cv2.dilate(near, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))).astype(bool)
+    hanging = sil & (np.arange(h)[:, None] > edge)
+    row.update({"area_recall": float((near & hanging).sum() / max(hanging.sum(), 1)),"true_reach_face": true_reach / face, "reach_face": reach / face,
                 "length_recall": float(np.clip(reach / true_reach, 0, None)),
                 "precision": float(sil[ij[:, 1], ij[:, 0]].mean()) if len(ij) else float("nan")})
     return row
@@ -190,12 +196,14 @@ def _tile(image, res, lm, title) -> np.ndarray:
 
 
 def report(res: dict) -> None:
-    print(f"{'scene':28s} {'reach/true (face)':>18s} {'len recall':>10s} {'precision':>9s} {'pts below':>9s} "
+    print(f"{'scene':28s} {'reach/true (face)':>18s} {'len recall':>10s} {'precision':>9s} {'area rec':>8s} "
+          f"{'pts below':>9s} "
           f"{'strands':>7s} {'CPU s':>6s}")
     for r in res["rows"]:
         reach = f"{r['reach_face']:.3f}/{r['true_reach_face']:.3f}" if "reach_face" in r else "-"
         print(f"{r['scene']:28s} {reach:>18s} {r.get('length_recall', float('nan')):10.3f} "
-              f"{r.get('precision', float('nan')):9.3f} {r['points_below_edge']:9d} {r['strands']:7d} "
+              f"{r.get('precision', float('nan')):9.3f} {r.get('area_recall', float('nan')):8.3f} "
+              f"{r['points_below_edge']:9d} {r['strands']:7d} "
               f"{r['cpu_seconds']:6.2f}")
     print(f"long beards: length recall min {res['length_recall_min']:.3f} (target >= 0.8): "
           f"{'met' if res['length_recall_min'] >= 0.8 else 'NOT met'}; precision min {res['precision_min']:.3f} "

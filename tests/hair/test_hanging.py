@@ -31,7 +31,7 @@ def test_hair_texture_is_coherent_and_cloth_is_not():
     err = np.abs((direction[inner] - np.pi / 2 + np.pi / 2) % np.pi - np.pi / 2)
     assert np.median(err) < np.deg2rad(10)
     # Cloth: soft folds (low frequency, strongly oriented) and a fine isotropic weave.
-    yy, xx = np.indices((120, 120))
+    xx = np.indices((120, 120))[1]
     cloth = (0.5 + 0.05 * np.sin(xx / 6.0) + rng.normal(0, 0.01, (120, 120))).astype(np.float32)
     coh_c, _, energy_c = _tensor(cloth, 4.0)
     assert np.median(coh_c[inner]) < 0.2

@@ -203,8 +203,8 @@ def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, wi
     Roots: pixels of the silhouette within 0.08 face sizes above the zone's lower edge (the chin's
     hair), in the columns of its first hanging row, drawn by ``rng``. Each root follows ``beard.direction`` in steps of ``step`` box pixels
     until it leaves the silhouette; the strand's chord runs to that end. Its growth direction leaves
-    the skin at ``elevation_deg`` along the root's normal (the offset from the skin grows with the
-    length: the beard's volume) and its length is solved so that, with gravity ``gravity``
+    the skin at ``elevation_deg`` along the root's normal less the normal's part across the chord in
+    the image (the offset from the skin grows with the length: the beard's volume) and its length is solved so that, with gravity ``gravity``
     (Eq. (3.7)), its tip projects at the end of its chord. As many strands as cover the silhouette's
     hanging area ``coverage`` times over with strands ``width`` wide (at most ``max_strands``);
     a strand is kept when at least ``min_inside`` of its projected points lie in the silhouette.
@@ -226,7 +226,7 @@ def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, wi
     pick = rng.choice(rows.size, min(want, rows.size), replace=rows.size < want)
     start = np.column_stack([cols[pick], rows[pick]]).astype(float)
     end = _follow(mask, beard.direction, start, step, top)
-    far = end[:, 1] - start[:, 1] > 0.5 * beard.length / k
+    far = end[:, 1] - start[:, 1] > 0.25 * beard.length / k
     start, end = start[far], end[far]
     roots, normals, ok = attach(beard.origin + start * k)
     chord = (end - start)[ok] * k
@@ -234,7 +234,11 @@ def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, wi
     span = np.linalg.norm(chord, axis=1)
     u = np.column_stack([chord / np.maximum(span[:, None], 1e-9), np.zeros(len(span))])
     b = np.deg2rad(elevation_deg)
-    n = u * np.cos(b) + normals * np.sin(b)
+    # Off the skin along the normal, less its part across the chord in the image (which would
+    # fan the strands out of the silhouette where the jaw's normals point sideways).
+    across = np.column_stack([-u[:, 1], u[:, 0], np.zeros(len(span))])
+    lift = normals - np.sum(normals * across, axis=1, keepdims=True) * across
+    n = u * np.cos(b) + lift * np.sin(b)
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-9)
     a = np.deg2rad(GRAVITY_ALPHA_DEG)
     reach = np.sum((n[:, :2] + 0.5 * gravity * np.array([0.0, np.cos(a)])) * u[:, :2], axis=1)
