@@ -81,3 +81,21 @@ def test_strands_fill_the_silhouette_down_to_its_edge_and_leave_the_skin():
     # Volume: the strands leave the skin toward the camera, more with the length.
     depth = -(pts[..., 2] - pts[:, :1, 2])
     assert np.all(depth[:, -1] > depth[:, pts.shape[1] // 2]) and np.median(depth[:, -1]) > 0.1 * s.length.min()
+
+
+def test_a_short_beard_over_a_dark_sweater_does_not_hang():
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.face.regions import face_masks
+    from lifelike.hair.hanging import hanging_beard
+    from lifelike.hair.pipeline import detect_hairs
+    from lifelike.io.images import load_photo
+    from tests.shared_data import PHOTOS, shared
+
+    photo = load_photo(shared(PHOTOS / "033.jpg"))
+    lm = detect_landmarks(photo)
+    det = detect_hairs(photo.pixels, lm, face_masks(lm, (photo.height, photo.width)))
+    assert det.facial_hair.regions["chin"].hair
+    # The sweater is in the chin's hair colour, but not hair: no silhouette hangs below the zone.
+    assert hanging_beard(photo.pixels, lm, det.facial_hair, det.zones.label, scale=det.maps.scale) is None
+    found = hanging_beard(photo.pixels, lm, det.facial_hair, det.zones.label, scale=det.maps.scale, min_length=0.0)
+    assert found is None or found.length < 0.02 * lm.face_size
