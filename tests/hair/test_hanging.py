@@ -48,12 +48,12 @@ def test_the_silhouette_ends_where_it_spreads_like_clothes():
     half = 30 - 15 * np.clip((yy - 40) / 100.0, 0, 1)
     beard = (np.abs(xx - 80) < half) & (yy < 140)
     shirt = yy >= 120  # the whole width from row 120: clothes touching the beard
-    mask = _connected_below(seed | beard | shirt, seed, zone, 1.15, 100.0, 120.0, 80)
+    mask = _connected_below(seed | beard | shirt, seed, zone, 1.15, 100.0, 120.0, (75, 85))
     rows = np.nonzero(mask.any(axis=1))[0]
     assert 110 <= rows.max() < 120  # down to the shirt, not into it
     assert not mask[:, :20].any() and not mask[:, 140:].any()
     # Without the shirt the beard's own tapering edge is kept to its end.
-    mask = _connected_below(seed | beard, seed, zone, 1.15, 100.0, 120.0, 80)
+    mask = _connected_below(seed | beard, seed, zone, 1.15, 100.0, 120.0, (75, 85))
     assert np.nonzero(mask.any(axis=1))[0].max() == 139
 
 

@@ -133,8 +133,8 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     hairlike = ((coh >= 0.6 * np.median(coh[seed])) & (energy >= 0.05 * np.median(energy[seed]))
                 & (turn <= np.deg2rad(max_turn_deg)))
     dense = cv2.GaussianBlur(hairlike.astype(np.float32), (0, 0), 0.02 * wface) > 0.5
-    mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k,
-                            int(np.clip(round((cx - x0) / k), 0, size[0] - 1)))
+    middle = np.clip(np.round((cx - x0 + np.array([-0.15, 0.15]) * jaw_w) / k).astype(int), 0, size[0] - 1)
+    mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k, (int(middle[0]), int(middle[1])))
     if mask is None:
         return None
     top_row = _zone_bottom(zone, seed)
@@ -157,9 +157,10 @@ def _zone_bottom(zone: np.ndarray, seed: np.ndarray) -> int:
 
 
 def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, spread: float, face: float,
-                     jaw: float, centre: int) -> np.ndarray | None:
+                     jaw: float, centre: tuple[int, int]) -> np.ndarray | None:
     """The candidate pixels connected to the chin's hair; below the zone, in each row, only the
-    run through the chin's column ``centre`` (a beard hangs from the chin, a collar beside it),
+    runs that overlap the chin's middle columns ``centre = (lo, hi)`` (a beard hangs from the
+    chin, a collar beside it),
     cut at the first row whose run is empty, touches the box's sides, is wider than the jaw
     (``jaw`` box pixels) or than ``spread`` times the widest row within 0.1 face sizes (``face``
     box pixels) below the zone."""
@@ -183,16 +184,11 @@ def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, sprea
     return mask
 
 
-def _run(row: np.ndarray, at: int) -> np.ndarray:
-    """The contiguous run of ``row`` that contains column ``at`` (all False when ``at`` is not set)."""
-    out = np.zeros_like(row)
-    if not row[at]:
-        return out
-    off = np.nonzero(~row)[0]
-    left = off[off < at]
-    right = off[off > at]
-    out[(left.max() + 1 if left.size else 0):(right.min() if right.size else row.size)] = True
-    return out
+def _run(row: np.ndarray, at: tuple[int, int]) -> np.ndarray:
+    """The contiguous runs of ``row`` that overlap columns ``at = (lo, hi)`` (all False when none)."""
+    n, lab = cv2.connectedComponents(row.astype(np.uint8)[None, :], connectivity=4)
+    keep = np.unique(lab[0, at[0]:at[1] + 1])
+    return np.isin(lab[0], keep[keep > 0])
 
 
 def hanging_strands(beard: HangingBeard, attach, rng: np.random.Generator, *, width: float,
