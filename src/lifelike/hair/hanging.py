@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 from lifelike.face.landmarks import IBUG68
 from lifelike.types import Landmarks
@@ -158,7 +159,7 @@ def _zone_bottom(zone: np.ndarray, seed: np.ndarray) -> int:
 
 def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, spread: float, face: float,
                      jaw: float, centre: tuple[int, int]) -> np.ndarray | None:
-    """The candidate pixels connected to the chin's hair; below the zone, in each row, only the
+    """The candidate pixels connected to the chin's hair, holes filled; below the zone, in each row, only the
     runs that overlap the chin's middle columns ``centre = (lo, hi)`` (a beard hangs from the
     chin, a collar beside it),
     cut at the first row whose run is empty, touches the box's sides, is wider than the jaw
@@ -169,7 +170,7 @@ def _connected_below(cand: np.ndarray, seed: np.ndarray, zone: np.ndarray, sprea
     keep = keep[keep > 0]
     if keep.size == 0:
         return None
-    mask = np.isin(lab, keep)
+    mask = ndimage.binary_fill_holes(np.isin(lab, keep))  # a silhouette: gaps inside it are beard
     top = _zone_bottom(zone, seed)
     first = range(top, min(top + int(round(0.1 * face)) + 1, mask.shape[0]))
     bound = min(spread * max(int(_run(mask[r], centre).sum()) for r in first), jaw)
