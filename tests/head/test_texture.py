@@ -228,3 +228,40 @@ def test_the_glasses_fill_reads_no_colour_beyond_the_face():
     assert np.abs(out[mask] - (0.8, 0.6, 0.5)).max() < 0.02
     assert np.array_equal(out[~mask], image[~mask])
     assert np.abs(_inpaint(image, mask, 3)[mask][:, 2] - 0.5).max() > 0.1  # without: the wall's blue
+
+
+def _grainy_skin(size: int = 96) -> np.ndarray:
+    """Skin of one colour with a fine grain (a fixed noise, blurred to pore size)."""
+    import cv2
+
+    noise = np.random.default_rng(0).normal(0.0, 0.06, (size, size)).astype(np.float32)
+    grain = cv2.GaussianBlur(noise, (0, 0), 1.0)
+    return np.clip(np.array((0.75, 0.55, 0.45), np.float32) + grain[..., None], 0, 1).astype(np.float32)
+
+
+def _band_std(image: np.ndarray, where: np.ndarray) -> float:
+    import cv2
+
+    g = image.mean(axis=2)
+    return float((cv2.GaussianBlur(g, (0, 0), 1.0) - cv2.GaussianBlur(g, (0, 0), 4.0))[where].std())
+
+
+def test_the_glasses_fill_has_the_skins_colour_and_grain_not_a_lens_glare():
+    """A hole in grainy skin, a lens's glare (pale, not skin) at its border: the fill takes the
+    skin's mean colour, not the glare's, and keeps most of the skin's grain; same bytes twice."""
+    from lifelike.head.fill import fill_skin_box
+
+    image = _grainy_skin()
+    hole = np.zeros(image.shape[:2], bool)
+    hole[30:66, 24:72] = True
+    glare = np.zeros_like(hole)
+    glare[26:30, 24:72] = True
+    image[glare] = 0.97
+    skin = ~hole & ~glare
+    out, again = (fill_skin_box([image], hole, skin, pad=20, grain_sigma=3.0, band=8.0)[0] for _ in range(2))
+    assert np.array_equal(out, again)
+    assert np.array_equal(out[~hole], image[~hole])
+    assert np.abs(out[hole].mean(axis=0) - image[skin].mean(axis=0)).max() < 0.02
+    inner = np.zeros_like(hole)
+    inner[34:62, 28:68] = True
+    assert _band_std(out, inner) > 0.6 * _band_std(image, skin)

@@ -28,6 +28,7 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
+from lifelike.head.fill import fill_skin_box
 
 __all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "hair_cap_shading", "scalp_weights"]
 
@@ -270,6 +271,29 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int, foreign: np.ndarr
     return out
 
 
+def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair):
+    """Photo and albedo with ``grown`` filled by :func:`lifelike.head.fill.fill_skin_box` from the skin
+    within 10 % of the face size around it: skin-coloured pixels (``model``), neither ``foreign``,
+    ``hair`` (the hair stage's strands, None: none) nor the eyes and brows grown by 1 % of the face size."""
+    pad = int(round(0.05 * face))
+    near = _within(grown, pad) & ~grown
+    features = _within(masks.eyes | masks.brows, int(round(0.01 * face)))
+    for other in (foreign, hair):
+        if other is not None:
+            near &= ~other
+    near &= ~features
+    ys, xs = np.nonzero(near)
+    skin = np.zeros(grown.shape, np.float32)
+    colours = photo[ys, xs]
+    # weighted by the distance to the skin's colour with its full lightness: a strand's dark brown
+    # passes the shading-tolerant test but must not darken the fill
+    lit = SkinModel.fit(photo, masks.face & ~grown & ~features, lightness_weight=1.0)
+    weight = np.exp(-0.5 * (lit.distance(colours) / 4.0) ** 2) if lit is not None else 1.0
+    skin[ys, xs] = np.where(model.distance(colours) <= threshold, weight, 0.0)
+    return tuple(fill_skin_box([photo, albedo], grown, skin, pad, grain_sigma=0.012 * face,
+                               band=max(0.04 * face, 4.0), ramp=max(0.008 * face, 2.0)))
+
+
 def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
     """The photo and albedo the head's bake reads (module docstring).
 
@@ -301,8 +325,11 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
             glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks)
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
-        radius = max(int(round(0.005 * face)), 3)
-        photo, albedo = _inpaint(photo, grown, radius, foreign), _inpaint(albedo, grown, radius, foreign)
+        if model is not None:
+            photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map)
+        else:
+            radius = max(int(round(0.005 * face)), 3)
+            photo, albedo = _inpaint(photo, grown, radius, foreign), _inpaint(albedo, grown, radius, foreign)
         glasses = grown
     exclude = np.zeros((h, w), bool)
     hair = hair_albedo = None

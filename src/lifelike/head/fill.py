@@ -1,0 +1,131 @@
+"""Filling a hole in the skin with the skin's colour and its grain.
+
+A smooth inpainting (Telea's fast marching, a membrane) fills a hole with the mean of its border:
+on a face it leaves a flat, textureless patch, and a pale one where the border is lit by a lens.
+:func:`fill_skin` splits the fill in two bands, both read only from the skin pixels around the hole:
+
+* the **low frequencies** by a push-pull interpolation (a normalised convolution on an image
+  pyramid): each level averages the skin pixels it covers, the hole takes the coarsest level that
+  reaches it, blended up level by level, so its colour is the skin's around it (not a lens's glare
+  or an eye's white, which are not skin);
+* the **grain** (the lightness minus its Gaussian blur: pores, fine wrinkles) of the skin band just
+  beyond the hole, mirrored into it across the nearest border (folded back and forth within the
+  band, so a deep pixel still reads skin next to the border), ramped in over a few pixels from the
+  border; a mirrored pixel that is not skin (a brow, hair, the background) adds no grain.
+
+No randomness: the same image and masks give the same bytes.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+__all__ = ["fill_skin", "fill_skin_box"]
+
+
+def _push_pull(image: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """``image`` ((h, w, c) float32) interpolated from the pixels where ``weight`` ((h, w)) > 0."""
+    values, weights = [image * weight[..., None]], [weight.astype(np.float32)]
+    while min(weights[-1].shape) > 2:
+        weights.append(cv2.pyrDown(weights[-1]))
+        values.append(cv2.pyrDown(values[-1]).reshape(*weights[-1].shape, -1))
+    colour = values[-1] / np.maximum(weights[-1], 1e-6)[..., None]
+    for v, w in zip(values[-2::-1], weights[-2::-1]):
+        up = cv2.pyrUp(colour, dstsize=(w.shape[1], w.shape[0])).reshape(w.shape[0], w.shape[1], -1)
+        alpha = np.clip(w * 2.0, 0.0, 1.0)[..., None]
+        colour = alpha * (v / np.maximum(w, 1e-6)[..., None]) + (1 - alpha) * up
+    return colour
+
+
+def _mirrored(hole: np.ndarray, skin: np.ndarray, band: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """For each pixel of ``hole``: the pixel mirrored across the hole's nearest border, folded back
+    and forth within ``band`` px of the border (ys, xs), whether it is ``skin``, and its depth (px)."""
+    depth, (ny, nx) = distance_transform_edt(hole, return_indices=True)
+    hy, hx = np.nonzero(hole)
+    d = depth[hy, hx]
+    qy, qx = ny[hy, hx], nx[hy, hx]
+    folded = np.mod(d, 2 * band)
+    folded = np.where(folded > band, 2 * band - folded, folded)
+    scale = folded / np.maximum(d, 1e-6)
+    ry = np.clip(np.rint(qy + (qy - hy) * scale), 0, hole.shape[0] - 1).astype(np.intp)
+    rx = np.clip(np.rint(qx + (qx - hx) * scale), 0, hole.shape[1] - 1).astype(np.intp)
+    ok = skin[ry, rx] & ~hole[ry, rx]
+    if ok.any() and not ok.all():
+        # a pixel whose mirror is not skin reads the mirror of its nearest pixel whose mirror is,
+        # shifted by the offset between the two (a translated copy: the grain stays coherent)
+        good = np.zeros(hole.shape, bool)
+        good[hy[ok], hx[ok]] = True
+        my, mx = np.full(hole.shape, -1, np.intp), np.full(hole.shape, -1, np.intp)
+        my[hy, hx], mx[hy, hx] = ry, rx
+        _, (gy, gx) = distance_transform_edt(~good, return_indices=True)
+        oy, ox = gy[hy[~ok], hx[~ok]], gx[hy[~ok], hx[~ok]]
+        ty = np.clip(my[oy, ox] + hy[~ok] - oy, 0, hole.shape[0] - 1)
+        tx = np.clip(mx[oy, ox] + hx[~ok] - ox, 0, hole.shape[1] - 1)
+        ry[~ok], rx[~ok] = ty, tx
+        ok = skin[ry, rx] & ~hole[ry, rx]
+    return (ry, rx), ok, d
+
+
+def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma: float, band: float,
+              ramp: float = 3.0) -> np.ndarray:
+    """``image`` with ``hole`` filled from the ``skin`` pixels: their colour, smooth, and their grain.
+
+    Parameters
+    ----------
+    image : (h, w, c) float
+    hole : (h, w) bool
+        The pixels to fill.
+    skin : (h, w) bool or float
+        The pixels the fill may read, or their weights in [0, 1] (the hole's pixels are never read;
+        the grain is read where the weight is at least 0.5).
+    grain_sigma : float
+        Gaussian sigma (px) that separates the grain (the image minus its blur) from the colour.
+    band : float
+        Width (px) of the skin band beyond the hole's border whose grain is mirrored into it.
+    ramp : float
+        Distance (px) from the hole's border over which the grain comes in.
+
+    Returns
+    -------
+    (h, w, c) float32: a copy of ``image``, changed only in ``hole``.
+    """
+    if image.ndim != 3 or image.shape[:2] != hole.shape or hole.shape != skin.shape:
+        raise ValueError("image must be (h, w, c) and the masks (h, w)")
+    out = np.array(image, np.float32, copy=True)
+    weight = np.where(hole, 0.0, np.clip(skin, 0.0, 1.0)).astype(np.float32)
+    source = weight >= 0.5
+    if not hole.any() or not source.any():
+        return out
+    colour = _push_pull(out, weight)
+    # the grain of the lightness only, the same in every channel: a mirrored speck of another
+    # colour (a lash, a nose pad's shadow) reads as a stain, one of the skin's own shade does not
+    grey = out.mean(axis=2)
+    grain = (grey - cv2.GaussianBlur(grey, (0, 0), grain_sigma, borderType=cv2.BORDER_REFLECT))[..., None]
+    (ry, rx), ok, depth = _mirrored(hole, source, band)
+    ramped = (np.clip(depth / ramp, 0.0, 1.0) * ok)[:, None]
+    # a strand's or a frame's edge the skin test let through is not grain: clipped to 2 robust
+    # standard deviations of the skin's grain
+    spread = 2.0 * 1.4826 * np.median(np.abs(grain[source]), axis=0)
+    out[hole] = colour[hole] + ramped * np.clip(grain[ry, rx], -spread, spread)
+    return out
+
+
+def fill_skin_box(images: list[np.ndarray], hole: np.ndarray, skin: np.ndarray, pad: int, grain_sigma: float,
+                  band: float, ramp: float = 3.0) -> list[np.ndarray]:
+    """:func:`fill_skin` of each of ``images`` on ``hole``'s box grown by ``pad`` px, each clipped to
+    its own range on the box; the images are copied, not changed."""
+    outs = [np.array(i, np.float32, copy=True) for i in images]
+    ys, xs = np.nonzero(hole)
+    if ys.size == 0:
+        return outs
+    h, w = hole.shape
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)
+    m, s = hole[y0:y1, x0:x1], np.asarray(skin, np.float32)[y0:y1, x0:x1]
+    for out in outs:
+        crop = out[y0:y1, x0:x1]
+        filled = fill_skin(crop, m, s, grain_sigma, band, ramp)
+        crop[m] = np.clip(filled[m], 0.0, max(float(crop.max()), 0.0))
+    return outs
