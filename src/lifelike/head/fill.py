@@ -103,11 +103,14 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
     # colour (a lash, a nose pad's shadow) reads as a stain, one of the skin's own shade does not
     grey = out.mean(axis=2)
     grain = (grey - cv2.GaussianBlur(grey, (0, 0), grain_sigma, borderType=cv2.BORDER_REFLECT))[..., None]
-    (ry, rx), ok, depth = _mirrored(hole, source, band)
+    # a strand's or a frame's edge the skin test let through is not grain: values beyond 2
+    # robust standard deviations of the skin's grain are clipped, those beyond 3 and their halo not read
+    spread = 2.0 * 1.4826 * float(np.median(np.abs(grain[source])))
+    reach = 2 * int(np.ceil(grain_sigma)) + 1
+    edges = cv2.dilate((np.abs(grain[..., 0]) > 1.5 * spread).astype(np.uint8),
+                       cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (reach, reach))) > 0
+    (ry, rx), ok, depth = _mirrored(hole, source & ~edges, band)
     ramped = (np.clip(depth / ramp, 0.0, 1.0) * ok)[:, None]
-    # a strand's or a frame's edge the skin test let through is not grain: clipped to 2 robust
-    # standard deviations of the skin's grain
-    spread = 2.0 * 1.4826 * np.median(np.abs(grain[source]), axis=0)
     out[hole] = colour[hole] + ramped * np.clip(grain[ry, rx], -spread, spread)
     return out
 
