@@ -215,8 +215,9 @@ def test_a_thin_rim_near_the_skin_colour_joins_the_glasses_pores_and_the_eye_do_
 
 
 def test_the_glasses_fill_reads_no_colour_beyond_the_face():
-    """A glasses patch touching a blue wall beyond the face is filled with the skin's colour."""
-    from lifelike.head.texture import _inpaint
+    """A glasses patch touching a blue wall beyond the face is filled with the skin's colour: the
+    wall is not among the pixels the fill reads (``_fill_glasses`` leaves ``foreign`` out of them)."""
+    from lifelike.head.fill import fill_skin_box
 
     image = np.full((60, 60, 3), (0.8, 0.6, 0.5), np.float32)
     image[:, 40:] = (0.2, 0.4, 0.9)
@@ -224,10 +225,11 @@ def test_the_glasses_fill_reads_no_colour_beyond_the_face():
     mask[20:40, 25:40] = True
     foreign = np.zeros((60, 60), bool)
     foreign[:, 40:] = True
-    out = _inpaint(image, mask, 3, foreign)
+    (out,) = fill_skin_box([image], mask, ~mask & ~foreign, 10, grain_sigma=1.0, band=4.0)
     assert np.abs(out[mask] - (0.8, 0.6, 0.5)).max() < 0.02
     assert np.array_equal(out[~mask], image[~mask])
-    assert np.abs(_inpaint(image, mask, 3)[mask][:, 2] - 0.5).max() > 0.1  # without: the wall's blue
+    (read_all,) = fill_skin_box([image], mask, ~mask, 10, grain_sigma=1.0, band=4.0)
+    assert np.abs(read_all[mask][:, 2] - 0.5).max() > 0.1  # reading the wall: its blue
 
 
 def _grainy_skin(size: int = 96) -> np.ndarray:

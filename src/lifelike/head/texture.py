@@ -242,12 +242,9 @@ def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reac
     return out
 
 
-def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int, foreign: np.ndarray | None = None) -> np.ndarray:
-    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box.
-
-    ``foreign`` ((h, w) bool): pixels that must not be read as a source (the background beyond the
-    face): they are given the median colour of the other pixels round the mask first (in the
-    copy the fill reads, not in the output), so the fill does not drag the wall into the face."""
+def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
+    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box
+    (the fill when no skin model could be fitted: nothing then tells skin from the background)."""
     ys, xs = np.nonzero(mask)
     pad = 3 * radius + 2
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
@@ -255,17 +252,10 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int, foreign: np.ndarr
     out = np.array(image, np.float32, copy=True)
     m = mask[y0:y1, x0:x1]
     crop = out[y0:y1, x0:x1]
-    source = crop
-    if foreign is not None:
-        bad = foreign[y0:y1, x0:x1] & ~m
-        ring = _within(m, pad) & ~m & ~bad
-        if bad.any() and ring.any():
-            source = crop.copy()
-            source[bad] = np.median(crop[ring], axis=0)
     # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
     # (which may exceed 1) within the 256 levels the texture is saved with anyway
     top = max(float(crop.max()), 1e-6)
-    filled = cv2.inpaint(np.clip(source / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
+    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
                          cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
     crop[m] = filled[m]
     return out
@@ -319,17 +309,16 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         not_skin_source = not_skin_source | hair_map
     model = SkinModel.fit(photo, masks.face & ~not_skin_source)
     if glasses is not None:
-        foreign = None
         if model is not None:
             glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold)
             glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks)
-            foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
         if model is not None:
+            foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
             photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map)
         else:
             radius = max(int(round(0.005 * face)), 3)
-            photo, albedo = _inpaint(photo, grown, radius, foreign), _inpaint(albedo, grown, radius, foreign)
+            photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
         glasses = grown
     exclude = np.zeros((h, w), bool)
     hair = hair_albedo = None
