@@ -6,19 +6,19 @@ from __future__ import annotations
 
 import numpy as np
 
-from lifelike.hair.hanging import HangingBeard, _connected_below, _tensor, hanging_strands
+from lifelike.hair.hanging import HangingBeard, _connected_below, _energy_floor, _tensor, hanging_strands
 
 
-def _lines(shape, rng, angle=np.pi / 2, n=400, length=60.0):
-    """Fine dark lines at ``angle`` (image radians) on mid grey, plus the grey's noise."""
+def _lines(shape, rng, angle=np.pi / 2, n=400, length=60.0, ground=0.5, ink=0.2):
+    """Fine lines of grey ``ink`` at ``angle`` (image radians) on grey ``ground``, plus the ground's noise."""
     import cv2
 
-    img = np.full(shape, 0.5, np.float32) + rng.normal(0, 0.01, shape).astype(np.float32)
+    img = np.full(shape, ground, np.float32) + rng.normal(0, 0.01, shape).astype(np.float32)
     h, w = shape
     for _ in range(n):
         x, y = rng.uniform(0, w), rng.uniform(0, h)
         dx, dy = length * np.cos(angle), length * np.sin(angle)
-        cv2.line(img, (int(x), int(y)), (int(x + dx), int(y + dy)), 0.2, 1, cv2.LINE_AA)
+        cv2.line(img, (int(x), int(y)), (int(x + dx), int(y + dy)), ink, 1, cv2.LINE_AA)
     return img
 
 
@@ -36,6 +36,30 @@ def test_hair_texture_is_coherent_and_cloth_is_not():
     coh_c, _, energy_c = _tensor(cloth, 4.0)
     assert np.median(coh_c[inner]) < 0.2
     assert np.median(energy_c[inner]) < 0.2 * np.median(energy[inner])
+
+
+def test_a_dark_beard_over_a_dark_sweater_is_hair_by_its_coherence_not_its_energy():
+    rng = np.random.default_rng(1)
+    # Left half: dark hairs (0.09) over a sweater of nearly their grey (0.12) with its weave; right: the sweater.
+    img = _lines((120, 240), rng, ground=0.12, ink=0.09)
+    img[:, 120:] = 0.12 + rng.normal(0, 0.01, (120, 120)).astype(np.float32)
+    chin = _lines((120, 120), rng)  # the chin's short hairs over skin
+    coh, _, energy = _tensor(img, 4.0)
+    coh_chin, _, energy_chin = _tensor(chin, 4.0)
+    beard, cloth = (slice(20, 100), slice(20, 100)), (slice(20, 100), slice(140, 220))
+    # As coherent as the chin's hair, the cloth not at all ...
+    assert np.median(coh[beard]) > 0.6 * np.median(coh_chin) and np.median(coh[cloth]) < 0.1
+    # ... but with a fraction of the chin's ridge energy: a floor from the chin would drop it.
+    assert np.median(energy[beard]) < 0.05 * np.median(energy_chin)
+    least = _energy_floor(energy[cloth].ravel(), energy[beard].ravel(), 0.5, 0.1)
+    assert np.mean(energy[beard] >= least) > 0.9
+    # A strong beard sets its own floor: the weave beside it does not pass.
+    strong = _lines((120, 240), rng, ground=0.12, ink=0.8)
+    strong[:, 120:] = img[:, 120:]
+    _, _, energy_s = _tensor(strong, 4.0)
+    least = _energy_floor(energy_s[cloth].ravel(), energy_s[beard].ravel(), 0.5, 0.1)
+    assert np.mean(energy_s[beard] >= least) > 0.9 and np.mean(energy_s[:, 160:][20:100] >= least) < 0.05
+    assert _energy_floor(np.zeros(0), energy[beard].ravel(), 0.5, 0.1) == np.inf
 
 
 def test_the_silhouette_ends_where_it_spreads_like_clothes():

@@ -4,7 +4,7 @@ Section 3.6 densifies the hair area that the photo shows; a long beard's area ru
 zone (which ends a little below the jaw) over the neck and the clothes. Colour cannot tell it from
 a sweater or the background below the chin, so :func:`hanging_beard` asks three more things of each
 pixel below the chin: *hair texture* (fine ridges with one strong orientation: the structure
-tensor's coherence at hair scale, and ridge energy like the chin's own beard), *orientation* (the
+tensor's coherence at hair scale, and ridge energy above the flat floor of the texture around), *orientation* (the
 ridges run down, within ``max_turn_deg`` of the face's down axis) and *continuity* (connected to the
 chin's hair), and of the whole silhouette a *bounded width that does not spread* downward (clothes
 and background run across the frame). Where it is not sure, it answers None and nothing extra grows.
@@ -83,7 +83,7 @@ def _tensor(grey: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.
 
 def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair | None, label: np.ndarray, *,
                   scale: float = 1.0, reach: float = 1.2, min_length: float = 0.08, max_turn_deg: float = 35.0,
-                  spread: float = 1.15) -> HangingBeard | None:
+                  spread: float = 1.15, min_texture: float = 0.5, min_energy: float = 0.1) -> HangingBeard | None:
     """Find a beard that hangs below the beard zone (None when there is none or it is not sure).
 
     Parameters
@@ -105,6 +105,15 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     spread : float
         A row of the silhouette wider than this times its width at the zone's edge is clothes or
         background: the silhouette ends above it.
+    min_texture : float
+        Hair's ridge energy is at least this times the median energy of the incoherent texture
+        below the zone (the cloth's, the neck's, the photo's noise): flat, blurred or clipped
+        areas, whose coherence is a ratio of almost nothing, are not hair. Not a fraction of the
+        chin's energy: that is set by the skin behind the short hairs, and a beard hanging over
+        cloth of its own colour has a hundredth of it at the same coherence.
+    min_energy : float
+        ... and at least this times the median energy of the coherent, downward pixels below the
+        zone (the hanging hair's own): the rim where the tensor's window only touches hair is not hair.
     """
     if facial is None or not facial.regions["chin"].hair:
         return None
@@ -131,14 +140,17 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     coh, hair_dir, energy = _tensor(grey, 0.012 * wface)
     _, down = face_axes(pts)
     turn = np.abs((hair_dir - np.arctan2(down[1], down[0]) + np.pi / 2) % np.pi - np.pi / 2)
-    hairlike = ((coh >= 0.6 * np.median(coh[seed])) & (energy >= 0.05 * np.median(energy[seed]))
-                & (turn <= np.deg2rad(max_turn_deg)))
+    top_row = _zone_bottom(zone, seed)
+    below = np.arange(size[1])[:, None] > top_row
+    coherent = coh >= 0.6 * np.median(coh[seed])
+    down_hair = coherent & (turn <= np.deg2rad(max_turn_deg))
+    least = _energy_floor(energy[~coherent & below], energy[down_hair & below], min_texture, min_energy)
+    hairlike = down_hair & (energy >= least)
     dense = cv2.GaussianBlur(hairlike.astype(np.float32), (0, 0), 0.02 * wface) > 0.5
     middle = np.clip(np.round((cx - x0 + np.array([-0.15, 0.15]) * jaw_w) / k).astype(int), 0, size[0] - 1)
     mask = _connected_below(dense | seed, seed, zone, spread, wface, jaw_w / k, (int(middle[0]), int(middle[1])))
     if mask is None:
         return None
-    top_row = _zone_bottom(zone, seed)
     below = np.nonzero(mask.any(axis=1))[0]
     length = float((below.max() - top_row) * k) if below.size else 0.0
     if length < min_length * face:
@@ -148,6 +160,16 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     log.info("hanging beard: %.3f face sizes below the zone", length / face)
     return HangingBeard(mask=mask, origin=np.array([x0, y0], float), scale=k, direction=direction,
                         top=float(y0 + top_row * k), length=length)
+
+
+def _energy_floor(flat: np.ndarray, hair: np.ndarray, texture: float, own: float) -> float:
+    """The least ridge energy of hair below the zone: ``texture`` times the median energy of the
+    incoherent pixels ``flat`` (the cloth's weave, the neck's pores, the photo's noise) or ``own``
+    times that of the coherent downward ones ``hair`` (the hanging hair itself), whichever is
+    larger; inf without incoherent pixels."""
+    if flat.size == 0:
+        return float("inf")
+    return max(texture * float(np.median(flat)), own * float(np.median(hair)) if hair.size else 0.0)
 
 
 def _zone_bottom(zone: np.ndarray, seed: np.ndarray) -> int:
