@@ -19,7 +19,11 @@ Scores (``grow_hair`` with default options):
 
 Targets: length recall >= 0.8, precision >= 0.9 on the long scenes, 0 points on the short ones.
 
-    python benchmarks/hair_long_beard.py [--json PATH] [--photo 028] [--seed 0] [--sheet PATH]
+Held-out scenes (``HELD_OUT``, scored and printed apart, same targets): a grey beard over a
+striped and over a checked shirt, a dark beard over a dark ribbed knit (vertical ribs: coherent
+like hair), a dark beard 0.35 face sizes deep, and a short grey beard over the ribbed knit.
+
+    python benchmarks/hair_long_beard.py [--json PATH] [--photo 028] [--seed 0] [--sheet PATH] [--no-held-out]
 """
 
 from __future__ import annotations
@@ -53,6 +57,16 @@ SCENES = (
     ("short dark / dark sweater", None, DARK, (0.12, 0.13, 0.17)),
     ("short white / dark sweater", None, WHITE, (0.12, 0.13, 0.17)),
 )
+GREY = (0.55, 0.54, 0.52)
+#: Held out (added after the method was settled, never tuned on): + the shirt's pattern and the
+#: long beard's depth below the chin (face sizes).
+HELD_OUT = (
+    ("held-out grey / striped shirt", GREY, GREY, (0.60, 0.66, 0.78), "stripes", 0.55),
+    ("held-out dark / ribbed knit", DARK, DARK, (0.15, 0.12, 0.10), "ribs", 0.55),
+    ("held-out dark / dark, 0.35 deep", DARK, DARK, (0.15, 0.12, 0.10), "plain", 0.35),
+    ("held-out grey / checked shirt", GREY, GREY, (0.45, 0.30, 0.28), "check", 0.45),
+    ("held-out short grey / ribbed knit", None, GREY, (0.15, 0.12, 0.10), "ribs", 0.55),
+)
 
 
 def geometry(name: str, below: float = 0.9):
@@ -66,8 +80,21 @@ def geometry(name: str, below: float = 0.9):
     return lm, masks, pixel_surface(lm, masks, shape)
 
 
-def _shirt(image: np.ndarray, lm, colour, rng) -> np.ndarray:
-    """A shirt from 0.12 face sizes below the chin down, with soft folds and a fine weave."""
+def _pattern(kind: str, xx: np.ndarray, yy: np.ndarray, face: float) -> np.ndarray:
+    """The shirt's brightness pattern: plain, vertical stripes (0.05 face sizes), a ribbed knit
+    (vertical ribs 0.012 face sizes apart) or checks (0.08 face sizes)."""
+    if kind == "stripes":
+        return 1 + 0.25 * (np.sin(2 * np.pi * xx / (0.05 * face)) > 0.6)
+    if kind == "ribs":
+        return 1 + 0.08 * np.sin(2 * np.pi * xx / (0.012 * face))
+    if kind == "check":
+        cell = lambda v: np.sin(2 * np.pi * v / (0.08 * face)) > 0.3  # noqa: E731
+        return 1 + 0.2 * cell(xx) + 0.2 * cell(yy)
+    return np.ones_like(xx, float)
+
+
+def _shirt(image: np.ndarray, lm, colour, rng, pattern: str = "plain") -> np.ndarray:
+    """A shirt from 0.12 face sizes below the chin down, with soft folds, a fine weave and a pattern."""
     h, w = image.shape[:2]
     chin = lm.points[IBUG68[8], :2]
     face = lm.face_size
@@ -76,6 +103,7 @@ def _shirt(image: np.ndarray, lm, colour, rng) -> np.ndarray:
     top = chin[1] + np.where(neck, 0.12, 0.02) * face + 0.002 * (xx - chin[0]) ** 2 / face
     cloth = yy > top
     folds = 1 + 0.06 * np.sin(xx / (0.05 * face) + 0.7 * np.sin(yy / (0.2 * face)))
+    folds = folds * _pattern(pattern, xx, yy, face)
     weave = rng.normal(0, 0.01, (h, w))
     shirt = np.clip(np.asarray(colour)[None, None] * folds[..., None] + weave[..., None], 0, 1)
     out = image.copy()
@@ -108,16 +136,16 @@ def _long_strands(lm, zones, rng, n: int = 700, depth: float = 0.55) -> list[np.
 
 def scene(lm, masks, surface, spec, seed: int):
     """The rendered photo, the drawn long beard's coverage (None for short scenes)."""
-    name, long_col, short_col, shirt = spec
+    name, long_col, short_col, shirt, pattern, depth = (*spec, "plain", 0.55)[:6]
     rng = np.random.default_rng(seed)
     bare = face_hair_scene(lm, masks, surface.normals, np.random.default_rng(seed), bald=True).image
     short = face_hair_scene(lm, masks, surface.normals, np.random.default_rng(seed), n_beard=500, colour=short_col)
-    image = _shirt(bare, lm, shirt, rng)
+    image = _shirt(bare, lm, shirt, rng, pattern)
     image = image + (short.image - bare)
     if long_col is None:
         return np.clip(image, 0, 1).astype(np.float32), None
     zones = hair_zones(lm, masks, detect_glasses=False)
-    lines = _long_strands(lm, zones, rng)
+    lines = _long_strands(lm, zones, rng, depth=depth)
     cols = np.clip(np.asarray(long_col) * rng.uniform(0.85, 1.15, (len(lines), 1)), 0, 1)
     image, cover, _ = draw_strands(np.clip(image, 0, 1).astype(np.float32), lines, np.full(len(lines), 1.3), cols)
     return image, cover
@@ -155,21 +183,33 @@ def score(res, lm, masks, cover) -> dict:
     return row
 
 
-def run(photo: str, seed: int, sheet: str | None = None) -> dict:
+def run(photo: str, seed: int, sheet: str | None = None, held_out: bool = True) -> dict:
+    """Every scene on photo ``photo``'s geometry; the held-out scenes (``HELD_OUT``) scored apart."""
     lm, masks, surface = geometry(photo)
-    rows, tiles = [], []
-    for spec in SCENES:
-        image, cover = scene(lm, masks, surface, spec, seed)
-        c0 = time.process_time()
-        res = grow_hair(Photo(image), lm, masks, surface, rng=np.random.default_rng(seed),
-                        options=HairOptions(detect_glasses=False))
-        row = {"scene": spec[0], "cpu_seconds": time.process_time() - c0, **score(res, lm, masks, cover)}
-        rows.append(row)
-        tiles.append(_tile(image, res, lm, spec[0]))
+    out, tile_rows = {"photo": photo}, []
+    for key, specs in (("", SCENES), ("held_out", HELD_OUT if held_out else ())):
+        if not specs:
+            continue
+        rows, tiles = [], []
+        for spec in specs:
+            image, cover = scene(lm, masks, surface, spec, seed)
+            c0 = time.process_time()
+            res = grow_hair(Photo(image), lm, masks, surface, rng=np.random.default_rng(seed),
+                            options=HairOptions(detect_glasses=False))
+            rows.append({"scene": spec[0], "cpu_seconds": time.process_time() - c0, **score(res, lm, masks, cover)})
+            tiles.append(_tile(image, res, lm, spec[0]))
+        part = _summary(rows)
+        out.update(part) if not key else out.update({key: part})
+        tile_rows.append(np.concatenate(tiles, axis=1))
     if sheet:
-        cv2.imwrite(sheet, np.concatenate(tiles, axis=1))
+        wide = max(t.shape[1] for t in tile_rows)
+        cv2.imwrite(sheet, np.concatenate([np.pad(t, ((0, 0), (0, wide - t.shape[1]), (0, 0))) for t in tile_rows]))
+    return out
+
+
+def _summary(rows: list[dict]) -> dict:
     long_rows = [r for r in rows if "length_recall" in r]
-    return {"photo": photo, "rows": rows,
+    return {"rows": rows,
             "length_recall_min": min(r["length_recall"] for r in long_rows),
             "precision_min": min(r["precision"] for r in long_rows),
             "short_points_below": sum(r["points_below_edge"] for r in rows if "length_recall" not in r),
@@ -196,12 +236,19 @@ def _tile(image, res, lm, title) -> np.ndarray:
 
 
 def report(res: dict) -> None:
-    print(f"{'scene':28s} {'reach/true (face)':>18s} {'len recall':>10s} {'precision':>9s} {'area rec':>8s} "
+    for part, title in ((res, "scenes"), (res.get("held_out"), "held-out scenes")):
+        if part is not None:
+            _report_part(part, title)
+
+
+def _report_part(res: dict, title: str) -> None:
+    print(f"{title + ' (' + res.get('photo', '') + ')' if res.get('photo') else title}")
+    print(f"{'scene':34s} {'reach/true (face)':>18s} {'len recall':>10s} {'precision':>9s} {'area rec':>8s} "
           f"{'pts below':>9s} "
           f"{'strands':>7s} {'CPU s':>6s}")
     for r in res["rows"]:
         reach = f"{r['reach_face']:.3f}/{r['true_reach_face']:.3f}" if "reach_face" in r else "-"
-        print(f"{r['scene']:28s} {reach:>18s} {r.get('length_recall', float('nan')):10.3f} "
+        print(f"{r['scene']:34s} {reach:>18s} {r.get('length_recall', float('nan')):10.3f} "
               f"{r.get('precision', float('nan')):9.3f} {r.get('area_recall', float('nan')):8.3f} "
               f"{r['points_below_edge']:9d} {r['strands']:7d} "
               f"{r['cpu_seconds']:6.2f}")
@@ -218,11 +265,12 @@ def main(argv=None) -> int:
     ap.add_argument("--photo", default="028")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sheet", default="hair_long_beard.png")
+    ap.add_argument("--no-held-out", action="store_true", help="skip the held-out scenes")
     args = ap.parse_args(argv)
     if not DATA.is_dir():
         print(f"skipped: {DATA} is absent (the shared test data)")
         return 0
-    res = run(args.photo, args.seed, args.sheet)
+    res = run(args.photo, args.seed, args.sheet, held_out=not args.no_held_out)
     report(res)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=2))

@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     print(f"{lash['kept_as_lashes']}/{lash['lashes']} traces kept as lashes; fit {lash['seconds_median']:.3f} s")
     if not args.no_long_beards and hair_long_beard.DATA.is_dir():
         print("\nlong beards (drawn silhouettes on the face geometry of photo 028)")
-        res["long_beards"] = hair_long_beard.run("028", args.seed, args.long_beard_sheet)
+        res["long_beards"] = hair_long_beard.run("028", args.seed, args.long_beard_sheet, held_out=False)
         hair_long_beard.report(res["long_beards"])
     if args.json:
         with open(args.json, "w") as f:
