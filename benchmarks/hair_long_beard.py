@@ -211,7 +211,9 @@ def _summary(rows: list[dict]) -> dict:
     long_rows = [r for r in rows if "length_recall" in r]
     return {"rows": rows,
             "length_recall_min": min(r["length_recall"] for r in long_rows),
-            "precision_min": min(r["precision"] for r in long_rows),
+            # A scene with no strand point below the zone has no precision to count.
+            "precision_min": min((r["precision"] for r in long_rows if np.isfinite(r["precision"])),
+                                 default=float("nan")),
             "short_points_below": sum(r["points_below_edge"] for r in rows if "length_recall" not in r),
             "targets": {"length_recall": 0.8, "precision": 0.9, "short_points_below": 0}}
 
