@@ -166,6 +166,7 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
     raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
+    ``glasses dark %`` / ``light %`` / ``fill dL``: the glasses' left-overs (:func:`texture_residuals`).
     """
     from lifelike.face.regions import grow_mask as _within
     from lifelike.head.output import build_head
@@ -199,9 +200,88 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     return {"photo": name, "glasses": glasses_label or "-", "found": clean.glasses is not None,
             "lm % IOD": lm_iod, "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
         "not skin % raw": 100 * float(raw.mean()), "not skin % read": 100 * float(after.sum()) / max(around.sum(), 1),
-        "cap": "bald" if clean.hair is None else "hair",
+        "cap": "bald" if clean.hair is None else "hair"} | {
+        f"glasses {k}": v for k, v in texture_residuals(character, clean).items()} | {
         "texture s": head.seconds["texture"], "bake s": head.seconds["bake"], "head s": total, "head cpu s": cpu,
         f"seen texels {map_size}": int(head.maps.seen.sum()), "mouth pose": posed}, (character, head)
+
+
+def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = (0.03, 0.06), k: float = 3.0,
+                      maps: bool = False):
+    """Glasses left-overs in the cleaned photo: pixels in the frame zone (the glasses' mask grown
+    by ``zone_reach`` of the face size, inside the face oval and above the nose tip; the eyes and their lashes
+    (:func:`lifelike.head.leftovers.eye_guard`) where not filled, brows, lips and the hair stage's strands out) whose lightness departs from the skin's by more than ``k`` robust standard
+    deviations (and at least 6 L) of the skin's local lightness, which follows the shading: the
+    lightness of the skin ring ``ring`` (fractions of the face size) beyond the zone (skin by
+    :class:`SkinModel`, distance <= 4, with the lightness weighted 0.35 and 1) averaged with Gaussian weights. ``dark
+    %`` / ``light %``: share of the zone's pixels; ``fill dL above`` / ``below``: the median
+    residual of the filled pixels above / below the eyes' line (0 = the skin's shading). With
+    ``maps``: also the (h, w) bool maps of the dark and the light pixels."""
+    import cv2
+    from scipy.ndimage import binary_fill_holes
+
+    from lifelike.face.regions import grow_mask as _within
+    from lifelike.head.texture import SkinModel
+
+    if clean.glasses is None:
+        none = {"dark %": 0.0, "light %": 0.0, "fill dL above": 0.0, "fill dL below": 0.0, "skin spread L": 0.0}
+        empty = np.zeros(clean.exclude.shape, bool)
+        return (none, empty, empty) if maps else none
+    masks, face, photo = character.masks, character.landmarks.face_size, character.photo.pixels
+    hole = clean.glasses
+    oval = binary_fill_holes(masks.face)
+    # the eyes seen through clear lenses and their lashes are not judged (a dark lens's fill is)
+    from lifelike.head.leftovers import eye_guard
+
+    features = masks.brows | (eye_guard(masks, character.landmarks) & ~hole)
+    hair = getattr(character, "hair", None)
+    if hair is not None:
+        features = features | hair.hair_mask(hole.shape)
+    # the zone above the nose tip, lips out: nostrils and a moustache are not glasses
+    from lifelike.head.texture import _below_nose
+
+    judged = ~features & ~_below_nose(character.landmarks, hole.shape) & ~_within(masks.lips | masks.mouth, int(round(0.01 * face)))
+    zone = _within(hole, int(round(zone_reach * face))) & oval & judged
+    band = _within(hole, int(round(ring[1] * face))) & ~_within(hole, int(round(ring[0] * face))) & oval
+    band &= ~_within(masks.eyes | masks.brows | masks.lips | masks.mouth, int(round(0.01 * face)))
+    if hair is not None:
+        band &= ~features
+    fit_on = masks.face & ~_within(hole | masks.eyes | masks.brows | masks.lips, int(round(0.01 * face)))
+    model, lit = SkinModel.fit(photo, fit_on), SkinModel.fit(photo, fit_on, lightness_weight=1.0)
+    ys, xs = np.nonzero(band)
+    # skin by the shading-tolerant test and by the one with the full lightness (a brown strand passes the first)
+    keep = (model.distance(clean.photo[ys, xs]) <= 4) & (lit.distance(clean.photo[ys, xs]) <= 4)
+    ys, xs = ys[keep], xs[keep]
+    lightness = cv2.GaussianBlur(cv2.cvtColor(np.clip(clean.photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0],
+                                 (0, 0), 1.0)
+    # the skin's local lightness: the ring's, averaged with Gaussian weights (sigma ``ring[1]`` of the
+    # face size) and normalised by the weights (a normalised convolution: it follows the shading
+    # round the glasses, the lit forehead above and the cheeks below)
+    sigma = ring[1] * face
+    weight = np.zeros(hole.shape, np.float32)
+    weight[ys, xs] = 1.0
+    local = np.full(hole.shape, float(np.median(lightness[ys, xs])), np.float32)
+    for scale in (4.0, 2.0, 1.0):  # where the ring is far (hair above the glasses), a wider average
+        total = cv2.GaussianBlur(weight, (0, 0), scale * sigma)
+        wide = cv2.GaussianBlur(lightness * weight, (0, 0), scale * sigma) / np.maximum(total, 1e-6)
+        local = np.where(total > 0.02, wide, local)
+    residual = lightness[ys, xs] - local[ys, xs]
+    spread = 1.4826 * float(np.median(np.abs(residual - np.median(residual))))
+    limit = max(k * spread, 6.0)
+    zy, zx = np.nonzero(zone)
+    r = lightness[zy, zx] - local[zy, zx]
+    inside = hole[zy, zx]
+    eye_line = float(character.landmarks.points[[33, 133, 263, 362], 1].mean())
+    above, below = inside & (zy < eye_line), inside & (zy >= eye_line)
+    figures = {"dark %": 100 * float((r < -limit).mean()), "light %": 100 * float((r > limit).mean()),
+               "fill dL above": float(np.median(r[above])) if above.any() else 0.0,
+               "fill dL below": float(np.median(r[below])) if below.any() else 0.0, "skin spread L": spread}
+    if not maps:
+        return figures
+    dark, light = np.zeros(hole.shape, bool), np.zeros(hole.shape, bool)
+    dark[zy[r < -limit], zx[r < -limit]] = True
+    light[zy[r > limit], zx[r > limit]] = True
+    return figures, dark, light
 
 
 _RIM: dict = {}
@@ -270,6 +350,19 @@ def _photo_set(choice: list[str]) -> dict:
     return {k: (v, labels.get(k)) for k, v in photos.items() if k in wanted}
 
 
+def _print_halves(photos: list[dict]) -> None:
+    """The glasses' left-overs and the reprojection, medians over the photos found with glasses, on
+    odd and even photo numbers (held-out halves: a rule fitted to one half must hold on the other)."""
+    keys = ["glasses dark %", "glasses light %", "glasses fill dL above", "glasses fill dL below", "lm % IOD", "head cpu s"]
+    rows = []
+    for half, parity in (("odd", 1), ("even", 0), ("all", None)):
+        chosen = [r for r in photos if r["found"] and r["photo"].isdigit() and (parity is None or int(r["photo"]) % 2 == parity)]
+        if chosen:
+            rows.append([half, len(chosen)] + [median([r[k] for r in chosen]) for k in keys])
+    if rows:
+        print_table("Photos with glasses found: medians by half", ["half", "photos"] + keys, rows)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, default=3, help="random ICT faces (default 3)")
@@ -321,6 +414,7 @@ def main(argv=None) -> int:
         columns_p = list(photos[0])
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
                     [[r[c] for c in columns_p] for r in photos])
+        _print_halves(photos)
         args.sheet.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
         print(f"contact sheet: {args.sheet}")

@@ -29,6 +29,7 @@ from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
 from lifelike.head.fill import fill_skin_box
+from lifelike.head.leftovers import eye_guard, leftover_patches
 
 __all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "hair_cap_shading", "scalp_weights"]
 
@@ -117,19 +118,26 @@ def glasses_mask(character) -> np.ndarray | None:
     (:func:`_dark_lenses`); mirrored or tinted ones: the not-skin pixels connected to them when
     the skin round the eyes does not show through (:func:`_opaque_lenses`).
     """
+    found = _glasses(character)
+    return None if found is None else found[0]
+
+
+def _glasses(character) -> tuple[np.ndarray, bool] | None:
+    """:func:`glasses_mask` and whether the detector calls its lenses tinted (they hide the eyes:
+    dark, mirrored), or None."""
     from lifelike.face.glasses import detect_glasses
 
     hair = getattr(character, "hair", None)
     zones = getattr(hair, "zones", None)
-    if zones is not None:
-        frames, present = zones.glasses, zones.has_glasses
-    else:
-        found = detect_glasses(character.photo.pixels, character.landmarks)
-        frames, present = found.mask, found.present
+    if zones is not None and not zones.has_glasses:
+        return None
+    found = detect_glasses(character.photo.pixels, character.landmarks)
+    frames, present = (zones.glasses, zones.has_glasses) if zones is not None else (found.mask, found.present)
     if not present or not frames.any():
         return None
     photo, masks, landmarks = character.photo.pixels, character.masks, character.landmarks
-    return frames | _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
+    lenses = _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
+    return frames | lenses, bool(found.tinted)
 
 
 def _dark_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, core: float = 0.5,
@@ -185,14 +193,14 @@ def _opaque_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, thre
 
 
 def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, masks, face: float, threshold: float,
-                   reach: float = 0.05) -> np.ndarray:
+                   reach: float = 0.05, guard: np.ndarray | None = None) -> np.ndarray:
     """(h, w) bool: the frame pixels the detector's mask missed: inside the face oval, within
     ``reach`` of the face size of the glasses mask, not skin (:class:`SkinModel`), connected to
-    the mask, and neither the eyes (grown by 1 % of the face: the lashes) nor the brows. The
+    the mask, and neither ``guard`` (None: the eyes grown by 1 % of the face: the lashes) nor the brows. The
     detector's frames leave a lens's outer rim, the bridge or the temples' start; inpainted
     around, they stayed as lines across the head's eyes."""
     near = _within(glasses, int(round(reach * face))) & binary_fill_holes(masks.face)
-    near &= ~_within(masks.eyes, int(round(0.01 * face))) & ~masks.brows
+    near &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard) & ~masks.brows
     ys, xs = np.nonzero(near & ~glasses)
     far = np.zeros(glasses.shape, bool)
     far[ys, xs] = model.distance(photo[ys, xs]) > threshold
@@ -203,13 +211,13 @@ def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, mas
 
 def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reach: float = 0.06,
                   width: float = 0.025, contrast: float = 0.08, min_length: float = 0.04,
-                  thickness: float = 0.05, alone: float = 0.1) -> np.ndarray:
+                  thickness: float = 0.05, alone: float = 0.1, guard: np.ndarray | None = None) -> np.ndarray:
     """(h, w) bool: thin frame pieces of any colour the detector's mask and the colour search
     missed (a wire rim's arc under a lens, a light-brown rim close to the skin's colour): the
     ridges of the luminance (morphological black-hat and top-hat over ``width`` of the face size,
     stronger than ``contrast``) in the lenses' reach (within ``reach`` of the glasses mask or an
-    eye width of the eyes, where a lens's rim runs), inside the face oval and away from the eyes
-    (grown by 1 % of the face: the lashes) and the brows, kept as pieces no thicker on average
+    eye width of the eyes, where a lens's rim runs), inside the face oval and away from ``guard``
+    (None: the eyes grown by 1 % of the face: the lashes) and the brows, kept as pieces no thicker on average
     (their area over the extent of their box) than ``thickness`` of the face size and at least
     ``min_length`` of it long when they touch the mask grown by 1 % of the face, ``alone`` when
     they do not (a lower rim's arc the detector's mask does not reach). A rim follows the lens
@@ -218,7 +226,7 @@ def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reac
     face = landmarks.face_size
     lenses = _within(glasses, int(round(reach * face))) | _within(masks.eyes, int(round(_eye_width(landmarks))))
     near = lenses & binary_fill_holes(masks.face)
-    near &= ~_within(masks.eyes, int(round(0.01 * face))) & ~masks.brows & ~glasses
+    near &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard) & ~masks.brows & ~glasses
     ys, xs = np.nonzero(near)
     if len(ys) == 0:
         return np.zeros(glasses.shape, bool)
@@ -259,6 +267,30 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
                          cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
     crop[m] = filled[m]
     return out
+
+
+def _leftovers(photo, glasses, model: SkinModel, masks, face: float, threshold: float, guard, hair) -> np.ndarray:
+    """(h, w) bool: :func:`lifelike.head.leftovers.leftover_patches` of the glasses within 4 % of the
+    face size of the face oval,
+    away from ``guard`` (None: the eyes grown by 1 % of the face), the brows and ``hair``; the skin
+    they are measured against passes both the shading-tolerant ``model`` and the test with the
+    full lightness (a brown strand passes the first)."""
+    near = _within(glasses, int(round(0.06 * face))) & ~glasses
+    ys, xs = np.nonzero(near)
+    skin = np.zeros(glasses.shape, bool)
+    lit = SkinModel.fit(photo, masks.face & ~_within(glasses | masks.eyes | masks.brows, int(round(0.01 * face))),
+                        lightness_weight=1.0)
+    ok = model.distance(photo[ys, xs]) <= threshold
+    if lit is not None:
+        ok &= lit.distance(photo[ys, xs]) <= threshold
+    skin[ys, xs] = ok
+    # the frame's outer corners run past the landmark oval at the temples (the bake reads 8 % beyond it)
+    allowed = _within(binary_fill_holes(masks.face), int(round(0.04 * face))) & ~masks.brows
+    allowed &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard)
+    if hair is not None:
+        allowed &= ~hair
+    lightness = cv2.cvtColor(np.clip(photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0]
+    return leftover_patches(lightness, glasses, skin & allowed, allowed, face)
 
 
 def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair):
@@ -303,16 +335,23 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
     hair_map = None
     if getattr(character, "hair", None) is not None:
         hair_map = character.hair.hair_mask((h, w))
-    glasses = glasses_mask(character)
+    found = _glasses(character)
+    glasses, opaque = (None, False) if found is None else found
     not_skin_source = features | (glasses if glasses is not None else False)
     if hair_map is not None:
         not_skin_source = not_skin_source | hair_map
     model = SkinModel.fit(photo, masks.face & ~not_skin_source)
     if glasses is not None:
+        # through clear lenses the eyes are seen: kept, and the frame searched up to the lashes (the
+        # dark and the opaque lenses' masks hold the eyes whole)
+        guard = None if opaque else eye_guard(masks, landmarks)
         if model is not None:
-            glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold)
-            glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks)
+            glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold, guard=guard)
+            glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks, guard=guard)
+            glasses = glasses | _leftovers(photo, glasses, model, masks, face, threshold, guard, hair_map)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
+        if guard is not None:
+            grown &= ~guard
         if model is not None:
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
             photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map)
