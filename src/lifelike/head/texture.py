@@ -269,12 +269,13 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
     return out
 
 
-def _leftovers(photo, glasses, model: SkinModel, masks, face: float, threshold: float, guard, hair) -> np.ndarray:
+def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: float, guard, hair) -> np.ndarray:
     """(h, w) bool: :func:`lifelike.head.leftovers.leftover_patches` of the glasses within 4 % of the
     face size of the face oval,
     away from ``guard`` (None: the eyes grown by 1 % of the face), the brows and ``hair``; the skin
     they are measured against passes both the shading-tolerant ``model`` and the test with the
-    full lightness (a brown strand passes the first)."""
+    full lightness (a brown strand passes the first); above the nose tip."""
+    face = landmarks.face_size
     near = _within(glasses, int(round(0.06 * face))) & ~glasses
     ys, xs = np.nonzero(near)
     skin = np.zeros(glasses.shape, bool)
@@ -286,6 +287,7 @@ def _leftovers(photo, glasses, model: SkinModel, masks, face: float, threshold: 
     skin[ys, xs] = ok
     # the frame's outer corners run past the landmark oval at the temples (the bake reads 8 % beyond it)
     allowed = _within(binary_fill_holes(masks.face), int(round(0.04 * face))) & ~masks.brows
+    allowed &= ~_below_nose(landmarks, glasses.shape)  # nostrils, the upper lip's stubble: not glasses
     allowed &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard)
     if hair is not None:
         allowed &= ~hair
@@ -348,7 +350,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         if model is not None:
             glasses = glasses | _frame_remains(photo, glasses, model, masks, face, threshold, guard=guard)
             glasses = glasses | _frame_ridges(photo, glasses, masks, landmarks, guard=guard)
-            glasses = glasses | _leftovers(photo, glasses, model, masks, face, threshold, guard, hair_map)
+            glasses = glasses | _leftovers(photo, glasses, model, masks, landmarks, threshold, guard, hair_map)
         grown = _within(glasses, int(round(0.008 * face)) + 1)
         if guard is not None:
             grown &= ~guard
