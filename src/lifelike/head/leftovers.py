@@ -54,14 +54,18 @@ def local_lightness(lightness: np.ndarray, source: np.ndarray, sigma: float) -> 
     """(h, w) float32: ``lightness`` averaged over the ``source`` pixels with Gaussian weights
     (``sigma`` px) and normalised by the weights; where no source is near, the average over 2 and
     4 times ``sigma``, then the sources' median (hair above the glasses, the face's edge)."""
-    weight = source.astype(np.float32)
-    values = np.where(source, lightness, 0.0).astype(np.float32)
-    local = np.full(lightness.shape, float(np.median(lightness[source])) if source.any() else 0.0, np.float32)
+    h, w = lightness.shape
+    # worked on the image shrunk to a quarter of sigma per pixel (the averages are smooth)
+    shrink = max(1.0, sigma / 4.0)
+    size = (max(int(round(w / shrink)), 1), max(int(round(h / shrink)), 1))
+    weight = cv2.resize(source.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    values = cv2.resize(np.where(source, lightness, 0.0).astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    local = np.full(weight.shape, float(np.median(lightness[source])) if source.any() else 0.0, np.float32)
     for scale in (4.0, 2.0, 1.0):
-        total = cv2.GaussianBlur(weight, (0, 0), scale * sigma)
-        wide = cv2.GaussianBlur(values, (0, 0), scale * sigma) / np.maximum(total, 1e-6)
+        total = cv2.GaussianBlur(weight, (0, 0), scale * sigma / shrink)
+        wide = cv2.GaussianBlur(values, (0, 0), scale * sigma / shrink) / np.maximum(total, 1e-6)
         local = np.where(total > 0.02, wide, local)
-    return local
+    return cv2.resize(local, (w, h), interpolation=cv2.INTER_LINEAR).reshape(h, w)
 
 
 def leftover_patches(lightness: np.ndarray, hole: np.ndarray, skin: np.ndarray, allowed: np.ndarray, face: float,

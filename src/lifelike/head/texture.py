@@ -279,8 +279,8 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     near = _within(glasses, int(round(0.06 * face))) & ~glasses
     ys, xs = np.nonzero(near)
     skin = np.zeros(glasses.shape, bool)
-    lit = SkinModel.fit(photo, masks.face & ~_within(glasses | masks.eyes | masks.brows, int(round(0.01 * face))),
-                        lightness_weight=1.0)
+    lit = SkinModel.fit(photo, near & masks.face & ~_within(masks.eyes | masks.brows, int(round(0.01 * face))),
+                        lightness_weight=1.0)  # the skin round the glasses: fewer pixels to fit than the face's
     ok = model.distance(photo[ys, xs]) <= threshold
     if lit is not None:
         ok &= lit.distance(photo[ys, xs]) <= threshold
