@@ -26,12 +26,16 @@ cleaning, bake, rig) on shared photos (../shared/data/photos; by default the lab
 glasses, 028 and 071), which have no ground truth: landmark reprojection (% of the interocular
 distance), flips, worst face stretch, the glasses and not-skin share around the eyes before and
 after cleaning (:func:`one_photo`), the hair cap, the stages' seconds (wall, and the head's CPU
-seconds), the texels the bake measured and the mouth pose fitted to an open mouth.
+seconds), the texels the bake measured and the mouth pose fitted to an open mouth, and the glasses'
+left-overs in the cleaned photo (:func:`texture_residuals`: dark and light pixels round the mask
+against the skin's local lightness, the fill's lightness above and below the eyes), with their
+medians on odd and even photo numbers.
 
 A contact sheet (``--sheet``) shows every photo's head: photo | front | side | smile, textured.
 
 Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--map-size S] [--photos glasses 028 ...]
-[--no-photos] [--sheet PNG] [--json PATH]``.
+[--no-photos] [--sheet PNG] [--tile PX] [--json PATH]``; ``--photos glasses --tile 512`` writes the
+glasses photos' heads large enough to judge the glasses' left-overs on.
 """
 
 from __future__ import annotations
@@ -373,6 +377,7 @@ def main(argv=None) -> int:
     parser.add_argument("--map-size", type=int, default=1024, help="texels per side of the photos' bake (default 1024)")
     parser.add_argument("--photos", nargs="+", default=["glasses", "028", "071"],
                         help="photo names, 'glasses' (the labelled ones with glasses) or 'all' (default: glasses 028 071)")
+    parser.add_argument("--tile", type=int, default=256, help="contact-sheet tile size in pixels (default 256)")
     parser.add_argument("--sheet", type=Path, default=Path("head_wrap_sheet.png"),
                         help="contact sheet of every head, front and side (default head_wrap_sheet.png)")
     args = parser.parse_args(argv)
@@ -409,7 +414,7 @@ def main(argv=None) -> int:
                 print(f"{name}: skipped ({error})", file=sys.stderr, flush=True)
                 continue
             photos.append(row)
-            sheet.append(_sheet_row(character, head, f"{name} glasses: {label or '-'}"))
+            sheet.append(_sheet_row(character, head, f"{name} glasses: {label or '-'}", size=args.tile))
             print(f"{name}: lm {row['lm % IOD']:.2f} % IOD, head {row['head s']:.2f} s", file=sys.stderr, flush=True)
         columns_p = list(photos[0])
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,

@@ -7,7 +7,9 @@ the bake reads (:func:`lifelike.head.bake.bake_maps`):
 
 * **glasses** (:func:`glasses_mask`, the one place the head asks for them): the frames and, for
   dark lenses, the lens area are filled in the photo and in the de-lit albedo with the colour of
-  the skin around them and its grain (:func:`lifelike.head.fill.fill_skin_box`);
+  the skin around them and its grain (:func:`lifelike.head.fill.fill_skin_box`); the frame's
+  left-over marks touching the mask join it, and the eyes seen through clear lenses are kept
+  (:mod:`lifelike.head.leftovers`);
 * **not skin** (:class:`SkinModel`: a robust Gaussian of the face's skin colour in CIELAB,
   lightness down-weighted so that shading is not taken for a colour change): pixels beyond the
   face oval, and above the nose in the upper face away from the eyes, brows and lips, that are
