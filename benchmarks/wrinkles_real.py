@@ -98,7 +98,7 @@ def overlay(photo, result, masks, frames, crop) -> np.ndarray:
     """The photo with the frames found (red), the occluded zone (blue), relief over 0.05 mm (yellow)
     and the wrinkles' centre lines (green)."""
     img = np.array(photo.pixels, np.float64)
-    occluded = detect.occluders(frames, masks)
+    occluded = detect.occluders(frames, masks, photo.pixels)
     for where, colour, alpha in ((occluded, (0, 0, 1.0), 0.4), (frames, (1.0, 0, 0), 0.6),
                                  (np.abs(result.displacement) > 0.05 * detect.px_per_mm(masks), (1.0, 1.0, 0), 0.5)):
         img[where] = (1 - alpha) * img[where] + alpha * np.array(colour)

@@ -6,13 +6,14 @@ import pytest
 from scipy import ndimage as ndi
 
 from lifelike.detail import recover_detail
-from lifelike.detail.detect import frame_ring, occluders, px_per_mm
+from lifelike.detail.detect import frame_lines, frame_ring, occluders, px_per_mm
 from lifelike.face.coarse import pixel_surface
 from lifelike.face.glasses import detect_glasses
 from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.io.images import load_photo
 from lifelike.lighting import fit_lighting
+from lifelike.types import FaceMasks
 from shared_data import PHOTOS, shared
 
 
@@ -63,3 +64,41 @@ def test_large_lower_rims_never_become_valleys():
              and np.hypot(*np.ptp(w.pixels, axis=0)) >= 0.5 * eye_w]
     assert not along, [w.centroid for w in along]
     assert r.n_wrinkles > 0  # the rest of the face keeps its wrinkles
+
+
+def test_frame_lines_follow_the_frame_the_mask_touches_and_nothing_else():
+    """A thin dark rim joined to a stub of detected frame is traced all round; a thin line that
+    does not touch the frame, and a wide soft shading valley across the rim's path, are not."""
+    h = w = 300
+    yy, xx = np.mgrid[0:h, 0:w].astype(float)
+    face = np.hypot(xx - 150, yy - 150) < 140  # 280 px wide: 2 px per mm
+    eyes = np.hypot((xx - 150) / 12, (yy - 120) / 5) < 1
+    empty = np.zeros((h, w), bool)
+    masks = FaceMasks(face=face, eyes=eyes, mouth=empty, brows=empty, lips=empty)
+    lum = np.full((h, w), 0.6)
+    lum *= 1 - 0.25 * np.exp(-0.5 * ((yy - 200) / 8.0) ** 2)  # a wide shading valley, 16 mm tall
+    rim = np.abs(np.hypot(xx - 150, yy - 130) - 50) < 1.5  # a 1.5 mm rim around the eye
+    stray = (np.abs(yy - 40) < 1.0) & (np.abs(xx - 150) < 40)  # a thin line off the frame
+    lum[rim | stray] = 0.25
+    frames = rim & (yy < 90)  # the detector found the rim's top only
+    traced = frame_lines(np.repeat(lum[..., None], 3, axis=2), frames, masks)
+    assert traced[rim].mean() == 1.0
+    assert not traced[stray].any()
+    valley = (np.abs(yy - 200) < 3) & (np.abs(xx - 150) > 70)  # the valley's floor away from the rim
+    assert not traced[valley].any()
+    assert not frame_lines(np.repeat(lum[..., None], 3, axis=2), empty, masks).any()
+
+
+def test_round_rims_the_detector_misses_are_occluded():
+    """029's large round lenses: the detector's rim paths run around the eyes, well inside the real
+    rims, and a valley followed the right lens's inner rim down the nose (columns 420-445, rows
+    435-480) while only the mask and the ring were occluded; the frame lines traced from the mask
+    cover that rim (the stage leaves every occluded pixel as it was: ``test_frames_never_become_relief``)."""
+    photo = load_photo(shared(PHOTOS / "029.jpg"))
+    landmarks = detect_landmarks(photo)
+    masks = face_masks(landmarks, (photo.height, photo.width))
+    glasses = detect_glasses(photo.pixels, landmarks)
+    assert glasses.present
+    rim = (slice(435, 480), slice(420, 445))
+    assert occluders(glasses.mask, masks)[rim].mean() < 0.3
+    assert occluders(glasses.mask, masks, photo.pixels)[rim].mean() > 0.6  # 0.13 -> 0.72

@@ -133,7 +133,7 @@ def working_grid(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Ligh
     mm_full = detect.px_per_mm(masks)
     f = max(1, int(mm_full // working_px_per_mm))
     mm = mm_full / f
-    glasses = detect.occluders(glasses, masks)
+    glasses = detect.occluders(glasses, masks, img_full)
     allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
     p0f, q0f = gradients_from_normals(surface.normals)
     mask_full = surface.mask & (surface.normals[..., 2] < -0.05)

@@ -19,7 +19,7 @@ from skimage.feature import hessian_matrix, hessian_matrix_eigvals
 from lifelike.face.regions import grow_mask
 from lifelike.types import FaceMasks
 
-__all__ = ["allowed_region", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
+__all__ = ["allowed_region", "occluders", "frame_ring", "frame_lines", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
            "px_per_mm"]
 
 _EIGHT = np.ones((3, 3), bool)
@@ -87,19 +87,52 @@ def _moved(mask: np.ndarray, shift_xy: np.ndarray) -> np.ndarray:
     return out
 
 
-def occluders(frames: np.ndarray | None, masks: FaceMasks) -> np.ndarray:
+def frame_lines(pixels: np.ndarray, frames: np.ndarray, masks: FaceMasks, *, contrast: float = 0.1,
+                scale_mm: float = 1.2, reach_mm: float = 60.0, grow_mm: float = 1.5) -> np.ndarray:
+    """The rest of a frame the detector's mask touches, traced along the photo's thin lines.
+
+    A frame is one connected object (rims, bridge, nose pads, top bar, temple arms), drawn in the
+    photo as thin lines much darker or brighter than the skin beside them; the detector's mask
+    (``frames``) holds only part of it (its rim paths sit inside large round lenses, the nose pads
+    and an aviator's top bar are not in it). Thin lines are the pixels whose log luminance lies more
+    than ``contrast`` off its Gaussian surroundings of ``scale_mm``; those 8-connected to the frame
+    mask (grown by 1 mm), within ``reach_mm`` of the eyes, are the frame, grown by ``grow_mm``.
+
+    Parameters
+    ----------
+    pixels : (h, w, 3) float in [0, 1]
+    frames : (h, w) bool
+    masks : FaceMasks
+
+    Returns
+    -------
+    (h, w) bool
+    """
+    mm = px_per_mm(masks)
+    lum = np.log(np.maximum(np.asarray(pixels, np.float32).mean(axis=2), 1e-3))
+    thin = np.abs(lum - cv2.GaussianBlur(lum, (0, 0), max(scale_mm * mm, 1.0))) > contrast
+    thin &= grow_mask(masks.eyes, reach_mm * mm)
+    lab, _ = ndi.label(thin, _EIGHT)
+    touched = np.unique(lab[thin & grow_mask(frames, max(mm, 1.0))])
+    traced = np.isin(lab, touched[touched > 0])
+    return grow_mask(traced, grow_mm * mm) if traced.any() else traced
+
+
+def occluders(frames: np.ndarray | None, masks: FaceMasks, pixels: np.ndarray | None = None) -> np.ndarray:
     """Glasses frames (clear and tinted) the detail solve must not read as relief: the one place the
     detail stage asks for them.
 
     ``frames`` is the frame mask of :func:`lifelike.face.glasses.detect_glasses`, empty or None when
     the face wears no glasses. A frame mask misses pieces (the lower rims of clear glasses over the
     cheek), and those pieces became valleys; so where there are glasses the whole :func:`frame_ring`
-    around both eyes is occluded too.
+    around both eyes is occluded too, and, given the photo's ``pixels``, the frame's thin lines
+    connected to the mask (:func:`frame_lines`), wherever they run.
 
     Parameters
     ----------
     frames : (h, w) bool or None
     masks : FaceMasks
+    pixels : (h, w, 3) float in [0, 1], optional
 
     Returns
     -------
@@ -107,7 +140,9 @@ def occluders(frames: np.ndarray | None, masks: FaceMasks) -> np.ndarray:
     """
     if frames is None or not np.any(frames):
         return np.zeros(masks.face.shape, bool)
-    return np.asarray(frames, bool) | frame_ring(masks)
+    frames = np.asarray(frames, bool)
+    out = frames | frame_ring(masks)
+    return out if pixels is None else out | frame_lines(pixels, frames, masks)
 
 
 def allowed_region(masks: FaceMasks, *, glasses: np.ndarray | None = None, hair_mask: np.ndarray | None = None,
