@@ -4,7 +4,8 @@ import numpy as np
 
 from lifelike.testing import detail as syn
 from lifelike.detail._shading import normals_from_gradients
-from lifelike.detail.profile import fit_profiles, segment_ridges
+from lifelike.detail._shading import shade_gradients as sh_shading
+from lifelike.detail.profile import _composed_gains, fit_profiles, segment_ridges
 from lifelike.render.sh import directional_light, sh_basis
 
 
@@ -45,3 +46,18 @@ def test_a_line_on_the_flank_is_moved_onto_the_valley():
     assert abs(moved.dz[80, 60:100].mean() - truth) / truth < 0.25
     assert abs(fixed.dz[80, 60:100].mean() - truth) / truth > 0.4
     assert moved.gains[0] > 1.5 * fixed.gains[0]
+
+
+def test_the_relief_as_drawn_is_scored_where_it_lies():
+    """``_composed_gains``: the true relief lowers its pixels' energy by all of it (the rendered
+    furrow is the only residual); the same relief drawn two widths off the furrow raises it."""
+    x = np.arange(30, 130, 0.5)
+    furrow = syn.Furrow("line", np.column_stack([x, np.full_like(x, 80.0)]), 3.0, 4.0)
+    image, albedo, p0, q0, coef, dz, mask = _plane_scene(furrow)
+    owner = np.where((np.abs(np.arange(160) - 80) <= 12)[:, None] & mask, 0, -1)
+    shade = np.ones(mask.shape)
+    e0 = np.sum((image - albedo * sh_shading(p0, q0, coef)) ** 2, axis=2)[owner == 0].sum()
+    right = _composed_gains(image, albedo, p0, q0, coef, dz, shade, owner, 1)
+    off = _composed_gains(image, albedo, p0, q0, coef, np.roll(dz, 8, axis=0), shade, owner, 1)
+    assert right[0] > 0.95 * e0
+    assert off[0] < 0

@@ -156,7 +156,8 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
         Length (pixels) of the pieces of centre line that get their own depth; one depth per
         wrinkle when not given.
     min_gain : float
-        A wrinkle whose depth lowers its pixels' energy by less than this fraction is dropped.
+        A wrinkle whose depth lowers its pixels' energy by less than this fraction is dropped, as
+        fitted and again as drawn (smoothed along and composed with its neighbours).
     shifts : tuple of float
         Once the width is chosen, the centre line is also tried moved across itself by these
         multiples of it (a detected line can sit on a wide furrow's flank); the best one is kept.
@@ -190,10 +191,20 @@ def fit_profiles(pixels: np.ndarray, albedo: np.ndarray, p0: np.ndarray, q0: np.
     near_seg = segs[ri, ci]
     owner = np.where((dist <= reach * max(widths)) & region, centre[ri, ci], -1)
     drawn = ok & (best_depth > 0)
-    dz = _compose_relief(centre, position, centres, seg_depth, first, best.width, drawn, reach)
-    dz[~(region if relief_region is None else relief_region)] = 0.0
-    inside = np.append(drawn, False)[owner] & (dist <= reach * np.append(best.width, 0.0)[owner])
-    shade = np.where(inside, 1.0 + np.append(best.seg_offset, 0.0)[near_seg], 1.0)
+    draw = region if relief_region is None else relief_region
+
+    def compose(drawn):
+        dz = _compose_relief(centre, position, centres, seg_depth, first, best.width, drawn, reach)
+        dz[~draw] = 0.0
+        inside = np.append(drawn, False)[owner] & (dist <= reach * np.append(best.width, 0.0)[owner])
+        return dz, inside, np.where(inside, 1.0 + np.append(best.seg_offset, 0.0)[near_seg], 1.0)
+    dz, inside, shade = compose(drawn)
+    gain = _composed_gains(pixels, albedo, p0, q0, coefficients, dz, shade, np.where(inside, owner, -1), k_count)
+    held = gain >= min_gain * best.energy
+    if np.any(drawn & ~held):  # smoothed along, composed with its neighbours, it no longer explains its pixels
+        ok &= held
+        drawn &= held
+        dz, inside, shade = compose(drawn)
     return ProfileFit(dz=dz, owner=owner, centre=centre, depths=best_depth, widths=best.width, gains=best.gain,
                       energies=best.energy, shifts=best.shift, shade=shade, kept=ok)
 
@@ -276,6 +287,17 @@ def _search_widths_and_shifts(solver: _SegmentSolver, segs: np.ndarray, position
         best.shift[better] = f * best.width[better]
         take(better, d, off, g_k, e_k)
     return best
+
+
+def _composed_gains(pixels, albedo, p0, q0, coefficients, dz, shade, owner, count) -> np.ndarray:
+    """Per wrinkle, the energy its pixels (``owner``) lose from the relief as drawn (``dz``, its depths
+    smoothed along the line and composed with its neighbours'), the albedo offsets ``shade`` in both."""
+    sel = owner >= 0
+    gx, gy = masked_gradient(dz, np.ones(dz.shape, bool))
+    img, rho = pixels[sel], albedo[sel] * shade[sel][:, None]
+    e0 = np.sum((img - rho * shade_gradients(p0[sel], q0[sel], coefficients)) ** 2, axis=1)
+    e1 = np.sum((img - rho * shade_gradients(p0[sel] + gx[sel], q0[sel] + gy[sel], coefficients)) ** 2, axis=1)
+    return np.bincount(owner[sel], e0 - e1, minlength=count)
 
 
 def _compose_relief(centre: np.ndarray, position: np.ndarray, centres: np.ndarray, seg_depth: np.ndarray,
