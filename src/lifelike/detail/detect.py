@@ -89,7 +89,8 @@ def _moved(mask: np.ndarray, shift_xy: np.ndarray) -> np.ndarray:
 
 def frame_lines(pixels: np.ndarray, frames: np.ndarray, masks: FaceMasks, *, contrast: float = 0.1,
                 scale_mm: float = 1.2, reach_mm: float = 60.0, grow_mm: float = 1.5) -> np.ndarray:
-    """The rest of a frame the detector's mask touches, traced along the photo's thin lines.
+    """The rest of a frame the detector's mask touches, traced along the photo's thin lines (the
+    allowed region of section 2.4.1 leaves out section 3.8's eyeglasses wherever they run).
 
     A frame is one connected object (rims, bridge, nose pads, top bar, temple arms), drawn in the
     photo as thin lines much darker or brighter than the skin beside them; the detector's mask

@@ -290,8 +290,8 @@ def _search_widths_and_shifts(solver: _SegmentSolver, segs: np.ndarray, position
 
 
 def _composed_gains(pixels, albedo, p0, q0, coefficients, dz, shade, owner, count) -> np.ndarray:
-    """Per wrinkle, the energy its pixels (``owner``) lose from the relief as drawn (``dz``, its depths
-    smoothed along the line and composed with its neighbours'), the albedo offsets ``shade`` in both."""
+    """Per wrinkle, the Eq. (2.10) energy its pixels (``owner``) lose from the relief as drawn (``dz``, its
+    depths smoothed along the line and composed with its neighbours'), the albedo offsets ``shade`` in both."""
     sel = owner >= 0
     gx, gy = masked_gradient(dz, np.ones(dz.shape, bool))
     img, rho = pixels[sel], albedo[sel] * shade[sel][:, None]
