@@ -133,7 +133,8 @@ def _glasses(character) -> tuple[np.ndarray, bool] | None:
     zones = getattr(hair, "zones", None)
     if zones is not None and not zones.has_glasses:
         return None
-    found = detect_glasses(character.photo.pixels, character.landmarks)
+    # the hair stage's detector answer when it ran (the detector costs ~0.2 s at 1 MP)
+    found = getattr(zones, "found_glasses", None) or detect_glasses(character.photo.pixels, character.landmarks)
     frames, present = (zones.glasses, zones.has_glasses) if zones is not None else (found.mask, found.present)
     if not present or not frames.any():
         return None
