@@ -29,7 +29,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("types", "vectors"),  # the shared types and vector helpers
     ("render",),  # rasteriser, SH shading, textures: what every stage draws with
     ("io",),  # the file formats: the photo's loader and the mesh / scene readers and writers
-    ("cache", "limits"),  # arrays kept on disk; the stage time and memory limits
+    ("cache", "limits", "worker"),  # arrays kept on disk; the stage time and memory limits; the second thread
     ("face",),  # landmarks, regions, glasses, coarse and pixel-aligned mesh
     ("lighting",),  # Eq. (2.1)
     ("hair", "detail"),  # chapter 3 (detection and growth) and chapter 2 (wrinkles)

@@ -32,6 +32,7 @@ from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
 from lifelike.lighting import fit_lighting
 from lifelike.types import FaceMasks, Landmarks, Lighting, Mesh, Photo, PixelSurface, Strands
+from lifelike.worker import WarningCollector, Worker
 
 if TYPE_CHECKING:  # the later stages are imported where they run (a --no-hair run never loads hair)
     from lifelike.detail import DetailOptions
@@ -226,15 +227,6 @@ class _Timer:
             self.seconds[name] = round(time.perf_counter() - start, 4)
 
 
-class _WarningCollector(logging.Handler):
-    def __init__(self):
-        super().__init__(logging.WARNING)
-        self.messages: list[str] = []
-
-    def emit(self, record):
-        self.messages.append(record.getMessage())
-
-
 def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = ReconstructOptions(), *,
                 progress: Progress | None = None) -> Character:
     """Run the pipeline on one photo.
@@ -258,20 +250,30 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     from threadpoolctl import threadpool_limits
 
     timer = _Timer(progress, options)
-    collector = _WarningCollector()
+    collector = WarningCollector()
     root = logging.getLogger("lifelike")
     root.addHandler(collector)
     # One BLAS thread: the thread count changes the last bits of dense products, and the same
     # photo and seed must give the same bytes whatever the machine or the worker count. The
     # pipeline's heavy parts are sparse solves and image filters, which this does not slow.
     blas = threadpool_limits(limits=1, user_api="blas")
+    # One worker thread beside the main one, its jobs run in order: the hair maps beside the
+    # dense mesh and the lighting, the head's wrap beside the mesh and hair stages, the head's
+    # bake beside the rig. Each job reads only finished results: the bytes of a serial run.
+    worker = Worker(collector)
     try:
         photo, video = _load(photo, options, timer)
-        landmarks, masks, coarse, surface = _face(photo, video, options, timer)
+        landmarks, masks = _landmarks(photo, video, options, timer)
+        _import_stages(options)
+        detection_job = worker.submit(_hair_detection, photo, landmarks, masks, options) \
+            if options.hair or options.wrinkles else None
+        coarse, surface = _dense_mesh(photo, video, landmarks, masks, options, timer)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
         coarse_surface = surface
-        detection, detail, surface = _hair_maps_and_detail(photo, landmarks, masks, surface, lighting, options, timer)
+        detection, detail, surface = _hair_maps_and_detail(
+            photo, masks, surface, lighting, worker, detection_job, options, timer)
+        wrap_job = worker.submit(_wrap_head, surface, landmarks) if options.head else None
         with timer.stage("mesh"):
             stride = choose_stride(int(surface.mask.sum()), options)
             mesh = grid_mesh(surface, stride=stride)
@@ -284,50 +286,55 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
             stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
             warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, options=options,
         )
-        # The head's wrap and bake read no rig: they run on a second thread beside the rig stage
-        # (both are mostly NumPy / SciPy / OpenCV, which release the GIL).
-        head_job = _HeadJob(character, options) if options.head else None
-        try:
-            rig, strand_deltas = _rig_and_strand_deltas(mesh, landmarks, hair, options, timer)
-            character = replace(character, rig=rig, strand_deltas=strand_deltas)
-            if head_job is not None:
-                with timer.stage("head"):
-                    character = replace(character, head=head_job.finish(character))
-                # the head's own seconds (on its thread), not the wait for it
-                timer.seconds["head"] = round(sum(character.head.seconds.values()), 4)
-        finally:
-            if head_job is not None:
-                head_job.close()
+        bake_job = None if wrap_job is None else worker.submit(
+            _bake_head, character, wrap_job, map_size=_head_map_size(options))
+        rig, strand_deltas = _rig_and_strand_deltas(mesh, landmarks, hair, options, timer)
+        character = replace(character, rig=rig, strand_deltas=strand_deltas)
+        if bake_job is not None:
+            from lifelike.head.output import finish_head
+
+            with timer.stage("head"):
+                character = replace(character, head=finish_head(worker.take(bake_job).value, character))
+            # the head's own seconds (on the worker thread), not the wait for it
+            timer.seconds["head"] = round(sum(character.head.seconds.values()), 4)
         if video is not None:
             character.warnings.append(
                 f"video: reference frame {video.reference_index}; {len(video.rejected)} overreacted and "
                 f"{len(video.lost)} untracked frames left out")
     finally:
+        worker.close()
         blas.unregister()
         root.removeHandler(collector)
     return character
 
 
-class _HeadJob:
-    """:func:`lifelike.head.output.bake_head` on a thread of its own, started at once;
-    :meth:`finish` waits for it and adds the rig's shapes (:func:`~lifelike.head.output.finish_head`)."""
+def _import_stages(options: ReconstructOptions) -> None:
+    """Import the later stages on the main thread before the worker's first job, so that its jobs
+    import nothing: two threads importing at once can meet in a package's circular imports (a
+    ``_DeadlockError`` or a partially initialised module, CPython gh-83065; SciPy and scikit-learn
+    have such cycles). They would be imported later on the main thread anyway."""
+    import importlib
 
-    def __init__(self, character: Character, options: ReconstructOptions):
-        from concurrent.futures import ThreadPoolExecutor
+    wanted = {"lifelike.hair.pipeline": options.hair or options.wrinkles, "lifelike.detail": options.wrinkles,
+              "lifelike.rig.transfer": options.expressions is not None, "lifelike.head.output": options.head}
+    for name, needed in wanted.items():
+        if needed:
+            importlib.import_module(name)
 
-        from lifelike.head.output import bake_head
 
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lifelike-head")
-        self._baked = self._pool.submit(bake_head, character, map_size=_head_map_size(options))
+def _wrap_head(surface, landmarks):
+    from lifelike.head.output import head_template, wrap_head
 
-    def finish(self, character: Character):
-        from lifelike.head.output import finish_head
+    return wrap_head(head_template(), surface, landmarks)
 
-        return finish_head(self._baked.result(), character)
 
-    def close(self) -> None:
-        # a failed rig stage does not wait for the bake (the thread ends on its own)
-        self._pool.shutdown(wait=False, cancel_futures=True)
+def _bake_head(character, wrap_job, *, map_size: int):
+    from lifelike.head.output import bake_head
+
+    wrapped = wrap_job.result()  # ready: it ran before on the same worker
+    baked = bake_head(character, map_size=map_size, wrap=wrapped.value)
+    baked.seconds["wrap"] = wrapped.seconds
+    return baked
 
 
 def _load(photo, options: ReconstructOptions, timer: _Timer):
@@ -346,32 +353,39 @@ def _load(photo, options: ReconstructOptions, timer: _Timer):
     return photo, video
 
 
-def _face(photo: Photo, video, options: ReconstructOptions, timer: _Timer):
-    """The ``landmarks`` and ``dense_mesh`` stages: ``(landmarks, masks, coarse mesh, surface)``;
-    a video's landmarks and rest shape stand in for the photo's."""
-    shape = (photo.height, photo.width)
+def _landmarks(photo: Photo, video, options: ReconstructOptions, timer: _Timer):
+    """The ``landmarks`` stage: ``(landmarks, masks)``; a video's landmarks stand in for the photo's."""
     with timer.stage("landmarks"):
         landmarks = video.landmarks if video is not None else detect_landmarks(photo, face=options.face)
-        masks = face_masks(landmarks, shape)
+        masks = face_masks(landmarks, (photo.height, photo.width))
+    return landmarks, masks
+
+
+def _dense_mesh(photo: Photo, video, landmarks, masks, options: ReconstructOptions, timer: _Timer):
+    """The ``dense_mesh`` stage: ``(coarse mesh, surface)``; a video's rest shape stands in for the photo's."""
+    shape = (photo.height, photo.width)
     with timer.stage("dense_mesh"):
         coarse = coarse_mesh(landmarks)
         if video is not None:
             surface = surface_from_mesh(video.mesh, shape, region=masks.face)
         else:
             surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
-    return landmarks, masks, coarse, surface
+    return coarse, surface
 
 
-def _hair_maps_and_detail(photo, landmarks, masks, surface, lighting, options: ReconstructOptions, timer: _Timer):
-    """The ``hair_maps`` and ``detail`` stages: ``(Detection or None, DetailResult or None, the
-    detailed surface)`` (the surface as it was without the detail stage)."""
+def _hair_maps_and_detail(photo, masks, surface, lighting, worker, detection_job, options: ReconstructOptions,
+                          timer: _Timer):
+    """The ``hair_maps`` (their job on the worker, None: no hair nor wrinkles) and ``detail`` stages:
+    ``(Detection or None, DetailResult or None, the detailed surface)`` (as it was without detail)."""
     hair_mask = detection = None
-    if options.hair or options.wrinkles:
+    if detection_job is not None:
         with timer.stage("hair_maps"):
             # H before both stages (5.3): the detail stage must not read beard as wrinkles;
             # the hair stage reuses this detection (the Gabor bank is its costliest step).
-            detection = _hair_detection(photo, landmarks, masks, options)
+            done = worker.take(detection_job)
+            detection = done.value
             hair_mask = detection.hair_mask((photo.height, photo.width))
+        timer.seconds["hair_maps"] = done.seconds  # its own time on the worker, not the wait for it
     detail = None
     if options.wrinkles:
         with timer.stage("detail"):

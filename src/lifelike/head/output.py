@@ -187,17 +187,20 @@ class BakedHead:
 
 
 def bake_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
-              map_size: int = 1024) -> BakedHead:
+              map_size: int = 1024, wrap: WrapResult | None = None) -> BakedHead:
     """The wrap (Algorithm 3 and the non-rigid fit), the clean texture and the bake of ``character``.
 
     Reads the photo, landmarks, masks, detailed surface, lighting and hair of ``character``,
-    never its rig: the pipeline runs it beside the rig stage.
+    never its rig: the pipeline runs it beside the rig stage. ``wrap``: the wrap of ``template``
+    onto ``character.surface`` made before (the pipeline makes it beside the hair stage, which
+    the wrap does not read); its seconds are then the caller's to add.
     """
     template = template or head_template()
     seconds = {}
-    t0 = time.perf_counter()
-    wrap = wrap_head(template, character.surface, character.landmarks, options)
-    seconds["wrap"] = time.perf_counter() - t0
+    if wrap is None:
+        t0 = time.perf_counter()
+        wrap = wrap_head(template, character.surface, character.landmarks, options)
+        seconds["wrap"] = time.perf_counter() - t0
     parts, index = _split(template, wrap.mesh.vertices)
     skin = parts["skin"]
     t0 = time.perf_counter()
