@@ -264,12 +264,15 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     try:
         photo, video = _load(photo, options, timer)
         landmarks, masks = _landmarks(photo, video, options, timer)
-        _import_stages(options)
-        detection_job = worker.submit(_hair_detection, photo, landmarks, masks, options) \
-            if options.hair or options.wrinkles else None
+        detection_job = None
+        if options.hair or options.wrinkles:
+            _import_stages({"lifelike.hair.pipeline": True})
+            detection_job = worker.submit(_hair_detection, photo, landmarks, masks, options)
         coarse, surface = _dense_mesh(photo, video, landmarks, masks, options, timer)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
+        _import_stages({"sklearn.cluster": options.hair, "lifelike.detail": options.wrinkles,  # beside the hair maps
+                        "lifelike.rig.transfer": options.expressions is not None, "lifelike.head.output": options.head})
         coarse_surface = surface
         detection, detail, surface = _hair_maps_and_detail(
             photo, masks, surface, lighting, worker, detection_job, options, timer)
@@ -308,15 +311,13 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
     return character
 
 
-def _import_stages(options: ReconstructOptions) -> None:
-    """Import the later stages on the main thread before the worker's first job, so that its jobs
-    import nothing: two threads importing at once can meet in a package's circular imports (a
-    ``_DeadlockError`` or a partially initialised module, CPython gh-83065; SciPy and scikit-learn
-    have such cycles). They would be imported later on the main thread anyway."""
+def _import_stages(wanted: dict[str, bool]) -> None:
+    """Import on the main thread what the worker's jobs need, so that the worker imports nothing:
+    two threads importing at once can meet in a package's circular imports (``_DeadlockError`` or a
+    partially initialised module, CPython gh-83065; SciPy and scikit-learn have such cycles).
+    ``wanted``: module -> whether this run needs it (``sklearn.cluster``: the hair stage's k-means)."""
     import importlib
 
-    wanted = {"lifelike.hair.pipeline": options.hair or options.wrinkles, "lifelike.detail": options.wrinkles,
-              "lifelike.rig.transfer": options.expressions is not None, "lifelike.head.output": options.head}
     for name, needed in wanted.items():
         if needed:
             importlib.import_module(name)
@@ -373,8 +374,7 @@ def _dense_mesh(photo: Photo, video, landmarks, masks, options: ReconstructOptio
     return coarse, surface
 
 
-def _hair_maps_and_detail(photo, masks, surface, lighting, worker, detection_job, options: ReconstructOptions,
-                          timer: _Timer):
+def _hair_maps_and_detail(photo, masks, surface, lighting, worker, detection_job, options, timer: _Timer):
     """The ``hair_maps`` (their job on the worker, None: no hair nor wrinkles) and ``detail`` stages:
     ``(Detection or None, DetailResult or None, the detailed surface)`` (as it was without detail)."""
     hair_mask = detection = None

@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from joblib import Parallel, delayed
-from sklearn.cluster import KMeans
 from threadpoolctl import threadpool_limits
 
 from .solver import batched_lm, resample_arclength, strand_energy_residuals
@@ -237,6 +236,9 @@ def cluster_hairs(features: np.ndarray, n_clusters: int, rng: np.random.Generato
         return np.zeros(0, np.int64)
     if k == 1:
         return np.zeros(t, np.int64)
+    # imported here: scikit-learn's import (0.5-0.9 s) is most of the hair package's
+    from sklearn.cluster import KMeans
+
     seed = int(rng.integers(0, 2**31 - 1))
     km = KMeans(n_clusters=k, n_init=1, random_state=seed, max_iter=100).fit(features)
     return km.labels_.astype(np.int64)
