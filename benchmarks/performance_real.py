@@ -24,6 +24,7 @@ landmarks, credited), ``weights_<clip>.png`` (per-channel weight over time), ``p
 (performer | rig); ``--json PATH``.
 
     python benchmarks/performance_real.py [--out DIR] [--json PATH] [--step 1] [--repeat 1] [--no-capture]
+        [--baseline-stride 1]
 """
 
 from __future__ import annotations
@@ -93,14 +94,22 @@ def clips(step: int, group_frames: int) -> dict[str, tuple[VideoFrames, str | No
     return out
 
 
-def timed_tracking(frames: VideoFrames, repeat: int):
-    runs = []
+def timed_tracking(frames: VideoFrames, repeat: int, baseline_stride: int | None = None):
+    """Tracks with the default settings, their fps (wall, CPU: medians of ``repeat`` runs) and,
+    with ``baseline_stride``, the fps and found fraction of that ``search_stride`` in runs
+    alternating with the default's (the machine's load then weighs on both alike; the default runs
+    first, so the first run's start-up of the detector falls on it)."""
+    settings = [{}] + ([{"search_stride": baseline_stride}] if baseline_stride else [])
+    runs, found = [[] for _ in settings], [None for _ in settings]
     for _ in range(max(1, repeat)):
-        c0, t0 = time.process_time(), time.perf_counter()
-        tracks = track_landmarks(frames)
-        runs.append((time.perf_counter() - t0, time.process_time() - c0))
-    wall, cpu = np.median([r[0] for r in runs]), np.median([r[1] for r in runs])
-    return tracks, frames.n_frames / wall, frames.n_frames / cpu
+        for k, options in enumerate(settings):
+            c0, t0 = time.process_time(), time.perf_counter()
+            found[k] = track_landmarks(frames, **options)
+            runs[k].append((time.perf_counter() - t0, time.process_time() - c0))
+    fps = [(frames.n_frames / np.median([r[0] for r in v]), frames.n_frames / np.median([r[1] for r in v]))
+           for v in runs]
+    baseline = (*fps[1], float(found[1].tracked.mean())) if baseline_stride else None
+    return found[0], fps[0], baseline
 
 
 def plot_weights(path: Path, label: str, perf, names, credit: str | None) -> None:
@@ -176,6 +185,8 @@ def main() -> None:
     parser.add_argument("--group-frames", type=int, default=90)
     parser.add_argument("--repeat", type=int, default=1, help="tracking runs per clip (median fps)")
     parser.add_argument("--no-capture", action="store_true", help="tracking only")
+    parser.add_argument("--baseline-stride", type=int, help="also time search_stride=N (1: every lost frame "
+                        "searched), alternating with the default, for a comparison under the same load")
     parser.add_argument("--no-smooth", action="store_true", help="raw weights (no one-euro filter)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
@@ -191,7 +202,7 @@ def main() -> None:
         rl = rig_landmarks(template)
     results, shown = {}, {}
     for label, (frames, credit) in made.items():
-        tracks, fps_wall, fps_cpu = timed_tracking(frames, args.repeat)
+        tracks, (fps_wall, fps_cpu), baseline = timed_tracking(frames, args.repeat, args.baseline_stride)
         src = tracks.source
         found = float(tracks.tracked.mean())
         widths = np.ptp(tracks.points[tracks.tracked, :468, 0], axis=1)
@@ -200,6 +211,8 @@ def main() -> None:
                "searched": int((src == DETECTED).sum()), "segments": int(tracks.segment.max() + 1),
                "longest_segment": int(tracks.segment_mask().sum()), "face_px_median": float(np.median(widths)),
                "fps_wall": fps_wall, "fps_cpu": fps_cpu}
+        if baseline:
+            res.update(baseline_fps_wall=baseline[0], baseline_fps_cpu=baseline[1], baseline_found=baseline[2])
         if not args.no_capture:
             from lifelike.video.performance import capture_performance
             from lifelike.video.preview import performance_sheet
@@ -231,6 +244,14 @@ def main() -> None:
     print_table("tracking and capture on real clips (default ARKit head)",
                 ["clip", "frames", "face px", "found %", "region/flow/search", "segments", "fps wall", "fps CPU",
                  "max asym. mean (<= 0.15)", "largest means"], rows)
+    if args.baseline_stride:
+        print_table(f"tracking speed: default against search_stride={args.baseline_stride}, alternating runs",
+                    ["clip", "found % (default / baseline)", "fps wall (default / baseline)",
+                     "fps CPU (default / baseline)", "target fps wall >= 30"],
+                    [[label, f"{100 * r['found']:.1f} / {100 * r['baseline_found']:.1f}",
+                      f"{r['fps_wall']:.1f} / {r['baseline_fps_wall']:.1f}",
+                      f"{r['fps_cpu']:.1f} / {r['baseline_fps_cpu']:.1f}", "met" if r["fps_wall"] >= 30 else "NOT met"]
+                     for label, r in results.items()])
     if "shared-small" in results and "found_where_full_size_found" in results["shared-small"]:
         print(f"\nshared-small: face found in {100 * results['shared-small']['found_where_full_size_found']:.1f}% "
               "of the frames where it is found at full size")

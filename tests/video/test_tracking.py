@@ -78,3 +78,33 @@ def test_optical_flow_carries_the_face_where_the_detector_misses(group, monkeypa
     error = np.linalg.norm(tracks.points[10:13, :468, :2] - seen.points[10:13, :468, :2], axis=2)
     assert np.median(error) < 2.0  # face ~55 px wide
     assert tracks.source[13] != FLOW  # the detector takes over again
+
+
+def test_a_face_found_after_skipped_searches_is_followed_back(group, monkeypatch):
+    """Frames 0-6 hidden from the detector: with every third frame searched the face is found at
+    frame 9 and followed back through 8 and 7, the frames a search of every frame finds."""
+    from lifelike.face.landmarks import FaceFinder
+    from lifelike.video.tracking import DETECTED, REGION, track_landmarks
+
+    hidden, searches = group.pixels[:7], []
+
+    def blind(method, counted):
+        def wrapped(self, image, *args, **kwargs):
+            if counted:
+                searches.append(1)
+            return [] if np.shares_memory(image, hidden) else method(self, image, *args, **kwargs)
+        return wrapped
+
+    monkeypatch.setattr(FaceFinder, "in_region", blind(FaceFinder.in_region, False))
+    monkeypatch.setattr(FaceFinder, "find", blind(FaceFinder.find, True))
+    every = track_landmarks(group, search_stride=1)
+    searched_every = len(searches)
+    strided = track_landmarks(group, search_stride=3)
+    assert not every.tracked[:7].any() and every.tracked[7:].all()
+    np.testing.assert_array_equal(strided.tracked, every.tracked)
+    assert list(strided.source[7:10]) == [REGION, REGION, DETECTED] and every.source[7] == DETECTED
+    # the same face (~50 px wide, neighbours >= 60 px away); a crop's landmarks and a search's
+    # differ by a few pixels on a face this small
+    centres = [np.mean(t.points[7:, :468, :2], axis=1) for t in (strided, every)]
+    np.testing.assert_allclose(centres[0], centres[1], atol=8.0)
+    assert len(searches) - searched_every == 4 < searched_every  # frames 0, 3, 6, 9 against 0..7

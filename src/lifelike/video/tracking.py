@@ -15,6 +15,10 @@ decreasing size, 0 = the largest, as ``lifelike reconstruct --face``), and then 
 3. **search**: when the face is lost, the whole frame is searched (the mesh on the full frame, then
    the full-range detector on tiles, as for a photo) and the face most like the last one in
    position and size is taken back, as a new *segment* when more than ``max_gap`` frames passed.
+   Once it is lost for longer than that (or before the first face), only every ``search_stride``-th
+   frame is searched, and a face found there is followed *backwards* by the region step through
+   the frames skipped since the previous search: a frame without a face costs a detector run, a
+   frame with one a mesh run, so the skipped frames are found at the price of the frames shown.
 
 Coordinates are those of ``detect_landmarks`` (pixel centres at integers, z scaled by the
 width), and faces cut by the border or too small are refused by the same limits.
@@ -169,7 +173,7 @@ def _flow(previous: np.ndarray, current: np.ndarray, points: np.ndarray, min_agr
 
 def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float = 0.5, max_faces: int = 8,
                     max_gap: int = 5, min_overlap: float = 0.3, flow: bool = True, follow: bool = True,
-                    search_every: int = 5) -> Tracks:
+                    search_every: int = 5, search_stride: int = 3) -> Tracks:
     """Track the 478 MediaPipe landmarks of one face through the frames (see the module docstring).
 
     Parameters
@@ -200,6 +204,11 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
         face was small (narrower than a quarter of the frame) or none was found yet; the others by
         the mesh and one detector run on the whole frame (after a small face, by that detector
         run alone: the whole-frame mesh's short-range detector does not see such a face).
+    search_stride : int
+        While the face is lost for more than ``max_gap`` frames (or none was found yet), only every
+        ``search_stride``-th frame is searched; the frames skipped before a face is found are then
+        followed back from it (the region step), so they are found as if each had been searched.
+        1 = every frame searched (``follow=False`` searches every frame regardless).
 
     Returns
     -------
@@ -218,6 +227,8 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
 
     if face < 0:
         raise UsageError(f"face must be 0 or more (got {face})", parameters=("face",))
+    if search_stride < 1:
+        raise UsageError(f"search_stride must be 1 or more (got {search_stride})", parameters=("search_stride",))
     f = frames.n_frames
     points = np.full((f, _lm.N_LANDMARKS, 3), np.nan)
     segment = np.full(f, -1, np.int64)
@@ -225,13 +236,12 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
     name = frames.path or "the video"
     with _lm.FaceFinder(max_faces=max_faces, min_confidence=min_confidence) as finder:
         follower = _Follower(finder, frames, face=face, max_gap=max_gap, min_overlap=min_overlap, flow=flow,
-                             follow=follow, search_every=search_every)
+                             follow=follow, search_every=search_every, search_stride=search_stride)
         grey_prev = None
         for i in range(f):
             grey = cv2.cvtColor(frames.pixels[i], cv2.COLOR_RGB2GRAY) if flow and follow else None
-            found = follower.step(i, grey, grey_prev)
-            if found is not None:
-                points[i], segment[i], source[i] = found
+            for j, found, label, how in follower.step(i, grey, grey_prev):
+                points[j], segment[j], source[j] = found, label, how
             grey_prev = grey
     tracked = segment >= 0
     if not tracked.any():
@@ -245,28 +255,50 @@ class _Follower:
     """The state of :func:`track_landmarks` between frames: the face followed (its last landmarks
     and frame), the segments so far, and how many frames in a row only flow found it."""
 
-    def __init__(self, finder, frames: VideoFrames, *, face, max_gap, min_overlap, flow, follow, search_every):
+    def __init__(self, finder, frames: VideoFrames, *, face, max_gap, min_overlap, flow, follow, search_every,
+                 search_stride):
         self.finder, self.frames, self.shape = finder, frames, frames.shape
         self.face, self.max_gap, self.min_overlap = face, max_gap, min_overlap
         self.flow, self.follow, self.search_every = flow, follow, search_every
+        self.stride = search_stride if follow else 1
         self.last, self.last_frame, self.segments, self.flowed, self.searches = None, -10**9, 0, 0, 0
+        self.searched_frame = -10**9  # the last frame searched
 
-    def step(self, i: int, grey, grey_prev):
-        """``(points, segment, source)`` of frame ``i``, or None where the face is not found."""
+    def step(self, i: int, grey, grey_prev) -> list:
+        """``[(frame, points, segment, source), ...]`` found at frame ``i``: frame ``i`` itself and,
+        when the face is taken back after skipped frames, those of them followed back from it."""
         image = self.frames.pixels[i]
         found, how = None, LOST
         recent = self.last is not None and i - self.last_frame <= self.max_gap
         if self.follow and recent:
             found, how = self._followed(i, image, grey, grey_prev)
+        if found is None and not recent and i - self.searched_frame < self.stride and i < self.frames.n_frames - 1:
+            return []  # cold: skipped, followed back if the face is found at a later search
+        skipped_from = i
         if found is None:
+            skipped_from = i if recent else self.searched_frame + 1
+            self.searched_frame = i
             found, how = self._searched(i, image, recent), DETECTED
-        if found is None:
-            return None
+            if found is None:
+                return []
         if not recent:
             self.segments += 1
         self.flowed = self.flowed + 1 if how == FLOW else 0
+        back = self._followed_back(i, found, max(skipped_from, self.last_frame + 1, 0))
         self.last, self.last_frame = found, i
-        return found, self.segments - 1, how
+        return [(j, p, self.segments - 1, REGION) for j, p in back] + [(i, found, self.segments - 1, how)]
+
+    def _followed_back(self, i: int, found, stop: int) -> list:
+        """The region step from the face ``found`` in frame ``i`` back through frames ``i - 1`` ..
+        ``stop`` (skipped by the cold search), until it misses: ``[(frame, points), ...]`` in order."""
+        back = []
+        for j in range(i - 1, stop - 1, -1):
+            box = _box(found)
+            found = self._continuing(self._usable(self.finder.in_region(self.frames.pixels[j], box)), box)
+            if found is None:
+                break
+            back.append((j, found))
+        return back[::-1]
 
     def _usable(self, candidates):
         return [p for p in candidates if _usable(p, self.shape)]
