@@ -51,3 +51,20 @@ def test_noise_whitener_shrinks_sample_directions_only():
     assert weak.max() < 1e-3  # a high floor leaves the data term as it was
     with pytest.raises(ValueError):
         noise_whitener(samples, floor=0.0)
+
+
+def test_reweighting_lets_frames_the_noise_model_misses_lean_on_their_neighbours():
+    """Frames 25-34 carry noise outside the whitening's samples (a pose the calibration did not
+    see): weighted by the inverse variance of their residual they follow their neighbours; the
+    frames the model fits keep their weights."""
+    rng = np.random.default_rng(2)
+    basis, truth, targets, samples = _scene(rng)
+    noisy = slice(25, 35)
+    targets = targets.copy()
+    targets[noisy] += rng.normal(scale=0.02, size=targets[noisy].shape)  # ~ twice a channel's signal
+    once = solve_weights(basis, targets, smoothness=0.05, nuisance=samples)
+    twice = solve_weights(basis, targets, smoothness=0.05, nuisance=samples, reweight=True)
+    err_once, err_twice = np.abs(once - truth)[noisy].mean(), np.abs(twice - truth)[noisy].mean()
+    assert err_twice < 0.75 * err_once  # 0.058 -> 0.032
+    clean = np.r_[0:20, 40:60]  # away from the noisy frames, as before
+    assert np.abs(twice - once)[clean].max() < 0.03

@@ -129,7 +129,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
                         smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05, segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned", reference: str = "rig", symmetry: float = 2.0,
                         max_residual: float = 4.0, pose_noise: float | None = 1.0, pose_model: str = "wide",
-                        pose_kernel: float = 10.0, smooth: bool = True) -> Performance:
+                        pose_kernel: float = 10.0, reweight: bool = True, smooth: bool = True) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -166,6 +166,10 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         about it, weighted over ``1.5 pose_kernel`` degrees (:func:`~lifelike.video.posemodel.pose_noise_samples`),
         and solved on the basis at its pose where that was measured (:func:`~lifelike.video.posemodel.posed_basis`,
         ~0.6 MB a frame for 52 shapes). ``"near"``: near-frontal whitening, frontal basis, every frame.
+    reweight : bool
+        ``method="aligned"``: solve twice, the second time with each frame weighted by the inverse
+        variance of its first residual relative to the median frame's (``reweight`` of
+        :func:`solve_weights`; neutral head turning +-60 degrees: max false weight 0.13 -> 0.11 raw).
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then
@@ -189,7 +193,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     ok, order, neutral = _performer_neutral(tracks, rl.rest, neutral_frames)
     solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method,
                                 pose_model=pose_model, pose_kernel=pose_kernel, yup=rig_arrays(rig, yup)[3],
-                                pose_noise=pose_noise, neutral_row=int(order[0]),
+                                pose_noise=pose_noise, neutral_row=int(order[0]), reweight=reweight,
                                 options=dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity,
                                              pairs=mirror_pairs(rl.names), symmetry=symmetry))
     rows, (weights, rotations, residual) = _solve_explained(solve, tracks.indices[ok], max_residual)
@@ -268,6 +272,7 @@ class _FrameSolve:
     pose_kernel: float
     yup: bool
     neutral_row: int
+    reweight: bool = False
 
     @classmethod
     def between(cls, points, neutral, rl: RigLandmarks, *, reference, pose_noise, options, **settings) -> "_FrameSolve":
@@ -310,6 +315,6 @@ class _FrameSolve:
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
         w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
-                          **self.options)
+                          reweight=self.reweight, **self.options)
         fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
         return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size

@@ -65,7 +65,7 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
                   coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
                   sparsity: float = 0.0, init: np.ndarray | None = None, solver: str = "fista",
                   iterations: int = 3000, pairs=(), symmetry: float = 0.0, nuisance: np.ndarray | None = None,
-                  nuisance_floor: float = 1.0) -> np.ndarray:
+                  nuisance_floor: float = 1.0, reweight: bool = False) -> np.ndarray:
     """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
 
     Parameters
@@ -103,29 +103,47 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
         term is whitened by their covariance plus a white floor (:func:`noise_whitener`).
     nuisance_floor : float
         That floor, relative to the samples' mean variance per coordinate.
+    reweight : bool
+        Solve, weight each frame's data term by ``min(1, (median rms / rms_t)^2)`` of the whitened
+        residuals (the inverse of its noise variance as the fit sees it, relative to the median
+        frame's), and solve again from there. Ridge, L1 and symmetry follow the weight (they are
+        relative to the frame's ``(A^T A)_kk``), the temporal term does not: a frame where the
+        detector strays beyond the noise model (a head turned 50 degrees) leans on its neighbours.
 
     Returns
     -------
     (f, K) float64 in [0, 1]
     """
-    f = targets.shape[0]
     a, d, per_frame = _whitened_system(basis, targets, coordinate_weights, nuisance, nuisance_floor)
+    # lambda's scale: the mean trace(A^T A) / K of the unweighted frames
+    scale = max(float(np.mean(np.einsum("fik,fik->f", a, a))) / max(a.shape[2], 1), 1e-300)
+    prior = dict(ridge=ridge, sparsity=sparsity, pairs=pairs if symmetry > 0 else (), symmetry=symmetry,
+                 lam=smoothness * scale if targets.shape[0] > 1 else 0.0, scale=scale)
+    solve = dict(solver=solver, sweeps=sweeps, iterations=iterations)
+    w = _solve_system(a, d, per_frame, init, prior, **solve)
+    if reweight and targets.shape[0] > 1:
+        rms = np.sqrt(((np.einsum("fik,fk->fi", a, w) - d) ** 2).mean(axis=1))
+        root = np.minimum(1.0, np.median(rms) / np.maximum(rms, 1e-300))
+        w = _solve_system(a * root[:, None, None], d * root[:, None], True, w, prior, **solve)
+    return w
+
+
+def _solve_system(a, d, per_frame, init, prior, *, solver, sweeps, iterations) -> np.ndarray:
+    """``(f, K)`` weights of the whitened system ``a (f or 1, D, K)``, ``d (f, D)`` under the
+    priors of :func:`solve_weights` (``prior``: ridge, sparsity, pairs, symmetry, lam, scale)."""
     k = a.shape[2]
     g = np.einsum("fik,fil->fkl", a, a)
-    scale = max(float(np.mean(np.trace(g, axis1=1, axis2=2))) / max(k, 1), 1e-300)
     # Ridge and L1 per channel in proportion to the channel's own strength diag(G): a weak shape
     # (a blink moves a few landmarks by a few mm) is shrunk by the same *weight* as a strong one.
-    diag = np.einsum("fkk->fk", g) + 1e-12 * scale
-    h = g + ridge * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
-    _add_symmetry(h, diag, pairs if symmetry > 0 else (), symmetry)
-    chol = np.linalg.cholesky(h)
+    diag = np.einsum("fkk->fk", g) + 1e-12 * prior["scale"]
+    h = g + prior["ridge"] * diag[:, :, None] * np.eye(k)  # G + mu = L L^T
+    _add_symmetry(h, diag, prior["pairs"], prior["symmetry"])
     atd = np.einsum("fik,fi->fk", a, d) if per_frame else d @ a[0]
-    rhs = atd - 0.5 * sparsity * diag  # + beta sum(w): an L1 prior, linear since w >= 0
-    lam = smoothness * scale if f > 1 else 0.0
+    rhs = atd - 0.5 * prior["sparsity"] * diag  # + beta sum(w): an L1 prior, linear since w >= 0
     if solver == "bvls":
-        w = _block_gauss_seidel(chol, rhs, lam, sweeps, init)
+        w = _block_gauss_seidel(np.linalg.cholesky(h), rhs, prior["lam"], sweeps, init)
     elif solver == "fista":
-        w = _fista(h, rhs, lam, init, iterations)
+        w = _fista(h, rhs, prior["lam"], init, iterations)
     else:
         raise ValueError(f"unknown solver {solver!r}; use 'fista' or 'bvls'")
     return np.clip(w, 0.0, 1.0)
