@@ -177,6 +177,36 @@ def contact_sheet(path: Path, cases: dict, per_clip: int = 4) -> None:
     plt.close(fig)
 
 
+def report(results: dict, args) -> None:
+    """Print the tables."""
+    rows = []
+    for label, r in results.items():
+        asym = r.get("asymmetric_means", {})
+        rows.append([label, r["frames"], f"{r['face_px_median']:.0f}", f"{100 * r['found']:.1f}",
+                     f"{r['region']}/{r['flow']}/{r['searched']}", r["segments"], f"{r['fps_wall']:.1f}",
+                     f"{r['fps_cpu']:.1f}", max(asym.values()) if asym else "-",
+                     ", ".join(f"{k} {v:.2f}" for k, v in list(r.get("top_means", {}).items())[:3]) or "-"])
+    print_table("tracking and capture on real clips (default ARKit head)",
+                ["clip", "frames", "face px", "found %", "region/flow/search", "segments", "fps wall", "fps CPU",
+                 "max asym. mean (<= 0.15)", "largest means"], rows)
+    if args.baseline_stride:
+        print_table(f"tracking speed: default against search_stride={args.baseline_stride}, alternating runs",
+                    ["clip", "found % (default / baseline)", "fps wall (default / baseline)",
+                     "fps CPU (default / baseline)", "target fps wall >= 30"],
+                    [[label, f"{100 * r['found']:.1f} / {100 * r['baseline_found']:.1f}",
+                      f"{r['fps_wall']:.1f} / {r['baseline_fps_wall']:.1f}",
+                      f"{r['fps_cpu']:.1f} / {r['baseline_fps_cpu']:.1f}", "met" if r["fps_wall"] >= 30 else "NOT met"]
+                     for label, r in results.items()])
+    if "shared-small" in results and "found_where_full_size_found" in results["shared-small"]:
+        print(f"\nshared-small: face found in {100 * results['shared-small']['found_where_full_size_found']:.1f}% "
+              "of the frames where it is found at full size")
+    for label, r in results.items():
+        if "asymmetric_means" in r:
+            print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in r["asymmetric_means"].items()))
+    print(f"\nfigures in {args.out}/ (sheet.png, weights_<clip>.png, preview_<clip>.png); fps are medians of "
+          f"{max(1, args.repeat)} run(s), CPU = this process's CPU seconds (all its threads)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("benchmarks/out/performance_real"))
@@ -234,32 +264,7 @@ def main() -> None:
         results["shared-small"]["found_where_full_size_found"] = float(small[full].mean())
     contact_sheet(args.out / "sheet.png", shown)
 
-    rows = []
-    for label, r in results.items():
-        asym = r.get("asymmetric_means", {})
-        rows.append([label, r["frames"], f"{r['face_px_median']:.0f}", f"{100 * r['found']:.1f}",
-                     f"{r['region']}/{r['flow']}/{r['searched']}", r["segments"], f"{r['fps_wall']:.1f}",
-                     f"{r['fps_cpu']:.1f}", max(asym.values()) if asym else "-",
-                     ", ".join(f"{k} {v:.2f}" for k, v in list(r.get("top_means", {}).items())[:3]) or "-"])
-    print_table("tracking and capture on real clips (default ARKit head)",
-                ["clip", "frames", "face px", "found %", "region/flow/search", "segments", "fps wall", "fps CPU",
-                 "max asym. mean (<= 0.15)", "largest means"], rows)
-    if args.baseline_stride:
-        print_table(f"tracking speed: default against search_stride={args.baseline_stride}, alternating runs",
-                    ["clip", "found % (default / baseline)", "fps wall (default / baseline)",
-                     "fps CPU (default / baseline)", "target fps wall >= 30"],
-                    [[label, f"{100 * r['found']:.1f} / {100 * r['baseline_found']:.1f}",
-                      f"{r['fps_wall']:.1f} / {r['baseline_fps_wall']:.1f}",
-                      f"{r['fps_cpu']:.1f} / {r['baseline_fps_cpu']:.1f}", "met" if r["fps_wall"] >= 30 else "NOT met"]
-                     for label, r in results.items()])
-    if "shared-small" in results and "found_where_full_size_found" in results["shared-small"]:
-        print(f"\nshared-small: face found in {100 * results['shared-small']['found_where_full_size_found']:.1f}% "
-              "of the frames where it is found at full size")
-    for label, r in results.items():
-        if "asymmetric_means" in r:
-            print(f"{label}: " + ", ".join(f"{k} {v:.3f}" for k, v in r["asymmetric_means"].items()))
-    print(f"\nfigures in {args.out}/ (sheet.png, weights_<clip>.png, preview_<clip>.png); fps are medians of "
-          f"{max(1, args.repeat)} run(s), CPU = this process's CPU seconds (all its threads)")
+    report(results, args)
     write_json(args.json, results)
 
 

@@ -140,8 +140,8 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         The target: ``rest`` Mesh, ``names``, ``deltas (K, N, 3)``.
     rig_lm : RigLandmarks, optional
         Precomputed :func:`rig_landmarks` (reuse it for several videos); ``yup``: see there.
-    smoothness, ridge, sparsity, symmetry : float
-        See :func:`solve_weights` (symmetry acts on the rig's left/right pairs).
+    smoothness, ridge, sparsity, symmetry, reweight :
+        See :func:`solve_weights` (symmetry on the rig's left/right pairs; reweight for ``"aligned"``).
     segment : int, optional
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
@@ -158,7 +158,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     pose_noise : float or None
         Whiten the displacements by the detector's response to head rotation (:attr:`RigLandmarks.pose_residuals`)
         with this white floor (``nuisance_floor`` of :func:`solve_weights`); ``None``: plain least
-        squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
+        squares (synthetic benchmark, 3 seeds: brow correlations 0.36-0.95 -> >= 0.95).
     pose_model : {"wide", "near"}, pose_kernel : float
         ``"wide"`` (default, ``method="aligned"``): each frame's displacement is corrected by what the
         detector reports for the rig's neutral face at its head pose (:func:`~lifelike.video.posemodel.pose_offsets`),
@@ -166,10 +166,6 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         about it, weighted over ``1.5 pose_kernel`` degrees (:func:`~lifelike.video.posemodel.pose_noise_samples`),
         and solved on the basis at its pose where that was measured (:func:`~lifelike.video.posemodel.posed_basis`,
         ~0.6 MB a frame for 52 shapes). ``"near"``: near-frontal whitening, frontal basis, every frame.
-    reweight : bool
-        ``method="aligned"``: solve twice, the second time with each frame weighted by the inverse
-        variance of its first residual relative to the median frame's (``reweight`` of
-        :func:`solve_weights`; neutral head turning +-60 degrees: max false weight 0.13 -> 0.11 raw).
     method : {"projected", "aligned"}
         ``"projected"``: pose and weights fitted to the 2D landmarks (:func:`fit_projected`);
         ``"aligned"``: 3D similarity alignment of the detector's 3D landmarks to the neutral, then

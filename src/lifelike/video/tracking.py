@@ -181,8 +181,9 @@ def track_landmarks(frames: VideoFrames, *, face: int = 0, min_confidence: float
     frames : VideoFrames
         Decoded frames (:func:`lifelike.video.read_video`).
     face : int, optional
-        Which face to follow, chosen in the first frame with a face, by decreasing size (0 = the
-        largest); kept afterwards by position and size, not by rank.
+        Which face to follow, chosen in the first searched frame with a face (every
+        ``search_stride``-th until one is found), by decreasing size (0 = the largest); kept
+        afterwards by position and size, not by rank.
     min_confidence : float, optional
         Detection confidence below which the detector reports no face.
     max_faces : int
