@@ -129,7 +129,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
                         smoothness: float = 0.5, ridge: float = 1e-3, sparsity: float = 0.05, segment: int | None = None,
                         neutral_frames: int = 5, method: str = "aligned", reference: str = "rig", symmetry: float = 2.0,
                         max_residual: float = 4.0, pose_noise: float | None = 1.0, pose_model: str = "wide",
-                        pose_kernel: float = 10.0, smooth: bool = True) -> Performance:
+                        pose_kernel: float = 10.0, reweight: bool = True, smooth: bool = True) -> Performance:
     """Capture the performer's expressions frame by frame as weights of the target rig (4.7).
 
     Parameters
@@ -140,8 +140,8 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
         The target: ``rest`` Mesh, ``names``, ``deltas (K, N, 3)``.
     rig_lm : RigLandmarks, optional
         Precomputed :func:`rig_landmarks` (reuse it for several videos); ``yup``: see there.
-    smoothness, ridge, sparsity, symmetry : float
-        See :func:`solve_weights` (symmetry acts on the rig's left/right pairs).
+    smoothness, ridge, sparsity, symmetry, reweight :
+        See :func:`solve_weights` (symmetry on the rig's left/right pairs; reweight for ``"aligned"``).
     segment : int, optional
         Which face segment (one person) to follow; default the longest.
     neutral_frames : int
@@ -158,7 +158,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     pose_noise : float or None
         Whiten the displacements by the detector's response to head rotation (:attr:`RigLandmarks.pose_residuals`)
         with this white floor (``nuisance_floor`` of :func:`solve_weights`); ``None``: plain least
-        squares. Synthetic benchmark (3 seeds): brow correlations 0.36-0.95 -> >= 0.95.
+        squares (synthetic benchmark, 3 seeds: brow correlations 0.36-0.95 -> >= 0.95).
     pose_model : {"wide", "near"}, pose_kernel : float
         ``"wide"`` (default, ``method="aligned"``): each frame's displacement is corrected by what the
         detector reports for the rig's neutral face at its head pose (:func:`~lifelike.video.posemodel.pose_offsets`),
@@ -189,7 +189,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     ok, order, neutral = _performer_neutral(tracks, rl.rest, neutral_frames)
     solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method,
                                 pose_model=pose_model, pose_kernel=pose_kernel, yup=rig_arrays(rig, yup)[3],
-                                pose_noise=pose_noise, neutral_row=int(order[0]),
+                                pose_noise=pose_noise, neutral_row=int(order[0]), reweight=reweight,
                                 options=dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity,
                                              pairs=mirror_pairs(rl.names), symmetry=symmetry))
     rows, (weights, rotations, residual) = _solve_explained(solve, tracks.indices[ok], max_residual)
@@ -268,6 +268,7 @@ class _FrameSolve:
     pose_kernel: float
     yup: bool
     neutral_row: int
+    reweight: bool = False
 
     @classmethod
     def between(cls, points, neutral, rl: RigLandmarks, *, reference, pose_noise, options, **settings) -> "_FrameSolve":
@@ -310,6 +311,6 @@ class _FrameSolve:
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
         w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
-                          **self.options)
+                          reweight=self.reweight, **self.options)
         fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
         return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size
