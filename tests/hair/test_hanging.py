@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lifelike.hair.hanging import HangingBeard, _connected_below, _energy_floor, _tensor, hanging_strands
+from lifelike.hair.hanging import HangingBeard, _connected_below, _energy_floor, _repeats, _tensor, hanging_strands
 
 
 def _lines(shape, rng, angle=np.pi / 2, n=400, length=60.0, ground=0.5, ink=0.2):
@@ -60,6 +60,42 @@ def test_a_dark_beard_over_a_dark_sweater_is_hair_by_its_coherence_not_its_energ
     least = _energy_floor(energy_s[cloth].ravel(), energy_s[beard].ravel(), 0.5, 0.1)
     assert np.mean(energy_s[beard] >= least) > 0.9 and np.mean(energy_s[:, 160:][20:100] >= least) < 0.05
     assert _energy_floor(np.zeros(0), energy[beard].ravel(), 0.5, 0.1) == np.inf
+
+
+def _wavy(shape, rng, n=300, ground=0.5, ink=0.2):
+    """Hair: downward strands that wave (0.6 px per px of drift at most) and end, on ``ground``."""
+    import cv2
+
+    img = np.full(shape, ground, np.float32) + rng.normal(0, 0.01, shape).astype(np.float32)
+    h, w = shape
+    for _ in range(n):
+        x, y0, y1 = rng.uniform(0, w), rng.uniform(-40, h), rng.uniform(30, 90)
+        y = np.linspace(y0, y0 + y1, 30)
+        xs = x + 4 * np.sin(2 * np.pi * (y / rng.uniform(30, 60) + rng.uniform()))
+        cv2.polylines(img, [np.round(np.column_stack([xs, y])).astype(np.int32)], False, ink, 1, cv2.LINE_AA)
+    return img
+
+
+def test_cloth_stripes_and_ribs_repeat_along_their_ridges_and_hair_does_not():
+    rng = np.random.default_rng(3)
+    xx = np.indices((160, 160))[1]
+    noise = rng.normal(0, 0.01, (160, 160))
+    stripes = (0.6 * (1 + 0.25 * (np.sin(2 * np.pi * xx / 14.0) > 0.6)) + noise).astype(np.float32)
+    ribs = (0.15 * (1 + 0.3 * np.sin(2 * np.pi * xx / 5.0)) + noise).astype(np.float32)
+    hair = _wavy((160, 160), rng)
+    inner = (slice(30, 130), slice(30, 130))
+    for cloth in (stripes, ribs):
+        coh, direction, _ = _tensor(cloth, 4.0)
+        assert np.median(coh[inner]) > 0.5  # as coherent as hair: coherence alone cannot tell them
+        assert np.median(_repeats(cloth, direction, 12.0, 4.0)[inner]) > 0.8
+    coh, direction, _ = _tensor(hair, 4.0)
+    assert np.median(coh[inner]) > 0.3
+    rep = _repeats(hair, direction, 12.0, 4.0)[inner]
+    assert np.median(rep) < 0.2 and np.mean(rep > 0.5) < 0.05
+    # The same hair drawn over the stripes is still hair where it covers them.
+    over = np.minimum(stripes, _wavy((160, 160), np.random.default_rng(4), n=900, ground=1.0, ink=0.3))
+    coh, direction, _ = _tensor(over, 4.0)
+    assert np.median(_repeats(over, direction, 12.0, 4.0)[inner]) < 0.5
 
 
 def test_the_silhouette_ends_where_it_spreads_like_clothes():

@@ -70,7 +70,7 @@ def _tensor(grey: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.
     and fine-ridge energy (band-pass power) at integration scale ``sigma``."""
     # The tensor of the band-passed photo: hair-scale ridges only (folds, shading and a
     # silhouette's one edge carry little of it).
-    band = cv2.GaussianBlur(grey, (0, 0), 0.7) - cv2.GaussianBlur(grey, (0, 0), 2.0)
+    band = _band(grey)
     gx = cv2.Sobel(band, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(band, cv2.CV_32F, 0, 1, ksize=3)
     jxx, jyy, jxy = (cv2.GaussianBlur(a, (0, 0), sigma) for a in (gx * gx, gy * gy, gx * gy))
@@ -83,7 +83,8 @@ def _tensor(grey: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray, np.
 
 def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair | None, label: np.ndarray, *,
                   scale: float = 1.0, reach: float = 1.2, min_length: float = 0.08, max_turn_deg: float = 35.0,
-                  spread: float = 1.15, min_texture: float = 0.5, min_energy: float = 0.1) -> HangingBeard | None:
+                  spread: float = 1.15, min_texture: float = 0.5, min_energy: float = 0.1, repeat: float = 0.04,
+                  max_repeat: float = 0.5) -> HangingBeard | None:
     """Find a beard that hangs below the beard zone (None when there is none or it is not sure).
 
     Parameters
@@ -143,8 +144,10 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
     top_row = _zone_bottom(zone, seed)
     below = np.arange(size[1])[:, None] > top_row
     coherent = coh >= 0.6 * np.median(coh[seed])
-    down_hair = coherent & (turn <= np.deg2rad(max_turn_deg))
-    least = _energy_floor(energy[~coherent & below], energy[down_hair & below], min_texture, min_energy)
+    # Cloth's stripes and ribs repeat along their ridges; hair waves and ends (section 3.6's texture).
+    regular = _repeats(grey, hair_dir, repeat * wface, 0.012 * wface) > max_repeat
+    down_hair = coherent & (turn <= np.deg2rad(max_turn_deg)) & ~regular
+    least = _energy_floor(energy[below & np.ones_like(seed)], energy[down_hair & below], min_texture, min_energy)
     hairlike = down_hair & (energy >= least)
     dense = cv2.GaussianBlur(hairlike.astype(np.float32), (0, 0), 0.02 * wface) > 0.5
     middle = np.clip(np.round((cx - x0 + np.array([-0.15, 0.15]) * jaw_w) / k).astype(int), 0, size[0] - 1)
@@ -162,14 +165,37 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
                         top=float(y0 + top_row * k), length=length)
 
 
-def _energy_floor(flat: np.ndarray, hair: np.ndarray, texture: float, own: float) -> float:
-    """The least ridge energy of hair below the zone: ``texture`` times the median energy of the
-    incoherent pixels ``flat`` (the cloth's weave, the neck's pores, the photo's noise) or ``own``
-    times that of the coherent downward ones ``hair`` (the hanging hair itself), whichever is
-    larger; inf without incoherent pixels."""
-    if flat.size == 0:
+def _energy_floor(below: np.ndarray, hair: np.ndarray, texture: float, own: float) -> float:
+    """The least ridge energy of hair below the zone: ``texture`` times the photo's noise (the
+    10th percentile of the energy of every pixel ``below`` the zone: the least textured tenth, the
+    cloth's weave or the neck's pores, whatever pattern the cloth has on top) or ``own`` times the
+    median of the coherent, downward, non-repeating ones ``hair`` (the hanging hair itself),
+    whichever is larger; inf without pixels below."""
+    if below.size == 0:
         return float("inf")
-    return max(texture * float(np.median(flat)), own * float(np.median(hair)) if hair.size else 0.0)
+    return max(texture * float(np.percentile(below, 10)), own * float(np.median(hair)) if hair.size else 0.0)
+
+
+def _repeats(grey: np.ndarray, direction: np.ndarray, dist: float, sigma: float) -> np.ndarray:
+    """Correlation of the band-passed photo ``dist`` pixels ahead and behind along the ridge
+    ``direction``, averaged over Gaussian windows ``sigma``: about 1 for cloth whose stripes or ribs
+    run straight and parallel over long runs, about 0 for hair (strands wave, cross and end)."""
+    band = _band(grey)
+    yy, xx = np.indices(band.shape, dtype=np.float32)
+    dx, dy = (np.cos(direction) * dist).astype(np.float32), (np.sin(direction) * dist).astype(np.float32)
+    ahead, behind = (cv2.remap(band, xx + t * dx, yy + t * dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+                     for t in (1.0, -1.0))
+    # The windows are wide: their sums at half resolution, the ratio brought back.
+    half = (max(1, band.shape[1] // 2), max(1, band.shape[0] // 2))
+    num, aa, bb = (cv2.GaussianBlur(cv2.resize(a * b, half, interpolation=cv2.INTER_AREA), (0, 0), sigma / 2)
+                   for a, b in ((ahead, behind), (ahead, ahead), (behind, behind)))
+    corr = num / np.maximum(np.sqrt(aa * bb), 1e-12)
+    return cv2.resize(corr, band.shape[::-1], interpolation=cv2.INTER_LINEAR)
+
+
+def _band(grey: np.ndarray) -> np.ndarray:
+    """The photo band-passed to hair-scale ridges (Gaussian 0.7 px minus 2 px)."""
+    return cv2.GaussianBlur(grey, (0, 0), 0.7) - cv2.GaussianBlur(grey, (0, 0), 2.0)
 
 
 def _zone_bottom(zone: np.ndarray, seed: np.ndarray) -> int:
