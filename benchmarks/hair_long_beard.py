@@ -21,7 +21,8 @@ Targets: length recall >= 0.8, precision >= 0.9 on the long scenes, 0 points on 
 
 Held-out scenes (``HELD_OUT``, scored and printed apart, same targets): a grey beard over a
 striped and over a checked shirt, a dark beard over a dark ribbed knit (vertical ribs: coherent
-like hair), a dark beard 0.35 face sizes deep, and a short grey beard over the ribbed knit.
+like hair), a dark beard 0.35 face sizes deep, and a short grey beard over the ribbed knit; then
+a grey beard over slanted pinstripes and a long and a short dark beard over corduroy.
 
     python benchmarks/hair_long_beard.py [--json PATH] [--photo 028] [--seed 0] [--sheet PATH] [--no-held-out]
 """
@@ -66,6 +67,11 @@ HELD_OUT = (
     ("held-out dark / dark, 0.35 deep", DARK, DARK, (0.15, 0.12, 0.10), "plain", 0.35),
     ("held-out grey / checked shirt", GREY, GREY, (0.45, 0.30, 0.28), "check", 0.45),
     ("held-out short grey / ribbed knit", None, GREY, (0.15, 0.12, 0.10), "ribs", 0.55),
+    # Added after the repeat test was settled (never tuned on): stripes slanted within the
+    # orientation test's reach, corduroy's wide wales.
+    ("held-out grey / slanted pinstripes", GREY, GREY, (0.30, 0.32, 0.40), "slant", 0.55),
+    ("held-out dark / corduroy", DARK, DARK, (0.35, 0.24, 0.15), "cord", 0.50),
+    ("held-out short dark / corduroy", None, DARK, (0.35, 0.24, 0.15), "cord", 0.55),
 )
 
 
@@ -82,11 +88,17 @@ def geometry(name: str, below: float = 0.9):
 
 def _pattern(kind: str, xx: np.ndarray, yy: np.ndarray, face: float) -> np.ndarray:
     """The shirt's brightness pattern: plain, vertical stripes (0.05 face sizes), a ribbed knit
-    (vertical ribs 0.012 face sizes apart) or checks (0.08 face sizes)."""
+    (vertical ribs 0.012 face sizes apart), pinstripes slanted 20 degrees (0.03 face sizes apart),
+    corduroy (vertical wales 0.025 face sizes) or checks (0.08 face sizes)."""
     if kind == "stripes":
         return 1 + 0.25 * (np.sin(2 * np.pi * xx / (0.05 * face)) > 0.6)
     if kind == "ribs":
         return 1 + 0.08 * np.sin(2 * np.pi * xx / (0.012 * face))
+    if kind == "slant":
+        across = xx * np.cos(np.deg2rad(20)) + yy * np.sin(np.deg2rad(20))
+        return 1 + 0.5 * (np.sin(2 * np.pi * across / (0.03 * face)) > 0.8)
+    if kind == "cord":
+        return 1 - 0.15 * np.abs(np.sin(np.pi * xx / (0.025 * face)))
     if kind == "check":
         cell = lambda v: np.sin(2 * np.pi * v / (0.08 * face)) > 0.3  # noqa: E731
         return 1 + 0.2 * cell(xx) + 0.2 * cell(yy)

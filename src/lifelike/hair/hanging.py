@@ -4,7 +4,8 @@ Section 3.6 densifies the hair area that the photo shows; a long beard's area ru
 zone (which ends a little below the jaw) over the neck and the clothes. Colour cannot tell it from
 a sweater or the background below the chin, so :func:`hanging_beard` asks three more things of each
 pixel below the chin: *hair texture* (fine ridges with one strong orientation: the structure
-tensor's coherence at hair scale, and ridge energy above the flat floor of the texture around), *orientation* (the
+tensor's coherence at hair scale, ridge energy above the photo's noise, and a pattern that does not
+repeat along its ridges as cloth's stripes and ribs do), *orientation* (the
 ridges run down, within ``max_turn_deg`` of the face's down axis) and *continuity* (connected to the
 chin's hair), and of the whole silhouette a *bounded width that does not spread* downward (clothes
 and background run across the frame). Where it is not sure, it answers None and nothing extra grows.
@@ -107,14 +108,19 @@ def hanging_beard(pixels: np.ndarray, landmarks: Landmarks, facial: FacialHair |
         A row of the silhouette wider than this times its width at the zone's edge is clothes or
         background: the silhouette ends above it.
     min_texture : float
-        Hair's ridge energy is at least this times the median energy of the incoherent texture
-        below the zone (the cloth's, the neck's, the photo's noise): flat, blurred or clipped
-        areas, whose coherence is a ratio of almost nothing, are not hair. Not a fraction of the
-        chin's energy: that is set by the skin behind the short hairs, and a beard hanging over
-        cloth of its own colour has a hundredth of it at the same coherence.
+        Hair's ridge energy is at least this times the photo's noise (the 10th percentile of the
+        energy below the zone): flat, blurred or clipped areas, whose coherence is a ratio of
+        almost nothing, are not hair. Not a fraction of the chin's energy: that is set by the skin
+        behind the short hairs, and a beard hanging over cloth of its own colour has a hundredth
+        of it at the same coherence; not the cloth's median: a knit's ribs carry more than a dark
+        beard over them.
     min_energy : float
         ... and at least this times the median energy of the coherent, downward pixels below the
         zone (the hanging hair's own): the rim where the tensor's window only touches hair is not hair.
+    repeat, max_repeat : float
+        Pixels whose band-passed pattern ``repeat`` face sizes ahead and behind along the ridge
+        correlates above ``max_repeat`` are cloth (stripes, ribs, corduroy: straight parallel
+        ridges over long runs), not hair, however coherent and downward.
     """
     if facial is None or not facial.regions["chin"].hair:
         return None
