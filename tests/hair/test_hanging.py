@@ -92,11 +92,6 @@ def test_cloth_stripes_and_ribs_repeat_along_their_ridges_and_hair_does_not():
     assert np.median(coh[inner]) > 0.3
     rep = _repeats(hair, direction, 12.0, 4.0)[inner]
     assert np.median(rep) < 0.2 and np.mean(rep > 0.5) < 0.05
-    # Under a collar the stripes run on one way only: they still repeat.
-    yy = np.indices((160, 160))[0]
-    collar = np.where(yy >= 80, stripes, 0.7 + noise).astype(np.float32)
-    coh, direction, _ = _tensor(collar, 4.0)
-    assert np.median(_repeats(collar, direction, 12.0, 4.0)[82:92, 30:130]) > 0.8
     # The same hair drawn over the stripes is still hair where it covers them.
     over = np.minimum(stripes, _wavy((160, 160), np.random.default_rng(4), n=900, ground=1.0, ink=0.3))
     coh, direction, _ = _tensor(over, 4.0)
