@@ -183,20 +183,19 @@ def _energy_floor(below: np.ndarray, hair: np.ndarray, texture: float, own: floa
 
 
 def _repeats(grey: np.ndarray, direction: np.ndarray, dist: float, sigma: float) -> np.ndarray:
-    """Correlation of the band-passed photo with itself ``dist`` pixels ahead or behind along the
-    ridge ``direction`` (the larger: at a collar's edge the cloth runs on one way only), averaged
-    over Gaussian windows ``sigma``: about 1 for cloth whose stripes or ribs run straight and
-    parallel over long runs, about 0 for hair (strands wave, cross and end)."""
+    """Correlation of the band-passed photo ``dist`` pixels ahead and behind along the ridge
+    ``direction``, averaged over Gaussian windows ``sigma``: about 1 for cloth whose stripes or ribs
+    run straight and parallel over long runs, about 0 for hair (strands wave, cross and end)."""
     band = _band(grey)
     yy, xx = np.indices(band.shape, dtype=np.float32)
     dx, dy = (np.cos(direction) * dist).astype(np.float32), (np.sin(direction) * dist).astype(np.float32)
     ahead, behind = (cv2.remap(band, xx + t * dx, yy + t * dy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
                      for t in (1.0, -1.0))
-    # The windows are wide: their sums at half resolution, the ratios brought back.
+    # The windows are wide: their sums at half resolution, the ratio brought back.
     half = (max(1, band.shape[1] // 2), max(1, band.shape[0] // 2))
-    own, fa, fb, aa, bb = (cv2.GaussianBlur(cv2.resize(a * b, half, interpolation=cv2.INTER_AREA), (0, 0), sigma / 2)
-                           for a, b in ((band, band), (band, ahead), (band, behind), (ahead, ahead), (behind, behind)))
-    corr = np.maximum(fa / np.maximum(np.sqrt(own * aa), 1e-12), fb / np.maximum(np.sqrt(own * bb), 1e-12))
+    num, aa, bb = (cv2.GaussianBlur(cv2.resize(a * b, half, interpolation=cv2.INTER_AREA), (0, 0), sigma / 2)
+                   for a, b in ((ahead, behind), (ahead, ahead), (behind, behind)))
+    corr = num / np.maximum(np.sqrt(aa * bb), 1e-12)
     return cv2.resize(corr, band.shape[::-1], interpolation=cv2.INTER_LINEAR)
 
 
