@@ -97,7 +97,7 @@ def clips(step: int, group_frames: int) -> dict[str, tuple[VideoFrames, str | No
 def timed_tracking(frames: VideoFrames, repeat: int, baseline_stride: int | None = None):
     """Tracks with the default settings, their fps (wall, CPU: medians of ``repeat`` runs) and,
     with ``baseline_stride``, the fps and found fraction of that ``search_stride`` in runs
-    alternating with the default's (the machine's load then weighs on both alike; the default runs
+    alternating with the default's (whatever else runs then weighs on both alike; the default runs
     first, so the first run's start-up of the detector falls on it)."""
     settings = [{}] + ([{"search_stride": baseline_stride}] if baseline_stride else [])
     runs, found = [[] for _ in settings], [None for _ in settings]
