@@ -195,6 +195,11 @@ def _opaque_lenses(photo: np.ndarray, frames: np.ndarray, masks, landmarks, thre
     return binary_fill_holes(lens | (frames & near)) | masks.eyes
 
 
+def _kept_eyes(masks, face: float, guard: np.ndarray | None) -> np.ndarray:
+    """(h, w) bool the frame searches never take: ``guard`` (``eye_guard``), else the eyes grown 1 %."""
+    return _within(masks.eyes, int(round(0.01 * face))) if guard is None else guard
+
+
 def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, masks, face: float, threshold: float,
                    reach: float = 0.05, guard: np.ndarray | None = None) -> np.ndarray:
     """(h, w) bool: the frame pixels the detector's mask missed: inside the face oval, within
@@ -203,7 +208,7 @@ def _frame_remains(photo: np.ndarray, glasses: np.ndarray, model: SkinModel, mas
     detector's frames leave a lens's outer rim, the bridge or the temples' start; inpainted
     around, they stayed as lines across the head's eyes."""
     near = _within(glasses, int(round(reach * face))) & binary_fill_holes(masks.face)
-    near &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard) & ~masks.brows
+    near &= ~_kept_eyes(masks, face, guard) & ~masks.brows
     ys, xs = np.nonzero(near & ~glasses)
     far = np.zeros(glasses.shape, bool)
     far[ys, xs] = model.distance(photo[ys, xs]) > threshold
@@ -229,7 +234,7 @@ def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reac
     face = landmarks.face_size
     lenses = _within(glasses, int(round(reach * face))) | _within(masks.eyes, int(round(_eye_width(landmarks))))
     near = lenses & binary_fill_holes(masks.face)
-    near &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard) & ~masks.brows & ~glasses
+    near &= ~_kept_eyes(masks, face, guard) & ~masks.brows & ~glasses
     ys, xs = np.nonzero(near)
     if len(ys) == 0:
         return np.zeros(glasses.shape, bool)
@@ -274,10 +279,9 @@ def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
 
 def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: float, guard, hair) -> np.ndarray:
     """(h, w) bool: :func:`lifelike.head.leftovers.leftover_patches` of the glasses within 4 % of the
-    face size of the face oval,
-    away from ``guard`` (None: the eyes grown by 1 % of the face), the brows and ``hair``; the skin
-    they are measured against passes both the shading-tolerant ``model`` and the test with the
-    full lightness (a brown strand passes the first); above the nose tip."""
+    face size of the face oval, away from :func:`_kept_eyes`, the brows and ``hair``, above the nose
+    tip; the skin they are measured against passes both the shading-tolerant ``model`` and the test
+    with the full lightness (a brown strand passes the first)."""
     face = landmarks.face_size
     near = _within(glasses, int(round(0.06 * face))) & ~glasses
     ys, xs = np.nonzero(near)
@@ -291,7 +295,7 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     # the frame's outer corners run past the landmark oval at the temples (the bake reads 8 % beyond it)
     allowed = _within(binary_fill_holes(masks.face), int(round(0.04 * face))) & ~masks.brows
     allowed &= ~_below_nose(landmarks, glasses.shape)  # nostrils, the upper lip's stubble: not glasses
-    allowed &= ~(_within(masks.eyes, int(round(0.01 * face))) if guard is None else guard)
+    allowed &= ~_kept_eyes(masks, face, guard)
     if hair is not None:
         allowed &= ~hair
     lightness = cv2.cvtColor(np.clip(photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0]
