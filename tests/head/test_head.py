@@ -16,6 +16,7 @@ from lifelike.head.wrap import wrap_head  # noqa: E402
 from lifelike.io.units import export_transform  # noqa: E402
 from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
 from lifelike.types import Landmarks, PixelSurface  # noqa: E402
+from lifelike.vectors import unit_rows  # noqa: E402
 
 SIZE = 400
 _YUP_TO_IMAGE = np.diag([1.0, -1.0, -1.0])
@@ -230,6 +231,27 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     assert measured.sum() > 1000
     assert vertex_error.max() < 0.5, np.sort(vertex_error)[-5:]  # measured: 0.39 mm max, 0.19 mm p99
 
+    # 3. the refined head (lifelike.head.subdivide): its new vertices, midpoints of the template's
+    # edges, land on the true surface where the map is measured and not faded
+    from dataclasses import replace
+
+    from lifelike.head.subdivide import faded, refine_wrap, refined_template, sample_map, uv_spacing
+
+    refined, ref = refined_template(template, 1)
+    fine = refine_wrap(template, replace(result, posed=None), refined, ref, maps)
+    n = len(template.mesh.vertices)
+    truth_fine = ref.interpolate(bumped)[n:]  # the true surface is flat between the template's vertices
+    weight = sample_map(faded(np.ones((size, size)), maps.seen, maps.covered, uv_spacing(template, size)),
+                        refined.mesh.uv[n:])
+    full = weight > 0.999
+    on_plane = np.abs(np.einsum("ij,ij->i", fine.mesh.vertices[n:] - truth_fine,
+                                unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:]))) * mm
+    plain = np.abs(np.einsum("ij,ij->i", ref.interpolate(result.mesh.vertices)[n:] - truth_fine,
+                             unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:]))) * mm
+    assert full.sum() > 1000
+    assert np.percentile(on_plane[full], 99) < 0.15, np.sort(on_plane[full])[-5:]  # measured: 0.05 mm p99, 0.09 max
+    assert np.percentile(plain[full], 99) > 0.5  # undisplaced midpoints miss it: 0.82 mm p99
+
 
 def test_the_head_carries_the_rigs_shapes():
     from lifelike.head.output import head_shape_indices
@@ -264,7 +286,11 @@ def test_write_head_files_and_rig(template, tmp_path):
         assert (tmp_path / files[key]).is_file(), key
     scene = read_glb(tmp_path / files["glb"])
     assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
-    # the skin in the template's vertex order: the same for every person
+    # the skin in the refined template's vertex order (lifelike.head.subdivide): the same for every person
+    from lifelike.head.output import REFINE_LEVELS
+    from lifelike.head.subdivide import refined_template
+
+    template = refined_template(template, REFINE_LEVELS)[0]
     assert scene.mesh.n_vertices == (template.part == 0).sum()
     _assert_head_picture_shows_photo_front_side_smile(np.asarray(Image.open(tmp_path / files["head_png"]).convert("RGB")))
     from gltf_validator import validate_gltf

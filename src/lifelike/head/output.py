@@ -20,6 +20,8 @@ from PIL import Image
 
 from lifelike.head.bake import HeadMaps, bake_maps, mirror_vertices
 from lifelike.head.rig import head_deltas, reroot_strands
+from lifelike.head.subdivide import rebased_normal_map, refine_wrap, refined_samples, refined_template
+from lifelike.head.texels import texel_samples
 from lifelike.head.template import PARTS, HeadTemplate, head_template
 from lifelike.head.texture import clean_texture, hair_cap_shading, scalp_weights
 from lifelike.head.wrap import WrapOptions, WrapResult, wrap_head
@@ -30,6 +32,9 @@ from lifelike.types import Mesh, Strands
 __all__ = ["Head", "BakedHead", "build_head", "bake_head", "finish_head", "write_head", "head_picture"]
 
 logger = logging.getLogger(__name__)
+
+#: Midpoint refinements of the face skin the head carries by default (:mod:`lifelike.head.subdivide`).
+REFINE_LEVELS = 1
 
 
 @dataclass(frozen=True)
@@ -96,6 +101,11 @@ def _split(template: HeadTemplate, vertices: np.ndarray) -> tuple[dict, dict]:
         parts[name] = Mesh(vertices[keep], tris, uv=uv)  # helpers: their painted patch (write_head)
         index[name] = keep
     return parts, index
+
+
+def _skin_triangles(template: HeadTemplate) -> np.ndarray:
+    """(m_s,) the whole mesh's triangle of each skin triangle (the order :func:`_split` keeps)."""
+    return np.flatnonzero(template.part[template.mesh.triangles[:, 0]] == 0)
 
 
 _HELPER_COLOURS = {"sclera": (0.86, 0.84, 0.80), "pupil": (0.02, 0.02, 0.02), "teeth": (0.88, 0.85, 0.76),
@@ -166,9 +176,11 @@ def head_shape_indices(template_names, rig) -> list[int]:
 
 
 def build_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
-               map_size: int = 1024) -> Head:
-    """Wrap the template head onto ``character`` (a :class:`lifelike.pipeline.Character`), bake, rig."""
-    return finish_head(bake_head(character, template=template, options=options, map_size=map_size), character)
+               map_size: int = 1024, refine: int = REFINE_LEVELS) -> Head:
+    """Wrap the template head onto ``character`` (a :class:`lifelike.pipeline.Character`), bake,
+    refine the face (``refine`` levels, :func:`bake_head`), rig."""
+    return finish_head(bake_head(character, template=template, options=options, map_size=map_size, refine=refine),
+                       character)
 
 
 @dataclass(frozen=True)
@@ -184,16 +196,19 @@ class BakedHead:
     maps: HeadMaps
     seconds: dict
     texture: dict
+    deltas: np.ndarray | None = None
 
 
 def bake_head(character, *, template: HeadTemplate | None = None, options: WrapOptions = WrapOptions(),
-              map_size: int = 1024, wrap: WrapResult | None = None) -> BakedHead:
+              map_size: int = 1024, wrap: WrapResult | None = None, refine: int = REFINE_LEVELS) -> BakedHead:
     """The wrap (Algorithm 3 and the non-rigid fit), the clean texture and the bake of ``character``.
 
     Reads the photo, landmarks, masks, detailed surface, lighting and hair of ``character``,
     never its rig: the pipeline runs it beside the rig stage. ``wrap``: the wrap of ``template``
     onto ``character.surface`` made before (the pipeline makes it beside the hair stage, which
-    the wrap does not read); its seconds are then the caller's to add.
+    the wrap does not read); its seconds are then the caller's to add. ``refine``: midpoint
+    refinements of the face skin, displaced by the baked map (0: the template's topology); the
+    result's ``template`` and ``wrap`` are then the refined ones (the template's vertices first).
     """
     template = template or head_template()
     seconds = {}
@@ -224,7 +239,24 @@ def bake_head(character, *, template: HeadTemplate | None = None, options: WrapO
     summary = {"glasses_px_inpainted": 0 if clean.glasses is None else int(clean.glasses.sum()),
                "not_skin_px_left_out": int(clean.exclude.sum()),
                "hair_cap": None if clean.hair is None else [round(float(c), 4) for c in clean.hair]}
-    return BakedHead(template, wrap, parts, index, seen_skin, maps, seconds, summary)
+    t0 = time.perf_counter()
+    deltas = head_deltas(template, wrap)  # the template's shapes, before the refinement carries them
+    if refine:
+        coarse, (refined, refinement) = template, refined_template(template, refine)
+        wrap = refine_wrap(template, wrap, refined, refinement, maps)
+        deltas = refinement.interpolate(deltas, axis=1)
+        template = refined
+        parts, index = _split(template, wrap.mesh.vertices)
+        skin = parts["skin"]
+        coarse_seen = seen_skin
+        seen_skin = Mesh(wrap.posed[index["skin"]], skin.triangles, uv=skin.uv) if wrap.posed is not None else skin
+        texels = texel_samples(coarse_seen, map_size)
+        fine_texels = refined_samples(texels, refinement, _skin_triangles(coarse), skin, _skin_triangles(template),
+                                      where=maps.seen[texels.rows, texels.cols])
+        maps = replace(maps, normal=rebased_normal_map(maps, coarse_seen, seen_skin, fine_texels,
+                                                       character.surface.normals, export_transform(character.landmarks)))
+    seconds["refine"] = time.perf_counter() - t0
+    return BakedHead(template, wrap, parts, index, seen_skin, maps, seconds, summary, deltas)
 
 
 def finish_head(baked: BakedHead, character) -> Head:
@@ -234,7 +266,7 @@ def finish_head(baked: BakedHead, character) -> Head:
     seconds = dict(baked.seconds)
     t0 = time.perf_counter()
     keep = head_shape_indices(template.names, getattr(character, "rig", None))
-    deltas = head_deltas(template, wrap)[keep]
+    deltas = (head_deltas(template, wrap) if baked.deltas is None else baked.deltas)[keep]
     strands = strand_deltas = None
     if character.strands is not None and character.strands.n_strands:
         strands, strand_deltas = reroot_strands(baked.parts["skin"], character.strands, deltas[:, index["skin"]],
