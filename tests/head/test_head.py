@@ -231,26 +231,33 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     assert measured.sum() > 1000
     assert vertex_error.max() < 0.5, np.sort(vertex_error)[-5:]  # measured: 0.39 mm max, 0.19 mm p99
 
-    # 3. the refined head (lifelike.head.subdivide): its new vertices, midpoints of the template's
-    # edges, land on the true surface where the map is measured and not faded
+    # 3. the refined head (lifelike.head.subdivide): its vertices hold the relief finer than the
+    # template's spacing and the map what remains (residual_map); both together put the new
+    # vertices, midpoints of the template's edges, on the true surface where the map is measured
     from dataclasses import replace
 
-    from lifelike.head.subdivide import faded, refine_wrap, refined_template, sample_map, uv_spacing
+    from lifelike.head.subdivide import refine_wrap, refined_samples, refined_template, residual_map, sample_map
+    from lifelike.head.output import _skin_triangles, _split
 
     refined, ref = refined_template(template, 1)
-    fine = refine_wrap(template, replace(result, posed=None), refined, ref, maps)
+    fine, offsets = refine_wrap(template, replace(result, posed=None), refined, ref, maps)
+    fine_skin = _split(refined, fine.mesh.vertices)[0]["skin"]
+    where = maps.seen[samples.rows, samples.cols]
+    texels = refined_samples(samples, ref, _skin_triangles(template), fine_skin, _skin_triangles(refined), where=where)
+    rest = residual_map(maps, texels, offsets[refined.part == 0])
     n = len(template.mesh.vertices)
+    normals = unit_rows(ref.interpolate(vertex_normals(result.mesh.vertices, template.skin_triangles))[n:])
     truth_fine = ref.interpolate(bumped)[n:]  # the true surface is flat between the template's vertices
-    weight = sample_map(faded(np.ones((size, size)), maps.seen, maps.covered, uv_spacing(template, size)),
-                        refined.mesh.uv[n:])
-    full = weight > 0.999
-    on_plane = np.abs(np.einsum("ij,ij->i", fine.mesh.vertices[n:] - truth_fine,
-                                unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:]))) * mm
-    plain = np.abs(np.einsum("ij,ij->i", ref.interpolate(result.mesh.vertices)[n:] - truth_fine,
-                             unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:]))) * mm
-    assert full.sum() > 1000
-    assert np.percentile(on_plane[full], 99) < 0.15, np.sort(on_plane[full])[-5:]  # measured: 0.05 mm p99, 0.09 max
-    assert np.percentile(plain[full], 99) > 0.5  # undisplaced midpoints miss it: 0.82 mm p99
+    truth_n = unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:])
+    col = np.clip(np.rint(refined.mesh.uv[n:, 0] * size - 0.5).astype(int), 0, size - 1)
+    row = np.clip(np.rint((1 - refined.mesh.uv[n:, 1]) * size - 0.5).astype(int), 0, size - 1)
+    measured = maps.seen[row, col] & ~hidden(truth_fine)
+    both = fine.mesh.vertices[n:] + sample_map(rest, refined.mesh.uv[n:])[:, None] * normals
+    error = np.abs(np.einsum("ij,ij->i", both - truth_fine, truth_n))[measured] * mm
+    plain = np.abs(np.einsum("ij,ij->i", ref.interpolate(result.mesh.vertices)[n:] - truth_fine, truth_n))[measured] * mm
+    assert measured.sum() > 1000
+    assert np.percentile(error, 99) < 0.3, np.sort(error)[-5:]  # measured: 0.14 mm p99
+    assert np.percentile(plain, 99) > 0.5  # undisplaced midpoints miss it: 1.06 mm p99
 
 
 def test_the_head_carries_the_rigs_shapes():

@@ -7,7 +7,7 @@ import pytest
 from scipy.spatial import cKDTree
 
 from lifelike.head.subdivide import (
-    displace, face_region, faded, refine_triangles, refined_samples, refined_template,
+    displace, face_region, faded, finer_than, refine_triangles, refined_samples, refined_template,
 )
 from lifelike.head.template import boundary_loops
 
@@ -119,6 +119,19 @@ def test_the_map_fades_beside_the_texels_the_bake_did_not_measure():
     assert d[:, :10].min() == 1.0 and d[:, 15].max() < 0.3 and d[:, 16:28].max() == 0.0
     seen[:, 16:] = True
     np.testing.assert_array_equal(faded(np.ones((32, 32)), seen, covered, radius=4.0), 1.0)
+
+
+def test_the_vertices_take_the_relief_finer_than_the_templates_spacing():
+    """A slope and a fold one texel wide: the slope (what the template's vertices hold) is taken
+    off, the fold kept; unmeasured texels give nothing."""
+    yy, xx = np.mgrid[0:64, 0:64].astype(float)
+    fold = -0.8 * np.exp(-((xx - 32) ** 2) / 2.0)
+    seen = np.ones((64, 64), bool)
+    seen[:, 56:] = False
+    band = finer_than(np.where(seen, 0.05 * xx + fold, 0.0), seen, radius=4.0)
+    inner = (slice(8, 56), slice(8, 48))
+    assert np.abs(band - fold)[inner].max() < 0.25 * 0.8  # the average takes a quarter of the fold with it
+    assert band[:, 32].mean() < -0.55 and (band[:, 56:] == 0).all()
 
 
 def test_refined_texels_agree_with_a_rasterised_refined_layout(template):

@@ -20,7 +20,7 @@ from PIL import Image
 
 from lifelike.head.bake import HeadMaps, bake_maps, mirror_vertices
 from lifelike.head.rig import head_deltas, reroot_strands
-from lifelike.head.subdivide import rebased_normal_map, refine_wrap, refined_samples, refined_template
+from lifelike.head.subdivide import rebased_normal_map, refine_wrap, refined_samples, refined_template, residual_map
 from lifelike.head.texels import texel_samples
 from lifelike.head.template import PARTS, HeadTemplate, head_template
 from lifelike.head.texture import clean_texture, hair_cap_shading, scalp_weights
@@ -243,7 +243,7 @@ def bake_head(character, *, template: HeadTemplate | None = None, options: WrapO
     deltas = head_deltas(template, wrap)  # the template's shapes, before the refinement carries them
     if refine:
         coarse, (refined, refinement) = template, refined_template(template, refine)
-        wrap = refine_wrap(template, wrap, refined, refinement, maps)
+        wrap, offsets = refine_wrap(template, wrap, refined, refinement, maps)
         deltas = refinement.interpolate(deltas, axis=1)
         template = refined
         parts, index = _split(template, wrap.mesh.vertices)
@@ -254,7 +254,8 @@ def bake_head(character, *, template: HeadTemplate | None = None, options: WrapO
         fine_texels = refined_samples(texels, refinement, _skin_triangles(coarse), skin, _skin_triangles(template),
                                       where=maps.seen[texels.rows, texels.cols])
         maps = replace(maps, normal=rebased_normal_map(maps, coarse_seen, seen_skin, fine_texels,
-                                                       character.surface.normals, export_transform(character.landmarks)))
+                                                       character.surface.normals, export_transform(character.landmarks)),
+                       displacement=residual_map(maps, fine_texels, offsets[index["skin"]]))
     seconds["refine"] = time.perf_counter() - t0
     return BakedHead(template, wrap, parts, index, seen_skin, maps, seconds, summary, deltas)
 

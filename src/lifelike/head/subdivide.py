@@ -27,8 +27,9 @@ from lifelike.render.raster import vertex_normals
 from lifelike.types import Mesh
 from lifelike.vectors import unit_rows
 
-__all__ = ["Refinement", "refine_triangles", "face_region", "displace", "sample_map", "refined_template",
-           "refine_wrap", "skin_normals"]
+__all__ = ["Refinement", "refine_triangles", "face_region", "displace", "vertex_offsets", "limit_offsets", "stretch", "sample_map",
+           "refined_template", "refine_wrap", "skin_normals", "faded", "uv_spacing", "refined_samples",
+           "rebased_normal_map", "residual_map"]
 
 logger = logging.getLogger(__name__)
 
@@ -234,17 +235,91 @@ def sample_map(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     return map_coordinates(image, [(1.0 - uv[:, 1]) * size - 0.5, uv[:, 0] * size - 0.5], order=1, mode="nearest")
 
 
-def displace(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, weld: np.ndarray,
-             displacement: np.ndarray) -> np.ndarray:
-    """(n, 3) ``vertices`` moved along their unit ``normals`` by the map sampled at their ``uv``.
-
-    The copies of a vertex along a UV seam read different texels; each welded vertex takes their
-    mean, so the seam stays closed.
-    """
+def vertex_offsets(uv: np.ndarray, weld: np.ndarray, displacement: np.ndarray) -> np.ndarray:
+    """(n,) the map sampled at each vertex's ``uv``; the copies of a vertex split along a UV seam
+    read different texels and each welded vertex takes their mean, so the seam stays closed."""
     d = sample_map(displacement, uv)
     n_weld = int(weld.max()) + 1
     mean = np.bincount(weld, d, n_weld) / np.maximum(np.bincount(weld, minlength=n_weld), 1)
-    return vertices + mean[weld][:, None] * normals
+    return mean[weld]
+
+
+def displace(vertices: np.ndarray, normals: np.ndarray, uv: np.ndarray, weld: np.ndarray,
+             displacement: np.ndarray) -> np.ndarray:
+    """(n, 3) ``vertices`` moved along their unit ``normals`` by the map at their ``uv``
+    (:func:`vertex_offsets`)."""
+    return vertices + vertex_offsets(uv, weld, displacement)[:, None] * normals
+
+
+def _face_normals(vertices: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    return unit_rows(np.cross(vertices[tri[:, 1]] - vertices[tri[:, 0]], vertices[tri[:, 2]] - vertices[tri[:, 0]]))
+
+
+def _plane(v: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(m, 2, 2) each triangle's two edges in its own orthonormal in-plane frame (columns)."""
+    e1, e2 = v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]]
+    u = unit_rows(e1)
+    w = np.cross(_face_normals(v, tri), u)
+    out = np.zeros((len(tri), 2, 2))
+    out[:, 0, 0] = np.einsum("ij,ij->i", e1, u)
+    out[:, 0, 1] = np.einsum("ij,ij->i", e2, u)
+    out[:, 1, 1] = np.einsum("ij,ij->i", e2, w)
+    return out
+
+
+def stretch(rest: np.ndarray, moved: np.ndarray, tri: np.ndarray, rest_plane: np.ndarray | None = None) -> np.ndarray:
+    """(m,) ratio of the larger to the smaller singular value of each triangle's in-plane map
+    ``rest -> moved`` (1: a similarity; the wrap's UV stretch)."""
+    a = _plane(rest, tri) if rest_plane is None else rest_plane
+    b = _plane(moved, tri)
+    # a is upper triangular: its inverse in closed form, then the 2 x 2 singular values from the
+    # Frobenius norm and the determinant
+    inv = np.zeros_like(a)
+    det_a = a[:, 0, 0] * a[:, 1, 1]
+    safe = np.where(np.abs(det_a) > 1e-300, det_a, 1.0)
+    inv[:, 0, 0], inv[:, 1, 1], inv[:, 0, 1] = a[:, 1, 1] / safe, a[:, 0, 0] / safe, -a[:, 0, 1] / safe
+    m = b @ inv
+    frob = np.einsum("kij,kij->k", m, m)
+    det = np.abs(m[:, 0, 0] * m[:, 1, 1] - m[:, 0, 1] * m[:, 1, 0])
+    root = np.sqrt(np.maximum(frob ** 2 - 4 * det ** 2, 0.0))
+    big, small = np.sqrt((frob + root) / 2), np.sqrt(np.maximum(frob - root, 0.0) / 2)
+    return np.where(np.abs(det_a) > 1e-300, big / np.maximum(small, 1e-12), 1.0)
+
+
+def limit_offsets(offsets: np.ndarray, shapes, triangles, weld: np.ndarray, rest: np.ndarray,
+                  max_turn: float = 45.0, max_stretch: float = 2.0, halvings: int = 8) -> np.ndarray:
+    """``offsets`` halved (after ``halvings`` rounds: zeroed) at the corners of every triangle they
+    turn by more than ``max_turn`` degrees on any of ``shapes`` (``(vertices, normals)`` pairs, the
+    first the neutral head) or whose stretch from ``rest`` (:func:`stretch`) they lift above
+    ``max_stretch`` (the wrap's target) and above its stretch without them, until none is left.
+
+    A wrinkle's relief tilts the surface little (a fold 0.5 px deep and 2 px wide: 14 degrees);
+    a triangle turned further stands on a step the map's fade did not reach (a lid over its
+    socket, a nostril), and turned by 90 it is folded over.
+    """
+    d = np.asarray(offsets, np.float64).copy()
+    limit = np.cos(np.radians(max_turn))
+    n_weld = int(weld.max()) + 1
+    planes = [_plane(rest, tri) for tri in triangles]
+    allowed = [np.maximum(stretch(rest, shapes[0][0], tri, p), max_stretch) for tri, p in zip(triangles, planes)]
+    before = [[_face_normals(v, tri) for tri in triangles] for v, _ in shapes]
+    changed = d != 0  # only a triangle with a corner whose offset changed can change its verdict
+    k = 0
+    while changed.any():  # ends: every round zeroes or halves an offset, and at 0 a triangle is as wrapped
+        bad = np.zeros(len(d), bool)
+        for s, (vertices, normals) in enumerate(shapes):
+            for t, tri in enumerate(triangles):
+                check = np.flatnonzero(changed[tri].any(axis=1))
+                sub = tri[check]
+                moved = vertices + d[:, None] * normals
+                wrong = np.einsum("ij,ij->i", before[s][t][check], _face_normals(moved, sub)) < limit
+                if s == 0:
+                    wrong |= stretch(rest, moved, sub, planes[t][check]) > allowed[t][check]
+                bad[sub[wrong].ravel()] = True
+        bad = (np.bincount(weld, bad, n_weld) > 0)[weld] & (d != 0)
+        d[bad] *= 0.5 if k < halvings else 0.0
+        changed, k = bad, k + 1
+    return d
 
 
 _REFINED: dict = {}
@@ -299,6 +374,21 @@ def faded(displacement: np.ndarray, seen: np.ndarray, covered: np.ndarray, radiu
     return displacement * np.clip(distance / max(radius, 1e-9), 0.0, 1.0)
 
 
+def finer_than(displacement: np.ndarray, seen: np.ndarray, radius: float) -> np.ndarray:
+    """The part of ``displacement`` finer than ``radius`` texels: the map less its Gaussian average
+    (standard deviation ``radius``) over the measured texels ``seen`` (0 elsewhere).
+
+    What the template's vertices, ``radius`` apart, could hold the wrap already decided; what
+    the refinement adds is the relief between them (wrinkles, folds), not a second wrap.
+    """
+    import cv2
+
+    weight = seen.astype(np.float64)
+    blur = lambda a: cv2.GaussianBlur(a, (0, 0), radius)  # noqa: E731
+    smooth = blur(displacement * weight) / np.maximum(blur(weight), 1e-6)
+    return np.where(seen, displacement - smooth, 0.0)
+
+
 def uv_spacing(template: HeadTemplate, size: int) -> float:
     """Median UV edge length of the template's face skin (:func:`face_region`), in texels of a
     ``size`` map: the coarse vertices' spacing, the width over which :func:`faded` ramps."""
@@ -309,32 +399,47 @@ def uv_spacing(template: HeadTemplate, size: int) -> float:
 
 
 def refine_wrap(template: HeadTemplate, wrap: WrapResult, refined: HeadTemplate, refinement: Refinement,
-                maps) -> WrapResult:
+                maps) -> tuple[WrapResult, np.ndarray]:
     """``wrap`` on the refined topology, every skin vertex moved along its normal by the baked
     displacement (:class:`lifelike.head.bake.HeadMaps`, image-space pixels) faded beside the
-    texels it did not measure (:func:`faded`, over one coarse edge, :func:`uv_spacing`).
+    texels it did not measure (:func:`faded`, over one coarse edge, :func:`uv_spacing`) and held
+    back where it would turn a triangle by more than 45 degrees or stretch it beyond 2
+    (:func:`limit_offsets`); and the
+    ``(n,)`` offsets applied.
 
     The new vertices' normals are their parents' interpolated and normalised, as each texel's in
     the bake, so a vertex lands where its texel's ray met the detailed surface. The neutral head
     takes the offsets measured on the posed one (the map is worn neutral, like the textures).
     """
     skin = refined.part == 0
-    displacement = faded(maps.displacement, maps.seen, maps.covered, uv_spacing(template, maps.seen.shape[0]))
-
-    def moved(vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        fine = refinement.interpolate(vertices)
-        n = unit_rows(refinement.interpolate(normals))
-        out = fine.copy()
-        out[skin] = displace(fine[skin], n[skin], refined.mesh.uv[skin], refinement.weld[skin], displacement)
-        return out
-
-    neutral = wrap.mesh.vertices
-    posed = wrap.posed if wrap.posed is not None else neutral
-    vertices = moved(neutral, skin_normals(template, neutral))
-    posed_fine = moved(posed, skin_normals(template, posed)) if wrap.posed is not None else None
-    return replace(wrap, mesh=Mesh(vertices, refined.mesh.triangles, uv=refined.mesh.uv),
-                   aligned=refinement.interpolate(wrap.aligned), posed=posed_fine,
+    spacing = uv_spacing(template, maps.seen.shape[0])
+    displacement = faded(finer_than(maps.displacement, maps.seen, spacing), maps.seen, maps.covered, spacing)
+    offsets = np.zeros(refinement.n_vertices)
+    offsets[skin] = vertex_offsets(refined.mesh.uv[skin], refinement.weld[skin], displacement)
+    shapes = [(refinement.interpolate(v), unit_rows(refinement.interpolate(skin_normals(template, v))))
+              for v in ([wrap.mesh.vertices] + ([] if wrap.posed is None else [wrap.posed]))]
+    # the exported triangles, and the template's (whose corners are the refined head's first vertices)
+    aligned = refinement.interpolate(wrap.aligned)
+    offsets = limit_offsets(offsets, shapes, [refined.skin_triangles, template.skin_triangles], refinement.weld, aligned)
+    moved = [v + offsets[:, None] * n for v, n in shapes]  # neutral, then posed if any
+    fine = replace(wrap, mesh=Mesh(moved[0], refined.mesh.triangles, uv=refined.mesh.uv),
+                   aligned=aligned, posed=moved[1] if len(moved) > 1 else None,
                    pulled=refinement.interpolate(wrap.pulled.astype(np.float64)) > 0.5)
+    return fine, offsets
+
+
+def residual_map(maps, fine_samples, offsets: np.ndarray) -> np.ndarray:
+    """(S, S) the displacement the refined head's geometry does not hold: at each measured texel
+    (``fine_samples``, :func:`refined_samples`) the map less the vertices' ``offsets`` interpolated
+    over the refined triangles; 0 elsewhere, with the bake's gutter."""
+    from lifelike.head.texels import pad_gutter
+
+    size = maps.seen.shape[0]
+    rows, cols = fine_samples.rows, fine_samples.cols
+    out = np.zeros((size, size))
+    out[rows, cols] = maps.displacement[rows, cols] - fine_samples.interpolate(offsets)
+    out[~maps.seen] = 0.0
+    return pad_gutter([out], maps.covered, max(size // 128, 1))[0]
 
 
 def refined_samples(samples, refinement: Refinement, coarse_skin: np.ndarray, fine: Mesh, fine_skin: np.ndarray,
