@@ -7,7 +7,8 @@ import pytest
 from scipy.spatial import cKDTree
 
 from lifelike.head.subdivide import (
-    displace, face_region, faded, finer_than, refine_triangles, refined_samples, refined_template,
+    displace, face_region, faded, finer_than, limit_offsets, refine_triangles, refined_samples, refined_template,
+    stretch,
 )
 from lifelike.head.template import boundary_loops
 
@@ -107,6 +108,25 @@ def test_displaced_vertices_reproduce_a_synthetic_bump():
     twice = displace(np.vstack([fine, fine[:1]]), np.vstack([normals, normals[:1]]), np.vstack([uv, [[0.625, 0.375]]]),
                      weld, bump)
     assert twice[0, 2] == twice[-1, 2] == pytest.approx(0.5 * (bump.max() + moved[0, 2]), abs=0.05)
+
+
+def test_offsets_that_would_fold_or_stretch_a_triangle_are_held_back():
+    """A spike of 3 units on one vertex of a unit grid turns its triangles by ~70 degrees: the guard
+    shrinks it until none turns past 45 or stretches past 2; a gentle bump is left alone."""
+    v, tris = _grid(6)
+    normals = np.tile([0.0, 0.0, 1.0], (len(v), 1))
+    weld = np.arange(len(v))
+    spike = np.zeros(len(v))
+    spike[14] = 3.0
+    d = limit_offsets(spike, [(v, normals)], [tris], weld, v)
+    moved = v + d[:, None] * normals
+    turned = np.degrees(np.arccos(np.clip(np.abs(np.cross(moved[tris[:, 1]] - moved[tris[:, 0]],
+                                                          moved[tris[:, 2]] - moved[tris[:, 0]]))[:, 2]
+                                          / np.linalg.norm(np.cross(moved[tris[:, 1]] - moved[tris[:, 0]],
+                                                                    moved[tris[:, 2]] - moved[tris[:, 0]]), axis=1), 0, 1)))
+    assert 0 < d[14] < 3.0 and turned.max() <= 45.0 and stretch(v, moved, tris).max() <= 2.0
+    gentle = 0.2 * np.exp(-((v[:, 0] - 2.5) ** 2 + (v[:, 1] - 2.5) ** 2) / 2.0)
+    np.testing.assert_array_equal(limit_offsets(gentle, [(v, normals)], [tris], weld, v), gentle)
 
 
 def test_the_map_fades_beside_the_texels_the_bake_did_not_measure():

@@ -2,14 +2,18 @@
 
 The baked displacement map (:func:`lifelike.head.bake.bake_maps`, chapter 2's detailed surface
 ``D`` seen along the wrapped head's normals) holds wrinkles and folds a few pixels wide; the
-template's ~4.5 k skin vertices are 5-10 px apart on a 1 MP photo's face, too coarse to hold them.
+template's ~4.5 k skin vertices are 11-14 px apart on a 1 MP photo's face, too coarse to hold them.
 :func:`refine_triangles` splits the face region's triangles by edge midpoints (one level: 1 -> 4)
 and closes the region's border without cracks (a triangle outside with one or two split edges is
 cut into two or three: red-green refinement), once, from the template alone: every person gets the
 same vertex order, triangles and UVs. The first ``N`` vertices are the template's; each new one is
 the mean of two parents, so anything per vertex (positions, UVs, the 59 blendshape deltas) is
-carried by one sparse matrix (:attr:`Refinement.weights`). :func:`displace` then moves every skin
-vertex along its normal by the map sampled at its UV, as the bake measured it.
+carried by one sparse matrix (:attr:`Refinement.weights`). :func:`refine_wrap` then moves every
+skin vertex along its normal by the part of the map finer than the template's spacing
+(:func:`finer_than`), faded beside unmeasured texels (:func:`faded`) and held back where it would
+fold or stretch a triangle (:func:`limit_offsets`); the normal map is baked again on the result
+(:func:`rebased_normal_map`) and the displacement map keeps what the vertices do not hold
+(:func:`residual_map`).
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from lifelike.vectors import unit_rows
 
 __all__ = ["Refinement", "refine_triangles", "face_region", "displace", "vertex_offsets", "limit_offsets", "stretch", "sample_map",
            "refined_template", "refine_wrap", "skin_normals", "faded", "uv_spacing", "refined_samples",
-           "rebased_normal_map", "residual_map"]
+           "rebased_normal_map", "residual_map", "finer_than"]
 
 logger = logging.getLogger(__name__)
 
