@@ -16,6 +16,7 @@ from lifelike.head.wrap import wrap_head  # noqa: E402
 from lifelike.io.units import export_transform  # noqa: E402
 from lifelike.render.raster import interpolate, rasterize, vertex_normals  # noqa: E402
 from lifelike.types import Landmarks, PixelSurface  # noqa: E402
+from lifelike.vectors import unit_rows  # noqa: E402
 
 SIZE = 400
 _YUP_TO_IMAGE = np.diag([1.0, -1.0, -1.0])
@@ -230,6 +231,34 @@ def test_baked_displacement_reproduces_the_detailed_surface(template):
     assert measured.sum() > 1000
     assert vertex_error.max() < 0.5, np.sort(vertex_error)[-5:]  # measured: 0.39 mm max, 0.19 mm p99
 
+    # 3. the refined head (lifelike.head.subdivide): its vertices hold the relief finer than the
+    # template's spacing and the map what remains (residual_map); both together put the new
+    # vertices, midpoints of the template's edges, on the true surface where the map is measured
+    from dataclasses import replace
+
+    from lifelike.head.subdivide import refine_wrap, refined_samples, refined_template, residual_map, sample_map
+    from lifelike.head.output import _skin_triangles, _split
+
+    refined, ref = refined_template(template, 1)
+    fine, offsets = refine_wrap(template, replace(result, posed=None), refined, ref, maps)
+    fine_skin = _split(refined, fine.mesh.vertices)[0]["skin"]
+    where = maps.seen[samples.rows, samples.cols]
+    texels = refined_samples(samples, ref, _skin_triangles(template), fine_skin, _skin_triangles(refined), where=where)
+    rest = residual_map(maps, texels, offsets[refined.part == 0])
+    n = len(template.mesh.vertices)
+    normals = unit_rows(ref.interpolate(vertex_normals(result.mesh.vertices, template.skin_triangles))[n:])
+    truth_fine = ref.interpolate(bumped)[n:]  # the true surface is flat between the template's vertices
+    truth_n = unit_rows(ref.interpolate(vertex_normals(bumped, template.skin_triangles))[n:])
+    col = np.clip(np.rint(refined.mesh.uv[n:, 0] * size - 0.5).astype(int), 0, size - 1)
+    row = np.clip(np.rint((1 - refined.mesh.uv[n:, 1]) * size - 0.5).astype(int), 0, size - 1)
+    measured = maps.seen[row, col] & ~hidden(truth_fine)
+    both = fine.mesh.vertices[n:] + sample_map(rest, refined.mesh.uv[n:])[:, None] * normals
+    error = np.abs(np.einsum("ij,ij->i", both - truth_fine, truth_n))[measured] * mm
+    plain = np.abs(np.einsum("ij,ij->i", ref.interpolate(result.mesh.vertices)[n:] - truth_fine, truth_n))[measured] * mm
+    assert measured.sum() > 1000
+    assert np.percentile(error, 99) < 0.3, np.sort(error)[-5:]  # measured: 0.14 mm p99
+    assert np.percentile(plain, 99) > 0.5  # undisplaced midpoints miss it: 1.06 mm p99
+
 
 def test_the_head_carries_the_rigs_shapes():
     from lifelike.head.output import head_shape_indices
@@ -264,7 +293,11 @@ def test_write_head_files_and_rig(template, tmp_path):
         assert (tmp_path / files[key]).is_file(), key
     scene = read_glb(tmp_path / files["glb"])
     assert len(scene.morph_targets) == 59 and "smile" in scene.morph_targets
-    # the skin in the template's vertex order: the same for every person
+    # the skin in the refined template's vertex order (lifelike.head.subdivide): the same for every person
+    from lifelike.head.output import REFINE_LEVELS
+    from lifelike.head.subdivide import refined_template
+
+    template = refined_template(template, REFINE_LEVELS)[0]
     assert scene.mesh.n_vertices == (template.part == 0).sum()
     _assert_head_picture_shows_photo_front_side_smile(np.asarray(Image.open(tmp_path / files["head_png"]).convert("RGB")))
     from gltf_validator import validate_gltf
