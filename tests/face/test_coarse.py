@@ -1,5 +1,6 @@
 """The coarse triangulation is a clean manifold like MediaPipe's canonical mesh; the pixel-aligned
-surface is smooth, camera-facing and accurate in depth on renders with known geometry."""
+surface is smooth, camera-facing and accurate in depth on renders with known geometry, and reaches
+the hairline."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from lifelike.face.coarse import coarse_mesh, coarse_triangles, grid_mesh, pixel_surface
+from lifelike.face.coarse import coarse_mesh, coarse_triangles, extended_surface, grid_mesh, pixel_surface
 from lifelike.face.landmarks import detect_landmarks
-from lifelike.face.regions import FACE_OVAL, face_masks
+from lifelike.face.regions import FACE_OVAL, face_masks, skin_beyond_oval
 from lifelike.io.images import load_photo, photo_from_array
 from lifelike.render.raster import rasterize
 from lifelike.types import Mesh
@@ -91,6 +92,45 @@ def test_pixel_surface_is_full_resolution_smooth_and_masked(old_man):
     both = m[:, 1:] & m[:, :-1] & (np.abs(np.diff(np.nan_to_num(surface.depth), axis=1)) < 2.0)
     step = np.degrees(np.arccos(np.clip(np.sum(n[:, 1:] * n[:, :-1], axis=2)[both], -1, 1)))
     assert np.median(step) < 1.0 and np.percentile(step, 99) < 3.5  # degrees per pixel
+
+
+def test_surface_reaches_the_hairline_and_keeps_the_oval_unchanged(old_man):
+    """Deliverable 4: 028's forehead (bald up to white hair) is in the surface; the hair is not; the
+    oval's pixels are the landmark surface's, bit for bit (the head wraps onto them)."""
+    photo, landmarks, masks, surface = old_man
+    beyond = skin_beyond_oval(photo.pixels, landmarks, masks)
+    assert not (beyond & masks.face).any()
+    extended = extended_surface(surface, landmarks, masks, beyond)
+    inside = surface.mask
+    assert (extended.mask >= inside).all()
+    assert np.array_equal(extended.depth[inside], surface.depth[inside])
+    assert np.array_equal(extended.normals[inside], surface.normals[inside])
+    top = np.flatnonzero(masks.face.any(axis=1))[0]
+    new_rows = np.flatnonzero((extended.mask & ~inside).any(axis=1))
+    assert top - new_rows[0] > 0.08 * photo.height  # the forehead goes on well above the oval
+    assert extended.mask[200, 500] and not inside[200, 500]  # bare forehead above the oval
+    assert not extended.mask[133, 333] and not extended.mask[90, 500]  # white hair, background
+    assert not (beyond & (masks.eyes | masks.mouth)).any()
+    m = extended.mask
+    assert np.isfinite(extended.depth[m]).all() and np.mean(extended.normals[m][:, 2] < 0) > 0.98
+    # No crease along the oval: the normals of vertical neighbours across the seam differ by under
+    # a degree (measured 0.57 at most; 41 with the carried depth alone, at the temples), and the
+    # new skin's normals stay smooth.
+    n, new = extended.normals, m & ~inside
+    step = np.degrees(np.arccos(np.clip(np.sum(n[1:] * n[:-1], axis=2), -1, 1)))
+    seam = m[1:] & m[:-1] & (new[1:] ^ new[:-1])
+    pairs = m[1:] & m[:-1] & (new[1:] | new[:-1])
+    assert seam.sum() > 300 and step[seam].max() < 1.0  # degrees per pixel
+    assert pairs.sum() > 10000 and np.percentile(step[pairs], 99.9) < 4.0
+    # and the depth's slope goes on across the seam (measured before the boundary slope: 0.25 px/px)
+    cols = [c for c in range(300, 700, 10) if new[:, c].any() and inside[:, c].any()]
+    jumps = []
+    for c in cols:
+        t = np.flatnonzero(inside[:, c])[0]
+        if new[t - 3, c] and inside[t + 3, c]:
+            jumps.append(abs((extended.depth[t - 3, c] - extended.depth[t - 1, c]) -
+                             (extended.depth[t + 1, c] - extended.depth[t + 3, c])) / 2)
+    assert len(jumps) > 20 and np.median(jumps) < 0.06
 
 
 def test_grid_mesh_one_vertex_per_pixel(old_man):

@@ -122,19 +122,24 @@ class MethodResult:
 
 def working_grid(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
                  hair_mask: np.ndarray | None, glasses: np.ndarray | None, *, working_px_per_mm: float,
-                 albedo_sigma_mm: float, min_area_mm2: float) -> WorkingGrid:
+                 albedo_sigma_mm: float, min_area_mm2: float, region: tuple | None = None) -> WorkingGrid:
     """The crop's arrays on the working grid of at most ``working_px_per_mm`` (an integer factor coarser).
 
     ``glasses`` are the detector's frames (:func:`lifelike.detail.detect.occluders` adds the ring
     where frames run); wrinkles are sought only in the allowed region (:func:`detect.allowed_region`).
+    ``region``: ``(px_per_mm, allowed, occluders)`` decided on the whole photo, for a crop whose
+    masks no longer tell the face's width (the forehead pass, :mod:`lifelike.detail.forehead`).
     """
     img_full = np.asarray(photo_pixels, np.float64)
     coef = np.asarray(lighting.coefficients, float)
-    mm_full = detect.px_per_mm(masks)
+    if region is None:
+        mm_full = detect.px_per_mm(masks)
+        glasses = detect.occluders(glasses, masks, img_full)
+        allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
+    else:
+        mm_full, allowed_full, glasses = region
     f = max(1, int(mm_full // working_px_per_mm))
     mm = mm_full / f
-    glasses = detect.occluders(glasses, masks, img_full)
-    allowed_full = detect.allowed_region(masks, glasses=glasses, hair_mask=hair_mask) & surface.mask
     p0f, q0f = gradients_from_normals(surface.normals)
     mask_full = surface.mask & (surface.normals[..., 2] < -0.05)
     img = np.stack([down(img_full[..., c], f) for c in range(3)], axis=-1)

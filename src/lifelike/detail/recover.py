@@ -377,18 +377,21 @@ def _hair_free(grid: WorkingGrid, masks: FaceMasks, surface_mask: np.ndarray, ha
 
 def _recover(photo_pixels: np.ndarray, surface: PixelSurface, lighting: Lighting, masks: FaceMasks,
              hair_mask: np.ndarray | None, method: str, options: DetailOptions,
-             glasses: np.ndarray | None = None) -> DetailResult:
-    """:func:`recover_detail` on arrays already cropped to the face."""
+             glasses: np.ndarray | None = None, region: tuple | None = None) -> DetailResult:
+    """:func:`recover_detail` on arrays already cropped to the face; ``region``: ``(px_per_mm,
+    allowed, occluders, relief region)`` decided on the whole photo (the forehead pass)."""
     t0 = time.perf_counter()
     grid = working_grid(photo_pixels, surface, lighting, masks, hair_mask, glasses,
                         working_px_per_mm=options.working_px_per_mm, albedo_sigma_mm=options.albedo_sigma_mm,
-                        min_area_mm2=options.min_area_mm2)
+                        min_area_mm2=options.min_area_mm2, region=None if region is None else region[:3])
     if method == "thesis":
         found = _thesis_method(grid, options)
     elif method == "intrinsic":
         found = _intrinsic_method(grid)
     else:
-        found = _residual_method(grid, options, _hair_free(grid, masks, surface.mask, hair_mask))
+        free = (_hair_free(grid, masks, surface.mask, hair_mask) if region is None
+                else (down(region[3].astype(float), grid.factor) > 0.999) & grid.mask)
+        found = _residual_method(grid, options, free)
     return _full_resolution(grid, found, surface, method, t0)
 
 

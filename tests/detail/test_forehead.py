@@ -1,0 +1,72 @@
+"""The forehead pass: a furrow above the oval is found with the forehead's own line statistics, the
+oval below the forehead keeps the oval pass's result bit for bit, and smooth skin gets nothing."""
+
+import numpy as np
+import pytest
+
+from lifelike.detail import recover_detail
+from lifelike.detail.forehead import forehead_zone, recover_forehead
+from lifelike.face.landmarks import LEFT_BROW, RIGHT_BROW
+from lifelike.types import FaceMasks, Landmarks, PixelSurface
+
+
+def _split(scene):
+    """The sphere's lower part as the 'oval', its top (the planted forehead furrow, at 0.25 of the
+    height above the centre) beyond it; brows at 0.12 of the height above the centre."""
+    surface, masks = scene["surface"], scene["masks"]
+    h, w = surface.shape
+    rows = np.indices((h, w))[0]
+    inside = surface.mask & (rows > 0.5 * h - 0.16 * h)
+    oval = PixelSurface(depth=np.where(inside, surface.depth, np.nan),
+                        normals=np.where(inside[..., None], surface.normals, 0.0), mask=inside)
+    points = np.zeros((478, 3))
+    points[:, :2] = w / 2, h / 2
+    points[10, 1], points[152, 1] = 0.2 * h, 0.8 * h  # forehead up, chin down
+    points[np.concatenate([LEFT_BROW, RIGHT_BROW]), 1] = 0.5 * h - 0.12 * h
+    landmarks = Landmarks(points=points, box=np.array([0.0, 0.0, w, h]), confidence=1.0)
+    # the oval holds the sphere's widest row: the scale (px per mm) is the whole sphere's
+    oval_masks = FaceMasks(face=inside, eyes=masks.eyes, mouth=masks.mouth, brows=masks.brows, lips=masks.lips)
+    return oval, oval_masks, landmarks
+
+
+@pytest.fixture(scope="module")
+def passes(furrow_scene):
+    s = furrow_scene
+    oval, masks, landmarks = _split(s)
+    first = recover_detail(s["image"], oval, s["lighting"], masks)
+    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks, landmarks)
+    return first, merged, forehead_zone(landmarks, oval.shape)
+
+
+def test_forehead_furrow_beyond_the_oval_is_found(furrow_scene, passes):
+    first, merged, zone = passes
+    labels = furrow_scene["labels"]
+    forehead = [k for k, f in enumerate(furrow_scene["furrows"]) if f.name == "forehead"][0]
+    assert not any(np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] == forehead) > 0.5 for w in first.wrinkles)
+    hits = [np.mean(labels[w.pixels[:, 1], w.pixels[:, 0]] == forehead) for w in merged.wrinkles]
+    assert max(hits) > 0.5
+    line = labels == forehead
+    assert np.median(merged.displacement[line]) > 0.3 * np.median(furrow_scene["dz"][line])  # a valley, deep
+
+
+def test_below_the_forehead_the_oval_pass_is_kept_bit_for_bit(furrow_scene, passes):
+    first, merged, zone = passes
+    below = ~zone
+    oval = _split(furrow_scene)[0].mask
+    assert np.array_equal(merged.displacement[below], first.displacement[below])
+    assert np.array_equal(merged.normals[below & oval], first.normals[below & oval])
+    assert np.array_equal(merged.wrinkle_mask[below], first.wrinkle_mask[below])
+    assert np.array_equal(merged.albedo[below & oval], first.albedo[below & oval])
+    assert all(a is b for a, b in zip(merged.wrinkles, first.wrinkles))
+    assert merged.energy_wrinkle < merged.energy_wrinkle_coarse
+
+
+def test_smooth_forehead_gets_no_relief(flat_scene):
+    s = flat_scene
+    oval, masks, landmarks = _split(s)
+    first = recover_detail(s["image"], oval, s["lighting"], masks)
+    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks, landmarks)
+    assert merged.n_wrinkles == first.n_wrinkles == 0
+    assert not merged.displacement.any()
+    new = s["surface"].mask & ~oval.mask
+    assert np.isfinite(merged.depth[new]).all() and np.allclose(merged.normals[new], s["surface"].normals[new], atol=1e-9)
