@@ -39,10 +39,11 @@ from _common import PHOTOS, median, print_table, write_json  # noqa: E402
 from lifelike.detail import METHODS, detect, recover_detail  # noqa: E402
 from lifelike.detail._shading import gradients_from_normals, shade_gradients  # noqa: E402
 from lifelike.detail.maps import render_views, wrinkle_picture  # noqa: E402
-from lifelike.face.coarse import pixel_surface  # noqa: E402
+from lifelike.detail.forehead import forehead_zone, recover_forehead  # noqa: E402
+from lifelike.face.coarse import extended_surface, pixel_surface  # noqa: E402
 from lifelike.face.glasses import detect_glasses  # noqa: E402
 from lifelike.face.landmarks import detect_landmarks  # noqa: E402
-from lifelike.face.regions import face_masks  # noqa: E402
+from lifelike.face.regions import face_masks, skin_beyond_oval  # noqa: E402
 from lifelike.io.images import load_photo, photo_from_array  # noqa: E402
 from lifelike.lighting import fit_lighting  # noqa: E402
 
@@ -145,11 +146,14 @@ def square_crop(mask: np.ndarray, mm: float):
     return slice(max(cy - half, 0), cy + half), slice(max(cx - half, 0), cx + half)
 
 
-def _face_stages(photo, landmarks, with_hair: bool):
-    """The stages before the detail, as the pipeline runs them: masks, surface, light, H and frames."""
+def _face_stages(photo, landmarks, with_hair: bool, forehead: bool = True):
+    """The stages before the detail, as the pipeline runs them: masks, the oval's surface and the
+    face's (the oval's carried up to the hairline, ``forehead``), light, H and frames."""
     shape = (photo.height, photo.width)
     masks = face_masks(landmarks, shape)
     surface = pixel_surface(landmarks, masks, shape)
+    face = extended_surface(surface, landmarks, masks, skin_beyond_oval(photo.pixels, landmarks, masks)) if forehead \
+        else surface
     lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
     hair = None
     if with_hair:  # as the pipeline: H before the detail stage, so beards are not wrinkles
@@ -157,10 +161,20 @@ def _face_stages(photo, landmarks, with_hair: bool):
 
         hair = detect_hairs(photo.pixels, landmarks, masks, options=HairOptions()).hair_mask(shape)
     frames = detect_glasses(photo.pixels, landmarks).mask  # as the pipeline: the one glasses detector
-    return masks, surface, lighting, hair, frames
+    return masks, surface, face, lighting, hair, frames
 
 
-def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
+def _forehead_figures(oval, r, masks) -> dict:
+    """What the forehead pass added: wrinkles, their centre lines' length (mm), and the pixels below
+    the forehead zone whose relief it changed (must be 0)."""
+    below = ~forehead_zone(masks)
+    added = r.wrinkles[oval.n_wrinkles:]
+    mm = detect.px_per_mm(masks)
+    return {"nW_forehead": len(added), "forehead_line_mm": float(sum(len(w.pixels) for w in added) * r.working_factor / mm),
+            "changed_below_forehead": int(np.sum(r.displacement[below] != oval.displacement[below]))}
+
+
+def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s, forehead: dict) -> dict:
     ridges, ring_relief = frame_ridges(r, masks)
     return {"photo": name, "scale": factor, "size": f"{photo.width}x{photo.height}", "method": method,
             "glasses": lab.get("glasses", "none"), "facial_hair": lab.get("facial_hair", "none"),
@@ -169,7 +183,7 @@ def _row(name, factor, photo, method, lab, hair, r, masks, cpu, face_s) -> dict:
             "E_tot": r.energy_total, "E_wri_coarse": r.energy_wrinkle_coarse, "E_wri": r.energy_wrinkle,
             "E_wri_reduction": 1 - r.energy_wrinkle / r.energy_wrinkle_coarse if r.n_wrinkles else 0.0,
             "frame_ridges": ridges, "ring_relief_mm": ring_relief,
-            "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s}
+            "seconds": r.seconds, "cpu_s": cpu, "face_stage_s": face_s, **forehead}
 
 
 def _pictures(out: Path, name: str, method: str, first: bool, photo, surface, lighting, masks, r, sheet: list,
@@ -189,6 +203,10 @@ def _pictures(out: Path, name: str, method: str, first: bool, photo, surface, li
         detailed = render_views(r.depth, surface)
         save(out / "028_geometry_front_side.png",
              np.concatenate([np.concatenate(coarse, axis=1), np.concatenate(detailed, axis=1)], axis=0))
+        # the mesh's geometry lit from above, grazing: the forehead's horizontal lines show most
+        graze = [render_views(d, surface, yaws=(0.0,), light_direction=(0.0, -0.9, -0.3))[0]
+                 for d in (surface.depth, r.depth)]
+        save(out / "028_geometry_grazing.png", np.concatenate(graze, axis=1))
 
 
 def _summary(rows: list, methods: list) -> dict:
@@ -203,11 +221,24 @@ def _summary(rows: list, methods: list) -> dict:
             "median_E_wri_reduction": median([r["E_wri_reduction"] for r in sel]),
             "photos_under_10pc": [r["photo"] for r in sel if r["E_wri_reduction"] < 0.10],
             "frame_ridges_on_glasses": int(sum(r["frame_ridges"] for r in glasses)),
-            "median_seconds": median([r["seconds"] for r in sel]), "median_cpu_s": median([r["cpu_s"] for r in sel])}
+            "median_seconds": median([r["seconds"] for r in sel]), "median_cpu_s": median([r["cpu_s"] for r in sel]),
+            "max_cpu_s": max(r["cpu_s"] for r in sel),
+            "median_cpu_oval_s": median([r["cpu_oval_s"] for r in sel]), "max_cpu_oval_s": max(r["cpu_oval_s"] for r in sel),
+            "min_E_wri_reduction_oval": min(r["E_wri_reduction_oval"] for r in sel),
+            "median_E_wri_reduction_oval": median([r["E_wri_reduction_oval"] for r in sel]),
+            "forehead_wrinkles": int(sum(r["nW_forehead"] for r in sel)),
+            "photos_with_forehead_wrinkles": int(sum(r["nW_forehead"] > 0 for r in sel)),
+            "max_changed_below_forehead": max(r["changed_below_forehead"] for r in sel)}
+        for half, parity in (("odd", 1), ("even", 0)):
+            part = [r["E_wri_reduction"] for r in sel if r["photo"].isdigit() and int(r["photo"]) % 2 == parity]
+            if part:
+                summary[method][f"{half}_min_median"] = (min(part), median(part), len(part))
         s = summary[method]
         print(f"{method}: E_wri reduction min {s['min_E_wri_reduction']:.1%} median {s['median_E_wri_reduction']:.1%}; "
               f"{len(s['photos_under_10pc'])} photos under 10 %; {s['frame_ridges_on_glasses']} frame ridges on "
-              f"{len(glasses)} photos with glasses; median {s['median_seconds']:.2f} s wall, {s['median_cpu_s']:.2f} s CPU")
+              f"{len(glasses)} photos with glasses; median {s['median_seconds']:.2f} s wall, {s['median_cpu_s']:.2f} s CPU "
+              f"(max {s['max_cpu_s']:.2f}); forehead: {s['forehead_wrinkles']} wrinkles on "
+              f"{s['photos_with_forehead_wrinkles']} photos, at most {s['max_changed_below_forehead']} pixels changed below it")
     return summary
 
 
@@ -218,6 +249,8 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--json", type=Path)
     ap.add_argument("--out", type=Path, default=Path(__file__).resolve().parent / "results" / "wrinkles")
+    ap.add_argument("--no-forehead", action="store_true",
+                    help="the landmark oval only (no surface beyond it, no forehead pass), as before the extension")
     ap.add_argument("--no-hair", action="store_true",
                     help="do not give the stage the hair stage's mask H (the pipeline always does)")
     args = ap.parse_args(argv)
@@ -236,13 +269,20 @@ def main(argv=None) -> int:
             except Exception as exc:  # a labelled photo the landmarker cannot read is reported, not fatal
                 print(f"  {name}: no face ({type(exc).__name__}: {exc})", file=sys.stderr)
                 break
-            masks, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair)
+            masks, oval, surface, lighting, hair, frames = _face_stages(photo, landmarks, not args.no_hair,
+                                                                         not args.no_forehead)
             face_s = time.perf_counter() - t0
             for method in methods:
                 c0 = time.process_time()
-                r = recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair, method=method,
-                                   glasses_mask=frames)
-                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s)
+                r0 = r = recover_detail(photo.pixels, oval, lighting, masks, hair_mask=hair, method=method,
+                                        glasses_mask=frames)
+                cpu_oval = time.process_time() - c0
+                if not args.no_forehead:  # as the pipeline: the forehead's own pass on the face beyond the oval
+                    r = recover_forehead(photo.pixels, oval, r0, surface, lighting, masks, hair_mask=hair,
+                                         glasses_mask=frames, method=method)
+                row = _row(name, factor, photo, method, lab, hair, r, masks, time.process_time() - c0, face_s,
+                           _forehead_figures(r0, r, masks) | {"cpu_oval_s": cpu_oval, "E_wri_reduction_oval": (
+                               1 - r0.energy_wrinkle / r0.energy_wrinkle_coarse if r0.n_wrinkles else 0.0)})
                 rows.append(row)
                 print(f"  {name} x{factor} {method:9s} nW {r.n_wrinkles:4d} E_wri {r.energy_wrinkle_coarse:.3e}->"
                       f"{r.energy_wrinkle:.3e} ({row['E_wri_reduction']:.1%}) ridges {row['frame_ridges']} "
@@ -251,7 +291,8 @@ def main(argv=None) -> int:
                     _pictures(args.out, name, method, method == methods[0], photo, surface, lighting, masks, r, sheet,
                               frames if lab.get("glasses", "none") != "none" else None)
     cols = ["photo", "scale", "method", "glasses", "nW", "E_wri_coarse", "E_wri", "E_wri_reduction",
-            "frame_ridges", "ring_relief_mm", "seconds", "cpu_s"]
+            "frame_ridges", "ring_relief_mm", "nW_forehead", "forehead_line_mm", "changed_below_forehead",
+            "seconds", "cpu_s"]
     print_table("wrinkles on real photos", cols, [[r[c] for c in cols] for r in rows])
     summary = _summary(rows, methods)
     if sheet:

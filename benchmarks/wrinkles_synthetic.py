@@ -30,6 +30,7 @@ import numpy as np
 from scipy import ndimage as ndi
 
 from lifelike.detail import METHODS, recover_detail
+from lifelike.detail.forehead import forehead_zone, recover_forehead
 from lifelike.detail._shading import gradients_from_normals, photometric_energy, shade_gradients
 from lifelike.testing.detail import ict_detail_scene, portrait_lights
 from lifelike.lighting import fit_lighting
@@ -101,6 +102,7 @@ def main(argv=None) -> int:
     g.add_argument("--full", action="store_true", help="3 faces x 3 sizes x 3 lights")
     ap.add_argument("--json", type=Path, help="write the rows and medians here")
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated detail methods")
+    ap.add_argument("--no-forehead", action="store_true", help="the landmark oval's pass alone, as before the forehead pass")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     if not DATA.exists():
@@ -120,9 +122,16 @@ def main(argv=None) -> int:
         object.__setattr__(scene, "lighting", lighting)
         build = time.perf_counter() - t0
         for method in methods:
-            result = recover_detail(scene.image, scene.surface, lighting, scene.masks, method=method)
+            c0 = time.process_time()
+            oval = result = recover_detail(scene.image, scene.surface, lighting, scene.masks, method=method)
+            if not args.no_forehead:  # as the pipeline: the forehead's own pass (the scene ends at the oval)
+                result = recover_forehead(scene.image, scene.surface, oval, scene.surface, lighting, scene.masks,
+                                          method=method)
+            changed = result.displacement != oval.displacement
             row = {"face": face, "MP": round(size * size / 1e6, 1), "light": light, "method": method,
-                   **evaluate(scene, result, scene.px_per_mm)}
+                   **evaluate(scene, result, scene.px_per_mm), "cpu_s": time.process_time() - c0,
+                   "nW_forehead": result.n_wrinkles - oval.n_wrinkles, "changed_px": int(changed.sum()),
+                   "changed_below_forehead": int(np.sum(changed & ~forehead_zone(scene.masks)))}
             rows.append(row)
             print(f"  {face:9s} {row['MP']:.0f}MP {light:10s} {method:8s} eps_wri {row['eps3D_wri_coarse']:.3f}->{row['eps3D_wri']:.3f} "
                   f"E_wri {row['E_wri_coarse']:.2e}->{row['E_wri']:.2e} nW {row['nW']:3d}/{row['n_true']} "
@@ -150,7 +159,8 @@ def medians(rows) -> dict:
 def print_table(rows) -> None:
     cols = ["face", "MP", "light", "method", "eps3D_tot_coarse", "eps3D_tot", "eps3D_wri_coarse", "eps3D_wri",
             "E_tot_coarse", "E_tot", "E_wri_coarse", "E_wri", "nW", "n_true", "recall", "precision",
-            "median_depth_err", "relief_free_rms_mm", "free_to_furrow_rms", "seconds"]
+            "median_depth_err", "relief_free_rms_mm", "free_to_furrow_rms", "nW_forehead", "changed_px",
+            "changed_below_forehead", "seconds", "cpu_s"]
     fmt = lambda v: f"{v:.4g}" if isinstance(v, float) else str(v)
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))

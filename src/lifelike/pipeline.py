@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 
 from lifelike.errors import UsageError
-from lifelike.face.coarse import coarse_mesh, grid_mesh, pixel_surface, surface_from_mesh
+from lifelike.face.coarse import coarse_mesh, face_surfaces, grid_mesh, surface_from_mesh
 from lifelike.face.landmarks import detect_landmarks
 from lifelike.face.regions import face_masks
 from lifelike.io.images import DEFAULT_BOMB_PIXELS, DEFAULT_MAX_PIXELS, load_photo
@@ -154,14 +154,14 @@ class Character:
     landmarks : Landmarks
     masks : FaceMasks
     coarse : Mesh            the 478-landmark mesh (898 triangles).
-    surface : PixelSurface   full-resolution depth and normals.
-    mesh : Mesh              the pixel-aligned grid mesh (the character's skin).
+    surface : PixelSurface   full-resolution depth and normals of the landmark oval (the head wraps onto it).
+    mesh : Mesh              the pixel-aligned grid mesh (the character's skin, up to the hairline).
     stride : int             pixels between grid vertices.
     lighting : Lighting
     head_rotation : (3, 3) float64   head frame in image space (columns: right, down, forward).
     seconds : dict[str, float]       wall time per stage.
     warnings : list[str]             what the user should know (downscaled, several faces...).
-    coarse_surface : PixelSurface    the surface before the detail stage (== surface without it).
+    coarse_surface : PixelSurface    the face's surface (the oval's and beyond) before the detail stage.
     detail : DetailResult or None    chapter 2's result.
     hair : HairResult or None        chapter 3's result (strands rooted on ``mesh``).
     rig : Rig or None                chapter 4's blendshapes on ``mesh``.
@@ -268,18 +268,17 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         if options.hair or options.wrinkles:
             _import_stages({"lifelike.hair.pipeline": True})
             detection_job = worker.submit(_hair_detection, photo, landmarks, masks, options)
-        coarse, surface = _dense_mesh(photo, video, landmarks, masks, options, timer)
+        coarse, surface, face = _dense_mesh(photo, video, landmarks, masks, options, timer)
         with timer.stage("lighting"):
             lighting = fit_lighting(photo.pixels, surface.normals, surface.mask)
         _import_stages({"sklearn.cluster": options.hair, "lifelike.detail": options.wrinkles,  # beside the hair maps
                         "lifelike.rig.transfer": options.expressions is not None, "lifelike.head.output": options.head})
-        coarse_surface = surface
-        detection, detail, surface = _hair_maps_and_detail(
-            photo, masks, surface, lighting, worker, detection_job, options, timer)
+        detection, detail, surface, skin = _hair_maps_and_detail(
+            photo, masks, surface, face, lighting, worker, detection_job, options, timer)
         wrap_job = worker.submit(_wrap_head, surface, landmarks) if options.head else None
         with timer.stage("mesh"):
-            stride = choose_stride(int(surface.mask.sum()), options)
-            mesh = grid_mesh(surface, stride=stride)
+            stride = choose_stride(int(skin.mask.sum()), options)
+            mesh = grid_mesh(skin, stride=stride)
         hair = None
         if options.hair:
             with timer.stage("hair"):
@@ -287,7 +286,7 @@ def reconstruct(photo: str | Path | Photo, options: ReconstructOptions = Reconst
         character = Character(
             photo=photo, landmarks=landmarks, masks=masks, coarse=coarse, surface=surface, mesh=mesh,
             stride=stride, lighting=lighting, head_rotation=head_pose(landmarks), seconds=timer.seconds,
-            warnings=collector.messages, coarse_surface=coarse_surface, detail=detail, hair=hair, options=options,
+            warnings=collector.messages, coarse_surface=face, detail=detail, hair=hair, options=options,
         )
         bake_job = None if wrap_job is None else worker.submit(
             _bake_head, character, wrap_job, map_size=_head_map_size(options))
@@ -363,20 +362,20 @@ def _landmarks(photo: Photo, video, options: ReconstructOptions, timer: _Timer):
 
 
 def _dense_mesh(photo: Photo, video, landmarks, masks, options: ReconstructOptions, timer: _Timer):
-    """The ``dense_mesh`` stage: ``(coarse mesh, surface)``; a video's rest shape stands in for the photo's."""
+    """The ``dense_mesh`` stage: ``(coarse mesh, oval's surface, face's to the hairline)``; or a video's rest shape."""
     shape = (photo.height, photo.width)
     with timer.stage("dense_mesh"):
         coarse = coarse_mesh(landmarks)
         if video is not None:
-            surface = surface_from_mesh(video.mesh, shape, region=masks.face)
+            surface = face = surface_from_mesh(video.mesh, shape, region=masks.face)
         else:
-            surface = pixel_surface(landmarks, masks, shape, subdivisions=options.subdivisions)
-    return coarse, surface
+            surface, face = face_surfaces(photo.pixels, landmarks, masks, subdivisions=options.subdivisions)
+    return coarse, surface, face
 
 
-def _hair_maps_and_detail(photo, masks, surface, lighting, worker, detection_job, options, timer: _Timer):
-    """The ``hair_maps`` (their job on the worker, None: no hair nor wrinkles) and ``detail`` stages:
-    ``(Detection or None, DetailResult or None, the detailed surface)`` (as it was without detail)."""
+def _hair_maps_and_detail(photo, masks, surface, face, lighting, worker, detection_job, options, timer: _Timer):
+    """The ``hair_maps`` (their job on the worker, None: no hair nor wrinkles) and ``detail`` stages: ``(Detection
+    or None, DetailResult or None, detailed oval (the head's), detailed face)`` (as they were without detail)."""
     hair_mask = detection = None
     if detection_job is not None:
         with timer.stage("hair_maps"):
@@ -390,9 +389,10 @@ def _hair_maps_and_detail(photo, masks, surface, lighting, worker, detection_job
     if options.wrinkles:
         with timer.stage("detail"):
             glasses = None if detection is None else detection.zones.glasses
-            detail = _detail(photo, surface, lighting, masks, hair_mask, glasses, options)
-            surface = PixelSurface(depth=detail.depth, normals=detail.normals, mask=surface.mask)
-    return detection, detail, surface
+            oval, detail = _detail(photo, surface, face, lighting, masks, hair_mask, glasses, options)
+            surface = PixelSurface(depth=oval.depth, normals=oval.normals, mask=surface.mask)
+            face = PixelSurface(depth=detail.depth, normals=detail.normals, mask=face.mask)
+    return detection, detail, surface, face
 
 
 def _rig_and_strand_deltas(mesh, landmarks, hair, options: ReconstructOptions, timer: _Timer):
@@ -422,11 +422,11 @@ def _hair_detection(photo, landmarks, masks, options):
     return detect_hairs(photo.pixels, landmarks, masks, options=options.hair_options or HairOptions())
 
 
-def _detail(photo, surface, lighting, masks, hair_mask, glasses, options):
-    from lifelike.detail import DetailOptions, recover_detail
+def _detail(photo, surface, face, lighting, masks, hair_mask, glasses, options):
+    from lifelike.detail import DetailOptions, recover_face
 
-    return recover_detail(photo.pixels, surface, lighting, masks, hair_mask=hair_mask, glasses_mask=glasses,
-                          method=options.detail_method, options=options.detail_options or DetailOptions())
+    return recover_face(photo.pixels, surface, face, lighting, masks, hair_mask=hair_mask, glasses_mask=glasses,
+                        method=options.detail_method, options=options.detail_options or DetailOptions())
 
 
 def _hair(photo, landmarks, masks, surface, mesh, detail, detection, options):

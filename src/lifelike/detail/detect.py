@@ -20,7 +20,7 @@ from lifelike.face.regions import grow_mask
 from lifelike.types import FaceMasks
 
 __all__ = ["allowed_region", "occluders", "frame_ring", "frame_lines", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
-           "px_per_mm"]
+           "px_per_mm", "face_down"]
 
 _EIGHT = np.ones((3, 3), bool)
 
@@ -41,7 +41,7 @@ def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.
     edge; not the eyes or brows."""
     mm = px_per_mm(masks)
     inner = ndi.binary_dilation(masks.eyes, iterations=max(int(inner_mm * mm), 1))
-    down = _face_down(masks)
+    down = face_down(masks)
     outer = grow_mask(masks.eyes, outer_mm * mm)
     outer |= grow_mask(_moved(masks.eyes, -down * rise_mm * mm), outer_mm * mm)
     outer |= grow_mask(_moved(masks.eyes, down * drop_mm * mm), outer_mm * mm) & ~_nose_strip(masks, down)
@@ -53,7 +53,7 @@ def frame_ring(masks: FaceMasks, *, inner_mm: float = 2.0, outer_mm: float = 20.
     return (outer | arms) & ~inner & ~masks.brows & masks.face
 
 
-def _face_down(masks: FaceMasks) -> np.ndarray:
+def face_down(masks: FaceMasks) -> np.ndarray:
     """Unit (x, y) image direction from the eyes to the mouth (straight down when either is missing)."""
     if not masks.eyes.any() or not masks.mouth.any():
         return np.array([0.0, 1.0])

@@ -28,34 +28,42 @@ from scipy import ndimage as ndi
 from lifelike.detail import detect
 from lifelike.detail._shading import (gradients_from_normals, masked_gradient, normals_from_gradients,
                                       photometric_energy, shade_gradients)
-from lifelike.detail.recover import DetailOptions, DetailResult, _recover, _shifted
-from lifelike.face.landmarks import LEFT_BROW, RIGHT_BROW
-from lifelike.types import FaceMasks, Landmarks, Lighting, PixelSurface
+from lifelike.detail.recover import DetailOptions, DetailResult, _recover, _shifted, recover_detail
+from lifelike.types import FaceMasks, Lighting, PixelSurface
 
-__all__ = ["forehead_zone", "recover_forehead"]
+__all__ = ["forehead_zone", "recover_forehead", "recover_face"]
 
 
-def forehead_zone(landmarks: Landmarks, shape: tuple[int, int]) -> np.ndarray:
-    """Pixels above the brows: beyond the highest brow landmark along the face's up direction
-    (chin 152 to forehead 10), so a tilted head's forehead is still the band above its brows.
+def forehead_zone(masks: FaceMasks) -> np.ndarray:
+    """Pixels above the brows: above the top of the brows' band (``masks.brows``) at the same place
+    across the face, in the face's own frame (up = mouth to eyes), the top interpolated between the
+    brows and held beyond their tails; a tilted head's forehead is still the band above its brows,
+    and the lines just over an arched brow's tail are in it.
 
     Returns
     -------
     (h, w) bool
+        Empty when the masks hold no brows.
     """
-    points = np.asarray(landmarks.points, np.float64)[:, :2]
-    up = points[10] - points[152]
-    up /= max(float(np.linalg.norm(up)), 1e-9)
-    top = float(np.max(points[np.concatenate([LEFT_BROW, RIGHT_BROW])] @ up))
-    rows, cols = np.indices(shape)
-    return cols * up[0] + rows * up[1] > top
+    if not masks.brows.any():
+        return np.zeros(masks.face.shape, bool)
+    down = detect.face_down(masks)
+    rows, cols = np.indices(masks.face.shape)
+    height = -(cols * down[0] + rows * down[1])  # up the face
+    across = cols * down[1] - rows * down[0]
+    a, h = np.round(across[masks.brows]).astype(np.int64), height[masks.brows]
+    order = np.argsort(a)
+    a, h = a[order], h[order]
+    bins, first = np.unique(a, return_index=True)
+    top = np.maximum.reduceat(h, first)
+    return height > np.interp(across, bins, top)
 
 
 def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval: DetailResult, face: PixelSurface,
-                     lighting: Lighting, masks: FaceMasks, landmarks: Landmarks, *,
+                     lighting: Lighting, masks: FaceMasks, *,
                      hair_mask: np.ndarray | None = None, glasses_mask: np.ndarray | None = None,
                      method: str = "residual", options: DetailOptions = DetailOptions(),
-                     fade_mm: float = 2.0) -> DetailResult:
+                     fade_mm: float = 2.0, hairline_mm: float = 4.0) -> DetailResult:
     """The oval's detail (``oval``, :func:`lifelike.detail.recover_detail` on ``oval_surface``) with
     the forehead's wrinkles added, on the whole face surface ``face``.
 
@@ -68,10 +76,12 @@ def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval:
     face : PixelSurface
         The coarse surface with the forehead and cheeks beyond the oval
         (:func:`lifelike.face.coarse.extended_surface`; equal to ``oval_surface`` on its mask).
-    lighting, masks, landmarks, hair_mask, glasses_mask, method, options
+    lighting, masks, hair_mask, glasses_mask, method, options
         As for :func:`lifelike.detail.recover_detail`.
     fade_mm : float
         The forehead's relief fades in over this distance inside the zone's lower edge.
+    hairline_mm : float
+        No wrinkle is sought this close to the surface's edge (the hairline, the photo's border).
 
     Returns
     -------
@@ -82,17 +92,22 @@ def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval:
     pixels = np.asarray(photo_pixels)
     shape = face.shape
     mm = detect.px_per_mm(masks)
-    zone = forehead_zone(landmarks, shape) & face.mask
+    zone = forehead_zone(masks) & face.mask
     whole = replace(masks, face=face.mask)  # the frame ring and the margins reach the new skin
     occluders = detect.occluders(glasses_mask, whole, pixels)
-    free = detect.allowed_region(whole, glasses=occluders) & zone
-    allowed = free if hair_mask is None else free & ~np.asarray(hair_mask, bool)
-    if not allowed.any():
+    if not zone.any():
         return _over_face(oval, face, oval_surface, time.perf_counter() - t0)
-    rows, cols = np.nonzero(allowed)
+    rows, cols = np.nonzero(zone)
     m = int(np.ceil(12 * mm))
     box = (slice(max(rows.min() - m, 0), min(rows.max() + m + 1, shape[0])),
            slice(max(cols.min() - m, 0), min(cols.max() + m + 1, shape[1])))
+    # off the hairline and the photo's border: the skin mask's edge is a band, the step from skin
+    # to hair a line
+    free = detect.allowed_region(whole, glasses=occluders) & zone
+    free[box] &= ndi.distance_transform_edt(np.pad(face.mask[box], 1))[1:-1, 1:-1] > hairline_mm * mm
+    allowed = free if hair_mask is None else free & ~np.asarray(hair_mask, bool)
+    if not allowed.any():
+        return _over_face(oval, face, oval_surface, time.perf_counter() - t0)
     crop_masks = FaceMasks(*(getattr(whole, k)[box] for k in ("face", "eyes", "mouth", "brows", "lips")))
     crop_surface = PixelSurface(depth=face.depth[box], normals=face.normals[box], mask=face.mask[box])
     crop = _recover(pixels[box], crop_surface, lighting, crop_masks,
@@ -101,6 +116,15 @@ def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval:
     # 0 on the zone's edge pixels, so the central differences below the zone see no change
     fade = np.clip((ndi.distance_transform_edt(zone[box]) - 1.0) / max(fade_mm * mm, 1.0), 0.0, 1.0)
     return _merged(pixels, oval, oval_surface, face, lighting, crop, box, fade, zone, t0)
+
+
+def recover_face(photo_pixels: np.ndarray, oval_surface: PixelSurface, face: PixelSurface, lighting: Lighting,
+                 masks: FaceMasks, **options) -> tuple[DetailResult, DetailResult]:
+    """The detail stage on the whole face surface: :func:`lifelike.detail.recover_detail` on the
+    landmark oval, then :func:`recover_forehead` on ``face``. Returns ``(the oval's result, the
+    face's)``; keywords as for :func:`recover_forehead` (``fade_mm`` and ``hairline_mm`` aside)."""
+    oval = recover_detail(photo_pixels, oval_surface, lighting, masks, **options)
+    return oval, recover_forehead(photo_pixels, oval_surface, oval, face, lighting, masks, **options)
 
 
 def _over_face(oval: DetailResult, face: PixelSurface, oval_surface: PixelSurface, seconds: float) -> DetailResult:

@@ -112,17 +112,18 @@ def side_by_side(result: DetailResult, surface: PixelSurface, coefficients: np.n
 
 
 def render_views(depth: np.ndarray, surface: PixelSurface, *, yaws=(0.0, 60.0), stride: int = 1,
-                 size: int = 700) -> list[np.ndarray]:
+                 size: int = 700, light_direction=(-0.4, -0.35, -0.85)) -> list[np.ndarray]:
     """Grey renders of a depth surface's *geometry* (normals from its triangles) turned by ``yaws``.
 
     ``depth`` is the coarse or the detailed depth; the grid mesh is rotated about the vertical axis
-    through the face's centre and lit from the front-left, so relief shows only if it is in the
-    vertices. Returns one ``(size', size', 3)`` uint8 image per yaw (degrees).
+    through the face's centre and lit from ``light_direction`` (image space; default front-left;
+    ``(0, -0.9, -0.3)`` grazes from above, where horizontal furrows show most), so relief shows
+    only if it is in the vertices. Returns one ``(size', size', 3)`` uint8 image per yaw (degrees).
     """
     mesh = grid_mesh(PixelSurface(depth=depth, normals=surface.normals, mask=surface.mask), stride=stride)
     v = mesh.vertices
     centre = np.nanmean(v, axis=0)
-    light = directional_light((-0.4, -0.35, -0.85), colour=0.8, ambient=0.2)
+    light = directional_light(light_direction, colour=0.8, ambient=0.2)
     out = []
     for yaw in yaws:
         a = np.deg2rad(yaw)

@@ -28,7 +28,7 @@ from lifelike.render.raster import rasterize, interpolate, vertex_normals
 from lifelike.types import FaceMasks, Landmarks, Mesh, PixelSurface
 from lifelike.vectors import unit_rows
 
-__all__ = ["coarse_triangles", "coarse_mesh", "smooth_coarse_mesh", "extended_mesh", "pixel_surface", "extended_surface", "grid_mesh"]
+__all__ = ["coarse_triangles", "coarse_mesh", "smooth_coarse_mesh", "extended_mesh", "pixel_surface", "extended_surface", "face_surfaces", "grid_mesh"]
 
 _N_MESH_POINTS = 468
 
@@ -321,6 +321,17 @@ def extended_surface(oval: PixelSurface, landmarks: Landmarks, masks: FaceMasks,
     surface = PixelSurface(depth=np.where(new, strip.depth, oval.depth),
                            normals=np.where(new[..., None], strip.normals, oval.normals), mask=oval.mask | new)
     return _smooth_strip(surface, new)
+
+
+def face_surfaces(photo_pixels: np.ndarray, landmarks: Landmarks, masks: FaceMasks, *,
+                  subdivisions: int = 2) -> tuple[PixelSurface, PixelSurface]:
+    """``(the landmark oval's surface, the face's)``: :func:`pixel_surface`, and :func:`extended_surface`
+    over the skin beyond the oval (:func:`lifelike.face.regions.skin_beyond_oval`)."""
+    from lifelike.face.regions import skin_beyond_oval
+
+    oval = pixel_surface(landmarks, masks, masks.face.shape, subdivisions=subdivisions)
+    beyond = skin_beyond_oval(photo_pixels, landmarks, masks)
+    return oval, extended_surface(oval, landmarks, masks, beyond, subdivisions=subdivisions)
 
 
 def _smooth_strip(surface: PixelSurface, strip: np.ndarray, *, sigma_fraction: float = 0.02) -> PixelSurface:
