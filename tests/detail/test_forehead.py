@@ -6,36 +6,31 @@ import pytest
 
 from lifelike.detail import recover_detail
 from lifelike.detail.forehead import forehead_zone, recover_forehead
-from lifelike.face.landmarks import LEFT_BROW, RIGHT_BROW
-from lifelike.types import FaceMasks, Landmarks, PixelSurface
+from lifelike.types import FaceMasks, PixelSurface
 
 
 def _split(scene):
     """The sphere's lower part as the 'oval', its top (the planted forehead furrow, at 0.25 of the
-    height above the centre) beyond it; brows at 0.12 of the height above the centre."""
+    height above the centre) beyond it; a brow band at 0.12 of the height above the centre."""
     surface, masks = scene["surface"], scene["masks"]
     h, w = surface.shape
     rows = np.indices((h, w))[0]
     inside = surface.mask & (rows > 0.5 * h - 0.16 * h)
     oval = PixelSurface(depth=np.where(inside, surface.depth, np.nan),
                         normals=np.where(inside[..., None], surface.normals, 0.0), mask=inside)
-    points = np.zeros((478, 3))
-    points[:, :2] = w / 2, h / 2
-    points[10, 1], points[152, 1] = 0.2 * h, 0.8 * h  # forehead up, chin down
-    points[np.concatenate([LEFT_BROW, RIGHT_BROW]), 1] = 0.5 * h - 0.12 * h
-    landmarks = Landmarks(points=points, box=np.array([0.0, 0.0, w, h]), confidence=1.0)
+    brows = inside & (np.abs(rows - (0.5 * h - 0.13 * h)) < 2)
     # the oval holds the sphere's widest row: the scale (px per mm) is the whole sphere's
-    oval_masks = FaceMasks(face=inside, eyes=masks.eyes, mouth=masks.mouth, brows=masks.brows, lips=masks.lips)
-    return oval, oval_masks, landmarks
+    oval_masks = FaceMasks(face=inside, eyes=masks.eyes, mouth=masks.mouth, brows=brows, lips=masks.lips)
+    return oval, oval_masks
 
 
 @pytest.fixture(scope="module")
 def passes(furrow_scene):
     s = furrow_scene
-    oval, masks, landmarks = _split(s)
+    oval, masks = _split(s)
     first = recover_detail(s["image"], oval, s["lighting"], masks)
-    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks, landmarks)
-    return first, merged, forehead_zone(landmarks, oval.shape)
+    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks)
+    return first, merged, forehead_zone(masks)
 
 
 def test_forehead_furrow_beyond_the_oval_is_found(furrow_scene, passes):
@@ -63,9 +58,9 @@ def test_below_the_forehead_the_oval_pass_is_kept_bit_for_bit(furrow_scene, pass
 
 def test_smooth_forehead_gets_no_relief(flat_scene):
     s = flat_scene
-    oval, masks, landmarks = _split(s)
+    oval, masks = _split(s)
     first = recover_detail(s["image"], oval, s["lighting"], masks)
-    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks, landmarks)
+    merged = recover_forehead(s["image"], oval, first, s["surface"], s["lighting"], masks)
     assert merged.n_wrinkles == first.n_wrinkles == 0
     assert not merged.displacement.any()
     new = s["surface"].mask & ~oval.mask
