@@ -15,7 +15,14 @@ unfound furrow counts with its full error), RMS relief invented on furrow-free s
 
 ``free_to_furrow_rms`` is that relief over the RMS of the true furrows' depth on their pixels.
 
-Run: ``python benchmarks/wrinkles_synthetic.py [--quick | --full] [--methods residual,intrinsic] [--json PATH]``.
+The stage runs as the pipeline runs it: the landmark oval's pass, then the forehead's own
+(:mod:`lifelike.detail.forehead`; ``--no-forehead``: the oval's alone); the scenes end at the landmark
+oval, so the forehead pass works there on the oval's forehead. ``--free-faces N`` adds N wrinkle-free
+ICT faces (random identity, light and albedo) run through the pipeline's own surfaces, which reach the
+hairline: the relief invented there, as a fraction of the planted furrows' RMS depth.
+
+Run: ``python benchmarks/wrinkles_synthetic.py [--quick | --full] [--methods residual,intrinsic] [--free-faces N]
+[--no-forehead] [--json PATH]``.
 """
 
 from __future__ import annotations
@@ -103,6 +110,8 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write the rows and medians here")
     ap.add_argument("--methods", default=",".join(METHODS), help="comma-separated detail methods")
     ap.add_argument("--no-forehead", action="store_true", help="the landmark oval's pass alone, as before the forehead pass")
+    ap.add_argument("--free-faces", type=int, default=0,
+                    help="also N wrinkle-free ICT faces through the pipeline's surfaces (relief invented there)")
     args = ap.parse_args(argv)
     methods = args.methods.split(",")
     if not DATA.exists():
@@ -138,10 +147,66 @@ def main(argv=None) -> int:
                   f"R {row['recall']:.2f} P {row['precision']:.2f} dErr {row['median_depth_err']:.2f} "
                   f"free {row['relief_free_rms_mm']:.4f} {row['seconds']:.1f}s (scene {build:.1f}s)", file=sys.stderr, flush=True)
     print_table(rows)
+    free = []
+    if args.free_faces:
+        furrow_rms = float(np.median([r["relief_free_rms_mm"] / max(r["free_to_furrow_rms"], 1e-12) for r in rows
+                                      if r["free_to_furrow_rms"] > 0]))
+        rng = np.random.default_rng(7)
+        for _ in range(args.free_faces):
+            free.append(free_face(model, rng, 1000, furrow_rms))
+            print("  free face " + " ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                             for k, v in free[-1].items()), file=sys.stderr, flush=True)
+        print(f"furrow-free faces ({len(free)}, furrows' RMS {furrow_rms:.3f} mm): invented relief median "
+              f"{np.median([f['free_to_furrow_rms'] for f in free]):.1%} of it over the face "
+              f"(max {max(f['free_to_furrow_rms'] for f in free):.1%}), on the forehead "
+              f"{np.median([f['forehead_to_furrow_rms'] for f in free]):.1%} (max "
+              f"{max(f['forehead_to_furrow_rms'] for f in free):.1%})")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rows": rows, "median": medians(rows)}, indent=1))
+        args.json.write_text(json.dumps({"rows": rows, "median": medians(rows), "free_faces": free}, indent=1))
     return 0
+
+
+def free_face(model, rng, size: int, furrow_rms_mm: float) -> dict:
+    """A wrinkle-free ICT face (a random identity, light and textured albedo, as ``head_wrap.py``
+    renders them) through the pipeline's own surfaces (landmarks, the oval's and the face's up to
+    the hairline) and detail stage: the relief it invents, over the face and on the forehead, for the
+    oval's pass alone and with the forehead's (as a fraction of ``furrow_rms_mm``, the planted
+    furrows' RMS depth)."""
+    from lifelike.detail import recover_face
+    from lifelike.detail.detect import px_per_mm
+    from lifelike.face.coarse import face_surfaces
+    from lifelike.face.landmarks import detect_landmarks
+    from lifelike.face.regions import face_masks
+    from lifelike.io.images import photo_from_array
+    from lifelike.render.sh import directional_light
+    from lifelike.testing.faces import render_face, sample_identity, skin_albedo, to_image_space
+    from lifelike.types import Mesh
+
+    vertices, _ = to_image_space(sample_identity(model, rng), size, size, reference=np.arange(model.face_vertices))
+    render = render_face(Mesh(vertices, model.triangles), size, size,
+                         directional_light(rng.normal([0, 0, -1], 0.3), ambient=0.35), skin_albedo(size, size, rng))
+    photo = photo_from_array(render.image)
+    landmarks = detect_landmarks(photo)
+    masks = face_masks(landmarks, (size, size))
+    oval_surface, face = face_surfaces(photo.pixels, landmarks, masks)
+    lighting = fit_lighting(photo.pixels, oval_surface.normals, oval_surface.mask)
+    c0 = time.process_time()
+    oval, merged = recover_face(photo.pixels, oval_surface, face, lighting, masks)
+    mm = px_per_mm(masks)
+    zone = forehead_zone(masks) & face.mask
+
+    def rms(dz, where):
+        return float(np.sqrt(np.mean(dz[where] ** 2))) / mm if where.any() else 0.0
+
+    return {"size": size, "new_px": int((face.mask & ~oval_surface.mask).sum()), "nW_oval": oval.n_wrinkles,
+            "nW": merged.n_wrinkles, "relief_rms_mm_oval": rms(oval.displacement, oval_surface.mask),
+            "relief_rms_mm": rms(merged.displacement, face.mask),
+            "forehead_rms_mm_oval": rms(oval.displacement, zone), "forehead_rms_mm": rms(merged.displacement, zone),
+            "forehead_max_mm": float(merged.displacement[zone].max()) / mm if zone.any() else 0.0,
+            "free_to_furrow_rms": rms(merged.displacement, face.mask) / furrow_rms_mm,
+            "forehead_to_furrow_rms": rms(merged.displacement, zone) / furrow_rms_mm,
+            "cpu_s": time.process_time() - c0}
 
 
 def medians(rows) -> dict:

@@ -38,7 +38,8 @@ def forehead_zone(masks: FaceMasks) -> np.ndarray:
     """Pixels above the brows: above the top of the brows' band (``masks.brows``) at the same place
     across the face, in the face's own frame (up = mouth to eyes), the top interpolated between the
     brows and held beyond their tails; a tilted head's forehead is still the band above its brows,
-    and the lines just over an arched brow's tail are in it.
+    and the lines just over an arched brow's tail are in it. Across, it stops at the eyes' outer
+    corners (when the masks hold eyes).
 
     Returns
     -------
@@ -56,7 +57,11 @@ def forehead_zone(masks: FaceMasks) -> np.ndarray:
     a, h = a[order], h[order]
     bins, first = np.unique(a, return_index=True)
     top = np.maximum.reduceat(h, first)
-    return height > np.interp(across, bins, top)
+    zone = height > np.interp(across, bins, top)
+    if masks.eyes.any():  # between the eyes' outer corners: the temples turn away, where the coarse
+        eyes = across[masks.eyes]  # surface's shape errors shade like lines (furrow-free ICT faces)
+        zone &= (across >= eyes.min()) & (across <= eyes.max())
+    return zone
 
 
 def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval: DetailResult, face: PixelSurface,
