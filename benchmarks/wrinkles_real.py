@@ -13,12 +13,19 @@ ring, which it occludes whenever it finds frames, so the count could not see a f
 ``overlays/<photo>.png`` pictures show, per photo labelled with glasses, the frames found (red), the occluded zone (blue), the relief
 (yellow) and the centre lines (green); look at them and at the contact sheet too.
 
+The stage runs as the pipeline runs it: the landmark oval's pass, then the forehead's own on the face
+surface carried up to the hairline (:mod:`lifelike.detail.forehead`; ``--no-forehead``: the oval alone,
+as before). Each row also holds the oval's pass alone (``E_wri_reduction_oval``, ``cpu_oval_s``), what the
+forehead pass added (``nW_forehead``, ``forehead_line_mm``) and the pixels below the forehead whose relief
+it changed (``changed_below_forehead``, 0 by design); the summary gives odd and even photo numbers apart.
+
 Pictures go to ``--out`` (default ``benchmarks/results/wrinkles``): ``contact_sheet.png`` (per photo:
 the photo, the coarse and the detailed surface shaded grey under the same fitted light, default
-method), the wrinkle picture (Fig. 2.2) of 028 and 050, and 028's front and side renders of the
-coarse and detailed *geometry*.
+method), the wrinkle picture (Fig. 2.2) of 028 and 050, 028's front and side renders of the
+coarse and detailed *geometry*, and the same geometry lit from above, grazing (``028_geometry_grazing.png``).
 
-Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--json PATH] [--out DIR]``.
+Run: ``python benchmarks/wrinkles_real.py [--photos 028,050] [--scale 2] [--no-hair] [--no-forehead] [--json PATH]
+[--out DIR]``.
 """
 
 from __future__ import annotations
