@@ -3,8 +3,9 @@ oval below the forehead keeps the oval pass's result bit for bit, and smooth ski
 
 import numpy as np
 import pytest
+from scipy import ndimage as ndi
 
-from lifelike.detail import recover_detail
+from lifelike.detail import detect, recover_detail
 from lifelike.detail.forehead import forehead_zone, recover_forehead
 from lifelike.types import FaceMasks, PixelSurface
 
@@ -65,3 +66,29 @@ def test_smooth_forehead_gets_no_relief(flat_scene):
     assert not merged.displacement.any()
     new = s["surface"].mask & ~oval.mask
     assert np.isfinite(merged.depth[new]).all() and np.allclose(merged.normals[new], s["surface"].normals[new], atol=1e-9)
+
+
+@pytest.mark.parametrize("where", [(0.12, -0.3), (-0.15, -0.2)])
+def test_a_mole_on_the_forehead_is_albedo(flat_scene, where):
+    """A dark compact spot 3 mm across above the brows: found as a mole, no valley drawn near it,
+    and the forehead's albedo keeps it (the pass ran on the photo with it filled in)."""
+    s = flat_scene
+    h, w = s["surface"].shape
+    rows, cols = np.indices((h, w))
+    cx, cy = w / 2 + where[0] * w, h / 2 + where[1] * h
+    mole = (cols - cx) ** 2 + (rows - cy) ** 2 < (1.5 * s["mm"]) ** 2
+    image = np.where(mole[..., None], 0.45 * s["image"], s["image"])
+    assert detect.mole_mask(image, s["surface"].mask, s["mm"])[mole].all()
+    oval, masks = _split(s)
+    first = recover_detail(image, oval, s["lighting"], masks)
+    merged = recover_forehead(image, oval, first, s["surface"], s["lighting"], masks)
+    near = np.hypot(cols - cx, rows - cy) < 4 * s["mm"]
+    assert merged.displacement[near].max() < 0.05 * s["mm"]
+    ring = near & ~ndi.binary_dilation(mole, iterations=int(2 * s["mm"]))
+    assert np.median(merged.albedo[mole].mean(axis=1)) < 0.6 * np.median(merged.albedo[ring].mean(axis=1))
+
+
+def test_no_mole_along_a_furrow(furrow_scene):
+    """The skin texture's dark spots may be moles; a furrow's valley never is (it is long)."""
+    s = furrow_scene
+    assert not detect.mole_mask(s["image"], s["surface"].mask, s["mm"])[s["labels"] >= 0].any()

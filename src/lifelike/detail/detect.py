@@ -7,6 +7,7 @@
   (the photo against the coarse mesh lit by the fitted light and albedo). Compact isotropic spots in
   it (pores, freckles, moles) are albedo; elongated odd/even line patterns are furrows.
 * :func:`clusters`: 8-connected components with an area threshold.
+* :func:`mole_mask`: dark compact blobs 1-4 mm across in the photo (the forehead pass fills them in).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from skimage.feature import hessian_matrix, hessian_matrix_eigvals
 from lifelike.face.regions import grow_mask
 from lifelike.types import FaceMasks
 
-__all__ = ["allowed_region", "occluders", "frame_ring", "frame_lines", "derivative_candidates", "spot_mask", "line_energy", "line_ridges", "clusters",
+__all__ = ["allowed_region", "occluders", "frame_ring", "frame_lines", "derivative_candidates", "spot_mask", "mole_mask", "line_energy", "line_ridges", "clusters",
            "px_per_mm", "face_down"]
 
 _EIGHT = np.ones((3, 3), bool)
@@ -209,6 +210,29 @@ def spot_mask(residual: np.ndarray, region: np.ndarray, mm: float) -> np.ndarray
         aniso = np.abs(np.abs(l1) - np.abs(l2)) * s2
         spot |= (iso > 2 * aniso) & (iso > noise)
     return ndi.binary_dilation(spot, iterations=max(1, int(0.5 * mm))) & region
+
+
+def mole_mask(pixels: np.ndarray, region: np.ndarray, mm: float, *, scales_mm=(1.0, 2.0), grow_mm: float = 1.0,
+              strength: float = 3.0) -> np.ndarray:
+    """Moles: dark compact blobs of the photo's luminance 1-4 mm across, albedo a furrow profile
+    must not explain (a valley fitted through one gets its full depth there, section 2.4.2's
+    albedo / shading split). :func:`spot_mask`'s test at ``scales_mm`` on the luminance against
+    its own 3 mm blur, dark only, above ``strength`` times its robust noise; grown by ``grow_mm``."""
+    lum = np.asarray(pixels, np.float64).mean(axis=2)
+    base = ndi.gaussian_filter(np.where(region, lum, 0.0), 3 * mm) / np.maximum(
+        ndi.gaussian_filter(region.astype(float), 3 * mm), 1e-6)
+    rel = np.where(region, lum / np.maximum(base, 1e-3) - 1.0, 0.0)
+    vals = rel[region]
+    if vals.size == 0:
+        return np.zeros(region.shape, bool)
+    noise = 1.4826 * float(np.median(np.abs(vals - np.median(vals)))) + 1e-6
+    mole = np.zeros(region.shape, bool)
+    for s in scales_mm:
+        sig = max(s * mm, 0.7)
+        l1, l2 = hessian_matrix_eigvals(hessian_matrix(rel, sigma=sig, order="rc", use_gaussian_derivatives=True))
+        iso = np.where((l1 > 0) & (l2 > 0), np.minimum(l1, l2), 0.0) * sig**2  # dark centre: both curvatures up
+        mole |= (iso > 2 * np.abs(l1 - l2) * sig**2) & (iso > strength * noise)
+    return ndi.binary_dilation(mole, iterations=max(1, int(grow_mm * mm))) & region
 
 
 def _line_bank(sigma: float, n_orient: int = 8, elongation: float = 3.0):

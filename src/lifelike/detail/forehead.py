@@ -15,6 +15,10 @@ above the brows, up to the hairline, with the forehead's own line statistics:
   faded in over ``fade_mm`` inside the forehead zone and composed with the oval's by the maximum (as
   the residual method composes its profiles), so below the zone every pixel of the oval keeps the
   oval pass's depth, normal, albedo and wrinkle mask bit for bit.
+* *Moles are albedo.* The pass runs on the photo with the moles
+  (:func:`lifelike.detail.detect.mole_mask`) filled in from around them, and gives them back to the
+  albedo: a valley fitted along a line through a mole takes its full depth there (Eq. (2.10) is
+  lowered most by explaining the dark spot as shading).
 """
 
 from __future__ import annotations
@@ -115,9 +119,16 @@ def recover_forehead(photo_pixels: np.ndarray, oval_surface: PixelSurface, oval:
         return _over_face(oval, face, oval_surface, time.perf_counter() - t0)
     crop_masks = FaceMasks(*(getattr(whole, k)[box] for k in ("face", "eyes", "mouth", "brows", "lips")))
     crop_surface = PixelSurface(depth=face.depth[box], normals=face.normals[box], mask=face.mask[box])
-    crop = _recover(pixels[box], crop_surface, lighting, crop_masks,
+    # moles filled in from around them before the pass (a valley fitted through one takes its full
+    # depth there: wrinkle-free ICT faces), given back to the albedo after it
+    moles = detect.mole_mask(pixels[box], face.mask[box], mm)
+    filled = _filled(pixels[box], moles, mm)
+    crop = _recover(filled, crop_surface, lighting, crop_masks,
                     None if hair_mask is None else np.asarray(hair_mask, bool)[box], method, options,
                     region=(mm, allowed[box], occluders[box], free[box]))
+    if moles.any():
+        ratio = np.where(moles[..., None], pixels[box] / np.maximum(filled, 1e-3), 1.0)
+        crop = replace(crop, albedo=np.clip(crop.albedo * ratio, 0.0, 1.0).astype(crop.albedo.dtype))
     # 0 on the zone's edge pixels, so the central differences below the zone see no change
     fade = np.clip((ndi.distance_transform_edt(zone[box]) - 1.0) / max(fade_mm * mm, 1.0), 0.0, 1.0)
     return _merged(pixels, oval, oval_surface, face, lighting, crop, box, fade, zone, t0)
@@ -130,6 +141,20 @@ def recover_face(photo_pixels: np.ndarray, oval_surface: PixelSurface, face: Pix
     face's)``; keywords as for :func:`recover_forehead` (``fade_mm`` and ``hairline_mm`` aside)."""
     oval = recover_detail(photo_pixels, oval_surface, lighting, masks, **options)
     return oval, recover_forehead(photo_pixels, oval_surface, oval, face, lighting, masks, **options)
+
+
+def _filled(pixels: np.ndarray, holes: np.ndarray, mm: float) -> np.ndarray:
+    """``pixels`` with ``holes`` filled by the normalised 1.5 mm blur of the pixels around them."""
+    if not holes.any():
+        return pixels
+    keep = (~holes).astype(np.float64)
+    sigma = max(1.5 * mm, 1.0)
+    near = ndi.gaussian_filter(keep, sigma)
+    out = np.array(pixels, np.float64)
+    for c in range(out.shape[2]):
+        fill = ndi.gaussian_filter(out[..., c] * keep, sigma) / np.maximum(near, 1e-6)
+        out[..., c] = np.where(holes, fill, out[..., c])
+    return out.astype(np.asarray(pixels).dtype)
 
 
 def _over_face(oval: DetailResult, face: PixelSurface, oval_surface: PixelSurface, seconds: float) -> DetailResult:
