@@ -62,9 +62,10 @@ class WrapOptions:
     stiffness : tuple of float
         ``lambda`` per ICP round, relative to the data weight (1 per vertex).
     landmark_weight : float
-        ``w_l`` per landmark coordinate. 4: against 2, reprojection 1.35 -> 1.22 % IOD on the
-        15 benchmark photos (odd / even numbers 1.56 / 1.22 -> 1.35 / 1.10) and ICT surface
-        0.884 -> 0.876 %, worst stretch 1.73 -> 1.75.
+        ``w_l`` per landmark coordinate. 8 (with ``margin_weight`` 8 and no spatial average), chosen
+        on the odd-numbered frontal and three-quarter photos among 4 / 8 / 16 against margin 2 / 4 /
+        8: reprojection median 1.05 -> 0.83 % IOD there (16: 0.72 %, but face stretch 1.95), 0.75 % on
+        the even ones; ICT surface unchanged (0.877 %), worst stretch 1.73.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
         the eye corners and the outer lips. (With the similarity fitted on the lids' and inner
@@ -79,8 +80,10 @@ class WrapOptions:
         ``w_l`` of the margin landmarks.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
-        (:func:`spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
-        brows' and temples' UV stretch under 2x (1.90 worst on ICT faces, 2.10 at 0.02).
+        (:func:`spatial_smooth`), 0 for none. With the lids posed and pulled at their margins the
+        fit folds nothing without it (0 flips, worst stretch 1.71 on ICT faces, 1.76 on the 37
+        frontal photos), while 0.03 averaged the eye corners' and lids' landmark pull away
+        (reprojection 1.12 -> 0.95 % IOD on the frontal photos without it, 4 -> 0 of them above 1.5 %).
     anchor : float
         ``eps``, the pull of every vertex toward the aligned template.
     erode : int
@@ -112,16 +115,16 @@ class WrapOptions:
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
-    landmark_weight: float = 4.0
+    landmark_weight: float = 8.0
     anchor: float = 1e-3
     erode: int = 3
     min_facing: float = 0.5
     unfold_rounds: int = 60
     feature_margin: float = 0.03
     landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
-    spatial_radius: float = 0.03
+    spatial_radius: float = 0.0
     margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
-    margin_weight: float = 2.0
+    margin_weight: float = 8.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
