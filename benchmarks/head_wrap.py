@@ -29,13 +29,14 @@ after cleaning (:func:`one_photo`), the hair cap, the stages' seconds (wall, and
 seconds), the texels the bake measured and the mouth pose fitted to an open mouth, and the glasses'
 left-overs in the cleaned photo (:func:`texture_residuals`: dark and light pixels round the mask
 against the skin's local lightness, the fill's lightness above and below the eyes), with their
-medians on odd and even photo numbers.
+medians on odd and even photo numbers; the reprojection also by pose label (``labels.jsonl``) and half.
 
 A contact sheet (``--sheet``) shows every photo's head: photo | front | side | smile, textured.
 
 Usage: ``python benchmarks/head_wrap.py [--faces N] [--size PX] [--map-size S] [--photos glasses 028 ...]
 [--no-photos] [--sheet PNG] [--tile PX] [--json PATH]``; ``--photos glasses --tile 512`` writes the
-glasses photos' heads large enough to judge the glasses' left-overs on.
+glasses photos' heads large enough to judge the glasses' left-overs on; ``--photos frontal three-quarter``
+runs every photo the labels give either pose.
 """
 
 from __future__ import annotations
@@ -166,7 +167,9 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     (``HeadTemplate.margin_triangle``: on the lid margins and the lips, each inner-lip point on
     its own lip); not the wrap's own (whose lid points sit on the sockets' back wall, where the
     detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
-    over the 52 it pulls (jaw, brows, nose, eye corners, outer lips). ``not skin %``: of the photo pixels the
+    over the 52 it pulls (jaw, brows, nose, eye corners, outer lips). ``lm % IOD 3D``: the same
+    distances against the detector's 3D iris distance, which a turned head does not foreshorten
+    (the image's is 0.41 of it on the near-profile 008). ``not skin %``: of the photo pixels the
     bake may read around the eyes (within an eye width of them, eyes, brows and lids excluded),
     the share whose colour is not the skin's (:class:`lifelike.head.texture.SkinModel`), in the
     raw photo and in what the bake reads after cleaning (inpainted, not-skin pixels left out).
@@ -189,6 +192,9 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     posed_head = head.wrap.posed if head.wrap.posed is not None else head.wrap.mesh.vertices
     on_head = np.einsum("kj,kjd->kd", barycentric, posed_head[template.mesh.triangles[triangle]])[:, :2]
     lm_iod = 100 * float(np.linalg.norm(on_head - points[IBUG68][:, :2], axis=1).mean()) / iod
+    # a turned head foreshortens the eyes' distance in the image (008: to 0.41 of it): the same error
+    # against the detector's 3D iris distance
+    lm_iod3 = lm_iod * iod / float(np.linalg.norm(points[468] - points[473]))
     fitted = np.linalg.norm(head.wrap.landmarks[:, :2] - points[IBUG68][:, :2], axis=1)[list(WrapOptions().landmarks)]
     lm_fitted = 100 * float(fitted.mean()) / iod
     # the texture around the eyes: raw photo against what the bake reads
@@ -202,7 +208,7 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     read = around & ~clean.exclude
     after = model.distance(clean.photo[read]) > 4
     return {"photo": name, "glasses": glasses_label or "-", "found": clean.glasses is not None,
-            "lm % IOD": lm_iod, "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
+            "lm % IOD": lm_iod, "lm % IOD 3D": lm_iod3, "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
         "not skin % raw": 100 * float(raw.mean()), "not skin % read": 100 * float(after.sum()) / max(around.sum(), 1),
         "cap": "bald" if clean.hair is None else "hair"} | {
         f"glasses {k}": v for k, v in texture_residuals(character, clean).items()} | {
@@ -332,7 +338,9 @@ def _sheet_row(character, head, name: str, size: int = 256) -> np.ndarray:
 
 
 def _photo_set(choice: list[str]) -> dict:
-    """The shared photos by name; ``glasses``: the labelled photos with glasses; ``all``: every one."""
+    """The shared photos by name: ``name -> (pixels, glasses label, pose label)``; ``glasses``: the
+    labelled photos with glasses; a pose label (``frontal``, ``three-quarter``, ...): the photos
+    labelled so; ``all``: every one."""
     from _common import PHOTOS, shared_photos
 
     labels = {}
@@ -341,17 +349,37 @@ def _photo_set(choice: list[str]) -> dict:
         for line in labels_path.read_text().splitlines():
             if line.strip():
                 row = json.loads(line)
-                labels[Path(row["photo"]).stem] = row.get("glasses", "none")
+                labels[Path(row["photo"]).stem] = row
+    poses = {row.get("pose") for row in labels.values()}
     photos = shared_photos()
     wanted = set()
     for c in choice:
         if c == "all":
             wanted |= set(photos)
         elif c == "glasses":
-            wanted |= {k for k, v in labels.items() if v != "none"}
+            wanted |= {k for k, v in labels.items() if v.get("glasses", "none") != "none"}
+        elif c in poses:
+            wanted |= {k for k, v in labels.items() if v.get("pose") == c}
         else:
             wanted.add(c)
-    return {k: (v, labels.get(k)) for k, v in photos.items() if k in wanted}
+    return {k: (v, labels.get(k, {}).get("glasses"), labels.get(k, {}).get("pose")) for k, v in photos.items()
+            if k in wanted}
+
+
+def _print_reprojection(photos: list[dict]) -> None:
+    """The landmark reprojection by pose label and by odd / even photo number: median, worst and
+    how many photos are above the 1.5 % IOD target (the target reads per photo)."""
+    rows = []
+    for pose in sorted({r["pose"] for r in photos}) + ["all"]:
+        for half, parity in (("odd", 1), ("even", 0), ("all", None)):
+            chosen = [r for r in photos if (pose == "all" or r["pose"] == pose) and
+                      (parity is None or (r["photo"].isdigit() and int(r["photo"]) % 2 == parity))]
+            if chosen:
+                lm, lm3 = [r["lm % IOD"] for r in chosen], [r["lm % IOD 3D"] for r in chosen]
+                rows.append([pose, half, len(chosen), median(lm), max(lm), sum(v > 1.5 for v in lm), median(lm3),
+                             max(lm3)])
+    print_table("Landmark reprojection by pose and half (% IOD; 3D: of the unforeshortened IOD)",
+                ["pose", "half", "photos", "median", "max", "above 1.5", "3D median", "3D max"], rows)
 
 
 def _print_halves(photos: list[dict]) -> None:
@@ -376,7 +404,8 @@ def main(argv=None) -> int:
     parser.add_argument("--no-photos", action="store_true", help="skip the shared photos' table")
     parser.add_argument("--map-size", type=int, default=1024, help="texels per side of the photos' bake (default 1024)")
     parser.add_argument("--photos", nargs="+", default=["glasses", "028", "071"],
-                        help="photo names, 'glasses' (the labelled ones with glasses) or 'all' (default: glasses 028 071)")
+                        help="photo names, 'glasses' (the labelled ones with glasses), a pose label ('frontal', "
+                             "'three-quarter', ...) or 'all' (default: glasses 028 071)")
     parser.add_argument("--tile", type=int, default=256, help="contact-sheet tile size in pixels (default 256)")
     parser.add_argument("--sheet", type=Path, default=Path("head_wrap_sheet.png"),
                         help="contact sheet of every head, front and side (default head_wrap_sheet.png)")
@@ -406,9 +435,10 @@ def main(argv=None) -> int:
         from lifelike.errors import LifelikeError
 
         skipped = []
-        for name, (pixels, label) in _photo_set(args.photos).items():
+        for name, (pixels, label, pose) in _photo_set(args.photos).items():
             try:
                 row, (character, head) = one_photo(name, pixels, template, args.map_size, label)
+                row["pose"] = pose or "-"
             except LifelikeError as error:  # the detector finds no face on some of the labelled photos
                 skipped.append(f"{name}: {error}")
                 print(f"{name}: skipped ({error})", file=sys.stderr, flush=True)
@@ -420,6 +450,7 @@ def main(argv=None) -> int:
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
                     [[r[c] for c in columns_p] for r in photos])
         _print_halves(photos)
+        _print_reprojection(photos)
         args.sheet.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
         print(f"contact sheet: {args.sheet}")
