@@ -349,3 +349,19 @@ def _assert_head_picture_shows_photo_front_side_smile(sheet: np.ndarray) -> None
     middle = int(np.median(rows))
     assert change[middle:].sum() > change[:middle].sum(), "the smile moves the lower face most"
 
+
+
+def test_wider_set_eyes_are_reached(template):
+    """A photo whose eyes (corners and lids) sit 1.5 % of the face size further apart than the
+    template's: the wrapped head's eye corners follow them (an average of the fitted field over 3 %
+    of the face, as the wrap had, left 12-19 % of the shift; measured 2-11 % without it)."""
+    placed, _, _ = _place(template)
+    surface, landmarks = _scene(template, placed)
+    shift = 0.015 * _face_size(template, placed)
+    points = landmarks.points.copy()
+    points[IBUG68[36:42], 0] -= shift  # the eye on the image's left moves left, the other right
+    points[IBUG68[42:48], 0] += shift
+    result = wrap_head(template, surface, Landmarks(points=points, box=landmarks.box, confidence=1.0))
+    corners = [36, 39, 42, 45]
+    error = np.linalg.norm(result.landmarks[corners, :2] - points[IBUG68[corners], :2], axis=1)
+    assert error.max() < 0.15 * shift, error / shift
