@@ -81,9 +81,9 @@ class WrapOptions:
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
         (:func:`spatial_smooth`), 0 for none. With the lids posed and pulled at their margins the
-        fit folds nothing without it (0 flips, worst stretch 1.71 on ICT faces, 1.76 on the 37
-        frontal photos), while 0.03 averaged the eye corners' and lids' landmark pull away
-        (reprojection 1.12 -> 0.95 % IOD on the frontal photos without it, 4 -> 0 of them above 1.5 %).
+        fit folds nothing without it (with weights 4 / 2: 0 flips, worst stretch 1.71 on ICT faces,
+        1.76 on the 37 frontal photos), while 0.03 averaged the eye corners' and lids' landmark pull
+        away (reprojection 1.12 -> 0.95 % IOD on the frontal photos without it, 4 -> 0 above 1.5 %).
     anchor : float
         ``eps``, the pull of every vertex toward the aligned template.
     erode : int
