@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from lifelike.face.landmarks import IBUG68  # noqa: E402
+from lifelike.head.contour import contour_lines, contour_normals
 from lifelike.head.bake import apply_displacement, bake_maps, mirror_vertices  # noqa: E402
 from lifelike.head.template import PARTS  # noqa: E402
 from lifelike.head.pose import fit_points
@@ -38,6 +39,10 @@ def _scene(template, vertices, bump=None):
     normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-12)
     tri, bary = fit_points(template)  # a detector's lid and inner-lip points lie on their margins
     lm = np.einsum("kj,kjd->kd", bary, vertices[template.mesh.triangles[tri]])
+    # a detector's jaw contour is the face's outline: each point on the occluding contour
+    lines = contour_lines(template)
+    for _ in range(3):  # the outline's normals are the outline's own
+        lm[:17] = lines.march(vertices, contour_normals(lm)) @ vertices
     # the face: inside the jaw and brow contour, facing the camera
     import cv2
 

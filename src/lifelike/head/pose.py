@@ -15,11 +15,12 @@ from scipy.optimize import lsq_linear
 from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
+from lifelike.head.contour import CONTOUR, ContourLines, contour_normals
 from lifelike.head.template import HeadTemplate
 from lifelike.rig.geometry import similarity_procrustes
 
-__all__ = ["LIDS", "MARGIN_ROWS", "MOUTH_ROWS", "deformation_gradients", "fit_points", "fit_pose", "similarity",
-           "spatial_smooth", "unpose"]
+__all__ = ["LIDS", "MARGIN_ROWS", "MOUTH_ROWS", "deformation_gradients", "fit_points", "fit_pose",
+           "marched_similarity", "similarity", "spatial_smooth", "unpose"]
 
 
 LIDS = (37, 38, 40, 41, 43, 44, 46, 47)
@@ -44,8 +45,29 @@ def similarity(points68: np.ndarray, target68: np.ndarray):
     return similarity_procrustes(points68[keep], target68[keep])
 
 
+def marched_similarity(template: HeadTemplate, points68: np.ndarray, vertices: np.ndarray, target68: np.ndarray,
+                       lines: ContourLines | None, rounds: int = 3):
+    """:func:`similarity` with the jaw contour's template points marched to the silhouette of the
+    head ``vertices`` (template space) in the photo's view, alternated ``rounds`` times with it
+    (the landmark marching of :mod:`lifelike.head.contour`): on a turned head the photo's contour
+    is the outline, which a fixed jaw vertex is not. Returns ``s, rot, t`` and the (68, 3) points."""
+    points = points68.copy()
+    s, rot, t = similarity(points, target68)
+    if lines is None:
+        return s, rot, t, points
+    normals = contour_normals(target68)
+    jaw = list(CONTOUR)
+    target = target68.copy()
+    for _ in range(rounds):
+        points[jaw] = lines.march(s * vertices @ rot.T + t, normals) @ vertices
+        # the outline's depth is not the photo's: the jaw's targets take the marched points' own
+        target[jaw, 2] = (s * points[jaw] @ rot.T + t)[:, 2]
+        s, rot, t = similarity(points, target)
+    return s, rot, t, points
+
+
 def fit_pose(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...], rows: tuple[int, ...],
-             rounds: int = 3, ridge: float = 0.05):
+             rounds: int = 3, ridge: float = 0.05, lines: ContourLines | None = None):
     """Pose the template to the photo: blendshape weights in [0, 1] and the similarity.
 
     Alternates Umeyama (:func:`similarity_procrustes`) of the posed template's 68 landmarks onto
@@ -72,15 +94,21 @@ def fit_pose(template: HeadTemplate, target68: np.ndarray, units: tuple[str, ...
     rows = list(rows)
     weights = np.zeros(len(index))
     for _ in range(rounds):
-        s, rot, t = similarity(fit_rest + np.einsum("k,kld->ld", weights, fit_deltas), target68)
+        offsets = np.einsum("k,knd->nd", weights, deltas)
+        s, rot, t, points = marched_similarity(template, fit_rest + np.einsum("k,kld->ld", weights, fit_deltas),
+                                               template.mesh.vertices + offsets, target68, lines, rounds=1)
+        if lines is not None:  # the marched jaw's template points, and what the shapes move them by
+            fit_rest[list(CONTOUR)] = points[list(CONTOUR)] - np.einsum("k,kld->ld", weights, fit_deltas)[list(CONTOUR)]
         base = s * fit_rest[rows] @ rot.T + t
         a = (s * np.einsum("kld,ed->kle", fit_deltas[:, rows], rot))[..., :2].reshape(len(index), -1).T
         b = (target68[rows] - base)[:, :2].ravel()
         lam = np.sqrt(ridge * np.mean(np.sum(a * a, axis=0)))
         weights = lsq_linear(np.vstack([a, lam * np.eye(len(index))]), np.r_[b, np.zeros(len(index))],
                              bounds=(0.0, 1.0)).x
-    s, rot, t = similarity(fit_rest + np.einsum("k,kld->ld", weights, fit_deltas), target68)
-    return weights, np.einsum("k,knd->nd", weights, deltas), s, rot, t
+    offsets = np.einsum("k,knd->nd", weights, deltas)
+    s, rot, t, _ = marched_similarity(template, fit_rest + np.einsum("k,kld->ld", weights, fit_deltas),
+                                      template.mesh.vertices + offsets, target68, lines, rounds=3)
+    return weights, offsets, s, rot, t
 
 
 def spatial_smooth(rest: np.ndarray, disp: np.ndarray, active: np.ndarray, radius: float) -> np.ndarray:

@@ -39,7 +39,8 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from lifelike.face.landmarks import IBUG68
-from lifelike.head.pose import (LIDS, MOUTH_ROWS, deformation_gradients, fit_points, fit_pose, similarity,
+from lifelike.head.contour import ContourLines, contour_lines, contour_normals
+from lifelike.head.pose import (LIDS, MOUTH_ROWS, deformation_gradients, fit_points, fit_pose, marched_similarity,
                                 spatial_smooth, unpose)
 from lifelike.head.template import HeadTemplate
 from lifelike.io.units import eye_centres
@@ -78,6 +79,12 @@ class WrapOptions:
         triangles on ICT faces).
     margin_weight : float
         ``w_l`` of the margin landmarks.
+    marched : tuple of int
+        The jaw-contour landmarks pulled as silhouette points (:mod:`lifelike.head.contour`): each
+        ICP round, the point of its candidate line on the current head's occluding contour, not a
+        fixed vertex (x, y; the jaw's depth never pulls).
+    contour_weight : float
+        ``w_l`` of the marched contour landmarks.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
         (:func:`spatial_smooth`), 0 for none. With the lids posed and pulled at their margins the
@@ -125,6 +132,8 @@ class WrapOptions:
     spatial_radius: float = 0.0
     margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
     margin_weight: float = 8.0
+    marched: tuple[int, ...] = tuple(range(17))
+    contour_weight: float = 8.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
@@ -150,7 +159,8 @@ class WrapResult:
     translation : (3,) float64
         ``aligned = scale * rotation @ template + translation``.
     landmarks : (68, 3) float64
-        The template's landmarks on the wrapped head in the photo's pose (``posed``).
+        The template's landmarks on the wrapped head in the photo's pose (``posed``), the marched
+        contour ones at their silhouette points.
     pulled : (N,) bool
         Vertices the data term pulled onto the detailed surface in the last round.
     seconds : float
@@ -243,14 +253,15 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     """
     start = time.perf_counter()
     target68 = landmarks.points[IBUG68]
-    s, rot, t, offsets, pose = _align(template, target68, landmarks.face_size, options)
+    lines = contour_lines(template) if options.marched else None
+    s, rot, t, offsets, pose = _align(template, target68, landmarks.face_size, options, lines)
     aligned = s * template.mesh.vertices @ rot.T + t
     rest = welded(template, aligned + s * offsets @ rot.T)
     tri_w = template.weld[template.mesh.triangles]
     skin_w = np.zeros(template.n_welded, bool)
     skin_w[template.weld[template.part == 0]] = True
     skin_tris = tri_w[skin_w[tri_w[:, 0]]]
-    system = _wrap_system(template, rest, skin_w, skin_tris, target68, options)
+    system = _wrap_system(template, rest, skin_w, skin_tris, target68, options, lines)
     disp, pulled = _register(system, rest, skin_w, skin_tris, surface, target68, landmarks.face_size, options)
     disp[~skin_w] = 0.0
     if options.spatial_radius > 0:
@@ -268,15 +279,20 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
         neutral = posed
     mesh = Mesh(neutral, template.mesh.triangles, uv=template.mesh.uv)
     fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
+    if system.lines is not None:  # the marched contour landmarks where they pulled: their silhouette points
+        pick = list(options.marched)
+        fitted[pick] = system.lines.march(posed_w, contour_normals(target68))[pick] @ posed_w
     seconds = time.perf_counter() - start
     logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
     return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
                       pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
 
 
-def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions):
+def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions,
+           lines: ContourLines | None):
     """The similarity of the template onto the photo's 68 landmarks, with the template's lids
-    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`).
+    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`), the jaw
+    contour marched to the template's silhouette (:func:`marched_similarity`).
 
     Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when nothing is posed)
     and the pose's weights by blendshape name.
@@ -289,9 +305,9 @@ def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, optio
     if not units:
         tri, bary = fit_points(template)
         points = np.einsum("lj,ljd->ld", bary, template.mesh.vertices[template.mesh.triangles[tri]])
-        s, rot, t = similarity(points, target68)
+        s, rot, t, _ = marched_similarity(template, points, template.mesh.vertices, target68, lines)
         return s, rot, t, np.zeros_like(template.mesh.vertices), {}
-    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows)
+    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows, lines=lines)
     pose = {u: float(w) for u, w in zip([u for u in units if u in template.names], weights)}
     logger.info("posed %s", ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05) or "nothing")
     return s, rot, t, offsets, pose
@@ -303,7 +319,8 @@ class _WrapSystem:
 
     ``bend`` is ``L^T L`` (area-weighted, skin only), ``landmark`` and ``landmark_rhs`` the
     landmark terms' matrices and right-hand sides per coordinate (x, y, z), ``area`` the relative
-    vertex areas (the data term's weights), ``adjacency`` the skin's vertex graph.
+    vertex areas (the data term's weights), ``adjacency`` the skin's vertex graph, ``lines`` the
+    marched contour landmarks' candidate lines on the welded mesh.
     """
 
     bend: sp.csc_matrix
@@ -311,10 +328,11 @@ class _WrapSystem:
     landmark_rhs: list
     area: np.ndarray
     adjacency: sp.csr_matrix
+    lines: ContourLines | None = None
 
 
 def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
-                 target68: np.ndarray, options: WrapOptions) -> _WrapSystem:
+                 target68: np.ndarray, options: WrapOptions, lines: ContourLines | None) -> _WrapSystem:
     adjacency = vertex_adjacency(skin_tris, template.n_welded)
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
     lap = sp.identity(template.n_welded, format="csr") - sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency
@@ -326,12 +344,14 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
     rows = _landmark_rows(template)
     use = np.zeros(68, bool)
     use[list(options.landmarks)] = True
-    rows = sp.diags(use.astype(float)) @ rows
+    fixed = use.copy()
+    fixed[list(options.marched)] = False  # pulled at their silhouette points, round by round
+    rows, plane = sp.diags(use.astype(float)) @ rows, sp.diags(fixed.astype(float)) @ rows
     residual68 = target68 - rows @ rest
     inner = np.arange(68) >= 17  # the jaw contour is a silhouette: its depth is not the surface's
     weight = options.landmark_weight
-    landmark = [rows.T @ rows * weight, rows.T @ rows * weight, rows[inner].T @ rows[inner] * weight]
-    landmark_rhs = [rows.T @ residual68[:, 0] * weight, rows.T @ residual68[:, 1] * weight,
+    landmark = [plane.T @ plane * weight, plane.T @ plane * weight, rows[inner].T @ rows[inner] * weight]
+    landmark_rhs = [plane.T @ residual68[:, 0] * weight, plane.T @ residual68[:, 1] * weight,
                     rows[inner].T @ residual68[inner, 2] * weight]
     if options.margin_landmarks:  # x, y only: the photo's lid and lip depth is not the margin's
         pick = np.zeros(68)
@@ -342,8 +362,9 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
         for k in range(2):
             landmark[k] = landmark[k] + margin.T @ weighted
             landmark_rhs[k] = landmark_rhs[k] + weighted.T @ residual[:, k]
+    lines = lines.welded(template.weld, template.n_welded) if lines is not None else None
     return _WrapSystem(bend=(lap.T @ lap).tocsc(), landmark=landmark, landmark_rhs=landmark_rhs, area=area,
-                       adjacency=adjacency)
+                       adjacency=adjacency, lines=lines)
 
 
 def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
@@ -375,12 +396,28 @@ def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tr
         data = sp.diags(weight)
         new = np.empty_like(disp)
         # x and y share their matrix (the same landmark rows): one factorisation for both
-        solve_xy = splu((stiffness * system.bend + lm[0] + eye + freeze).tocsc()).solve
-        new[:, 0], new[:, 1] = solve_xy(lm_rhs[0]), solve_xy(lm_rhs[1])
+        lm_xy, rhs_xy = _marched_terms(system, current, rest, target68, options)
+        solve_xy = splu((stiffness * system.bend + lm[0] + lm_xy + eye + freeze).tocsc()).solve
+        new[:, 0], new[:, 1] = solve_xy(lm_rhs[0] + rhs_xy[:, 0]), solve_xy(lm_rhs[1] + rhs_xy[:, 1])
         new[:, 2] = splu((stiffness * system.bend + lm[2] + eye + freeze + data).tocsc()).solve(
             lm_rhs[2] + weight * target_z)
         disp = new
     return disp, pulled
+
+
+def _marched_terms(system: _WrapSystem, current: np.ndarray, rest: np.ndarray, target68: np.ndarray,
+                   options: WrapOptions):
+    """The marched contour landmarks' (x, y) normal-equation terms for this round: each landmark's
+    point on ``current``'s occluding contour (:meth:`ContourLines.march`) pulled onto the photo's
+    landmark. Returns the (n, n) matrix and the (n, 2) right-hand side."""
+    n = len(rest)
+    if system.lines is None:
+        return sp.csc_matrix((n, n)), np.zeros((n, 2))
+    pick = np.asarray(options.marched)
+    rows = system.lines.march(current, contour_normals(target68))[pick]
+    residual = target68[pick, :2] - rows @ rest[:, :2]
+    weight = options.contour_weight
+    return (rows.T @ rows * weight).tocsc(), rows.T @ residual * weight
 
 
 def _cornea(eye: np.ndarray) -> np.ndarray:
