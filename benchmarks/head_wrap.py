@@ -54,6 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import ICT_NPZ, median, print_table  # noqa: E402
 
 from lifelike.face.landmarks import IBUG68  # noqa: E402
+from lifelike.head.contour import CONTOUR, contour_lines, contour_normals  # noqa: E402
 from lifelike.head.template import head_template  # noqa: E402
 from lifelike.render.raster import rasterize  # noqa: E402
 from lifelike.head.wrap import WrapOptions, wrap_head  # noqa: E402
@@ -165,7 +166,9 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     rig's (:func:`lifelike.rig.landmarks.template_landmarks`, lifted with a rim reach) attached
     to the head's skin, with the lids and inner lips at the head's margin points
     (``HeadTemplate.margin_triangle``: on the lid margins and the lips, each inner-lip point on
-    its own lip); not the wrap's own (whose lid points sit on the sockets' back wall, where the
+    its own lip), and the jaw contour (0-16) at its silhouette point in the photo's view
+    (:func:`reprojection`; ``lm fixed jaw % IOD``: the same with the jaw at the rig's fixed points,
+    the metric before); not the wrap's own (whose lid points sit on the sockets' back wall, where the
     detector's first hit MakeHuman's head); ``fitted lm % IOD`` is the wrap's own
     over the 52 it pulls (jaw, brows, nose, eye corners, outer lips). ``lm % IOD 3D``: the same
     distances against the detector's 3D iris distance, which a turned head does not foreshorten
@@ -188,10 +191,9 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     posed = ", ".join(f"{u} {w:.1f}" for u, w in head.wrap.pose.items() if w >= 0.1) or "-"
     points = character.landmarks.points
     iod = float(np.linalg.norm(points[468, :2] - points[473, :2]))
-    triangle, barycentric = _rim_landmarks(template)
     posed_head = head.wrap.posed if head.wrap.posed is not None else head.wrap.mesh.vertices
-    on_head = np.einsum("kj,kjd->kd", barycentric, posed_head[template.mesh.triangles[triangle]])[:, :2]
-    lm_iod = 100 * float(np.linalg.norm(on_head - points[IBUG68][:, :2], axis=1).mean()) / iod
+    fixed, marched = reprojection(template, posed_head, points[IBUG68])
+    lm_iod, lm_fixed = 100 * marched / iod, 100 * fixed / iod
     # a turned head foreshortens the eyes' distance in the image (008: to 0.41 of it): the same error
     # against the detector's 3D iris distance
     lm_iod3 = lm_iod * iod / float(np.linalg.norm(points[468] - points[473]))
@@ -208,7 +210,8 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     read = around & ~clean.exclude
     after = model.distance(clean.photo[read]) > 4
     return {"photo": name, "glasses": glasses_label or "-", "found": clean.glasses is not None,
-            "lm % IOD": lm_iod, "lm % IOD 3D": lm_iod3, "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
+            "lm % IOD": lm_iod, "lm % IOD 3D": lm_iod3, "lm fixed jaw % IOD": lm_fixed,
+            "fitted lm % IOD": lm_fitted} | wrap_quality(character, template, head.wrap) | {
         "not skin % raw": 100 * float(raw.mean()), "not skin % read": 100 * float(after.sum()) / max(around.sum(), 1),
         "cap": "bald" if clean.hair is None else "hair"} | {
         f"glasses {k}": v for k, v in texture_residuals(character, clean).items()} | {
@@ -304,7 +307,7 @@ def _rim_landmarks(template) -> tuple[np.ndarray, np.ndarray]:
     lips replaced by the head's margin points. The rig's own put an upper-lid point (37) on the
     lower lid and every lower inner-lip point on the upper lip (its closed mouth: the nearest
     triangle), where the photo's open mouth then read as a 16 % error of a well-posed head."""
-    if not _RIM:
+    if "value" not in _RIM:
         from lifelike.rig.hair import attach_roots
         from lifelike.rig.landmarks import template_landmarks
         from lifelike.rig.templates import default_template
@@ -318,6 +321,24 @@ def _rim_landmarks(template) -> tuple[np.ndarray, np.ndarray]:
         barycentric[_MARGIN_ROWS] = template.margin_barycentric[_MARGIN_ROWS]
         _RIM["value"] = (triangle, barycentric)
     return _RIM["value"]
+
+
+def reprojection(template, posed: np.ndarray, detected68: np.ndarray) -> tuple[float, float]:
+    """Mean 2D distance (pixels) of the head's 68 landmarks to the detected ones, two ways: with
+    every landmark at the rig's template point (:func:`_rim_landmarks`), and with the jaw contour
+    (0-16) at its silhouette point instead (:mod:`lifelike.head.contour`: the point of its candidate
+    line on the posed head's occluding contour in the photo's view). The detector's contour points
+    are where the face's outline is, which slides over the skin as the head turns: a fixed vertex
+    read 11 % IOD of jaw error on a three-quarter photo whose outline the head matched. Returns
+    ``(fixed, marched)``; the marched one is the reported reprojection."""
+    triangle, barycentric = _rim_landmarks(template)
+    on_head = np.einsum("kj,kjd->kd", barycentric, posed[template.mesh.triangles[triangle]])[:, :2]
+    if "lines" not in _RIM:
+        _RIM["lines"] = contour_lines(template)
+    marched = on_head.copy()
+    marched[list(CONTOUR)] = _RIM["lines"].march(posed, contour_normals(detected68)) @ posed[:, :2]
+    return (float(np.linalg.norm(on_head - detected68[:, :2], axis=1).mean()),
+            float(np.linalg.norm(marched - detected68[:, :2], axis=1).mean()))
 
 
 def _sheet_row(character, head, name: str, size: int = 256) -> np.ndarray:
@@ -376,10 +397,13 @@ def _print_reprojection(photos: list[dict]) -> None:
                       (parity is None or (r["photo"].isdigit() and int(r["photo"]) % 2 == parity))]
             if chosen:
                 lm, lm3 = [r["lm % IOD"] for r in chosen], [r["lm % IOD 3D"] for r in chosen]
+                old = [r["lm fixed jaw % IOD"] for r in chosen]
                 rows.append([pose, half, len(chosen), median(lm), max(lm), sum(v > 1.5 for v in lm), median(lm3),
-                             max(lm3)])
-    print_table("Landmark reprojection by pose and half (% IOD; 3D: of the unforeshortened IOD)",
-                ["pose", "half", "photos", "median", "max", "above 1.5", "3D median", "3D max"], rows)
+                             max(lm3), median(old), max(old)])
+    print_table("Landmark reprojection by pose and half (% IOD, jaw at its silhouette points; 3D: of the "
+                "unforeshortened IOD; fixed: the jaw at the rig's fixed points)",
+                ["pose", "half", "photos", "median", "max", "above 1.5", "3D median", "3D max", "fixed median",
+                 "fixed max"], rows)
 
 
 def _print_halves(photos: list[dict]) -> None:
