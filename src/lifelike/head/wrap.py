@@ -85,6 +85,11 @@ class WrapOptions:
         fixed vertex (x, y; the jaw's depth never pulls).
     contour_weight : float
         ``w_l`` of the marched contour landmarks.
+    group_weights : tuple of (tuple of int, float)
+        ``w_l`` (x, y) of groups of the fixed landmarks in place of ``landmark_weight``: the brows
+        (17-26) at 4. At 8 the inner brows and the nose bridge pulled apart to a face stretch of 2.05
+        on an up-tilted photo (1.82 at 4); the reprojection rose 0.02-0.13 % IOD (frontal median 0.55
+        -> 0.58), no photo crossed 1.5 %, the other photos' stretch unchanged.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
         (:func:`spatial_smooth`), 0 for none. With the lids posed and pulled at their margins the
@@ -133,6 +138,7 @@ class WrapOptions:
     margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
     margin_weight: float = 8.0
     marched: tuple[int, ...] = tuple(range(17))
+    group_weights: tuple = ((tuple(range(17, 27)), 4.0),)
     contour_weight: float = 8.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
@@ -346,11 +352,14 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
     use[list(options.landmarks)] = True
     fixed = use.copy()
     fixed[list(options.marched)] = False  # pulled at their silhouette points, round by round
-    rows, plane = sp.diags(use.astype(float)) @ rows, sp.diags(fixed.astype(float)) @ rows
+    scale = np.ones(68)
+    for group, value in options.group_weights:  # x, y only
+        scale[list(group)] = value / options.landmark_weight
+    rows, plane = sp.diags(use.astype(float)) @ rows, sp.diags(fixed * scale) @ rows
     residual68 = target68 - rows @ rest
     inner = np.arange(68) >= 17  # the jaw contour is a silhouette: its depth is not the surface's
     weight = options.landmark_weight
-    landmark = [plane.T @ plane * weight, plane.T @ plane * weight, rows[inner].T @ rows[inner] * weight]
+    landmark = [rows.T @ plane * weight, rows.T @ plane * weight, rows[inner].T @ rows[inner] * weight]
     landmark_rhs = [plane.T @ residual68[:, 0] * weight, plane.T @ residual68[:, 1] * weight,
                     rows[inner].T @ residual68[inner, 2] * weight]
     if options.margin_landmarks:  # x, y only: the photo's lid and lip depth is not the margin's
