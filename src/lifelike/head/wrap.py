@@ -39,7 +39,8 @@ from scipy.sparse.linalg import splu
 from scipy.spatial import cKDTree
 
 from lifelike.face.landmarks import IBUG68
-from lifelike.head.pose import (LIDS, MOUTH_ROWS, deformation_gradients, fit_points, fit_pose, similarity,
+from lifelike.head.contour import ContourLines, contour_lines, contour_normals
+from lifelike.head.pose import (LIDS, MOUTH_ROWS, deformation_gradients, fit_points, fit_pose, marched_similarity,
                                 spatial_smooth, unpose)
 from lifelike.head.template import HeadTemplate
 from lifelike.io.units import eye_centres
@@ -62,9 +63,10 @@ class WrapOptions:
     stiffness : tuple of float
         ``lambda`` per ICP round, relative to the data weight (1 per vertex).
     landmark_weight : float
-        ``w_l`` per landmark coordinate. 4: against 2, reprojection 1.35 -> 1.22 % IOD on the
-        15 benchmark photos (odd / even numbers 1.56 / 1.22 -> 1.35 / 1.10) and ICT surface
-        0.884 -> 0.876 %, worst stretch 1.73 -> 1.75.
+        ``w_l`` per landmark coordinate. 8 (with ``margin_weight`` 8 and no spatial average), chosen
+        on the odd-numbered frontal and three-quarter photos among 4 / 8 / 16 against margin 2 / 4 /
+        8: reprojection median 1.05 -> 0.83 % IOD there (16: 0.72 %, but face stretch 1.95), 0.75 % on
+        the even ones; ICT surface unchanged (0.877 %), worst stretch 1.73.
     landmarks : tuple of int
         The iBUG-68 landmarks that pull (x, y; z for those past the jaw line): jaw, brows, nose,
         the eye corners and the outer lips. (With the similarity fitted on the lids' and inner
@@ -77,10 +79,23 @@ class WrapOptions:
         triangles on ICT faces).
     margin_weight : float
         ``w_l`` of the margin landmarks.
+    marched : tuple of int
+        The jaw-contour landmarks pulled as silhouette points (:mod:`lifelike.head.contour`): each
+        ICP round, the point of its candidate line on the current head's occluding contour, not a
+        fixed vertex (x, y; the jaw's depth never pulls).
+    contour_weight : float
+        ``w_l`` of the marched contour landmarks.
+    group_weights : tuple of (tuple of int, float)
+        ``w_l`` (x, y) of groups of the fixed landmarks in place of ``landmark_weight``: the brows
+        (17-26) at 4. At 8 the inner brows and the nose bridge pulled apart to a face stretch of 2.05
+        on an up-tilted photo (1.82 at 4); the reprojection rose 0.02-0.13 % IOD (frontal median 0.55
+        -> 0.58), no photo crossed 1.5 %, the other photos' stretch unchanged.
     spatial_radius : float
         Radius (fraction of the face size) of a 3D Gaussian average of the fitted field
-        (:func:`spatial_smooth`); 0.02 removes the last folds at the eyelids, 0.03 keeps the
-        brows' and temples' UV stretch under 2x (1.90 worst on ICT faces, 2.10 at 0.02).
+        (:func:`spatial_smooth`), 0 for none. With the lids posed and pulled at their margins the
+        fit folds nothing without it (with weights 4 / 2: 0 flips, worst stretch 1.71 on ICT faces,
+        1.76 on the 37 frontal photos), while 0.03 averaged the eye corners' and lids' landmark pull
+        away (reprojection 1.12 -> 0.95 % IOD on the frontal photos without it, 4 -> 0 above 1.5 %).
     anchor : float
         ``eps``, the pull of every vertex toward the aligned template.
     erode : int
@@ -112,16 +127,19 @@ class WrapOptions:
     """
 
     stiffness: tuple[float, ...] = (100.0, 30.0, 10.0)
-    landmark_weight: float = 4.0
+    landmark_weight: float = 8.0
     anchor: float = 1e-3
     erode: int = 3
     min_facing: float = 0.5
     unfold_rounds: int = 60
     feature_margin: float = 0.03
     landmarks: tuple[int, ...] = tuple(range(36)) + (36, 39, 42, 45) + tuple(range(48, 60))
-    spatial_radius: float = 0.03
+    spatial_radius: float = 0.0
     margin_landmarks: tuple[int, ...] = (37, 38, 40, 41, 43, 44, 46, 47) + tuple(range(60, 68))
-    margin_weight: float = 2.0
+    margin_weight: float = 8.0
+    marched: tuple[int, ...] = tuple(range(17))
+    group_weights: tuple = ((tuple(range(17, 27)), 4.0),)
+    contour_weight: float = 8.0
     mouth_units: tuple[str, ...] = ("jawOpen", "mouthSmileLeft", "mouthSmileRight", "mouthStretchLeft",
                                     "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
                                     "mouthLowerDownLeft", "mouthLowerDownRight", "mouthFunnel", "mouthPucker")
@@ -147,7 +165,8 @@ class WrapResult:
     translation : (3,) float64
         ``aligned = scale * rotation @ template + translation``.
     landmarks : (68, 3) float64
-        The template's landmarks on the wrapped head in the photo's pose (``posed``).
+        The template's landmarks on the wrapped head in the photo's pose (``posed``), the marched
+        contour ones at their silhouette points.
     pulled : (N,) bool
         Vertices the data term pulled onto the detailed surface in the last round.
     seconds : float
@@ -240,14 +259,15 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     """
     start = time.perf_counter()
     target68 = landmarks.points[IBUG68]
-    s, rot, t, offsets, pose = _align(template, target68, landmarks.face_size, options)
+    lines = contour_lines(template) if options.marched else None
+    s, rot, t, offsets, pose = _align(template, target68, landmarks.face_size, options, lines)
     aligned = s * template.mesh.vertices @ rot.T + t
     rest = welded(template, aligned + s * offsets @ rot.T)
     tri_w = template.weld[template.mesh.triangles]
     skin_w = np.zeros(template.n_welded, bool)
     skin_w[template.weld[template.part == 0]] = True
     skin_tris = tri_w[skin_w[tri_w[:, 0]]]
-    system = _wrap_system(template, rest, skin_w, skin_tris, target68, options)
+    system = _wrap_system(template, rest, skin_w, skin_tris, target68, options, lines)
     disp, pulled = _register(system, rest, skin_w, skin_tris, surface, target68, landmarks.face_size, options)
     disp[~skin_w] = 0.0
     if options.spatial_radius > 0:
@@ -265,15 +285,20 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
         neutral = posed
     mesh = Mesh(neutral, template.mesh.triangles, uv=template.mesh.uv)
     fitted = np.einsum("kj,kjd->kd", template.landmark_barycentric, posed[template.mesh.triangles[template.landmark_triangle]])
+    if system.lines is not None:  # the marched contour landmarks where they pulled: their silhouette points
+        pick = list(options.marched)
+        fitted[pick] = system.lines.march(posed_w, contour_normals(target68))[pick] @ posed_w
     seconds = time.perf_counter() - start
     logger.info("wrapped the head: %d vertices, %d pulled onto the face, %.2f s", len(posed), pulled.sum(), seconds)
     return WrapResult(mesh=mesh, aligned=aligned, scale=float(s), rotation=rot, translation=t, landmarks=fitted,
                       pulled=pulled[template.weld], seconds=seconds, posed=posed, pose=pose)
 
 
-def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions):
+def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, options: WrapOptions,
+           lines: ContourLines | None):
     """The similarity of the template onto the photo's 68 landmarks, with the template's lids
-    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`).
+    posed to the photo's and its mouth too when the photo's is open (:func:`fit_pose`), the jaw
+    contour marched to the template's silhouette (:func:`marched_similarity`).
 
     Returns ``s, rot, t``, the pose's offsets (N, 3) in template space (0 when nothing is posed)
     and the pose's weights by blendshape name.
@@ -286,9 +311,9 @@ def _align(template: HeadTemplate, target68: np.ndarray, face_size: float, optio
     if not units:
         tri, bary = fit_points(template)
         points = np.einsum("lj,ljd->ld", bary, template.mesh.vertices[template.mesh.triangles[tri]])
-        s, rot, t = similarity(points, target68)
+        s, rot, t, _ = marched_similarity(template, points, template.mesh.vertices, target68, lines)
         return s, rot, t, np.zeros_like(template.mesh.vertices), {}
-    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows)
+    weights, offsets, s, rot, t = fit_pose(template, target68, units, rows, lines=lines)
     pose = {u: float(w) for u, w in zip([u for u in units if u in template.names], weights)}
     logger.info("posed %s", ", ".join(f"{u} {w:.2f}" for u, w in pose.items() if w > 0.05) or "nothing")
     return s, rot, t, offsets, pose
@@ -300,7 +325,8 @@ class _WrapSystem:
 
     ``bend`` is ``L^T L`` (area-weighted, skin only), ``landmark`` and ``landmark_rhs`` the
     landmark terms' matrices and right-hand sides per coordinate (x, y, z), ``area`` the relative
-    vertex areas (the data term's weights), ``adjacency`` the skin's vertex graph.
+    vertex areas (the data term's weights), ``adjacency`` the skin's vertex graph, ``lines`` the
+    marched contour landmarks' candidate lines on the welded mesh.
     """
 
     bend: sp.csc_matrix
@@ -308,10 +334,11 @@ class _WrapSystem:
     landmark_rhs: list
     area: np.ndarray
     adjacency: sp.csr_matrix
+    lines: ContourLines | None = None
 
 
 def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
-                 target68: np.ndarray, options: WrapOptions) -> _WrapSystem:
+                 target68: np.ndarray, options: WrapOptions, lines: ContourLines | None) -> _WrapSystem:
     adjacency = vertex_adjacency(skin_tris, template.n_welded)
     degree = np.asarray(adjacency.sum(axis=1)).ravel()
     lap = sp.identity(template.n_welded, format="csr") - sp.diags(1.0 / np.maximum(degree, 1)) @ adjacency
@@ -323,12 +350,17 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
     rows = _landmark_rows(template)
     use = np.zeros(68, bool)
     use[list(options.landmarks)] = True
-    rows = sp.diags(use.astype(float)) @ rows
+    fixed = use.copy()
+    fixed[list(options.marched)] = False  # pulled at their silhouette points, round by round
+    scale = np.ones(68)
+    for group, value in options.group_weights:  # x, y only
+        scale[list(group)] = value / options.landmark_weight
+    rows, plane = sp.diags(use.astype(float)) @ rows, sp.diags(fixed * scale) @ rows
     residual68 = target68 - rows @ rest
     inner = np.arange(68) >= 17  # the jaw contour is a silhouette: its depth is not the surface's
     weight = options.landmark_weight
-    landmark = [rows.T @ rows * weight, rows.T @ rows * weight, rows[inner].T @ rows[inner] * weight]
-    landmark_rhs = [rows.T @ residual68[:, 0] * weight, rows.T @ residual68[:, 1] * weight,
+    landmark = [rows.T @ plane * weight, rows.T @ plane * weight, rows[inner].T @ rows[inner] * weight]
+    landmark_rhs = [plane.T @ residual68[:, 0] * weight, plane.T @ residual68[:, 1] * weight,
                     rows[inner].T @ residual68[inner, 2] * weight]
     if options.margin_landmarks:  # x, y only: the photo's lid and lip depth is not the margin's
         pick = np.zeros(68)
@@ -339,8 +371,9 @@ def _wrap_system(template: HeadTemplate, rest: np.ndarray, skin_w: np.ndarray, s
         for k in range(2):
             landmark[k] = landmark[k] + margin.T @ weighted
             landmark_rhs[k] = landmark_rhs[k] + weighted.T @ residual[:, k]
+    lines = lines.welded(template.weld, template.n_welded) if lines is not None else None
     return _WrapSystem(bend=(lap.T @ lap).tocsc(), landmark=landmark, landmark_rhs=landmark_rhs, area=area,
-                       adjacency=adjacency)
+                       adjacency=adjacency, lines=lines)
 
 
 def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tris: np.ndarray,
@@ -372,12 +405,28 @@ def _register(system: _WrapSystem, rest: np.ndarray, skin_w: np.ndarray, skin_tr
         data = sp.diags(weight)
         new = np.empty_like(disp)
         # x and y share their matrix (the same landmark rows): one factorisation for both
-        solve_xy = splu((stiffness * system.bend + lm[0] + eye + freeze).tocsc()).solve
-        new[:, 0], new[:, 1] = solve_xy(lm_rhs[0]), solve_xy(lm_rhs[1])
+        lm_xy, rhs_xy = _marched_terms(system, current, rest, target68, options)
+        solve_xy = splu((stiffness * system.bend + lm[0] + lm_xy + eye + freeze).tocsc()).solve
+        new[:, 0], new[:, 1] = solve_xy(lm_rhs[0] + rhs_xy[:, 0]), solve_xy(lm_rhs[1] + rhs_xy[:, 1])
         new[:, 2] = splu((stiffness * system.bend + lm[2] + eye + freeze + data).tocsc()).solve(
             lm_rhs[2] + weight * target_z)
         disp = new
     return disp, pulled
+
+
+def _marched_terms(system: _WrapSystem, current: np.ndarray, rest: np.ndarray, target68: np.ndarray,
+                   options: WrapOptions):
+    """The marched contour landmarks' (x, y) normal-equation terms for this round: each landmark's
+    point on ``current``'s occluding contour (:meth:`ContourLines.march`) pulled onto the photo's
+    landmark. Returns the (n, n) matrix and the (n, 2) right-hand side."""
+    n = len(rest)
+    if system.lines is None:
+        return sp.csc_matrix((n, n)), np.zeros((n, 2))
+    pick = np.asarray(options.marched)
+    rows = system.lines.march(current, contour_normals(target68))[pick]
+    residual = target68[pick, :2] - rows @ rest[:, :2]
+    weight = options.contour_weight
+    return (rows.T @ rows * weight).tocsc(), rows.T @ residual * weight
 
 
 def _cornea(eye: np.ndarray) -> np.ndarray:
