@@ -267,3 +267,26 @@ def test_the_glasses_fill_has_the_skins_colour_and_grain_not_a_lens_glare():
     inner = np.zeros_like(hole)
     inner[34:62, 28:68] = True
     assert _band_std(out, inner) > 0.6 * _band_std(image, skin)
+
+
+def test_the_glasses_fill_follows_the_lightings_shading_not_the_rings_mean():
+    """Skin of one albedo under a shading that darkens toward a socket in the hole's middle (and is
+    lighter above than below, like a lit forehead over the cheeks): given the shading, the fill
+    is as dark as the true skin there; the ring's mean alone (no shading) is lighter."""
+    from lifelike.head.fill import fill_skin_box
+
+    h = w = 120
+    yy, xx = np.mgrid[0:h, 0:w]
+    shade = 1.0 - 0.35 * np.exp(-((yy - 60) ** 2 + (xx - 60) ** 2) / (2 * 18.0 ** 2)) + 0.15 * (60 - yy) / 60
+    shade = np.repeat(shade[..., None], 3, axis=2).astype(np.float32)
+    albedo = np.array((0.7, 0.5, 0.4), np.float32)
+    image = _grainy_skin(h) - np.array((0.75, 0.55, 0.45), np.float32) + albedo  # the grain on the albedo
+    image = np.clip(image * shade, 0, 1).astype(np.float32)
+    hole = (np.abs(yy - 60) < 24) & (np.abs(xx - 60) < 30)
+    truth = albedo * shade
+    (shaded,) = fill_skin_box([image], hole, ~hole, 20, grain_sigma=3.0, band=8.0, shades=[shade])
+    (flat,) = fill_skin_box([image], hole, ~hole, 20, grain_sigma=3.0, band=8.0)
+    core = (np.abs(yy - 60) < 8) & (np.abs(xx - 60) < 8)
+    assert np.abs(shaded[core].mean(axis=0) - truth[core].mean(axis=0)).max() < 0.03
+    assert (flat[core].mean(axis=0) - truth[core].mean(axis=0)).min() > 0.1  # the ring's mean: lighter
+    assert np.array_equal(shaded[~hole], image[~hole])

@@ -13,6 +13,12 @@ on a face it leaves a flat, textureless patch, and a pale one where the border i
   band, so a deep pixel still reads skin next to the border), ramped in over a few pixels from the
   border; a mirrored pixel that is not skin (a brow, hair, the background) adds no grain.
 
+With a ``shade`` image (the lighting's shading ``l . Y(n)`` of Eq. (2.1) on the coarse surface,
+section 2.3), the low frequencies follow the shading the skin would have in the hole: each
+channel is fitted on the skin around it as ``a + b * shade`` (:func:`_shading_fit`), and the
+push-pull interpolates only what that leaves (the skin's own colour changes); a hole across the
+eye sockets is then as shaded as they are, not the mean of the lit forehead and cheeks round it.
+
 No randomness: the same image and masks give the same bytes.
 """
 
@@ -22,7 +28,9 @@ import cv2
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
-__all__ = ["fill_skin", "fill_skin_box"]
+from lifelike.render.sh import shading
+
+__all__ = ["fill_skin", "fill_skin_box", "inpaint_box"]
 
 
 def _push_pull(image: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -68,8 +76,29 @@ def _mirrored(hole: np.ndarray, skin: np.ndarray, band: float) -> tuple[np.ndarr
     return (ry, rx), ok, d
 
 
+def _shading_fit(image: np.ndarray, shade: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(h, w, c) float32: per channel ``a + b * shade`` fitted to ``image`` by weighted least squares
+    on the pixels where ``weight`` > 0, refitted once without those beyond 2.5 robust standard
+    deviations (a strand, a shadow's edge); ``b`` kept >= 0 (the skin is not darker where lit: a
+    negative slope leaves the weighted mean)."""
+    out = np.empty(image.shape, np.float32)
+    on = weight > 0
+    for c in range(image.shape[2]):
+        x, y, w = shade[..., c][on].astype(np.float64), image[..., c][on].astype(np.float64), weight[on]
+        keep = np.ones(x.shape, bool)
+        for _ in range(2):
+            # the weighted line in closed form (plain sums: no threaded BLAS, the same bytes in every worker)
+            xm, ym = np.average(x[keep], weights=w[keep]), np.average(y[keep], weights=w[keep])
+            dx = x[keep] - xm
+            b = max(float(np.sum(w[keep] * dx * (y[keep] - ym)) / max(np.sum(w[keep] * dx * dx), 1e-12)), 0.0)
+            r = y - ym - b * (x - xm)
+            keep = np.abs(r) <= 2.5 * 1.4826 * max(float(np.median(np.abs(r[keep]))), 1e-6)
+        out[..., c] = ym + b * (shade[..., c] - xm)
+    return out
+
+
 def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma: float, band: float,
-              ramp: float = 3.0) -> np.ndarray:
+              ramp: float = 3.0, shade: np.ndarray | None = None) -> np.ndarray:
     """``image`` with ``hole`` filled from the ``skin`` pixels: their colour, smooth, and their grain.
 
     Parameters
@@ -86,6 +115,9 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
         Width (px) of the skin band beyond the hole's border whose grain is mirrored into it.
     ramp : float
         Distance (px) from the hole's border over which the grain comes in.
+    shade : (h, w, c) float, optional
+        The lighting's shading at every pixel (hole included): the colour is fitted to it on the
+        skin and the push-pull interpolates the rest (module docstring).
 
     Returns
     -------
@@ -98,7 +130,11 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
     source = weight >= 0.5
     if not hole.any() or not source.any():
         return out
-    colour = _push_pull(out, weight)
+    if shade is None:
+        colour = _push_pull(out, weight)
+    else:
+        shaded = _shading_fit(out, shade, weight)
+        colour = shaded + _push_pull(out - shaded, weight)
     # the grain of the lightness only, the same in every channel: a mirrored speck of another
     # colour (a lash, a nose pad's shadow) reads as a stain, one of the skin's own shade does not
     grey = out.mean(axis=2)
@@ -116,9 +152,10 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
 
 
 def fill_skin_box(images: list[np.ndarray], hole: np.ndarray, skin: np.ndarray, pad: int, grain_sigma: float,
-                  band: float, ramp: float = 3.0) -> list[np.ndarray]:
+                  band: float, ramp: float = 3.0, shades: list | None = None) -> list[np.ndarray]:
     """:func:`fill_skin` of each of ``images`` on ``hole``'s box grown by ``pad`` px, each clipped to
-    its own range on the box; the images are copied, not changed."""
+    its own range on the box; the images are copied, not changed. ``shades``: one ``shade`` (or
+    None) per image, each (h, w, 3) or a callable of the box ``(y0, y1, x0, x1)`` giving its crop."""
     outs = [np.array(i, np.float32, copy=True) for i in images]
     ys, xs = np.nonzero(hole)
     if ys.size == 0:
@@ -127,8 +164,45 @@ def fill_skin_box(images: list[np.ndarray], hole: np.ndarray, skin: np.ndarray, 
     y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, h)
     x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, w)
     m, s = hole[y0:y1, x0:x1], np.asarray(skin, np.float32)[y0:y1, x0:x1]
-    for out in outs:
+    for out, shade in zip(outs, shades or [None] * len(outs)):
         crop = out[y0:y1, x0:x1]
-        filled = fill_skin(crop, m, s, grain_sigma, band, ramp)
+        if callable(shade):
+            shade = shade((y0, y1, x0, x1))
+        elif shade is not None:
+            shade = shade[y0:y1, x0:x1]
+        filled = fill_skin(crop, m, s, grain_sigma, band, ramp, shade)
         crop[m] = np.clip(filled[m], 0.0, max(float(crop.max()), 0.0))
     return outs
+
+
+def surface_shading(surface, coefficients: np.ndarray):
+    """A callable of a box ``(y0, y1, x0, x1)`` giving the shading ``l . Y(n)`` (Eq. (2.1), (h, w, 3)
+    float32) of ``surface``'s normals on it; off the surface's mask (the temples beyond the face,
+    where a frame's corners run) the surface's shading interpolated by push-pull."""
+    def box(b):
+        y0, y1, x0, x1 = b
+        on = surface.mask[y0:y1, x0:x1]
+        shade = shading(surface.normals[y0:y1, x0:x1], coefficients).astype(np.float32)
+        if on.all() or not on.any():
+            return shade
+        return np.where(on[..., None], shade, _push_pull(shade, on.astype(np.float32)))
+    return box
+
+
+def inpaint_box(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
+    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box
+    (the fill when no skin model could be fitted: nothing then tells skin from the background)."""
+    ys, xs = np.nonzero(mask)
+    pad = 3 * radius + 2
+    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
+    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
+    out = np.array(image, np.float32, copy=True)
+    m = mask[y0:y1, x0:x1]
+    crop = out[y0:y1, x0:x1]
+    # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
+    # (which may exceed 1) within the 256 levels the texture is saved with anyway
+    top = max(float(crop.max()), 1e-6)
+    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
+                         cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
+    crop[m] = filled[m]
+    return out

@@ -30,7 +30,7 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
-from lifelike.head.fill import fill_skin_box
+from lifelike.head.fill import fill_skin_box, inpaint_box, surface_shading
 from lifelike.head.leftovers import eye_guard, leftover_patches
 
 __all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "hair_cap_shading", "scalp_weights"]
@@ -258,25 +258,6 @@ def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reac
     return out
 
 
-def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
-    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box
-    (the fill when no skin model could be fitted: nothing then tells skin from the background)."""
-    ys, xs = np.nonzero(mask)
-    pad = 3 * radius + 2
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
-    out = np.array(image, np.float32, copy=True)
-    m = mask[y0:y1, x0:x1]
-    crop = out[y0:y1, x0:x1]
-    # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
-    # (which may exceed 1) within the 256 levels the texture is saved with anyway
-    top = max(float(crop.max()), 1e-6)
-    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
-                         cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
-    crop[m] = filled[m]
-    return out
-
-
 def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: float, guard, hair) -> np.ndarray:
     """(h, w) bool: :func:`lifelike.head.leftovers.leftover_patches` of the glasses within 4 % of the
     face size of the face oval, away from :func:`_kept_eyes`, the brows and ``hair``, above the nose
@@ -302,10 +283,13 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     return leftover_patches(lightness, glasses, skin & allowed, allowed, face)
 
 
-def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair):
+def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair,
+                  shade=None):
     """Photo and albedo with ``grown`` filled by :func:`lifelike.head.fill.fill_skin_box` from the skin
-    within 10 % of the face size around it: skin-coloured pixels (``model``), neither ``foreign``,
-    ``hair`` (the hair stage's strands, None: none) nor the eyes and brows grown by 1 % of the face size."""
+    within 5 % of the face size around it: skin-coloured pixels (``model``), neither ``foreign``,
+    ``hair`` (the hair stage's strands, None: none) nor the eyes and brows grown by 1 % of the face size;
+    the photo's colour follows ``shade`` (the lighting's shading, a callable of the box; the albedo
+    is de-lit already)."""
     pad = int(round(0.05 * face))
     near = _within(grown, pad) & ~grown
     features = _within(masks.eyes | masks.brows, int(round(0.01 * face)))
@@ -322,7 +306,7 @@ def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, th
     weight = np.exp(-0.5 * (lit.distance(colours) / 4.0) ** 2) if lit is not None else 1.0
     skin[ys, xs] = np.where(model.distance(colours) <= threshold, weight, 0.0)
     return tuple(fill_skin_box([photo, albedo], grown, skin, pad, grain_sigma=0.012 * face,
-                               band=max(0.04 * face, 4.0), ramp=max(0.008 * face, 2.0)))
+                               band=max(0.04 * face, 4.0), ramp=max(0.008 * face, 2.0), shades=[shade, None]))
 
 
 def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
@@ -363,10 +347,11 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
             grown &= ~guard
         if model is not None:
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
-            photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map)
+            shade = surface_shading(character.coarse_surface or character.surface, character.lighting.coefficients)
+            photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map, shade)
         else:
             radius = max(int(round(0.005 * face)), 3)
-            photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
+            photo, albedo = inpaint_box(photo, grown, radius), inpaint_box(albedo, grown, radius)
         glasses = grown
     exclude = np.zeros((h, w), bool)
     hair = hair_albedo = None
