@@ -58,3 +58,27 @@ def test_leftover_marks_touching_the_mask_join_it_shading_and_far_marks_do_not()
     assert found[~(rim | glare)].mean() < 0.002  # the shading and the grain stay
     again = leftover_patches(lightness, hole, skin, allowed, face=500.0)
     assert np.array_equal(found, again)
+
+
+def test_a_light_band_in_the_brows_joins_the_mask_the_brows_dark_hairs_do_not():
+    """Inside the brows' mask only a mark lighter than the skin joins (a clear frame's top edge
+    under the brow); the brow's own dark hairs touching the hole stay."""
+    from lifelike.head.leftovers import leftover_patches
+
+    rng = np.random.default_rng(1)
+    h, w = 240, 240
+    yy, xx = np.mgrid[0:h, 0:w]
+    lightness = (70 + rng.normal(0, 1.5, (h, w))).astype(np.float32)
+    hole = (np.abs(yy - 120) < 20) & (np.abs(xx - 120) < 40)
+    brows = (yy >= 88) & (yy < 101) & (np.abs(xx - 120) < 45)  # down to the hole (from row 101)
+    edge = brows & (yy >= 96) & (xx < 120)  # a light band along the hole's top, left half
+    hairs = brows & (yy >= 92) & (xx >= 125)  # the brow's dark hairs, right half, down to the hole
+    lightness[edge] += 14  # above the 8 L floor
+    lightness[hairs] -= 30
+    allowed = ~brows
+    skin = ~hole & ~brows
+    found = leftover_patches(lightness, hole, skin, allowed, face=500.0, light_only=brows)
+    assert found[edge].mean() > 0.9
+    assert not found[hairs].any()
+    without = leftover_patches(lightness, hole, skin, allowed, face=500.0)
+    assert not without[brows].any()

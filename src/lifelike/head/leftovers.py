@@ -69,12 +69,17 @@ def local_lightness(lightness: np.ndarray, source: np.ndarray, sigma: float) -> 
 
 
 def leftover_patches(lightness: np.ndarray, hole: np.ndarray, skin: np.ndarray, allowed: np.ndarray, face: float,
-                     reach: float = 0.02, ring: float = 0.06, k: float = 3.0, floor: float = 8.0) -> np.ndarray:
+                     reach: float = 0.02, ring: float = 0.06, k: float = 3.0, floor: float = 8.0,
+                     light_only: np.ndarray | None = None, k_light: float = 2.0) -> np.ndarray:
     """(h, w) bool: the pixels within ``reach`` of the face size of ``hole`` and ``allowed`` whose
     ``lightness`` (CIELAB L, 0-100) departs from the skin's local lightness (:func:`local_lightness`
     of the ``skin`` pixels from ``reach`` to ``ring`` beyond the hole, sigma ``ring``) by more
     than ``k`` robust standard deviations of the ring's own departures, and at least ``floor``,
-    in pieces connected to the hole. Nothing where the ring has fewer than 50 skin pixels."""
+    in pieces connected to the hole. Nothing where the ring has fewer than 50 skin pixels.
+
+    ``light_only`` (the brows): pixels there are taken only when lighter than the skin, by
+    ``k_light`` robust standard deviations (at least ``floor``): a brow's hairs are darker than the
+    skin, so a light band in the brows' mask is no brow but a clear frame's top edge under it."""
     near = _within(hole, int(round(reach * face)))
     source = skin & _within(hole, int(round(ring * face))) & ~near
     out = np.zeros(hole.shape, bool)
@@ -89,7 +94,10 @@ def leftover_patches(lightness: np.ndarray, hole: np.ndarray, skin: np.ndarray, 
     r = residual[src]
     spread = 1.4826 * float(np.median(np.abs(r - np.median(r))))
     limit = max(k * spread, floor)
-    odd = (np.abs(residual) > limit) & near[y0:y1, x0:x1] & allowed[y0:y1, x0:x1] & ~hole[y0:y1, x0:x1]
+    odd = (np.abs(residual) > limit) & allowed[y0:y1, x0:x1]
+    if light_only is not None:
+        odd |= (residual > max(k_light * spread, floor)) & light_only[y0:y1, x0:x1]
+    odd &= near[y0:y1, x0:x1] & ~hole[y0:y1, x0:x1]
     count, labels = cv2.connectedComponents((odd | hole[y0:y1, x0:x1]).astype(np.uint8))
     touching = np.unique(labels[hole[y0:y1, x0:x1]])
     out[y0:y1, x0:x1] = odd & np.isin(labels, touching[touching > 0])

@@ -140,6 +140,8 @@ def _glasses(character) -> tuple[np.ndarray, bool] | None:
         return None
     photo, masks, landmarks = character.photo.pixels, character.masks, character.landmarks
     lenses = _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
+    if not found.tinted:  # clear lenses: the brows above them are seen (the dark-lens test's hysteresis reaches them)
+        lenses &= ~masks.brows
     return frames | lenses, bool(found.tinted)
 
 
@@ -280,7 +282,8 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     if hair is not None:
         allowed &= ~hair
     lightness = cv2.cvtColor(np.clip(photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0]
-    return leftover_patches(lightness, glasses, skin & allowed, allowed, face)
+    brows = masks.brows & ~_kept_eyes(masks, face, guard) & ~(hair if hair is not None else False)
+    return leftover_patches(lightness, glasses, skin & allowed, allowed, face, light_only=brows)
 
 
 def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair,
