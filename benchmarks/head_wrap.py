@@ -28,8 +28,11 @@ distance), flips, worst face stretch, the glasses and not-skin share around the 
 after cleaning (:func:`one_photo`), the hair cap, the stages' seconds (wall, and the head's CPU
 seconds), the texels the bake measured and the mouth pose fitted to an open mouth, and the glasses'
 left-overs in the cleaned photo (:func:`texture_residuals`: dark and light pixels round the mask
-against the skin's local lightness, the fill's lightness above and below the eyes), with their
-medians on odd and even photo numbers.
+against the skin's local lightness, in the zone and ``beside`` the filled mask, the fill's lightness
+above and below the eyes), the share of the brows' mask filled (``brows filled %``: skin painted over
+the brows), with their medians on odd and even photo numbers; and the fill against the truth
+(:func:`_fill_truth.fill_truth`: every glasses photo's filled mask carried onto each photo of the
+run without glasses, filled, and compared with the skin it hides).
 
 A contact sheet (``--sheet``) shows every photo's head: photo | front | side | smile, textured.
 
@@ -51,6 +54,7 @@ from scipy.spatial import cKDTree
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _common import ICT_NPZ, median, print_table  # noqa: E402
+from _fill_truth import fill_truth  # noqa: E402
 
 from lifelike.face.landmarks import IBUG68  # noqa: E402
 from lifelike.head.template import head_template  # noqa: E402
@@ -207,7 +211,8 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
         "cap": "bald" if clean.hair is None else "hair"} | {
         f"glasses {k}": v for k, v in texture_residuals(character, clean).items()} | {
         "texture s": head.seconds["texture"], "bake s": head.seconds["bake"], "head s": total, "head cpu s": cpu,
-        f"seen texels {map_size}": int(head.maps.seen.sum()), "mouth pose": posed}, (character, head)
+        f"seen texels {map_size}": int(head.maps.seen.sum()), "mouth pose": posed,
+        "brows filled %": 0.0 if clean.glasses is None else 100 * float(clean.glasses[masks.brows].mean())}, (character, head, clean)
 
 
 def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = (0.03, 0.06), k: float = 3.0,
@@ -220,7 +225,10 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     :class:`SkinModel`, distance <= 4, with the lightness weighted 0.35 and 1) averaged with Gaussian weights. ``dark
     %`` / ``light %``: share of the zone's pixels; ``fill dL above`` / ``below``: the median
     residual of the filled pixels above / below the eyes' line (0 = the skin's shading). With
-    ``maps``: also the (h, w) bool maps of the dark and the light pixels."""
+    ``maps``: also the (h, w) bool maps of the dark and the light pixels. ``beside dark %`` / ``beside
+    light %``: the same shares on the zone beyond the filled mask only (the frame's left-overs; the
+    filled pixels follow the lighting's shading, which this reference does not, and are judged
+    against the truth by :func:`_fill_truth.fill_truth`)."""
     import cv2
     from scipy.ndimage import binary_fill_holes
 
@@ -228,7 +236,8 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     from lifelike.head.texture import SkinModel
 
     if clean.glasses is None:
-        none = {"dark %": 0.0, "light %": 0.0, "fill dL above": 0.0, "fill dL below": 0.0, "skin spread L": 0.0}
+        none = {"dark %": 0.0, "light %": 0.0, "beside dark %": 0.0, "beside light %": 0.0, "fill dL above": 0.0,
+                "fill dL below": 0.0, "skin spread L": 0.0}
         empty = np.zeros(clean.exclude.shape, bool)
         return (none, empty, empty) if maps else none
     masks, face, photo = character.masks, character.landmarks.face_size, character.photo.pixels
@@ -277,7 +286,10 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     inside = hole[zy, zx]
     eye_line = float(character.landmarks.points[[33, 133, 263, 362], 1].mean())
     above, below = inside & (zy < eye_line), inside & (zy >= eye_line)
+    beside = ~inside  # the left-overs proper: the zone beyond the filled mask (inside it, the fill's shading)
     figures = {"dark %": 100 * float((r < -limit).mean()), "light %": 100 * float((r > limit).mean()),
+               "beside dark %": 100 * float((r[beside] < -limit).mean()) if beside.any() else 0.0,
+               "beside light %": 100 * float((r[beside] > limit).mean()) if beside.any() else 0.0,
                "fill dL above": float(np.median(r[above])) if above.any() else 0.0,
                "fill dL below": float(np.median(r[below])) if below.any() else 0.0, "skin spread L": spread}
     if not maps:
@@ -357,7 +369,8 @@ def _photo_set(choice: list[str]) -> dict:
 def _print_halves(photos: list[dict]) -> None:
     """The glasses' left-overs and the reprojection, medians over the photos found with glasses, on
     odd and even photo numbers (held-out halves: a rule fitted to one half must hold on the other)."""
-    keys = ["glasses dark %", "glasses light %", "glasses fill dL above", "glasses fill dL below", "lm % IOD", "head cpu s"]
+    keys = ["glasses dark %", "glasses light %", "glasses beside dark %", "glasses beside light %", "glasses fill dL above",
+            "glasses fill dL below", "brows filled %", "lm % IOD", "head cpu s"]
     rows = []
     for half, parity in (("odd", 1), ("even", 0), ("all", None)):
         chosen = [r for r in photos if r["found"] and r["photo"].isdigit() and (parity is None or int(r["photo"]) % 2 == parity)]
@@ -398,28 +411,40 @@ def main(argv=None) -> int:
         summary = {c: median([r[c] for r in rows]) for c in columns}
         summary["flips max"] = max(r["flips"] for r in rows)
         print_table("Medians", list(summary), [list(summary.values())])
-    photos = []
+    photos, truth = [], []
     if not args.no_photos:
         import cv2
 
         sheet = []
         from lifelike.errors import LifelikeError
 
-        skipped = []
+        skipped, carried, bare = [], {}, {}
         for name, (pixels, label) in _photo_set(args.photos).items():
             try:
-                row, (character, head) = one_photo(name, pixels, template, args.map_size, label)
+                row, (character, head, clean) = one_photo(name, pixels, template, args.map_size, label)
             except LifelikeError as error:  # the detector finds no face on some of the labelled photos
                 skipped.append(f"{name}: {error}")
                 print(f"{name}: skipped ({error})", file=sys.stderr, flush=True)
                 continue
             photos.append(row)
+            if clean.glasses is not None:
+                carried[name] = (clean.glasses, character.landmarks.points)
+            else:
+                bare[name] = character
             sheet.append(_sheet_row(character, head, f"{name} glasses: {label or '-'}", size=args.tile))
             print(f"{name}: lm {row['lm % IOD']:.2f} % IOD, head {row['head s']:.2f} s", file=sys.stderr, flush=True)
         columns_p = list(photos[0])
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
                     [[r[c] for c in columns_p] for r in photos])
         _print_halves(photos)
+        truth = [{"photo": n} | r for n, c in bare.items() for r in fill_truth(c, carried)] if carried else []
+        if truth:
+            print_table("Glasses fill against the skin it replaces (faces without glasses, every glasses mask carried on)",
+                        list(truth[0]), [list(r.values()) for r in truth])
+            print_table("Fill against the truth: medians", ["mae", "above", "below", "|above|", "|below|"],
+                        [[median([r["mae"] for r in truth]), median([r["above"] for r in truth]),
+                          median([r["below"] for r in truth]), median([abs(r["above"]) for r in truth]),
+                          median([abs(r["below"]) for r in truth])]])
         args.sheet.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
         print(f"contact sheet: {args.sheet}")
@@ -435,7 +460,7 @@ def main(argv=None) -> int:
     print("\ntargets (ICT faces and photos): " + ", ".join(f"{k}: {'met' if v else 'NOT met'}" for k, v in targets.items()))
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"faces": rows, "median": summary, "photos": photos, "targets": targets,
+        args.json.write_text(json.dumps({"faces": rows, "median": summary, "photos": photos, "fill truth": truth, "targets": targets,
                                          "size": args.size, "seed": args.seed, "map_size": args.map_size}, indent=2))
     return 0
 
