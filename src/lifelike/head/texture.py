@@ -7,8 +7,9 @@ the bake reads (:func:`lifelike.head.bake.bake_maps`):
 
 * **glasses** (:func:`glasses_mask`, the one place the head asks for them): the frames and, for
   dark lenses, the lens area are filled in the photo and in the de-lit albedo with the colour of
-  the skin around them and its grain (:func:`lifelike.head.fill.fill_skin_box`); the frame's
-  left-over marks touching the mask join it, and the eyes seen through clear lenses are kept
+  the skin around them and its grain, the photo's shaded by the lighting (Eq. (2.1),
+  :func:`lifelike.head.fill.fill_skin_box`); the frame's left-over marks touching the mask join
+  it, the eyes seen through clear lenses are kept and the lens tests leave their brows alone
   (:mod:`lifelike.head.leftovers`);
 * **not skin** (:class:`SkinModel`: a robust Gaussian of the face's skin colour in CIELAB,
   lightness down-weighted so that shading is not taken for a colour change): pixels beyond the
