@@ -224,11 +224,9 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     lightness of the skin ring ``ring`` (fractions of the face size) beyond the zone (skin by
     :class:`SkinModel`, distance <= 4, with the lightness weighted 0.35 and 1) averaged with Gaussian weights. ``dark
     %`` / ``light %``: share of the zone's pixels; ``fill dL above`` / ``below``: the median
-    residual of the filled pixels above / below the eyes' line (0 = the skin's shading). With
-    ``maps``: also the (h, w) bool maps of the dark and the light pixels. ``beside dark %`` / ``beside
-    light %``: the same shares on the zone beyond the filled mask only (the frame's left-overs; the
-    filled pixels follow the lighting's shading, which this reference does not, and are judged
-    against the truth by :func:`_fill_truth.fill_truth`)."""
+    residual of the filled pixels above / below the eyes' line (0 = the skin's shading); ``beside``: the shares
+    beyond the filled mask (the fill follows the shading, this reference does not: see fill_truth). ``maps``: also
+    the (h, w) bool maps of the dark and the light pixels."""
     import cv2
     from scipy.ndimage import binary_fill_holes
 
@@ -236,8 +234,8 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     from lifelike.head.texture import SkinModel
 
     if clean.glasses is None:
-        none = {"dark %": 0.0, "light %": 0.0, "beside dark %": 0.0, "beside light %": 0.0, "fill dL above": 0.0,
-                "fill dL below": 0.0, "skin spread L": 0.0}
+        none = dict.fromkeys(["dark %", "light %", "beside dark %", "beside light %", "fill dL above", "fill dL below",
+                              "skin spread L"], 0.0)
         empty = np.zeros(clean.exclude.shape, bool)
         return (none, empty, empty) if maps else none
     masks, face, photo = character.masks, character.landmarks.face_size, character.photo.pixels
@@ -286,10 +284,9 @@ def texture_residuals(character, clean, zone_reach: float = 0.02, ring: tuple = 
     inside = hole[zy, zx]
     eye_line = float(character.landmarks.points[[33, 133, 263, 362], 1].mean())
     above, below = inside & (zy < eye_line), inside & (zy >= eye_line)
-    beside = ~inside  # the left-overs proper: the zone beyond the filled mask (inside it, the fill's shading)
-    figures = {"dark %": 100 * float((r < -limit).mean()), "light %": 100 * float((r > limit).mean()),
-               "beside dark %": 100 * float((r[beside] < -limit).mean()) if beside.any() else 0.0,
-               "beside light %": 100 * float((r[beside] > limit).mean()) if beside.any() else 0.0,
+    share = lambda on: 100 * float(on.mean()) if on.size else 0.0  # noqa: E731
+    figures = {"dark %": share(r < -limit), "light %": share(r > limit),
+               "beside dark %": share(r[~inside] < -limit), "beside light %": share(r[~inside] > limit),
                "fill dL above": float(np.median(r[above])) if above.any() else 0.0,
                "fill dL below": float(np.median(r[below])) if below.any() else 0.0, "skin spread L": spread}
     if not maps:
@@ -380,6 +377,17 @@ def _print_halves(photos: list[dict]) -> None:
         print_table("Photos with glasses found: medians by half", ["half", "photos"] + keys, rows)
 
 
+def _print_truth(truth: list[dict]) -> list[dict]:
+    """The fill-against-the-truth rows and their medians (:func:`_fill_truth.fill_truth`); ``truth`` back."""
+    if truth:
+        print_table("Glasses fill against the skin it replaces (faces without glasses, every glasses mask carried on)",
+                    list(truth[0]), [list(r.values()) for r in truth])
+        print_table("Fill against the truth: medians", ["mae", "above", "below", "|above|", "|below|"],
+                    [[median([r[k] for r in truth]) for k in ("mae", "above", "below")]
+                     + [median([abs(r[k]) for r in truth]) for k in ("above", "below")]])
+    return truth
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faces", type=int, default=3, help="random ICT faces (default 3)")
@@ -437,14 +445,7 @@ def main(argv=None) -> int:
         print_table(f"Whole head on the shared photos (bake {args.map_size})", columns_p,
                     [[r[c] for c in columns_p] for r in photos])
         _print_halves(photos)
-        truth = [{"photo": n} | r for n, c in bare.items() for r in fill_truth(c, carried)] if carried else []
-        if truth:
-            print_table("Glasses fill against the skin it replaces (faces without glasses, every glasses mask carried on)",
-                        list(truth[0]), [list(r.values()) for r in truth])
-            print_table("Fill against the truth: medians", ["mae", "above", "below", "|above|", "|below|"],
-                        [[median([r["mae"] for r in truth]), median([r["above"] for r in truth]),
-                          median([r["below"] for r in truth]), median([abs(r["above"]) for r in truth]),
-                          median([abs(r["below"]) for r in truth])]])
+        truth = _print_truth([{"photo": n} | r for n, c in bare.items() for r in fill_truth(c, carried)] if carried else [])
         args.sheet.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(args.sheet), np.concatenate(sheet, axis=0)[:, :, ::-1])
         print(f"contact sheet: {args.sheet}")
