@@ -31,6 +31,7 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
+from lifelike.head.brows import keep_brows
 from lifelike.head.fill import fill_skin_box, inpaint_box, surface_shading
 from lifelike.head.leftovers import eye_guard, leftover_patches
 
@@ -50,7 +51,10 @@ class CleanTexture:
     exclude : (h, w) bool
         Pixels whose colour is not the skin's (background, stray hair): not read by the bake.
     glasses : (h, w) bool or None
-        The glasses pixels that were inpainted (None: no glasses found).
+        The glasses pixels that were inpainted with skin (None: no glasses found).
+    brows : (h, w) bool or None
+        The glasses' mask pixels inside the brows kept as the photo shows them or refilled with the
+        brow's own pixels, not with skin (:func:`lifelike.head.brows.keep_brows`; None: none).
     hair : (3,) float32 or None
         The photo's hair colour above the forehead (None: the scalp shows skin, a bald head).
     hair_albedo : (3,) float32 or None
@@ -63,6 +67,7 @@ class CleanTexture:
     glasses: np.ndarray | None
     hair: np.ndarray | None
     hair_albedo: np.ndarray | None
+    brows: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -334,6 +339,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         hair_map = character.hair.hair_mask((h, w))
     found = _glasses(character)
     glasses, opaque = (None, False) if found is None else found
+    brow_fill = None
     not_skin_source = features | (glasses if glasses is not None else False)
     if hair_map is not None:
         not_skin_source = not_skin_source | hair_map
@@ -352,6 +358,9 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         if model is not None:
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
             shade = surface_shading(character.coarse_surface or character.surface, character.lighting.coefficients)
+            if not opaque:  # a dark or mirrored lens over a brow hides it: the skin's fill takes it
+                photo, albedo, brow_fill = keep_brows(photo, albedo, grown, masks.brows, model, face, threshold)
+                grown &= ~brow_fill
             photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map, shade)
         else:
             radius = max(int(round(0.005 * face)), 3)
@@ -372,7 +381,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
     logger.info("head texture: %s glasses px inpainted, %d px not skin left out, scalp %s",
                 0 if glasses is None else int(glasses.sum()), int(exclude.sum()),
                 "bald" if hair is None else "hair " + ", ".join(f"{c:.2f}" for c in hair))
-    return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo)
+    return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo, brow_fill)
 
 
 def _beyond_face(photo: np.ndarray, near: np.ndarray, masks, model: SkinModel, threshold: float) -> np.ndarray:
