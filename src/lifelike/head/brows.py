@@ -4,9 +4,9 @@ The glasses' mask (the detector's frames, grown) often reaches into the brows: a
 runs along them, and the mask's growth and the frame searches take their lower half. The skin's fill
 (:mod:`lifelike.head.fill`) would paint skin there and the head would lose the brows the rig moves
 (section 3.2). :func:`keep_brows` sorts the mask's pixels inside the brows' mask: those of the
-brow's colour (a robust Gaussian of the brows' mask's pixels, hairs and the skin between: a rim
-is a thin minority of them; :class:`lifelike.head.texture.SkinModel`, shading-tolerant, so the
-brow's darker hairs pass) are the brow and are kept as the photo shows them; the others (a rim's colour, a clear rim's light edge) are refilled
+brow's colour (within 3 of a robust Gaussian of the brows' mask's pixels, hairs and the skin
+between, with the full lightness: a rim is a thin minority of them; :class:`lifelike.head.texture.SkinModel`)
+are the brow and are kept as the photo shows them; the others (a rim's colour, a clear rim's light edge) are refilled
 from the brow's pixels that are left (:func:`lifelike.head.fill.fill_skin` with the brow as the
 source: the brow's colour and its hairs' grain). A brow with too little of its colour left to copy
 is left to the skin's fill, and so are the brows under tinted lenses (the caller's choice).
@@ -23,7 +23,7 @@ __all__ = ["keep_brows"]
 
 
 def keep_brows(photo: np.ndarray, albedo: np.ndarray, hole: np.ndarray, brows: np.ndarray, model, face: float,
-               threshold: float = 4.0, seen: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+               threshold: float = 3.0, seen: float = 0.2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Photo and albedo with the pixels of ``hole`` inside ``brows`` not of the brow's colour refilled
     from the brow, and the (h, w) bool pixels of ``hole`` the skin's fill must leave alone (kept or refilled).
 
@@ -45,7 +45,7 @@ def keep_brows(photo: np.ndarray, albedo: np.ndarray, hole: np.ndarray, brows: n
     """
     inside = brows & hole
     none = np.zeros(hole.shape, bool)
-    brow_model = type(model).fit(photo, brows, lightness_weight=0.35) if inside.any() else None
+    brow_model = type(model).fit(photo, brows, lightness_weight=1.0) if inside.any() else None
     if brow_model is None:
         return photo, albedo, none
     ys, xs = np.nonzero(inside)

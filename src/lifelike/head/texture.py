@@ -359,7 +359,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
             shade = surface_shading(character.coarse_surface or character.surface, character.lighting.coefficients)
             if not opaque:  # a dark or mirrored lens over a brow hides it: the skin's fill takes it
-                photo, albedo, brow_fill = keep_brows(photo, albedo, grown, masks.brows, model, face, threshold)
+                photo, albedo, brow_fill = keep_brows(photo, albedo, grown, masks.brows, model, face)
                 grown &= ~brow_fill
             photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map, shade)
         else:
