@@ -269,10 +269,12 @@ def test_the_glasses_fill_has_the_skins_colour_and_grain_not_a_lens_glare():
     assert _band_std(out, inner) > 0.6 * _band_std(image, skin)
 
 
-def test_the_glasses_fill_follows_the_lightings_shading_not_the_rings_mean():
+def test_the_glasses_fill_follows_the_lightings_shading_within_the_skins_own_spread():
     """Skin of one albedo under a shading that darkens toward a socket in the hole's middle (and is
     lighter above than below, like a lit forehead over the cheeks): given the shading, the fill
-    is as dark as the true skin there; the ring's mean alone (no shading) is lighter."""
+    darkens toward the socket as the true skin does, but by no more than the skin round the hole
+    spreads (a coarse surface's socket may be deeper than the face's); unlimited, it is as dark as
+    the truth; the ring's mean alone (no shading) is lighter."""
     from lifelike.head.fill import fill_skin_box
 
     h = w = 120
@@ -284,9 +286,15 @@ def test_the_glasses_fill_follows_the_lightings_shading_not_the_rings_mean():
     image = np.clip(image * shade, 0, 1).astype(np.float32)
     hole = (np.abs(yy - 60) < 24) & (np.abs(xx - 60) < 30)
     truth = albedo * shade
-    (shaded,) = fill_skin_box([image], hole, ~hole, 20, grain_sigma=3.0, band=8.0, shades=[shade])
-    (flat,) = fill_skin_box([image], hole, ~hole, 20, grain_sigma=3.0, band=8.0)
+    kw = dict(grain_sigma=3.0, band=8.0, ramp=1e-6)  # no grain ramp: the grain's own spread is the ring's
+    (shaded,) = fill_skin_box([image], hole, ~hole, 20, shades=[shade], **kw)
+    (free,) = fill_skin_box([image], hole, ~hole, 20, shades=[shade], shade_limit=None, **kw)
+    (flat,) = fill_skin_box([image], hole, ~hole, 20, **kw)
     core = (np.abs(yy - 60) < 8) & (np.abs(xx - 60) < 8)
-    assert np.abs(shaded[core].mean(axis=0) - truth[core].mean(axis=0)).max() < 0.03
+    assert np.abs(free[core].mean(axis=0) - truth[core].mean(axis=0)).max() < 0.03
     assert (flat[core].mean(axis=0) - truth[core].mean(axis=0)).min() > 0.1  # the ring's mean: lighter
-    assert np.array_equal(shaded[~hole], image[~hole])
+    ring = image[~hole & (np.abs(yy - 60) < 44) & (np.abs(xx - 60) < 50)]
+    spread = 1.4826 * np.median(np.abs(ring - np.median(ring, axis=0)), axis=0)
+    darker = flat[core].mean(axis=0) - shaded[core].mean(axis=0)
+    assert (darker > 0.5 * spread).all() and (darker < spread + 0.03).all(), (darker, spread)
+    assert np.array_equal(free[~hole], image[~hole]) and np.array_equal(shaded[~hole], image[~hole])

@@ -97,8 +97,18 @@ def _shading_fit(image: np.ndarray, shade: np.ndarray, weight: np.ndarray) -> np
     return out
 
 
+def _limited(shaded: np.ndarray, flat: np.ndarray, ring: np.ndarray, k: float) -> np.ndarray:
+    """``shaded`` kept within ``k`` robust standard deviations (per channel) of the ``ring``'s colours
+    of ``flat``: where the coarse surface's shading is deeper or brighter than the skin round the hole
+    shows (a socket deeper than the face's, the temples beyond the surface), the fill does not leave
+    the skin's own range round its interpolated colour."""
+    spread = 1.4826 * np.median(np.abs(ring - np.median(ring, axis=0)), axis=0)
+    limit = (k * np.maximum(spread, 1e-6)).astype(np.float32)
+    return flat + np.clip(shaded - flat, -limit, limit)
+
+
 def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma: float, band: float,
-              ramp: float = 3.0, shade: np.ndarray | None = None) -> np.ndarray:
+              ramp: float = 3.0, shade: np.ndarray | None = None, shade_limit: float | None = 1.0) -> np.ndarray:
     """``image`` with ``hole`` filled from the ``skin`` pixels: their colour, smooth, and their grain.
 
     Parameters
@@ -118,6 +128,9 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
     shade : (h, w, c) float, optional
         The lighting's shading at every pixel (hole included): the colour is fitted to it on the
         skin and the push-pull interpolates the rest (module docstring).
+    shade_limit : float or None
+        The shaded colour departs from the skin's own (the push-pull without the shading) by at most
+        this many robust standard deviations of the skin's colour round the hole (None: no limit).
 
     Returns
     -------
@@ -135,6 +148,8 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
     else:
         shaded = _shading_fit(out, shade, weight)
         colour = shaded + _push_pull(out - shaded, weight)
+        if shade_limit is not None:
+            colour = _limited(colour, _push_pull(out, weight), out[source], shade_limit)
     # the grain of the lightness only, the same in every channel: a mirrored speck of another
     # colour (a lash, a nose pad's shadow) reads as a stain, one of the skin's own shade does not
     grey = out.mean(axis=2)
@@ -152,7 +167,8 @@ def fill_skin(image: np.ndarray, hole: np.ndarray, skin: np.ndarray, grain_sigma
 
 
 def fill_skin_box(images: list[np.ndarray], hole: np.ndarray, skin: np.ndarray, pad: int, grain_sigma: float,
-                  band: float, ramp: float = 3.0, shades: list | None = None) -> list[np.ndarray]:
+                  band: float, ramp: float = 3.0, shades: list | None = None,
+                  shade_limit: float | None = 1.0) -> list[np.ndarray]:
     """:func:`fill_skin` of each of ``images`` on ``hole``'s box grown by ``pad`` px, each clipped to
     its own range on the box; the images are copied, not changed. ``shades``: one ``shade`` (or
     None) per image, each (h, w, 3) or a callable of the box ``(y0, y1, x0, x1)`` giving its crop."""
@@ -170,7 +186,7 @@ def fill_skin_box(images: list[np.ndarray], hole: np.ndarray, skin: np.ndarray, 
             shade = shade((y0, y1, x0, x1))
         elif shade is not None:
             shade = shade[y0:y1, x0:x1]
-        filled = fill_skin(crop, m, s, grain_sigma, band, ramp, shade)
+        filled = fill_skin(crop, m, s, grain_sigma, band, ramp, shade, shade_limit)
         crop[m] = np.clip(filled[m], 0.0, max(float(crop.max()), 0.0))
     return outs
 
