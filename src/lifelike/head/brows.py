@@ -5,11 +5,12 @@ runs along them, and the mask's growth and the frame searches take their lower h
 (:mod:`lifelike.head.fill`) would paint skin there and the head would lose the brows the rig moves
 (section 3.2). :func:`keep_brows` sorts the mask's pixels inside the brows' mask: those of the
 brow's colour (within 3 of a robust Gaussian of the brows' mask's pixels, hairs and the skin
-between, with the full lightness: a rim is a thin minority of them; :class:`lifelike.head.texture.SkinModel`)
-are the brow and are kept as the photo shows them; the others (a rim's colour, a clear rim's light edge) are refilled
-from the brow's pixels that are left (:func:`lifelike.head.fill.fill_skin` with the brow as the
+between, with the full lightness, :class:`lifelike.head.texture.SkinModel`: a rim is mostly a
+minority of them) are the brow and are kept as the photo shows them; the others (a rim's colour,
+a clear rim's light edge) are refilled from the brow's pixels that are left (:func:`lifelike.head.fill.fill_skin` with the brow as the
 source: the brow's colour and its hairs' grain). A brow with too little of its colour left to copy
-is left to the skin's fill, and so are the brows under tinted lenses (the caller's choice).
+is left to the skin's fill, and so are the brows under tinted lenses (the caller's choice). A rim as
+dark as the brow and as wide as a good part of it passes as brow and is kept.
 """
 
 from __future__ import annotations
