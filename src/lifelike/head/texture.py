@@ -7,8 +7,9 @@ the bake reads (:func:`lifelike.head.bake.bake_maps`):
 
 * **glasses** (:func:`glasses_mask`, the one place the head asks for them): the frames and, for
   dark lenses, the lens area are filled in the photo and in the de-lit albedo with the colour of
-  the skin around them and its grain (:func:`lifelike.head.fill.fill_skin_box`); the frame's
-  left-over marks touching the mask join it, and the eyes seen through clear lenses are kept
+  the skin around them and its grain, the photo's shaded by the lighting (Eq. (2.1),
+  :func:`lifelike.head.fill.fill_skin_box`); the frame's left-over marks touching the mask join
+  it, the eyes seen through clear lenses are kept and the lens tests leave their brows alone
   (:mod:`lifelike.head.leftovers`);
 * **not skin** (:class:`SkinModel`: a robust Gaussian of the face's skin colour in CIELAB,
   lightness down-weighted so that shading is not taken for a colour change): pixels beyond the
@@ -30,7 +31,8 @@ import numpy as np
 from scipy.ndimage import binary_fill_holes
 
 from lifelike.face.regions import grow_mask as _within
-from lifelike.head.fill import fill_skin_box
+from lifelike.head.brows import keep_brows
+from lifelike.head.fill import fill_skin_box, inpaint_box, surface_shading
 from lifelike.head.leftovers import eye_guard, leftover_patches
 
 __all__ = ["CleanTexture", "SkinModel", "clean_texture", "glasses_mask", "hair_colour", "hair_cap_shading", "scalp_weights"]
@@ -49,7 +51,10 @@ class CleanTexture:
     exclude : (h, w) bool
         Pixels whose colour is not the skin's (background, stray hair): not read by the bake.
     glasses : (h, w) bool or None
-        The glasses pixels that were inpainted (None: no glasses found).
+        The glasses pixels that were inpainted with skin (None: no glasses found).
+    brows : (h, w) bool or None
+        The glasses' mask pixels inside the brows kept as the photo shows them or refilled with the
+        brow's own pixels, not with skin (:func:`lifelike.head.brows.keep_brows`; None: none).
     hair : (3,) float32 or None
         The photo's hair colour above the forehead (None: the scalp shows skin, a bald head).
     hair_albedo : (3,) float32 or None
@@ -62,6 +67,7 @@ class CleanTexture:
     glasses: np.ndarray | None
     hair: np.ndarray | None
     hair_albedo: np.ndarray | None
+    brows: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -140,6 +146,8 @@ def _glasses(character) -> tuple[np.ndarray, bool] | None:
         return None
     photo, masks, landmarks = character.photo.pixels, character.masks, character.landmarks
     lenses = _dark_lenses(photo, frames, masks, landmarks) | _opaque_lenses(photo, frames, masks, landmarks)
+    if not found.tinted:  # clear lenses: the brows above them are seen (the dark-lens test's hysteresis reaches them)
+        lenses &= ~masks.brows
     return frames | lenses, bool(found.tinted)
 
 
@@ -258,25 +266,6 @@ def _frame_ridges(photo: np.ndarray, glasses: np.ndarray, masks, landmarks, reac
     return out
 
 
-def _inpaint(image: np.ndarray, mask: np.ndarray, radius: int) -> np.ndarray:
-    """``image`` (float, (h, w, 3)) with ``mask`` filled by Telea's method, worked on the mask's box
-    (the fill when no skin model could be fitted: nothing then tells skin from the background)."""
-    ys, xs = np.nonzero(mask)
-    pad = 3 * radius + 2
-    y0, y1 = max(ys.min() - pad, 0), min(ys.max() + pad + 1, mask.shape[0])
-    x0, x1 = max(xs.min() - pad, 0), min(xs.max() + pad + 1, mask.shape[1])
-    out = np.array(image, np.float32, copy=True)
-    m = mask[y0:y1, x0:x1]
-    crop = out[y0:y1, x0:x1]
-    # OpenCV inpaints 8-bit colour images in one pass; the crop's own range keeps the albedo's
-    # (which may exceed 1) within the 256 levels the texture is saved with anyway
-    top = max(float(crop.max()), 1e-6)
-    filled = cv2.inpaint(np.clip(crop / top * 255 + 0.5, 0, 255).astype(np.uint8), m.astype(np.uint8), radius,
-                         cv2.INPAINT_TELEA).astype(np.float32) * (top / 255)
-    crop[m] = filled[m]
-    return out
-
-
 def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: float, guard, hair) -> np.ndarray:
     """(h, w) bool: :func:`lifelike.head.leftovers.leftover_patches` of the glasses within 4 % of the
     face size of the face oval, away from :func:`_kept_eyes`, the brows and ``hair``, above the nose
@@ -299,13 +288,17 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     if hair is not None:
         allowed &= ~hair
     lightness = cv2.cvtColor(np.clip(photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0]
-    return leftover_patches(lightness, glasses, skin & allowed, allowed, face)
+    brows = masks.brows & ~_kept_eyes(masks, face, guard) & ~(hair if hair is not None else False)
+    return leftover_patches(lightness, glasses, skin & allowed, allowed, face, light_only=brows)
 
 
-def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair):
+def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, threshold: float, foreign, hair,
+                  shade=None):
     """Photo and albedo with ``grown`` filled by :func:`lifelike.head.fill.fill_skin_box` from the skin
-    within 10 % of the face size around it: skin-coloured pixels (``model``), neither ``foreign``,
-    ``hair`` (the hair stage's strands, None: none) nor the eyes and brows grown by 1 % of the face size."""
+    within 5 % of the face size around it: skin-coloured pixels (``model``), neither ``foreign``,
+    ``hair`` (the hair stage's strands, None: none) nor the eyes and brows grown by 1 % of the face size;
+    the photo's colour follows ``shade`` (the lighting's shading, a callable of the box; the albedo
+    is de-lit already)."""
     pad = int(round(0.05 * face))
     near = _within(grown, pad) & ~grown
     features = _within(masks.eyes | masks.brows, int(round(0.01 * face)))
@@ -322,7 +315,7 @@ def _fill_glasses(photo, albedo, grown, model: SkinModel, masks, face: float, th
     weight = np.exp(-0.5 * (lit.distance(colours) / 4.0) ** 2) if lit is not None else 1.0
     skin[ys, xs] = np.where(model.distance(colours) <= threshold, weight, 0.0)
     return tuple(fill_skin_box([photo, albedo], grown, skin, pad, grain_sigma=0.012 * face,
-                               band=max(0.04 * face, 4.0), ramp=max(0.008 * face, 2.0)))
+                               band=max(0.04 * face, 4.0), ramp=max(0.008 * face, 2.0), shades=[shade, None]))
 
 
 def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
@@ -346,6 +339,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
         hair_map = character.hair.hair_mask((h, w))
     found = _glasses(character)
     glasses, opaque = (None, False) if found is None else found
+    brow_fill = None
     not_skin_source = features | (glasses if glasses is not None else False)
     if hair_map is not None:
         not_skin_source = not_skin_source | hair_map
@@ -363,10 +357,14 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
             grown &= ~guard
         if model is not None:
             foreign = _beyond_face(photo, _within(glasses, int(round(0.1 * face))), masks, model, threshold)
-            photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map)
+            shade = surface_shading(character.coarse_surface or character.surface, character.lighting.coefficients)
+            if not opaque:  # a dark or mirrored lens over a brow hides it: the skin's fill takes it
+                photo, albedo, brow_fill = keep_brows(photo, albedo, grown, masks.brows, model, face)
+                grown &= ~brow_fill
+            photo, albedo = _fill_glasses(photo, albedo, grown, model, masks, face, threshold, foreign, hair_map, shade)
         else:
             radius = max(int(round(0.005 * face)), 3)
-            photo, albedo = _inpaint(photo, grown, radius), _inpaint(albedo, grown, radius)
+            photo, albedo = inpaint_box(photo, grown, radius), inpaint_box(albedo, grown, radius)
         glasses = grown
     exclude = np.zeros((h, w), bool)
     hair = hair_albedo = None
@@ -383,7 +381,7 @@ def clean_texture(character, *, threshold: float = 4.0) -> CleanTexture:
     logger.info("head texture: %s glasses px inpainted, %d px not skin left out, scalp %s",
                 0 if glasses is None else int(glasses.sum()), int(exclude.sum()),
                 "bald" if hair is None else "hair " + ", ".join(f"{c:.2f}" for c in hair))
-    return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo)
+    return CleanTexture(photo, albedo, exclude, glasses, hair, hair_albedo, brow_fill)
 
 
 def _beyond_face(photo: np.ndarray, near: np.ndarray, masks, model: SkinModel, threshold: float) -> np.ndarray:
