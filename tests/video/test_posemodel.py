@@ -84,3 +84,25 @@ def test_posed_basis_interpolates_the_measured_response_and_keeps_the_other_chan
     assert rl.select(("c", "a")).posed_deltas is None and rl.select(("c", "a")).posed_names == ()
     both = rl.select(("b", "a"))
     assert both.posed_names == ("b",) and both.posed_deltas.shape == response.shape
+
+
+def test_tracked_jitter_samples_join_the_whitening_near_their_pose():
+    from lifelike.video.posemodel import grid_interpolated
+
+    grid = wide_grid(15.0, (60.0, 30.0))
+    rotations = _image_rotations(grid[:, 0], grid[:, 1])
+    rng = np.random.default_rng(4)
+    jitter_poses = np.array([[0.0, 0.0], [45.0, -30.0], [-60.0, 15.0]])
+    rl = SimpleNamespace(wide_rotations=rotations, wide_poses=grid[:, :2], wide_residuals=rng.normal(size=(len(grid), 478, 3)),
+                         pose_residuals=np.zeros((4, 478, 3)), jitter_poses=jitter_poses,
+                         jitter_residuals=rng.normal(size=(3, 478, 3)))
+    # the bilinear interpolation on the nominal grid is exact at its nodes and linear between them
+    np.testing.assert_allclose(grid_interpolated(grid[:, :2], rl.wide_residuals, grid[[5, 9], :2]), rl.wide_residuals[[5, 9]])
+    half = grid_interpolated(grid[:, :2], rl.wide_residuals, np.array([[-52.5, -30.0]]))[0]
+    np.testing.assert_allclose(half, 0.5 * (rl.wide_residuals[0] + rl.wide_residuals[5]), atol=1e-12)
+    at = _image_rotations(np.array([44.0]), np.array([-29.0]))
+    offsets = pose_offsets(at, rl, FRONTAL)
+    noise = pose_noise_samples(at, rl, FRONTAL, offsets, count=6, jitter_count=1)
+    assert noise.shape == (1, 4 + 6 + 1, 478, 3)
+    # the nearest jitter sample is the one measured at yaw 45, pitch -30, nearly unscaled
+    np.testing.assert_allclose(noise[0, -1], rl.jitter_residuals[1], rtol=0.05, atol=1e-9)

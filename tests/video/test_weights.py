@@ -68,3 +68,19 @@ def test_reweighting_lets_frames_the_noise_model_misses_lean_on_their_neighbours
     assert err_twice < 0.75 * err_once  # 0.058 -> 0.032
     clean = np.r_[0:20, 40:60]  # away from the noisy frames, as before
     assert np.abs(twice - once)[clean].max() < 0.03
+
+
+def test_frames_weighted_zero_take_their_weights_from_their_neighbours():
+    rng = np.random.default_rng(3)
+    basis, truth, _, _ = _scene(rng, f=40)
+    clean = np.einsum("fk,kmi->fmi", truth, basis) + rng.normal(scale=5e-4, size=(40,) + basis.shape[1:])
+    broken = clean.copy()
+    broken[18:21] = rng.normal(scale=0.02, size=broken[18:21].shape)  # flowed frames: not this face's shape
+    weights = np.ones(40)
+    weights[18:21] = 0.0
+    trusted = solve_weights(basis, broken, smoothness=0.5, frame_weights=weights)
+    naive = solve_weights(basis, broken, smoothness=0.5)
+    err = lambda w: np.abs(w[18:21] - truth[18:21]).mean()  # noqa: E731
+    assert err(trusted) < 0.1 < err(naive)
+    # the frames far from them are solved as before
+    np.testing.assert_allclose(trusted[:10], solve_weights(basis, clean, smoothness=0.5)[:10], atol=0.02)

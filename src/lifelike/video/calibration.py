@@ -57,6 +57,16 @@ class RigLandmarks:
         The head rotation the alignment found in each of those renderings, as the rotation from
         :attr:`rest` (rig space) to the rendering's landmarks: where a performer's frame lies among
         them (:func:`~lifelike.video.posemodel.pose_offsets`).
+    wide_poses : (n, 2) float64, optional
+        The nominal head pose (yaw, pitch in degrees, Y-up ``"yxz"`` Euler angles, roll 0) each of
+        those renderings was made at: the grid the residuals are interpolated on. The found
+        rotations fold beyond 45 degrees of yaw (two poses 10 degrees of pitch apart read alike).
+    jitter_residuals : (n, 478, 3) float64, optional
+        What the detector reports for the rest face at some grid poses when the rendering is only
+        moved by a fraction of a pixel, minus :attr:`wide_residuals` at the same pose: the detector's
+        jitter, which the grid's interpolation cannot know (:func:`_measure_jitter`).
+    jitter_poses : (n, 2) float64, optional
+        Their nominal poses (as :attr:`wide_poses`).
     posed_names : tuple of str
         Blendshapes whose landmark response is also measured under head rotation (default none).
     posed_deltas : (n, P, 478, 3) float64, optional
@@ -65,6 +75,8 @@ class RigLandmarks:
         detector reports a blink at 15 degrees of yaw with a cosine of 0.46 to the frontal one.
     posed_rotations : (n, 3, 3) float64, optional
         The rest rendering's rotation at each of those poses (as :attr:`wide_rotations`).
+    posed_poses : (n, 2) float64, optional
+        Their nominal poses (as :attr:`wide_poses`).
     """
 
     rest: np.ndarray
@@ -73,9 +85,13 @@ class RigLandmarks:
     pose_residuals: np.ndarray | None = None
     wide_residuals: np.ndarray | None = None
     wide_rotations: np.ndarray | None = None
+    wide_poses: np.ndarray | None = None
+    jitter_residuals: np.ndarray | None = None
+    jitter_poses: np.ndarray | None = None
     posed_names: tuple[str, ...] = ()
     posed_deltas: np.ndarray | None = None
     posed_rotations: np.ndarray | None = None
+    posed_poses: np.ndarray | None = None
 
     def select(self, names) -> "RigLandmarks":
         """The same measurement for a rig holding only the blendshapes ``names`` (in that order):
@@ -90,7 +106,7 @@ class RigLandmarks:
         posed = [j for j, n in enumerate(self.posed_names) if n in names]
         if self.posed_deltas is None or not posed:
             return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_names=(), posed_deltas=None,
-                           posed_rotations=None)
+                           posed_rotations=None, posed_poses=None)
         return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_deltas=self.posed_deltas[:, posed],
                        posed_names=tuple(self.posed_names[j] for j in posed))
 
@@ -118,8 +134,8 @@ def calibration_poses(n: int, extent=(30.0, 15.0, 8.0)) -> np.ndarray:
 
 def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int = 640, height: int = 480,
                   pose_samples: int = 48, pose_extent=(30.0, 15.0, 8.0), wide_step: float = 5.0,
-                  wide_extent=(65.0, 35.0), posed_shapes=(), posed_step: float = 10.0, posed_extent=(60.0, 30.0),
-                  cache: bool | str | os.PathLike = True) -> RigLandmarks:
+                  wide_extent=(65.0, 35.0), jitter_step: float | None = None, posed_shapes=(), posed_step: float = 10.0,
+                  posed_extent=(60.0, 30.0), cache: bool | str | os.PathLike = True) -> RigLandmarks:
     """How the landmark detector sees a rig: its rest landmarks and each blendshape's effect.
 
     The rig's rest mesh and each blendshape at the weights ``amount`` are rendered frontally (fixed
@@ -153,6 +169,10 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
         :attr:`RigLandmarks.wide_residuals` and ``wide_rotations``, interpolated at each frame's
         pose (:func:`capture_performance` ``pose_model="wide"``). A 10-degree grid left false weights
         up to 0.27 on a neutral head turning +-60 degrees, the 5-degree one 0.13 (docs/design/video.md).
+    jitter_step : float, optional
+        Two more rest renderings, moved by under half a pixel, at each pose of a grid this many
+        degrees apart within the wide grid's +-60 / +-30 (default 3 ``wide_step``: 15, 90 renderings; 0: none):
+        :attr:`RigLandmarks.jitter_residuals`, samples of the whitening near each frame's pose.
     posed_shapes, posed_step, posed_extent :
         Blendshapes also rendered, at the weights ``amount``, every ``posed_step`` degrees of yaw x pitch over
         ``+-posed_extent`` (:attr:`RigLandmarks.posed_deltas`, :func:`~lifelike.video.posemodel.posed_basis`;
@@ -175,11 +195,15 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     settings = (amounts, width, height, pose_samples, np.asarray(pose_extent, np.float64), float(wide_step),
                 np.asarray(wide_extent, np.float64))
     posed = tuple(n for n in posed_shapes if n in names) if posed_step > 0 else ()
+    jitter_step = 3.0 * float(wide_step) if jitter_step is None else float(jitter_step)
 
     def build() -> dict[str, np.ndarray]:
         found = _measure_rig_landmarks(rest, names, deltas, yup, lm_box, *settings)
         arrays = {key: getattr(found, key) for key in ("rest", "deltas", "pose_residuals", "wide_residuals",
-                                                      "wide_rotations") if getattr(found, key) is not None}
+                                                      "wide_rotations", "wide_poses") if getattr(found, key) is not None}
+        if jitter_step > 0 and found.wide_poses is not None:
+            arrays.update(_measure_jitter(rest, yup, lm_box, width, height, found.wide_poses, found.wide_residuals,
+                                          jitter_step, np.minimum(np.asarray(wide_extent, np.float64), (60.0, 30.0))))
         posed_arrays = _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, posed_step,
                                       posed_extent, found.rest, amounts) if posed else {}
         return dict(arrays, names=np.array(names, dtype=str), **posed_arrays)
@@ -189,17 +213,20 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
     else:
         folder = Path(cache) if cache is not True else cache_dir() / "rig-landmarks"
         posed_settings = (np.array(posed, dtype=str), float(posed_step), np.asarray(posed_extent, np.float64))
-        key = _rig_key(rest, names, deltas, yup, lm_box, settings + (posed_settings if posed else ()))
+        key = _rig_key(rest, names, deltas, yup, lm_box,
+                       settings + (float(jitter_step),) + (posed_settings if posed else ()))
         arrays = cached_arrays(folder / f"{key}.npz", build, "the rig's landmark basis")
     return RigLandmarks(rest=arrays["rest"], deltas=arrays["deltas"], names=names,
                         pose_residuals=arrays.get("pose_residuals"), wide_residuals=arrays.get("wide_residuals"),
-                        wide_rotations=arrays.get("wide_rotations"),
+                        wide_rotations=arrays.get("wide_rotations"), wide_poses=arrays.get("wide_poses"),
+                        jitter_residuals=arrays.get("jitter_residuals"), jitter_poses=arrays.get("jitter_poses"),
                         posed_names=tuple(str(n) for n in arrays.get("posed_names", ())),
-                        posed_deltas=arrays.get("posed_deltas"), posed_rotations=arrays.get("posed_rotations"))
+                        posed_deltas=arrays.get("posed_deltas"), posed_rotations=arrays.get("posed_rotations"),
+                        posed_poses=arrays.get("posed_poses"))
 
 
 # bump when the measurement below changes what it returns for the same rig
-_RIG_LANDMARKS_VERSION = "rig-landmarks-4"
+_RIG_LANDMARKS_VERSION = "rig-landmarks-7"
 
 
 def _rig_key(rest, names, deltas, yup, lm_box, settings) -> str:
@@ -251,8 +278,50 @@ def _measure_rig_landmarks(rest, names, deltas, yup, lm_box, amounts, width, hei
         picked = np.flatnonzero(turned) + first
         rotations = align_to_neutral(points[1:][picked], rest_rig)[1] if picked.size else None
         sets.append((response[picked] if picked.size else None, rotations))
+    kept = np.flatnonzero(seen[k * na + pose_samples :]) if len(wide) else np.zeros(0, np.int64)
     return RigLandmarks(rest=rest_rig, deltas=basis, names=names, pose_residuals=sets[0][0],
-                        wide_residuals=sets[1][0], wide_rotations=sets[1][1])
+                        wide_residuals=sets[1][0], wide_rotations=sets[1][1],
+                        wide_poses=wide[kept, :2] if kept.size else None)
+
+
+def _measure_jitter(rest, yup, lm_box, width, height, wide_poses, wide_residuals, step=15.0, extent=(60.0, 30.0),
+                    draws=2) -> dict:
+    """``jitter_residuals (n, 478, 3)``, ``jitter_poses (n, 2)``: how far a *tracked* frame of the
+    rig's rest face strays from the grid (:attr:`RigLandmarks.wide_residuals` interpolated at its
+    pose, :func:`~lifelike.video.posemodel.grid_interpolated`). The rig is turned through ``draws`` poses
+    near each pose of a ``step``-degree grid (within half a grid step, fixed seed), row by row like a
+    head sweeping from side to side, each rendering moved by under half a pixel and scaled by under
+    1 %, and followed by the tracker as a performer's video is (each frame's region from the
+    previous frame's landmarks). Under a turn a fraction of a pixel or of a degree moves the
+    detector's points as much as 5 degrees of pose do: noise the grid's interpolation cannot know."""
+    from lifelike.video.posemodel import grid_interpolated  # noqa: PLC0415
+    from lifelike.video.render import Framing, render_frontal  # noqa: PLC0415
+
+    flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
+    rows = wide_grid(step, extent)[:, :2].reshape(-1, int(round(2 * extent[1] / step)) + 1, 2)
+    path = np.concatenate([row[::-1] if i % 2 else row for i, row in enumerate(np.transpose(rows, (1, 0, 2)))])
+    rng = np.random.default_rng(0)
+    poses = np.repeat(path, draws, axis=0)
+    poses = np.clip(poses + rng.uniform(-0.5, 0.5, poses.shape) * np.median(np.diff(np.unique(wide_poses[:, 0]))),
+                    wide_poses.min(axis=0), wide_poses.max(axis=0))
+    pixels = []
+    for r in Rotation.from_euler("yx", poses, degrees=True).as_matrix():
+        moved = Framing(frame.scale * (1.0 + rng.uniform(-0.01, 0.01)),
+                        frame.offset + np.append(rng.uniform(-0.5, 0.5, 2), 0.0), width, height)
+        pixels.append(render_frontal((v0 - centre) @ r.T + centre, rest.triangles, moved, colours))
+    clip = VideoFrames(pixels=np.stack(pixels), times=np.arange(float(len(pixels))),
+                       indices=np.arange(len(pixels), dtype=np.int64), fps=1.0, path="rig renderings")
+    p0 = _detect_renderings([v0], rest.triangles, frame, colours)[0]
+    try:
+        tracks = track_landmarks(clip, flow=False)
+    except VideoError:
+        return {}
+    seen = tracks.tracked & np.isfinite(tracks.points).all(axis=(1, 2))
+    if not seen.any():
+        return {}
+    aligned, _ = align_to_neutral(tracks.points[seen], p0)
+    return dict(jitter_residuals=to_rig(aligned - p0) - grid_interpolated(wide_poses, wide_residuals, poses[seen]),
+                jitter_poses=poses[seen])
 
 
 def _rig_view(rest, yup, lm_box, width, height):
@@ -279,7 +348,8 @@ def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step,
     rest rendering's rotation at each pose, and ``posed_names``; poses where the detector misses any
     rendering are left out."""
     flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
-    rotations = Rotation.from_euler("yxz", wide_grid(step, extent), degrees=True).as_matrix()
+    grid = wide_grid(step, extent)
+    rotations = Rotation.from_euler("yxz", grid, degrees=True).as_matrix()
     amounts = np.asarray(amounts, np.float64)
     faces = [v0] + [v0 + a * deltas[names.index(n)] * flip for n in posed for a in amounts]
     shapes = [v0] + [(v - centre) @ r.T + centre for r in rotations for v in faces]
@@ -296,7 +366,7 @@ def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step,
     # the detector is far from linear in the weight under a turn (a half blink is not half a blink)
     slope = np.einsum("a,kpami->kpmi", amounts, moved) / float((amounts * amounts).sum())
     return dict(posed_deltas=slope, posed_names=np.array(posed, dtype=str),
-                posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1])
+                posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1], posed_poses=grid[seen, :2])
 
 
 def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:

@@ -30,7 +30,7 @@ from lifelike.video.procrustes import similarity_procrustes, weak_perspective_fi
 from lifelike.video.reader import VideoFrames
 from lifelike.video.render import YUP_FLIP
 from lifelike.video.smoothing import POSE_FILTER, WEIGHTS_FILTER, one_euro, smooth_rotations
-from lifelike.video.tracking import Tracks, track_landmarks
+from lifelike.video.tracking import FLOW, Tracks, track_landmarks
 from lifelike.video.weights import mirror_pairs, solve_weights
 
 # RigLandmarks, rig_landmarks, calibration_poses and align_to_neutral live in video.calibration
@@ -187,7 +187,10 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     tracks = tracks.restricted(tracks.segment_mask(segment))
     rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
     ok, order, neutral = _performer_neutral(tracks, rl.rest, neutral_frames)
-    solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method,
+    # flowed landmarks are the last detected face moved by a 2D similarity: neither its expression
+    # nor its head turn is this frame's, so the frame's weights come from its neighbours
+    flowed = tracks.source[ok] == FLOW if tracks.source is not None else np.zeros(ok.size, bool)
+    solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method, flowed=flowed,
                                 pose_model=pose_model, pose_kernel=pose_kernel, yup=rig_arrays(rig, yup)[3],
                                 pose_noise=pose_noise, neutral_row=int(order[0]), reweight=reweight,
                                 options=dict(smoothness=smoothness, ridge=ridge, sparsity=sparsity,
@@ -269,6 +272,7 @@ class _FrameSolve:
     yup: bool
     neutral_row: int
     reweight: bool = False
+    flowed: np.ndarray | None = None
 
     @classmethod
     def between(cls, points, neutral, rl: RigLandmarks, *, reference, pose_noise, options, **settings) -> "_FrameSolve":
@@ -310,7 +314,8 @@ class _FrameSolve:
                 basis = posed_basis(turn, rl, frontal)
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
+        frames = None if self.flowed is None or not self.flowed[rows].any() else np.where(self.flowed[rows], 0.0, 1.0)
         w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
-                          reweight=self.reweight, **self.options)
+                          reweight=self.reweight, frame_weights=frames, **self.options)
         fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
         return w, rot, np.sqrt(((fit - d_rig) ** 2).sum(axis=2).mean(axis=1)) / self.size

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator, NearestNDInterpolator
 from scipy.spatial.transform import Rotation
 
-__all__ = ["wide_grid", "head_yaw_pitch", "pose_offsets", "pose_noise_samples", "posed_basis"]
+__all__ = ["wide_grid", "head_yaw_pitch", "pose_offsets", "pose_noise_samples", "posed_basis", "grid_interpolated"]
 
 
 def wide_grid(step: float, extent=(65.0, 35.0)) -> np.ndarray:
@@ -79,7 +79,37 @@ def _interpolated(grid: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.nd
     return out.reshape((len(at),) + values.shape[1:])
 
 
-def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarray:
+def _corners(grid: np.ndarray, at: np.ndarray):
+    """The bilinear interpolation on the regular yaw-pitch grid whose nodes are ``grid (n, 2)``
+    (some may be missing: a missing node stands for its nearest measured one), clamped to its
+    extent: ``index (f, 4)`` of the nodes and ``weight (f, 4)`` for each point of ``at (f, 2)``."""
+    axes = [np.unique(grid[:, j]) for j in range(2)]
+    cell = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
+    nearest = np.argmin(((cell[:, None] - grid[None]) ** 2).sum(axis=2), axis=1).reshape(axes[0].size, axes[1].size)
+    at = np.asarray(at, np.float64)
+    pos, frac = [], []
+    for j, a in enumerate(axes):
+        x = np.clip(at[:, j], a[0], a[-1])
+        i = np.clip(np.searchsorted(a, x, side="right") - 1, 0, max(a.size - 2, 0))
+        span = np.maximum(a[np.minimum(i + 1, a.size - 1)] - a[i], 1e-300)
+        pos.append(i)
+        frac.append(np.clip((x - a[i]) / span, 0.0, 1.0) if a.size > 1 else np.zeros_like(x))
+    (i0, j0), (u, v) = pos, frac
+    i1, j1 = np.minimum(i0 + 1, axes[0].size - 1), np.minimum(j0 + 1, axes[1].size - 1)
+    index = np.stack([nearest[i0, j0], nearest[i1, j0], nearest[i0, j1], nearest[i1, j1]], axis=1)
+    weight = np.stack([(1 - u) * (1 - v), u * (1 - v), (1 - u) * v, u * v], axis=1)
+    return index, weight
+
+
+def grid_interpolated(grid: np.ndarray, values: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """``values (n, ...)`` given at the nodes ``grid (n, 2)`` of a regular grid of *nominal* poses
+    (:attr:`RigLandmarks.wide_poses`, some nodes missing), interpolated bilinearly at ``at (f, 2)``
+    (:func:`_corners`)."""
+    index, weight = _corners(np.asarray(grid, np.float64), at)
+    return np.einsum("fk,fk...->f...", weight, np.asarray(values, np.float64)[index])
+
+
+def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray, shrink: bool = True) -> np.ndarray:
     """``(f, K, 478, 3)`` the rig's landmark basis at each frame's head pose: :attr:`RigLandmarks.deltas`
     with the channels of :attr:`RigLandmarks.posed_names` replaced by their response measured on
     the pose grid (:attr:`RigLandmarks.posed_deltas`), interpolated like :func:`pose_offsets` and
@@ -92,18 +122,31 @@ def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarra
     centre = int(np.argmin(np.linalg.norm(grid, axis=1)))
     ratio = (np.linalg.norm(rig_lm.deltas[index].reshape(len(index), -1), axis=1)
              / np.maximum(np.linalg.norm(rig_lm.posed_deltas[centre].reshape(len(index), -1), axis=1), 1e-300))
+    posed = np.asarray(rig_lm.posed_deltas, np.float64) * ratio[:, None, None]
+    jitter = getattr(rig_lm, "jitter_residuals", None)
+    if shrink and jitter is not None and len(jitter) and getattr(rig_lm, "posed_poses", None) is not None:
+        # toward the frontal response where the change is within the detector's jitter at that pose
+        # (a slope over two renderings, each minus the rest's there: about twice its variance)
+        near = np.argsort(np.linalg.norm(rig_lm.posed_poses[:, None] - rig_lm.jitter_poses[None], axis=2), axis=1)[:, :4]
+        noise = 2.0 * (jitter[near] ** 2).sum(axis=(2, 3)).mean(axis=1)
+        frontal_basis = np.asarray(rig_lm.deltas, np.float64)[index][None]
+        change = posed - frontal_basis
+        keep = np.maximum(0.0, 1.0 - noise[:, None] / np.maximum((change**2).sum(axis=(2, 3)), 1e-300))
+        posed = frontal_basis + keep[:, :, None, None] * change
     basis = np.repeat(np.asarray(rig_lm.deltas, np.float64)[None], len(at), axis=0)
-    basis[:, index] = _interpolated(grid, rig_lm.posed_deltas, at) * ratio[:, None, None]
+    basis[:, index] = _interpolated(grid, posed, at)
     return basis
 
 
 def pose_noise_samples(rotations: np.ndarray, rig_lm, frontal: np.ndarray, offsets: np.ndarray,
-                       sigma: float = 15.0, count: int = 16) -> np.ndarray:
-    """``(f, n + count, 478, 3)`` per-frame samples of the detector's pose noise for the whitening:
-    the near-frontal :attr:`RigLandmarks.pose_residuals` for every frame, plus the ``count`` grid
-    residuals nearest the frame's pose (in yaw-pitch degrees) *minus* the interpolated ``offsets``
-    of that frame, scaled by ``exp(-(distance / sigma)^2 / 4)`` (the square root of a Gaussian
-    weight): how far the detector's response may stray from the interpolated one near this pose."""
+                       sigma: float = 15.0, count: int = 16, jitter_count: int = 8) -> np.ndarray:
+    """``(f, n + count + jitter_count, 478, 3)`` per-frame samples of the detector's pose noise for
+    the whitening: the near-frontal :attr:`RigLandmarks.pose_residuals` for every frame, the
+    ``count`` grid residuals nearest the frame's pose (in yaw-pitch degrees) *minus* the
+    interpolated ``offsets`` of that frame, and the ``jitter_count`` nearest samples of what a
+    tracked frame reports beyond the grid (:attr:`RigLandmarks.jitter_residuals`), each scaled by
+    ``exp(-(distance / sigma)^2 / 4)`` (the square root of a Gaussian weight): how far the
+    detector's response may stray from the interpolated one near this pose."""
     grid = head_yaw_pitch(rig_lm.wide_rotations, frontal)
     at = head_yaw_pitch(rotations, frontal)
     distance = np.linalg.norm(at[:, None] - grid[None], axis=2)
@@ -112,4 +155,12 @@ def pose_noise_samples(rotations: np.ndarray, rig_lm, frontal: np.ndarray, offse
     weight = np.exp(-0.25 * (np.take_along_axis(distance, near, axis=1) / sigma) ** 2)
     local = weight[:, :, None, None] * (rig_lm.wide_residuals[near] - offsets[:, None])
     base = np.broadcast_to(rig_lm.pose_residuals, (rotations.shape[0],) + rig_lm.pose_residuals.shape)
-    return np.concatenate([base, local], axis=1)
+    jitter = getattr(rig_lm, "jitter_residuals", None)
+    if jitter is None or not len(jitter) or getattr(rig_lm, "wide_poses", None) is None:
+        return np.concatenate([base, local], axis=1)
+    # the jitter samples' place in the same chart: where the grid's renderings were found, interpolated
+    placed = grid_interpolated(rig_lm.wide_poses, grid, rig_lm.jitter_poses)
+    distance = np.linalg.norm(at[:, None] - placed[None], axis=2)
+    near = np.argsort(distance, axis=1)[:, : min(jitter_count, len(jitter))]
+    weight = np.exp(-0.25 * (np.take_along_axis(distance, near, axis=1) / sigma) ** 2)
+    return np.concatenate([base, local, weight[:, :, None, None] * jitter[near]], axis=1)

@@ -65,7 +65,7 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
                   coordinate_weights: np.ndarray | None = None, sweeps: int = 4,
                   sparsity: float = 0.0, init: np.ndarray | None = None, solver: str = "fista",
                   iterations: int = 3000, pairs=(), symmetry: float = 0.0, nuisance: np.ndarray | None = None,
-                  nuisance_floor: float = 1.0, reweight: bool = False) -> np.ndarray:
+                  nuisance_floor: float = 1.0, reweight: bool = False, frame_weights=None) -> np.ndarray:
     """Bounded least squares for blendshape weights of all frames with a temporal smoothness term.
 
     Parameters
@@ -109,6 +109,9 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
         frame's), and solve again from there. Ridge, L1 and symmetry follow the weight (they are
         relative to the frame's ``(A^T A)_kk``), the temporal term does not: a frame where the
         detector strays beyond the noise model (a head turned 50 degrees) leans on its neighbours.
+    frame_weights : (f,) float, optional
+        A weight in [0, 1] on each frame's data term, like the reweighting's (0: the frame's weights
+        come from its neighbours through the temporal term alone).
 
     Returns
     -------
@@ -119,6 +122,9 @@ def solve_weights(basis: np.ndarray, targets: np.ndarray, *, smoothness: float =
     scale = max(float(np.mean(np.einsum("fik,fik->f", a, a))) / max(a.shape[2], 1), 1e-300)
     prior = dict(ridge=ridge, sparsity=sparsity, pairs=pairs if symmetry > 0 else (), symmetry=symmetry,
                  lam=smoothness * scale if targets.shape[0] > 1 else 0.0, scale=scale)
+    if frame_weights is not None and targets.shape[0] > 1:
+        root = np.sqrt(np.clip(np.asarray(frame_weights, np.float64), 0.0, 1.0))
+        a, d, per_frame = a * root[:, None, None], d * root[:, None], True
     solve = dict(solver=solver, sweeps=sweeps, iterations=iterations)
     w = _solve_system(a, d, per_frame, init, prior, **solve)
     if reweight and targets.shape[0] > 1:
