@@ -15,7 +15,8 @@
    frames with a tracked face, plus the weight solve's time (real-footage figures:
    ``benchmarks/performance_real.py``).
 
-    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video] [--no-turning] [--plot PNG]
+    python benchmarks/performance.py [--json PATH] [--frames 90] [--seeds 1] [--no-video] [--no-turning]
+        [--turning-seeds 1] [--plot PNG]
 """
 
 from __future__ import annotations
@@ -64,14 +65,18 @@ def synthetic_case(template, rl, seed: int, frames: int) -> dict:
     return out
 
 
-def turning_case(template, rl, frames: int, seed: int = 0) -> dict:
-    """The rig turning +-60 yaw / +-30 pitch, neutral and speaking (see the module docstring)."""
+def turning_case(template, rl, frames: int, seed: int = 0, speaking_seeds=()) -> dict:
+    """The rig turning +-60 yaw / +-30 pitch, neutral and speaking (see the module docstring);
+    ``speaking_seeds``: more speaking performances (other known weights) on the same turn."""
     u = np.linspace(0, 1, frames)
     angles = np.stack([60 * np.sin(2 * np.pi * u), 30 * np.sin(4 * np.pi * u + 0.5)], 1)
     rotations = Rotation.from_euler("yx", angles, degrees=True).as_matrix()
     truth = performance_weights(template.names, frames, np.random.default_rng(seed))
     out = {"frames": frames, "seed": seed}
-    for label, weights in (("neutral", np.zeros_like(truth)), ("speaking", truth)):
+    scenes = [("neutral", np.zeros_like(truth)), ("speaking", truth)]
+    scenes += [(f"speaking seed {s}", performance_weights(template.names, frames, np.random.default_rng(s)))
+               for s in speaking_seeds]
+    for label, weights in scenes:
         tracks = track_landmarks(render_performance(template, weights, rotations))
         out[label] = {"tracked": int(tracks.tracked.sum())}
         for model in ("wide", "near"):
@@ -139,6 +144,8 @@ def main() -> None:
     parser.add_argument("--step", type=int, default=1, help="frame step on the shared clip")
     parser.add_argument("--no-video", action="store_true")
     parser.add_argument("--no-turning", action="store_true", help="skip the +-60 degree head-turn scenes")
+    parser.add_argument("--turning-seeds", type=int, default=1,
+                        help="speaking performances on the head turn (seed 0 and the next ones)")
     parser.add_argument("--plot", type=Path, help="PNG of truth vs recovered weights per moving channel")
     args = parser.parse_args()
     template = default_template("arkit")
@@ -163,7 +170,8 @@ def main() -> None:
             print(f"  {name:<22} {min(vals):>6.2f} {np.mean(vals):>6.2f}  ({len(vals)} seeds)")
     if args.plot:
         plot_curves(cases, args.plot)
-    turning = None if args.no_turning else turning_case(template, rl, args.frames)
+    turning = None if args.no_turning else turning_case(template, rl, args.frames,
+                                                           speaking_seeds=range(1, args.turning_seeds))
     if turning:
         print(f"\nrig turning +-60 yaw / +-30 pitch ({turning['frames']} frames; tracked "
               f"{turning['neutral']['tracked']} neutral, {turning['speaking']['tracked']} speaking)")
@@ -172,9 +180,12 @@ def main() -> None:
         print(f"  {'neutral: max weight (<= 0.1)':<28}" + "".join(f"{turning['neutral'][k]['max']:>15.2f}" for k in keys))
         print(f"  {'neutral: frames > 0.1':<28}" + "".join(f"{turning['neutral'][k]['frames_over_0.1']:>15.2f}" for k in keys))
         print(f"  {'speaking: MAE':<28}" + "".join(f"{turning['speaking'][k]['mae']:>15.3f}" for k in keys))
-        for name in turning["speaking"][keys[0]]["correlation"]:
-            print(f"  {'corr ' + name:<28}" + "".join(f"{turning['speaking'][k]['correlation'][name]:>15.2f}" for k in keys)
-                  + "  (>= 0.9)")
+        for scene in [k for k in turning if k.startswith("speaking")]:
+            if scene != "speaking":
+                print(f"  {scene}: MAE" + "".join(f"{turning[scene][k]['mae']:>15.3f}" for k in keys))
+            for name in turning[scene][keys[0]]["correlation"]:
+                print(f"  {'corr ' + name:<28}" + "".join(f"{turning[scene][k]['correlation'][name]:>15.2f}" for k in keys)
+                      + "  (>= 0.9)")
     video = None if args.no_video else video_case(args.step)
     if video:
         print(f"\nshared clip: {video['frames']} frames {video['size'][1]}x{video['size'][0]}, tracking "

@@ -75,8 +75,6 @@ class RigLandmarks:
         detector reports a blink at 15 degrees of yaw with a cosine of 0.46 to the frontal one.
     posed_rotations : (n, 3, 3) float64, optional
         The rest rendering's rotation at each of those poses (as :attr:`wide_rotations`).
-    posed_poses : (n, 2) float64, optional
-        Their nominal poses (as :attr:`wide_poses`).
     """
 
     rest: np.ndarray
@@ -91,7 +89,6 @@ class RigLandmarks:
     posed_names: tuple[str, ...] = ()
     posed_deltas: np.ndarray | None = None
     posed_rotations: np.ndarray | None = None
-    posed_poses: np.ndarray | None = None
 
     def select(self, names) -> "RigLandmarks":
         """The same measurement for a rig holding only the blendshapes ``names`` (in that order):
@@ -106,7 +103,7 @@ class RigLandmarks:
         posed = [j for j, n in enumerate(self.posed_names) if n in names]
         if self.posed_deltas is None or not posed:
             return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_names=(), posed_deltas=None,
-                           posed_rotations=None, posed_poses=None)
+                           posed_rotations=None)
         return replace(self, deltas=self.deltas[keep], names=tuple(names), posed_deltas=self.posed_deltas[:, posed],
                        posed_names=tuple(self.posed_names[j] for j in posed))
 
@@ -221,8 +218,7 @@ def rig_landmarks(rig, *, yup: bool | None = None, amount=(0.5, 1.0), width: int
                         wide_rotations=arrays.get("wide_rotations"), wide_poses=arrays.get("wide_poses"),
                         jitter_residuals=arrays.get("jitter_residuals"), jitter_poses=arrays.get("jitter_poses"),
                         posed_names=tuple(str(n) for n in arrays.get("posed_names", ())),
-                        posed_deltas=arrays.get("posed_deltas"), posed_rotations=arrays.get("posed_rotations"),
-                        posed_poses=arrays.get("posed_poses"))
+                        posed_deltas=arrays.get("posed_deltas"), posed_rotations=arrays.get("posed_rotations"))
 
 
 # bump when the measurement below changes what it returns for the same rig
@@ -348,8 +344,7 @@ def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step,
     rest rendering's rotation at each pose, and ``posed_names``; poses where the detector misses any
     rendering are left out."""
     flip, v0, frame, colours, centre, to_rig = _rig_view(rest, yup, lm_box, width, height)
-    grid = wide_grid(step, extent)
-    rotations = Rotation.from_euler("yxz", grid, degrees=True).as_matrix()
+    rotations = Rotation.from_euler("yxz", wide_grid(step, extent), degrees=True).as_matrix()
     amounts = np.asarray(amounts, np.float64)
     faces = [v0] + [v0 + a * deltas[names.index(n)] * flip for n in posed for a in amounts]
     shapes = [v0] + [(v - centre) @ r.T + centre for r in rotations for v in faces]
@@ -366,7 +361,7 @@ def _measure_posed(rest, names, deltas, yup, lm_box, width, height, posed, step,
     # the detector is far from linear in the weight under a turn (a half blink is not half a blink)
     slope = np.einsum("a,kpami->kpmi", amounts, moved) / float((amounts * amounts).sum())
     return dict(posed_deltas=slope, posed_names=np.array(posed, dtype=str),
-                posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1], posed_poses=grid[seen, :2])
+                posed_rotations=align_to_neutral(blocks[seen, 0], rest_rig)[1])
 
 
 def _detect_renderings(shapes, triangles, frame, colours, chunk: int = 32) -> np.ndarray:

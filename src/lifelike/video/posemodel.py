@@ -109,7 +109,7 @@ def grid_interpolated(grid: np.ndarray, values: np.ndarray, at: np.ndarray) -> n
     return np.einsum("fk,fk...->f...", weight, np.asarray(values, np.float64)[index])
 
 
-def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray, shrink: bool = True) -> np.ndarray:
+def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray) -> np.ndarray:
     """``(f, K, 478, 3)`` the rig's landmark basis at each frame's head pose: :attr:`RigLandmarks.deltas`
     with the channels of :attr:`RigLandmarks.posed_names` replaced by their response measured on
     the pose grid (:attr:`RigLandmarks.posed_deltas`), interpolated like :func:`pose_offsets` and
@@ -122,19 +122,8 @@ def posed_basis(rotations: np.ndarray, rig_lm, frontal: np.ndarray, shrink: bool
     centre = int(np.argmin(np.linalg.norm(grid, axis=1)))
     ratio = (np.linalg.norm(rig_lm.deltas[index].reshape(len(index), -1), axis=1)
              / np.maximum(np.linalg.norm(rig_lm.posed_deltas[centre].reshape(len(index), -1), axis=1), 1e-300))
-    posed = np.asarray(rig_lm.posed_deltas, np.float64) * ratio[:, None, None]
-    jitter = getattr(rig_lm, "jitter_residuals", None)
-    if shrink and jitter is not None and len(jitter) and getattr(rig_lm, "posed_poses", None) is not None:
-        # toward the frontal response where the change is within the detector's jitter at that pose
-        # (a slope over two renderings, each minus the rest's there: about twice its variance)
-        near = np.argsort(np.linalg.norm(rig_lm.posed_poses[:, None] - rig_lm.jitter_poses[None], axis=2), axis=1)[:, :4]
-        noise = 2.0 * (jitter[near] ** 2).sum(axis=(2, 3)).mean(axis=1)
-        frontal_basis = np.asarray(rig_lm.deltas, np.float64)[index][None]
-        change = posed - frontal_basis
-        keep = np.maximum(0.0, 1.0 - noise[:, None] / np.maximum((change**2).sum(axis=(2, 3)), 1e-300))
-        posed = frontal_basis + keep[:, :, None, None] * change
     basis = np.repeat(np.asarray(rig_lm.deltas, np.float64)[None], len(at), axis=0)
-    basis[:, index] = _interpolated(grid, posed, at)
+    basis[:, index] = _interpolated(grid, rig_lm.posed_deltas, at) * ratio[:, None, None]
     return basis
 
 
