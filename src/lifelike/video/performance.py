@@ -40,6 +40,11 @@ __all__ = ["Performance", "RigLandmarks", "rig_landmarks", "calibration_poses", 
 
 logger = logging.getLogger(__name__)
 
+#: Data weight of a frame whose landmarks were only flowed (the last detected face moved by a 2D
+#: similarity): its weights lean on its neighbours. 0 raised the shared clip's jawRight mean
+#: 0.020 -> 0.029, 0.25 keeps it (0.020) and the neutral head turn's raw max 0.104 -> 0.095.
+FLOW_WEIGHT = 0.25
+
 
 @dataclass(frozen=True)
 class Performance:
@@ -188,7 +193,7 @@ def capture_performance(frames_or_tracks, rig, *, rig_lm: RigLandmarks | None = 
     rl = rig_landmarks(rig, yup=yup) if rig_lm is None else rig_lm
     ok, order, neutral = _performer_neutral(tracks, rl.rest, neutral_frames)
     # flowed landmarks are the last detected face moved by a 2D similarity: neither its expression
-    # nor its head turn is this frame's, so the frame's weights come from its neighbours
+    # nor its head turn is this frame's, so the frame's weights lean on its neighbours (FLOW_WEIGHT)
     flowed = tracks.source[ok] == FLOW if tracks.source is not None else np.zeros(ok.size, bool)
     solve = _FrameSolve.between(tracks.points[ok], neutral, rl, reference=reference, method=method, flowed=flowed,
                                 pose_model=pose_model, pose_kernel=pose_kernel, yup=rig_arrays(rig, yup)[3],
@@ -314,7 +319,7 @@ class _FrameSolve:
                 basis = posed_basis(turn, rl, frontal)
         elif self.pose_model not in ("wide", "near"):
             raise ValueError(f"unknown pose_model {self.pose_model!r}; use 'wide' or 'near'")
-        frames = None if self.flowed is None or not self.flowed[rows].any() else np.where(self.flowed[rows], 0.0, 1.0)
+        frames = None if self.flowed is None or not self.flowed[rows].any() else np.where(self.flowed[rows], FLOW_WEIGHT, 1.0)
         w = solve_weights(basis, d_rig, coordinate_weights=np.array([1.0, 1.0, 0.5]), nuisance=frame_noise,
                           reweight=self.reweight, frame_weights=frames, **self.options)
         fit = np.einsum("fk,kmi->fmi", w, basis) if basis.ndim == 3 else np.einsum("fk,fkmi->fmi", w, basis)
