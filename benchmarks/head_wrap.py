@@ -196,6 +196,9 @@ def one_photo(name: str, pixels: np.ndarray, template, map_size: int, glasses_la
     points = character.landmarks.points
     iod = float(np.linalg.norm(points[468, :2] - points[473, :2]))
     posed_head = head.wrap.posed if head.wrap.posed is not None else head.wrap.mesh.vertices
+    # the refined head's first vertices are the template's own (head.subdivide keeps them first):
+    # the rig's landmarks and the contour lines are found on those
+    posed_head = posed_head[: len(template.mesh.vertices)]
     fixed, marched = reprojection(template, posed_head, points[IBUG68])
     lm_iod, lm_fixed = 100 * marched / iod, 100 * fixed / iod
     # a turned head foreshortens the eyes' distance in the image (008: to 0.41 of it): the same error
