@@ -288,7 +288,9 @@ def _leftovers(photo, glasses, model: SkinModel, masks, landmarks, threshold: fl
     if hair is not None:
         allowed &= ~hair
     lightness = cv2.cvtColor(np.clip(photo, 0, 1).astype(np.float32), cv2.COLOR_RGB2LAB)[..., 0]
-    brows = masks.brows & ~_kept_eyes(masks, face, guard) & ~(hair if hair is not None else False)
+    brows = masks.brows & ~_kept_eyes(masks, face, guard)
+    if hair is not None:  # (~False is -1, an integer mask)
+        brows &= ~hair
     return leftover_patches(lightness, glasses, skin & allowed, allowed, face, light_only=brows)
 
 
