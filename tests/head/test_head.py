@@ -55,8 +55,8 @@ def _scene(template, vertices, bump=None):
     points[IBUG68] = lm
     for label, index in ((1, 473), (2, 468)):  # iris landmarks on the corneas of the placed eyes
         eye = np.flatnonzero(template.part == label)
-        z = vertices[eye, 2]
-        points[index] = vertices[eye[z <= z.min() + 0.1 * np.ptp(z)]].mean(axis=0)
+        z = template.mesh.vertices[eye, 2]  # the cornea: the eye's front along the head's forward (+z)
+        points[index] = vertices[eye[z >= z.max() - 0.1 * np.ptp(z)]].mean(axis=0)
     landmarks = Landmarks(points=points, box=np.r_[lm[:, :2].min(0), lm[:, :2].max(0)], confidence=1.0)
     return PixelSurface(depth=depth, normals=normals, mask=mask), landmarks
 

@@ -20,7 +20,7 @@
    to the photo's mouth landmarks first (:func:`fit_pose`) and the posed template is wrapped;
    the neutral head is the wrap's deformation moved onto the neutral template (:func:`unpose`,
    deformation transfer).
-4. **Helpers**: each eyeball is moved rigidly so the front of its cornea sits on the iris
+4. **Helpers**: each eyeball is moved rigidly so its cornea (its front along the head's forward) sits on the iris
    landmark (x, y) at the depth change of the surrounding eyelids; teeth and tongue move rigidly
    with the mean displacement of the lips and mouth cavity around them.
 """
@@ -275,7 +275,7 @@ def wrap_head(template: HeadTemplate, surface: PixelSurface, landmarks: Landmark
     disp, folds = unfold(rest, disp, skin_tris, system.adjacency, rounds=options.unfold_rounds)
     if folds:
         logger.warning("head wrap: %d skin triangles still folded after unfolding", folds)
-    disp = _helpers(template, rest, disp, skin_w, landmarks)
+    disp = _helpers(template, rest, disp, skin_w, landmarks, rot[:, 2])
     posed_w = rest + disp
     posed = posed_w[template.weld]
     if pose:
@@ -429,15 +429,21 @@ def _marched_terms(system: _WrapSystem, current: np.ndarray, rest: np.ndarray, t
     return (rows.T @ rows * weight).tocsc(), rows.T @ residual * weight
 
 
-def _cornea(eye: np.ndarray) -> np.ndarray:
-    """(3,) centre of the front tenth (nearest the camera) of an eyeball's vertices: the cornea."""
-    z = eye[:, 2]
-    return eye[z <= z.min() + 0.1 * np.ptp(z)].mean(axis=0)
+def _cornea(eye: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """(3,) centre of the front tenth of an eyeball's vertices along the head's ``forward`` (the
+    template's +z, in the photo's frame): the cornea, which the iris landmark sees. The tenth
+    nearest the camera is the cornea only on a frontal head: on a head turned 50-70 degrees it is
+    the eyeball's side, and putting that on the iris pushed the eye a radius across, out of its
+    socket."""
+    along = eye @ forward
+    return eye[along >= along.max() - 0.1 * np.ptp(along)].mean(axis=0)
 
 
 def _helpers(template: HeadTemplate, rest: np.ndarray, disp: np.ndarray, skin_w: np.ndarray,
-             landmarks: Landmarks) -> np.ndarray:
-    """Rigid moves of the eyes (onto the irises) and of the teeth and tongue (with the lips)."""
+             landmarks: Landmarks, forward: np.ndarray) -> np.ndarray:
+    """Rigid moves of the eyes (onto the irises) and of the teeth and tongue (with the lips);
+    ``forward``: the head's facing direction in the photo's frame (the similarity's rotation of
+    the template's +z)."""
     part_w = np.zeros(template.n_welded, np.int64)
     part_w[template.weld] = template.part
     skin_idx = np.flatnonzero(skin_w)
@@ -456,6 +462,6 @@ def _helpers(template: HeadTemplate, rest: np.ndarray, disp: np.ndarray, skin_w:
         move = disp[near].mean(axis=0)
         if label in eyes:
             iris = irises[eyes.index(label)]
-            move[:2] = iris[:2] - _cornea(rest[members])[:2]
+            move[:2] = iris[:2] - _cornea(rest[members], forward)[:2]
         disp[members] = move
     return disp
