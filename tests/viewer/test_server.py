@@ -159,6 +159,7 @@ def test_presets_from_result_json(tmp_path):
 def test_view_serves_until_interrupted(served):
     """`view` (what the CLI calls) prints its URL, serves, and returns cleanly on Ctrl-C."""
     import _thread
+    import signal
     import threading
     import urllib.request
 
@@ -167,11 +168,18 @@ def test_view_serves_until_interrupted(served):
     seen = {}
 
     def fetch(url):
-        with urllib.request.urlopen(url + "_viewer/config.json", timeout=10) as response:
-            seen["config"] = json.loads(response.read())
-        _thread.interrupt_main()  # what Ctrl-C does
+        try:
+            with urllib.request.urlopen(url + "_viewer/config.json", timeout=30) as response:
+                seen["config"] = json.loads(response.read())
+        finally:  # a failed fetch fails the test below instead of leaving the server up
+            _thread.interrupt_main()  # what Ctrl-C does
 
-    view(served.outdir, 0, open_browser=False, on_ready=lambda url: threading.Thread(target=fetch, args=(url,)).start())
+    # a process started in the background ignores SIGINT, and then interrupt_main does nothing
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        view(served.outdir, 0, open_browser=False, on_ready=lambda url: threading.Thread(target=fetch, args=(url,)).start())
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert seen["config"]["glb"] == "out/character.glb"
 
 
