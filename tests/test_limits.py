@@ -24,17 +24,25 @@ def test_a_stage_past_its_time_limit_stops():
     assert time.perf_counter() - start < 5
 
 
-def test_a_stage_past_its_memory_limit_stops():
+@pytest.mark.parametrize("sigint", ["handled", "ignored"])
+def test_a_stage_past_its_memory_limit_stops(sigint):
+    """Also in a process that ignores SIGINT (one started in the background, a test worker)."""
+    import signal
+
     import psutil
 
-    baseline = psutil.Process().memory_info().rss / 2 ** 20
-    with pytest.raises(LimitExceededError, match="above its .* MB memory limit"):
-        with guarded("hair", memory_mb=baseline + 200):
-            blocks = []
-            for _ in range(100):
-                blocks.append(np.ones(2 ** 24))  # 128 MB each
-                time.sleep(0.15)
-    del blocks
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN if sigint == "ignored" else signal.default_int_handler)
+    try:
+        baseline = psutil.Process().memory_info().rss / 2 ** 20
+        with pytest.raises(LimitExceededError, match="above its .* MB memory limit"):
+            with guarded("hair", memory_mb=baseline + 200):
+                blocks = []
+                for _ in range(100):
+                    blocks.append(np.ones(2 ** 24))  # 128 MB each
+                    time.sleep(0.15)
+        del blocks
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def test_the_time_limit_never_interrupts_an_import(tmp_path, monkeypatch):

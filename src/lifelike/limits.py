@@ -5,7 +5,8 @@ runs must not hang or swap the machine to death. :func:`guarded` runs one stage 
 
 * a wall-time limit (``SIGALRM``; only in the main thread, where signals are delivered), and
 * a resident-memory limit (a watchdog thread polls the process's RSS with psutil and interrupts
-  the main thread when it is exceeded).
+  the main thread when it is exceeded, through a signal handler of its own: a process started in
+  the background ignores SIGINT, where ``_thread.interrupt_main()`` does nothing).
 
 Either raises :class:`~lifelike.errors.LimitExceededError` naming the stage, the limit and the
 option that raises it.
@@ -27,6 +28,13 @@ __all__ = ["guarded"]
 _POLL_SECONDS = 0.1
 #: When the alarm falls inside an import, it is tried again this much later.
 _RETRY_SECONDS = 0.02
+#: The signal whose handler the memory watchdog runs in the main thread.
+_MEMORY_SIGNAL = getattr(signal, "SIGUSR2", signal.SIGINT)  # (Windows has no SIGUSR2)
+
+
+class _MemoryExceeded(KeyboardInterrupt):
+    """Raised in the main thread by the memory watchdog (a ``KeyboardInterrupt``, as Ctrl-C is: the
+    stages' own ``except Exception`` clauses let it through)."""
 
 
 def _importing(frame) -> bool:
@@ -60,16 +68,21 @@ def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None
         previous_handler = signal.signal(signal.SIGALRM, on_alarm)
         signal.setitimer(signal.ITIMER_REAL, seconds)
     stop = threading.Event()
-    watchdog = None
+    watchdog = previous_memory_handler = None
     if memory_mb and in_main:
         process = psutil.Process()
+
+        def on_memory(signum, frame):
+            raise _MemoryExceeded
+
+        previous_memory_handler = signal.signal(_MEMORY_SIGNAL, on_memory)
 
         def watch():
             while not stop.wait(_POLL_SECONDS):
                 rss = process.memory_info().rss / 2 ** 20
                 if rss > memory_mb:
                     hit["rss"] = rss
-                    _thread.interrupt_main()
+                    _thread.interrupt_main(_MEMORY_SIGNAL)
                     return
 
         watchdog = threading.Thread(target=watch, name=f"lifelike-memory-{stage}", daemon=True)
@@ -87,6 +100,7 @@ def guarded(stage: str, *, seconds: float | None = None, memory_mb: float | None
         stop.set()
         if watchdog is not None:
             watchdog.join()
+            signal.signal(_MEMORY_SIGNAL, previous_memory_handler or signal.SIG_DFL)
         if seconds and in_main:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous_handler or signal.SIG_DFL)
