@@ -190,6 +190,11 @@ def derivative_candidates(gray: np.ndarray, region: np.ndarray, *, threshold: fl
     return cand, ax > ay
 
 
+def _robust_noise(vals: np.ndarray) -> float:
+    """1.4826 MAD of ``vals``: the noise level the blob tests compare against."""
+    return 1.4826 * float(np.median(np.abs(vals - np.median(vals)))) + 1e-6
+
+
 def spot_mask(residual: np.ndarray, region: np.ndarray, mm: float) -> np.ndarray:
     """Compact isotropic blobs of the shading residual (pores, freckles, moles): albedo, not relief.
 
@@ -200,7 +205,7 @@ def spot_mask(residual: np.ndarray, region: np.ndarray, mm: float) -> np.ndarray
     vals = residual[region]
     if vals.size == 0:
         return np.zeros(residual.shape, bool)
-    noise = 1.4826 * float(np.median(np.abs(vals - np.median(vals)))) + 1e-6
+    noise = _robust_noise(vals)
     spot = np.zeros(residual.shape, bool)
     for s in (0.4 * mm, 0.8 * mm, 1.6 * mm):
         l1, l2 = hessian_matrix_eigvals(hessian_matrix(residual, sigma=max(s, 0.7), order="rc",
@@ -225,7 +230,7 @@ def mole_mask(pixels: np.ndarray, region: np.ndarray, mm: float, *, scales_mm=(1
     vals = rel[region]
     if vals.size == 0:
         return np.zeros(region.shape, bool)
-    noise = 1.4826 * float(np.median(np.abs(vals - np.median(vals)))) + 1e-6
+    noise = _robust_noise(vals)
     mole = np.zeros(region.shape, bool)
     for s in scales_mm:
         sig = max(s * mm, 0.7)
